@@ -1,0 +1,35 @@
+"""Typed errors. Every message is one line naming the file (and line) and the problem.
+
+The CLI turns any :class:`SsdaError` into that one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class SsdaError(Exception):
+    """Base of every error ssda raises on bad input."""
+
+
+class DataFormatError(SsdaError):
+    """A data file is malformed: wrong column count, NaN, non-positive size, truncated, ..."""
+
+    def __init__(self, path: str | Path, problem: str, line: int | None = None):
+        self.path = str(path)
+        self.line = line
+        self.problem = problem
+        where = f"{self.path}:{line}" if line is not None else self.path
+        super().__init__(f"{where}: {problem}")
+
+
+class MissingDataError(SsdaError):
+    """A file or folder that the dataset needs is absent."""
+
+    def __init__(self, path: str | Path, problem: str = "not found"):
+        self.path = str(path)
+        super().__init__(f"{self.path}: {problem}")
+
+
+class ConfigError(SsdaError):
+    """A parameter or option has an impossible or unknown value."""

@@ -1,0 +1,202 @@
+"""3D box geometry in the library's one convention.
+
+Frame: right-handed ego / LiDAR frame, x forward, y left, z up, metres.
+Box: ``(x, y, z, yaw, l, w, h)``: (x, y, z) is the box centre, yaw the heading of the
+box's length axis about +z in radians, wrapped to [-pi, pi); l along the heading,
+w across it, h vertical. Arrays of boxes have shape (N, 7) in that column order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+BOX_DIM = 7
+X, Y, Z, YAW, L, W, H = range(BOX_DIM)
+
+
+def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
+    """Wrap angles to [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def fold_angle_half_pi(angle: np.ndarray | float) -> np.ndarray | float:
+    """Fold angle differences to [-pi/2, pi/2): a box and its 180-degree twin are the same box."""
+    return (np.asarray(angle) + np.pi / 2.0) % np.pi - np.pi / 2.0
+
+
+def rotation_z(yaw: np.ndarray) -> np.ndarray:
+    """Rotation matrices about +z. yaw (...,) -> (..., 3, 3)."""
+    yaw = np.asarray(yaw, dtype=np.float64)
+    c, s = np.cos(yaw), np.sin(yaw)
+    zeros, ones = np.zeros_like(yaw), np.ones_like(yaw)
+    return np.stack(
+        [np.stack([c, -s, zeros], -1), np.stack([s, c, zeros], -1), np.stack([zeros, zeros, ones], -1)],
+        -2,
+    )
+
+
+def box_corners(boxes: np.ndarray) -> np.ndarray:
+    """Corners of boxes. (N, 7) -> (N, 8, 3).
+
+    Order: the four bottom corners counter-clockwise seen from above starting at
+    front-left... precisely (+l/2, +w/2), (-l/2, +w/2), (-l/2, -w/2), (+l/2, -w/2) at z - h/2,
+    then the same four at z + h/2.
+    """
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, BOX_DIM)
+    sx = np.array([1, -1, -1, 1, 1, -1, -1, 1]) * 0.5
+    sy = np.array([1, 1, -1, -1, 1, 1, -1, -1]) * 0.5
+    sz = np.array([-1, -1, -1, -1, 1, 1, 1, 1]) * 0.5
+    local = np.stack(
+        [boxes[:, None, L] * sx, boxes[:, None, W] * sy, boxes[:, None, H] * sz], -1
+    )  # (N, 8, 3)
+    rot = rotation_z(boxes[:, YAW])  # (N, 3, 3)
+    return np.einsum("nij,nkj->nki", rot, local) + boxes[:, None, :3]
+
+
+def bev_corners(boxes: np.ndarray) -> np.ndarray:
+    """Bird's-eye-view rectangle corners, counter-clockwise. (N, 7) -> (N, 4, 2)."""
+    return box_corners(boxes)[:, :4, :2]
+
+
+def to_box_frame(points: np.ndarray, box: np.ndarray) -> np.ndarray:
+    """Express points (N, 3+) in a box's frame: translate to its centre, rotate by -yaw.
+
+    Extra columns (intensity, ...) are kept unchanged.
+    """
+    out = np.array(points, dtype=np.float64, copy=True)
+    c, s = np.cos(box[YAW]), np.sin(box[YAW])
+    dx, dy = out[:, 0] - box[X], out[:, 1] - box[Y]
+    out[:, 0] = c * dx + s * dy
+    out[:, 1] = -s * dx + c * dy
+    out[:, 2] = out[:, 2] - box[Z]
+    return out
+
+
+def points_in_boxes(points: np.ndarray, boxes: np.ndarray, margin: float = 1.0) -> np.ndarray:
+    """Mask of points inside each box (boundary included). points (N, 3+), boxes (M, 7) -> (M, N) bool.
+
+    ``margin`` scales every box's size first (1.1 = 10 % larger in l, w and h).
+    Vectorised over all boxes; points are pre-filtered per box by its bounding circle
+    so that large clouds (100k points) and many boxes stay cheap.
+    """
+    points = np.asarray(points)
+    boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, BOX_DIM)
+    xyz = points[:, :3].astype(np.float64, copy=False)
+    mask = np.zeros((len(boxes), len(xyz)), dtype=bool)
+    if len(boxes) == 0 or len(xyz) == 0:
+        return mask
+    half = boxes[:, L:H + 1] * (0.5 * margin)
+    radius = np.hypot(half[:, 0], half[:, 1])
+    # Coarse filter: sort points by x so each box only looks at a slice.
+    order = np.argsort(xyz[:, 0], kind="stable")
+    xs = xyz[order, 0]
+    for m, box in enumerate(boxes):
+        lo = np.searchsorted(xs, box[X] - radius[m], side="left")
+        hi = np.searchsorted(xs, box[X] + radius[m], side="right")
+        if hi <= lo:
+            continue
+        idx = order[lo:hi]
+        p = xyz[idx]
+        c, s = np.cos(box[YAW]), np.sin(box[YAW])
+        dx, dy = p[:, 0] - box[X], p[:, 1] - box[Y]
+        inside = (
+            (np.abs(c * dx + s * dy) <= half[m, 0])
+            & (np.abs(-s * dx + c * dy) <= half[m, 1])
+            & (np.abs(p[:, 2] - box[Z]) <= half[m, 2])
+        )
+        mask[m, idx[inside]] = True
+    return mask
+
+
+@dataclass(frozen=True)
+class Crop:
+    """Points of one box, aligned to the box frame and resampled to a fixed count.
+
+    points: (n_points, C) float32, box-frame xyz (+ extra channels); all zeros when empty.
+    n_raw: how many raw points lay inside the enlarged box.
+    """
+
+    points: np.ndarray
+    n_raw: int
+
+    @property
+    def empty(self) -> bool:
+        return self.n_raw == 0
+
+
+def crop_and_align(
+    points: np.ndarray,
+    box: np.ndarray,
+    n_points: int = 150,
+    margin: float = 1.1,
+    rng: np.random.Generator | None = None,
+) -> Crop:
+    """Crop the points inside ``box`` (size scaled by ``margin``), align them to its frame and
+    resample to ``n_points``: without replacement when enough points, otherwise all points tiled
+    plus a random remainder. An empty crop returns ``n_raw == 0`` (check :attr:`Crop.empty`).
+
+    points (N, 3+), box (7,) -> Crop with points (n_points, C).
+    """
+    rng = rng if rng is not None else np.random.default_rng(0)
+    points = np.asarray(points)
+    box = np.asarray(box, dtype=np.float64)
+    inside = points_in_boxes(points, box[None], margin=margin)[0]
+    raw = points[inside]
+    n_raw = len(raw)
+    if n_raw == 0:
+        return Crop(np.zeros((n_points, points.shape[1]), dtype=np.float32), 0)
+    if n_raw >= n_points:
+        pick = rng.choice(n_raw, size=n_points, replace=False)
+    else:
+        reps = n_points // n_raw
+        pick = np.concatenate([np.tile(np.arange(n_raw), reps), rng.choice(n_raw, n_points - reps * n_raw, replace=False)])
+    aligned = to_box_frame(raw[pick], box)
+    return Crop(aligned.astype(np.float32), n_raw)
+
+
+def _bev_polygons(boxes: np.ndarray) -> np.ndarray:
+    return shapely.polygons(bev_corners(boxes))
+
+
+def iou3d_matrix(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
+    """Exact 3D IoU of rotated boxes: BEV polygon intersection times height overlap.
+
+    boxes_a (N, 7), boxes_b (M, 7) -> (N, M) in [0, 1]. Pairs whose bounding circles do
+    not touch are skipped (IoU 0) without building their intersection.
+    """
+    a = np.asarray(boxes_a, dtype=np.float64).reshape(-1, BOX_DIM)
+    b = np.asarray(boxes_b, dtype=np.float64).reshape(-1, BOX_DIM)
+    out = np.zeros((len(a), len(b)))
+    if len(a) == 0 or len(b) == 0:
+        return out
+    ra = 0.5 * np.hypot(a[:, L], a[:, W])
+    rb = 0.5 * np.hypot(b[:, L], b[:, W])
+    dist = np.hypot(a[:, None, X] - b[None, :, X], a[:, None, Y] - b[None, :, Y])
+    z_overlap = np.minimum(a[:, None, Z] + a[:, None, H] / 2, b[None, :, Z] + b[None, :, H] / 2) - np.maximum(
+        a[:, None, Z] - a[:, None, H] / 2, b[None, :, Z] - b[None, :, H] / 2
+    )
+    ii, jj = np.nonzero((dist <= ra[:, None] + rb[None, :]) & (z_overlap > 0))
+    if len(ii) == 0:
+        return out
+    inter_area = shapely.area(shapely.intersection(_bev_polygons(a)[ii], _bev_polygons(b)[jj]))
+    inter = inter_area * z_overlap[ii, jj]
+    vol_a = a[:, L] * a[:, W] * a[:, H]
+    vol_b = b[:, L] * b[:, W] * b[:, H]
+    out[ii, jj] = inter / (vol_a[ii] + vol_b[jj] - inter)
+    return out
+
+
+def iou3d_pairs(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
+    """3D IoU of paired boxes. (N, 7), (N, 7) -> (N,)."""
+    a = np.asarray(boxes_a, dtype=np.float64).reshape(-1, BOX_DIM)
+    b = np.asarray(boxes_b, dtype=np.float64).reshape(-1, BOX_DIM)
+    z_overlap = np.clip(
+        np.minimum(a[:, Z] + a[:, H] / 2, b[:, Z] + b[:, H] / 2) - np.maximum(a[:, Z] - a[:, H] / 2, b[:, Z] - b[:, H] / 2),
+        0,
+        None,
+    )
+    inter = shapely.area(shapely.intersection(_bev_polygons(a), _bev_polygons(b))) * z_overlap
+    return inter / (a[:, L] * a[:, W] * a[:, H] + b[:, L] * b[:, W] * b[:, H] - inter)

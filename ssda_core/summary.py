@@ -1,0 +1,51 @@
+"""What a dataset holds, for ``ssda-viz info``."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+
+
+def dataset_summary(dataset, split: str | None = None) -> dict:
+    """Counts over the sequences of ``split`` (all by default).
+
+    Keys: ``dataset``, ``kind``, ``sequences`` (count), ``sequence_ids``, ``frames``, ``track_ids``
+    (distinct (sequence, track) pairs), ``classes`` (class -> {"boxes", "track_ids"}),
+    ``detections`` (source -> class -> count), ``has_points`` (any sequence with point clouds),
+    ``splits`` (name -> sequence ids).
+    """
+    sequences = dataset.sequences(split)
+    frames = 0
+    track_total = 0
+    class_boxes: Counter[str] = Counter()
+    class_tracks: Counter[str] = Counter()
+    detections: dict[str, Counter[str]] = {s: Counter() for s in dataset.detection_sources}
+    has_points = False
+    for seq in sequences:
+        frames += seq.num_frames
+        has_points = has_points or seq.has_points
+        gt = seq.gt
+        if gt is not None and len(gt):
+            track_total += len(np.unique(gt.track_ids[gt.track_ids >= 0]))
+            names, counts = np.unique(gt.class_names, return_counts=True)
+            class_boxes.update({str(n): int(c) for n, c in zip(names, counts)})
+            for name in names:
+                ids = gt.track_ids[(gt.class_names == name) & (gt.track_ids >= 0)]
+                class_tracks[str(name)] += len(np.unique(ids))
+        for source in dataset.detection_sources:
+            det = seq.detections(source)
+            names, counts = np.unique(det.class_names, return_counts=True)
+            detections[source].update({str(n): int(c) for n, c in zip(names, counts)})
+    return {
+        "dataset": str(dataset.root),
+        "kind": dataset.kind,
+        "sequences": len(sequences),
+        "sequence_ids": [int(s.sequence_id) for s in sequences],
+        "frames": frames,
+        "track_ids": track_total,
+        "classes": {c: {"boxes": class_boxes[c], "track_ids": class_tracks[c]} for c in sorted(class_boxes)},
+        "detections": {s: dict(sorted(c.items())) for s, c in detections.items()},
+        "has_points": has_points,
+        "splits": {k: list(v) for k, v in dataset.splits.items()},
+    }

@@ -1,0 +1,47 @@
+"""Shared fixtures. Real data lives in ../shared/data (override with SSDA_SHARED_DATA)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED_DATA = Path(os.environ.get("SSDA_SHARED_DATA", ROOT.parent / "shared" / "data"))
+KITTI = SHARED_DATA / "kitti-tracking"
+AV2 = SHARED_DATA / "av2-sample"
+
+
+@pytest.fixture(scope="session")
+def kitti_root() -> Path:
+    if not (KITTI / "training" / "label_02").is_dir():
+        pytest.skip(f"shared KITTI tracking data not found at {KITTI} (set SSDA_SHARED_DATA)")
+    return KITTI
+
+
+@pytest.fixture(scope="session")
+def av2_root() -> Path:
+    if not (AV2 / "annotations.feather").is_file():
+        pytest.skip(f"shared AV2 sample not found at {AV2} (set SSDA_SHARED_DATA)")
+    return AV2
+
+
+@pytest.fixture(scope="session")
+def kitti_dataset(kitti_root):
+    from ssda_core.datasets import open_dataset
+
+    return open_dataset(kitti_root)
+
+
+def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """Run the real ``ssda-viz`` entry point in a subprocess."""
+    return subprocess.run(
+        [sys.executable, "-c", "from apps.cli import main; main()", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd or ROOT,
+        timeout=600,
+    )
