@@ -62,6 +62,133 @@ def info(
     typer.echo("splits      " + "; ".join(f"{k}: {len(v)}" for k, v in summary["splits"].items()))
 
 
+CLASS_HELP = "Comma list of classes (Car, Pedestrian, Cyclist)."
+
+
+def parse_classes(text: str) -> tuple[str, ...]:
+    from ssda_core.boxes import CLASSES
+
+    out = []
+    for part in text.split(","):
+        name = part.strip()
+        if not name:
+            continue
+        match = [c for c in CLASSES if c.lower() == name.lower()]
+        if not match:
+            fail(f"--classes: unknown class {name!r}; known: {', '.join(CLASSES)}")
+        out.append(match[0])
+    if not out:
+        fail("--classes: no class given")
+    return tuple(out)
+
+
+def _progress(total: int, description: str):
+    """A rich progress bar on stderr; yields a callable that advances it by one."""
+    from contextlib import contextmanager
+
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    @contextmanager
+    def bar():
+        with Progress(
+            TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
+            console=Console(stderr=True), transient=False,
+        ) as progress:
+            task = progress.add_task(description, total=total)
+            yield lambda: progress.advance(task)
+
+    return bar()
+
+
+@app.command()
+def track(
+    dataset: Path = DatasetArg,
+    detections: str = typer.Option(..., help="Detection source under DATASET/detections/, or 'gt' for ground-truth boxes."),
+    out: Path = typer.Option(..., help="Output folder: <Class>/SSSS.txt results and records/SSSS.npz."),
+    split: Optional[str] = typer.Option(None, help="Named split or comma list of sequence ids; all by default."),
+    classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+    covariance: Optional[Path] = typer.Option(None, help="Tracker config JSON from fit-covariance; the shipped KITTI/PointRCNN fit by default."),
+    matching: Optional[str] = typer.Option(None, help="Override the matching of every class: greedy or hungarian."),
+) -> None:
+    """Track detections with the probabilistic Kalman tracker; write KITTI results and association records."""
+    from ssda_core.datasets import open_dataset
+    from ssda_core.pipeline import track_dataset
+    from ssda_core.tracking import TrackerConfig
+
+    ds = open_dataset(dataset)
+    if detections != "gt" and detections not in ds.detection_sources:
+        fail(f"{dataset}: no detection source {detections!r}; available: {', '.join(ds.detection_sources) or 'none'} (or gt)")
+    config = TrackerConfig.load(covariance) if covariance else TrackerConfig.default()
+    if matching is not None:
+        if matching not in ("greedy", "hungarian"):
+            fail(f"--matching must be greedy or hungarian, got {matching!r}")
+        config = config.with_overrides(matching=matching)
+    class_names = parse_classes(classes)
+    for c in class_names:
+        config.for_class(c)
+    sequences = ds.sequences(split)
+    total = sum(s.num_frames for s in sequences)
+    with _progress(total, "tracking") as advance:
+        counts = track_dataset(ds, detections, out, split, class_names, config, on_frame=advance)
+    typer.echo(f"wrote {sum(counts.values())} track boxes ({', '.join(f'{k} {v}' for k, v in counts.items())}) "
+               f"for {len(sequences)} sequences to {out}")
+
+
+@app.command("fit-covariance")
+def fit_covariance(
+    dataset: Path = DatasetArg,
+    detections: str = typer.Option(..., help="Detection source under DATASET/detections/."),
+    split: str = typer.Option("train", help="Split to fit on (never the evaluation split)."),
+    out: Path = typer.Option(..., help="Output JSON (tracker config with P0, Q, R per class)."),
+    classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+) -> None:
+    """Estimate the tracker's per-class P0, Q, R from ground truth and detections (Chiu et al.)."""
+    from ssda_core.covariance import fit_covariances
+    from ssda_core.datasets import open_dataset
+    from ssda_core.io import write_text_atomic
+
+    ds = open_dataset(dataset)
+    if detections not in ds.detection_sources:
+        fail(f"{dataset}: no detection source {detections!r}; available: {', '.join(ds.detection_sources) or 'none'}")
+    config, counts = fit_covariances(ds.sequences(split), detections, parse_classes(classes))
+    payload = {"source": {"dataset": str(dataset), "detections": detections, "split": split, "counts": counts},
+               "classes": config.to_json()}
+    write_text_atomic(out, json.dumps(payload, indent=1) + "\n")
+    typer.echo(f"wrote {out}: " + ", ".join(f"{c} ({v['matched_detections']} matched detections)" for c, v in counts.items()))
+
+
+@eval_app.command("mot")
+def eval_mot(
+    dataset: Path = DatasetArg,
+    results: Path = typer.Option(..., help="Results folder: <Class>/SSSS.txt (or SSSS.txt) in the 18-column KITTI format."),
+    split: str = typer.Option("val", help="Named split or comma list of sequence ids."),
+    classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+    min_iou: float = typer.Option(0.25, help="3D IoU a match needs (0.25, 0.5, 0.7)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object: class -> metric -> value."),
+) -> None:
+    """Evaluate KITTI 3D MOT results (sAMOTA, AMOTA, AMOTP, MOTA, MOTP, IDS, FRAG, FP, FN)."""
+    from ssda_core.datasets import open_dataset
+    from ssda_core.mot_eval import EvalConfig, evaluate_results
+
+    if not 0.0 < min_iou <= 1.0:
+        fail(f"--min-iou must be in (0, 1], got {min_iou}")
+    table = evaluate_results(open_dataset(dataset), results, split, parse_classes(classes), EvalConfig(min_iou=min_iou))
+    if as_json:
+        typer.echo(json.dumps(table, indent=2))
+        return
+    typer.echo(format_mot_table(table))
+
+
+def format_mot_table(table: dict[str, dict[str, float]]) -> str:
+    cols = ("sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG", "FP", "FN")
+    lines = ["| class | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
+    for cls, m in table.items():
+        cells = [f"{m[c]:.0f}" if c in ("IDS", "FRAG", "FP", "FN") else f"{m[c]:.2f}" for c in cols]
+        lines.append(f"| {cls} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def main() -> None:
     """Console-script entry point: runs the app and turns bad input into one line + exit 2."""
     try:

@@ -1,0 +1,65 @@
+"""End-to-end jobs over datasets, used by the CLI: tracking to KITTI results files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .boxes import CLASSES, Boxes
+from .io import save_records, write_text_atomic
+from .kitti import KittiObjects, format_object_rows, lidar_to_camera, observation_angle, project_to_image
+from .tracking import TrackerConfig, track_sequence
+
+
+def tracks_to_kitti(tracks: Boxes, sequence) -> KittiObjects:
+    """Reported tracks -> KITTI results rows (camera frame, bottom centre). The 2D box is the
+    matched detection's (as AB3DMOT writes it); where a detection has none, the projection of
+    the 3D box clipped to the image."""
+    cam = lidar_to_camera(tracks.params, sequence.calibration)
+    bbox = tracks.bbox2d.copy()
+    missing = ~np.all(np.isfinite(bbox), axis=1)
+    if missing.any():
+        bbox[missing] = project_to_image(tracks.params[missing], sequence.calibration, sequence.image_size)
+    return KittiObjects(
+        frames=tracks.frames,
+        track_ids=tracks.track_ids,
+        types=tracks.class_names,
+        truncation=np.zeros(len(tracks)),
+        occlusion=np.zeros(len(tracks), np.int64),
+        alpha=observation_angle(cam),
+        bbox2d=bbox,
+        cam_boxes=cam,
+        scores=np.nan_to_num(tracks.scores, nan=1.0),
+    )
+
+
+def track_dataset(
+    dataset,
+    source: str,
+    out_dir: str | Path,
+    split: str | None = None,
+    classes=CLASSES,
+    config: TrackerConfig | None = None,
+    association_costs=None,
+    on_frame: Callable[[], None] | None = None,
+) -> dict[str, int]:
+    """Track every sequence of ``split``; write ``OUT/<Class>/SSSS.txt`` (18-column KITTI results)
+    and ``OUT/records/SSSS.npz`` (association records), each file atomically.
+    Returns the number of reported boxes per class."""
+    out_dir = Path(out_dir)
+    totals = dict.fromkeys(classes, 0)
+    for seq in dataset.sequences(split):
+        outputs = list(track_sequence(seq, source, config, classes, association_costs, on_frame))
+        tracks = Boxes.concatenate([o.tracks for o in outputs])
+        rows = tracks_to_kitti(tracks, seq) if len(tracks) else None
+        for c in classes:
+            if rows is None:
+                text = ""
+            else:
+                text = format_object_rows(rows.select(rows.types == c), with_score=True)
+            totals[c] += text.count("\n")
+            write_text_atomic(out_dir / c / f"{seq.name}.txt", text)
+        save_records(out_dir / "records" / f"{seq.name}.npz", [r for o in outputs for r in o.records])
+    return totals
