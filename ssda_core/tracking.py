@@ -122,6 +122,7 @@ def transition_matrix(dt: float) -> np.ndarray:
 
 
 H = np.eye(OBS_DIM, STATE_DIM)
+_EYE_STATE = np.eye(STATE_DIM)
 
 
 def association_confidence(mahalanobis: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
@@ -237,8 +238,29 @@ class FrameOutput:
     records: list[AssociationRecord]
 
 
+def mahalanobis_matrix(predicted: np.ndarray, S_inv: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """All-pairs Mahalanobis distances. predicted (T, 7), S_inv (T, 7, 7), z (D, 7) -> (T, D);
+    the yaw difference folded into [-pi/2, pi/2)."""
+    diff = z[None, :, :] - predicted[:, None, :]  # (T, D, 7)
+    diff[..., 3] = fold_angle_half_pi(diff[..., 3])
+    return np.sqrt(np.maximum(np.einsum("tdi,tij,tdj->td", diff, S_inv, diff), 0.0))
+
+
+def mahalanobis_matrix_loop(predicted: np.ndarray, S_inv: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """The same as :func:`mahalanobis_matrix`, one pair at a time (the benchmark's baseline)."""
+    out = np.zeros((len(predicted), len(z)))
+    for i in range(len(predicted)):
+        for j in range(len(z)):
+            d = z[j] - predicted[i]
+            d[3] = fold_angle_half_pi(d[3])
+            out[i, j] = np.sqrt(max(float(d @ S_inv[i] @ d), 0.0))
+    return out
+
+
 class ClassTracker:
     """Tracks of one class. Call :meth:`step` once per frame, in order."""
+
+    mahalanobis = staticmethod(mahalanobis_matrix)
 
     def __init__(self, class_name: str, config: ClassTrackerConfig, id_offset: int = 0):
         self.class_name = class_name
@@ -250,12 +272,15 @@ class ClassTracker:
         self.next_id = id_offset
         self.frame_count = 0
         self.last_timestamp: float | None = None
+        self._dt, self._F = None, None
 
     def _predict(self, dt: float) -> None:
         t = self.tracks
         if len(t.ids) == 0:
             return
-        f = transition_matrix(dt)
+        if dt != self._dt:
+            self._dt, self._F = dt, transition_matrix(dt)
+        f = self._F
         t.x = t.x @ f.T
         t.P = f @ t.P @ f.T + self.Q
         t.x[:, 3] = wrap_angle(t.x[:, 3])
@@ -282,12 +307,9 @@ class ClassTracker:
         det_scores = np.ones(n_d) if det_scores is None else np.asarray(det_scores, dtype=np.float64)
         predicted = t.x[:, :OBS_DIM].copy()
 
-        # Mahalanobis distances, all pairs at once.
         S = t.P[:, :OBS_DIM, :OBS_DIM] + self.R  # H P H^T + R with H = [I 0]
-        S_inv = np.linalg.inv(S) if n_t else np.zeros((0, OBS_DIM, OBS_DIM))
-        diff = z[None, :, :] - predicted[:, None, :]  # (T, D, 7)
-        diff[..., 3] = fold_angle_half_pi(diff[..., 3])
-        maha = np.sqrt(np.maximum(np.einsum("tdi,tij,tdj->td", diff, S_inv, diff), 0.0))
+        S_inv = np.linalg.inv(S) if n_t and n_d else np.zeros((n_t, OBS_DIM, OBS_DIM))
+        maha = self.mahalanobis(predicted, S_inv, z)
 
         score = maha if association_cost is None else association_cost(maha, predicted)
         cost = np.where(maha < cfg.gate, score, np.inf) if association_cost is not None else maha
@@ -305,11 +327,10 @@ class ClassTracker:
             x[flipped, 3] = wrap_angle(x[flipped, 3] + np.pi)
             y = z[cols] - x[:, :OBS_DIM]
             y[:, 3] = wrap_angle(y[:, 3])
-            S_m = P[:, :OBS_DIM, :OBS_DIM] + self.R
             PHt = P[:, :, :OBS_DIM]  # P H^T
-            K = PHt @ np.linalg.inv(S_m)  # (M, 11, 7)
+            K = PHt @ S_inv[rows]  # (M, 11, 7); S of a matched track is the one gated on
             x = x + np.einsum("mij,mj->mi", K, y)
-            I_KH = np.eye(STATE_DIM)[None] - K @ H[None]
+            I_KH = _EYE_STATE - K @ H
             # Joseph form, as filterpy's KalmanFilter.update.
             P = I_KH @ P @ np.transpose(I_KH, (0, 2, 1)) + K @ self.R @ np.transpose(K, (0, 2, 1))
             x[:, 3] = wrap_angle(x[:, 3])
@@ -323,7 +344,9 @@ class ClassTracker:
         record_ids = t.ids.copy()
 
         # Births from unmatched detections.
-        unmatched = np.setdiff1d(np.arange(n_d), cols)
+        free = np.ones(n_d, bool)
+        free[cols] = False
+        unmatched = np.nonzero(free)[0]
         born_ids = np.arange(self.next_id, self.next_id + len(unmatched), dtype=np.int64)
         self.next_id += len(unmatched)
         if len(unmatched):

@@ -187,3 +187,20 @@ def test_higher_iou_threshold_is_stricter(kitti_dataset, kitti_root):
     loose = evaluate_results(kitti_dataset, out, "1,6", ("Car",))["Car"]
     strict = evaluate_results(kitti_dataset, out, "1,6", ("Car",), EvalConfig(min_iou=0.7))["Car"]
     assert strict["MOTA"] < loose["MOTA"]
+
+
+def test_tracker_on_val_beats_published_ab3dmot(kitti_dataset, tmp_path):
+    """The shipped tracker settings (chosen on train) on PointRCNN val: the issue's bars."""
+    import time
+
+    from ssda_core.pipeline import track_dataset
+
+    start = time.perf_counter()
+    track_dataset(kitti_dataset, "pointrcnn", tmp_path, "val")
+    table = evaluate_results(kitti_dataset, tmp_path, "val")
+    assert time.perf_counter() - start < 120
+    assert table["Car"]["sAMOTA"] >= 93.28 and table["Car"]["MOTA"] >= 86.24
+    assert table["Pedestrian"]["sAMOTA"] >= 74.39
+    assert table["Cyclist"]["sAMOTA"] >= 72.94
+    # Measured at submission: Car 94.00 / 87.39, Pedestrian 77.06, Cyclist 80.25.
+    assert table["Car"]["sAMOTA"] == pytest.approx(94.00, abs=0.01)

@@ -1,0 +1,56 @@
+"""Make ssda_core/data/covariance_kitti_pointrcnn.json: covariances fitted on KITTI `train` with
+PointRCNN, then per-class min_hits / max_age chosen by sAMOTA on `train` (never `val`).
+
+    .venv/bin/python scripts/fit_kitti_defaults.py [../shared/data/kitti-tracking]   (about 6 minutes)
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import sys
+import tempfile
+from dataclasses import replace
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from ssda_core.covariance import fit_covariances  # noqa: E402
+from ssda_core.datasets import open_dataset  # noqa: E402
+from ssda_core.mot_eval import evaluate_results  # noqa: E402
+from ssda_core.pipeline import track_dataset  # noqa: E402
+from ssda_core.tracking import TrackerConfig  # noqa: E402
+
+GRID = {"min_hits": (1, 2, 3), "max_age": (2, 3, 4)}
+
+
+def main() -> None:
+    data = Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT.parent / "shared" / "data" / "kitti-tracking"
+    ds = open_dataset(data)
+    fitted, counts = fit_covariances(ds.sequences("train"), "pointrcnn")
+    best: dict[str, tuple[float, dict]] = {}
+    for values in itertools.product(*GRID.values()):
+        setting = dict(zip(GRID, values))
+        cfg = fitted.with_overrides(**setting)
+        with tempfile.TemporaryDirectory() as tmp:
+            track_dataset(ds, "pointrcnn", tmp, "train", config=cfg)
+            table = evaluate_results(ds, tmp, "train")
+        for cls, m in table.items():
+            if cls not in best or m["sAMOTA"] > best[cls][0]:
+                best[cls] = (m["sAMOTA"], setting)
+        print(setting, {c: round(m["sAMOTA"], 2) for c, m in table.items()}, flush=True)
+    chosen = TrackerConfig({c: replace(v, **best[c][1]) for c, v in fitted.classes.items()})
+    payload = {
+        "source": {"dataset": "KITTI tracking training labels, PointRCNN detections", "fit_split": "train",
+                   "counts": counts, "selection": {c: {"train_sAMOTA": round(b[0], 2), **b[1]} for c, b in best.items()},
+                   "grid": GRID, "command": "scripts/fit_kitti_defaults.py"},
+        "classes": chosen.to_json(),
+    }
+    out = ROOT / "ssda_core" / "data" / "covariance_kitti_pointrcnn.json"
+    out.write_text(json.dumps(payload, indent=1) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
