@@ -180,6 +180,42 @@ def eval_mot(
     typer.echo(format_mot_table(table))
 
 
+@app.command()
+def demo(
+    out: Path = typer.Option(Path("demo-out"), help="Output folder."),
+    data: Optional[Path] = typer.Option(
+        None, help="KITTI tracking dataset with PointRCNN detections; default $SSDA_SHARED_DATA/kitti-tracking or ../shared/data/kitti-tracking."
+    ),
+) -> None:
+    """Run the most complete pipeline so far: track KITTI val (PointRCNN) and evaluate 3D MOT."""
+    import os
+    import time
+
+    from ssda_core.datasets import open_dataset
+    from ssda_core.io import write_text_atomic
+    from ssda_core.mot_eval import evaluate_results
+    from ssda_core.pipeline import track_dataset
+
+    if data is None:
+        shared = Path(os.environ.get("SSDA_SHARED_DATA", Path.cwd().parent / "shared" / "data"))
+        data = shared / "kitti-tracking"
+    if not (data / "training").is_dir():
+        fail(f"{data}: no KITTI tracking dataset here; pass --data (the built-in simulator is not part of ssda yet)")
+    ds = open_dataset(data)
+    sequences = ds.sequences("val")
+    start = time.perf_counter()
+    typer.echo(f"[1/2] tracking {len(sequences)} val sequences of {data} (PointRCNN detections)", err=True)
+    with _progress(sum(s.num_frames for s in sequences), "tracking") as advance:
+        track_dataset(ds, "pointrcnn", out / "tracks", "val", on_frame=advance)
+    typer.echo("[2/2] evaluating KITTI 3D MOT (IoU 0.25, 40 recall thresholds)", err=True)
+    table = evaluate_results(ds, out / "tracks", "val")
+    text = format_mot_table(table)
+    write_text_atomic(out / "mot_val.md", text + "\n")
+    write_text_atomic(out / "mot_val.json", json.dumps(table, indent=2) + "\n")
+    typer.echo(text)
+    typer.echo(f"tracks: {out / 'tracks'}  metrics: {out / 'mot_val.md'}, {out / 'mot_val.json'}  ({time.perf_counter() - start:.0f} s)")
+
+
 def format_mot_table(table: dict[str, dict[str, float]]) -> str:
     cols = ("sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG", "FP", "FN")
     lines = ["| class | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]

@@ -90,3 +90,69 @@ def test_unknown_split_exits_2(kitti_root):
 
 def test_missing_dataset_exits_2(tmp_path):
     _assert_one_line_error(run_cli("info", tmp_path / "nothing"), "dataset folder not found")
+
+
+def test_track_then_eval_on_one_sequence(kitti_root, tmp_path):
+    from ssda_core.io import load_records
+    from ssda_core.kitti import read_objects
+
+    out = tmp_path / "out"
+    r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--out", out)
+    assert r.returncode == 0, r.stderr
+    rows = read_objects(out / "Car" / "0001.txt", with_score=True)
+    assert len(rows) > 100 and set(rows.types) == {"Car"}
+    assert (rows.bbox2d[:, 3] > rows.bbox2d[:, 1]).all() and (rows.bbox2d >= 0).all()  # real 2D boxes
+    assert len(set(rows.scores)) > 10  # real scores
+    line = (out / "Car" / "0001.txt").read_text().splitlines()[0]
+    assert len(line.split()) == 18
+    records = load_records(out / "records" / "0001.npz")
+    rec = next(r for r in records if r.class_name == "Car" and len(r.matches))
+    assert rec.mahalanobis.shape == (len(rec.track_ids), len(rec.detection_indices))
+    assert len(rec.confidence) == len(rec.matches) and ((rec.confidence > 0) & (rec.confidence <= 1)).all()
+    r = run_cli("eval", "mot", kitti_root, "--results", out, "--split", "1", "--classes", "car", "--json")
+    assert r.returncode == 0, r.stderr
+    car = json.loads(r.stdout)["Car"]
+    assert car["sAMOTA"] > 80 and set(car) >= {"sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG", "FP", "FN"}
+
+
+def test_track_nan_detection_exits_2(kitti_root, tmp_path):
+    root = _copy_seq(kitti_root, tmp_path)
+    path = root / "detections/pointrcnn/Car/0012.txt"
+    lines = path.read_text().splitlines()
+    f = lines[6].split(",")
+    f[10] = "nan"
+    lines[6] = ",".join(f)
+    path.write_text("\n".join(lines) + "\n")
+    _assert_one_line_error(run_cli("track", root, "--detections", "pointrcnn", "--out", tmp_path / "o"), "0012.txt:7", "NaN")
+
+
+def test_track_unknown_class_and_source_exit_2(kitti_root, tmp_path):
+    root = _copy_seq(kitti_root, tmp_path)
+    _assert_one_line_error(run_cli("track", root, "--detections", "pointrcnn", "--classes", "truck", "--out", tmp_path / "o"), "unknown class 'truck'")
+    _assert_one_line_error(run_cli("track", root, "--detections", "nope", "--out", tmp_path / "o"), "no detection source 'nope'")
+
+
+def test_eval_missing_sequence_exits_2(kitti_root, tmp_path):
+    (tmp_path / "res" / "Car").mkdir(parents=True)
+    (tmp_path / "res" / "Car" / "0001.txt").write_text("")
+    _assert_one_line_error(run_cli("eval", "mot", kitti_root, "--results", tmp_path / "res", "--classes", "Car"), "missing sequence 0006")
+
+
+def test_every_command_has_help():
+    for cmd in (["info"], ["track"], ["eval", "mot"], ["fit-covariance"], ["demo"]):
+        r = run_cli(*cmd, "--help")
+        assert r.returncode == 0 and "--help" in r.stdout, cmd
+
+
+def test_fit_covariance_writes_a_loadable_config(kitti_root, tmp_path):
+    from ssda_core.tracking import TrackerConfig
+
+    out = tmp_path / "cov.json"
+    r = run_cli("fit-covariance", kitti_root, "--detections", "pointrcnn", "--split", "0,2", "--out", out, "--classes", "Car")
+    assert r.returncode == 0, r.stderr
+    cfg = TrackerConfig.load(out)
+    car = cfg.for_class("Car")
+    # Detections are noisier along the viewing direction (x) than across it (y) for cars.
+    assert car.R[0] > car.R[1] > 0
+    data = json.loads(out.read_text())
+    assert data["source"]["counts"]["Car"]["matched_detections"] > 500
