@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Optional
 
 import click
 import typer
@@ -37,7 +36,7 @@ def fail(message: str) -> None:
 @app.command()
 def info(
     dataset: Path = DatasetArg,
-    split: Optional[str] = typer.Option(None, help="Named split or comma list of sequence ids; all by default."),
+    split: str | None = typer.Option(None, help="Named split or comma list of sequence ids; all by default."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of a table."),
 ) -> None:
     """Show what a dataset holds: sequences, frames, classes, track ids, detection sources."""
@@ -87,7 +86,13 @@ def _progress(total: int, description: str):
     from contextlib import contextmanager
 
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
 
     @contextmanager
     def bar():
@@ -106,10 +111,10 @@ def track(
     dataset: Path = DatasetArg,
     detections: str = typer.Option(..., help="Detection source under DATASET/detections/, or 'gt' for ground-truth boxes."),
     out: Path = typer.Option(..., help="Output folder: <Class>/SSSS.txt results and records/SSSS.npz."),
-    split: Optional[str] = typer.Option(None, help="Named split or comma list of sequence ids; all by default."),
+    split: str | None = typer.Option(None, help="Named split or comma list of sequence ids; all by default."),
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
-    covariance: Optional[Path] = typer.Option(None, help="Tracker config JSON from fit-covariance; the shipped KITTI/PointRCNN fit by default."),
-    matching: Optional[str] = typer.Option(None, help="Override the matching of every class: greedy or hungarian."),
+    covariance: Path | None = typer.Option(None, help="Tracker config JSON from fit-covariance; the shipped KITTI/PointRCNN fit by default."),
+    matching: str | None = typer.Option(None, help="Override the matching of every class: greedy or hungarian."),
 ) -> None:
     """Track detections with the probabilistic Kalman tracker; write KITTI results and association records."""
     from ssda_core.datasets import open_dataset
@@ -183,7 +188,7 @@ def eval_mot(
 @app.command()
 def demo(
     out: Path = typer.Option(Path("demo-out"), help="Output folder."),
-    data: Optional[Path] = typer.Option(
+    data: Path | None = typer.Option(
         None, help="KITTI tracking dataset with PointRCNN detections; default $SSDA_SHARED_DATA/kitti-tracking or ../shared/data/kitti-tracking."
     ),
 ) -> None:

@@ -9,17 +9,20 @@ run with a plain per-pair Python loop for the Mahalanobis matrix as the in-run b
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from ssda_core.datasets import open_dataset
+from ssda_core.tracking import (
+    ClassTracker,
+    TrackerConfig,
+    mahalanobis_matrix,
+    mahalanobis_matrix_loop,
+)
 
-from ssda_core.datasets import open_dataset  # noqa: E402
-from ssda_core.tracking import ClassTracker, TrackerConfig, mahalanobis_matrix, mahalanobis_matrix_loop  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def frames_of(seq, source, cls):

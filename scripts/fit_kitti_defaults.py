@@ -13,14 +13,13 @@ import tempfile
 from dataclasses import replace
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from ssda_core.covariance import fit_covariances
+from ssda_core.datasets import open_dataset
+from ssda_core.mot_eval import evaluate_results
+from ssda_core.pipeline import track_dataset
+from ssda_core.tracking import TrackerConfig
 
-from ssda_core.covariance import fit_covariances  # noqa: E402
-from ssda_core.datasets import open_dataset  # noqa: E402
-from ssda_core.mot_eval import evaluate_results  # noqa: E402
-from ssda_core.pipeline import track_dataset  # noqa: E402
-from ssda_core.tracking import TrackerConfig  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 GRID = {"min_hits": (1, 2, 3), "max_age": (2, 3, 4)}
 

@@ -11,9 +11,9 @@ AV2 categories map to the library's classes by :data:`AV2_CLASS_MAP` (others kee
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from functools import cached_property
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
@@ -35,7 +35,7 @@ _ANNOTATION_COLUMNS = (
 
 
 def _read_feather(path: Path, columns: tuple[str, ...]):
-    import pyarrow.feather as feather
+    from pyarrow import feather
 
     if not path.is_file():
         raise MissingDataError(path, "file not found")

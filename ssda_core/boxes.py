@@ -72,10 +72,10 @@ class Boxes:
         return len(self.params)
 
     @classmethod
-    def empty(cls) -> "Boxes":
+    def empty(cls) -> Boxes:
         return cls(np.zeros((0, BOX_DIM)), np.zeros(0, dtype=str))
 
-    def select(self, index) -> "Boxes":
+    def select(self, index) -> Boxes:
         """Subset by boolean mask or integer index array."""
         return Boxes(
             self.params[index],
@@ -89,14 +89,14 @@ class Boxes:
             self.num_points[index],
         )
 
-    def of_class(self, class_name: str) -> "Boxes":
+    def of_class(self, class_name: str) -> Boxes:
         return self.select(np.char.lower(self.class_names) == class_name.lower())
 
-    def in_frame(self, frame: int) -> "Boxes":
+    def in_frame(self, frame: int) -> Boxes:
         return self.select(self.frames == frame)
 
     @staticmethod
-    def concatenate(parts: list["Boxes"]) -> "Boxes":
+    def concatenate(parts: list[Boxes]) -> Boxes:
         parts = [p for p in parts if len(p)]
         if not parts:
             return Boxes.empty()

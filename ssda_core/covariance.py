@@ -80,5 +80,5 @@ def fit_covariances(sequences, source: str, classes=CLASSES, min_iou: float = 0.
             P0=tuple(p0), Q=tuple(q), R=tuple(r), gate=template.gate, min_hits=template.min_hits,
             max_age=template.max_age, matching=template.matching,
         )
-        counts[c] = {"matched_detections": int(len(err)), "motion_steps": int(len(acc)), "fitted": True}
+        counts[c] = {"matched_detections": len(err), "motion_steps": len(acc), "fitted": True}
     return TrackerConfig(fitted), counts

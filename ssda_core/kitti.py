@@ -13,7 +13,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .boxes import Boxes
 from .errors import DataFormatError, MissingDataError
 from .geometry import wrap_angle
 
@@ -55,7 +54,7 @@ class Calibration:
         return np.linalg.inv(self.velo_to_rect)
 
     @staticmethod
-    def identity() -> "Calibration":
+    def identity() -> Calibration:
         """A calibration whose camera frame is the LiDAR frame's axes permuted (for synthetic data)."""
         tr = np.eye(4)
         tr[:3, :3] = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
@@ -199,7 +198,7 @@ class KittiObjects:
     def __len__(self) -> int:
         return len(self.frames)
 
-    def select(self, index) -> "KittiObjects":
+    def select(self, index) -> KittiObjects:
         return KittiObjects(*(getattr(self, f)[index] for f in self.__dataclass_fields__))
 
 

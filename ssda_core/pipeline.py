@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from .boxes import CLASSES, Boxes
 from .io import save_records, write_text_atomic
-from .kitti import KittiObjects, format_object_rows, lidar_to_camera, observation_angle, project_to_image
+from .kitti import (
+    KittiObjects,
+    format_object_rows,
+    lidar_to_camera,
+    observation_angle,
+    project_to_image,
+)
 from .tracking import TrackerConfig, track_sequence
 
 

@@ -80,14 +80,14 @@ class TrackerConfig:
             raise ConfigError(f"no tracker settings for class {name!r}; have {', '.join(self.classes)}")
         return self.classes[name]
 
-    def with_overrides(self, **kwargs) -> "TrackerConfig":
+    def with_overrides(self, **kwargs) -> TrackerConfig:
         return TrackerConfig({k: replace(v, **kwargs) for k, v in self.classes.items()})
 
     def to_json(self) -> dict:
         return {k: {f: getattr(v, f) for f in v.__dataclass_fields__} for k, v in self.classes.items()}
 
     @staticmethod
-    def from_json(data: dict, source: str = "<config>") -> "TrackerConfig":
+    def from_json(data: dict, source: str = "<config>") -> TrackerConfig:
         try:
             classes = {str(k): ClassTrackerConfig(**v) for k, v in data.items()}
         except TypeError as e:
@@ -97,7 +97,7 @@ class TrackerConfig:
         return TrackerConfig(classes)
 
     @staticmethod
-    def load(path: str | Path) -> "TrackerConfig":
+    def load(path: str | Path) -> TrackerConfig:
         path = Path(path)
         if not path.is_file():
             raise DataFormatError(path, "covariance file not found")
@@ -108,7 +108,7 @@ class TrackerConfig:
         return TrackerConfig.from_json(data.get("classes", data), str(path))
 
     @staticmethod
-    def default() -> "TrackerConfig":
+    def default() -> TrackerConfig:
         """Covariances fitted on KITTI ``train`` with PointRCNN (see ``ssda-viz fit-covariance``)."""
         text = resources.files("ssda_core").joinpath("data/covariance_kitti_pointrcnn.json").read_text()
         data = json.loads(text)

@@ -77,7 +77,7 @@ def test_truncated_bin_exits_2(kitti_root, tmp_path):
     np.zeros(4 * 10, np.float32).tofile(velo / "000000.bin")
     (velo / "000000.bin").write_bytes((velo / "000000.bin").read_bytes()[:-3])
     try:
-        open_dataset(root).sequence(12)[0].points
+        _ = open_dataset(root).sequence(12)[0].points
     except DataFormatError as e:
         assert "000000.bin" in str(e) and "truncated" in str(e)
     else:

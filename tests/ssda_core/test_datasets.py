@@ -77,3 +77,38 @@ def test_kitti_velodyne_frames_load_lazily(tmp_path, kitti_root):
     seq = open_dataset(root).sequence(12)
     assert seq.has_points
     assert seq[2].points[0, 0] == 2.0
+
+
+def test_splits_json_and_bad_splits_json(tmp_path, kitti_root):
+    import json
+    import shutil
+
+    from ssda_core.errors import DataFormatError
+
+    root = tmp_path / "ds"
+    for sub in ("training/label_02", "training/calib"):
+        (root / sub).mkdir(parents=True)
+        for s in ("0012", "0013"):
+            shutil.copy(kitti_root / sub / f"{s}.txt", root / sub / f"{s}.txt")
+    (root / "splits.json").write_text(json.dumps({"train": [12], "test": [13]}))
+    ds = open_dataset(root)
+    assert ds.split_ids("train") == (12,) and ds.split_ids("test") == (13,)
+    (root / "splits.json").write_text(json.dumps({"train": [12, 99]}))
+    with pytest.raises(DataFormatError, match=r"splits.json: split 'train' names sequences not in the dataset: \[99\]"):
+        open_dataset(root).split_ids("train")
+
+
+def test_oxts_poses_round_trip(tmp_path):
+    from ssda_core.kitti import pose_to_oxts_row, read_oxts_poses
+
+    poses = []
+    for i in range(5):
+        yaw = 0.1 * i
+        p = np.eye(4)
+        p[:3, :3] = [[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]]
+        p[:3, 3] = [3.0 * i, 0.5 * i, 0.0]
+        poses.append(p)
+    path = tmp_path / "0000.txt"
+    path.write_text("".join(pose_to_oxts_row(p) for p in poses))
+    back = read_oxts_poses(path)
+    assert np.allclose(back, np.array(poses), atol=1e-3)
