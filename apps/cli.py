@@ -107,6 +107,27 @@ def _progress(total: int, description: str):
 
 
 @app.command()
+def simulate(
+    out: Path = typer.Argument(..., help="Output dataset folder (KITTI tracking layout).", show_default=False),
+    sequences: int = typer.Option(4, help="Number of sequences."),
+    frames: int = typer.Option(100, help="Frames per sequence (10 Hz)."),
+    actors: int = typer.Option(20, help="Actors per sequence (moving and parked)."),
+    seed: int = typer.Option(0, help="Random seed: the same seed gives byte-identical files."),
+    classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists and is not empty."),
+) -> None:
+    """Simulate a LiDAR world with a simulated detector; write it in the KITTI tracking layout."""
+    from ssda_core.sim import SimConfig, write_dataset
+
+    if sequences < 1:
+        fail(f"--sequences must be at least 1, got {sequences}")
+    config = SimConfig(frames=frames, actors=actors, classes=parse_classes(classes))
+    with _progress(sequences * frames, "simulating") as advance:
+        write_dataset(out, sequences, config, seed, overwrite, on_frame=advance)
+    typer.echo(f"wrote {sequences} sequences x {frames} frames to {out} (detections: simulated; splits.json: train/val/test)")
+
+
+@app.command()
 def track(
     dataset: Path = DatasetArg,
     detections: str = typer.Option(..., help="Detection source under DATASET/detections/, or 'gt' for ground-truth boxes."),

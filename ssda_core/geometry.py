@@ -90,15 +90,24 @@ def points_in_boxes(points: np.ndarray, boxes: np.ndarray, margin: float = 1.0) 
         return mask
     half = boxes[:, L:H + 1] * (0.5 * margin)
     radius = np.hypot(half[:, 0], half[:, 1])
-    # Coarse filter: sort points by x so each box only looks at a slice.
-    order = np.argsort(xyz[:, 0], kind="stable")
-    xs = xyz[order, 0]
+    # Coarse filter per box: few boxes scan x directly; many boxes share one sort by x.
+    use_sort = len(boxes) > 48
+    if use_sort:
+        order = np.argsort(xyz[:, 0])
+        xs = xyz[order, 0]
+    else:
+        xs_all = xyz[:, 0]
     for m, box in enumerate(boxes):
-        lo = np.searchsorted(xs, box[X] - radius[m], side="left")
-        hi = np.searchsorted(xs, box[X] + radius[m], side="right")
-        if hi <= lo:
-            continue
-        idx = order[lo:hi]
+        if use_sort:
+            lo = np.searchsorted(xs, box[X] - radius[m], side="left")
+            hi = np.searchsorted(xs, box[X] + radius[m], side="right")
+            if hi <= lo:
+                continue
+            idx = order[lo:hi]
+        else:
+            idx = np.nonzero(np.abs(xs_all - box[X]) <= radius[m])[0]
+            if len(idx) == 0:
+                continue
         p = xyz[idx]
         c, s = np.cos(box[YAW]), np.sin(box[YAW])
         dx, dy = p[:, 0] - box[X], p[:, 1] - box[Y]
