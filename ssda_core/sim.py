@@ -323,9 +323,13 @@ class Actor:
 
 @dataclass(frozen=True)
 class StaticGeometry:
-    vertices: np.ndarray
-    faces: np.ndarray
-    albedo: np.ndarray  # per face
+    """Buildings, walls and poles: one mesh per part (12 triangles each) and each part's
+    centre (P, 2) and bounding radius (P,), so a frame can take only the parts near the ego."""
+
+    vertices: np.ndarray  # (P, 8, 3) float32
+    faces: np.ndarray  # (12, 3) the same box faces for every part
+    centres: np.ndarray
+    radii: np.ndarray
 
 
 def _heading_from_motion(x, y, fallback):
@@ -397,8 +401,8 @@ class World:
                     v, f = _box(0, 0, 0, 0.25, 0.25, rng.uniform(4, 7))
                     add(_place(v, float(x), float(y), float(h)), f, 0.5)
             s += rng.uniform(18, 35)
-        v, f = _merge(parts)
-        return StaticGeometry(v.astype(np.float32), f, np.concatenate(albedo))
+        verts = np.stack([v for v, _ in parts]).astype(np.float32)
+        return StaticGeometry(verts, _BOX_FACES, verts[:, :, :2].mean(1), np.linalg.norm(verts[:, :, :2] - verts[:, :, :2].mean(1, keepdims=True), axis=2).max(1))
 
     # -- actors
     def _labels(self, rng, n: int) -> list[str]:
@@ -539,10 +543,6 @@ class Simulator:
         self.detector = detector or DetectorModel.default()
         self.calibration = Calibration.identity()
         self.directions = ray_directions(self.config.lidar)
-        st = world.static
-        # The static scene's BVH is built once; actors get a small scene of their own per frame.
-        self._static = o3d.t.geometry.RaycastingScene()
-        self._static.add_triangles(o3d.core.Tensor(st.vertices.astype(np.float32)), o3d.core.Tensor(st.faces.astype(np.uint32)))
 
     def ego_pose(self, i: int) -> np.ndarray:
         w = self.world
@@ -552,42 +552,54 @@ class Simulator:
         pose[:3, 3] = (w.ego_x[i], w.ego_y[i], self.config.lidar.sensor_height)
         return pose
 
-    def _cast(self, scene, rays):
-        # nthreads=0 (auto) was slower than the two cores here.
-        out = scene.cast_rays(rays, nthreads=2)
-        return out["t_hit"].numpy(), out["geometry_ids"].numpy(), out["primitive_normals"].numpy()
+    def scene(self, i: int):
+        """The frame's raycasting scene: the static parts within range (geometry 0) and the
+        actors within range (geometry k + 1 for ``near[k]``). Returns (scene, near)."""
+        o3d, w, lidar = self._o3d, self.world, self.config.lidar
+        ox, oy = w.ego_x[i], w.ego_y[i]
+        near = [a for a in w.actors if math.hypot(a.x[i] - ox, a.y[i] - oy) < lidar.max_range]
+        st = w.static
+        close = np.hypot(st.centres[:, 0] - ox, st.centres[:, 1] - oy) < lidar.max_range + st.radii
+        scene = o3d.t.geometry.RaycastingScene()
+        n_parts = int(close.sum())
+        if n_parts:
+            faces = (st.faces[None] + 8 * np.arange(n_parts)[:, None, None]).reshape(-1, 3)
+            scene.add_triangles(o3d.core.Tensor(st.vertices[close].reshape(-1, 3)), o3d.core.Tensor(faces.astype(np.uint32)))
+        else:  # keep the ids aligned: a tiny triangle far below the ground
+            scene.add_triangles(o3d.core.Tensor(np.float32([[0, 0, -1e4], [1, 0, -1e4], [0, 1, -1e4]])), o3d.core.Tensor(np.uint32([[0, 1, 2]])))
+        for a in near:
+            v = _place(a.shape.vertices, a.x[i], a.y[i], a.yaw[i]).astype(np.float32)
+            scene.add_triangles(o3d.core.Tensor(v), o3d.core.Tensor(a.shape.faces.astype(np.uint32)))
+        return scene, near
 
-    def frame(self, i: int) -> SimFrame:
-        o3d = self._o3d
-        w, lidar = self.world, self.config.lidar
-        rng = np.random.default_rng([w.seed, w.sequence_id, i])
+    def rays(self, i: int):
+        """(rays tensor (R, 6), origin (3,), world directions (R, 3)) of frame i."""
         pose = self.ego_pose(i)
         origin = pose[:3, 3].astype(np.float32)
         dirs_world = self.directions @ pose[:3, :3].T.astype(np.float32)
         rays_np = np.empty((len(dirs_world), 6), np.float32)
         rays_np[:, :3] = origin
         rays_np[:, 3:] = dirs_world
-        rays = o3d.core.Tensor(rays_np)
+        return self._o3d.core.Tensor(rays_np), origin, dirs_world
 
-        # Actors near enough to matter, placed in the world.
-        near = [a for a in w.actors if math.hypot(a.x[i] - origin[0], a.y[i] - origin[1]) < lidar.max_range]
-        t_static, _, n_static = self._cast(self._static, rays)
-        t_hit = t_static
+    def _cast(self, scene, rays):
+        # nthreads=0 (auto) was slower than the two cores here.
+        out = scene.cast_rays(rays, nthreads=2)
+        return out["t_hit"].numpy(), out["geometry_ids"].numpy(), out["primitive_normals"].numpy()
+
+    def frame(self, i: int) -> SimFrame:
+        w, lidar = self.world, self.config.lidar
+        rng = np.random.default_rng([w.seed, w.sequence_id, i])
+        pose = self.ego_pose(i)
+        rays, origin, dirs_world = self.rays(i)
+        scene, near = self.scene(i)
+        t_hit, gid_scene, n_scene = self._cast(scene, rays)
         down = dirs_world[:, 2] < -1e-6
         t_ground = np.full(len(dirs_world), np.inf, np.float32)
         t_ground[down] = -origin[2] / dirs_world[down, 2]
-        np.minimum(t_hit, t_ground, out=t_hit)
-        gid = np.zeros(len(t_hit), np.int64)  # 0: static world or ground; k + 1: actor k
-        n_actor = None
-        if near:
-            actors = o3d.t.geometry.RaycastingScene()
-            for a in near:
-                v = _place(a.shape.vertices, a.x[i], a.y[i], a.yaw[i]).astype(np.float32)
-                actors.add_triangles(o3d.core.Tensor(v), o3d.core.Tensor(a.shape.faces.astype(np.uint32)))
-            t_actor, gid_actor, n_actor = self._cast(actors, rays)
-            on_actor = t_actor <= t_hit
-            t_hit = np.where(on_actor, t_actor, t_hit)
-            gid[on_actor] = gid_actor[on_actor].astype(np.int64) + 1
+        on_ground = t_ground < t_hit
+        t_hit = np.where(on_ground, t_ground, t_hit)
+        gid = np.where(on_ground | ~np.isfinite(t_hit), 0, gid_scene.astype(np.int64))
         hit = t_hit < lidar.max_range
         n_full = np.bincount(gid[hit], minlength=len(near) + 1)[1:]
         hit &= rng.random(len(t_hit)) >= lidar.dropout
@@ -595,11 +607,8 @@ class Simulator:
         t = t_hit[idx] + rng.normal(0, lidar.range_noise_std, len(idx)).astype(np.float32)
         g = gid[idx]
         # Intensity: albedo times incidence, plus a little noise.
-        normal = n_static[idx]
-        ground = t_ground[idx] <= t_static[idx]
-        normal[ground] = (0.0, 0.0, 1.0)
-        if n_actor is not None:
-            normal[g > 0] = n_actor[idx[g > 0]]
+        normal = n_scene[idx]
+        normal[on_ground[idx]] = (0.0, 0.0, 1.0)
         cos_inc = np.abs(np.einsum("ij,ij->i", normal, dirs_world[idx]))
         albedo = np.r_[0.2, [a.albedo for a in near]][g]
         points = np.empty((len(idx), 4), np.float32)
@@ -616,31 +625,32 @@ class Simulator:
         the rays that would meet it with nothing in front, the baseline of its visibility."""
         n_az, beams = self.config.lidar.azimuth_steps, self.config.lidar.beams
         out = np.zeros(len(actors), np.int64)
-        pose = self.ego_pose(i)
+        inv = np.linalg.inv(self.ego_pose(i))
         for k, a in enumerate(actors):
-            cols = self._actor_columns([a], i, pose)
-            idx = (np.arange(beams)[:, None] * n_az + np.nonzero(cols)[0][None]).ravel()
-            d = dirs_world[idx].astype(np.float64)
+            cols = self._actor_columns([a], i, inv)
+            # Every other beam and column: a quarter of the rays estimate the count well enough.
+            idx = (np.arange(0, beams, 2)[:, None] * n_az + np.nonzero(cols)[0][None, ::2]).ravel()
+            d = dirs_world[idx]
             c, s = math.cos(a.yaw[i]), math.sin(a.yaw[i])
             ctr = a.shape.centre
             cx = a.x[i] + c * ctr[0] - s * ctr[1]
             cy = a.y[i] + s * ctr[0] + c * ctr[1]
-            o = np.array([c * (origin[0] - cx) + s * (origin[1] - cy), -s * (origin[0] - cx) + c * (origin[1] - cy), origin[2] - ctr[2]])
+            o = np.array([c * (origin[0] - cx) + s * (origin[1] - cy), -s * (origin[0] - cx) + c * (origin[1] - cy), origin[2] - ctr[2]], np.float32)
             dl = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]], 1)
-            half = a.shape.size / 2
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t1 = (-half - o) / dl
-                t2 = (half - o) / dl
-            tmin = np.nanmax(np.minimum(t1, t2), axis=1)
-            tmax = np.nanmin(np.maximum(t1, t2), axis=1)
-            out[k] = int(np.count_nonzero((tmax >= np.maximum(tmin, 0)) & (tmin < self.config.lidar.max_range)))
+            dl[dl == 0] = 1e-12
+            half = (a.shape.size / 2).astype(np.float32)
+            t1 = (-half - o) / dl
+            t2 = (half - o) / dl
+            tmin = np.minimum(t1, t2).max(1)
+            tmax = np.maximum(t1, t2).min(1)
+            out[k] = 4 * int(np.count_nonzero((tmax >= np.maximum(tmin, 0)) & (tmin < self.config.lidar.max_range)))
         return out
 
-    def _actor_columns(self, actors, i, pose) -> np.ndarray:
-        """Azimuth columns (bool, azimuth_steps) that the actors' footprints cover."""
+    def _actor_columns(self, actors, i, inv) -> np.ndarray:
+        """Azimuth columns (bool, azimuth_steps) that the actors' footprints cover; ``inv`` is
+        the LiDAR-from-world pose."""
         n_az = self.config.lidar.azimuth_steps
         cols = np.zeros(n_az, bool)
-        inv = np.linalg.inv(pose)
         for a in actors:
             r = 0.5 * float(np.hypot(a.shape.size[0], a.shape.size[1])) + 0.3
             p = inv[:2, :2] @ np.array([a.x[i], a.y[i]]) + inv[:2, 3]
@@ -677,7 +687,9 @@ class Simulator:
             frac = n_full[k] / n_box[j] if n_box[j] else 0.0
             occl.append(0 if frac >= 0.45 else 1 if frac >= 0.2 else 2 if n_full[k] > 0 else 3)
         params = np.array(rows).reshape(-1, 7)
-        n_pts = points_in_boxes(points, params).sum(1) if len(params) else np.zeros(0, np.int64)
+        # Only points ahead and within the label range can fall in a labelled box.
+        ahead = points[(points[:, 0] > 0) & (np.abs(points[:, 1]) < cfg.label_range + 5) & (points[:, 0] < cfg.label_range + 5)]
+        n_pts = points_in_boxes(ahead, params).sum(1) if len(params) else np.zeros(0, np.int64)
         return Boxes(
             params, np.array(labels, dtype=str), track_ids=np.array(ids, np.int64), frames=np.full(len(rows), i),
             bbox2d=project_to_image(params, self.calibration, IMAGE_SIZE), truncation=np.zeros(len(rows)),
