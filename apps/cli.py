@@ -96,9 +96,11 @@ def _progress(total: int, description: str):
 
     @contextmanager
     def bar():
+        console = Console(stderr=True)
+        # Only on a terminal: piped stderr keeps to the result line (and an error's one line).
         with Progress(
             TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-            console=Console(stderr=True), transient=False,
+            console=console, transient=False, disable=not console.is_terminal,
         ) as progress:
             task = progress.add_task(description, total=total)
             yield lambda: progress.advance(task)
@@ -125,6 +127,95 @@ def simulate(
     with _progress(sequences * frames, "simulating") as advance:
         write_dataset(out, sequences, config, seed, overwrite, on_frame=advance)
     typer.echo(f"wrote {sequences} sequences x {frames} frames to {out} (detections: simulated; splits.json: train/val/test)")
+
+
+def parse_frames(text: str | None, n: int) -> tuple[int, int]:
+    """``A:B`` (B exclusive; either may be empty) -> (start, stop) within [0, n]."""
+    if text is None:
+        return 0, n
+    parts = text.split(":")
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        a = int(parts[0]) if parts[0] else 0
+        b = int(parts[1]) if parts[1] else n
+    except ValueError:
+        fail(f"--frames: expected A:B, got {text!r}")
+    if not 0 <= a < b <= n:
+        fail(f"--frames {text}: out of bounds; the sequence has frames 0..{n - 1} (B is exclusive)")
+    return a, b
+
+
+@app.command()
+def sequence(
+    dataset: Path | None = typer.Argument(None, help="Dataset folder; none: a short simulated sequence (seed 0) made in memory.", show_default=False),
+    seq: str | None = typer.Option(None, help="Sequence id; the dataset's first by default."),
+    detections: str | None = typer.Option(None, help="Detection source, or 'gt'; the dataset's first source (else gt) by default."),
+    checkpoint: Path | None = typer.Option(None, help="Embedding checkpoint for hard negatives (needs the embedding, not in ssda yet)."),
+    frames: str | None = typer.Option(None, help="Frame range A:B (B exclusive), e.g. 0:50; all by default."),
+    out: Path | None = typer.Option(None, help="Recording to write; default ssda_<dataset>_<seq>.rrd."),
+    render: Path | None = typer.Option(None, help="Also write headless Open3D PNG renders (and a contact sheet) here."),
+    render_every: int = typer.Option(10, help="Render every N-th frame."),
+    view: str = typer.Option("bev", help="Render view: bev or chase."),
+    point_stride: int = typer.Option(1, help="Log every N-th LiDAR point (smaller recordings)."),
+    sim_frames: int = typer.Option(60, help="Frames of the built-in simulated sequence (no DATASET)."),
+    spawn: bool = typer.Option(False, "--spawn", help="Open the Rerun viewer on the recording afterwards (needs a display)."),
+) -> None:
+    """Track a sequence and write a Rerun recording to debug it frame by frame."""
+    import os
+
+    from ssda_core.datasets import open_dataset
+    from ssda_viz.debugger import RenderOptions, record_sequence
+
+    if view not in ("bev", "chase"):
+        fail(f"--view must be bev or chase, got {view!r}")
+    if render_every < 1 or point_stride < 1:
+        fail("--render-every and --point-stride must be at least 1")
+    if checkpoint is not None:
+        fail(f"{checkpoint}: embedding checkpoints cannot be loaded yet (the embedding is not part of ssda yet)")
+    if dataset is None:
+        from ssda_core.sim import SimConfig, SimulatedSequence
+
+        s = SimulatedSequence(SimConfig(frames=sim_frames), seed=0)
+        name, source = "sim", detections or "simulated"
+        if source not in ("simulated", "gt"):
+            fail(f"the built-in sequence has detections 'simulated' (or gt), not {source!r}")
+    else:
+        ds = open_dataset(dataset)
+        s = ds.sequence(seq if seq is not None else ds.sequence_ids[0])
+        name = ds.name
+        source = detections or (ds.detection_sources[0] if ds.detection_sources else "gt")
+        if source != "gt" and source not in ds.detection_sources:
+            fail(f"{dataset}: no detection source {source!r}; available: {', '.join(ds.detection_sources) or 'none'} (or gt)")
+    start, stop = parse_frames(frames, s.num_frames)
+    path = out or Path(f"ssda_{name}_{s.name}.rrd")
+    render_opts = RenderOptions(render, render_every, view) if render is not None else None
+    with _progress(stop - start, "recording") as advance:
+        summary = record_sequence(
+            s, source, path, (start, stop), {"dataset": str(dataset or "built-in simulation (seed 0)"), "ssda_version": _version()},
+            point_stride=point_stride, render=render_opts, on_frame=advance,
+        )
+    size = os.path.getsize(summary.path)
+    typer.echo(f"wrote {summary.path} ({summary.frames} frames, {size / 1e6:.1f} MB, {size / max(summary.frames, 1) / 1e6:.2f} MB/frame; "
+               f"{summary.errors} association errors, {summary.id_switches} ID switches)")
+    if summary.contact_sheet is not None:
+        typer.echo(f"renders: {len(summary.renders)} PNGs in {render}, contact sheet {summary.contact_sheet}")
+    typer.echo(f"open it with: rerun {summary.path}")
+    if spawn:
+        if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+            fail("--spawn: no display here (DISPLAY is not set); open the file on a machine with one: rerun " + str(summary.path))
+        import subprocess
+
+        subprocess.Popen(["rerun", str(summary.path)])
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("ssda")
+    except PackageNotFoundError:
+        return "unknown"
 
 
 @app.command()
@@ -208,39 +299,37 @@ def eval_mot(
 
 @app.command()
 def demo(
-    out: Path = typer.Option(Path("demo-out"), help="Output folder."),
-    data: Path | None = typer.Option(
-        None, help="KITTI tracking dataset with PointRCNN detections; default $SSDA_SHARED_DATA/kitti-tracking or ../shared/data/kitti-tracking."
-    ),
+    out: Path = typer.Option(Path("demo-out"), help="Output folder (replaced if it holds an earlier demo)."),
+    sequences: int = typer.Option(3, help="Simulated sequences."),
+    frames: int = typer.Option(80, help="Frames per simulated sequence."),
+    seed: int = typer.Option(0, help="Random seed."),
 ) -> None:
-    """Run the most complete pipeline so far: track KITTI val (PointRCNN) and evaluate 3D MOT."""
-    import os
+    """Run the most complete pipeline so far on the built-in world: simulate, track, evaluate."""
     import time
 
     from ssda_core.datasets import open_dataset
     from ssda_core.io import write_text_atomic
     from ssda_core.mot_eval import evaluate_results
     from ssda_core.pipeline import track_dataset
+    from ssda_core.sim import SimConfig, write_dataset
 
-    if data is None:
-        shared = Path(os.environ.get("SSDA_SHARED_DATA", Path.cwd().parent / "shared" / "data"))
-        data = shared / "kitti-tracking"
-    if not (data / "training").is_dir():
-        fail(f"{data}: no KITTI tracking dataset here; pass --data (the built-in simulator is not part of ssda yet)")
-    ds = open_dataset(data)
-    sequences = ds.sequences("val")
     start = time.perf_counter()
-    typer.echo(f"[1/2] tracking {len(sequences)} val sequences of {data} (PointRCNN detections)", err=True)
-    with _progress(sum(s.num_frames for s in sequences), "tracking") as advance:
-        track_dataset(ds, "pointrcnn", out / "tracks", "val", on_frame=advance)
-    typer.echo("[2/2] evaluating KITTI 3D MOT (IoU 0.25, 40 recall thresholds)", err=True)
-    table = evaluate_results(ds, out / "tracks", "val")
+    data = out / "data"
+    typer.echo(f"[1/3] simulating {sequences} sequences x {frames} frames (64-beam LiDAR, simulated detector)", err=True)
+    with _progress(sequences * frames, "simulating") as advance:
+        write_dataset(data, sequences, SimConfig(frames=frames), seed, overwrite=True, on_frame=advance)
+    ds = open_dataset(data)
+    typer.echo("[2/3] tracking the simulated detections (probabilistic Kalman tracker)", err=True)
+    with _progress(sequences * frames, "tracking") as advance:
+        track_dataset(ds, "simulated", out / "tracks", "all", on_frame=advance)
+    typer.echo("[3/3] evaluating KITTI 3D MOT (IoU 0.25, 40 recall thresholds) on all sequences", err=True)
+    table = evaluate_results(ds, out / "tracks", "all")
     text = format_mot_table(table)
-    write_text_atomic(out / "mot_val.md", text + "\n")
-    write_text_atomic(out / "mot_val.json", json.dumps(table, indent=2) + "\n")
+    write_text_atomic(out / "mot.md", text + "\n")
+    write_text_atomic(out / "mot.json", json.dumps(table, indent=2) + "\n")
     typer.echo(text)
-    typer.echo(f"tracks: {out / 'tracks'}  metrics: {out / 'mot_val.md'}, {out / 'mot_val.json'}  ({time.perf_counter() - start:.0f} s)")
-
+    typer.echo(f"dataset: {data}  tracks: {out / 'tracks'}  metrics: {out / 'mot.md'}  ({time.perf_counter() - start:.0f} s)")
+    typer.echo(f"inspect: ssda-viz info {data}")
 
 def format_mot_table(table: dict[str, dict[str, float]]) -> str:
     cols = ("sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG", "FP", "FN")

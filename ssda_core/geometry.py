@@ -84,31 +84,28 @@ def points_in_boxes(points: np.ndarray, boxes: np.ndarray, margin: float = 1.0) 
     """
     points = np.asarray(points)
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, BOX_DIM)
-    xyz = points[:, :3].astype(np.float64, copy=False)
-    mask = np.zeros((len(boxes), len(xyz)), dtype=bool)
-    if len(boxes) == 0 or len(xyz) == 0:
+    mask = np.zeros((len(boxes), len(points)), dtype=bool)
+    if len(boxes) == 0 or len(points) == 0:
         return mask
     half = boxes[:, L:H + 1] * (0.5 * margin)
-    radius = np.hypot(half[:, 0], half[:, 1])
-    # Coarse filter per box: few boxes scan x directly; many boxes share one sort by x.
+    # Coarse filter on x in the points' own dtype (padded), the exact test in float64 on the
+    # few candidates: few boxes scan x directly, many boxes share one sort by x.
+    radius = np.hypot(half[:, 0], half[:, 1]) * (1 + 1e-6) + 1e-3
+    xs_all = points[:, 0]
     use_sort = len(boxes) > 48
     if use_sort:
-        order = np.argsort(xyz[:, 0])
-        xs = xyz[order, 0]
-    else:
-        xs_all = xyz[:, 0]
+        order = np.argsort(xs_all)
+        xs = xs_all[order]
     for m, box in enumerate(boxes):
         if use_sort:
             lo = np.searchsorted(xs, box[X] - radius[m], side="left")
             hi = np.searchsorted(xs, box[X] + radius[m], side="right")
-            if hi <= lo:
-                continue
             idx = order[lo:hi]
         else:
             idx = np.nonzero(np.abs(xs_all - box[X]) <= radius[m])[0]
-            if len(idx) == 0:
-                continue
-        p = xyz[idx]
+        if len(idx) == 0:
+            continue
+        p = points[idx, :3].astype(np.float64)
         c, s = np.cos(box[YAW]), np.sin(box[YAW])
         dx, dy = p[:, 0] - box[X], p[:, 1] - box[Y]
         inside = (

@@ -1,0 +1,215 @@
+"""The visual debugger: run the tracker over a sequence and stream every frame into a Rerun
+recording (points, truth, detections, tracks, association matrices, confidences, errors),
+with optional headless renders."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ssda_core.boxes import CLASSES, Boxes
+from ssda_core.geometry import points_in_boxes
+from ssda_core.tracking import Tracker, TrackerConfig
+
+from . import recording as R
+from .render import View, contact_sheet, height_colors_u8, render_frame, write_png
+
+
+@dataclass(frozen=True)
+class RenderOptions:
+    directory: Path
+    every: int = 1
+    view: str = "bev"
+    log_images: bool = True
+
+
+@dataclass
+class RecordSummary:
+    path: Path
+    frames: int = 0
+    boxes_per_frame: list[int] = field(default_factory=list)  # reported tracks
+    matrix_shapes: list[dict[str, tuple[int, int]]] = field(default_factory=list)
+    errors: int = 0
+    id_switches: int = 0
+    renders: list[Path] = field(default_factory=list)
+    contact_sheet: Path | None = None
+
+
+def _frame_detections(frame, source: str) -> Boxes:
+    """The frame's detections of ``source``; "gt": its truth boxes of the tracked classes, score 1."""
+    if source != "gt":
+        return frame.detections[source]
+    gt = frame.gt
+    if gt is None:
+        from ssda_core.errors import ConfigError
+
+        raise ConfigError("detections 'gt' need ground truth, and this dataset has none")
+    gt = gt.select(np.isin(gt.class_names, CLASSES))
+    return Boxes(gt.params, gt.class_names, scores=np.ones(len(gt)), frames=gt.frames, bbox2d=gt.bbox2d)
+
+
+def record_sequence(
+    sequence,
+    source: str,
+    path: str | Path,
+    frames: tuple[int, int] | None = None,
+    properties: dict[str, str] | None = None,
+    config: TrackerConfig | None = None,
+    classes=CLASSES,
+    point_stride: int = 1,
+    render: RenderOptions | None = None,
+    on_frame: Callable[[], None] | None = None,
+) -> RecordSummary:
+    """Track ``sequence`` with detections ``source`` ("gt" for truth boxes) and record it."""
+    start, stop = frames if frames is not None else (0, sequence.num_frames)
+    tracker = Tracker(config, classes)
+    judge = R.Judge()
+    summary = RecordSummary(Path(path))
+    sheet_images: list[np.ndarray] = []
+    timestamps = getattr(sequence, "timestamps", None)
+    with R.Recording(path) as rec_file:
+        rec = rec_file.stream
+        R.log_static(rec, {"source": source, "sequence": sequence.name, "classes": ",".join(classes), **(properties or {})})
+        for f in range(start, stop):
+            frame = sequence[f]
+            ts = float(timestamps[f]) if timestamps is not None else frame.timestamp
+            dets = _frame_detections(frame, source)
+            out = tracker.step(f, ts, dets)
+            R.set_time(rec, f, ts)
+            gt = frame.gt
+            tracks = out.tracks
+
+            # Points: coloured by height, those inside a reported track by the track's colour.
+            points = frame.points
+            if points is not None:
+                pts = points[::point_stride]
+                colors = height_colors_u8(pts)
+                if len(tracks):
+                    inside = points_in_boxes(pts, tracks.params)
+                    for k in range(len(tracks)):
+                        colors[inside[k]] = R.track_color(int(tracks.track_ids[k]))
+                R.log_points(rec, pts, colors)
+
+            if gt is not None:
+                R.log_boxes(rec, R.PATH_GT, gt, np.full((len(gt), 3), 200, np.uint8), [f"{c} {i}" for c, i in zip(gt.class_names, gt.track_ids)])
+            R.log_boxes(rec, R.PATH_DETECTIONS, dets, np.tile(np.uint8([255, 220, 60]), (len(dets), 1)), [f"{s:.2f}" for s in dets.scores])
+            R.log_boxes(rec, R.PATH_UPDATED, tracks, R.track_colors(tracks.track_ids), [f"track {i}" for i in tracks.track_ids])
+
+            # Per class: predicted boxes of every live track, the matrices, the judgement.
+            predicted_parts, frame_ac, n_matches, n_tracks = [], [], 0, 0
+            shapes = {}
+            det_truth = judge.assign(dets, gt, judge.min_iou) if gt is not None else None
+            error_boxes, error_colors = [], []
+            for record in out.records:
+                c = record.class_name
+                T, D = record.mahalanobis.shape
+                shapes[c] = (T, D)
+                n_tracks += T
+                n_matches += len(record.matches)
+                frame_ac.extend(record.confidence.tolist())
+                predicted_parts.append(Boxes(record.predicted, np.full(T, c), track_ids=record.track_ids))
+                base = f"{R.PATH_ASSOCIATION}/{c}"
+                R.log_matrix(rec, f"{base}/mahalanobis", record.mahalanobis)
+                matched = np.zeros((T, D), np.float32)
+                ac = np.zeros((T, D), np.float32)
+                if len(record.matches):
+                    matched[record.matches[:, 0], record.matches[:, 1]] = 1.0
+                    ac[record.matches[:, 0], record.matches[:, 1]] = record.confidence
+                R.log_match_layers(rec, f"{base}/matching", record.association, matched, ac)
+                R.log_heatmap(rec, f"{base}/heatmap", record.mahalanobis, high=2 * tracker.config.for_class(c).gate)
+                R.log_axis_labels(
+                    rec, f"{base}/labels", [f"track {i}" for i in record.track_ids],
+                    [f"det {j} ({dets.scores[j]:.2f})" for j in record.detection_indices],
+                )
+                if det_truth is not None:
+                    errs = _judge_record(judge, record, det_truth, dets, f)
+                    for kind, row, col, text in errs:
+                        R.log_error(rec, text)
+                        summary.errors += 1
+                        if row is not None:
+                            error_boxes.append(Boxes(record.predicted[row][None], [c], track_ids=[record.track_ids[row]]))
+                        if col is not None:
+                            error_boxes.append(dets.select([record.detection_indices[col]]))
+            predicted = Boxes.concatenate(predicted_parts)
+            R.log_boxes(rec, R.PATH_PREDICTED, predicted, R.track_colors(predicted.track_ids) // 2 + 60)
+            errors = Boxes.concatenate(error_boxes)
+            R.log_boxes(rec, R.PATH_ERRORS, errors, np.tile(np.uint8([255, 40, 40]), (len(errors), 1)))
+
+            R.log_histogram(rec, R.PATH_AC_FRAME, np.array(frame_ac))
+            # The running histograms change slowly: every 5th frame and the last.
+            if det_truth is not None and ((f - start) % 5 == 0 or f == stop - 1):
+                R.log_histogram(rec, R.PATH_AC_CORRECT, np.array(judge.correct_ac))
+                R.log_histogram(rec, R.PATH_AC_INCORRECT, np.array(judge.incorrect_ac))
+            R.log_scalar(rec, "tracks", n_tracks)
+            R.log_scalar(rec, "matches", n_matches)
+            R.log_scalar(rec, "mean_ac", float(np.mean(frame_ac)) if frame_ac else 0.0)
+            R.log_scalar(rec, "id_switches", judge.id_switches)
+
+            if render is not None and (f - start) % render.every == 0:
+                image = render_frame(points, tracks, R.track_colors(tracks.track_ids), View(kind=render.view))
+                png = render.directory / f"{sequence.name}_{f:06d}_{render.view}.png"
+                write_png(png, image)
+                summary.renders.append(png)
+                sheet_images.append(image)
+                if render.log_images:
+                    R.log_image(rec, f"{R.PATH_RENDER}/{render.view}", image)
+
+            summary.frames += 1
+            summary.boxes_per_frame.append(len(tracks))
+            summary.matrix_shapes.append(shapes)
+            if on_frame is not None:
+                on_frame()
+        summary.id_switches = judge.id_switches
+    if render is not None and sheet_images:
+        sheet = render.directory / f"{sequence.name}_contact_sheet.png"
+        write_png(sheet, contact_sheet(sheet_images))
+        summary.contact_sheet = sheet
+    return summary
+
+
+def _judge_record(judge: R.Judge, record, det_truth: np.ndarray, dets: Boxes, frame: int):
+    """Judge one class's associations of a frame; update the judge. Returns error rows
+    (kind, row or None, column or None, text)."""
+    errors = []
+    matched_rows = set()
+    truth_cols = det_truth[record.detection_indices] if len(record.detection_indices) else np.zeros(0, np.int64)
+    for (row, col), ac in zip(record.matches, record.confidence):
+        tid = int(record.track_ids[row])
+        now = int(truth_cols[col])
+        prev = judge.track_object.get(tid, -1)
+        matched_rows.add(int(row))
+        if now >= 0 and now == prev:
+            judge.correct_ac.append(float(ac))
+        else:
+            judge.incorrect_ac.append(float(ac))
+        if now != prev:  # a false positive carried on by a false-positive track is no news
+            errors.append(("wrong", int(row), int(col),
+                           f"frame {frame} {record.class_name}: track {tid} (object {prev}) matched detection {int(record.detection_indices[col])} "
+                           f"(object {now}) with AC {ac:.2f}"))
+        _assign(judge, tid, now)
+    # Missed: a live track whose object is detected this frame but was not matched to it.
+    for row, tid in enumerate(record.track_ids):
+        prev = judge.track_object.get(int(tid), -1)
+        if row in matched_rows or prev < 0:
+            continue
+        cols = np.nonzero(truth_cols == prev)[0]
+        if len(cols):
+            errors.append(("missed", row, int(cols[0]),
+                           f"frame {frame} {record.class_name}: track {int(tid)} (object {prev}) missed detection "
+                           f"{int(record.detection_indices[cols[0]])} of the same object"))
+    for tid, col in zip(record.born, record.born_detections):
+        _assign(judge, int(tid), int(truth_cols[col]) if len(truth_cols) else -1)
+    return errors
+
+
+def _assign(judge: R.Judge, track_id: int, truth: int) -> None:
+    judge.track_object[track_id] = truth
+    if truth < 0:
+        return
+    last = judge.object_track.get(truth)
+    if last is not None and last != track_id:
+        judge.id_switches += 1
+    judge.object_track[truth] = track_id

@@ -1,0 +1,148 @@
+"""Headless Open3D renders (``OffscreenRenderer`` on the CPU through Mesa's Vulkan).
+
+Known limits of open3d here, designed around: two renderers alive in one process abort it
+(this module keeps one, :func:`renderer`); orthographic cameras drop line sets (the
+bird's-eye view is a narrow perspective from high above); a renderer in a forked child hangs
+(render in the main process, or a ``spawn`` child).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ssda_core.boxes import Boxes
+from ssda_core.geometry import box_corners
+
+_RENDERER = None
+_SIZE = None
+
+# Box edges between the corners of ssda_core.geometry.box_corners.
+_EDGES = [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7), (0, 5), (3, 4)]
+
+
+def renderer(width: int, height: int):
+    """The process's one OffscreenRenderer (made on first use, re-made for another size)."""
+    global _RENDERER, _SIZE
+    import open3d as o3d
+
+    if _RENDERER is None or _SIZE != (width, height):
+        _RENDERER = None  # drop the old one before making a new one
+        _RENDERER = o3d.visualization.rendering.OffscreenRenderer(width, height)
+        _SIZE = (width, height)
+        _RENDERER.render_to_image()  # the first image of a new renderer comes back blank
+    return _RENDERER
+
+
+@dataclass(frozen=True)
+class View:
+    """A camera. ``bev``: looking straight down from ``height`` m over ``centre`` with a narrow
+    field of view, x forward = image up. ``chase``: behind and above the ego, looking ahead."""
+
+    kind: str = "bev"
+    width: int = 640
+    height: int = 480
+    fov_deg: float = 20.0
+    centre: tuple[float, float] = (25.0, 0.0)
+    altitude: float = 200.0
+
+    def camera(self):
+        cx, cy = self.centre
+        if self.kind == "bev":
+            return self.fov_deg, (cx, cy, 0.0), (cx, cy, self.altitude), (1.0, 0.0, 0.0)
+        return 60.0, (20.0, 0.0, 0.0), (-12.0, 0.0, 9.0), (0.0, 0.0, 1.0)
+
+    def project_bev(self, xy: np.ndarray) -> np.ndarray:
+        """Pixel (column, row) of ground points (N, 2) in the bird's-eye view (z = 0)."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        f = (self.height / 2) / math.tan(math.radians(self.fov_deg) / 2)
+        scale = f / self.altitude
+        cx, cy = self.centre
+        col = self.width / 2 - (xy[:, 1] - cy) * scale
+        row = self.height / 2 - (xy[:, 0] - cx) * scale
+        return np.stack([col, row], 1)
+
+
+_RAMP = np.linspace(0.0, 1.0, 256)
+HEIGHT_LUT = (np.stack([0.25 + 0.75 * _RAMP, 0.3 + 0.6 * _RAMP, 0.9 - 0.7 * _RAMP], 1) * 255).astype(np.uint8)
+
+
+def height_colors_u8(points: np.ndarray) -> np.ndarray:
+    """(N, 3) uint8 colours ramping with height from -2 m (blue) to +2 m (yellow)."""
+    k = np.clip((points[:, 2] + 2.0) * (255 / 4.0), 0, 255).astype(np.uint8)
+    return HEIGHT_LUT[k]
+
+
+def height_colors(points: np.ndarray) -> np.ndarray:
+    """(N, 3) float colours in [0, 1], the same ramp as :func:`height_colors_u8`."""
+    return height_colors_u8(points) / 255.0
+
+
+def render_frame(
+    points: np.ndarray | None,
+    boxes: Boxes,
+    box_colors: np.ndarray,
+    view: View = View(),
+    point_colors: np.ndarray | None = None,
+    background=(0.05, 0.05, 0.08),
+) -> np.ndarray:
+    """Render points and boxes (colours (N, 3) uint8) to an (H, W, 3) uint8 image."""
+    import open3d as o3d
+
+    r = renderer(view.width, view.height)
+    scene = r.scene
+    scene.clear_geometry()
+    scene.set_background([*background, 1.0])
+    if points is not None and len(points):
+        pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points[:, :3].astype(np.float64)))
+        colors = point_colors if point_colors is not None else height_colors(points)
+        pc.colors = o3d.utility.Vector3dVector(np.asarray(colors, dtype=np.float64))
+        mat = o3d.visualization.rendering.MaterialRecord()
+        mat.shader = "defaultUnlit"
+        mat.point_size = 2.0
+        scene.add_geometry("points", pc, mat)
+    if len(boxes):
+        corners = box_corners(boxes.params).reshape(-1, 3)
+        lines = np.concatenate([np.array(_EDGES) + 8 * k for k in range(len(boxes))])
+        colors = np.repeat(np.asarray(box_colors, dtype=np.float64).reshape(-1, 3) / 255.0, len(_EDGES), axis=0)
+        ls = o3d.geometry.LineSet(o3d.utility.Vector3dVector(corners), o3d.utility.Vector2iVector(lines))
+        ls.colors = o3d.utility.Vector3dVector(colors)
+        mat = o3d.visualization.rendering.MaterialRecord()
+        mat.shader = "unlitLine"
+        mat.line_width = 3.0
+        scene.add_geometry("boxes", ls, mat)
+    fov, centre, eye, up = view.camera()
+    r.setup_camera(fov, list(centre), list(eye), list(up))
+    return np.asarray(r.render_to_image()).copy()
+
+
+def write_png(path: str | Path, image: np.ndarray) -> None:
+    """Write an (H, W, 3) uint8 image atomically."""
+    from PIL import Image
+
+    from ssda_core.io import atomic_path
+
+    with atomic_path(path, suffix=".png") as tmp:
+        Image.fromarray(image).save(tmp, format="PNG")
+
+
+def contact_sheet(images: list[np.ndarray], columns: int = 4, thumb_width: int = 320) -> np.ndarray:
+    """Tile images (resized to ``thumb_width``) into one sheet."""
+    from PIL import Image
+
+    if not images:
+        raise ValueError("no images for a contact sheet")
+    thumbs = []
+    for im in images:
+        h, w = im.shape[:2]
+        thumbs.append(np.asarray(Image.fromarray(im).resize((thumb_width, int(h * thumb_width / w)))))
+    th, tw = thumbs[0].shape[:2]
+    rows = math.ceil(len(thumbs) / columns)
+    sheet = np.zeros((rows * th, min(columns, len(thumbs)) * tw, 3), np.uint8)
+    for k, t in enumerate(thumbs):
+        r, c = divmod(k, columns)
+        sheet[r * th:(r + 1) * th, c * tw:(c + 1) * tw] = t[:th, :tw]
+    return sheet

@@ -1,0 +1,164 @@
+"""Real recordings written and read back with rerun.chunk.RrdReader; the real viewer."""
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+from conftest import run_cli
+from ssda_core.sim import SimConfig, SimulatedSequence
+from ssda_viz import recording as R
+from ssda_viz.debugger import record_sequence
+
+DOCUMENTED = [
+    R.PATH_POINTS, R.PATH_GT, R.PATH_DETECTIONS, R.PATH_PREDICTED, R.PATH_UPDATED, R.PATH_ERRORS,
+    R.PATH_AC_FRAME, R.PATH_AC_CORRECT, R.PATH_AC_INCORRECT, R.PATH_ERROR_LOG,
+    f"{R.PATH_SERIES}/tracks", f"{R.PATH_SERIES}/matches", f"{R.PATH_SERIES}/mean_ac", f"{R.PATH_SERIES}/id_switches",
+] + [f"{R.PATH_ASSOCIATION}/Car/{k}" for k in ("mahalanobis", "matching", "heatmap", "labels")]
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    seq = SimulatedSequence(SimConfig(frames=8, actors=16), seed=2)
+    path = tmp_path_factory.mktemp("rec") / "seq.rrd"
+    summary = record_sequence(seq, "simulated", path, point_stride=4)
+    return path, summary
+
+
+def _rows(store, entity, component):
+    out = []
+    for chunk in store.stream().filter(content=f"/{entity}", components=component):
+        batch = chunk.to_record_batch()
+        frames = batch.column("frame").to_pylist()
+        values = batch.column(component).to_pylist()
+        out.extend(zip(frames, values))
+    return sorted(out, key=lambda fv: fv[0])
+
+
+def test_documented_paths_and_blueprint(recorded):
+    path, _ = recorded
+    reader = RrdReader(path)
+    paths = set(reader.store().schema().entity_paths())
+    missing = [p for p in DOCUMENTED if f"/{p}" not in paths]
+    assert not missing, missing
+    assert any(b.kind == "blueprint" for b in reader.blueprints())
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "recording.md").read_text()
+    for p in DOCUMENTED:
+        assert f"`/{p.split('/Car/')[0]}" in doc or f"`/{p}`" in doc, p
+
+
+def test_box_counts_and_matrix_shapes_equal_the_trackers(recorded):
+    path, summary = recorded
+    store = RrdReader(path).store()
+    tracks = _rows(store, R.PATH_UPDATED, "Boxes3D:centers")
+    assert [f for f, _ in tracks] == list(range(8))
+    assert [len(v) for _, v in tracks] == summary.boxes_per_frame
+    assert sum(summary.boxes_per_frame) > 0
+    maha = _rows(store, f"{R.PATH_ASSOCIATION}/Car/mahalanobis", "Tensor:data")
+    assert len(maha) == 8
+    for (f, v), shapes in zip(maha, summary.matrix_shapes):
+        shape = tuple(d["size"] if isinstance(d, dict) else d for d in v[0]["shape"])
+        assert shape == shapes["Car"], (f, shape, shapes["Car"])
+
+
+def test_rrd_verify_passes(recorded):
+    path, _ = recorded
+    rerun_bin = Path(sys.executable).parent / "rerun"
+    r = subprocess.run([str(rerun_bin), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120, env={**os.environ, "CI": "true"})
+    assert r.returncode == 0, r.stderr[-2000:]
+
+
+def test_cli_writes_default_name_and_bad_input(tmp_path, kitti_root):
+    r = run_cli("sequence", "--sim-frames", "3", "--point-stride", "8", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "ssda_sim_0000.rrd").is_file() and "rerun ssda_sim_0000.rrd" in r.stdout
+    # Real KITTI labels and PointRCNN detections (no points).
+    r = run_cli("sequence", kitti_root, "--seq", "19", "--detections", "pointrcnn", "--frames", "0:5", "--out", tmp_path / "k.rrd")
+    assert r.returncode == 0, r.stderr
+    paths = set(RrdReader(tmp_path / "k.rrd").store().schema().entity_paths())
+    assert f"/{R.PATH_GT}" in paths and f"/{R.PATH_POINTS}" not in paths
+    for args, needle in [
+        (["--seq", "77"], "no sequence '77'"),
+        (["--frames", "0:5000"], "out of bounds"),
+        (["--out", "/proc/nope/x.rrd"], "cannot write"),
+        (["--checkpoint", str(tmp_path / "none.pt")], "none.pt"),
+    ]:
+        r = run_cli("sequence", kitti_root, "--detections", "pointrcnn", *args)
+        assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, (args, r.stderr)
+    assert not list(tmp_path.glob("*.partial"))
+
+
+def test_av2_sample_records_points_and_truth(tmp_path, av2_root):
+    r = run_cli("sequence", av2_root, "--frames", "116:118", "--out", tmp_path / "av2.rrd", "--point-stride", "4")
+    assert r.returncode == 0, r.stderr
+    store = RrdReader(tmp_path / "av2.rrd").store()
+    pts = _rows(store, R.PATH_POINTS, "Points3D:positions")
+    assert [f for f, _ in pts] == [116, 117] and len(pts[0][1]) > 20000
+
+
+def test_partial_recording_never_left_under_final_name(tmp_path):
+    seq = SimulatedSequence(SimConfig(frames=4, actors=5), seed=1)
+    calls = []
+
+    def boom():
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        record_sequence(seq, "simulated", tmp_path / "x.rrd", on_frame=boom)
+    assert list(tmp_path.iterdir()) == []
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_recording_opens_in_the_real_viewer(recorded, tmp_path):
+    """Start the real viewer headless on loopback and take a screenshot of one frame."""
+    import rerun_cli
+    from PIL import Image
+    from rerun.experimental import ViewerClient
+
+    path, _ = recorded
+    binary = Path(rerun_cli.__file__).parent / "rerun"
+    port = _free_port()
+    proc = subprocess.Popen(
+        [str(binary), "--headless", "--bind", "127.0.0.1", "--port", str(port)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "CI": "true"},
+    )
+    try:
+        client = None
+        for _ in range(60):
+            try:
+                client = ViewerClient.connect(f"rerun+http://127.0.0.1:{port}/proxy")
+                break
+            except Exception:
+                time.sleep(0.5)
+        assert client is not None, "viewer did not come up"
+        client.open(str(path))
+        client.set_time("frame", sequence=5, play_state="paused")
+        shot = tmp_path / "shot.png"
+        for _ in range(3):
+            time.sleep(2)
+            client.save_screenshot(str(shot))
+            img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
+            if img.std() > 5:
+                break
+        assert img.shape[0] > 100 and img.shape[1] > 100
+        assert img.std() > 5, "blank screenshot"
+        assert len(np.unique(img.reshape(-1, 3), axis=0)) > 50
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
