@@ -430,7 +430,7 @@ class World:
         actors: list[Actor] = []
         cars: list[tuple[ActorShape, float, float, float, int]] = []  # shape, s0, d, v, direction
         labels = self._labels(rng, cfg.actors)
-        for k, label in enumerate(labels):
+        for label in labels:
             shape = random_shape(rng, label)
             if label == "Car" and cars and rng.random() < cfg.twin_fraction:
                 base, bs0, bd, bv, bdir = cars[int(rng.integers(len(cars)))]
@@ -854,7 +854,14 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
     import tempfile
     from pathlib import Path
 
-    from .kitti import KittiObjects, format_detection_rows, format_object_rows, lidar_to_camera, observation_angle, pose_to_oxts_row
+    from .kitti import (
+        KittiObjects,
+        format_detection_rows,
+        format_object_rows,
+        lidar_to_camera,
+        observation_angle,
+        pose_to_oxts_row,
+    )
 
     out = Path(out)
     if sequences < 1:

@@ -102,7 +102,7 @@ def record_sequence(
             predicted_parts, frame_ac, n_matches, n_tracks = [], [], 0, 0
             shapes = {}
             det_truth = judge.assign(dets, gt, judge.min_iou) if gt is not None else None
-            error_boxes, error_colors = [], []
+            error_boxes = []
             for record in out.records:
                 c = record.class_name
                 T, D = record.mahalanobis.shape
@@ -126,7 +126,7 @@ def record_sequence(
                 )
                 if det_truth is not None:
                     errs = _judge_record(judge, record, det_truth, dets, f)
-                    for kind, row, col, text in errs:
+                    for _kind, row, col, text in errs:
                         R.log_error(rec, text)
                         summary.errors += 1
                         if row is not None:

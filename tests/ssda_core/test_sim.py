@@ -3,8 +3,8 @@ import json
 
 import numpy as np
 import pytest
-
 from conftest import run_cli
+
 from ssda_core.detector_model import DetectorModel
 from ssda_core.errors import ConfigError
 from ssda_core.geometry import fold_angle_half_pi, iou3d_matrix

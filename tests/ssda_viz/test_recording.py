@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_cli
 from rerun.chunk import RrdReader
 
-from conftest import run_cli
 from ssda_core.sim import SimConfig, SimulatedSequence
 from ssda_viz import recording as R
 from ssda_viz.debugger import record_sequence
