@@ -29,9 +29,8 @@ def main() -> None:
     sim = seq.simulator
     start = time.perf_counter()
     for i in range(args.frames):
-        rays, _, _ = sim.rays(i)
         scene, _ = sim.scene(i)
-        sim._cast(scene, rays)
+        sim._cast(scene, sim.rays)
     cast = time.perf_counter() - start
     print(f"rays per frame {len(sim.directions)}, actors {cfg.actors}, points per frame {n_points:.0f}")
     print(f"simulate + write: {args.frames / full:.1f} frames/s (target 10)")

@@ -543,6 +543,12 @@ class Simulator:
         self.detector = detector or DetectorModel.default()
         self.calibration = Calibration.identity()
         self.directions = ray_directions(self.config.lidar)
+        rays = np.zeros((len(self.directions), 6), np.float32)
+        rays[:, 3:] = self.directions
+        self.rays = o3d.core.Tensor(rays)  # from the sensor origin, in the sensor frame
+        down = self.directions[:, 2] < -1e-6
+        self.t_ground = np.full(len(self.directions), np.inf, np.float32)
+        self.t_ground[down] = -self.config.lidar.sensor_height / self.directions[down, 2]
 
     def ego_pose(self, i: int) -> np.ndarray:
         w = self.world
@@ -553,10 +559,22 @@ class Simulator:
         return pose
 
     def scene(self, i: int):
-        """The frame's raycasting scene: the static parts within range (geometry 0) and the
-        actors within range (geometry k + 1 for ``near[k]``). Returns (scene, near)."""
+        """The frame's raycasting scene in the sensor frame: the static parts within range
+        (geometry 0) and the actors within range (geometry k + 1 for ``near[k]``).
+        Returns (scene, near). Moving the few thousand vertices keeps the 131k rays fixed."""
         o3d, w, lidar = self._o3d, self.world, self.config.lidar
-        ox, oy = w.ego_x[i], w.ego_y[i]
+        ox, oy, oyaw = w.ego_x[i], w.ego_y[i], w.ego_yaw[i]
+        c, s = math.cos(oyaw), math.sin(oyaw)
+        h = lidar.sensor_height
+
+        def to_sensor(v: np.ndarray) -> np.ndarray:
+            out = np.empty(v.shape, np.float32)
+            dx, dy = v[..., 0] - ox, v[..., 1] - oy
+            out[..., 0] = c * dx + s * dy
+            out[..., 1] = -s * dx + c * dy
+            out[..., 2] = v[..., 2] - h
+            return out
+
         near = [a for a in w.actors if math.hypot(a.x[i] - ox, a.y[i] - oy) < lidar.max_range]
         st = w.static
         close = np.hypot(st.centres[:, 0] - ox, st.centres[:, 1] - oy) < lidar.max_range + st.radii
@@ -564,23 +582,13 @@ class Simulator:
         n_parts = int(close.sum())
         if n_parts:
             faces = (st.faces[None] + 8 * np.arange(n_parts)[:, None, None]).reshape(-1, 3)
-            scene.add_triangles(o3d.core.Tensor(st.vertices[close].reshape(-1, 3)), o3d.core.Tensor(faces.astype(np.uint32)))
+            scene.add_triangles(o3d.core.Tensor(to_sensor(st.vertices[close]).reshape(-1, 3)), o3d.core.Tensor(faces.astype(np.uint32)))
         else:  # keep the ids aligned: a tiny triangle far below the ground
             scene.add_triangles(o3d.core.Tensor(np.float32([[0, 0, -1e4], [1, 0, -1e4], [0, 1, -1e4]])), o3d.core.Tensor(np.uint32([[0, 1, 2]])))
         for a in near:
-            v = _place(a.shape.vertices, a.x[i], a.y[i], a.yaw[i]).astype(np.float32)
+            v = to_sensor(_place(a.shape.vertices, a.x[i], a.y[i], a.yaw[i]))
             scene.add_triangles(o3d.core.Tensor(v), o3d.core.Tensor(a.shape.faces.astype(np.uint32)))
         return scene, near
-
-    def rays(self, i: int):
-        """(rays tensor (R, 6), origin (3,), world directions (R, 3)) of frame i."""
-        pose = self.ego_pose(i)
-        origin = pose[:3, 3].astype(np.float32)
-        dirs_world = self.directions @ pose[:3, :3].T.astype(np.float32)
-        rays_np = np.empty((len(dirs_world), 6), np.float32)
-        rays_np[:, :3] = origin
-        rays_np[:, 3:] = dirs_world
-        return self._o3d.core.Tensor(rays_np), origin, dirs_world
 
     def _cast(self, scene, rays):
         # nthreads=0 (auto) was slower than the two cores here.
@@ -591,12 +599,9 @@ class Simulator:
         w, lidar = self.world, self.config.lidar
         rng = np.random.default_rng([w.seed, w.sequence_id, i])
         pose = self.ego_pose(i)
-        rays, origin, dirs_world = self.rays(i)
         scene, near = self.scene(i)
-        t_hit, gid_scene, n_scene = self._cast(scene, rays)
-        down = dirs_world[:, 2] < -1e-6
-        t_ground = np.full(len(dirs_world), np.inf, np.float32)
-        t_ground[down] = -origin[2] / dirs_world[down, 2]
+        t_hit, gid_scene, n_scene = self._cast(scene, self.rays)
+        t_ground = self.t_ground
         on_ground = t_ground < t_hit
         t_hit = np.where(on_ground, t_ground, t_hit)
         gid = np.where(on_ground | ~np.isfinite(t_hit), 0, gid_scene.astype(np.int64))
@@ -609,36 +614,33 @@ class Simulator:
         # Intensity: albedo times incidence, plus a little noise.
         normal = n_scene[idx]
         normal[on_ground[idx]] = (0.0, 0.0, 1.0)
-        cos_inc = np.abs(np.einsum("ij,ij->i", normal, dirs_world[idx]))
+        d = self.directions[idx]
+        cos_inc = np.abs(np.einsum("ij,ij->i", normal, d))
         albedo = np.r_[0.2, [a.albedo for a in near]][g]
         points = np.empty((len(idx), 4), np.float32)
-        points[:, :3] = self.directions[idx] * t[:, None]
+        points[:, :3] = d * t[:, None]
         points[:, 3] = np.clip(albedo * (0.3 + 0.7 * cos_inc) + rng.normal(0, 0.02, len(idx)), 0, 1)
 
-        gt = self._ground_truth(i, near, pose, n_full, origin, dirs_world, points)
+        gt = self._ground_truth(i, near, pose, n_full, points)
         dets = self._detect(rng, gt, points)
         dets = replace(dets, frames=np.full(len(dets), i, np.int64))
         return SimFrame(i, float(w.times[i]), points, gt, dets, pose)
 
-    def _box_rays(self, actors, i, origin, dirs_world) -> np.ndarray:
-        """Per actor, how many rays of its azimuth window cross its oriented box (slab test):
-        the rays that would meet it with nothing in front, the baseline of its visibility."""
+    def _box_rays(self, boxes: np.ndarray) -> np.ndarray:
+        """Per box (K, 7) in the sensor frame, how many rays cross it (slab test on every other
+        beam and column of its azimuth window, times 4): the rays that would meet the actor with
+        nothing in front, the baseline of its visibility."""
         n_az, beams = self.config.lidar.azimuth_steps, self.config.lidar.beams
-        out = np.zeros(len(actors), np.int64)
-        inv = np.linalg.inv(self.ego_pose(i))
-        for k, a in enumerate(actors):
-            cols = self._actor_columns([a], i, inv)
-            # Every other beam and column: a quarter of the rays estimate the count well enough.
+        out = np.zeros(len(boxes), np.int64)
+        for k, b in enumerate(boxes):
+            cols = self._box_columns(b)
             idx = (np.arange(0, beams, 2)[:, None] * n_az + np.nonzero(cols)[0][None, ::2]).ravel()
-            d = dirs_world[idx]
-            c, s = math.cos(a.yaw[i]), math.sin(a.yaw[i])
-            ctr = a.shape.centre
-            cx = a.x[i] + c * ctr[0] - s * ctr[1]
-            cy = a.y[i] + s * ctr[0] + c * ctr[1]
-            o = np.array([c * (origin[0] - cx) + s * (origin[1] - cy), -s * (origin[0] - cx) + c * (origin[1] - cy), origin[2] - ctr[2]], np.float32)
+            d = self.directions[idx]
+            c, s = math.cos(b[3]), math.sin(b[3])
+            o = np.array([-(c * b[0] + s * b[1]), -(-s * b[0] + c * b[1]), -b[2]], np.float32)
             dl = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2]], 1)
             dl[dl == 0] = 1e-12
-            half = (a.shape.size / 2).astype(np.float32)
+            half = (b[4:7] / 2).astype(np.float32)
             t1 = (-half - o) / dl
             t2 = (half - o) / dl
             tmin = np.minimum(t1, t2).max(1)
@@ -646,24 +648,21 @@ class Simulator:
             out[k] = 4 * int(np.count_nonzero((tmax >= np.maximum(tmin, 0)) & (tmin < self.config.lidar.max_range)))
         return out
 
-    def _actor_columns(self, actors, i, inv) -> np.ndarray:
-        """Azimuth columns (bool, azimuth_steps) that the actors' footprints cover; ``inv`` is
-        the LiDAR-from-world pose."""
+    def _box_columns(self, box: np.ndarray) -> np.ndarray:
+        """Azimuth columns (bool, azimuth_steps) that a sensor-frame box covers."""
         n_az = self.config.lidar.azimuth_steps
         cols = np.zeros(n_az, bool)
-        for a in actors:
-            r = 0.5 * float(np.hypot(a.shape.size[0], a.shape.size[1])) + 0.3
-            p = inv[:2, :2] @ np.array([a.x[i], a.y[i]]) + inv[:2, 3]
-            dist = max(float(np.hypot(*p)), 1e-3)
-            half = math.asin(min(1.0, r / dist)) if dist > r else math.pi
-            az = math.atan2(p[1], p[0])
-            # Column k looks at azimuth pi - 2 pi k / n_az.
-            k0 = int(math.floor((math.pi - (az + half)) / (2 * math.pi) * n_az))
-            k1 = int(math.ceil((math.pi - (az - half)) / (2 * math.pi) * n_az))
-            cols[np.arange(k0, k1 + 1) % n_az] = True
+        r = 0.5 * float(np.hypot(box[4], box[5])) + 0.3
+        dist = max(float(np.hypot(box[0], box[1])), 1e-3)
+        half = math.asin(min(1.0, r / dist)) if dist > r else math.pi
+        az = math.atan2(box[1], box[0])
+        # Column k looks at azimuth pi - 2 pi k / n_az.
+        k0 = int(math.floor((math.pi - (az + half)) / (2 * math.pi) * n_az))
+        k1 = int(math.ceil((math.pi - (az - half)) / (2 * math.pi) * n_az))
+        cols[np.arange(k0, k1 + 1) % n_az] = True
         return cols
 
-    def _ground_truth(self, i, near, pose, n_full, origin, dirs_world, points) -> Boxes:
+    def _ground_truth(self, i, near, pose, n_full, points) -> Boxes:
         cfg = self.config
         inv = np.linalg.inv(pose)
         rows, labels, ids, occl, kept = [], [], [], [], []
@@ -681,7 +680,7 @@ class Simulator:
             rows.append([p[0], p[1], p[2], yaw, size[0], size[1], size[2]])
             labels.append(a.shape.label)
             ids.append(a.track_id)
-        n_box = self._box_rays([near[k] for k in kept], i, origin, dirs_world)
+        n_box = self._box_rays(np.array(rows).reshape(-1, 7))
         for j, k in enumerate(kept):
             # Visible share of the rays that cross the box (a mesh fills ~60-80 % of its box).
             frac = n_full[k] / n_box[j] if n_box[j] else 0.0
