@@ -275,6 +275,112 @@ def fit_covariance(
     typer.echo(f"wrote {out}: " + ", ".join(f"{c} ({v['matched_detections']} matched detections)" for c, v in counts.items()))
 
 
+@app.command("pseudo-label")
+def pseudo_label(
+    dataset: Path = DatasetArg,
+    detections: str = typer.Option(..., help="Detection source, or 'gt' for ground-truth boxes."),
+    associations: str = typer.Option("tracker", help="tracker (self-/weakly supervised) or gt (the oracle)."),
+    split: str | None = typer.Option("train", help="Named split or comma list of sequence ids."),
+    out: Path = typer.Option(..., help="Output folder for the shards."),
+    classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+    min_points: int = typer.Option(20, help="Crops with fewer raw points are not used for training."),
+) -> None:
+    """Make pseudo-labels: tracks, per-frame association confidences and aligned crops, one shard per sequence."""
+    from ssda_core.datasets import open_dataset
+    from ssda_core.pseudo import write_pseudo_labels
+
+    if associations not in ("tracker", "gt"):
+        fail(f"--associations must be tracker or gt, got {associations!r}")
+    ds = open_dataset(dataset)
+    if detections != "gt" and detections not in ds.detection_sources:
+        fail(f"{dataset}: no detection source {detections!r}; available: {', '.join(ds.detection_sources) or 'none'} (or gt)")
+    seqs = ds.sequences(split)
+    with _progress(len(seqs), "pseudo-labelling sequences") as advance:
+        summary = write_pseudo_labels(ds, detections, associations, out, split, parse_classes(classes), min_points=min_points, on_sequence=advance)
+    typer.echo(f"wrote {summary['detections']} detections of {sum(s['tracks'] for s in summary['shards'])} tracks to {out}; "
+               f"{summary['dropped']} crops have fewer than {min_points} points and are not used for training")
+
+
+@app.command("train")
+def train_cmd(
+    pseudo: Path = typer.Argument(..., help="Pseudo-label folder from pseudo-label.", show_default=False),
+    out: Path = typer.Option(..., help="Checkpoint to write (after every epoch, atomically)."),
+    epochs: int = typer.Option(10, help="Epochs."),
+    batch_size: int = typer.Option(64, help="Triplets per batch."),
+    lr: float = typer.Option(2e-5, help="Adam learning rate."),
+    batches_per_epoch: int | None = typer.Option(None, help="Batches per epoch; default usable anchors / batch size."),
+    no_uncertainty: bool = typer.Option(False, "--no-uncertainty", help="Weight every triplet 1 instead of its CAC."),
+    no_hard_negatives: bool = typer.Option(False, "--no-hard-negatives", help="A random negative instead of the hardest."),
+    seed: int = typer.Option(0, help="Random seed."),
+    resume: bool = typer.Option(False, "--resume", help="Continue from OUT if it exists."),
+) -> None:
+    """Train the PointNet embedding with the CAC-weighted cosine triplet loss."""
+    from ssda_core.pseudo import load_pseudo_labels
+    from ssda_core.train import TrainConfig, TripletIndex, train
+
+    summary, shards = load_pseudo_labels(pseudo)
+    cfg = TrainConfig(epochs=epochs, batch_size=batch_size, lr=lr, uncertainty=not no_uncertainty,
+                      hard_negatives=not no_hard_negatives, seed=seed, min_points=summary.get("min_points", 20),
+                      batches_per_epoch=batches_per_epoch)
+    index = TripletIndex(shards, cfg.min_points, cfg.max_gap)
+    if len(index.anchors) == 0:
+        fail(f"{pseudo}: no usable track (no track with two usable detections and a negative in the frame)")
+    n_batches = batches_per_epoch or max(1, len(index.anchors) // batch_size)
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeRemainingColumn,
+    )
+
+    console = Console(stderr=True)
+    with Progress(TextColumn("training"), BarColumn(), MofNCompleteColumn(), TextColumn("loss {task.fields[loss]:.4f}"),
+                  TimeRemainingColumn(), console=console, disable=not console.is_terminal) as progress:
+        task = progress.add_task("train", total=epochs * n_batches, loss=0.0)
+        losses = train(index, out, cfg, resume=resume, on_batch=lambda loss: progress.update(task, advance=1, loss=loss))
+    typer.echo(f"wrote {out}: {len(losses)} epochs, loss per epoch " + ", ".join(f"{x:.4f}" for x in losses))
+
+
+@eval_app.command("sot")
+def eval_sot(
+    dataset: Path = DatasetArg,
+    checkpoint: str = typer.Option(..., help="A checkpoint, or random-init (an untrained network, seeded) or random-choice."),
+    split: str | None = typer.Option(None, help="Named split or comma list of sequence ids; all by default."),
+    classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+    noise: bool = typer.Option(False, "--noise", help="Perturb the candidate boxes (+-10 % of size, +-5 degrees)."),
+    frames: str | None = typer.Option(None, help="Frame range A:B of every sequence (B exclusive)."),
+    seed: int = typer.Option(0, help="Random seed (crops, noise, random baselines)."),
+    as_json: bool = typer.Option(False, "--json", help="Print accuracy, choices and mean_candidates as JSON."),
+) -> None:
+    """Single-object association accuracy of an embedding on ground-truth tracks."""
+    import torch
+
+    from ssda_core.datasets import open_dataset
+    from ssda_core.embedding import PointNetEmbedding
+    from ssda_core.sot import evaluate_sot
+    from ssda_core.train import load_model
+
+    if checkpoint == "random-choice":
+        scorer = "random-choice"
+    elif checkpoint == "random-init":
+        torch.manual_seed(seed)
+        scorer = PointNetEmbedding()
+    else:
+        scorer = load_model(checkpoint)  # before the dataset: a bad checkpoint fails fast
+    ds = open_dataset(dataset)
+    seqs = ds.sequences(split)
+    rng = None
+    if frames is not None:
+        rng = parse_frames(frames, min(s.num_frames for s in seqs))
+    result = evaluate_sot(seqs, scorer, parse_classes(classes), noise, seed, rng)
+    if as_json:
+        typer.echo(json.dumps(result.to_json()))
+    else:
+        typer.echo(f"accuracy {result.accuracy:.2f} % over {result.choices} choices ({result.mean_candidates:.2f} candidates each)")
+
+
 @eval_app.command("mot")
 def eval_mot(
     dataset: Path = DatasetArg,

@@ -1,0 +1,196 @@
+"""Triplet training of the PointNet embedding from pseudo-labels (the paper's algorithm).
+
+A triplet: a track and two of its usable detections in distinct frames t and t + k
+(1 <= k <= ``max_gap``), weighted by their CAC (the product of the ACs between them; 1 with
+``uncertainty=False``); the negative is another usable detection of the same class in frame t,
+the hardest one under the current network (highest cosine to the anchor, computed batched)
+or, with ``hard_negatives=False``, a random one. The loss is averaged over the batch.
+Every epoch ends with an atomically written checkpoint holding the model, the optimiser and
+the random state, so that a killed run resumes to the same result.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from .embedding import EmbeddingConfig, PointNetEmbedding, triplet_loss
+from .errors import ConfigError, DataFormatError, MissingDataError
+from .io import atomic_path
+
+ARCHITECTURE = "ssda-pointnet-v1"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    epochs: int = 10
+    batch_size: int = 64
+    lr: float = 2e-5
+    uncertainty: bool = True
+    hard_negatives: bool = True
+    seed: int = 0
+    max_gap: int = 10
+    min_points: int = 20
+    batches_per_epoch: int | None = None  # default: usable anchors / batch size
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0 or self.max_gap < 1:
+            raise ConfigError("--epochs and --batch-size must be >= 1 and --lr > 0")
+
+
+class TripletIndex:
+    """Which triplets the shards allow: per usable row, its track's other usable rows within
+    ``max_gap`` frames and the usable rows of other tracks of its class in its frame."""
+
+    def __init__(self, shards: list[dict], min_points: int, max_gap: int):
+        crops, track, frame, cls, log_ac, key = [], [], [], [], [], []
+        for s, sh in enumerate(shards):
+            usable = np.asarray(sh["n_raw"]) >= min_points
+            # Cumulative log AC along each track (over all its detections, usable or not):
+            # CAC between two of its detections is exp(cum[later] - cum[earlier]).
+            cum = np.zeros(len(sh["track"]))
+            for t in np.unique(sh["track"]):
+                rows = np.nonzero(sh["track"] == t)[0]
+                rows = rows[np.argsort(sh["frame"][rows], kind="stable")]
+                la = np.log(np.clip(sh["ac"][rows], 1e-12, 1.0))
+                la[0] = 0.0  # the first detection of a track joins nothing
+                cum[rows] = np.cumsum(la)
+            idx = np.nonzero(usable)[0]
+            crops.append(sh["crops"][idx] if len(idx) else np.zeros((0,) + sh["crops"].shape[1:], np.float16))
+            track.append(sh["track"][idx] + (s << 32))
+            frame.append(sh["frame"][idx])
+            cls.append(sh["class_name"][idx])
+            log_ac.append(cum[idx])
+            key.append(np.full(len(idx), s))
+        self.crops = np.concatenate(crops).astype(np.float32) if crops else np.zeros((0, 150, 3), np.float32)
+        self.track = np.concatenate(track)
+        self.frame = np.concatenate(frame)
+        self.cls = np.concatenate(cls)
+        self.cum_log_ac = np.concatenate(log_ac)
+        self.shard = np.concatenate(key)
+        self.positives: list[np.ndarray] = []
+        self.negatives: list[np.ndarray] = []
+        by_track: dict[int, np.ndarray] = {}
+        for t in np.unique(self.track):
+            by_track[int(t)] = np.nonzero(self.track == t)[0]
+        group = self.shard * 10_000_000 + self.frame
+        by_frame: dict[tuple, np.ndarray] = {}
+        for g in np.unique(group):
+            by_frame[int(g)] = np.nonzero(group == g)[0]
+        for i in range(len(self.track)):
+            rows = by_track[int(self.track[i])]
+            gap = self.frame[rows] - self.frame[i]
+            self.positives.append(rows[(gap >= 1) & (gap <= max_gap)])
+            cand = by_frame[int(group[i])]
+            self.negatives.append(cand[(self.track[cand] != self.track[i]) & (self.cls[cand] == self.cls[i])])
+        self.anchors = np.array([i for i in range(len(self.track)) if len(self.positives[i]) and len(self.negatives[i])], np.int64)
+
+    def cac(self, a: np.ndarray, p: np.ndarray) -> np.ndarray:
+        return np.exp(self.cum_log_ac[p] - self.cum_log_ac[a])
+
+
+def _checkpoint_payload(model, optimizer, epoch, rng, config: TrainConfig, emb: EmbeddingConfig, losses) -> dict:
+    return {
+        "architecture": ARCHITECTURE,
+        "embedding": emb.to_json(),
+        "train": asdict(config),
+        "epoch": epoch,
+        "model": model.state_dict(),
+        "optimizer": optimizer.state_dict(),
+        "numpy_rng": rng.bit_generator.state,
+        "torch_rng": torch.get_rng_state(),
+        "losses": list(losses),
+    }
+
+
+def save_checkpoint(path: str | Path, payload: dict) -> None:
+    with atomic_path(path, suffix=".pt") as tmp:
+        torch.save(payload, tmp)
+
+
+def load_checkpoint(path: str | Path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise MissingDataError(path, "checkpoint not found")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:  # torch raises many types for a damaged file
+        raise DataFormatError(path, f"not a loadable checkpoint ({type(e).__name__})") from None
+    if not isinstance(payload, dict) or payload.get("architecture") != ARCHITECTURE:
+        raise DataFormatError(path, f"checkpoint of another architecture (expected {ARCHITECTURE})")
+    return payload
+
+
+def load_model(path: str | Path) -> PointNetEmbedding:
+    payload = load_checkpoint(path)
+    model = PointNetEmbedding(EmbeddingConfig.from_json(payload["embedding"]))
+    try:
+        model.load_state_dict(payload["model"])
+    except (RuntimeError, KeyError) as e:
+        raise DataFormatError(path, f"checkpoint weights do not fit the architecture ({type(e).__name__})") from None
+    model.eval()
+    return model
+
+
+def train(index: TripletIndex, out: str | Path, config: TrainConfig = TrainConfig(), resume: bool = False,
+          emb: EmbeddingConfig = EmbeddingConfig(), on_batch: Callable[[float], None] | None = None) -> list[float]:
+    """Train and checkpoint to ``out`` after every epoch. Returns the mean loss per epoch."""
+    if len(index.anchors) == 0:
+        raise ConfigError("no usable triplet: no track has two usable detections with another detection of its class in the frame")
+    torch.manual_seed(config.seed)
+    model = PointNetEmbedding(emb)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    rng = np.random.default_rng(config.seed)
+    losses: list[float] = []
+    start_epoch = 0
+    out = Path(out)
+    if resume and out.is_file():
+        payload = load_checkpoint(out)
+        model.load_state_dict(payload["model"])
+        optimizer.load_state_dict(payload["optimizer"])
+        rng.bit_generator.state = payload["numpy_rng"]
+        torch.set_rng_state(payload["torch_rng"])
+        start_epoch = payload["epoch"]
+        losses = list(payload["losses"])
+    n_batches = config.batches_per_epoch or max(1, len(index.anchors) // config.batch_size)
+    crops = torch.from_numpy(index.crops)
+    for epoch in range(start_epoch, config.epochs):
+        epoch_losses = []
+        for _ in range(n_batches):
+            a = rng.choice(index.anchors, size=config.batch_size, replace=len(index.anchors) < config.batch_size)
+            p = np.array([rng.choice(index.positives[i]) for i in a])
+            if config.hard_negatives:
+                # The hardest negative under the current network: one batched no-grad pass
+                # over every candidate of the batch.
+                cand = [index.negatives[i] for i in a]
+                flat = np.concatenate(cand)
+                model.eval()
+                with torch.no_grad():
+                    emb_all = torch.nn.functional.normalize(model(crops[np.concatenate([a, flat])]), dim=1)
+                anchor_e, cand_e = emb_all[: len(a)], emb_all[len(a):]
+                n, off = [], 0
+                for k, c in enumerate(cand):
+                    sims = cand_e[off:off + len(c)] @ anchor_e[k]
+                    n.append(c[int(torch.argmax(sims))])
+                    off += len(c)
+                n = np.array(n)
+            else:
+                n = np.array([rng.choice(index.negatives[i]) for i in a])
+            w = torch.as_tensor(index.cac(a, p) if config.uncertainty else np.ones(len(a)), dtype=torch.float32)
+            model.train()
+            out_e = model(crops[np.concatenate([a, p, n])])
+            ea, ep, en = out_e.split(len(a))
+            loss = triplet_loss(ea, ep, en, w)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            epoch_losses.append(float(loss.detach()))
+            if on_batch is not None:
+                on_batch(epoch_losses[-1])
+        losses.append(float(np.mean(epoch_losses)))
+        save_checkpoint(out, _checkpoint_payload(model, optimizer, epoch + 1, rng, config, emb, losses))
+    return losses

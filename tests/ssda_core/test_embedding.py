@@ -1,0 +1,134 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+from conftest import run_cli
+
+from ssda_core.embedding import EmbeddingConfig, PointNetEmbedding, triplet_loss
+from ssda_core.errors import ConfigError, DataFormatError
+from ssda_core.train import (
+    TrainConfig,
+    TripletIndex,
+    load_checkpoint,
+    load_model,
+    save_checkpoint,
+    train,
+)
+
+SMALL = EmbeddingConfig(widths=(16, 32, 64))
+
+
+def test_pointnet_shape_and_point_order_invariance():
+    torch.manual_seed(0)
+    model = PointNetEmbedding().eval()
+    x = torch.randn(5, 150, 3)
+    with torch.no_grad():
+        e = model(x)
+        e_perm = model(x[:, torch.randperm(150)])
+    assert e.shape == (5, 1024)
+    assert torch.allclose(e, e_perm, atol=1e-5)
+
+
+def test_triplet_loss_exact():
+    a = torch.tensor([[1.0, 0.0], [1.0, 0.0]])
+    p = torch.tensor([[1.0, 0.0], [0.0, 1.0]])  # cos 1, cos 0
+    n = torch.tensor([[0.0, 1.0], [1.0, 1.0]])  # cos 0, cos 0.707
+    w = torch.tensor([1.0, 0.5])
+    expected = (1.0 * max(0 - 1 + 0.2, 0) + 0.5 * max(0.70710678 - 0 + 0.2, 0)) / 2
+    assert float(triplet_loss(a, p, n, w)) == pytest.approx(expected, rel=1e-6)
+
+
+def _shard(rng, n_tracks=4, frames=6):
+    rows = {k: [] for k in ("track", "frame", "class_name", "ac", "n_raw", "boxes", "truth")}
+    crops = []
+    for t in range(n_tracks):
+        shape = rng.normal(0, 1, (150, 3)) * [2, 0.8, 0.7] * (1 + 0.3 * t)
+        for f in range(frames):
+            rows["track"].append(t)
+            rows["frame"].append(f)
+            rows["class_name"].append("Car")
+            rows["ac"].append(1.0 if f == 0 else 0.5 + 0.1 * t)
+            rows["n_raw"].append(100)
+            rows["boxes"].append(np.zeros(7))
+            rows["truth"].append(t)
+            crops.append((shape + rng.normal(0, 0.05, shape.shape)).astype(np.float16))
+    out = {k: np.array(v) for k, v in rows.items()}
+    out["crops"] = np.stack(crops)
+    return out
+
+
+def test_index_weights_are_products_of_acs():
+    idx = TripletIndex([_shard(np.random.default_rng(0))], min_points=20, max_gap=10)
+    # Track 1: ACs 0.6 after its first detection; frames 0 -> 3 multiply three of them.
+    rows = np.nonzero(idx.track == 1)[0]
+    a = rows[idx.frame[rows] == 0][0]
+    p = rows[idx.frame[rows] == 3][0]
+    assert idx.cac(np.array([a]), np.array([p]))[0] == pytest.approx(0.6**3)
+    assert all(len(idx.negatives[i]) == 3 for i in idx.anchors)
+
+
+def test_resume_gives_the_same_result_as_an_uninterrupted_run(tmp_path):
+    torch.set_num_threads(1)
+    idx = TripletIndex([_shard(np.random.default_rng(1))], 20, 10)
+    cfg = TrainConfig(epochs=2, batch_size=8, lr=1e-3, batches_per_epoch=3, seed=3)
+    full = train(idx, tmp_path / "full.pt", cfg, emb=SMALL)
+    one = train(idx, tmp_path / "part.pt", TrainConfig(**{**cfg.__dict__, "epochs": 1}), emb=SMALL)
+    resumed = train(idx, tmp_path / "part.pt", cfg, resume=True, emb=SMALL)
+    assert resumed[:1] == one and resumed == pytest.approx(full, abs=1e-7)
+    a, b = load_checkpoint(tmp_path / "full.pt")["model"], load_checkpoint(tmp_path / "part.pt")["model"]
+    for k in a:
+        assert torch.allclose(a[k].float(), b[k].float(), atol=1e-6), k
+
+
+def test_training_separates_tracks():
+    torch.manual_seed(0)
+    idx = TripletIndex([_shard(np.random.default_rng(2))], 20, 10)
+    losses = train(idx, "/tmp/ssda-test-sep.pt", TrainConfig(epochs=3, batch_size=16, lr=3e-3, batches_per_epoch=8), emb=SMALL)
+    assert losses[-1] < losses[0]
+
+
+def test_no_usable_triplet_is_an_error(tmp_path):
+    sh = _shard(np.random.default_rng(0), n_tracks=1)
+    with pytest.raises(ConfigError, match="no usable triplet"):
+        train(TripletIndex([sh], 20, 10), tmp_path / "x.pt", TrainConfig(epochs=1), emb=SMALL)
+
+
+def test_bad_checkpoints_and_pseudo_folders(tmp_path):
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(DataFormatError, match="not a loadable checkpoint"):
+        load_model(bad)
+    other = tmp_path / "other.pt"
+    save_checkpoint(other, {"architecture": "resnet", "model": {}})
+    with pytest.raises(DataFormatError, match="another architecture"):
+        load_model(other)
+    for args, needle in [
+        (["eval", "sot", str(tmp_path), "--checkpoint", str(bad)], "not a loadable checkpoint"),
+        (["train", str(tmp_path / "empty"), "--out", str(tmp_path / "o.pt")], "no pseudo-labels here"),
+    ]:
+        (tmp_path / "empty").mkdir(exist_ok=True)
+        r = run_cli(*args)
+        assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_pseudo_label_train_and_sot_end_to_end(tmp_path):
+    from ssda_core.pseudo import load_pseudo_labels
+    from ssda_core.sim import SimConfig, SimulatedSequence, write_dataset
+    from ssda_core.sot import evaluate_sot
+
+    root = write_dataset(tmp_path / "sim", 2, SimConfig(frames=12, actors=14), seed=4)
+    r = run_cli("pseudo-label", root, "--detections", "simulated", "--split", "0", "--out", tmp_path / "pl")
+    assert r.returncode == 0, r.stderr
+    assert "not used for training" in r.stdout
+    summary, shards = load_pseudo_labels(tmp_path / "pl")
+    assert summary["detections"] > 50 and shards[0]["crops"].shape[1:] == (150, 3)
+    assert ((shards[0]["ac"] > 0) & (shards[0]["ac"] <= 1)).all()
+    r = run_cli("train", tmp_path / "pl", "--out", tmp_path / "m.pt", "--epochs", "1", "--batches-per-epoch", "1", "--batch-size", "4")
+    assert r.returncode == 0, r.stderr
+    r = run_cli("eval", "sot", root, "--checkpoint", tmp_path / "m.pt", "--split", "1", "--json")
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["choices"] > 10 and 0 <= res["accuracy"] <= 100 and res["mean_candidates"] >= 2
+    chance = evaluate_sot([SimulatedSequence(SimConfig(frames=12, actors=14), seed=4, sequence_id=1)], "random-choice")
+    assert chance.choices == res["choices"]
