@@ -23,7 +23,8 @@ from .io import atomic_path, write_text_atomic
 from .tracking import Tracker, TrackerConfig, greedy_match
 
 
-def _truth_of(dets: Boxes, gt: Boxes | None, min_iou: float = 0.25) -> np.ndarray:
+def assign_to_truth(dets: Boxes, gt: Boxes | None, min_iou: float = 0.25) -> np.ndarray:
+    """Truth id of each detection (-1: none): greedy on 3D IoU >= ``min_iou`` within a class."""
     out = np.full(len(dets), -1, np.int64)
     if gt is None or len(gt) == 0 or len(dets) == 0:
         return out
@@ -35,6 +36,7 @@ def _truth_of(dets: Boxes, gt: Boxes | None, min_iou: float = 0.25) -> np.ndarra
 
 
 def frame_detections(frame, source: str, classes=CLASSES) -> Boxes:
+    """A frame's detections of ``source`` (of ``classes``); "gt": its truth boxes, score 1."""
     if source == "gt":
         if frame.gt is None:
             raise ConfigError("--detections gt needs ground truth, and this dataset has none")
@@ -56,7 +58,7 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
     for f in range(sequence.num_frames):
         frame = sequence[f]
         dets = frame_detections(frame, source, classes)
-        truth = _truth_of(dets, frame.gt) if source != "gt" else dets.track_ids.copy()
+        truth = assign_to_truth(dets, frame.gt) if source != "gt" else dets.track_ids.copy()
         track = np.full(len(dets), -1, np.int64)
         ac = np.ones(len(dets))
         if tracker is not None:

@@ -12,6 +12,7 @@ import numpy as np
 
 from ssda_core.boxes import CLASSES, Boxes
 from ssda_core.geometry import points_in_boxes
+from ssda_core.pseudo import frame_detections
 from ssda_core.tracking import Tracker, TrackerConfig
 
 from . import recording as R
@@ -36,19 +37,6 @@ class RecordSummary:
     id_switches: int = 0
     renders: list[Path] = field(default_factory=list)
     contact_sheet: Path | None = None
-
-
-def _frame_detections(frame, source: str) -> Boxes:
-    """The frame's detections of ``source``; "gt": its truth boxes of the tracked classes, score 1."""
-    if source != "gt":
-        return frame.detections[source]
-    gt = frame.gt
-    if gt is None:
-        from ssda_core.errors import ConfigError
-
-        raise ConfigError("detections 'gt' need ground truth, and this dataset has none")
-    gt = gt.select(np.isin(gt.class_names, CLASSES))
-    return Boxes(gt.params, gt.class_names, scores=np.ones(len(gt)), frames=gt.frames, bbox2d=gt.bbox2d)
 
 
 def record_sequence(
@@ -76,7 +64,7 @@ def record_sequence(
         for f in range(start, stop):
             frame = sequence[f]
             ts = float(timestamps[f]) if timestamps is not None else frame.timestamp
-            dets = _frame_detections(frame, source)
+            dets = frame_detections(frame, source, classes)
             out = tracker.step(f, ts, dets)
             R.set_time(rec, f, ts)
             gt = frame.gt

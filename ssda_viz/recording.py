@@ -228,14 +228,6 @@ class Judge:
     @staticmethod
     def assign(detections: Boxes, gt: Boxes, min_iou: float) -> np.ndarray:
         """Truth id of each detection (-1: none)."""
-        from ssda_core.geometry import iou3d_matrix
-        from ssda_core.tracking import greedy_match
+        from ssda_core.pseudo import assign_to_truth
 
-        out = np.full(len(detections), -1, np.int64)
-        if len(detections) == 0 or len(gt) == 0:
-            return out
-        same = detections.class_names[:, None] == gt.class_names[None, :]
-        iou = np.where(same, iou3d_matrix(detections.params, gt.params), 0.0)
-        r, c = greedy_match(-iou, -min_iou + 1e-12)
-        out[r] = gt.track_ids[c]
-        return out
+        return assign_to_truth(detections, gt, min_iou)
