@@ -81,10 +81,10 @@ def test_resume_gives_the_same_result_as_an_uninterrupted_run(tmp_path):
         assert torch.allclose(a[k].float(), b[k].float(), atol=1e-6), k
 
 
-def test_training_separates_tracks():
+def test_training_separates_tracks(tmp_path):
     torch.manual_seed(0)
     idx = TripletIndex([_shard(np.random.default_rng(2))], 20, 10)
-    losses = train(idx, "/tmp/ssda-test-sep.pt", TrainConfig(epochs=3, batch_size=16, lr=3e-3, batches_per_epoch=8), emb=SMALL)
+    losses = train(idx, tmp_path / "sep.pt", TrainConfig(epochs=3, batch_size=16, lr=3e-3, batches_per_epoch=8), emb=SMALL)
     assert losses[-1] < losses[0]
 
 
