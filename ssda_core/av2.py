@@ -100,6 +100,11 @@ class Av2Sequence:
     def num_frames(self) -> int:
         return len(self.timestamps_ns)
 
+    @property
+    def timestamps(self) -> np.ndarray:
+        """(F,) seconds from the first sweep."""
+        return (self.timestamps_ns - self.timestamps_ns[0]) * 1e-9
+
     def __len__(self) -> int:
         return self.num_frames
 

@@ -63,6 +63,8 @@ class Sequence(Protocol):
 
     def __len__(self) -> int: ...
     def __getitem__(self, index: int) -> Frame: ...
+    @property
+    def timestamps(self) -> np.ndarray: ...
     def __iter__(self) -> Iterator[Frame]: ...
     @property
     def has_points(self) -> bool: ...
@@ -161,6 +163,11 @@ class KittiSequence:
     @property
     def image_size(self) -> tuple[int, int]:
         return kitti_image_size(self.sequence_id)
+
+    @property
+    def timestamps(self) -> np.ndarray:
+        """(F,) seconds from the sequence start (KITTI records at 10 Hz)."""
+        return np.arange(self.num_frames) * FRAME_PERIOD_S
 
     def detections(self, source: str) -> Boxes:
         """All detections of ``source`` in this sequence (every class folder), LiDAR frame."""

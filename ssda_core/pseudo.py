@@ -54,7 +54,7 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
     rng = np.random.default_rng([seed, getattr(sequence, "sequence_id", 0)])
     tracker = Tracker(config, classes) if associations == "tracker" else None
     cols = {k: [] for k in ("track", "frame", "class_name", "ac", "n_raw", "boxes", "truth", "crops")}
-    timestamps = getattr(sequence, "timestamps", None)
+    timestamps = sequence.timestamps
     for f in range(sequence.num_frames):
         frame = sequence[f]
         dets = frame_detections(frame, source, classes)
@@ -62,7 +62,7 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
         track = np.full(len(dets), -1, np.int64)
         ac = np.ones(len(dets))
         if tracker is not None:
-            out = tracker.step(f, float(timestamps[f]) if timestamps is not None else frame.timestamp, dets)
+            out = tracker.step(f, float(timestamps[f]), dets)
             for rec in out.records:
                 for (row, col), conf in zip(rec.matches, rec.confidence):
                     j = rec.detection_indices[col]

@@ -432,9 +432,10 @@ def track_sequence(sequence, source: str, config: TrackerConfig | None = None, c
     dets = sequence.detections(source) if source != "gt" else _gt_as_detections(sequence)
     order = np.argsort(dets.frames, kind="stable")
     bounds = np.searchsorted(dets.frames[order], np.arange(sequence.num_frames + 1))
+    timestamps = sequence.timestamps
     for f in range(sequence.num_frames):
         frame_dets = dets.select(order[bounds[f]:bounds[f + 1]])
-        out = tracker.step(f, f * 0.1 if not hasattr(sequence, "timestamps_ns") else sequence[f].timestamp, frame_dets, association_costs)
+        out = tracker.step(f, float(timestamps[f]), frame_dets, association_costs)
         if progress is not None:
             progress()
         yield out

@@ -57,13 +57,13 @@ def record_sequence(
     judge = R.Judge()
     summary = RecordSummary(Path(path))
     sheet_images: list[np.ndarray] = []
-    timestamps = getattr(sequence, "timestamps", None)
+    timestamps = sequence.timestamps
     with R.Recording(path) as rec_file:
         rec = rec_file.stream
         R.log_static(rec, {"source": source, "sequence": sequence.name, "classes": ",".join(classes), **(properties or {})})
         for f in range(start, stop):
             frame = sequence[f]
-            ts = float(timestamps[f]) if timestamps is not None else frame.timestamp
+            ts = float(timestamps[f])
             dets = frame_detections(frame, source, classes)
             out = tracker.step(f, ts, dets)
             R.set_time(rec, f, ts)
