@@ -410,7 +410,7 @@ def demo(
     frames: int = typer.Option(80, help="Frames per simulated sequence."),
     seed: int = typer.Option(0, help="Random seed."),
 ) -> None:
-    """Run the most complete pipeline so far on the built-in world: simulate, track, evaluate."""
+    """Run the most complete pipeline so far on the built-in world: simulate, track, evaluate, record."""
     import time
 
     from ssda_core.datasets import open_dataset
@@ -421,19 +421,26 @@ def demo(
 
     start = time.perf_counter()
     data = out / "data"
-    typer.echo(f"[1/3] simulating {sequences} sequences x {frames} frames (64-beam LiDAR, simulated detector)", err=True)
+    typer.echo(f"[1/4] simulating {sequences} sequences x {frames} frames (64-beam LiDAR, simulated detector)", err=True)
     with _progress(sequences * frames, "simulating") as advance:
         write_dataset(data, sequences, SimConfig(frames=frames), seed, overwrite=True, on_frame=advance)
     ds = open_dataset(data)
-    typer.echo("[2/3] tracking the simulated detections (probabilistic Kalman tracker)", err=True)
+    typer.echo("[2/4] tracking the simulated detections (probabilistic Kalman tracker)", err=True)
     with _progress(sequences * frames, "tracking") as advance:
         track_dataset(ds, "simulated", out / "tracks", "all", on_frame=advance)
-    typer.echo("[3/3] evaluating KITTI 3D MOT (IoU 0.25, 40 recall thresholds) on all sequences", err=True)
+    typer.echo("[3/4] evaluating KITTI 3D MOT (IoU 0.25, 40 recall thresholds) on all sequences", err=True)
     table = evaluate_results(ds, out / "tracks", "all")
     text = format_mot_table(table)
     write_text_atomic(out / "mot.md", text + "\n")
     write_text_atomic(out / "mot.json", json.dumps(table, indent=2) + "\n")
+    from ssda_viz.debugger import record_sequence
+
+    last = ds.sequence(ds.sequence_ids[-1])
+    typer.echo(f"[4/4] recording sequence {last.name} for the Rerun debugger", err=True)
+    with _progress(last.num_frames, "recording") as advance:
+        summary = record_sequence(last, "simulated", out / "demo.rrd", properties={"dataset": str(data)}, point_stride=2, on_frame=advance)
     typer.echo(text)
+    typer.echo(f"recording: {summary.path} ({summary.errors} association errors, {summary.id_switches} ID switches): open it with  rerun {summary.path}")
     typer.echo(f"dataset: {data}  tracks: {out / 'tracks'}  metrics: {out / 'mot.md'}  ({time.perf_counter() - start:.0f} s)")
     typer.echo(f"inspect: ssda-viz info {data}")
 

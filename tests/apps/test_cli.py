@@ -156,3 +156,11 @@ def test_fit_covariance_writes_a_loadable_config(kitti_root, tmp_path):
     assert car.R[0] > car.R[1] > 0
     data = json.loads(out.read_text())
     assert data["source"]["counts"]["Car"]["matched_detections"] > 500
+
+
+def test_demo_runs_the_pipeline_on_the_built_in_world(tmp_path):
+    r = run_cli("demo", "--out", tmp_path / "d", "--sequences", "1", "--frames", "12")
+    assert r.returncode == 0, r.stderr
+    assert "| Car |" in r.stdout and "rerun " in r.stdout
+    for name in ("mot.md", "mot.json", "demo.rrd", "data/splits.json", "tracks/Car/0000.txt"):
+        assert (tmp_path / "d" / name).is_file(), name
