@@ -111,6 +111,7 @@ class KittiSequence:
             return None
         keep = lab.types != "DontCare"
         lab = lab.select(keep)
+        num_points = self._num_points(len(lab))
         return Boxes(
             camera_to_lidar(lab.cam_boxes, self.calibration),
             lab.types,
@@ -119,7 +120,22 @@ class KittiSequence:
             bbox2d=lab.bbox2d,
             truncation=lab.truncation,
             occlusion=lab.occlusion,
+            num_points=num_points,
         )
+
+    def _num_points(self, n_rows: int) -> np.ndarray | None:
+        """Optional ``training/num_points/SSSS.txt`` (the simulator writes it): the number of
+        points inside each non-DontCare label row's box, one integer a line."""
+        path = self.root / "training" / "num_points" / f"{self.name}.txt"
+        if not path.is_file():
+            return None
+        lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+        if len(lines) != n_rows:
+            raise DataFormatError(path, f"{len(lines)} counts for {n_rows} label rows")
+        try:
+            return np.array([int(v) for v in lines], np.int64)
+        except ValueError:
+            raise DataFormatError(path, "counts must be integers") from None
 
     @cached_property
     def _dontcare(self) -> tuple[np.ndarray, np.ndarray]:

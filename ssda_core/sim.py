@@ -892,7 +892,9 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
             cam = lidar_to_camera(gt.params, seq.calibration)
             objs = KittiObjects(gt.frames, gt.track_ids, gt.class_names, gt.truncation, gt.occlusion,
                                 observation_angle(cam), gt.bbox2d, cam, np.full(len(gt), np.nan))
-            for sub, text in (("label_02", format_object_rows(objs, with_score=False)), ("calib", calib_text), ("oxts", "".join(oxts))):
+            counts = "".join(f"{int(n)}\n" for n in gt.num_points)  # points inside each label row's box
+            for sub, text in (("label_02", format_object_rows(objs, with_score=False)), ("calib", calib_text),
+                              ("oxts", "".join(oxts)), ("num_points", counts)):
                 (tmp / "training" / sub).mkdir(parents=True, exist_ok=True)
                 (tmp / "training" / sub / f"{name}.txt").write_text(text)
             det = Boxes.concatenate(det_parts)

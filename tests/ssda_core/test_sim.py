@@ -33,6 +33,14 @@ def test_same_seed_gives_identical_bytes_and_loader_reads_it(tmp_path):
     assert info["sequences"] == 2 and info["frames"] == 8 and info["has_points"]
     assert "simulated" in info["detections"] and info["track_ids"] > 0
     assert set(info["splits"]) >= {"train", "val", "test"}
+    # The loader gets the labels back, with each box's number of points.
+    from ssda_core.datasets import open_dataset
+
+    seq_mem = SimulatedSequence(cfg, seed=7, sequence_id=1)
+    seq_disk = open_dataset(a).sequence(1)
+    assert np.array_equal(seq_disk.gt.num_points, seq_mem.gt.num_points)
+    assert np.array_equal(seq_disk.gt.track_ids, seq_mem.gt.track_ids)
+    assert np.allclose(seq_disk.gt.params[:, :3], seq_mem.gt.params[:, :3], atol=1e-5)
 
 
 def test_frames_are_sensible():
