@@ -6,7 +6,6 @@ reads a frame's point cloud only when that frame's ``points`` is asked for.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -17,6 +16,7 @@ import numpy as np
 
 from .boxes import CLASSES, Boxes
 from .errors import ConfigError, DataFormatError, MissingDataError
+from .io import read_json
 from .kitti import (
     Calibration,
     KittiObjects,
@@ -320,10 +320,7 @@ class KittiTrackingDataset:
             splits["sot-test"] = KITTI_SOT_TEST
         path = self.root / "splits.json"
         if path.is_file():
-            try:
-                data = json.loads(path.read_text())
-            except json.JSONDecodeError as e:
-                raise DataFormatError(path, f"invalid JSON: {e.msg}", e.lineno) from None
+            data = read_json(path)
             if not isinstance(data, dict):
                 raise DataFormatError(path, "expected an object of split name -> list of sequence ids")
             for name, ids in data.items():

@@ -31,6 +31,21 @@ def atomic_path(path: str | Path, suffix: str = ""):
         raise
 
 
+def read_json(path: str | Path, missing: str = "file not found"):
+    """Parse a JSON file; a missing or malformed one raises a typed error naming the file (and line)."""
+    import json
+
+    from .errors import MissingDataError
+
+    path = Path(path)
+    if not path.is_file():
+        raise MissingDataError(path, missing)
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise DataFormatError(path, f"invalid JSON: {e.msg}", e.lineno) from None
+
+
 def write_text_atomic(path: str | Path, text: str) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(text)

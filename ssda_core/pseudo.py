@@ -19,7 +19,7 @@ import numpy as np
 from .boxes import CLASSES, Boxes
 from .errors import ConfigError, DataFormatError, MissingDataError
 from .geometry import crop_and_align, iou3d_matrix
-from .io import atomic_path, write_text_atomic
+from .io import atomic_path, read_json, write_text_atomic
 from .tracking import Tracker, TrackerConfig, greedy_match
 
 
@@ -126,13 +126,7 @@ def write_pseudo_labels(dataset, source: str, associations: str, out_dir: str | 
 def load_pseudo_labels(folder: str | Path) -> tuple[dict, list[dict]]:
     """(summary, shards); each shard's ``crops`` is memory-mapped."""
     folder = Path(folder)
-    meta_path = folder / "pseudo.json"
-    if not meta_path.is_file():
-        raise MissingDataError(folder, "no pseudo-labels here (pseudo.json missing; run ssda-viz pseudo-label)")
-    try:
-        summary = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as e:
-        raise DataFormatError(meta_path, f"invalid JSON: {e.msg}", e.lineno) from None
+    summary = read_json(folder / "pseudo.json", "no pseudo-labels here (pseudo.json missing; run ssda-viz pseudo-label)")
     shards = []
     for entry in summary.get("shards", []):
         name = entry["sequence"]

@@ -98,13 +98,11 @@ class TrackerConfig:
 
     @staticmethod
     def load(path: str | Path) -> TrackerConfig:
-        path = Path(path)
-        if not path.is_file():
-            raise DataFormatError(path, "covariance file not found")
-        try:
-            data = json.loads(path.read_text())
-        except json.JSONDecodeError as e:
-            raise DataFormatError(path, f"invalid JSON: {e.msg}", e.lineno) from None
+        from .io import read_json
+
+        data = read_json(path, "covariance file not found")
+        if not isinstance(data, dict):
+            raise DataFormatError(path, "expected an object of class name -> tracker settings")
         return TrackerConfig.from_json(data.get("classes", data), str(path))
 
     @staticmethod
