@@ -151,7 +151,7 @@ def sequence(
     dataset: Path | None = typer.Argument(None, help="Dataset folder; none: a short simulated sequence (seed 0) made in memory.", show_default=False),
     seq: str | None = typer.Option(None, help="Sequence id; the dataset's first by default."),
     detections: str | None = typer.Option(None, help="Detection source, or 'gt'; the dataset's first source (else gt) by default."),
-    checkpoint: Path | None = typer.Option(None, help="Embedding checkpoint for hard negatives (needs the embedding, not in ssda yet)."),
+    checkpoint: Path | None = typer.Option(None, help="Embedding checkpoint (from train): log anchor / positive / hardest-negative crops."),
     frames: str | None = typer.Option(None, help="Frame range A:B (B exclusive), e.g. 0:50; all by default."),
     out: Path | None = typer.Option(None, help="Recording to write; default ssda_<dataset>_<seq>.rrd."),
     render: Path | None = typer.Option(None, help="Also write headless Open3D PNG renders (and a contact sheet) here."),
@@ -171,8 +171,11 @@ def sequence(
         fail(f"--view must be bev or chase, got {view!r}")
     if render_every < 1 or point_stride < 1:
         fail("--render-every and --point-stride must be at least 1")
+    model = None
     if checkpoint is not None:
-        fail(f"{checkpoint}: embedding checkpoints cannot be loaded yet (the embedding is not part of ssda yet)")
+        from ssda_core.train import load_model
+
+        model = load_model(checkpoint)
     if dataset is None:
         from ssda_core.sim import SimConfig, SimulatedSequence
 
@@ -193,7 +196,7 @@ def sequence(
     with _progress(stop - start, "recording") as advance:
         summary = record_sequence(
             s, source, path, (start, stop), {"dataset": str(dataset or "built-in simulation (seed 0)"), "ssda_version": _version()},
-            point_stride=point_stride, render=render_opts, on_frame=advance,
+            point_stride=point_stride, render=render_opts, on_frame=advance, embedding=model,
         )
     size = os.path.getsize(summary.path)
     typer.echo(f"wrote {summary.path} ({summary.frames} frames, {size / 1e6:.1f} MB, {size / max(summary.frames, 1) / 1e6:.2f} MB/frame; "

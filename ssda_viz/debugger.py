@@ -50,10 +50,15 @@ def record_sequence(
     point_stride: int = 1,
     render: RenderOptions | None = None,
     on_frame: Callable[[], None] | None = None,
+    embedding=None,
+    hard_negative_anchors: int = 3,
 ) -> RecordSummary:
-    """Track ``sequence`` with detections ``source`` ("gt" for truth boxes) and record it."""
+    """Track ``sequence`` with detections ``source`` ("gt" for truth boxes) and record it.
+    With an ``embedding`` model (and point clouds), also log hard negatives for a few anchors
+    per frame (see :func:`_log_hard_negatives`)."""
     start, stop = frames if frames is not None else (0, sequence.num_frames)
     tracker = Tracker(config, classes)
+    previous_crops: dict[int, np.ndarray] = {}  # track id -> crop of its last detection
     judge = R.Judge()
     summary = RecordSummary(Path(path))
     sheet_images: list[np.ndarray] = []
@@ -145,6 +150,9 @@ def record_sequence(
                 if render.log_images:
                     R.log_image(rec, f"{R.PATH_RENDER}/{render.view}", image)
 
+            if embedding is not None and points is not None:
+                previous_crops = _log_hard_negatives(rec, embedding, out.records, dets, points, previous_crops, hard_negative_anchors)
+
             summary.frames += 1
             summary.boxes_per_frame.append(len(tracks))
             summary.matrix_shapes.append(shapes)
@@ -201,3 +209,69 @@ def _assign(judge: R.Judge, track_id: int, truth: int) -> None:
     if last is not None and last != track_id:
         judge.id_switches += 1
     judge.object_track[truth] = track_id
+
+
+def _log_hard_negatives(rec, model, records, dets: Boxes, points: np.ndarray, previous: dict, n_anchors: int) -> dict:
+    """For the ``n_anchors`` least confident matches of the frame: the anchor (the track's
+    previous detection), the positive (its match now) and the hardest negative (the other
+    detection of the class now most similar to the anchor), as aligned crops side by side
+    under ``/hard_negatives/<k>``, with their cosines and the positive pair's CAC (one step:
+    the match's AC). Returns the crops of this frame's matched and new tracks."""
+    import torch
+
+    from ssda_core.geometry import crop_and_align
+
+    rng = np.random.default_rng(0)
+    crops = {}  # detection index -> crop
+
+    def crop(j):
+        if j not in crops:
+            crops[j] = crop_and_align(points[:, :3], dets.params[j], rng=rng).points
+        return crops[j]
+
+    candidates = []  # (ac, class record, row, col)
+    current = {}
+    for r in records:
+        for (row, col), ac in zip(r.matches, r.confidence):
+            tid = int(r.track_ids[row])
+            current[tid] = int(r.detection_indices[col])
+            if tid in previous:
+                candidates.append((float(ac), r, int(row), int(col)))
+        for tid, col in zip(r.born, r.born_detections):
+            current[int(tid)] = int(r.detection_indices[col])
+    candidates.sort(key=lambda c: c[0])
+    for k, (ac, r, row, col) in enumerate(candidates[:n_anchors]):
+        tid = int(r.track_ids[row])
+        pos_j = int(r.detection_indices[col])
+        neg_js = [int(j) for j in r.detection_indices if int(j) != pos_j]
+        anchor = previous[tid]
+        batch = np.stack([anchor, crop(pos_j)] + [crop(j) for j in neg_js]).astype(np.float32)
+        with torch.no_grad():
+            e = torch.nn.functional.normalize(model(torch.from_numpy(batch)), dim=1)
+        cos = (e[1:] @ e[0]).numpy()
+        base = f"{R.PATH_HARD_NEGATIVES}/{k}"
+        layout = [("anchor", anchor, (255, 255, 255)), ("positive", batch[1], (80, 220, 80))]
+        text = f"track {tid}, AC / CAC of the positive pair {ac:.3f}; cos(anchor, positive) {cos[0]:.3f}"
+        if neg_js:
+            h = int(np.argmax(cos[1:]))
+            layout.append(("negative", batch[2 + h], (240, 70, 70)))
+            text += f"; hardest negative: detection {neg_js[h]}, cos {cos[1 + h]:.3f}"
+        for slot, (name, pts, color) in enumerate(layout):
+            shifted = np.asarray(pts[:, :3], np.float32) + np.float32([0.0, -6.0 * slot, 0.0])
+            rec.log(f"{base}/{name}", rr_points(shifted, color))
+        rec.log(f"{base}/info", _text(text))
+    for j in current.values():
+        crop(j)
+    return {tid: crops[j] for tid, j in current.items()}
+
+
+def rr_points(points: np.ndarray, color) -> object:
+    import rerun as rr
+
+    return rr.Points3D(points, colors=[color], radii=0.03)
+
+
+def _text(text: str) -> object:
+    import rerun as rr
+
+    return rr.TextDocument(text)

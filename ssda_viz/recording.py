@@ -114,6 +114,7 @@ def default_blueprint() -> rrb.Blueprint:
                 rrb.BarChartView(origin=PATH_AC_INCORRECT, name="AC of incorrect associations (running)"),
                 rrb.TimeSeriesView(origin=PATH_SERIES, name="tracks, matches, mean AC, ID switches"),
                 rrb.TextLogView(origin=PATH_ERROR_LOG, name="association errors"),
+                rrb.Spatial3DView(origin=PATH_HARD_NEGATIVES, name="hard negatives: anchor | positive | negative"),
             ),
             row_shares=[3, 1],
         ),

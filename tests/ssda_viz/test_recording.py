@@ -87,7 +87,7 @@ def test_cli_writes_default_name_and_bad_input(tmp_path, kitti_root):
         (["--seq", "77"], "no sequence '77'"),
         (["--frames", "0:5000"], "out of bounds"),
         (["--out", "/proc/nope/x.rrd"], "cannot write"),
-        (["--checkpoint", str(tmp_path / "none.pt")], "none.pt"),
+        (["--checkpoint", str(tmp_path / "none.pt")], "checkpoint not found"),
     ]:
         r = run_cli("sequence", kitti_root, "--detections", "pointrcnn", *args)
         assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, (args, r.stderr)
@@ -162,3 +162,25 @@ def test_recording_opens_in_the_real_viewer(recorded, tmp_path):
             proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
             proc.kill()
+
+
+def test_hard_negatives_with_a_checkpoint(tmp_path):
+    import torch
+
+    from ssda_core.embedding import EmbeddingConfig, PointNetEmbedding
+    from ssda_core.train import ARCHITECTURE, save_checkpoint
+
+    torch.manual_seed(0)
+    cfg = EmbeddingConfig(widths=(16, 32, 64))
+    model = PointNetEmbedding(cfg).eval()
+    ckpt = tmp_path / "m.pt"
+    save_checkpoint(ckpt, {"architecture": ARCHITECTURE, "embedding": cfg.to_json(), "model": model.state_dict()})
+    out = tmp_path / "hn.rrd"
+    r = run_cli("sequence", "--sim-frames", "5", "--point-stride", "8", "--checkpoint", ckpt, "--out", out)
+    assert r.returncode == 0, r.stderr
+    store = RrdReader(out).store()
+    paths = set(store.schema().entity_paths())
+    for k in ("anchor", "positive", "negative", "info"):
+        assert f"/{R.PATH_HARD_NEGATIVES}/0/{k}" in paths, k
+    anchors = _rows(store, f"{R.PATH_HARD_NEGATIVES}/0/anchor", "Points3D:positions")
+    assert anchors and len(anchors[0][1]) == 150  # an aligned crop of 150 points
