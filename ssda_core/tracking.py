@@ -24,7 +24,7 @@ frames of a track, CAC, is the product of the per-frame ACs between them
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 
@@ -33,7 +33,7 @@ from scipy.optimize import linear_sum_assignment
 
 from .boxes import CLASSES, Boxes
 from .errors import ConfigError, DataFormatError
-from .geometry import fold_angle_half_pi, wrap_angle
+from .geometry import fold_angle_half_pi
 
 STATE_DIM = 11
 OBS_DIM = 7
@@ -113,6 +113,11 @@ class TrackerConfig:
         return TrackerConfig.from_json(data.get("classes", data), "ssda_core/data/covariance_kitti_pointrcnn.json")
 
 
+def _wrap(a: np.ndarray) -> np.ndarray:
+    """:func:`~ssda_core.geometry.wrap_angle` without its conversions (hot path, arrays only)."""
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
 def transition_matrix(dt: float) -> np.ndarray:
     f = np.eye(STATE_DIM)
     f[0, 7] = f[1, 8] = f[2, 9] = f[3, 10] = dt
@@ -131,14 +136,22 @@ def association_confidence(mahalanobis: np.ndarray, rows: np.ndarray, cols: np.n
     if len(rows) == 0:
         return np.zeros(0)
     own = m[rows, cols]
-    row_vals = m[rows].copy()
-    row_vals[np.arange(len(rows)), cols] = np.inf
-    col_vals = m[:, cols].T.copy()
-    col_vals[np.arange(len(rows)), rows] = np.inf
-    row_comp = row_vals.min(1) if m.shape[1] > 1 else np.full(len(rows), np.inf)
-    col_comp = col_vals.min(1) if m.shape[0] > 1 else np.full(len(rows), np.inf)
+    row_comp = _competitor(m, rows, cols)
+    col_comp = _competitor(m.T, cols, rows)
     ratio = np.minimum(row_comp, col_comp) / (own + CONFIDENCE_EPS)
     return 1.0 - np.exp(-ratio)
+
+
+def _competitor(m: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """min_{k != cols[i]} m[rows[i], k] (inf without a competitor), from each row's two
+    smallest entries."""
+    if m.shape[1] < 2:
+        return np.full(len(rows), np.inf)
+    sub = m[rows]
+    first = sub.argmin(axis=1)
+    two = np.partition(sub, 1, axis=1)
+    # The smallest entry unless it is the match's own column, then the second smallest.
+    return np.where(first == cols, two[:, 1], two[:, 0])
 
 
 def cumulative_confidence(confidences: np.ndarray, start: int, end: int) -> float:
@@ -211,19 +224,51 @@ class AssociationRecord:
 
 @dataclass
 class _Tracks:
-    """Stacked filter state of one class's live tracks."""
+    """Stacked filter state of one class's live tracks: one (T, 30) array, so that births and
+    deaths touch one array (per-row views: ``x``, ``cov``, ``ids``, ``hits``, ``age``, ``score``).
 
-    x: np.ndarray = field(default_factory=lambda: np.zeros((0, STATE_DIM)))
-    P: np.ndarray = field(default_factory=lambda: np.zeros((0, STATE_DIM, STATE_DIM)))
-    ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    hits: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    age_since_update: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    last_score: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    With diagonal P0, Q and R, F coupling each of x, y, z, yaw only with its own velocity, and
+    H = [I 0], the covariance stays block diagonal: 2 x 2 blocks (position, its velocity) and
+    1 x 1 blocks for the sizes. ``cov`` (T, 15) holds exactly those entries: the 7 observed
+    variances, the 4 position-velocity covariances, the 4 velocity variances.
+    """
 
-    def keep(self, mask: np.ndarray) -> None:
-        self.x, self.P, self.ids = self.x[mask], self.P[mask], self.ids[mask]
-        self.hits, self.age_since_update = self.hits[mask], self.age_since_update[mask]
-        self.last_score = self.last_score[mask]
+    X, COV, ID, HITS, AGE, SCORE = slice(0, 11), slice(11, 26), 26, 27, 28, 29
+    WIDTH = 30
+
+    def __init__(self) -> None:
+        self.data = np.zeros((0, self.WIDTH))
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.data[:, self.X]
+
+    @property
+    def cov(self) -> np.ndarray:
+        return self.data[:, self.COV]
+
+    @property
+    def ids(self) -> np.ndarray:
+        return self.data[:, self.ID].astype(np.int64)
+
+    @property
+    def hits(self) -> np.ndarray:
+        return self.data[:, self.HITS]
+
+    @property
+    def age_since_update(self) -> np.ndarray:
+        return self.data[:, self.AGE]
+
+    @property
+    def P(self) -> np.ndarray:
+        """The full (T, 11, 11) covariances."""
+        c = self.cov
+        P = np.zeros((len(c), STATE_DIM, STATE_DIM))
+        i7, i4 = np.arange(OBS_DIM), np.arange(4)
+        P[:, i7, i7] = c[:, :7]
+        P[:, i4, i4 + 7] = P[:, i4 + 7, i4] = c[:, 7:11]
+        P[:, i4 + 7, i4 + 7] = c[:, 11:15]
+        return P
 
 
 @dataclass(frozen=True)
@@ -242,6 +287,13 @@ def mahalanobis_matrix(predicted: np.ndarray, S_inv: np.ndarray, z: np.ndarray) 
     diff = z[None, :, :] - predicted[:, None, :]  # (T, D, 7)
     diff[..., 3] = fold_angle_half_pi(diff[..., 3])
     return np.sqrt(np.maximum(np.einsum("tdi,tij,tdj->td", diff, S_inv, diff), 0.0))
+
+
+def mahalanobis_diagonal(predicted: np.ndarray, inv_var: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """:func:`mahalanobis_matrix` for diagonal S: inv_var (T, 7) the reciprocal variances."""
+    diff = z[None, :, :] - predicted[:, None, :]
+    diff[..., 3] = fold_angle_half_pi(diff[..., 3])
+    return np.sqrt(np.einsum("tdi,ti->td", diff * diff, inv_var))
 
 
 def mahalanobis_matrix_loop(predicted: np.ndarray, S_inv: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -266,22 +318,28 @@ class ClassTracker:
         self.P0 = np.diag(config.P0)
         self.Q = np.diag(config.Q)
         self.R = np.diag(config.R)
+        self._r_diag = np.asarray(config.R)
+        p0 = np.asarray(config.P0)
+        self._cov0 = np.r_[p0[:OBS_DIM], np.zeros(4), p0[OBS_DIM:]]  # see _Tracks
+        q = np.asarray(config.Q)
+        self._q_obs, self._q_vel = q[:OBS_DIM], q[OBS_DIM:]
         self.tracks = _Tracks()
         self.next_id = id_offset
         self.frame_count = 0
         self.last_timestamp: float | None = None
-        self._dt, self._F = None, None
 
     def _predict(self, dt: float) -> None:
-        t = self.tracks
-        if len(t.ids) == 0:
+        """x = F x, P = F P F^T + Q on the block-diagonal covariance (see :class:`_Tracks`)."""
+        d = self.tracks.data
+        if len(d) == 0:
             return
-        if dt != self._dt:
-            self._dt, self._F = dt, transition_matrix(dt)
-        f = self._F
-        t.x = t.x @ f.T
-        t.P = f @ t.P @ f.T + self.Q
-        t.x[:, 3] = wrap_angle(t.x[:, 3])
+        d[:, 0:4] += dt * d[:, 7:11]
+        a, b, v = d[:, 11:15], d[:, 18:22], d[:, 22:26]  # cov columns 0-3, 7-10, 11-14
+        a += 2.0 * dt * b + dt * dt * v
+        b += dt * v
+        d[:, 11:18] += self._q_obs
+        v += self._q_vel
+        d[:, 3] = _wrap(d[:, 3])
 
     def step(self, frame: int, timestamp: float, det_params: np.ndarray, association_cost=None, det_scores=None):
         """Advance to a frame with this class's detections (D, 7).
@@ -300,14 +358,23 @@ class ClassTracker:
         self.frame_count += 1
         self._predict(dt)
         t = self.tracks
+        d = t.data
         z = np.asarray(det_params, dtype=np.float64).reshape(-1, OBS_DIM)
-        n_t, n_d = len(t.ids), len(z)
+        n_t, n_d = len(d), len(z)
+        if n_t == 0 and n_d == 0:  # nothing to track (frequent for rare classes): skip the work
+            return _empty_record(frame, self.class_name), _EMPTY_REPORT
         det_scores = np.ones(n_d) if det_scores is None else np.asarray(det_scores, dtype=np.float64)
-        predicted = t.x[:, :OBS_DIM].copy()
+        record_ids = d[:, t.ID].astype(np.int64)
+        predicted = d[:, :OBS_DIM].copy()
 
-        S = t.P[:, :OBS_DIM, :OBS_DIM] + self.R  # H P H^T + R with H = [I 0]
-        S_inv = np.linalg.inv(S) if n_t and n_d else np.zeros((n_t, OBS_DIM, OBS_DIM))
-        maha = self.mahalanobis(predicted, S_inv, z)
+        # S = H P H^T + R with H = [I 0]: diagonal (see _Tracks), its inverse the reciprocals.
+        inv_var = 1.0 / (d[:, 11:18] + self._r_diag)
+        if self.mahalanobis is mahalanobis_matrix:
+            maha = mahalanobis_diagonal(predicted, inv_var, z)
+        else:  # a replacement (the benchmark's per-pair loop) gets the full inverse
+            S_inv = np.zeros((n_t, OBS_DIM, OBS_DIM))
+            S_inv[:, np.arange(OBS_DIM), np.arange(OBS_DIM)] = inv_var
+            maha = self.mahalanobis(predicted, S_inv, z)
 
         score = maha if association_cost is None else association_cost(maha, predicted)
         cost = np.where(maha < cfg.gate, score, np.inf) if association_cost is not None else maha
@@ -318,28 +385,33 @@ class ClassTracker:
 
         # Update matched tracks; flip the track's yaw by pi first when the detection points back.
         if len(rows):
-            x = t.x[rows]
-            P = t.P[rows]
-            raw = z[cols, 3] - x[:, 3]
-            flipped = np.abs(wrap_angle(raw)) > np.pi / 2
-            x[flipped, 3] = wrap_angle(x[flipped, 3] + np.pi)
-            y = z[cols] - x[:, :OBS_DIM]
-            y[:, 3] = wrap_angle(y[:, 3])
-            PHt = P[:, :, :OBS_DIM]  # P H^T
-            K = PHt @ S_inv[rows]  # (M, 11, 7); S of a matched track is the one gated on
-            x = x + np.einsum("mij,mj->mi", K, y)
-            I_KH = _EYE_STATE - K @ H
-            # Joseph form, as filterpy's KalmanFilter.update.
-            P = I_KH @ P @ np.transpose(I_KH, (0, 2, 1)) + K @ self.R @ np.transpose(K, (0, 2, 1))
-            x[:, 3] = wrap_angle(x[:, 3])
-            t.x[rows] = x
-            t.P[rows] = P
-            t.hits[rows] += 1
-            t.last_score[rows] = det_scores[cols]
-        t.age_since_update += 1
-        t.age_since_update[rows] = 0
-        updated = t.x[:, :OBS_DIM].copy()
-        record_ids = t.ids.copy()
+            m = d[rows]
+            zc = z[cols]
+            flipped = np.abs(_wrap(zc[:, 3] - m[:, 3])) > np.pi / 2
+            m[flipped, 3] = _wrap(m[flipped, 3] + np.pi)
+            y = zc - m[:, :OBS_DIM]
+            y[:, 3] = _wrap(y[:, 3])
+            # Gains K = P H^T S^-1 per block: observed part a / S, velocities b / S.
+            a, b, v = m[:, 11:18], m[:, 18:22], m[:, 22:26]
+            iv = inv_var[rows]
+            k_obs = a * iv
+            k_vel = b * iv[:, :4]
+            # Joseph form (I - K H) P (I - K H)^T + K R K^T, as filterpy's update, per block.
+            r, rp, kp, ap = self._r_diag, self._r_diag[:4], k_obs[:, :4], a[:, :4]
+            new_b = (1.0 - kp) * (b - k_vel * ap) + rp * kp * k_vel
+            new_v = k_vel**2 * ap - 2.0 * k_vel * b + v + rp * k_vel**2
+            m[:, 11:18] = (1.0 - k_obs) ** 2 * a + r * k_obs**2
+            m[:, 18:22] = new_b
+            m[:, 22:26] = new_v
+            m[:, :OBS_DIM] += k_obs * y
+            m[:, 7:11] += k_vel * y[:, :4]
+            m[:, 3] = _wrap(m[:, 3])
+            m[:, t.HITS] += 1
+            m[:, t.AGE] = -1  # becomes 0 below
+            m[:, t.SCORE] = det_scores[cols]
+            d[rows] = m
+        d[:, t.AGE] += 1
+        updated = d[:, :OBS_DIM].copy()
 
         # Births from unmatched detections.
         free = np.ones(n_d, bool)
@@ -348,25 +420,27 @@ class ClassTracker:
         born_ids = np.arange(self.next_id, self.next_id + len(unmatched), dtype=np.int64)
         self.next_id += len(unmatched)
         if len(unmatched):
-            x0 = np.zeros((len(unmatched), STATE_DIM))
-            x0[:, :OBS_DIM] = z[unmatched]
-            t.x = np.concatenate([t.x, x0])
-            t.P = np.concatenate([t.P, np.repeat(self.P0[None], len(unmatched), 0)])
-            t.ids = np.concatenate([t.ids, born_ids])
-            t.hits = np.concatenate([t.hits, np.ones(len(unmatched), np.int64)])
-            t.age_since_update = np.concatenate([t.age_since_update, np.zeros(len(unmatched), np.int64)])
-            t.last_score = np.concatenate([t.last_score, det_scores[unmatched]])
+            b0 = np.zeros((len(unmatched), t.WIDTH))
+            b0[:, :OBS_DIM] = z[unmatched]
+            b0[:, t.COV] = self._cov0
+            b0[:, t.ID] = born_ids
+            b0[:, t.HITS] = 1
+            b0[:, t.SCORE] = det_scores[unmatched]
+            d = t.data = np.concatenate([d, b0])
 
         # Report matched (and newly born) tracks that are confirmed, or any in the first frames.
-        det_col = np.full(len(t.ids), -1, np.int64)
+        det_col = np.full(len(d), -1, np.int64)
         det_col[rows] = cols
         det_col[n_t:] = unmatched
-        confirmed = (t.hits >= cfg.min_hits) | (self.frame_count <= cfg.min_hits)
-        report = confirmed & ((t.age_since_update == 0) | cfg.report_coasting)
-        reported = (t.ids[report], det_col[report], t.x[report, :OBS_DIM].copy(), t.last_score[report])
+        confirmed = (d[:, t.HITS] >= cfg.min_hits) | (self.frame_count <= cfg.min_hits)
+        report = confirmed & ((d[:, t.AGE] == 0) | cfg.report_coasting)
+        rep = d[report]
+        reported = (rep[:, t.ID].astype(np.int64), det_col[report], rep[:, :OBS_DIM], rep[:, t.SCORE])
 
         # Deaths.
-        t.keep(t.age_since_update < cfg.max_age)
+        alive = d[:, t.AGE] < cfg.max_age
+        if not alive.all():
+            t.data = d[alive]
 
         record = AssociationRecord(
             frame=frame,
@@ -375,7 +449,7 @@ class ClassTracker:
             detection_indices=np.arange(n_d),
             mahalanobis=maha,
             association=score,
-            matches=np.stack([rows, cols], 1) if len(rows) else np.zeros((0, 2), np.int64),
+            matches=np.column_stack([rows, cols]) if len(rows) else np.zeros((0, 2), np.int64),
             confidence=confidence,
             predicted=predicted,
             updated=updated,
@@ -415,6 +489,15 @@ class Tracker:
                 Boxes(boxes, np.full(len(ids), c), scores=scores, track_ids=ids, frames=np.full(len(ids), frame), bbox2d=bbox)
             )
         return FrameOutput(Boxes.concatenate(parts), np.concatenate(det_index) if det_index else np.zeros(0, np.int64), records)
+
+
+_EMPTY_REPORT = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, OBS_DIM)), np.zeros(0))
+
+
+def _empty_record(frame: int, class_name: str) -> AssociationRecord:
+    e_i, e_m = np.zeros(0, np.int64), np.zeros((0, 0))
+    return AssociationRecord(frame, class_name, e_i, e_i, e_m, e_m, np.zeros((0, 2), np.int64), np.zeros(0),
+                             np.zeros((0, OBS_DIM)), np.zeros((0, OBS_DIM)), e_i, e_i)
 
 
 def _bind(cost_fn, detections: Boxes, idx: np.ndarray):
