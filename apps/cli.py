@@ -407,6 +407,46 @@ def eval_mot(
 
 
 @app.command()
+def report(
+    dataset: Path = DatasetArg,
+    detections: str = typer.Option(..., help="Detection source, or 'gt' for ground-truth boxes as detections."),
+    split: str | None = typer.Option(None, help="Named split or comma list of sequence ids; all by default."),
+    out: Path = typer.Option(Path("report.html"), help="The HTML page to write (self-contained)."),
+    classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+    as_json: bool = typer.Option(False, "--json", help="Print the numbers as JSON: class|all -> mean_conf_correct, ..."),
+) -> None:
+    """Confidence vs correctness: judge every association against ground truth; write an HTML report."""
+    from ssda_core.confidence import Judged, judge_sequence, report_numbers
+    from ssda_core.datasets import open_dataset
+    from ssda_viz.report import render_report, write_report
+
+    ds = open_dataset(dataset)
+    if detections != "gt" and detections not in ds.detection_sources:
+        fail(f"{dataset}: no detection source {detections!r}; available: {', '.join(ds.detection_sources) or 'none'} (or gt)")
+    class_names = parse_classes(classes)
+    seqs = ds.sequences(split)
+    if any(s.gt is None for s in seqs):
+        fail(f"{dataset}: the report needs ground truth, and a sequence of the split has none")
+    parts: dict[int, list] = {}
+    with _progress(len(seqs), "judging sequences") as advance:
+        for seq in seqs:
+            for k, j in judge_sequence(seq, detections, classes=class_names).items():
+                parts.setdefault(k, []).append(j)
+            advance()
+    judged = {k: Judged.concatenate(v) for k, v in parts.items()}
+    numbers = report_numbers(judged, class_names)
+    title = f"Association confidence vs correctness: {ds.name}, detections {detections}, split {split or 'all'}"
+    write_report(out, render_report(title, judged, numbers))
+    if as_json:
+        keys = ("mean_conf_correct", "mean_conf_incorrect", "auroc", "n_correct", "n_incorrect")
+        typer.echo(json.dumps({c: {k: v[k] for k in keys} for c, v in numbers["ac"].items()}, indent=2))
+    else:
+        a = numbers["ac"]["all"]
+        typer.echo(f"AC: correct {a['mean_conf_correct']:.3f} vs incorrect {a['mean_conf_incorrect'] or float('nan'):.3f}, "
+                   f"AUROC {a['auroc']:.3f} ({a['n_correct']} correct, {a['n_incorrect']} incorrect); wrote {out}")
+
+
+@app.command()
 def demo(
     out: Path = typer.Option(Path("demo-out"), help="Output folder (replaced if it holds an earlier demo)."),
     sequences: int = typer.Option(3, help="Simulated sequences."),

@@ -4,7 +4,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 need=()
-for pkg in libusb-1.0-0 libvulkan1 mesa-vulkan-drivers; do
+# chromium: the report test renders the HTML page in headless Chromium.
+for pkg in libusb-1.0-0 libvulkan1 mesa-vulkan-drivers chromium; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || need+=("$pkg")
 done
 if [ ${#need[@]} -gt 0 ]; then

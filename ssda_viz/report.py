@@ -1,0 +1,115 @@
+"""The confidence-vs-correctness report: one self-contained HTML page, figures as inline SVG."""
+
+from __future__ import annotations
+
+import html
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ssda_core.confidence import Judged
+
+CORRECT, INCORRECT = "#2e9d57", "#d9483b"
+
+
+def _histogram_svg(figure_id: str, title: str, correct: np.ndarray, incorrect: np.ndarray, bins: int = 20) -> str:
+    """Two normalised histograms (correct, incorrect) over [0, 1]."""
+    w, h, pad = 360, 200, 30
+    edges = np.linspace(0, 1, bins + 1)
+    hc = np.histogram(correct, edges)[0].astype(float)
+    hi = np.histogram(incorrect, edges)[0].astype(float)
+    hc = hc / hc.sum() if hc.sum() else hc
+    hi = hi / hi.sum() if hi.sum() else hi
+    top = max(hc.max(initial=0), hi.max(initial=0), 1e-9)
+    bw = (w - 2 * pad) / bins
+    parts = [f'<svg class="figure" data-figure="{figure_id}" width="{w}" height="{h + 20}" viewBox="0 0 {w} {h + 20}" xmlns="http://www.w3.org/2000/svg">',
+             f'<text x="{w / 2}" y="14" text-anchor="middle" font-size="12">{html.escape(title)}</text>']
+    for k in range(bins):
+        for j, (vals, color) in enumerate(((hc, CORRECT), (hi, INCORRECT))):
+            bh = (h - pad - 20) * vals[k] / top
+            x = pad + k * bw + j * bw / 2
+            parts.append(f'<rect x="{x:.1f}" y="{h - pad - bh:.1f}" width="{bw / 2 - 0.5:.1f}" height="{bh:.1f}" fill="{color}"/>')
+    parts.append(f'<line x1="{pad}" y1="{h - pad}" x2="{w - pad}" y2="{h - pad}" stroke="#333"/>')
+    for t in (0, 0.5, 1):
+        parts.append(f'<text x="{pad + t * (w - 2 * pad):.1f}" y="{h - pad + 14}" text-anchor="middle" font-size="10">{t:g}</text>')
+    parts.append(f'<text x="{w - pad}" y="{h + 8}" text-anchor="end" font-size="10" fill="{CORRECT}">correct n={len(correct)}</text>')
+    parts.append(f'<text x="{pad}" y="{h + 8}" font-size="10" fill="{INCORRECT}">incorrect n={len(incorrect)}</text>')
+    parts.append("</svg>")
+    return "".join(parts)
+
+
+def _reliability_svg(figure_id: str, title: str, reliability: list[dict]) -> str:
+    w, h, pad = 300, 220, 30
+    parts = [f'<svg class="figure" data-figure="{figure_id}" width="{w}" height="{h}" viewBox="0 0 {w} {h}" xmlns="http://www.w3.org/2000/svg">',
+             f'<text x="{w / 2}" y="14" text-anchor="middle" font-size="12">{html.escape(title)}</text>',
+             f'<line x1="{pad}" y1="{h - pad}" x2="{w - pad}" y2="{pad}" stroke="#bbb" stroke-dasharray="4"/>',
+             f'<rect x="{pad}" y="{pad}" width="{w - 2 * pad}" height="{h - 2 * pad}" fill="none" stroke="#333"/>']
+    pts = []
+    for b in reliability:
+        if b["fraction_correct"] is None:
+            continue
+        x = pad + (b["low"] + b["high"]) / 2 * (w - 2 * pad)
+        y = h - pad - b["fraction_correct"] * (h - 2 * pad)
+        pts.append(f"{x:.1f},{y:.1f}")
+        parts.append(f'<circle cx="{x:.1f}" cy="{y:.1f}" r="{2 + min(6, math.log1p(b["n"])):.1f}" fill="#3367d6"/>')
+    if pts:
+        parts.append(f'<polyline points="{" ".join(pts)}" fill="none" stroke="#3367d6"/>')
+    parts.append(f'<text x="{w / 2}" y="{h - 8}" text-anchor="middle" font-size="10">confidence bin (dot size: count)</text>')
+    parts.append("</svg>")
+    return "".join(parts)
+
+
+def _fmt(v) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "-"
+    return f"{v:.3f}" if isinstance(v, float) else str(v)
+
+
+def render_report(title: str, judged: dict[int, Judged], numbers: dict, worst: int = 15) -> str:
+    """The HTML page (a string)."""
+    ac = judged[1]
+    classes = [c for c in numbers["ac"] if c != "all"]
+    out = [f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>",
+           "<style>body{font-family:sans-serif;margin:24px;max-width:1200px}table{border-collapse:collapse;margin:8px 0}"
+           "td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}th{background:#f3f3f3}"
+           ".row{display:flex;flex-wrap:wrap;gap:12px}</style></head><body>",
+           f"<h1>{html.escape(title)}</h1>",
+           "<p>An association is <b>correct</b> when the matched detection and the track's previous detection belong "
+           "to the same ground-truth object (detections assigned to truth by 3D IoU &ge; 0.25). CAC at k judges the two "
+           "detections k associations apart.</p>",
+           "<h2>Numbers</h2><table><tr><th>confidence</th><th>class</th><th>mean correct</th><th>mean incorrect</th>"
+           "<th>AUROC</th><th>n correct</th><th>n incorrect</th></tr>"]
+    for k, groups in numbers["cac"].items():
+        name = "AC" if k == "1" else f"CAC k={k}"
+        for cls, s in groups.items():
+            out.append(f"<tr><td>{name}</td><td>{cls}</td><td>{_fmt(s['mean_conf_correct'])}</td><td>{_fmt(s['mean_conf_incorrect'])}</td>"
+                       f"<td>{_fmt(s['auroc'])}</td><td>{s['n_correct']}</td><td>{s['n_incorrect']}</td></tr>")
+    out.append("</table>")
+    out.append("<h2>AC of correct and incorrect associations (the paper's Figure 3b)</h2><div class='row'>")
+    for cls in [*classes, "all"]:
+        j = ac if cls == "all" else ac.select(ac.class_name == cls)
+        out.append(_histogram_svg(f"ac-{cls}", f"AC, {cls}", j.confidence[j.correct], j.confidence[~j.correct]))
+    out.append("</div><h2>CAC over k frames (all classes)</h2><div class='row'>")
+    for k, j in judged.items():
+        out.append(_histogram_svg(f"cac-{k}", f"CAC, k = {k}", j.confidence[j.correct], j.confidence[~j.correct]))
+    out.append("</div><h2>Reliability (fraction correct per AC bin)</h2><div class='row'>")
+    for cls in [*classes, "all"]:
+        out.append(_reliability_svg(f"reliability-{cls}", f"AC reliability, {cls}", numbers["ac"][cls]["reliability"]))
+    out.append("</div>")
+    wrong = ac.select(~ac.correct)
+    order = np.argsort(-wrong.confidence, kind="stable")[:worst]
+    out.append("<h2>Most confident wrong associations</h2><table><tr><th>AC</th><th>class</th><th>sequence</th><th>frame</th>"
+               "<th>track</th><th>object before</th><th>object after</th><th>where to look</th></tr>")
+    for i in order:
+        out.append(f"<tr><td>{wrong.confidence[i]:.3f}</td><td>{wrong.class_name[i]}</td><td>{wrong.sequence[i]}</td><td>{wrong.frame[i]}</td>"
+                   f"<td>{wrong.track[i]}</td><td>{wrong.object_before[i]}</td><td>{wrong.object_after[i]}</td>"
+                   f"<td>ssda-viz sequence ... --seq {wrong.sequence[i]}: /world/errors, /log/errors at frame {wrong.frame[i]}</td></tr>")
+    out.append("</table></body></html>")
+    return "\n".join(out)
+
+
+def write_report(path: str | Path, text: str) -> None:
+    from ssda_core.io import write_text_atomic
+
+    write_text_atomic(path, text)
