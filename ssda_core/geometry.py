@@ -79,23 +79,33 @@ def points_in_boxes(points: np.ndarray, boxes: np.ndarray, margin: float = 1.0) 
     """Mask of points inside each box (boundary included). points (N, 3+), boxes (M, 7) -> (M, N) bool.
 
     ``margin`` scales every box's size first (1.1 = 10 % larger in l, w and h).
-    Vectorised over all boxes; points are pre-filtered per box by its bounding circle
-    so that large clouds (100k points) and many boxes stay cheap.
+    See :func:`points_in_boxes_index` for the indices instead of a mask.
+    """
+    mask = np.zeros((len(np.asarray(boxes).reshape(-1, BOX_DIM)), len(points)), dtype=bool)
+    for m, idx in enumerate(points_in_boxes_index(points, boxes, margin)):
+        mask[m, idx] = True
+    return mask
+
+
+def points_in_boxes_index(points: np.ndarray, boxes: np.ndarray, margin: float = 1.0) -> list[np.ndarray]:
+    """Per box (M, 7), the indices of the points (N, 3+) inside it (boundary included).
+
+    Points are pre-filtered per box on x in their own dtype (padded), then tested exactly in
+    float64: few boxes scan x directly, many boxes share one sort by x. Cheap for 100k points.
     """
     points = np.asarray(points)
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, BOX_DIM)
-    mask = np.zeros((len(boxes), len(points)), dtype=bool)
+    empty = np.zeros(0, np.int64)
     if len(boxes) == 0 or len(points) == 0:
-        return mask
+        return [empty for _ in range(len(boxes))]
     half = boxes[:, L:H + 1] * (0.5 * margin)
-    # Coarse filter on x in the points' own dtype (padded), the exact test in float64 on the
-    # few candidates: few boxes scan x directly, many boxes share one sort by x.
     radius = np.hypot(half[:, 0], half[:, 1]) * (1 + 1e-6) + 1e-3
     xs_all = points[:, 0]
     use_sort = len(boxes) > 48
     if use_sort:
         order = np.argsort(xs_all)
         xs = xs_all[order]
+    out = []
     for m, box in enumerate(boxes):
         if use_sort:
             lo = np.searchsorted(xs, box[X] - radius[m], side="left")
@@ -104,6 +114,7 @@ def points_in_boxes(points: np.ndarray, boxes: np.ndarray, margin: float = 1.0) 
         else:
             idx = np.nonzero(np.abs(xs_all - box[X]) <= radius[m])[0]
         if len(idx) == 0:
+            out.append(empty)
             continue
         p = points[idx, :3].astype(np.float64)
         c, s = np.cos(box[YAW]), np.sin(box[YAW])
@@ -113,8 +124,8 @@ def points_in_boxes(points: np.ndarray, boxes: np.ndarray, margin: float = 1.0) 
             & (np.abs(-s * dx + c * dy) <= half[m, 1])
             & (np.abs(p[:, 2] - box[Z]) <= half[m, 2])
         )
-        mask[m, idx[inside]] = True
-    return mask
+        out.append(idx[inside])
+    return out
 
 
 @dataclass(frozen=True)

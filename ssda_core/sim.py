@@ -34,7 +34,7 @@ import numpy as np
 from .boxes import CLASSES, Boxes
 from .detector_model import DetectorModel
 from .errors import ConfigError
-from .geometry import fold_angle_half_pi, points_in_boxes, wrap_angle
+from .geometry import fold_angle_half_pi, points_in_boxes, points_in_boxes_index, wrap_angle
 from .kitti import Calibration, project_to_image
 
 SIM_CLASSES = CLASSES
@@ -688,7 +688,7 @@ class Simulator:
         params = np.array(rows).reshape(-1, 7)
         # Only points ahead and within the label range can fall in a labelled box.
         ahead = points[(points[:, 0] > 0) & (np.abs(points[:, 1]) < cfg.label_range + 5) & (points[:, 0] < cfg.label_range + 5)]
-        n_pts = points_in_boxes(ahead, params).sum(1) if len(params) else np.zeros(0, np.int64)
+        n_pts = np.array([len(i) for i in points_in_boxes_index(ahead, params)], np.int64)
         return Boxes(
             params, np.array(labels, dtype=str), track_ids=np.array(ids, np.int64), frames=np.full(len(rows), i),
             bbox2d=project_to_image(params, self.calibration, IMAGE_SIZE), truncation=np.zeros(len(rows)),

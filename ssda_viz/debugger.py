@@ -11,7 +11,7 @@ from typing import Callable
 import numpy as np
 
 from ssda_core.boxes import CLASSES, Boxes
-from ssda_core.geometry import points_in_boxes
+from ssda_core.geometry import points_in_boxes_index
 from ssda_core.pseudo import frame_detections
 from ssda_core.tracking import Tracker, TrackerConfig
 
@@ -59,6 +59,9 @@ def record_sequence(
     start, stop = frames if frames is not None else (0, sequence.num_frames)
     tracker = Tracker(config, classes)
     previous_crops: dict[int, np.ndarray] = {}  # track id -> crop of its last detection
+    series_frames: list[int] = []
+    series_times: list[float] = []
+    series: dict[str, list[float]] = {"tracks": [], "matches": [], "mean_ac": [], "id_switches": []}
     judge = R.Judge()
     summary = RecordSummary(Path(path))
     sheet_images: list[np.ndarray] = []
@@ -81,9 +84,8 @@ def record_sequence(
                 pts = points[::point_stride]
                 colors = height_colors_u8(pts)
                 if len(tracks):
-                    inside = points_in_boxes(pts, tracks.params)
-                    for k in range(len(tracks)):
-                        colors[inside[k]] = R.track_color(int(tracks.track_ids[k]))
+                    for k, idx in enumerate(points_in_boxes_index(pts, tracks.params)):
+                        colors[idx] = R.track_color(int(tracks.track_ids[k]))
                 R.log_points(rec, pts, colors)
 
             if gt is not None:
@@ -93,6 +95,7 @@ def record_sequence(
 
             # Per class: predicted boxes of every live track, the matrices, the judgement.
             predicted_parts, frame_ac, n_matches, n_tracks = [], [], 0, 0
+            axes: dict[str, tuple[list[str], list[str]]] = {}
             shapes = {}
             det_truth = judge.assign(dets, gt, judge.min_iou) if gt is not None else None
             error_boxes = []
@@ -105,18 +108,14 @@ def record_sequence(
                 frame_ac.extend(record.confidence.tolist())
                 predicted_parts.append(Boxes(record.predicted, np.full(T, c), track_ids=record.track_ids))
                 base = f"{R.PATH_ASSOCIATION}/{c}"
-                R.log_matrix(rec, f"{base}/mahalanobis", record.mahalanobis)
                 matched = np.zeros((T, D), np.float32)
                 ac = np.zeros((T, D), np.float32)
                 if len(record.matches):
                     matched[record.matches[:, 0], record.matches[:, 1]] = 1.0
                     ac[record.matches[:, 0], record.matches[:, 1]] = record.confidence
-                R.log_match_layers(rec, f"{base}/matching", record.association, matched, ac)
+                R.log_association_matrices(rec, f"{base}/matrices", record.mahalanobis, record.association, matched, ac)
                 R.log_heatmap(rec, f"{base}/heatmap", record.mahalanobis, high=2 * tracker.config.for_class(c).gate)
-                R.log_axis_labels(
-                    rec, f"{base}/labels", [f"track {i}" for i in record.track_ids],
-                    [f"det {j} ({dets.scores[j]:.2f})" for j in record.detection_indices],
-                )
+                axes[c] = ([f"track {i}" for i in record.track_ids], [f"det {j} ({dets.scores[j]:.2f})" for j in record.detection_indices])
                 if det_truth is not None:
                     errs = _judge_record(judge, record, det_truth, dets, f)
                     for _kind, row, col, text in errs:
@@ -126,6 +125,7 @@ def record_sequence(
                             error_boxes.append(Boxes(record.predicted[row][None], [c], track_ids=[record.track_ids[row]]))
                         if col is not None:
                             error_boxes.append(dets.select([record.detection_indices[col]]))
+            R.log_axis_labels(rec, f"{R.PATH_ASSOCIATION}/labels", axes)
             predicted = Boxes.concatenate(predicted_parts)
             R.log_boxes(rec, R.PATH_PREDICTED, predicted, R.track_colors(predicted.track_ids) // 2 + 60)
             errors = Boxes.concatenate(error_boxes)
@@ -136,10 +136,12 @@ def record_sequence(
             if det_truth is not None and ((f - start) % 5 == 0 or f == stop - 1):
                 R.log_histogram(rec, R.PATH_AC_CORRECT, np.array(judge.correct_ac))
                 R.log_histogram(rec, R.PATH_AC_INCORRECT, np.array(judge.incorrect_ac))
-            R.log_scalar(rec, "tracks", n_tracks)
-            R.log_scalar(rec, "matches", n_matches)
-            R.log_scalar(rec, "mean_ac", float(np.mean(frame_ac)) if frame_ac else 0.0)
-            R.log_scalar(rec, "id_switches", judge.id_switches)
+            series_frames.append(f)
+            series_times.append(ts)
+            series["tracks"].append(n_tracks)
+            series["matches"].append(n_matches)
+            series["mean_ac"].append(float(np.mean(frame_ac)) if frame_ac else 0.0)
+            series["id_switches"].append(judge.id_switches)
 
             if render is not None and (f - start) % render.every == 0:
                 image = render_frame(points, tracks, R.track_colors(tracks.track_ids), View(kind=render.view))
@@ -158,6 +160,9 @@ def record_sequence(
             summary.matrix_shapes.append(shapes)
             if on_frame is not None:
                 on_frame()
+        # The scalar series go in one call each at the end (also after an interruption, so
+        # nothing is lost of the frames already recorded).
+        R.send_series(rec, series_frames, series_times, series)
         summary.id_switches = judge.id_switches
     if render is not None and sheet_images:
         sheet = render.directory / f"{sequence.name}_contact_sheet.png"

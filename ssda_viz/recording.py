@@ -104,7 +104,7 @@ def default_blueprint() -> rrb.Blueprint:
                 rrb.Spatial3DView(origin="world", name="3D: points, truth, detections, tracks"),
                 rrb.Vertical(
                     *[rrb.Spatial2DView(origin=f"{PATH_ASSOCIATION}/{c}/heatmap", name=f"{c}: Mahalanobis (tracks x detections)") for c in CLASSES],
-                    rrb.TextDocumentView(origin=f"{PATH_ASSOCIATION}", name="matrix axes"),
+                    rrb.TextDocumentView(origin=f"{PATH_ASSOCIATION}/labels", name="matrix axes"),
                 ),
                 column_shares=[3, 2],
             ),
@@ -167,18 +167,15 @@ def log_boxes(rec: rr.RecordingStream, path: str, boxes: Boxes, colors: np.ndarr
     )
 
 
-def log_matrix(rec: rr.RecordingStream, path: str, matrix: np.ndarray) -> None:
-    """A tracks x detections matrix as a tensor."""
-    rec.log(path, rr.Tensor(np.asarray(matrix, dtype=np.float32).reshape(matrix.shape), dim_names=["track", "detection"]))
+MATRIX_LAYERS = ("mahalanobis", "score", "matched", "confidence")
 
 
-MATCH_LAYERS = ("score", "matched", "confidence")
-
-
-def log_match_layers(rec: rr.RecordingStream, path: str, score: np.ndarray, matched: np.ndarray, confidence: np.ndarray) -> None:
-    """The association score, the matches (1 / 0) and each match's AC (0 elsewhere) as one
-    (3, tracks, detections) tensor: one log call instead of three."""
-    stack = np.stack([score, matched, confidence]).astype(np.float32)
+def log_association_matrices(rec: rr.RecordingStream, path: str, mahalanobis: np.ndarray, score: np.ndarray,
+                             matched: np.ndarray, confidence: np.ndarray) -> None:
+    """A class's (4, tracks, detections) tensor, layers :data:`MATRIX_LAYERS`: the Mahalanobis
+    distances, the score matched on, the matches (1 / 0), each match's AC (0 elsewhere).
+    One log call instead of four."""
+    stack = np.stack([mahalanobis, score, matched, confidence]).astype(np.float32)
     rec.log(path, rr.Tensor(stack, dim_names=["layer", "track", "detection"]))
 
 
@@ -190,8 +187,12 @@ def log_heatmap(rec: rr.RecordingStream, path: str, matrix: np.ndarray, high: fl
     rec.log(path, rr.DepthImage(np.minimum(m, high), meter=1.0, colormap="viridis", depth_range=(0.0, high)))
 
 
-def log_axis_labels(rec: rr.RecordingStream, path: str, rows: list[str], cols: list[str]) -> None:
-    text = "**rows (tracks):** " + ", ".join(rows or ["none"]) + "\n\n**columns (detections):** " + ", ".join(cols or ["none"])
+def log_axis_labels(rec: rr.RecordingStream, path: str, axes: dict[str, tuple[list[str], list[str]]]) -> None:
+    """One markdown document naming every class's matrix rows (tracks) and columns (detections)."""
+    text = "\n\n".join(
+        f"**{c}** rows (tracks): " + (", ".join(rows) or "none") + "; columns (detections): " + (", ".join(cols) or "none")
+        for c, (rows, cols) in axes.items()
+    )
     rec.log(path, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN))
 
 
@@ -203,6 +204,15 @@ def log_histogram(rec: rr.RecordingStream, path: str, values: np.ndarray, bins: 
 
 def log_scalar(rec: rr.RecordingStream, name: str, value: float) -> None:
     rec.log(f"{PATH_SERIES}/{name}", rr.Scalars(float(value)))
+
+
+def send_series(rec: rr.RecordingStream, frames: list[int], times: list[float], series: dict[str, list[float]]) -> None:
+    """Whole scalar series in one call each (cheaper than a log call per frame)."""
+    if not frames:
+        return
+    indexes = [rr.TimeColumn("frame", sequence=np.asarray(frames)), rr.TimeColumn("sensor_time", duration=np.asarray(times))]
+    for name, values in series.items():
+        rec.send_columns(f"{PATH_SERIES}/{name}", indexes=indexes, columns=rr.Scalars.columns(scalars=np.asarray(values, np.float64)))
 
 
 def log_error(rec: rr.RecordingStream, text: str) -> None:

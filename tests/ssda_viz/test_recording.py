@@ -20,7 +20,7 @@ DOCUMENTED = [
     R.PATH_POINTS, R.PATH_GT, R.PATH_DETECTIONS, R.PATH_PREDICTED, R.PATH_UPDATED, R.PATH_ERRORS,
     R.PATH_AC_FRAME, R.PATH_AC_CORRECT, R.PATH_AC_INCORRECT, R.PATH_ERROR_LOG,
     f"{R.PATH_SERIES}/tracks", f"{R.PATH_SERIES}/matches", f"{R.PATH_SERIES}/mean_ac", f"{R.PATH_SERIES}/id_switches",
-] + [f"{R.PATH_ASSOCIATION}/Car/{k}" for k in ("mahalanobis", "matching", "heatmap", "labels")]
+] + [f"{R.PATH_ASSOCIATION}/Car/{k}" for k in ("matrices", "heatmap")] + [f"{R.PATH_ASSOCIATION}/labels"]
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +50,8 @@ def test_documented_paths_and_blueprint(recorded):
     assert any(b.kind == "blueprint" for b in reader.blueprints())
     doc = (Path(__file__).resolve().parents[2] / "docs" / "recording.md").read_text()
     for p in DOCUMENTED:
-        assert f"`/{p.split('/Car/')[0]}" in doc or f"`/{p}`" in doc, p
+        documented = p.replace("/Car/", "/<Class>/")
+        assert f"`/{documented}`" in doc or f"`/{p}`" in doc or f"`/{documented.rsplit('/', 1)[0]}" in doc, p
 
 
 def test_box_counts_and_matrix_shapes_equal_the_trackers(recorded):
@@ -60,11 +61,11 @@ def test_box_counts_and_matrix_shapes_equal_the_trackers(recorded):
     assert [f for f, _ in tracks] == list(range(8))
     assert [len(v) for _, v in tracks] == summary.boxes_per_frame
     assert sum(summary.boxes_per_frame) > 0
-    maha = _rows(store, f"{R.PATH_ASSOCIATION}/Car/mahalanobis", "Tensor:data")
-    assert len(maha) == 8
-    for (f, v), shapes in zip(maha, summary.matrix_shapes):
+    matrices = _rows(store, f"{R.PATH_ASSOCIATION}/Car/matrices", "Tensor:data")
+    assert len(matrices) == 8
+    for (f, v), shapes in zip(matrices, summary.matrix_shapes):
         shape = tuple(d["size"] if isinstance(d, dict) else d for d in v[0]["shape"])
-        assert shape == shapes["Car"], (f, shape, shapes["Car"])
+        assert shape == (len(R.MATRIX_LAYERS), *shapes["Car"]), (f, shape, shapes["Car"])
 
 
 def test_rrd_verify_passes(recorded):
