@@ -24,6 +24,8 @@ app = typer.Typer(
 )
 eval_app = typer.Typer(help="Evaluate tracking results or embeddings.", no_args_is_help=True)
 app.add_typer(eval_app, name="eval")
+experiment_app = typer.Typer(help="Run the paper's experiments on the built-in world.", no_args_is_help=True)
+app.add_typer(experiment_app, name="experiment")
 
 DatasetArg = typer.Argument(..., help="Dataset folder: KITTI tracking layout or the AV2 sample.", show_default=False)
 
@@ -382,6 +384,20 @@ def eval_sot(
         typer.echo(json.dumps(result.to_json()))
     else:
         typer.echo(f"accuracy {result.accuracy:.2f} % over {result.choices} choices ({result.mean_candidates:.2f} candidates each)")
+
+
+@experiment_app.command("paper")
+def experiment_paper(
+    out: Path = typer.Option(..., help="Output folder: results.md, results.json, data, pseudo-labels, checkpoints."),
+    profile: str = typer.Option("quick", help="quick (sized for under 20 minutes on two cores), full, or smoke (seconds, for tests)."),
+    seeds: int | None = typer.Option(None, help="Seeds; the profile's default (quick 2, full 3)."),
+) -> None:
+    """The paper's Tables 1 and 2: three regimes, four ablations, baselines, with and without noise."""
+    from ssda_core.experiment import run_paper_experiment
+
+    results = run_paper_experiment(out, profile, seeds, log=lambda m: typer.echo(m, err=True))
+    typer.echo((out / "results.md").read_text())
+    typer.echo(f"wrote {out / 'results.md'} and {out / 'results.json'} ({results['seconds']:.0f} s)")
 
 
 @eval_app.command("mot")

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from .boxes import CLASSES, Boxes
+from .boxes import CLASSES
 from .errors import ConfigError, MissingDataError
 from .geometry import crop_and_align
 
@@ -42,65 +42,83 @@ def _crops(points, boxes, rng, n_points=150):
     return np.stack([crop_and_align(points[:, :3], b, n_points=n_points, rng=rng).points for b in boxes]) if len(boxes) else np.zeros((0, n_points, 3), np.float32)
 
 
-def evaluate_sot(sequences, scorer: str | torch.nn.Module, classes=CLASSES, noise: bool = False, seed: int = 0,
-                 frames: tuple[int, int] | None = None, on_sequence=None) -> SotResult:
-    """``scorer``: a model, or "random-choice" (a uniformly random candidate)."""
+@dataclass(frozen=True)
+class SotTrial:
+    """One choice: the anchor's crop (P, 3), the candidates' crops (n, P, 3), the right index."""
+
+    anchor: np.ndarray
+    candidates: np.ndarray
+    target: int
+
+
+def collect_trials(sequences, classes=CLASSES, noise: bool = False, seed: int = 0,
+                   frames: tuple[int, int] | None = None, on_sequence=None) -> list[SotTrial]:
+    """The choices of the protocol above, with their crops (made once, scored by any model)."""
     rng = np.random.default_rng(seed)
-    correct = choices = 0
-    n_candidates = 0
-    model = scorer if isinstance(scorer, torch.nn.Module) else None
-    if model is None and scorer != "random-choice":
-        raise ConfigError(f"unknown SOT scorer {scorer!r}")
-    if model is not None:
-        model.eval()
+    trials: list[SotTrial] = []
     for seq in sequences:
         if not seq.has_points:
             raise MissingDataError(f"sequence {seq.name}", "no point clouds (SOT accuracy needs crops)")
-        gt_all = seq.gt
-        if gt_all is None:
+        if seq.gt is None:
             raise MissingDataError(f"sequence {seq.name}", "no ground truth")
         start, stop = frames if frames is not None else (0, seq.num_frames)
-        anchors: dict[int, torch.Tensor | None] = {}
+        anchors: dict[int, np.ndarray] = {}
         for f in range(start, stop):
             frame = seq[f]
             gt = frame.gt.select(np.isin(frame.gt.class_names, classes))
             if len(gt) == 0:
                 continue
             points = frame.points
-            new = [k for k in range(len(gt)) if int(gt.track_ids[k]) not in anchors]
-            if new:
-                emb = _embed(model, _crops(points, gt.params[new], rng))
-                for j, k in enumerate(new):
-                    anchors[int(gt.track_ids[k])] = emb[j] if emb is not None else None
+            ids = gt.track_ids
+            new = [k for k in range(len(gt)) if int(ids[k]) not in anchors]
+            for k, crop in zip(new, _crops(points, gt.params[new], rng)):
+                anchors[int(ids[k])] = crop
+            fresh = {int(ids[k]) for k in new}
             for c in classes:
                 sel = np.nonzero(gt.class_names == c)[0]
                 if len(sel) < 2:
                     continue
-                boxes = gt.params[sel]
-                if noise:
-                    boxes = perturb(boxes, rng)
-                ids = gt.track_ids[sel]
-                targets = [k for k in range(len(sel)) if int(ids[k]) not in new_ids(gt, new)]
+                targets = [k for k in range(len(sel)) if int(ids[sel[k]]) not in fresh]
                 if not targets:
                     continue
-                cand = _embed(model, _crops(points, boxes, rng))
+                boxes = perturb(gt.params[sel], rng) if noise else gt.params[sel]
+                cand = _crops(points, boxes, rng)
                 for k in targets:
-                    if model is None:
-                        pick = int(rng.integers(len(sel)))
-                    else:
-                        pick = int(torch.argmax(cand @ anchors[int(ids[k])]))
-                    correct += int(pick == k)
-                    choices += 1
-                    n_candidates += len(sel)
+                    trials.append(SotTrial(anchors[int(ids[sel[k]])], cand, k))
         if on_sequence is not None:
             on_sequence()
-    if choices == 0:
+    return trials
+
+
+def score_trials(trials: list[SotTrial], scorer: str | torch.nn.Module, seed: int = 0, batch: int = 512) -> SotResult:
+    """Accuracy of ``scorer`` (a model, or "random-choice") on collected trials."""
+    if not trials:
         raise ConfigError("no usable track: no frame has a tracked object beside another of its class")
-    return SotResult(100.0 * correct / choices, choices, n_candidates / choices)
+    rng = np.random.default_rng(seed)
+    n_cand = np.array([len(t.candidates) for t in trials])
+    if isinstance(scorer, torch.nn.Module):
+        scorer.eval()
+        flat = np.concatenate([np.stack([t.anchor for t in trials])] + [t.candidates for t in trials])
+        emb = torch.cat([_embed(scorer, flat[i:i + batch]) for i in range(0, len(flat), batch)])
+        anchors, cands = emb[: len(trials)], emb[len(trials):]
+        correct, off = 0, 0
+        for k, t in enumerate(trials):
+            pick = int(torch.argmax(cands[off:off + len(t.candidates)] @ anchors[k]))
+            correct += int(pick == t.target)
+            off += len(t.candidates)
+    elif scorer == "random-choice":
+        correct = int(sum(int(rng.integers(n)) == t.target for n, t in zip(n_cand, trials)))
+    else:
+        raise ConfigError(f"unknown SOT scorer {scorer!r}")
+    return SotResult(100.0 * correct / len(trials), len(trials), float(n_cand.mean()))
 
 
-def new_ids(gt: Boxes, new: list[int]) -> set[int]:
-    return {int(gt.track_ids[k]) for k in new}
+def evaluate_sot(sequences, scorer: str | torch.nn.Module, classes=CLASSES, noise: bool = False, seed: int = 0,
+                 frames: tuple[int, int] | None = None, on_sequence=None) -> SotResult:
+    """``scorer``: a model, or "random-choice" (a uniformly random candidate)."""
+    if not isinstance(scorer, torch.nn.Module) and scorer != "random-choice":
+        raise ConfigError(f"unknown SOT scorer {scorer!r}")
+    return score_trials(collect_trials(sequences, classes, noise, seed, frames, on_sequence), scorer, seed)
 
 
 def _embed(model, crops):

@@ -132,3 +132,20 @@ def test_pseudo_label_train_and_sot_end_to_end(tmp_path):
     assert res["choices"] > 10 and 0 <= res["accuracy"] <= 100 and res["mean_candidates"] >= 2
     chance = evaluate_sot([SimulatedSequence(SimConfig(frames=12, actors=14), seed=4, sequence_id=1)], "random-choice")
     assert chance.choices == res["choices"]
+
+
+def test_experiment_paper_smoke_profile_writes_both_tables(tmp_path):
+    r = run_cli("experiment", "paper", "--profile", "smoke", "--out", tmp_path / "exp")
+    assert r.returncode == 0, r.stderr
+    results = json.loads((tmp_path / "exp" / "results.json").read_text())
+    assert results["profile"] == "smoke" and results["seeds"] == 1
+    assert set(results["table1"]) == {"oracle", "weakly", "self", "random-init", "random-choice"}
+    for row in results["table1"].values():
+        assert set(row) == {"accuracy", "accuracy_std", "accuracy_noise", "accuracy_noise_std"}
+        assert 0 <= row["accuracy"] <= 100
+    assert set(results["table2"]) == {"weakly", "self"}
+    assert all(set(v) == {"none", "uncertainty", "hard-negatives", "both"} for v in results["table2"].values())
+    md = (tmp_path / "exp" / "results.md").read_text()
+    assert "Table 1" in md and "Table 2" in md and "42.9" in md
+    r = run_cli("experiment", "paper", "--profile", "huge", "--out", tmp_path / "x")
+    assert r.returncode == 2 and "--profile must be one of" in r.stderr
