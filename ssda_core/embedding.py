@@ -96,3 +96,56 @@ def embed(model: nn.Module, crops, batch_size: int = 256) -> torch.Tensor:
         for i in range(0, len(x), batch_size):
             out.append(model(x[i:i + batch_size]))
     return torch.cat(out) if out else torch.zeros((0, getattr(model, "dim", 1)))
+
+
+class FastEmbedding:
+    """Inference-only PointNet: each Conv1d + BatchNorm (eval statistics) folded into one
+    matrix, points as rows of matmuls, optional bfloat16 (AMX / AVX-512 on these CPUs), chunks
+    of crops so that the widest activations stay in cache. Same embeddings as the model in
+    eval mode (to rounding; a test compares them)."""
+
+    def __init__(self, model: PointNetEmbedding, bf16: bool = True, chunk: int = 32):
+        model = model.eval()
+        self.bf16 = bf16
+        self.chunk = chunk
+        self.transform = None
+        if model.transform is not None:
+            self.transform = (_fold(model.transform.features), [l for l in model.transform.head if isinstance(l, nn.Linear)])
+        self.layers = _fold(model.features)
+
+    def _mlp(self, x: torch.Tensor, layers, last_relu: bool) -> torch.Tensor:
+        for k, (w, b) in enumerate(layers):
+            x = torch.addmm(b, x, w)
+            if last_relu or k < len(layers) - 1:
+                x = torch.relu(x)
+        return x
+
+    def __call__(self, crops: torch.Tensor) -> torch.Tensor:
+        out = []
+        with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
+            for i in range(0, len(crops), self.chunk):
+                x = crops[i:i + self.chunk]
+                B, N, C = x.shape
+                if self.transform is not None:
+                    feats, (l1, l2) = self.transform
+                    g = self._mlp(x[..., :3].reshape(B * N, 3), feats, True).view(B, N, -1).amax(dim=1)
+                    t = l2(torch.relu(l1(g))).view(B, 3, 3) + torch.eye(3)
+                    xyz = torch.bmm(x[..., :3], t.transpose(1, 2).to(x.dtype))
+                    x = torch.cat([xyz, x[..., 3:]], dim=2)
+                h = self._mlp(x.reshape(B * N, C), self.layers, False)
+                out.append(h.view(B, N, -1).amax(dim=1).float())
+        return torch.cat(out)
+
+
+def _fold(seq: nn.Sequential) -> list[tuple[torch.Tensor, torch.Tensor]]:
+    """(W^T, b) per Conv1d(1x1) + BatchNorm1d pair, the BatchNorm folded in."""
+    mods = list(seq)
+    out = []
+    for i, m in enumerate(mods):
+        if isinstance(m, nn.Conv1d):
+            bn = mods[i + 1]
+            scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+            w = m.weight.squeeze(-1) * scale[:, None]
+            b = (m.bias - bn.running_mean) * scale + bn.bias
+            out.append((w.t().contiguous().detach(), b.detach()))
+    return out

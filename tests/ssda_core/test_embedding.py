@@ -149,3 +149,21 @@ def test_experiment_paper_smoke_profile_writes_both_tables(tmp_path):
     assert "Table 1" in md and "Table 2" in md and "42.9" in md
     r = run_cli("experiment", "paper", "--profile", "huge", "--out", tmp_path / "x")
     assert r.returncode == 2 and "--profile must be one of" in r.stderr
+
+
+def test_fast_embedding_matches_the_model():
+    from ssda_core.embedding import FastEmbedding
+
+    torch.manual_seed(1)
+    model = PointNetEmbedding()
+    model.train()
+    with torch.no_grad():
+        model(torch.randn(32, 150, 3))  # move the BatchNorm statistics off their defaults
+    model.eval()
+    x = torch.randn(40, 150, 3)
+    with torch.no_grad():
+        ref = model(x)
+    fp32 = FastEmbedding(model, bf16=False)(x)
+    assert torch.allclose(fp32, ref, rtol=1e-4, atol=1e-4)
+    bf16 = FastEmbedding(model)(x)
+    assert torch.nn.functional.cosine_similarity(bf16, ref).min() > 0.999
