@@ -232,6 +232,8 @@ def track(
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
     covariance: Path | None = typer.Option(None, help="Tracker config JSON from fit-covariance; the shipped KITTI/PointRCNN fit by default."),
     matching: str | None = typer.Option(None, help="Override the matching of every class: greedy or hungarian."),
+    association: Path | None = typer.Option(None, help="Association model from fit-association: match on it (the Mahalanobis gate kept)."),
+    checkpoint: Path | None = typer.Option(None, help="Embedding checkpoint, for an association model that uses appearance."),
 ) -> None:
     """Track detections with the probabilistic Kalman tracker; write KITTI results and association records."""
     from ssda_core.datasets import open_dataset
@@ -251,8 +253,10 @@ def track(
         config.for_class(c)
     sequences = ds.sequences(split)
     total = sum(s.num_frames for s in sequences)
+    model, embedder = _association_options(association, checkpoint)
     with _progress(total, "tracking") as advance:
-        counts = track_dataset(ds, detections, out, split, class_names, config, on_frame=advance)
+        counts = track_dataset(ds, detections, out, split, class_names, config, on_frame=advance,
+                               association_model=model, embedder=embedder)
     typer.echo(f"wrote {sum(counts.values())} track boxes ({', '.join(f'{k} {v}' for k, v in counts.items())}) "
                f"for {len(sequences)} sequences to {out}")
 
@@ -398,6 +402,52 @@ def experiment_paper(
     results = run_paper_experiment(out, profile, seeds, log=lambda m: typer.echo(m, err=True))
     typer.echo((out / "results.md").read_text())
     typer.echo(f"wrote {out / 'results.md'} and {out / 'results.json'} ({results['seconds']:.0f} s)")
+
+
+def _association_options(association: Path | None, checkpoint: Path | None):
+    """(association model or None, crop embedder or None) from the CLI options."""
+    if association is None:
+        if checkpoint is not None:
+            fail("--checkpoint needs --association (an association model that uses appearance)")
+        return None, None
+    from ssda_core.association import AssociationModel, crop_embedder
+
+    model = AssociationModel.load(association)
+    embedder = None
+    if model.uses_appearance:
+        if checkpoint is None:
+            fail(f"{association}: this association model uses appearance; pass --checkpoint")
+        from ssda_core.train import load_model
+
+        embedder = crop_embedder(load_model(checkpoint))
+    return model, embedder
+
+
+@app.command("fit-association")
+def fit_association_cmd(
+    dataset: Path = DatasetArg,
+    detections: str = typer.Option(..., help="Detection source (or gt)."),
+    checkpoint: Path | None = typer.Option(None, help="Embedding checkpoint: adds the appearance terms (a, log a)."),
+    split: str = typer.Option("train", help="The labelled split to fit on (never the evaluation split)."),
+    out: Path = typer.Option(..., help="Output JSON."),
+    classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+) -> None:
+    """Fit the logistic association score on (m, a, d, log m, log a, log d) from a labelled split."""
+    from ssda_core.association import crop_embedder, fit_association, save_model
+    from ssda_core.datasets import open_dataset
+
+    ds = open_dataset(dataset)
+    if detections != "gt" and detections not in ds.detection_sources:
+        fail(f"{dataset}: no detection source {detections!r}; available: {', '.join(ds.detection_sources) or 'none'} (or gt)")
+    embedder = None
+    if checkpoint is not None:
+        from ssda_core.train import load_model
+
+        embedder = crop_embedder(load_model(checkpoint))
+    model, info = fit_association(ds.sequences(split), detections, classes=parse_classes(classes), embedder=embedder)
+    save_model(out, model, info)
+    typer.echo(f"wrote {out}: features {', '.join(model.names)}; {info['pairs']} pairs ({info['positive']} positive), "
+               f"train accuracy {100 * info['train_accuracy']:.1f} %")
 
 
 @eval_app.command("mot")

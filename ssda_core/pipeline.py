@@ -50,6 +50,8 @@ def track_dataset(
     config: TrackerConfig | None = None,
     association_costs=None,
     on_frame: Callable[[], None] | None = None,
+    association_model=None,
+    embedder=None,
 ) -> dict[str, int]:
     """Track every sequence of ``split``; write ``OUT/<Class>/SSSS.txt`` (18-column KITTI results)
     and ``OUT/records/SSSS.npz`` (association records), each file atomically.
@@ -57,7 +59,10 @@ def track_dataset(
     out_dir = Path(out_dir)
     totals = dict.fromkeys(classes, 0)
     for seq in dataset.sequences(split):
-        outputs = list(track_sequence(seq, source, config, classes, association_costs, on_frame))
+        from .tracking import LearnedAssociation
+
+        learned = LearnedAssociation(association_model, embedder) if association_model is not None else None
+        outputs = list(track_sequence(seq, source, config, classes, association_costs, on_frame, learned))
         tracks = Boxes.concatenate([o.tracks for o in outputs])
         rows = tracks_to_kitti(tracks, seq) if len(tracks) else None
         for c in classes:

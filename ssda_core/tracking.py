@@ -344,7 +344,7 @@ class ClassTracker:
     def step(self, frame: int, timestamp: float, det_params: np.ndarray, association_cost=None, det_scores=None):
         """Advance to a frame with this class's detections (D, 7).
 
-        ``association_cost``: optional callable (mahalanobis (T, D), predicted (T, 7)) -> (T, D)
+        ``association_cost``: optional callable (mahalanobis (T, D), predicted (T, 7), track ids (T,)) -> (T, D)
         score to match on instead of the Mahalanobis distance (the gate still applies to it and
         to the Mahalanobis distance).
 
@@ -376,7 +376,7 @@ class ClassTracker:
             S_inv[:, np.arange(OBS_DIM), np.arange(OBS_DIM)] = inv_var
             maha = self.mahalanobis(predicted, S_inv, z)
 
-        score = maha if association_cost is None else association_cost(maha, predicted)
+        score = maha if association_cost is None else association_cost(maha, predicted, record_ids)
         cost = np.where(maha < cfg.gate, score, np.inf) if association_cost is not None else maha
         gate = cfg.gate if association_cost is None else np.inf
         match = greedy_match if cfg.matching == "greedy" else hungarian_match
@@ -501,14 +501,53 @@ def _empty_record(frame: int, class_name: str) -> AssociationRecord:
 
 
 def _bind(cost_fn, detections: Boxes, idx: np.ndarray):
-    def bound(maha, predicted):
-        return cost_fn(maha, predicted, detections.select(idx))
+    def bound(maha, predicted, track_ids):
+        return cost_fn(maha, predicted, track_ids, detections.select(idx), idx)
 
     return bound
 
 
-def track_sequence(sequence, source: str, config: TrackerConfig | None = None, classes=CLASSES, association_costs=None, progress=None):
-    """Run the tracker over a whole sequence: yields one :class:`FrameOutput` per frame."""
+class LearnedAssociation:
+    """Per-frame association costs from an :class:`~ssda_core.association.AssociationModel`
+    (1 - P(same object)), with each track's last detection embedding for the appearance term."""
+
+    def __init__(self, model, embedder=None):
+        if model.uses_appearance and embedder is None:
+            raise ConfigError("this association model uses appearance: pass --checkpoint")
+        self.model = model
+        self.embedder = embedder if model.uses_appearance else None
+        self.track_emb: dict[int, np.ndarray] = {}
+        self.det_emb: np.ndarray | None = None
+
+    def costs(self, frame, detections: Boxes, classes) -> dict:
+        self.det_emb = self.embedder(frame, detections) if self.embedder is not None and len(detections) else None
+
+        def cost(maha, predicted, track_ids, dets_c, idx):
+            cos = None
+            if self.det_emb is not None:
+                dim = self.det_emb.shape[1]
+                te = np.stack([self.track_emb.get(int(t), np.zeros(dim)) for t in track_ids]) if len(track_ids) else np.zeros((0, dim))
+                cos = te @ self.det_emb[idx].T
+            # No threshold on the probability beyond the Mahalanobis gate: on KITTI train, also
+            # requiring P > 0.5 broke tracks (Car IDS 4 -> 929).
+            return self.model.cost(maha, dets_c.scores, cos)
+
+        return dict.fromkeys(classes, cost)
+
+    def update(self, out) -> None:
+        if self.det_emb is None:
+            return
+        for rec in out.records:
+            for row, col in rec.matches:
+                self.track_emb[int(rec.track_ids[row])] = self.det_emb[rec.detection_indices[col]]
+            for tid, col in zip(rec.born, rec.born_detections):
+                self.track_emb[int(tid)] = self.det_emb[rec.detection_indices[col]]
+
+
+def track_sequence(sequence, source: str, config: TrackerConfig | None = None, classes=CLASSES, association_costs=None,
+                   progress=None, association: LearnedAssociation | None = None):
+    """Run the tracker over a whole sequence: yields one :class:`FrameOutput` per frame.
+    ``association``: match on a learned association score instead of the Mahalanobis distance."""
     tracker = Tracker(config, classes)
     dets = sequence.detections(source) if source != "gt" else _gt_as_detections(sequence)
     order = np.argsort(dets.frames, kind="stable")
@@ -516,7 +555,13 @@ def track_sequence(sequence, source: str, config: TrackerConfig | None = None, c
     timestamps = sequence.timestamps
     for f in range(sequence.num_frames):
         frame_dets = dets.select(order[bounds[f]:bounds[f + 1]])
-        out = tracker.step(f, float(timestamps[f]), frame_dets, association_costs)
+        costs = association_costs
+        if association is not None:
+            frame = sequence[f] if association.embedder is not None else None
+            costs = association.costs(frame, frame_dets, classes)
+        out = tracker.step(f, float(timestamps[f]), frame_dets, costs)
+        if association is not None:
+            association.update(out)
         if progress is not None:
             progress()
         yield out
