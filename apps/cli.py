@@ -514,44 +514,102 @@ def report(
 
 @app.command()
 def demo(
-    out: Path = typer.Option(Path("demo-out"), help="Output folder (replaced if it holds an earlier demo)."),
-    sequences: int = typer.Option(3, help="Simulated sequences."),
+    out: Path = typer.Option(Path("demo-out"), help="Output folder (an earlier demo there is replaced)."),
+    sequences: int = typer.Option(6, help="Simulated sequences (train / val / test by splits.json)."),
     frames: int = typer.Option(80, help="Frames per simulated sequence."),
     seed: int = typer.Option(0, help="Random seed."),
+    render_every: int = typer.Option(20, help="Render every N-th frame of the recorded sequence."),
 ) -> None:
-    """Run the most complete pipeline so far on the built-in world: simulate, track, evaluate, record."""
+    """The whole method on the built-in world: simulate, pseudo-label, train, fit the association,
+    track with appearance, evaluate, report and record."""
     import time
 
+    import torch
+
+    from ssda_core.association import crop_embedder, fit_association, save_model
+    from ssda_core.confidence import Judged, judge_sequence, report_numbers
     from ssda_core.datasets import open_dataset
+    from ssda_core.embedding import EmbeddingConfig, PointNetEmbedding
     from ssda_core.io import write_text_atomic
     from ssda_core.mot_eval import evaluate_results
     from ssda_core.pipeline import track_dataset
+    from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
     from ssda_core.sim import SimConfig, write_dataset
+    from ssda_core.sot import collect_trials, score_trials
+    from ssda_core.train import TrainConfig, TripletIndex, load_model, train
+    from ssda_viz.debugger import RenderOptions, record_sequence
+    from ssda_viz.report import render_report, write_report
 
+    if sequences < 3:
+        fail("--sequences must be at least 3 (train, val and test)")
     start = time.perf_counter()
+    stages = 8
+
+    def stage(k: int, text: str) -> None:
+        typer.echo(f"[{k}/{stages}] {text} ({time.perf_counter() - start:.0f} s)", err=True)
+
     data = out / "data"
-    typer.echo(f"[1/4] simulating {sequences} sequences x {frames} frames (64-beam LiDAR, simulated detector)", err=True)
+    stage(1, f"simulating {sequences} sequences x {frames} frames (64-beam LiDAR, simulated detector)")
     with _progress(sequences * frames, "simulating") as advance:
         write_dataset(data, sequences, SimConfig(frames=frames), seed, overwrite=True, on_frame=advance)
     ds = open_dataset(data)
-    typer.echo("[2/4] tracking the simulated detections (probabilistic Kalman tracker)", err=True)
-    with _progress(sequences * frames, "tracking") as advance:
-        track_dataset(ds, "simulated", out / "tracks", "all", on_frame=advance)
-    typer.echo("[3/4] evaluating KITTI 3D MOT (IoU 0.25, 40 recall thresholds) on all sequences", err=True)
-    table = evaluate_results(ds, out / "tracks", "all")
-    text = format_mot_table(table)
-    write_text_atomic(out / "mot.md", text + "\n")
-    write_text_atomic(out / "mot.json", json.dumps(table, indent=2) + "\n")
-    from ssda_viz.debugger import record_sequence
-
-    last = ds.sequence(ds.sequence_ids[-1])
-    typer.echo(f"[4/4] recording sequence {last.name} for the Rerun debugger", err=True)
-    with _progress(last.num_frames, "recording") as advance:
-        summary = record_sequence(last, "simulated", out / "demo.rrd", properties={"dataset": str(data)}, point_stride=2, on_frame=advance)
+    test = ds.split_ids("test")
+    stage(2, "pseudo-labels: simulated detections + the tracker, train split (no labels used)")
+    summary = write_pseudo_labels(ds, "simulated", "tracker", out / "pseudo", "train")
+    stage(3, f"training the embedding briefly on {summary['detections']} pseudo-labelled detections")
+    emb = EmbeddingConfig(widths=(64, 128, 256))
+    index = TripletIndex(load_pseudo_labels(out / "pseudo")[1], 20, 10)
+    ckpt = out / "embedding.pt"
+    with _progress(3 * 20, "training") as advance:
+        train(index, ckpt, TrainConfig(epochs=3, batches_per_epoch=20, batch_size=32, lr=1e-3, seed=seed), emb=emb,
+              on_batch=lambda _loss: advance())
+    model = load_model(ckpt)
+    stage(4, "single-object association accuracy on the test split")
+    trials = collect_trials(ds.sequences("test"), ("Car",), False, seed)
+    torch.manual_seed(seed)
+    sot = {"trained": score_trials(trials, model), "random-init": score_trials(trials, PointNetEmbedding(emb)),
+           "random-choice": score_trials(trials, "random-choice", seed)}
+    stage(5, "fitting the association score on the val split (motion + score, and + appearance)")
+    embedder = crop_embedder(model)
+    m_score, _ = fit_association(ds.sequences("val"), "simulated")
+    m_app, _ = fit_association(ds.sequences("val"), "simulated", embedder=embedder)
+    save_model(out / "association_score.json", m_score, {})
+    save_model(out / "association_appearance.json", m_app, {})
+    stage(6, "tracking the test split: motion only, and motion + score + appearance; KITTI 3D MOT")
+    track_dataset(ds, "simulated", out / "tracks_motion", "test")
+    track_dataset(ds, "simulated", out / "tracks_appearance", "test", association_model=m_app, embedder=embedder)
+    mot_motion = evaluate_results(ds, out / "tracks_motion", "test")
+    mot_app = evaluate_results(ds, out / "tracks_appearance", "test")
+    stage(7, "confidence-vs-correctness report")
+    parts: dict[int, list] = {}
+    for s in ds.sequences("test"):
+        for k, j in judge_sequence(s, "simulated").items():
+            parts.setdefault(k, []).append(j)
+    judged = {k: Judged.concatenate(v) for k, v in parts.items()}
+    numbers = report_numbers(judged)
+    write_report(out / "report.html", render_report("Association confidence vs correctness: the demo's test split", judged, numbers))
+    stage(8, "recording the test sequence for the Rerun debugger, with renders")
+    seq = ds.sequence(test[-1])
+    with _progress(seq.num_frames, "recording") as advance:
+        rec = record_sequence(seq, "simulated", out / "demo.rrd", properties={"dataset": str(data)}, point_stride=2,
+                              render=RenderOptions(out / "renders", render_every, "bev"), on_frame=advance, embedding=model)
+    lines = ["# ssda demo", "", f"SOT accuracy (Car, test split, {sot['trained'].choices} choices, "
+             f"{sot['trained'].mean_candidates:.2f} candidates): trained {sot['trained'].accuracy:.2f} %, "
+             f"random-init {sot['random-init'].accuracy:.2f} %, random choice {sot['random-choice'].accuracy:.2f} %", "",
+             "| class | AMOTA motion | AMOTA motion + score + appearance | sAMOTA motion | sAMOTA with appearance |", "|---|---|---|---|---|"]
+    for c in mot_motion:
+        lines.append(f"| {c} | {mot_motion[c]['AMOTA']:.2f} | {mot_app.get(c, {}).get('AMOTA', float('nan')):.2f} | "
+                     f"{mot_motion[c]['sAMOTA']:.2f} | {mot_app.get(c, {}).get('sAMOTA', float('nan')):.2f} |")
+    a = numbers["ac"]["all"]
+    lines += ["", f"Confidence: mean AC {a['mean_conf_correct']:.3f} for correct vs "
+              f"{(a['mean_conf_incorrect'] or float('nan')):.3f} for incorrect associations, AUROC {a['auroc'] or float('nan'):.3f}", "",
+              f"Files: {out / 'demo.rrd'} (open with: rerun {out / 'demo.rrd'}), {out / 'report.html'}, "
+              f"{len(rec.renders)} renders and a contact sheet in {out / 'renders'}, dataset {data}.",
+              f"Run time: {time.perf_counter() - start:.0f} s."]
+    text = "\n".join(lines) + "\n"
+    write_text_atomic(out / "summary.md", text)
+    write_text_atomic(out / "mot.json", json.dumps({"motion": mot_motion, "appearance": mot_app}, indent=2) + "\n")
     typer.echo(text)
-    typer.echo(f"recording: {summary.path} ({summary.errors} association errors, {summary.id_switches} ID switches): open it with  rerun {summary.path}")
-    typer.echo(f"dataset: {data}  tracks: {out / 'tracks'}  metrics: {out / 'mot.md'}  ({time.perf_counter() - start:.0f} s)")
-    typer.echo(f"inspect: ssda-viz info {data}")
 
 def format_mot_table(table: dict[str, dict[str, float]]) -> str:
     cols = ("sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG", "FP", "FN")

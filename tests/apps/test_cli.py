@@ -159,8 +159,9 @@ def test_fit_covariance_writes_a_loadable_config(kitti_root, tmp_path):
 
 
 def test_demo_runs_the_pipeline_on_the_built_in_world(tmp_path):
-    r = run_cli("demo", "--out", tmp_path / "d", "--sequences", "1", "--frames", "12")
+    r = run_cli("demo", "--out", tmp_path / "d", "--sequences", "3", "--frames", "10", "--render-every", "5")
     assert r.returncode == 0, r.stderr
-    assert "| Car |" in r.stdout and "rerun " in r.stdout
-    for name in ("mot.md", "mot.json", "demo.rrd", "data/splits.json", "tracks/Car/0000.txt"):
+    assert "SOT accuracy" in r.stdout and "| Car |" in r.stdout and "rerun " in r.stdout
+    for name in ("summary.md", "mot.json", "demo.rrd", "report.html", "embedding.pt", "association_appearance.json",
+                 "data/splits.json", "tracks_appearance/Car/0002.txt", "renders/0002_contact_sheet.png"):
         assert (tmp_path / "d" / name).is_file(), name

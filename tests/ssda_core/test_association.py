@@ -2,8 +2,8 @@ import json
 
 import numpy as np
 import pytest
-
 from conftest import run_cli
+
 from ssda_core.association import AssociationModel, features, fit_logistic, score_to_unit
 
 
