@@ -124,8 +124,6 @@ def transition_matrix(dt: float) -> np.ndarray:
     return f
 
 
-H = np.eye(OBS_DIM, STATE_DIM)
-_EYE_STATE = np.eye(STATE_DIM)
 
 
 def association_confidence(mahalanobis: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
@@ -315,9 +313,6 @@ class ClassTracker:
     def __init__(self, class_name: str, config: ClassTrackerConfig, id_offset: int = 0):
         self.class_name = class_name
         self.config = config
-        self.P0 = np.diag(config.P0)
-        self.Q = np.diag(config.Q)
-        self.R = np.diag(config.R)
         self._r_diag = np.asarray(config.R)
         p0 = np.asarray(config.P0)
         self._cov0 = np.r_[p0[:OBS_DIM], np.zeros(4), p0[OBS_DIM:]]  # see _Tracks
