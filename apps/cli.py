@@ -63,6 +63,15 @@ def info(
     typer.echo("splits      " + "; ".join(f"{k}: {len(v)}" for k, v in summary["splits"].items()))
 
 
+def require_source(ds, dataset: Path, source: str, allow_gt: bool = True) -> None:
+    """Fail (one line, exit 2) unless ``source`` is one of the dataset's detection sources (or gt)."""
+    if allow_gt and source == "gt":
+        return
+    if source not in ds.detection_sources:
+        fail(f"{dataset}: no detection source {source!r}; available: {', '.join(ds.detection_sources) or 'none'}"
+             + (" (or gt)" if allow_gt else ""))
+
+
 CLASS_HELP = "Comma list of classes (Car, Pedestrian, Cyclist)."
 
 
@@ -190,8 +199,7 @@ def sequence(
         s = ds.sequence(seq if seq is not None else ds.sequence_ids[0])
         name = ds.name
         source = detections or (ds.detection_sources[0] if ds.detection_sources else "gt")
-        if source != "gt" and source not in ds.detection_sources:
-            fail(f"{dataset}: no detection source {source!r}; available: {', '.join(ds.detection_sources) or 'none'} (or gt)")
+        require_source(ds, dataset, source)
     start, stop = parse_frames(frames, s.num_frames)
     path = out or Path(f"ssda_{name}_{s.name}.rrd")
     render_opts = RenderOptions(render, render_every, view) if render is not None else None
@@ -241,8 +249,7 @@ def track(
     from ssda_core.tracking import TrackerConfig
 
     ds = open_dataset(dataset)
-    if detections != "gt" and detections not in ds.detection_sources:
-        fail(f"{dataset}: no detection source {detections!r}; available: {', '.join(ds.detection_sources) or 'none'} (or gt)")
+    require_source(ds, dataset, detections)
     config = TrackerConfig.load(covariance) if covariance else TrackerConfig.default()
     if matching is not None:
         if matching not in ("greedy", "hungarian"):
@@ -275,8 +282,7 @@ def fit_covariance(
     from ssda_core.io import write_text_atomic
 
     ds = open_dataset(dataset)
-    if detections not in ds.detection_sources:
-        fail(f"{dataset}: no detection source {detections!r}; available: {', '.join(ds.detection_sources) or 'none'}")
+    require_source(ds, dataset, detections, allow_gt=False)
     config, counts = fit_covariances(ds.sequences(split), detections, parse_classes(classes))
     payload = {"source": {"dataset": str(dataset), "detections": detections, "split": split, "counts": counts},
                "classes": config.to_json()}
@@ -301,8 +307,7 @@ def pseudo_label(
     if associations not in ("tracker", "gt"):
         fail(f"--associations must be tracker or gt, got {associations!r}")
     ds = open_dataset(dataset)
-    if detections != "gt" and detections not in ds.detection_sources:
-        fail(f"{dataset}: no detection source {detections!r}; available: {', '.join(ds.detection_sources) or 'none'} (or gt)")
+    require_source(ds, dataset, detections)
     seqs = ds.sequences(split)
     with _progress(len(seqs), "pseudo-labelling sequences") as advance:
         summary = write_pseudo_labels(ds, detections, associations, out, split, parse_classes(classes), min_points=min_points, on_sequence=advance)
@@ -437,8 +442,7 @@ def fit_association_cmd(
     from ssda_core.datasets import open_dataset
 
     ds = open_dataset(dataset)
-    if detections != "gt" and detections not in ds.detection_sources:
-        fail(f"{dataset}: no detection source {detections!r}; available: {', '.join(ds.detection_sources) or 'none'} (or gt)")
+    require_source(ds, dataset, detections)
     embedder = None
     if checkpoint is not None:
         from ssda_core.train import load_model
@@ -487,8 +491,7 @@ def report(
     from ssda_viz.report import render_report, write_report
 
     ds = open_dataset(dataset)
-    if detections != "gt" and detections not in ds.detection_sources:
-        fail(f"{dataset}: no detection source {detections!r}; available: {', '.join(ds.detection_sources) or 'none'} (or gt)")
+    require_source(ds, dataset, detections)
     class_names = parse_classes(classes)
     seqs = ds.sequences(split)
     if any(s.gt is None for s in seqs):

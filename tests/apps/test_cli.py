@@ -30,6 +30,16 @@ def _copy_seq(kitti_root, tmp_path, seq="0012"):
     return root
 
 
+def _corrupt_detection(root, row: int, column: int, value: str) -> None:
+    """Overwrite one field of the copied Car detection file of sequence 0012."""
+    path = root / "detections/pointrcnn/Car/0012.txt"
+    lines = path.read_text().splitlines()
+    fields = lines[row].split(",")
+    fields[column] = value
+    lines[row] = ",".join(fields)
+    path.write_text("\n".join(lines) + "\n")
+
+
 def _assert_one_line_error(r, *needles):
     assert r.returncode == 2, (r.stdout, r.stderr)
     lines = r.stderr.strip().splitlines()
@@ -50,12 +60,7 @@ def test_bad_label_line_exits_2(kitti_root, tmp_path):
 
 def test_bad_detection_value_exits_2(kitti_root, tmp_path):
     root = _copy_seq(kitti_root, tmp_path)
-    path = root / "detections/pointrcnn/Car/0012.txt"
-    lines = path.read_text().splitlines()
-    f = lines[2].split(",")
-    f[7] = "nan"
-    lines[2] = ",".join(f)
-    path.write_text("\n".join(lines) + "\n")
+    _corrupt_detection(root, row=2, column=7, value="nan")
     _assert_one_line_error(run_cli("info", root), "0012.txt:3", "NaN")
 
 
@@ -117,12 +122,7 @@ def test_track_then_eval_on_one_sequence(kitti_root, tmp_path):
 
 def test_track_nan_detection_exits_2(kitti_root, tmp_path):
     root = _copy_seq(kitti_root, tmp_path)
-    path = root / "detections/pointrcnn/Car/0012.txt"
-    lines = path.read_text().splitlines()
-    f = lines[6].split(",")
-    f[10] = "nan"
-    lines[6] = ",".join(f)
-    path.write_text("\n".join(lines) + "\n")
+    _corrupt_detection(root, row=6, column=10, value="nan")
     _assert_one_line_error(run_cli("track", root, "--detections", "pointrcnn", "--out", tmp_path / "o"), "0012.txt:7", "NaN")
 
 
