@@ -88,10 +88,11 @@ def points_in_boxes(points: np.ndarray, boxes: np.ndarray, margin: float = 1.0) 
 
 
 def points_in_boxes_index(points: np.ndarray, boxes: np.ndarray, margin: float = 1.0) -> list[np.ndarray]:
-    """Per box (M, 7), the indices of the points (N, 3+) inside it (boundary included).
+    """Per box (M, 7), the ascending indices of the points (N, 3+) inside it (boundary included).
 
-    Points are pre-filtered per box on x in their own dtype (padded), then tested exactly in
-    float64: few boxes scan x directly, many boxes share one sort by x. Cheap for 100k points.
+    Points are first pre-filtered (in their own dtype, padded, so never too tightly): a coarse
+    bird's-eye grid marks the cells any box's circumscribed circle touches, and only points in
+    marked cells are tested exactly, in float64, against every box.
     """
     points = np.asarray(points)
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, BOX_DIM)
@@ -100,32 +101,51 @@ def points_in_boxes_index(points: np.ndarray, boxes: np.ndarray, margin: float =
         return [empty for _ in range(len(boxes))]
     half = boxes[:, L:H + 1] * (0.5 * margin)
     radius = np.hypot(half[:, 0], half[:, 1]) * (1 + 1e-6) + 1e-3
-    xs_all = points[:, 0]
-    use_sort = len(boxes) > 48
-    if use_sort:
-        order = np.argsort(xs_all)
-        xs = xs_all[order]
+    candidates = _near_boxes(points, boxes, radius)
+    p = points[candidates, :3].astype(np.float64)
     out = []
-    for m, box in enumerate(boxes):
-        if use_sort:
-            lo = np.searchsorted(xs, box[X] - radius[m], side="left")
-            hi = np.searchsorted(xs, box[X] + radius[m], side="right")
-            idx = order[lo:hi]
-        else:
-            idx = np.nonzero(np.abs(xs_all - box[X]) <= radius[m])[0]
-        if len(idx) == 0:
-            out.append(empty)
-            continue
-        p = points[idx, :3].astype(np.float64)
-        c, s = np.cos(box[YAW]), np.sin(box[YAW])
-        dx, dy = p[:, 0] - box[X], p[:, 1] - box[Y]
+    # The exact test for a block of boxes against all candidates at once (block x candidates
+    # stays under about a million), then one nonzero per box.
+    block = max(1, (1 << 20) // max(len(candidates), 1))
+    for b0 in range(0, len(boxes), block):
+        bx = boxes[b0:b0 + block]
+        c, s = np.cos(bx[:, YAW])[:, None], np.sin(bx[:, YAW])[:, None]
+        dx, dy = p[None, :, 0] - bx[:, X, None], p[None, :, 1] - bx[:, Y, None]
         inside = (
-            (np.abs(c * dx + s * dy) <= half[m, 0])
-            & (np.abs(-s * dx + c * dy) <= half[m, 1])
-            & (np.abs(p[:, 2] - box[Z]) <= half[m, 2])
+            (np.abs(c * dx + s * dy) <= half[b0:b0 + block, 0, None])
+            & (np.abs(-s * dx + c * dy) <= half[b0:b0 + block, 1, None])
+            & (np.abs(p[None, :, 2] - bx[:, Z, None]) <= half[b0:b0 + block, 2, None])
         )
-        out.append(idx[inside])
+        out.extend(candidates[row] for row in inside)
     return out
+
+
+def _near_boxes(points: np.ndarray, boxes: np.ndarray, radius: np.ndarray, max_cells: int = 1 << 20) -> np.ndarray:
+    """Ascending indices of the points whose bird's-eye grid cell is touched by some box's
+    circle of ``radius`` (a superset of the points in any box). A LiDAR sweep
+    is mostly ground and walls far from every box, so this drops most points in a few
+    vectorised passes instead of one full pass per box."""
+    lo = (boxes[:, :2] - radius[:, None]).min(0) - 1.0
+    hi = (boxes[:, :2] + radius[:, None]).max(0) + 1.0
+    cell = max(float(np.median(radius)), 0.5)
+    while np.prod(np.ceil((hi - lo) / cell)) > max_cells:
+        cell *= 2
+    # One unmarked cell of border on every side catches the points outside the grid.
+    shape = np.ceil((hi - lo) / cell).astype(np.int64) + 3
+    marked = np.zeros(shape, dtype=bool)
+    first = np.floor((boxes[:, :2] - radius[:, None] - lo) / cell).astype(np.int64) + 1
+    last = np.floor((boxes[:, :2] + radius[:, None] - lo) / cell).astype(np.int64) + 1
+    for (i0, j0), (i1, j1) in zip(first, last):
+        marked[i0:i1 + 1, j0:j1 + 1] = True
+    # Cells in the points' dtype (the 1 m margin of the grid absorbs rounding); truncation
+    # instead of floor only moves points left of the grid into its unmarked border.
+    dtype = points.dtype.type if points.dtype in (np.float32, np.float64) else np.float64
+    cells = []
+    for axis in (0, 1):
+        c = (points[:, axis] - dtype(lo[axis])) * dtype(1.0 / cell) + dtype(1.0)
+        cells.append(np.fmin(np.fmax(c, 0), shape[axis] - 1).astype(np.int32))  # fmax: NaN -> 0
+    idx = np.nonzero(marked.ravel()[cells[0] * shape[1] + cells[1]])[0]
+    return idx
 
 
 @dataclass(frozen=True)

@@ -8,6 +8,7 @@ from ssda_core.geometry import (
     iou3d_matrix,
     iou3d_pairs,
     points_in_boxes,
+    points_in_boxes_index,
     wrap_angle,
 )
 
@@ -47,6 +48,41 @@ def test_points_in_boxes_matches_bruteforce():
         ref = (np.abs(lx) <= b[4] / 2) & (np.abs(ly) <= b[5] / 2) & (np.abs(d[:, 2]) <= b[6] / 2)
         assert np.array_equal(mask[m], ref)
     assert mask.any()
+
+
+def _inside_bruteforce(pts, boxes):
+    out = []
+    for b in boxes:
+        c, s = np.cos(b[3]), np.sin(b[3])
+        d = pts[:, :3].astype(np.float64) - b[:3]
+        lx, ly = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
+        out.append(np.nonzero((np.abs(lx) <= b[4] / 2) & (np.abs(ly) <= b[5] / 2) & (np.abs(d[:, 2]) <= b[6] / 2))[0])
+    return out
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_points_in_boxes_index_grid_prefilter_is_exact(dtype):
+    """The bird's-eye grid only drops points: exact on face points, boxes 2 km apart (coarse
+    grid), many boxes, NaN points and points far outside every box."""
+    rng = np.random.default_rng(3)
+    boxes = np.c_[rng.uniform(-30, 30, (40, 3)), rng.uniform(-np.pi, np.pi, 40), rng.uniform(0.3, 6, (40, 3))]
+    boxes[0, :3] = [2000.0, -1500.0, 0.0]
+    boxes[:, 2] = rng.uniform(-2, 2, 40)
+    pts = rng.uniform(-40, 40, (20000, 4))
+    pts[:, 2] = rng.uniform(-3, 3, 20000)
+    for k in range(40):  # points exactly on a face of an axis-aligned copy of box k
+        b = boxes[k]
+        pts[k] = [b[0] + b[4] / 2, b[1], b[2], 0.0]
+        boxes[k, 3] = 0.0 if k % 2 else boxes[k, 3]
+    pts[40:60, :3] = boxes[0, :3] + rng.uniform(-1, 1, (20, 3))
+    pts[60] = np.nan
+    pts = pts.astype(dtype)
+    got = points_in_boxes_index(pts, boxes)
+    for g, ref in zip(got, _inside_bruteforce(pts, boxes)):
+        np.testing.assert_array_equal(g, ref)
+    assert sum(len(g) for g in got) > 300 and len(got[0]) > 0
+    assert [len(g) for g in points_in_boxes_index(pts[:0], boxes)] == [0] * 40
+    assert points_in_boxes_index(pts, boxes[:0]) == []
 
 
 def test_iou_identity_disjoint_and_known_overlap():
