@@ -170,7 +170,7 @@ def sequence(
     view: str = typer.Option("bev", help="Render view: bev or chase."),
     point_stride: int = typer.Option(1, help="Log every N-th LiDAR point (smaller recordings)."),
     sim_frames: int = typer.Option(60, help="Frames of the built-in simulated sequence (no DATASET)."),
-    spawn: bool = typer.Option(False, "--spawn", help="Open the Rerun viewer on the recording afterwards (needs a display)."),
+    spawn: bool = typer.Option(False, "--spawn", help="Start the Rerun viewer and stream the recording into it live, as the file is written (needs a display)."),
 ) -> None:
     """Track a sequence and write a Rerun recording to debug it frame by frame."""
     import os
@@ -182,6 +182,8 @@ def sequence(
         fail(f"--view must be bev or chase, got {view!r}")
     if render_every < 1 or point_stride < 1:
         fail("--render-every and --point-stride must be at least 1")
+    if spawn and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        fail("--spawn: no display here (DISPLAY is not set); write the file and open it where there is one: rerun FILE.rrd")
     model = None
     if checkpoint is not None:
         from ssda_core.train import load_model
@@ -203,10 +205,11 @@ def sequence(
     start, stop = parse_frames(frames, s.num_frames)
     path = out or Path(f"ssda_{name}_{s.name}.rrd")
     render_opts = RenderOptions(render, render_every, view) if render is not None else None
+    viewer_url = _spawn_viewer() if spawn else None
     with _progress(stop - start, "recording") as advance:
         summary = record_sequence(
             s, source, path, (start, stop), {"dataset": str(dataset or "built-in simulation (seed 0)"), "ssda_version": _version()},
-            point_stride=point_stride, render=render_opts, on_frame=advance, embedding=model,
+            point_stride=point_stride, render=render_opts, on_frame=advance, embedding=model, viewer_url=viewer_url,
         )
     size = os.path.getsize(summary.path)
     typer.echo(f"wrote {summary.path} ({summary.frames} frames, {size / 1e6:.1f} MB, {size / max(summary.frames, 1) / 1e6:.2f} MB/frame; "
@@ -214,12 +217,18 @@ def sequence(
     if summary.contact_sheet is not None:
         typer.echo(f"renders: {len(summary.renders)} PNGs in {render}, contact sheet {summary.contact_sheet}")
     typer.echo(f"open it with: rerun {summary.path}")
-    if spawn:
-        if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
-            fail("--spawn: no display here (DISPLAY is not set); open the file on a machine with one: rerun " + str(summary.path))
-        import subprocess
 
-        subprocess.Popen(["rerun", str(summary.path)])
+
+def _spawn_viewer(port: int = 9876) -> str:
+    """Start the viewer that ships with rerun-sdk (the venv's, not whatever is on PATH) and
+    return the URL to stream to."""
+    import sys
+
+    import rerun as rr
+
+    local = Path(sys.executable).parent / "rerun"
+    rr.spawn(port=port, connect=False, executable_path=str(local) if local.exists() else None)
+    return f"rerun+http://127.0.0.1:{port}/proxy"
 
 
 def _version() -> str:

@@ -4,6 +4,7 @@ with optional headless renders."""
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -16,7 +17,7 @@ from ssda_core.pseudo import frame_detections
 from ssda_core.tracking import Tracker, TrackerConfig
 
 from . import recording as R
-from .render import View, contact_sheet, height_colors_u8, render_frame, write_png
+from .render import View, contact_sheet, height_colors_rgba, render_frame, write_png
 
 
 @dataclass(frozen=True)
@@ -52,10 +53,14 @@ def record_sequence(
     on_frame: Callable[[], None] | None = None,
     embedding=None,
     hard_negative_anchors: int = 3,
+    flush_every: int = 10,
+    viewer_url: str | None = None,
 ) -> RecordSummary:
     """Track ``sequence`` with detections ``source`` ("gt" for truth boxes) and record it.
     With an ``embedding`` model (and point clouds), also log hard negatives for a few anchors
-    per frame (see :func:`_log_hard_negatives`)."""
+    per frame (see :func:`_log_hard_negatives`). Per-frame data is sent ``flush_every`` frames
+    at a time (see :class:`~ssda_viz.recording.FrameColumns`). With ``viewer_url`` the
+    recording also streams live to that viewer."""
     start, stop = frames if frames is not None else (0, sequence.num_frames)
     tracker = Tracker(config, classes)
     previous_crops: dict[int, np.ndarray] = {}  # track id -> crop of its last detection
@@ -66,32 +71,30 @@ def record_sequence(
     summary = RecordSummary(Path(path))
     sheet_images: list[np.ndarray] = []
     timestamps = sequence.timestamps
-    with R.Recording(path) as rec_file:
+    # The worker stops before the recording closes (or is discarded, on an error).
+    with R.Recording(path, viewer_url=viewer_url) as rec_file, _PointsWorker(rec_file.stream) as points_worker:
         rec = rec_file.stream
+        out_columns = R.FrameColumns(rec, every=flush_every)
         R.log_static(rec, {"source": source, "sequence": sequence.name, "classes": ",".join(classes), **(properties or {})})
         for f in range(start, stop):
             frame = sequence[f]
             ts = float(timestamps[f])
             dets = frame_detections(frame, source, classes)
             out = tracker.step(f, ts, dets)
-            R.set_time(rec, f, ts)
+            out_columns.begin_frame(f, ts)
+            if f == start:
+                R.log_error(out_columns, "wrong and missed associations are listed here, frame by frame", level="INFO")
             gt = frame.gt
             tracks = out.tracks
 
-            # Points: coloured by height, those inside a reported track by the track's colour.
             points = frame.points
             if points is not None:
-                pts = points[::point_stride]
-                colors = height_colors_u8(pts)
-                if len(tracks):
-                    for k, idx in enumerate(points_in_boxes_index(pts, tracks.params)):
-                        colors[idx] = R.track_color(int(tracks.track_ids[k]))
-                R.log_points(rec, pts, colors)
+                points_worker.submit(f, ts, points[::point_stride], tracks)
 
             if gt is not None:
-                R.log_boxes(rec, R.PATH_GT, gt, np.full((len(gt), 3), 200, np.uint8), [f"{c} {i}" for c, i in zip(gt.class_names, gt.track_ids)])
-            R.log_boxes(rec, R.PATH_DETECTIONS, dets, np.tile(np.uint8([255, 220, 60]), (len(dets), 1)), [f"{s:.2f}" for s in dets.scores])
-            R.log_boxes(rec, R.PATH_UPDATED, tracks, R.track_colors(tracks.track_ids), [f"track {i}" for i in tracks.track_ids])
+                R.log_boxes(out_columns, R.PATH_GT, gt, np.full((len(gt), 3), 200, np.uint8), [f"{c} {i}" for c, i in zip(gt.class_names, gt.track_ids)])
+            R.log_boxes(out_columns, R.PATH_DETECTIONS, dets, np.tile(np.uint8([255, 220, 60]), (len(dets), 1)), [f"{s:.2f}" for s in dets.scores])
+            R.log_boxes(out_columns, R.PATH_UPDATED, tracks, R.track_colors(tracks.track_ids), [f"track {i}" for i in tracks.track_ids])
 
             # Per class: predicted boxes of every live track, the matrices, the judgement.
             predicted_parts, frame_ac, n_matches, n_tracks = [], [], 0, 0
@@ -113,29 +116,29 @@ def record_sequence(
                 if len(record.matches):
                     matched[record.matches[:, 0], record.matches[:, 1]] = 1.0
                     ac[record.matches[:, 0], record.matches[:, 1]] = record.confidence
-                R.log_association_matrices(rec, f"{base}/matrices", record.mahalanobis, record.association, matched, ac)
-                R.log_heatmap(rec, f"{base}/heatmap", record.mahalanobis, high=2 * tracker.config.for_class(c).gate)
+                R.log_association_matrices(out_columns, f"{base}/matrices", record.mahalanobis, record.association, matched, ac)
+                R.log_heatmap(out_columns, f"{base}/heatmap", record.mahalanobis, high=2 * tracker.config.for_class(c).gate)
                 axes[c] = ([f"track {i}" for i in record.track_ids], [f"det {j} ({dets.scores[j]:.2f})" for j in record.detection_indices])
                 if det_truth is not None:
                     errs = _judge_record(judge, record, det_truth, dets, f)
                     for _kind, row, col, text in errs:
-                        R.log_error(rec, text)
+                        R.log_error(out_columns, text)
                         summary.errors += 1
                         if row is not None:
                             error_boxes.append(Boxes(record.predicted[row][None], [c], track_ids=[record.track_ids[row]]))
                         if col is not None:
                             error_boxes.append(dets.select([record.detection_indices[col]]))
-            R.log_axis_labels(rec, f"{R.PATH_ASSOCIATION}/labels", axes)
+            R.log_axis_labels(out_columns, f"{R.PATH_ASSOCIATION}/labels", axes)
             predicted = Boxes.concatenate(predicted_parts)
-            R.log_boxes(rec, R.PATH_PREDICTED, predicted, R.track_colors(predicted.track_ids) // 2 + 60)
+            R.log_boxes(out_columns, R.PATH_PREDICTED, predicted, R.track_colors(predicted.track_ids) // 2 + 60)
             errors = Boxes.concatenate(error_boxes)
-            R.log_boxes(rec, R.PATH_ERRORS, errors, np.tile(np.uint8([255, 40, 40]), (len(errors), 1)))
+            R.log_boxes(out_columns, R.PATH_ERRORS, errors, np.tile(np.uint8([255, 40, 40]), (len(errors), 1)))
 
-            R.log_histogram(rec, R.PATH_AC_FRAME, np.array(frame_ac))
+            R.log_histogram(out_columns, R.PATH_AC_FRAME, np.array(frame_ac))
             # The running histograms change slowly: every 5th frame and the last.
             if det_truth is not None and ((f - start) % 5 == 0 or f == stop - 1):
-                R.log_histogram(rec, R.PATH_AC_CORRECT, np.array(judge.correct_ac))
-                R.log_histogram(rec, R.PATH_AC_INCORRECT, np.array(judge.incorrect_ac))
+                R.log_histogram(out_columns, R.PATH_AC_CORRECT, np.array(judge.correct_ac))
+                R.log_histogram(out_columns, R.PATH_AC_INCORRECT, np.array(judge.incorrect_ac))
             series_frames.append(f)
             series_times.append(ts)
             series["tracks"].append(n_tracks)
@@ -160,8 +163,8 @@ def record_sequence(
             summary.matrix_shapes.append(shapes)
             if on_frame is not None:
                 on_frame()
-        # The scalar series go in one call each at the end (also after an interruption, so
-        # nothing is lost of the frames already recorded).
+        out_columns.flush()
+        # The scalar series go in one call each at the end.
         R.send_series(rec, series_frames, series_times, series)
         summary.id_switches = judge.id_switches
     if render is not None and sheet_images:
@@ -169,6 +172,51 @@ def record_sequence(
         write_png(sheet, contact_sheet(sheet_images))
         summary.contact_sheet = sheet
     return summary
+
+
+class _PointsWorker:
+    """Colours and logs each frame's points on one background thread, while the main thread
+    simulates and tracks the next frame: the points are most of the logging work, and numpy
+    and Rerun's encoder release the GIL for most of it. At most one frame is in flight (memory
+    stays bounded); an error surfaces at the next :meth:`submit` or when the block ends."""
+
+    def __init__(self, rec):
+        self._rec = rec
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ssda-points")
+        self._pending = None
+        self._first = True
+
+    def submit(self, frame: int, timestamp_s: float, points: np.ndarray, tracks: Boxes) -> None:
+        self._wait()
+        self._pending = self._pool.submit(self._log, frame, timestamp_s, points, tracks.params.copy(), tracks.track_ids.copy())
+
+    def __enter__(self) -> "_PointsWorker":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        try:
+            if exc_type is None:
+                self._wait()
+        finally:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def _wait(self) -> None:
+        if self._pending is not None:
+            pending, self._pending = self._pending, None
+            pending.result()
+
+    def _log(self, frame, timestamp_s, points, boxes, track_ids) -> None:
+        if self._first:
+            R.log_points_static(self._rec)
+            self._first = False
+        R.set_time(self._rec, frame, timestamp_s)  # Rerun's time is per thread
+        # Coloured by height; the points inside a reported track's box take the track's colour.
+        colors = height_colors_rgba(points)
+        if len(boxes):
+            packed = R.pack_rgba(R.track_colors(track_ids))
+            for k, idx in enumerate(points_in_boxes_index(points, boxes)):
+                colors[idx] = packed[k]
+        R.log_points(self._rec, points, colors)
 
 
 def _judge_record(judge: R.Judge, record, det_truth: np.ndarray, dets: Boxes, frame: int):

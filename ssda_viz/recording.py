@@ -13,11 +13,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
 from ssda_core.boxes import CLASSES, Boxes
 from ssda_core.errors import SsdaError
+
+_TENSOR_TYPE = rr.encodings.TensorDataBatch._ARROW_DATATYPE  # Rerun's Arrow type of one tensor
 
 # Entity paths (documented in docs/recording.md).
 PATH_POINTS = "world/lidar"
@@ -54,11 +57,19 @@ def track_colors(ids: np.ndarray) -> np.ndarray:
     return np.array([track_color(i) for i in ids], dtype=np.uint8).reshape(-1, 3)
 
 
+def pack_rgba(colors: np.ndarray) -> np.ndarray:
+    """(N, 3) uint8 -> (N,) uint32 0xRRGGBBAA, opaque (Rerun's packed colour)."""
+    c = np.asarray(colors, dtype=np.uint32).reshape(-1, 3)
+    return (c[:, 0] << 24) | (c[:, 1] << 16) | (c[:, 2] << 8) | np.uint32(0xFF)
+
+
 class Recording:
     """A ``.rrd`` file being written: opened under a temporary name, renamed on :meth:`close`
     (an interrupted run never leaves a partial recording under the final name)."""
 
-    def __init__(self, path: str | Path, application_id: str = "ssda", recording_id: str | None = None):
+    def __init__(self, path: str | Path, application_id: str = "ssda", recording_id: str | None = None,
+                 viewer_url: str | None = None):
+        """``viewer_url`` (``rerun+http://HOST:PORT/proxy``): also stream to that viewer, live."""
         self.path = Path(path)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -68,7 +79,10 @@ class Recording:
             raise SsdaError(f"{self.path}: cannot write ({e.strerror})") from None
         self._tmp = Path(tmp)
         self.stream = rr.RecordingStream(application_id, recording_id=recording_id or self.path.stem)
-        self.stream.save(str(self._tmp), default_blueprint=default_blueprint())
+        if viewer_url is None:
+            self.stream.save(str(self._tmp), default_blueprint=default_blueprint())
+        else:
+            self.stream.set_sinks(rr.FileSink(str(self._tmp)), rr.GrpcSink(viewer_url), default_blueprint=default_blueprint())
         self._closed = False
 
     def close(self) -> Path:
@@ -134,7 +148,6 @@ def log_static(rec: rr.RecordingStream, properties: dict[str, str]) -> None:
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     for name, color in (("tracks", (80, 160, 255)), ("matches", (120, 220, 120)), ("mean_ac", (250, 200, 60)), ("id_switches", (240, 80, 80))):
         rec.log(f"{PATH_SERIES}/{name}", rr.SeriesLines(colors=[color], names=[name]), static=True)
-    rec.log(PATH_ERROR_LOG, rr.TextLog("wrong and missed associations are listed here, frame by frame", level=rr.TextLogLevel.INFO), static=True)
     rec.send_property("ssda", rr.AnyValues(**{k: str(v) for k, v in properties.items()}))
 
 
@@ -143,63 +156,207 @@ def set_time(rec: rr.RecordingStream, frame: int, timestamp_s: float) -> None:
     rec.set_time("sensor_time", duration=float(timestamp_s))
 
 
+class FrameColumns:
+    """Per-frame data held back and sent as columns: one ``send_columns`` call per entity every
+    ``every`` frames (and on :meth:`flush`) instead of one ``log`` call per entity per frame.
+
+    For the small arrays of a frame (boxes, matrices, histograms) Rerun's per-call cost in
+    Python is most of the logging cost, and it is paid once per batch here. Rows keep their own
+    frame and sensor time, so the recording is the same as with one call per frame; a viewer
+    streaming it sees frames arrive ``every`` at a time. Static parts of an entity (fill mode,
+    colour map, bins) are logged once, the first time the entity appears.
+    """
+
+    def __init__(self, rec: rr.RecordingStream, every: int = 10):
+        self.rec = rec
+        self.every = max(1, int(every))
+        self._rows: dict[str, tuple[str, list[int], list[float], list]] = {}
+        self._static: set[str] = set()
+        self._frame = 0
+        self._time = 0.0
+        self._frames_held = 0
+
+    def begin_frame(self, frame: int, timestamp_s: float) -> None:
+        """Start a frame (flushing every ``every`` frames); also sets the stream's time for the
+        data logged directly (images, hard negatives)."""
+        if self._frames_held >= self.every:
+            self.flush()
+        self._frame, self._time = int(frame), float(timestamp_s)
+        self._frames_held += 1
+        set_time(self.rec, frame, timestamp_s)
+
+    def add(self, path: str, kind: str, payload) -> None:
+        rows = self._rows.setdefault(path, (kind, [], [], []))
+        rows[1].append(self._frame)
+        rows[2].append(self._time)
+        rows[3].append(payload)
+
+    def log_static_once(self, path: str, archetype) -> None:
+        if path not in self._static:
+            self._static.add(path)
+            self.rec.log(path, archetype, static=True)
+
+    def flush(self) -> None:
+        for path, (kind, frames, times, payloads) in self._rows.items():
+            indexes = [rr.TimeColumn("frame", sequence=np.asarray(frames, np.int64)),
+                       rr.TimeColumn("sensor_time", duration=np.asarray(times, np.float64))]
+            self.rec.send_columns(path, indexes=indexes, columns=_COLUMNS[kind](payloads))
+        self._rows = {}
+        self._frames_held = 0
+
+
+def _lengths(payloads, key: int = 0) -> np.ndarray:
+    return np.fromiter((len(p[key]) for p in payloads), np.int64, len(payloads))
+
+
+def _cat(payloads, key: int, width: int, dtype) -> np.ndarray:
+    parts = [p[key] for p in payloads]
+    return np.concatenate(parts).astype(dtype, copy=False) if parts else np.zeros((0, width), dtype)
+
+
+def _boxes_columns(payloads):
+    fields = dict(
+        centers=_cat(payloads, 0, 3, np.float32),
+        half_sizes=_cat(payloads, 1, 3, np.float32),
+        quaternions=_cat(payloads, 2, 4, np.float32),
+        colors=np.concatenate([p[3] for p in payloads]),
+        class_ids=np.concatenate([p[4] for p in payloads]),
+    )
+    if payloads[0][5] is not None:
+        fields["labels"] = [label for p in payloads for label in p[5]]
+    return rr.Boxes3D.columns(**fields).partition(_lengths(payloads))
+
+
+def tensor_batch(arrays: list[np.ndarray], dim_names: list[str] | None = None) -> pa.Array:
+    """Many float32 tensors of any shapes as one Arrow column of Rerun's ``TensorData``.
+
+    Rerun's Python ``TensorData`` converter takes one tensor at a time (about half a
+    millisecond each); this builds the same Arrow layout (shape list, names, dense-union
+    buffer with the F32 arm) for a whole batch at once. Read back, each row equals what
+    ``rr.Tensor(array, dim_names=...)`` would have logged (tested)."""
+    arrays = [np.ascontiguousarray(a, dtype=np.float32) for a in arrays]
+    n = len(arrays)
+    shape_type, names_type, union_type = (_TENSOR_TYPE.field(k).type for k in ("shape", "names", "buffer"))
+    ndims = np.cumsum([0] + [a.ndim for a in arrays]).astype(np.int32)
+    dims = np.concatenate([np.asarray(a.shape, np.uint64) for a in arrays]) if n else np.zeros(0, np.uint64)
+    shape = pa.ListArray.from_arrays(pa.array(ndims), pa.array(dims, pa.uint64()), type=shape_type)
+    names = pa.array([list(dim_names) if dim_names else None] * n, type=names_type)
+    arm = [f.name for f in union_type].index("F32")
+    sizes = np.cumsum([0] + [a.size for a in arrays]).astype(np.int32)
+    flat = np.concatenate([a.ravel() for a in arrays]) if n else np.zeros(0, np.float32)
+    children = [pa.nulls(0, type=f.type) for f in union_type]
+    children[arm] = pa.ListArray.from_arrays(pa.array(sizes), pa.array(flat, pa.float32()), type=union_type[arm].type)
+    buffer = pa.Array.from_buffers(
+        type=union_type, length=n,
+        buffers=[None, pa.py_buffer(np.full(n, union_type.type_codes[arm], np.int8)), pa.py_buffer(np.arange(n, dtype=np.int32))],
+        children=children,
+    )
+    return pa.StructArray.from_arrays([shape, names, buffer], fields=list(_TENSOR_TYPE))
+
+
+def _tensor_columns(payloads):
+    return rr.Tensor.columns(data=tensor_batch(payloads, ["layer", "track", "detection"]))
+
+
+def _depth_columns(payloads):
+    return rr.DepthImage.columns(
+        buffer=[m.tobytes() for m in payloads],
+        format=[rr.components.ImageFormat(width=m.shape[1], height=m.shape[0], channel_datatype=rr.ChannelDatatype.F32) for m in payloads],
+    )
+
+
+def _bars_columns(payloads):
+    return rr.BarChart.columns(values=tensor_batch(payloads))
+
+
+def _markdown_columns(payloads):
+    return rr.TextDocument.columns(text=payloads)
+
+
+def _text_log_columns(payloads):
+    return rr.TextLog.columns(text=[t for t, _ in payloads], level=[level for _, level in payloads])
+
+
+_COLUMNS = {"boxes": _boxes_columns, "tensor": _tensor_columns, "depth": _depth_columns,
+            "bars": _bars_columns, "markdown": _markdown_columns, "text_log": _text_log_columns}
+
+
 def log_points(rec: rr.RecordingStream, points: np.ndarray, colors: np.ndarray) -> None:
-    rec.log(PATH_POINTS, rr.Points3D(points[:, :3], colors=colors, radii=0.03))
+    """points (N, 3+); colors (N,) uint32 packed (see :func:`pack_rgba`) or (N, 3) uint8.
+    Logged at once, not through :class:`FrameColumns`: one call per frame is cheap for one
+    big array, and batching would copy every point again. The radius is static
+    (:func:`log_points_static`)."""
+    colors = np.asarray(colors)
+    if colors.ndim == 2:
+        colors = pack_rgba(colors)
+    xyz = np.ascontiguousarray(np.asarray(points)[:, :3], dtype=np.float32)
+    rec.log(PATH_POINTS, rr.Points3D.from_fields(positions=xyz, colors=colors))
 
 
-def log_boxes(rec: rr.RecordingStream, path: str, boxes: Boxes, colors: np.ndarray | None = None, labels: list[str] | None = None) -> None:
-    """Boxes in the library convention as wireframes (centre, full size, yaw about +z)."""
+def log_points_static(rec: rr.RecordingStream) -> None:
+    """What every frame's points share, once: the radius."""
+    rec.log(PATH_POINTS, rr.Points3D.from_fields(radii=0.03), static=True)
+
+
+def log_boxes(out: FrameColumns, path: str, boxes: Boxes, colors: np.ndarray, labels: list[str] | None = None) -> None:
+    """Boxes in the library convention as wireframes (centre, full size, yaw about +z); colors
+    (N, 3) uint8 or (N,) uint32 packed. A path is labelled or not on every frame alike."""
     p = boxes.params
     half = p[:, 3] / 2  # yaw about +z as quaternions (x, y, z, w): one array, no object per box
-    quats = np.stack([np.zeros(len(p)), np.zeros(len(p)), np.sin(half), np.cos(half)], 1).astype(np.float32)
-    rec.log(
-        path,
-        rr.Boxes3D(
-            centers=p[:, :3],
-            sizes=p[:, 4:7],
-            quaternions=quats,
-            colors=colors,
-            labels=labels,
-            class_ids=[class_id(c) for c in boxes.class_names],
-            fill_mode=rr.components.FillMode.MajorWireframe,
-            show_labels=labels is not None,
-        ),
-    )
+    quats = np.stack([np.zeros(len(p)), np.zeros(len(p)), np.sin(half), np.cos(half)], 1)
+    colors = np.asarray(colors)
+    if colors.ndim == 2 or len(colors) == 0:
+        colors = pack_rgba(colors)
+    class_ids = np.fromiter((class_id(c) for c in boxes.class_names), np.uint16, len(p))
+    out.log_static_once(path, rr.Boxes3D.from_fields(fill_mode=rr.components.FillMode.MajorWireframe, show_labels=labels is not None))
+    out.add(path, "boxes", (p[:, :3], p[:, 4:7] / 2, quats, colors, class_ids, labels))
 
 
 MATRIX_LAYERS = ("mahalanobis", "score", "matched", "confidence")
 
 
-def log_association_matrices(rec: rr.RecordingStream, path: str, mahalanobis: np.ndarray, score: np.ndarray,
+def log_association_matrices(out: FrameColumns, path: str, mahalanobis: np.ndarray, score: np.ndarray,
                              matched: np.ndarray, confidence: np.ndarray) -> None:
     """A class's (4, tracks, detections) tensor, layers :data:`MATRIX_LAYERS`: the Mahalanobis
-    distances, the score matched on, the matches (1 / 0), each match's AC (0 elsewhere).
-    One log call instead of four."""
-    stack = np.stack([mahalanobis, score, matched, confidence]).astype(np.float32)
-    rec.log(path, rr.Tensor(stack, dim_names=["layer", "track", "detection"]))
+    distances, the score matched on, the matches (1 / 0), each match's AC (0 elsewhere)."""
+    out.add(path, "tensor", np.stack([mahalanobis, score, matched, confidence]).astype(np.float32))
 
 
-def log_heatmap(rec: rr.RecordingStream, path: str, matrix: np.ndarray, high: float) -> None:
-    """A matrix as a colour-mapped image (rows = tracks, columns = detections)."""
+def log_heatmap(out: FrameColumns, path: str, matrix: np.ndarray, high: float) -> None:
+    """A matrix as a colour-mapped image (rows = tracks, columns = detections), clipped at
+    ``high`` (fixed per path: the colour map and range are logged once)."""
     m = np.nan_to_num(np.asarray(matrix, dtype=np.float32), nan=high, posinf=high)
     if m.size == 0:
         m = np.zeros((1, 1), np.float32)
-    rec.log(path, rr.DepthImage(np.minimum(m, high), meter=1.0, colormap="viridis", depth_range=(0.0, high)))
+    out.log_static_once(path, rr.DepthImage.from_fields(meter=1.0, colormap="viridis", depth_range=(0.0, high)))
+    out.add(path, "depth", np.ascontiguousarray(np.minimum(m, high)))
 
 
-def log_axis_labels(rec: rr.RecordingStream, path: str, axes: dict[str, tuple[list[str], list[str]]]) -> None:
+def log_axis_labels(out: FrameColumns, path: str, axes: dict[str, tuple[list[str], list[str]]]) -> None:
     """One markdown document naming every class's matrix rows (tracks) and columns (detections)."""
     text = "\n\n".join(
         f"**{c}** rows (tracks): " + (", ".join(rows) or "none") + "; columns (detections): " + (", ".join(cols) or "none")
         for c, (rows, cols) in axes.items()
     )
-    rec.log(path, rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN))
+    out.log_static_once(path, rr.TextDocument.from_fields(media_type=rr.MediaType.MARKDOWN))
+    out.add(path, "markdown", text)
 
 
-def log_histogram(rec: rr.RecordingStream, path: str, values: np.ndarray, bins: np.ndarray = AC_BINS) -> None:
+def log_histogram(out: FrameColumns, path: str, values: np.ndarray, bins: np.ndarray = AC_BINS) -> None:
+    """Counts of ``values`` in ``bins`` as a bar chart (the bins are logged once per path)."""
     counts, _ = np.histogram(np.asarray(values, dtype=np.float64), bins=bins)
-    centres = (bins[:-1] + bins[1:]) / 2
-    rec.log(path, rr.BarChart(counts.astype(np.float64), abscissa=centres, widths=np.diff(bins)))
+    # Described batches, not BarChart.from_fields: its values converter warns on a chart
+    # without values (rerun 0.41), and static values would hide the per-frame ones.
+    out.log_static_once(path, [
+        rr.components.TensorDataBatch((bins[:-1] + bins[1:]) / 2).described(rr.BarChart.descriptor_abscissa()),
+        rr.components.LengthBatch(np.diff(bins)).described(rr.BarChart.descriptor_widths()),
+    ])
+    out.add(path, "bars", counts.astype(np.float32))
+
+
+def log_error(out: FrameColumns, text: str, level: str = rr.TextLogLevel.WARN) -> None:
+    """A line of the association-error log (``level`` INFO for the opening line)."""
+    out.add(PATH_ERROR_LOG, "text_log", (text, level))
 
 
 def log_scalar(rec: rr.RecordingStream, name: str, value: float) -> None:
@@ -213,10 +370,6 @@ def send_series(rec: rr.RecordingStream, frames: list[int], times: list[float], 
     indexes = [rr.TimeColumn("frame", sequence=np.asarray(frames)), rr.TimeColumn("sensor_time", duration=np.asarray(times))]
     for name, values in series.items():
         rec.send_columns(f"{PATH_SERIES}/{name}", indexes=indexes, columns=rr.Scalars.columns(scalars=np.asarray(values, np.float64)))
-
-
-def log_error(rec: rr.RecordingStream, text: str) -> None:
-    rec.log(PATH_ERROR_LOG, rr.TextLog(text, level=rr.TextLogLevel.WARN))
 
 
 def log_image(rec: rr.RecordingStream, path: str, image: np.ndarray) -> None:

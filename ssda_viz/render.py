@@ -76,6 +76,18 @@ def height_colors_u8(points: np.ndarray) -> np.ndarray:
     return HEIGHT_LUT[k]
 
 
+HEIGHT_LUT_RGBA = (
+    (HEIGHT_LUT[:, 0].astype(np.uint32) << 24) | (HEIGHT_LUT[:, 1].astype(np.uint32) << 16) | (HEIGHT_LUT[:, 2].astype(np.uint32) << 8) | np.uint32(0xFF)
+)
+
+
+def height_colors_rgba(points: np.ndarray) -> np.ndarray:
+    """(N,) uint32 packed 0xRRGGBBAA colours, the ramp of :func:`height_colors_u8`: Rerun
+    takes these as they are, and a 1-D gather is several times cheaper than an (N, 3) one."""
+    k = np.clip((points[:, 2] + 2.0) * (255 / 4.0), 0, 255).astype(np.uint8)
+    return HEIGHT_LUT_RGBA[k]
+
+
 def height_colors(points: np.ndarray) -> np.ndarray:
     """(N, 3) float colours in [0, 1], the same ramp as :func:`height_colors_u8`."""
     return height_colors_u8(points) / 255.0

@@ -1,5 +1,6 @@
 """Real recordings written and read back with rerun.chunk.RrdReader; the real viewer."""
 
+import contextlib
 import os
 import socket
 import subprocess
@@ -123,15 +124,15 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_recording_opens_in_the_real_viewer(recorded, tmp_path):
-    """Start the real viewer headless on loopback and take a screenshot of one frame."""
+@contextlib.contextmanager
+def _headless_viewer():
+    """The real viewer, headless on loopback: yields (URL to stream to, connected ViewerClient)."""
     import rerun_cli
-    from PIL import Image
     from rerun.experimental import ViewerClient
 
-    path, _ = recorded
     binary = Path(rerun_cli.__file__).parent / "rerun"
     port = _free_port()
+    url = f"rerun+http://127.0.0.1:{port}/proxy"
     proc = subprocess.Popen(
         [str(binary), "--headless", "--bind", "127.0.0.1", "--port", str(port)],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "CI": "true"},
@@ -140,29 +141,59 @@ def test_recording_opens_in_the_real_viewer(recorded, tmp_path):
         client = None
         for _ in range(60):
             try:
-                client = ViewerClient.connect(f"rerun+http://127.0.0.1:{port}/proxy")
+                client = ViewerClient.connect(url)
                 break
             except Exception:
                 time.sleep(0.5)
         assert client is not None, "viewer did not come up"
-        client.open(str(path))
-        client.set_time("frame", sequence=5, play_state="paused")
-        shot = tmp_path / "shot.png"
-        for _ in range(3):
-            time.sleep(2)
-            client.save_screenshot(str(shot))
-            img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
-            if img.std() > 5:
-                break
-        assert img.shape[0] > 100 and img.shape[1] > 100
-        assert img.std() > 5, "blank screenshot"
-        assert len(np.unique(img.reshape(-1, 3), axis=0)) > 50
+        yield url, client
     finally:
         proc.terminate()
         try:
             proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
             proc.kill()
+
+
+def _screenshot_is_not_blank(client, shot: Path) -> None:
+    from PIL import Image
+
+    for _ in range(3):
+        time.sleep(2)
+        client.save_screenshot(str(shot))
+        img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
+        if img.std() > 5:
+            break
+    assert img.shape[0] > 100 and img.shape[1] > 100
+    assert img.std() > 5, "blank screenshot"
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 50
+
+
+def test_recording_opens_in_the_real_viewer(recorded, tmp_path):
+    """Open the file in the real viewer and take a screenshot of one frame."""
+    path, _ = recorded
+    with _headless_viewer() as (_, client):
+        client.open(str(path))
+        client.set_time("frame", sequence=5, play_state="paused")
+        _screenshot_is_not_blank(client, tmp_path / "shot.png")
+
+
+def test_streams_live_into_a_viewer_while_writing_the_file(tmp_path):
+    """What --spawn does once the viewer is up: the same recording goes to the file and, live,
+    to the viewer, which then shows it."""
+    seq = SimulatedSequence(SimConfig(frames=6, actors=10), seed=3)
+    with _headless_viewer() as (url, client):
+        summary = record_sequence(seq, "simulated", tmp_path / "live.rrd", point_stride=4, viewer_url=url)
+        _screenshot_is_not_blank(client, tmp_path / "live.png")
+    tracks = _rows(RrdReader(tmp_path / "live.rrd").store(), R.PATH_UPDATED, "Boxes3D:centers")
+    assert [len(v) for _, v in tracks] == summary.boxes_per_frame
+
+
+def test_spawn_without_a_display_fails_before_writing(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    r = run_cli("sequence", "--sim-frames", "3", "--spawn", "--out", tmp_path / "s.rrd", env=env)
+    assert r.returncode == 2 and "--spawn: no display" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_hard_negatives_with_a_checkpoint(tmp_path):
@@ -185,3 +216,112 @@ def test_hard_negatives_with_a_checkpoint(tmp_path):
         assert f"/{R.PATH_HARD_NEGATIVES}/0/{k}" in paths, k
     anchors = _rows(store, f"{R.PATH_HARD_NEGATIVES}/0/anchor", "Points3D:positions")
     assert anchors and len(anchors[0][1]) == 150  # an aligned crop of 150 points
+
+
+def _tensor_rows(path: Path, entity: str, component: str = "Tensor:data"):
+    rows = _rows(RrdReader(path).store(), entity, component)
+    out = []
+    for f, v in rows:
+        t = v[0]
+        shape = [d["size"] if isinstance(d, dict) else d for d in t["shape"]]
+        buf = t["buffer"]
+        values = buf[1] if isinstance(buf, tuple) else buf
+        out.append((f, shape, t["names"], np.asarray(values, np.float32).reshape(shape)))
+    return out
+
+
+def test_tensor_batch_reads_back_like_one_tensor_per_log(tmp_path):
+    """The hand-built Arrow column equals what rr.Tensor logs one at a time (any shapes, empty too)."""
+    import rerun as rr
+
+    rng = np.random.default_rng(0)
+    arrays = [rng.random((4, t, d)).astype(np.float32) for t, d in ((3, 5), (0, 2), (1, 1), (6, 0), (2, 7))]
+    names = ["layer", "track", "detection"]
+    for kind in ("batched", "single"):
+        rec = rr.RecordingStream("test", recording_id=kind)
+        rec.save(str(tmp_path / f"{kind}.rrd"))
+        if kind == "batched":
+            rec.send_columns("m", indexes=[rr.TimeColumn("frame", sequence=np.arange(len(arrays)))],
+                             columns=rr.Tensor.columns(data=R.tensor_batch(arrays, names)))
+        else:
+            for f, a in enumerate(arrays):
+                rec.set_time("frame", sequence=f)
+                rec.log("m", rr.Tensor(a, dim_names=names))
+        rr.disconnect(recording=rec)
+    batched, single = (_tensor_rows(tmp_path / f"{k}.rrd", "m") for k in ("batched", "single"))
+    assert len(batched) == len(single) == len(arrays)
+    for (fb, sb, nb, vb), (fs, ss, ns, vs), a in zip(batched, single, arrays):
+        assert fb == fs and sb == ss == list(a.shape) and nb == ns == names
+        np.testing.assert_array_equal(vb, vs)
+        np.testing.assert_array_equal(vb, a)
+
+
+def test_recorded_matrices_and_points_equal_the_trackers(tmp_path):
+    """Rows sent in batches of frames carry each frame's own data: the Car Mahalanobis layer
+    equals an independent tracker run frame by frame, and the points inside a reported track's
+    box carry that track's colour (they are coloured on a background thread)."""
+    from ssda_core.geometry import points_in_boxes
+    from ssda_core.tracking import Tracker
+    from ssda_viz.render import height_colors_rgba
+
+    seq = SimulatedSequence(SimConfig(frames=13, actors=12), seed=4)
+    path = tmp_path / "m.rrd"
+    record_sequence(seq, "simulated", path, point_stride=3, flush_every=4)
+    tensors = _tensor_rows(path, f"{R.PATH_ASSOCIATION}/Car/matrices")
+    store = RrdReader(path).store()
+    positions = dict(_rows(store, R.PATH_POINTS, "Points3D:positions"))
+    colors = dict(_rows(store, R.PATH_POINTS, "Points3D:colors"))
+    assert [f for f, *_ in tensors] == list(range(13)) and sorted(positions) == list(range(13))
+    tracker = Tracker()
+    checked_points = 0
+    for f in range(13):
+        frame = seq[f]
+        out = tracker.step(f, float(seq.timestamps[f]), frame.detections["simulated"])
+        car = next(r for r in out.records if r.class_name == "Car")
+        np.testing.assert_allclose(tensors[f][3][0], car.mahalanobis.astype(np.float32), rtol=0, atol=0)
+        pts = frame.points[::3]
+        np.testing.assert_array_equal(np.asarray(positions[f], np.float32), pts[:, :3])
+        got = np.asarray(colors[f], np.uint32)
+        inside = points_in_boxes(pts, out.tracks.params)
+        alone = inside.sum(0) == 1  # points in two overlapping boxes take the later's colour
+        for k in range(len(out.tracks)):
+            idx = inside[k] & alone
+            assert (got[idx] == R.pack_rgba(R.track_colors(out.tracks.track_ids[k:k + 1]))[0]).all()
+            checked_points += idx.sum()
+        outside = ~inside.any(0)
+        np.testing.assert_array_equal(got[outside], height_colors_rgba(pts[outside]))
+    assert checked_points > 100
+
+
+class _BrokenPoints:
+    """A real simulated sequence whose third frame has malformed points (one column)."""
+
+    def __init__(self, seq):
+        self._seq = seq
+        self.name, self.num_frames, self.timestamps = seq.name, seq.num_frames, seq.timestamps
+
+    def __getitem__(self, f):
+        frame = self._seq[f]
+        if f != 2:
+            return frame
+
+        class Frame:
+            gt, detections, timestamp = frame.gt, frame.detections, frame.timestamp
+            points = frame.points[:, :1].copy()
+        return Frame()
+
+
+def test_an_error_on_the_points_thread_surfaces_and_leaves_no_recording(tmp_path):
+    seq = _BrokenPoints(SimulatedSequence(SimConfig(frames=5, actors=5), seed=1))
+    with pytest.raises(IndexError):
+        record_sequence(seq, "simulated", tmp_path / "x.rrd")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bar_chart_bins_are_static_and_counts_per_frame(recorded):
+    path, summary = recorded
+    store = RrdReader(path).store()
+    counts = _rows(store, R.PATH_AC_FRAME, "BarChart:values")
+    assert [f for f, _ in counts] == list(range(8))
+    static = [c for c in store.stream().filter(content=f"/{R.PATH_AC_FRAME}", components="BarChart:abscissa")]
+    assert static and all(c.is_static for c in static)
