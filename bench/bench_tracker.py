@@ -23,6 +23,9 @@ from ssda_core.tracking import (
 )
 
 ROOT = Path(__file__).resolve().parents[1]
+# AB3DMOT's tracking loop alone on this machine, frames/s (../shared/notes/kitti-mot-eval.md):
+# a fixed reference, not re-measured in the run (the loop baseline below is).
+AB3DMOT_FPS = {"Car": 737, "Pedestrian": 940, "Cyclist": 2777}
 
 
 def frames_of(seq, source, cls):
@@ -51,14 +54,15 @@ def main() -> None:
     args = ap.parse_args()
     ds = open_dataset(args.data)
     config = TrackerConfig.default()
-    print(f"{'class':<11} {'frames':>7} {'dets':>7} {'frames/s':>9} {'dets/s':>9} {'loop frames/s':>13} {'speed-up':>8}")
+    print(f"{'class':<11} {'frames':>7} {'dets':>7} {'frames/s':>9} {'dets/s':>9} {'loop frames/s':>13} {'speed-up':>8} {'x AB3DMOT':>9}")
     for cls in ("Car", "Pedestrian", "Cyclist"):
         per_seq = [frames_of(s, "pointrcnn", cls) for s in ds.sequences("val")]
         n_frames = sum(len(f) for f in per_seq)
         n_dets = sum(len(p) for f in per_seq for p, _ in f)
         fast = min(run(per_seq, config.for_class(cls), cls, mahalanobis_matrix)[0] for _ in range(args.repeats))
         slow, _ = run(per_seq, config.for_class(cls), cls, mahalanobis_matrix_loop)
-        print(f"{cls:<11} {n_frames:>7} {n_dets:>7} {n_frames / fast:>9.0f} {n_dets / fast:>9.0f} {n_frames / slow:>13.0f} {slow / fast:>7.1f}x")
+        print(f"{cls:<11} {n_frames:>7} {n_dets:>7} {n_frames / fast:>9.0f} {n_dets / fast:>9.0f} {n_frames / slow:>13.0f} {slow / fast:>7.1f}x "
+              f"{n_frames / fast / AB3DMOT_FPS[cls]:>8.1f}x")
 
 
 if __name__ == "__main__":

@@ -7,9 +7,9 @@ detections are associated on the Mahalanobis distance ``sqrt(d^T S^-1 d)``,
 twin are the same box), by greedy matching in ascending distance under a gate (or the
 Hungarian algorithm).
 
-The filters of one class are stepped together as stacked arrays: the same equations as
-filterpy's ``KalmanFilter`` (a test checks every step against it), without a Python object
-per track on the hot path.
+The filters of one class are stepped together as stacked arrays, in compiled loops
+(:mod:`ssda_core.tracking_kernels`): the same equations as filterpy's ``KalmanFilter`` (a
+test checks every step against it), without a Python object per track on the hot path.
 
 Association confidence of a match (i, j) (track i, detection j) of a frame::
 
@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from . import tracking_kernels as kernels
 from .boxes import CLASSES, Boxes
 from .errors import ConfigError, DataFormatError
 from .geometry import fold_angle_half_pi
@@ -113,11 +114,6 @@ class TrackerConfig:
         return TrackerConfig.from_json(data.get("classes", data), "ssda_core/data/covariance_kitti_pointrcnn.json")
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
-    """:func:`~ssda_core.geometry.wrap_angle` without its conversions (hot path, arrays only)."""
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
 def transition_matrix(dt: float) -> np.ndarray:
     f = np.eye(STATE_DIM)
     f[0, 7] = f[1, 8] = f[2, 9] = f[3, 10] = dt
@@ -128,28 +124,12 @@ def transition_matrix(dt: float) -> np.ndarray:
 
 def association_confidence(mahalanobis: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
     """AC of each match (rows[k], cols[k]) of a (T, D) Mahalanobis matrix; see the module doc."""
-    m = np.asarray(mahalanobis, dtype=np.float64)
-    rows = np.asarray(rows, dtype=np.int64)
-    cols = np.asarray(cols, dtype=np.int64)
+    m = np.ascontiguousarray(mahalanobis, dtype=np.float64).reshape(np.shape(mahalanobis))
+    rows = np.ascontiguousarray(rows, dtype=np.int64)
+    cols = np.ascontiguousarray(cols, dtype=np.int64)
     if len(rows) == 0:
         return np.zeros(0)
-    own = m[rows, cols]
-    row_comp = _competitor(m, rows, cols)
-    col_comp = _competitor(m.T, cols, rows)
-    ratio = np.minimum(row_comp, col_comp) / (own + CONFIDENCE_EPS)
-    return 1.0 - np.exp(-ratio)
-
-
-def _competitor(m: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """min_{k != cols[i]} m[rows[i], k] (inf without a competitor), from each row's two
-    smallest entries."""
-    if m.shape[1] < 2:
-        return np.full(len(rows), np.inf)
-    sub = m[rows]
-    first = sub.argmin(axis=1)
-    two = np.partition(sub, 1, axis=1)
-    # The smallest entry unless it is the match's own column, then the second smallest.
-    return np.where(first == cols, two[:, 1], two[:, 0])
+    return kernels.association_confidence(m, rows, cols, CONFIDENCE_EPS)
 
 
 def cumulative_confidence(confidences: np.ndarray, start: int, end: int) -> float:
@@ -162,25 +142,11 @@ def cumulative_confidence(confidences: np.ndarray, start: int, end: int) -> floa
 
 
 def greedy_match(cost: np.ndarray, gate: float) -> tuple[np.ndarray, np.ndarray]:
-    """Pairs in ascending cost, each row and column used once, cost < gate."""
+    """Pairs in ascending cost (ties in row-major order), each row and column used once, cost < gate."""
+    cost = np.ascontiguousarray(cost, dtype=np.float64)
     if cost.size == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    flat = np.argsort(cost, axis=None, kind="stable")
-    flat = flat[cost.ravel()[flat] < gate]
-    n_rows, n_cols = cost.shape
-    row_used = np.zeros(n_rows, bool)
-    col_used = np.zeros(n_cols, bool)
-    rows, cols = [], []
-    for idx in flat.tolist():
-        r, c = divmod(idx, n_cols)
-        if row_used[r] or col_used[c]:
-            continue
-        row_used[r] = col_used[c] = True
-        rows.append(r)
-        cols.append(c)
-        if len(rows) == min(n_rows, n_cols):
-            break
-    return np.array(rows, np.int64), np.array(cols, np.int64)
+    return kernels.greedy_match(cost, float(gate))
 
 
 def hungarian_match(cost: np.ndarray, gate: float) -> tuple[np.ndarray, np.ndarray]:
@@ -287,13 +253,6 @@ def mahalanobis_matrix(predicted: np.ndarray, S_inv: np.ndarray, z: np.ndarray) 
     return np.sqrt(np.maximum(np.einsum("tdi,tij,tdj->td", diff, S_inv, diff), 0.0))
 
 
-def mahalanobis_diagonal(predicted: np.ndarray, inv_var: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """:func:`mahalanobis_matrix` for diagonal S: inv_var (T, 7) the reciprocal variances."""
-    diff = z[None, :, :] - predicted[:, None, :]
-    diff[..., 3] = fold_angle_half_pi(diff[..., 3])
-    return np.sqrt(np.einsum("tdi,ti->td", diff * diff, inv_var))
-
-
 def mahalanobis_matrix_loop(predicted: np.ndarray, S_inv: np.ndarray, z: np.ndarray) -> np.ndarray:
     """The same as :func:`mahalanobis_matrix`, one pair at a time (the benchmark's baseline)."""
     out = np.zeros((len(predicted), len(z)))
@@ -323,19 +282,6 @@ class ClassTracker:
         self.frame_count = 0
         self.last_timestamp: float | None = None
 
-    def _predict(self, dt: float) -> None:
-        """x = F x, P = F P F^T + Q on the block-diagonal covariance (see :class:`_Tracks`)."""
-        d = self.tracks.data
-        if len(d) == 0:
-            return
-        d[:, 0:4] += dt * d[:, 7:11]
-        a, b, v = d[:, 11:15], d[:, 18:22], d[:, 22:26]  # cov columns 0-3, 7-10, 11-14
-        a += 2.0 * dt * b + dt * dt * v
-        b += dt * v
-        d[:, 11:18] += self._q_obs
-        v += self._q_vel
-        d[:, 3] = _wrap(d[:, 3])
-
     def step(self, frame: int, timestamp: float, det_params: np.ndarray, association_cost=None, det_scores=None):
         """Advance to a frame with this class's detections (D, 7).
 
@@ -351,91 +297,35 @@ class ClassTracker:
         dt = 0.1 if self.last_timestamp is None else max(timestamp - self.last_timestamp, 1e-3)
         self.last_timestamp = timestamp
         self.frame_count += 1
-        self._predict(dt)
         t = self.tracks
         d = t.data
-        z = np.asarray(det_params, dtype=np.float64).reshape(-1, OBS_DIM)
+        z = np.ascontiguousarray(det_params, dtype=np.float64).reshape(-1, OBS_DIM)
         n_t, n_d = len(d), len(z)
         if n_t == 0 and n_d == 0:  # nothing to track (frequent for rare classes): skip the work
             return _empty_record(frame, self.class_name), _EMPTY_REPORT
-        det_scores = np.ones(n_d) if det_scores is None else np.asarray(det_scores, dtype=np.float64)
+        det_scores = np.ones(n_d) if det_scores is None else np.ascontiguousarray(det_scores, dtype=np.float64)
         record_ids = d[:, t.ID].astype(np.int64)
-        predicted = d[:, :OBS_DIM].copy()
-
-        # S = H P H^T + R with H = [I 0]: diagonal (see _Tracks), its inverse the reciprocals.
-        inv_var = 1.0 / (d[:, 11:18] + self._r_diag)
-        if self.mahalanobis is mahalanobis_matrix:
-            maha = mahalanobis_diagonal(predicted, inv_var, z)
-        else:  # a replacement (the benchmark's per-pair loop) gets the full inverse
+        # Predict in place; S = H P H^T + R is diagonal (see _Tracks), inv_var its reciprocals.
+        predicted, inv_var, maha = kernels.predict_and_distances(d, dt, self._q_obs, self._q_vel, self._r_diag, z)
+        if self.mahalanobis is not mahalanobis_matrix:  # a replacement (the benchmark's per-pair loop) gets the full inverse
             S_inv = np.zeros((n_t, OBS_DIM, OBS_DIM))
             S_inv[:, np.arange(OBS_DIM), np.arange(OBS_DIM)] = inv_var
             maha = self.mahalanobis(predicted, S_inv, z)
 
-        score = maha if association_cost is None else association_cost(maha, predicted, record_ids)
-        cost = np.where(maha < cfg.gate, score, np.inf) if association_cost is not None else maha
-        gate = cfg.gate if association_cost is None else np.inf
-        match = greedy_match if cfg.matching == "greedy" else hungarian_match
-        rows, cols = match(cost, gate)
-        confidence = association_confidence(score, rows, cols)
+        if association_cost is None:
+            score = maha
+            rows, cols = (kernels.greedy_match(maha, float(cfg.gate)) if cfg.matching == "greedy" else hungarian_match(maha, cfg.gate))
+        else:
+            score = np.ascontiguousarray(association_cost(maha, predicted, record_ids), dtype=np.float64)
+            match = greedy_match if cfg.matching == "greedy" else hungarian_match
+            rows, cols = match(np.where(maha < cfg.gate, score, np.inf), np.inf)
+        confidence = kernels.association_confidence(score, rows, cols, CONFIDENCE_EPS)
 
-        # Update matched tracks; flip the track's yaw by pi first when the detection points back.
-        if len(rows):
-            m = d[rows]
-            zc = z[cols]
-            flipped = np.abs(_wrap(zc[:, 3] - m[:, 3])) > np.pi / 2
-            m[flipped, 3] = _wrap(m[flipped, 3] + np.pi)
-            y = zc - m[:, :OBS_DIM]
-            y[:, 3] = _wrap(y[:, 3])
-            # Gains K = P H^T S^-1 per block: observed part a / S, velocities b / S.
-            a, b, v = m[:, 11:18], m[:, 18:22], m[:, 22:26]
-            iv = inv_var[rows]
-            k_obs = a * iv
-            k_vel = b * iv[:, :4]
-            # Joseph form (I - K H) P (I - K H)^T + K R K^T, as filterpy's update, per block.
-            r, rp, kp, ap = self._r_diag, self._r_diag[:4], k_obs[:, :4], a[:, :4]
-            new_b = (1.0 - kp) * (b - k_vel * ap) + rp * kp * k_vel
-            new_v = k_vel**2 * ap - 2.0 * k_vel * b + v + rp * k_vel**2
-            m[:, 11:18] = (1.0 - k_obs) ** 2 * a + r * k_obs**2
-            m[:, 18:22] = new_b
-            m[:, 22:26] = new_v
-            m[:, :OBS_DIM] += k_obs * y
-            m[:, 7:11] += k_vel * y[:, :4]
-            m[:, 3] = _wrap(m[:, 3])
-            m[:, t.HITS] += 1
-            m[:, t.AGE] = -1  # becomes 0 below
-            m[:, t.SCORE] = det_scores[cols]
-            d[rows] = m
-        d[:, t.AGE] += 1
-        updated = d[:, :OBS_DIM].copy()
-
-        # Births from unmatched detections.
-        free = np.ones(n_d, bool)
-        free[cols] = False
-        unmatched = np.nonzero(free)[0]
-        born_ids = np.arange(self.next_id, self.next_id + len(unmatched), dtype=np.int64)
+        # Update, age, births, reports, deaths (see the kernel).
+        t.data, updated, born_ids, unmatched, *reported = kernels.update_birth_report(
+            d, rows, cols, z, det_scores, inv_var, self._r_diag, self._cov0, self.next_id,
+            self.frame_count, cfg.min_hits, cfg.max_age, cfg.report_coasting)
         self.next_id += len(unmatched)
-        if len(unmatched):
-            b0 = np.zeros((len(unmatched), t.WIDTH))
-            b0[:, :OBS_DIM] = z[unmatched]
-            b0[:, t.COV] = self._cov0
-            b0[:, t.ID] = born_ids
-            b0[:, t.HITS] = 1
-            b0[:, t.SCORE] = det_scores[unmatched]
-            d = t.data = np.concatenate([d, b0])
-
-        # Report matched (and newly born) tracks that are confirmed, or any in the first frames.
-        det_col = np.full(len(d), -1, np.int64)
-        det_col[rows] = cols
-        det_col[n_t:] = unmatched
-        confirmed = (d[:, t.HITS] >= cfg.min_hits) | (self.frame_count <= cfg.min_hits)
-        report = confirmed & ((d[:, t.AGE] == 0) | cfg.report_coasting)
-        rep = d[report]
-        reported = (rep[:, t.ID].astype(np.int64), det_col[report], rep[:, :OBS_DIM], rep[:, t.SCORE])
-
-        # Deaths.
-        alive = d[:, t.AGE] < cfg.max_age
-        if not alive.all():
-            t.data = d[alive]
 
         record = AssociationRecord(
             frame=frame,
@@ -451,7 +341,7 @@ class ClassTracker:
             born=born_ids,
             born_detections=unmatched,
         )
-        return record, reported
+        return record, tuple(reported)
 
 
 class Tracker:

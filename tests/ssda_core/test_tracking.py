@@ -31,6 +31,41 @@ def test_greedy_order_and_gate_exact():
     assert sorted(zip(r.tolist(), c.tolist())) == [(0, 1), (1, 0)]
 
 
+def _greedy_reference(cost, gate):
+    """Greedy matching written plainly: visit pairs in ascending (cost, row, column)."""
+    pairs = sorted((cost[i, j], i, j) for i in range(cost.shape[0]) for j in range(cost.shape[1]) if cost[i, j] < gate)
+    rows, cols = set(), set()
+    out = []
+    for _, i, j in pairs:
+        if i not in rows and j not in cols:
+            rows.add(i)
+            cols.add(j)
+            out.append((i, j))
+    return out
+
+
+def _confidence_reference(m, i, j, eps=1e-4):
+    competitors = [m[i, k] for k in range(m.shape[1]) if k != j] + [m[k, j] for k in range(m.shape[0]) if k != i]
+    return 1.0 - np.exp(-min(competitors, default=np.inf) / (m[i, j] + eps))
+
+
+def test_compiled_matching_and_confidence_equal_plain_references():
+    """The numba kernels against plain Python on random matrices with many ties, empty
+    and single rows / columns, and an infinite (blocked) entry."""
+    rng = np.random.default_rng(7)
+    for trial in range(300):
+        shape = (int(rng.integers(0, 7)), int(rng.integers(0, 7)))
+        cost = rng.integers(0, 6, shape).astype(float)  # small integers: ties everywhere
+        if cost.size and trial % 5 == 0:
+            cost.flat[0] = np.inf
+        gate = float(rng.integers(1, 7))
+        r, c = greedy_match(cost, gate)
+        assert list(zip(r.tolist(), c.tolist())) == _greedy_reference(cost, gate), (cost, gate)
+        finite = np.where(np.isfinite(cost), cost, 50.0)
+        ac = association_confidence(finite, r, c)
+        np.testing.assert_allclose(ac, [_confidence_reference(finite, i, j) for i, j in zip(r, c)], rtol=1e-12)
+
+
 def test_association_confidence_exact_values():
     m = np.array([[1.0, 3.0], [4.0, 2.0]])
     ac = association_confidence(m, np.array([0, 1]), np.array([0, 1]))

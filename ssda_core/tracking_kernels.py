@@ -1,0 +1,185 @@
+"""Compiled (numba) inner loops of the tracker: one call per phase of a class's frame instead
+of dozens of small numpy operations. With a few tracks and detections a frame, numpy's
+per-call overhead, not arithmetic, was the cost.
+
+State layout: the (T, 30) array of :class:`ssda_core.tracking._Tracks` (columns 0-10 the
+state, 11-17 the observed variances, 18-21 the position-velocity covariances, 22-25 the
+velocity variances, 26 id, 27 hits, 28 frames since the last update, 29 score). The equations
+are those of the numpy version they replace, term by term (filterpy's predict and Joseph-form
+update on the block-diagonal covariance); the tests compare them with filterpy.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_TWO_PI = 2.0 * math.pi
+_HALF_PI = math.pi / 2.0
+ID, HITS, AGE, SCORE, WIDTH = 26, 27, 28, 29, 30
+
+
+@njit(cache=True, inline="always")
+def _wrap(a: float) -> float:
+    return (a + math.pi) % _TWO_PI - math.pi
+
+
+@njit(cache=True)
+def predict_and_distances(d, dt, q_obs, q_vel, r_diag, z):
+    """Predict every track in place (x = F x, P = F P F^T + Q), then the Mahalanobis matrix to
+    the detections z (D, 7), the yaw difference folded into [-pi/2, pi/2).
+
+    Returns predicted (T, 7), inv_var (T, 7) the reciprocals of diag(S) = diag(H P H^T + R)
+    (S is diagonal: see ``_Tracks``), mahalanobis (T, D)."""
+    n_t, n_d = d.shape[0], z.shape[0]
+    predicted = np.empty((n_t, 7))
+    inv_var = np.empty((n_t, 7))
+    maha = np.empty((n_t, n_d))
+    for t in range(n_t):
+        for k in range(4):
+            d[t, k] += dt * d[t, 7 + k]
+            a, b, v = d[t, 11 + k], d[t, 18 + k], d[t, 22 + k]
+            d[t, 11 + k] = a + (2.0 * dt * b + dt * dt * v)
+            d[t, 18 + k] = b + dt * v
+            d[t, 22 + k] = v + q_vel[k]
+        for k in range(7):
+            d[t, 11 + k] += q_obs[k]
+        d[t, 3] = _wrap(d[t, 3])
+        for k in range(7):
+            predicted[t, k] = d[t, k]
+            inv_var[t, k] = 1.0 / (d[t, 11 + k] + r_diag[k])
+        for j in range(n_d):
+            s = 0.0
+            for k in range(7):
+                diff = z[j, k] - predicted[t, k]
+                if k == 3:
+                    diff = (diff + _HALF_PI) % math.pi - _HALF_PI
+                s += diff * diff * inv_var[t, k]
+            maha[t, j] = math.sqrt(s)
+    return predicted, inv_var, maha
+
+
+@njit(cache=True)
+def greedy_match(cost, gate):
+    """Pairs in ascending cost (ties in row-major order), each row and column once, cost < gate."""
+    n_rows, n_cols = cost.shape
+    flat = cost.ravel()
+    order = np.argsort(flat, kind="mergesort")
+    n_max = min(n_rows, n_cols)
+    rows = np.empty(n_max, np.int64)
+    cols = np.empty(n_max, np.int64)
+    row_used = np.zeros(n_rows, np.bool_)
+    col_used = np.zeros(n_cols, np.bool_)
+    n = 0
+    for idx in order:
+        if n == n_max or not flat[idx] < gate:  # sorted: nothing after passes the gate either
+            break
+        r, c = idx // n_cols, idx % n_cols
+        if row_used[r] or col_used[c]:
+            continue
+        row_used[r] = col_used[c] = True
+        rows[n], cols[n] = r, c
+        n += 1
+    return rows[:n].copy(), cols[:n].copy()
+
+
+@njit(cache=True)
+def association_confidence(m, rows, cols, eps):
+    """AC of each match (rows[k], cols[k]) of the (T, D) matrix m; a row or column without a
+    competitor counts as an infinite ratio (AC = 1)."""
+    n_t, n_d = m.shape
+    out = np.empty(len(rows))
+    for k in range(len(rows)):
+        i, j = rows[k], cols[k]
+        competitor = np.inf
+        for jj in range(n_d):
+            if jj != j and m[i, jj] < competitor:
+                competitor = m[i, jj]
+        for ii in range(n_t):
+            if ii != i and m[ii, j] < competitor:
+                competitor = m[ii, j]
+        out[k] = 1.0 - math.exp(-(competitor / (m[i, j] + eps)))
+    return out
+
+
+@njit(cache=True)
+def update_birth_report(d, rows, cols, z, det_scores, inv_var, r_diag, cov0, next_id,
+                        frame_count, min_hits, max_age, report_coasting):
+    """The rest of a class's frame after matching, on the predicted state d (T, 30):
+
+    update the matched tracks (yaw flipped by pi first when the detection points back; gains
+    K = P H^T S^-1 per block; Joseph form (I - K H) P (I - K H)^T + K R K^T), age every track,
+    start a track from each unmatched detection, report the confirmed tracks matched this frame
+    (and coasting ones with ``report_coasting``), drop the tracks too long unmatched.
+
+    Returns (state after deaths, updated boxes (T, 7), born ids, their detection columns,
+    reported ids, their detection columns (-1 coasting), reported boxes (R, 7), their scores).
+    """
+    n_t, n_d = d.shape[0], z.shape[0]
+    for m in range(len(rows)):
+        t, j = rows[m], cols[m]
+        if abs(_wrap(z[j, 3] - d[t, 3])) > _HALF_PI:
+            d[t, 3] = _wrap(d[t, 3] + math.pi)
+        y = np.empty(7)
+        k_obs = np.empty(7)
+        for k in range(7):
+            y[k] = z[j, k] - d[t, k]
+            k_obs[k] = d[t, 11 + k] * inv_var[t, k]
+        y[3] = _wrap(y[3])
+        for k in range(4):
+            a, b, v = d[t, 11 + k], d[t, 18 + k], d[t, 22 + k]
+            kp = k_obs[k]
+            k_vel = b * inv_var[t, k]
+            rp = r_diag[k]
+            d[t, 18 + k] = (1.0 - kp) * (b - k_vel * a) + rp * kp * k_vel
+            d[t, 22 + k] = k_vel**2 * a - 2.0 * k_vel * b + v + rp * k_vel**2
+            d[t, 7 + k] += k_vel * y[k]
+        for k in range(7):
+            a = d[t, 11 + k]
+            d[t, 11 + k] = (1.0 - k_obs[k]) ** 2 * a + r_diag[k] * k_obs[k] ** 2
+            d[t, k] += k_obs[k] * y[k]
+        d[t, 3] = _wrap(d[t, 3])
+        d[t, HITS] += 1.0
+        d[t, AGE] = -1.0  # becomes 0 below
+        d[t, SCORE] = det_scores[j]
+    updated = np.empty((n_t, 7))
+    for t in range(n_t):
+        d[t, AGE] += 1.0
+        for k in range(7):
+            updated[t, k] = d[t, k]
+
+    free = np.ones(n_d, np.bool_)
+    for m in range(len(cols)):
+        free[cols[m]] = False
+    unmatched = np.nonzero(free)[0]
+    n_b = len(unmatched)
+    born_ids = np.arange(next_id, next_id + n_b).astype(np.int64)
+    full = np.zeros((n_t + n_b, WIDTH))
+    full[:n_t] = d
+    det_col = np.full(n_t + n_b, -1, np.int64)
+    for m in range(len(rows)):
+        det_col[rows[m]] = cols[m]
+    for b in range(n_b):
+        j = unmatched[b]
+        for k in range(7):
+            full[n_t + b, k] = z[j, k]
+        full[n_t + b, 11:26] = cov0
+        full[n_t + b, ID] = born_ids[b]
+        full[n_t + b, HITS] = 1.0
+        full[n_t + b, SCORE] = det_scores[j]
+        det_col[n_t + b] = j
+
+    early = frame_count <= min_hits
+    report = np.zeros(n_t + n_b, np.bool_)
+    for t in range(n_t + n_b):
+        confirmed = full[t, HITS] >= min_hits or early
+        report[t] = confirmed and (full[t, AGE] == 0.0 or report_coasting)
+    rep = full[report]
+    rep_ids = rep[:, ID].astype(np.int64)
+    rep_cols = det_col[report]
+    rep_boxes = rep[:, :7].copy()
+    rep_scores = rep[:, SCORE].copy()
+    alive = full[:, AGE] < max_age
+    return full[alive], updated, born_ids, unmatched.astype(np.int64), rep_ids, rep_cols, rep_boxes, rep_scores
