@@ -87,34 +87,43 @@ def points_in_boxes(points: np.ndarray, boxes: np.ndarray, margin: float = 1.0) 
     return mask
 
 
+_FEW_BOXES = 6  # up to this many boxes, a pass over x per box is cheaper than the grid
+
+
 def points_in_boxes_index(points: np.ndarray, boxes: np.ndarray, margin: float = 1.0) -> list[np.ndarray]:
     """Per box (M, 7), the ascending indices of the points (N, 3+) inside it (boundary included).
 
-    Points are first pre-filtered (in their own dtype, padded, so never too tightly): a coarse
-    bird's-eye grid marks the cells any box's circumscribed circle touches, and only points in
-    marked cells are tested exactly, in float64, against every box.
+    Points are first pre-filtered (in their own dtype, padded, so never too tightly): per box
+    on |x - x_box| when there are few boxes, else on a coarse bird's-eye grid marking the
+    cells any box's circumscribed circle touches; survivors are tested exactly in float64.
     """
     points = np.asarray(points)
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, BOX_DIM)
-    empty = np.zeros(0, np.int64)
     if len(boxes) == 0 or len(points) == 0:
-        return [empty for _ in range(len(boxes))]
+        return [np.zeros(0, np.int64) for _ in range(len(boxes))]
     half = boxes[:, L:H + 1] * (0.5 * margin)
     radius = np.hypot(half[:, 0], half[:, 1]) * (1 + 1e-6) + 1e-3
-    candidates = _near_boxes(points, boxes, radius)
+    if len(boxes) <= _FEW_BOXES:
+        xs = points[:, 0]
+        return [_inside(points, np.nonzero(np.abs(xs - box[X]) <= radius[m])[0], boxes[m:m + 1], half[m:m + 1])[0]
+                for m, box in enumerate(boxes)]
+    return _inside(points, _near_boxes(points, boxes, radius), boxes, half)
+
+
+def _inside(points: np.ndarray, candidates: np.ndarray, boxes: np.ndarray, half: np.ndarray) -> list[np.ndarray]:
+    """The exact test of candidate points against boxes (M, 7) with half sizes (M, 3): per box,
+    the candidates inside. Blocks of boxes x candidates stay under about a million entries."""
     p = points[candidates, :3].astype(np.float64)
     out = []
-    # The exact test for a block of boxes against all candidates at once (block x candidates
-    # stays under about a million), then one nonzero per box.
     block = max(1, (1 << 20) // max(len(candidates), 1))
     for b0 in range(0, len(boxes), block):
-        bx = boxes[b0:b0 + block]
+        bx, hb = boxes[b0:b0 + block], half[b0:b0 + block]
         c, s = np.cos(bx[:, YAW])[:, None], np.sin(bx[:, YAW])[:, None]
         dx, dy = p[None, :, 0] - bx[:, X, None], p[None, :, 1] - bx[:, Y, None]
         inside = (
-            (np.abs(c * dx + s * dy) <= half[b0:b0 + block, 0, None])
-            & (np.abs(-s * dx + c * dy) <= half[b0:b0 + block, 1, None])
-            & (np.abs(p[None, :, 2] - bx[:, Z, None]) <= half[b0:b0 + block, 2, None])
+            (np.abs(c * dx + s * dy) <= hb[:, 0, None])
+            & (np.abs(-s * dx + c * dy) <= hb[:, 1, None])
+            & (np.abs(p[None, :, 2] - bx[:, Z, None]) <= hb[:, 2, None])
         )
         out.extend(candidates[row] for row in inside)
     return out

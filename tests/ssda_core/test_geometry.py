@@ -60,10 +60,12 @@ def _inside_bruteforce(pts, boxes):
     return out
 
 
+@pytest.mark.parametrize("n_boxes", [1, 6, 40])
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_points_in_boxes_index_grid_prefilter_is_exact(dtype):
-    """The bird's-eye grid only drops points: exact on face points, boxes 2 km apart (coarse
-    grid), many boxes, NaN points and points far outside every box."""
+def test_points_in_boxes_index_prefilters_are_exact(dtype, n_boxes):
+    """The pre-filters (per-box x scan for few boxes, bird's-eye grid for many) only drop
+    points: exact on face points, boxes 2 km apart (coarse grid), NaN points and points far
+    outside every box."""
     rng = np.random.default_rng(3)
     boxes = np.c_[rng.uniform(-30, 30, (40, 3)), rng.uniform(-np.pi, np.pi, 40), rng.uniform(0.3, 6, (40, 3))]
     boxes[0, :3] = [2000.0, -1500.0, 0.0]
@@ -77,11 +79,13 @@ def test_points_in_boxes_index_grid_prefilter_is_exact(dtype):
     pts[40:60, :3] = boxes[0, :3] + rng.uniform(-1, 1, (20, 3))
     pts[60] = np.nan
     pts = pts.astype(dtype)
+    boxes = boxes[:n_boxes]
     got = points_in_boxes_index(pts, boxes)
+    assert len(got) == n_boxes
     for g, ref in zip(got, _inside_bruteforce(pts, boxes)):
         np.testing.assert_array_equal(g, ref)
-    assert sum(len(g) for g in got) > 300 and len(got[0]) > 0
-    assert [len(g) for g in points_in_boxes_index(pts[:0], boxes)] == [0] * 40
+    assert sum(len(g) for g in got) > 5 * n_boxes and len(got[0]) > 0
+    assert [len(g) for g in points_in_boxes_index(pts[:0], boxes)] == [0] * n_boxes
     assert points_in_boxes_index(pts, boxes[:0]) == []
 
 
