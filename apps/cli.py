@@ -336,6 +336,8 @@ def train_cmd(
     no_hard_negatives: bool = typer.Option(False, "--no-hard-negatives", help="A random negative instead of the hardest."),
     seed: int = typer.Option(0, help="Random seed."),
     resume: bool = typer.Option(False, "--resume", help="Continue from OUT if it exists."),
+    update_batchnorm: bool = typer.Option(False, "--update-batchnorm",
+                                          help="Update BatchNorm statistics from the training batches (default: keep them at their evaluation values)."),
 ) -> None:
     """Train the PointNet embedding with the CAC-weighted cosine triplet loss."""
     from ssda_core.pseudo import load_pseudo_labels
@@ -344,7 +346,7 @@ def train_cmd(
     summary, shards = load_pseudo_labels(pseudo)
     cfg = TrainConfig(epochs=epochs, batch_size=batch_size, lr=lr, uncertainty=not no_uncertainty,
                       hard_negatives=not no_hard_negatives, seed=seed, min_points=summary.get("min_points", 20),
-                      batches_per_epoch=batches_per_epoch)
+                      batches_per_epoch=batches_per_epoch, freeze_batchnorm=not update_batchnorm)
     index = TripletIndex(shards, cfg.min_points, cfg.max_gap)
     if len(index.anchors) == 0:
         fail(f"{pseudo}: no usable track (no track with two usable detections and a negative in the frame)")

@@ -36,6 +36,11 @@ class TrainConfig:
     max_gap: int = 10
     min_points: int = 20
     batches_per_epoch: int | None = None  # default: usable anchors / batch size
+    # BatchNorm kept at its evaluation statistics while training (a learned per-channel affine):
+    # the network trained is then the one evaluated and used to mine negatives. Updating the
+    # statistics from anchor / positive / negative batches instead gained half as much over an
+    # untrained network on the simulated val split (README, embedding section).
+    freeze_batchnorm: bool = True
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0 or self.max_gap < 1:
@@ -181,6 +186,10 @@ def train(index: TripletIndex, out: str | Path, config: TrainConfig = TrainConfi
                 n = np.array([rng.choice(index.negatives[i]) for i in a])
             w = torch.as_tensor(index.cac(a, p) if config.uncertainty else np.ones(len(a)), dtype=torch.float32)
             model.train()
+            if config.freeze_batchnorm:
+                for module in model.modules():
+                    if isinstance(module, torch.nn.BatchNorm1d):
+                        module.eval()
             out_e = model(crops[np.concatenate([a, p, n])])
             ea, ep, en = out_e.split(len(a))
             loss = triplet_loss(ea, ep, en, w)

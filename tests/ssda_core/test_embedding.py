@@ -68,6 +68,21 @@ def test_index_weights_are_products_of_acs():
     assert all(len(idx.negatives[i]) == 3 for i in idx.anchors)
 
 
+@pytest.mark.parametrize("freeze", [True, False])
+def test_batchnorm_statistics_frozen_or_updated_in_training(tmp_path, freeze):
+    """Frozen (the default): the trained network keeps BatchNorm's initial statistics, so the
+    one trained is the one evaluated; updated: they move to the training batches'."""
+    idx = TripletIndex([_shard(np.random.default_rng(2))], 20, 10)
+    cfg = TrainConfig(epochs=1, batch_size=8, lr=1e-3, batches_per_epoch=3, seed=0, freeze_batchnorm=freeze)
+    train(idx, tmp_path / "m.pt", cfg, emb=SMALL)
+    state = load_checkpoint(tmp_path / "m.pt")["model"]
+    means = [v for k, v in state.items() if k.endswith("running_mean")]
+    variances = [v for k, v in state.items() if k.endswith("running_var")]
+    assert means and len(means) == len(variances)
+    unchanged = all(torch.equal(m, torch.zeros_like(m)) for m in means) and all(torch.equal(v, torch.ones_like(v)) for v in variances)
+    assert unchanged == freeze
+
+
 def test_resume_gives_the_same_result_as_an_uninterrupted_run(tmp_path):
     torch.set_num_threads(1)
     idx = TripletIndex([_shard(np.random.default_rng(1))], 20, 10)
