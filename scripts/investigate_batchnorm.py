@@ -1,0 +1,65 @@
+"""Does training the embedding beat an untrained network, with BatchNorm statistics updated
+from the training batches or kept at their evaluation values? Scored on the simulated `val`
+split only (the paper experiment's `test` split is never looked at here).
+
+Same world and training as `ssda-viz experiment paper --profile quick` (12 sequences x 120
+frames, seed 0; 3 epochs x 30 batches of 32 triplets, lr 1e-3, widths 64-128-256, CAC
+weighting and hard negatives), oracle and self regimes, two seeds.
+
+    .venv/bin/python scripts/investigate_batchnorm.py [--out runs/bn-val]   (about 6 minutes)
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ssda_core.datasets import open_dataset
+from ssda_core.embedding import EmbeddingConfig, PointNetEmbedding
+from ssda_core.experiment import PROFILES, REGIMES
+from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
+from ssda_core.sim import SimConfig, write_dataset
+from ssda_core.sot import collect_trials, score_trials
+from ssda_core.train import TrainConfig, TripletIndex, load_model, train
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="runs/bn-val")
+    args = ap.parse_args()
+    out, p, start = Path(args.out), PROFILES["quick"], time.perf_counter()
+    data = out / "data"
+    if not (data / "splits.json").exists():
+        write_dataset(data, p.sequences, SimConfig(frames=p.frames), seed=0, overwrite=True)
+    ds = open_dataset(data)
+    shards = {}
+    for regime in ("oracle", "self"):
+        folder = out / "pseudo" / regime
+        if not folder.exists():
+            write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",))
+        shards[regime] = TripletIndex(load_pseudo_labels(folder)[1], 20, 10)
+    val = collect_trials(ds.sequences("val"), ("Car",), False, seed=0)
+    emb = EmbeddingConfig(widths=p.widths)
+    acc: dict[str, list[float]] = {}
+    for seed in range(p.seeds):
+        torch.manual_seed(seed)
+        acc.setdefault("random-init", []).append(score_trials(val, PointNetEmbedding(emb), seed=seed).accuracy)
+        for batchnorm, freeze in (("updated", False), ("frozen", True)):
+            for regime, index in shards.items():
+                cfg = TrainConfig(epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, seed=seed,
+                                  batches_per_epoch=p.batches_per_epoch, freeze_batchnorm=freeze)
+                ckpt = out / f"{regime}-{batchnorm}-seed{seed}.pt"
+                train(index, ckpt, cfg, emb=emb)
+                acc.setdefault(f"{regime}, BatchNorm {batchnorm}", []).append(score_trials(val, load_model(ckpt), seed=seed).accuracy)
+        print(f"seed {seed} done ({time.perf_counter() - start:.0f} s)", flush=True)
+    print(f"SOT accuracy on val ({len(val)} choices), mean ± std over {p.seeds} seeds:")
+    for key, values in acc.items():
+        print(f"  {key:<28} {np.mean(values):6.2f} ± {np.std(values):.2f}")
+
+
+if __name__ == "__main__":
+    main()
