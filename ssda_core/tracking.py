@@ -313,12 +313,11 @@ class ClassTracker:
             maha = self.mahalanobis(predicted, S_inv, z)
 
         if association_cost is None:
-            score = maha
-            rows, cols = (kernels.greedy_match(maha, float(cfg.gate)) if cfg.matching == "greedy" else hungarian_match(maha, cfg.gate))
-        else:
+            score, cost, gate = maha, maha, cfg.gate
+        else:  # match on the model's score; the Mahalanobis gate still applies
             score = np.ascontiguousarray(association_cost(maha, predicted, record_ids), dtype=np.float64)
-            match = greedy_match if cfg.matching == "greedy" else hungarian_match
-            rows, cols = match(np.where(maha < cfg.gate, score, np.inf), np.inf)
+            cost, gate = np.where(maha < cfg.gate, score, np.inf), np.inf
+        rows, cols = (greedy_match if cfg.matching == "greedy" else hungarian_match)(cost, gate)
         confidence = kernels.association_confidence(score, rows, cols, CONFIDENCE_EPS)
 
         # Update, age, births, reports, deaths (see the kernel).

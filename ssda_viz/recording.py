@@ -20,6 +20,8 @@ import rerun.blueprint as rrb
 from ssda_core.boxes import CLASSES, Boxes
 from ssda_core.errors import SsdaError
 
+from .render import pack_rgba
+
 _TENSOR_TYPE = rr.encodings.TensorDataBatch._ARROW_DATATYPE  # Rerun's Arrow type of one tensor
 
 # Entity paths (documented in docs/recording.md).
@@ -55,12 +57,6 @@ def track_color(track_id: int) -> tuple[int, int, int]:
 
 def track_colors(ids: np.ndarray) -> np.ndarray:
     return np.array([track_color(i) for i in ids], dtype=np.uint8).reshape(-1, 3)
-
-
-def pack_rgba(colors: np.ndarray) -> np.ndarray:
-    """(N, 3) uint8 -> (N,) uint32 0xRRGGBBAA, opaque (Rerun's packed colour)."""
-    c = np.asarray(colors, dtype=np.uint32).reshape(-1, 3)
-    return (c[:, 0] << 24) | (c[:, 1] << 16) | (c[:, 2] << 8) | np.uint32(0xFF)
 
 
 class Recording:
@@ -357,10 +353,6 @@ def log_histogram(out: FrameColumns, path: str, values: np.ndarray, bins: np.nda
 def log_error(out: FrameColumns, text: str, level: str = rr.TextLogLevel.WARN) -> None:
     """A line of the association-error log (``level`` INFO for the opening line)."""
     out.add(PATH_ERROR_LOG, "text_log", (text, level))
-
-
-def log_scalar(rec: rr.RecordingStream, name: str, value: float) -> None:
-    rec.log(f"{PATH_SERIES}/{name}", rr.Scalars(float(value)))
 
 
 def send_series(rec: rr.RecordingStream, frames: list[int], times: list[float], series: dict[str, list[float]]) -> None:

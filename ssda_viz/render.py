@@ -76,9 +76,15 @@ def height_colors_u8(points: np.ndarray) -> np.ndarray:
     return HEIGHT_LUT[k]
 
 
-HEIGHT_LUT_RGBA = (
-    (HEIGHT_LUT[:, 0].astype(np.uint32) << 24) | (HEIGHT_LUT[:, 1].astype(np.uint32) << 16) | (HEIGHT_LUT[:, 2].astype(np.uint32) << 8) | np.uint32(0xFF)
-)
+
+
+def pack_rgba(colors: np.ndarray) -> np.ndarray:
+    """(N, 3) uint8 -> (N,) uint32 0xRRGGBBAA, opaque (Rerun's packed colour)."""
+    c = np.asarray(colors, dtype=np.uint32).reshape(-1, 3)
+    return (c[:, 0] << 24) | (c[:, 1] << 16) | (c[:, 2] << 8) | np.uint32(0xFF)
+
+
+HEIGHT_LUT_RGBA = pack_rgba(HEIGHT_LUT)
 
 
 def height_colors_rgba(points: np.ndarray) -> np.ndarray:
