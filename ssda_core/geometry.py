@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
+from numba import njit
 
 BOX_DIM = 7
 X, Y, Z, YAW, L, W, H = range(BOX_DIM)
@@ -155,6 +156,73 @@ def _near_boxes(points: np.ndarray, boxes: np.ndarray, radius: np.ndarray, max_c
         cells.append(np.fmin(np.fmax(c, 0), shape[axis] - 1).astype(np.int32))  # fmax: NaN -> 0
     idx = np.nonzero(marked.ravel()[cells[0] * shape[1] + cells[1]])[0]
     return idx
+
+
+def point_box_labels(points: np.ndarray, boxes: np.ndarray, margin: float = 1.0) -> np.ndarray:
+    """Per point (N, 3+), the index of the last box (M, 7) that contains it, -1 for none: the
+    same membership as :func:`points_in_boxes_index` (boundary included, float64 test) in one
+    compiled pass over the points, each tested only against the boxes registered in its
+    bird's-eye grid cell. For colouring a whole sweep by box, where the lists would be merged
+    anyway."""
+    points = np.ascontiguousarray(points)
+    if points.dtype not in (np.float32, np.float64):
+        points = points.astype(np.float64)
+    if points.ndim != 2 or points.shape[1] < 3:
+        raise ValueError(f"points must be (N, 3+), got shape {points.shape}")
+    boxes = np.ascontiguousarray(boxes, dtype=np.float64).reshape(-1, BOX_DIM)
+    if len(boxes) == 0 or len(points) == 0:
+        return np.full(len(points), -1, np.int64)
+    return _point_box_labels(points, boxes, float(margin))
+
+
+@njit(cache=True, nogil=True)
+def _point_box_labels(points, boxes, margin):
+    n, m = points.shape[0], boxes.shape[0]
+    half = boxes[:, L:H + 1] * (0.5 * margin)
+    cos, sin = np.cos(boxes[:, YAW]), np.sin(boxes[:, YAW])
+    radius = np.sqrt(half[:, 0] ** 2 + half[:, 1] ** 2) * (1 + 1e-6) + 1e-3
+    lo_x, lo_y = np.min(boxes[:, X] - radius) - 1.0, np.min(boxes[:, Y] - radius) - 1.0
+    hi_x, hi_y = np.max(boxes[:, X] + radius) + 1.0, np.max(boxes[:, Y] + radius) + 1.0
+    cell = max(2.0 * np.median(radius), 0.5)
+    while ((hi_x - lo_x) / cell + 1) * ((hi_y - lo_y) / cell + 1) > 1 << 20:  # far-apart boxes
+        cell *= 2.0
+    nx, ny = int((hi_x - lo_x) / cell) + 1, int((hi_y - lo_y) / cell) + 1
+    # Cells -> boxes as compressed rows: count, offsets, fill (boxes ascending in each cell).
+    first = np.empty((m, 2), np.int64)
+    last = np.empty((m, 2), np.int64)
+    count = np.zeros(nx * ny + 1, np.int64)
+    for b in range(m):
+        first[b, 0] = int((boxes[b, X] - radius[b] - lo_x) / cell)
+        first[b, 1] = int((boxes[b, Y] - radius[b] - lo_y) / cell)
+        last[b, 0] = int((boxes[b, X] + radius[b] - lo_x) / cell)
+        last[b, 1] = int((boxes[b, Y] + radius[b] - lo_y) / cell)
+        for i in range(first[b, 0], last[b, 0] + 1):
+            for j in range(first[b, 1], last[b, 1] + 1):
+                count[i * ny + j + 1] += 1
+    offsets = np.cumsum(count)
+    members = np.empty(offsets[-1], np.int64)
+    fill = offsets[:-1].copy()
+    for b in range(m):
+        for i in range(first[b, 0], last[b, 0] + 1):
+            for j in range(first[b, 1], last[b, 1] + 1):
+                members[fill[i * ny + j]] = b
+                fill[i * ny + j] += 1
+    out = np.full(n, -1, np.int64)
+    inv = 1.0 / cell
+    for p in range(n):
+        px, py = float(points[p, 0]), float(points[p, 1])
+        fx, fy = (px - lo_x) * inv, (py - lo_y) * inv
+        if not (fx >= 0.0 and fy >= 0.0 and fx < nx and fy < ny):  # also rejects NaN
+            continue
+        c = int(fx) * ny + int(fy)
+        for k in range(offsets[c], offsets[c + 1]):
+            b = members[k]
+            pz = float(points[p, 2])
+            dx, dy = px - boxes[b, X], py - boxes[b, Y]
+            if (abs(cos[b] * dx + sin[b] * dy) <= half[b, 0] and abs(-sin[b] * dx + cos[b] * dy) <= half[b, 1]
+                    and abs(pz - boxes[b, Z]) <= half[b, 2]):
+                out[p] = b  # ascending within the cell: the last box wins
+    return out
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from typing import Callable
 import numpy as np
 
 from ssda_core.boxes import CLASSES, Boxes
-from ssda_core.geometry import points_in_boxes_index
+from ssda_core.geometry import point_box_labels
 from ssda_core.pseudo import frame_detections
 from ssda_core.tracking import Tracker, TrackerConfig
 
@@ -64,89 +64,25 @@ def record_sequence(
     start, stop = frames if frames is not None else (0, sequence.num_frames)
     tracker = Tracker(config, classes)
     previous_crops: dict[int, np.ndarray] = {}  # track id -> crop of its last detection
-    series_frames: list[int] = []
-    series_times: list[float] = []
-    series: dict[str, list[float]] = {"tracks": [], "matches": [], "mean_ac": [], "id_switches": []}
-    judge = R.Judge()
     summary = RecordSummary(Path(path))
     sheet_images: list[np.ndarray] = []
     timestamps = sequence.timestamps
-    # The worker stops before the recording closes (or is discarded, on an error).
-    with R.Recording(path, viewer_url=viewer_url) as rec_file, _PointsWorker(rec_file.stream) as points_worker:
+    gates = {c: tracker.config.for_class(c).gate for c in classes}
+    # The logger stops before the recording closes (or is discarded, on an error).
+    with R.Recording(path, viewer_url=viewer_url) as rec_file, _FrameLogger(rec_file.stream, summary, gates, start, stop, point_stride, flush_every) as logger:
         rec = rec_file.stream
-        out_columns = R.FrameColumns(rec, every=flush_every)
         R.log_static(rec, {"source": source, "sequence": sequence.name, "classes": ",".join(classes), **(properties or {})})
         for f in range(start, stop):
             frame = sequence[f]
             ts = float(timestamps[f])
             dets = frame_detections(frame, source, classes)
             out = tracker.step(f, ts, dets)
-            out_columns.begin_frame(f, ts)
-            if f == start:
-                R.log_error(out_columns, "wrong and missed associations are listed here, frame by frame", level="INFO")
-            gt = frame.gt
-            tracks = out.tracks
-
             points = frame.points
-            if points is not None:
-                points_worker.submit(f, ts, points[::point_stride], tracks)
-
-            if gt is not None:
-                R.log_boxes(out_columns, R.PATH_GT, gt, np.full((len(gt), 3), 200, np.uint8), [f"{c} {i}" for c, i in zip(gt.class_names, gt.track_ids)])
-            R.log_boxes(out_columns, R.PATH_DETECTIONS, dets, np.tile(np.uint8([255, 220, 60]), (len(dets), 1)), [f"{s:.2f}" for s in dets.scores])
-            R.log_boxes(out_columns, R.PATH_UPDATED, tracks, R.track_colors(tracks.track_ids), [f"track {i}" for i in tracks.track_ids])
-
-            # Per class: predicted boxes of every live track, the matrices, the judgement.
-            predicted_parts, frame_ac, n_matches, n_tracks = [], [], 0, 0
-            axes: dict[str, tuple[list[str], list[str]]] = {}
-            shapes = {}
-            det_truth = judge.assign(dets, gt, judge.min_iou) if gt is not None else None
-            error_boxes = []
-            for record in out.records:
-                c = record.class_name
-                T, D = record.mahalanobis.shape
-                shapes[c] = (T, D)
-                n_tracks += T
-                n_matches += len(record.matches)
-                frame_ac.extend(record.confidence.tolist())
-                predicted_parts.append(Boxes(record.predicted, np.full(T, c), track_ids=record.track_ids))
-                base = f"{R.PATH_ASSOCIATION}/{c}"
-                matched = np.zeros((T, D), np.float32)
-                ac = np.zeros((T, D), np.float32)
-                if len(record.matches):
-                    matched[record.matches[:, 0], record.matches[:, 1]] = 1.0
-                    ac[record.matches[:, 0], record.matches[:, 1]] = record.confidence
-                R.log_association_matrices(out_columns, f"{base}/matrices", record.mahalanobis, record.association, matched, ac)
-                R.log_heatmap(out_columns, f"{base}/heatmap", record.mahalanobis, high=2 * tracker.config.for_class(c).gate)
-                axes[c] = ([f"track {i}" for i in record.track_ids], [f"det {j} ({dets.scores[j]:.2f})" for j in record.detection_indices])
-                if det_truth is not None:
-                    errs = _judge_record(judge, record, det_truth, dets, f)
-                    for _kind, row, col, text in errs:
-                        R.log_error(out_columns, text)
-                        summary.errors += 1
-                        if row is not None:
-                            error_boxes.append(Boxes(record.predicted[row][None], [c], track_ids=[record.track_ids[row]]))
-                        if col is not None:
-                            error_boxes.append(dets.select([record.detection_indices[col]]))
-            R.log_axis_labels(out_columns, f"{R.PATH_ASSOCIATION}/labels", axes)
-            predicted = Boxes.concatenate(predicted_parts)
-            R.log_boxes(out_columns, R.PATH_PREDICTED, predicted, R.track_colors(predicted.track_ids) // 2 + 60)
-            errors = Boxes.concatenate(error_boxes)
-            R.log_boxes(out_columns, R.PATH_ERRORS, errors, np.tile(np.uint8([255, 40, 40]), (len(errors), 1)))
-
-            R.log_histogram(out_columns, R.PATH_AC_FRAME, np.array(frame_ac))
-            # The running histograms change slowly: every 5th frame and the last.
-            if det_truth is not None and ((f - start) % 5 == 0 or f == stop - 1):
-                R.log_histogram(out_columns, R.PATH_AC_CORRECT, np.array(judge.correct_ac))
-                R.log_histogram(out_columns, R.PATH_AC_INCORRECT, np.array(judge.incorrect_ac))
-            series_frames.append(f)
-            series_times.append(ts)
-            series["tracks"].append(n_tracks)
-            series["matches"].append(n_matches)
-            series["mean_ac"].append(float(np.mean(frame_ac)) if frame_ac else 0.0)
-            series["id_switches"].append(judge.id_switches)
+            logger.submit(f, ts, frame.gt, points, dets, out)
+            R.set_time(rec, f, ts)  # for what this thread logs directly: renders, hard negatives
 
             if render is not None and (f - start) % render.every == 0:
+                tracks = out.tracks
                 image = render_frame(points, tracks, R.track_colors(tracks.track_ids), View(kind=render.view))
                 png = render.directory / f"{sequence.name}_{f:06d}_{render.view}.png"
                 write_png(png, image)
@@ -157,16 +93,8 @@ def record_sequence(
 
             if embedding is not None and points is not None:
                 previous_crops = _log_hard_negatives(rec, embedding, out.records, dets, points, previous_crops, hard_negative_anchors)
-
-            summary.frames += 1
-            summary.boxes_per_frame.append(len(tracks))
-            summary.matrix_shapes.append(shapes)
             if on_frame is not None:
                 on_frame()
-        out_columns.flush()
-        # The scalar series go in one call each at the end.
-        R.send_series(rec, series_frames, series_times, series)
-        summary.id_switches = judge.id_switches
     if render is not None and sheet_images:
         sheet = render.directory / f"{sequence.name}_contact_sheet.png"
         write_png(sheet, contact_sheet(sheet_images))
@@ -174,29 +102,42 @@ def record_sequence(
     return summary
 
 
-class _PointsWorker:
-    """Colours and logs each frame's points on one background thread, while the main thread
-    simulates and tracks the next frame: the points are most of the logging work, and numpy
-    and Rerun's encoder release the GIL for most of it. At most one frame is in flight (memory
-    stays bounded); an error surfaces at the next :meth:`submit` or when the block ends."""
+class _FrameLogger:
+    """Logs each tracked frame (points, boxes, matrices, judgement, histograms, series) on one
+    background thread while the main thread simulates and tracks the next frame: on two
+    cores, the logging then overlaps the work it would otherwise add to. Compiled kernels,
+    numpy and Rerun's encoder release the GIL for most of the points' work. Frames are logged
+    in order, at most one in flight (memory stays bounded); an error surfaces at the next
+    :meth:`submit` or when the block ends. The summary's per-frame fields are filled here."""
 
-    def __init__(self, rec):
+    def __init__(self, rec, summary: RecordSummary, gates: dict[str, float], start: int, stop: int,
+                 point_stride: int, flush_every: int):
         self._rec = rec
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ssda-points")
+        self._summary = summary
+        self._gates = gates
+        self._start, self._stop = start, stop
+        self._point_stride = point_stride
+        self._columns = R.FrameColumns(rec, every=flush_every)
+        self._judge = R.Judge()
+        self._series_frames: list[int] = []
+        self._series_times: list[float] = []
+        self._series: dict[str, list[float]] = {"tracks": [], "matches": [], "mean_ac": [], "id_switches": []}
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ssda-logger")
         self._pending = None
-        self._first = True
+        self._points_static_logged = False
 
-    def submit(self, frame: int, timestamp_s: float, points: np.ndarray, tracks: Boxes) -> None:
+    def submit(self, frame: int, timestamp_s: float, gt: Boxes | None, points: np.ndarray | None, dets: Boxes, out) -> None:
         self._wait()
-        self._pending = self._pool.submit(self._log, frame, timestamp_s, points, tracks.params.copy(), tracks.track_ids.copy())
+        self._pending = self._pool.submit(self._log_frame, frame, timestamp_s, gt, points, dets, out)
 
-    def __enter__(self) -> "_PointsWorker":
+    def __enter__(self) -> "_FrameLogger":
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
         try:
             if exc_type is None:
                 self._wait()
+                self._pool.submit(self._finish).result()
         finally:
             self._pool.shutdown(wait=True, cancel_futures=True)
 
@@ -205,17 +146,88 @@ class _PointsWorker:
             pending, self._pending = self._pending, None
             pending.result()
 
-    def _log(self, frame, timestamp_s, points, boxes, track_ids) -> None:
-        if self._first:
+    def _finish(self) -> None:
+        self._columns.flush()
+        # The scalar series go in one call each at the end.
+        R.send_series(self._rec, self._series_frames, self._series_times, self._series)
+        self._summary.id_switches = self._judge.id_switches
+
+    def _log_frame(self, f: int, ts: float, gt: Boxes | None, points: np.ndarray | None, dets: Boxes, out) -> None:
+        out_columns, judge, summary = self._columns, self._judge, self._summary
+        out_columns.begin_frame(f, ts)  # also sets this thread's time (Rerun's time is per thread)
+        if f == self._start:
+            R.log_error(out_columns, "wrong and missed associations are listed here, frame by frame", level="INFO")
+        tracks = out.tracks
+        if points is not None:
+            self._log_points(points[::self._point_stride], tracks)
+        if gt is not None:
+            R.log_boxes(out_columns, R.PATH_GT, gt, np.full((len(gt), 3), 200, np.uint8), [f"{c} {i}" for c, i in zip(gt.class_names, gt.track_ids)])
+        R.log_boxes(out_columns, R.PATH_DETECTIONS, dets, np.tile(np.uint8([255, 220, 60]), (len(dets), 1)), [f"{s:.2f}" for s in dets.scores])
+        R.log_boxes(out_columns, R.PATH_UPDATED, tracks, R.track_colors(tracks.track_ids), [f"track {i}" for i in tracks.track_ids])
+
+        # Per class: predicted boxes of every live track, the matrices, the judgement.
+        predicted_parts, frame_ac, n_matches, n_tracks = [], [], 0, 0
+        axes: dict[str, tuple[list[str], list[str]]] = {}
+        shapes = {}
+        det_truth = judge.assign(dets, gt, judge.min_iou) if gt is not None else None
+        error_boxes = []
+        for record in out.records:
+            c = record.class_name
+            T, D = record.mahalanobis.shape
+            shapes[c] = (T, D)
+            n_tracks += T
+            n_matches += len(record.matches)
+            frame_ac.extend(record.confidence.tolist())
+            predicted_parts.append(Boxes(record.predicted, np.full(T, c), track_ids=record.track_ids))
+            base = f"{R.PATH_ASSOCIATION}/{c}"
+            matched = np.zeros((T, D), np.float32)
+            ac = np.zeros((T, D), np.float32)
+            if len(record.matches):
+                matched[record.matches[:, 0], record.matches[:, 1]] = 1.0
+                ac[record.matches[:, 0], record.matches[:, 1]] = record.confidence
+            R.log_association_matrices(out_columns, f"{base}/matrices", record.mahalanobis, record.association, matched, ac)
+            R.log_heatmap(out_columns, f"{base}/heatmap", record.mahalanobis, high=2 * self._gates[c])
+            axes[c] = ([f"track {i}" for i in record.track_ids], [f"det {j} ({dets.scores[j]:.2f})" for j in record.detection_indices])
+            if det_truth is not None:
+                errs = _judge_record(judge, record, det_truth, dets, f)
+                for _kind, row, col, text in errs:
+                    R.log_error(out_columns, text)
+                    summary.errors += 1
+                    if row is not None:
+                        error_boxes.append(Boxes(record.predicted[row][None], [c], track_ids=[record.track_ids[row]]))
+                    if col is not None:
+                        error_boxes.append(dets.select([record.detection_indices[col]]))
+        R.log_axis_labels(out_columns, f"{R.PATH_ASSOCIATION}/labels", axes)
+        predicted = Boxes.concatenate(predicted_parts)
+        R.log_boxes(out_columns, R.PATH_PREDICTED, predicted, R.track_colors(predicted.track_ids) // 2 + 60)
+        errors = Boxes.concatenate(error_boxes)
+        R.log_boxes(out_columns, R.PATH_ERRORS, errors, np.tile(np.uint8([255, 40, 40]), (len(errors), 1)))
+
+        R.log_histogram(out_columns, R.PATH_AC_FRAME, np.array(frame_ac))
+        # The running histograms change slowly: every 5th frame and the last.
+        if det_truth is not None and ((f - self._start) % 5 == 0 or f == self._stop - 1):
+            R.log_histogram(out_columns, R.PATH_AC_CORRECT, np.array(judge.correct_ac))
+            R.log_histogram(out_columns, R.PATH_AC_INCORRECT, np.array(judge.incorrect_ac))
+        self._series_frames.append(f)
+        self._series_times.append(ts)
+        self._series["tracks"].append(n_tracks)
+        self._series["matches"].append(n_matches)
+        self._series["mean_ac"].append(float(np.mean(frame_ac)) if frame_ac else 0.0)
+        self._series["id_switches"].append(judge.id_switches)
+        summary.frames += 1
+        summary.boxes_per_frame.append(len(tracks))
+        summary.matrix_shapes.append(shapes)
+
+    def _log_points(self, points: np.ndarray, tracks: Boxes) -> None:
+        if not self._points_static_logged:
             R.log_points_static(self._rec)
-            self._first = False
-        R.set_time(self._rec, frame, timestamp_s)  # Rerun's time is per thread
+            self._points_static_logged = True
         # Coloured by height; the points inside a reported track's box take the track's colour.
         colors = height_colors_rgba(points)
-        if len(boxes):
-            packed = R.pack_rgba(R.track_colors(track_ids))
-            for k, idx in enumerate(points_in_boxes_index(points, boxes)):
-                colors[idx] = packed[k]
+        if len(tracks):
+            labels = point_box_labels(points, tracks.params)
+            inside = labels >= 0
+            colors[inside] = R.pack_rgba(R.track_colors(tracks.track_ids))[labels[inside]]
         R.log_points(self._rec, points, colors)
 
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from ssda_core.boxes import Boxes
 from ssda_core.geometry import box_corners
@@ -89,9 +90,18 @@ HEIGHT_LUT_RGBA = pack_rgba(HEIGHT_LUT)
 
 def height_colors_rgba(points: np.ndarray) -> np.ndarray:
     """(N,) uint32 packed 0xRRGGBBAA colours, the ramp of :func:`height_colors_u8`: Rerun
-    takes these as they are, and a 1-D gather is several times cheaper than an (N, 3) one."""
-    k = np.clip((points[:, 2] + 2.0) * (255 / 4.0), 0, 255).astype(np.uint8)
-    return HEIGHT_LUT_RGBA[k]
+    takes these as they are. One compiled pass: the clip, cast and gather in numpy took
+    three passes over a sweep, on the thread that competes with the simulator for cores."""
+    return _height_gather(np.ascontiguousarray(np.asarray(points)[:, 2], dtype=np.float64), HEIGHT_LUT_RGBA)
+
+
+@njit(cache=True, nogil=True)
+def _height_gather(z, lut):
+    out = np.empty(z.shape[0], np.uint32)
+    for i in range(z.shape[0]):
+        k = (z[i] + 2.0) * (255 / 4.0)
+        out[i] = lut[int(k) if 0.0 < k < 255.0 else (255 if k >= 255.0 else 0)]  # NaN -> 0, as numpy's cast
+    return out
 
 
 def height_colors(points: np.ndarray) -> np.ndarray:

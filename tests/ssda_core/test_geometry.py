@@ -8,6 +8,7 @@ from ssda_core.geometry import (
     iou3d_matrix,
     iou3d_pairs,
     points_in_boxes,
+    point_box_labels,
     points_in_boxes_index,
     wrap_angle,
 )
@@ -87,6 +88,24 @@ def test_points_in_boxes_index_prefilters_are_exact(dtype, n_boxes):
     assert sum(len(g) for g in got) > 5 * n_boxes and len(got[0]) > 0
     assert [len(g) for g in points_in_boxes_index(pts[:0], boxes)] == [0] * n_boxes
     assert points_in_boxes_index(pts, boxes[:0]) == []
+
+    # One label per point, the last box containing it: the same membership, compiled.
+    labels = point_box_labels(pts, boxes)
+    expected = np.full(len(pts), -1)
+    for k, idx in enumerate(got):
+        expected[idx] = k
+    np.testing.assert_array_equal(labels, expected)
+    assert labels[60] == -1  # NaN
+    assert len(point_box_labels(pts[:0], boxes)) == 0
+    np.testing.assert_array_equal(point_box_labels(pts, boxes[:0]), -np.ones(len(pts)))
+
+
+def test_point_box_labels_overlaps_and_bad_shape():
+    boxes = np.array([[0, 0, 0, 0, 4, 4, 4], [1, 0, 0, 0.3, 2, 2, 2], [30, 0, 0, 0, 1, 1, 1]], float)
+    pts = np.array([[-1.5, 0, 0], [1, 0, 0], [30, 0.4, 0.4], [30, 0.6, 0], [5, 5, 5]], np.float32)
+    np.testing.assert_array_equal(point_box_labels(pts, boxes), [0, 1, 2, -1, -1])
+    with pytest.raises(ValueError, match="points must be"):
+        point_box_labels(pts[:, :2], boxes)
 
 
 def test_iou_identity_disjoint_and_known_overlap():

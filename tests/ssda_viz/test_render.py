@@ -1,6 +1,7 @@
 """Real headless Open3D renders: PNG size and box-coloured pixels where the boxes are."""
 
 import numpy as np
+import pytest
 from PIL import Image
 
 from ssda_core.boxes import Boxes
@@ -40,3 +41,16 @@ def test_chase_view_and_contact_sheet(tmp_path):
     assert blue.sum() > 20
     sheet = contact_sheet([image, image, image], columns=2, thumb_width=160)
     assert sheet.shape == (240, 320, 3)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_packed_height_colours_equal_the_ramp(dtype):
+    """The compiled packed-colour pass gives the (N, 3) ramp's colours, clipped at both ends;
+    NaN heights take the lowest colour, as numpy's cast gives them."""
+    from ssda_viz.render import height_colors_rgba, height_colors_u8, pack_rgba
+
+    pts = np.random.default_rng(0).uniform(-4, 4, (50000, 3)).astype(dtype)
+    pts[:3, 2] = [-2.0, 2.0, 1e9]
+    np.testing.assert_array_equal(height_colors_rgba(pts), pack_rgba(height_colors_u8(pts)))
+    nan = np.array([[0, 0, np.nan]], dtype)
+    assert height_colors_rgba(nan)[0] == pack_rgba(height_colors_u8(np.array([[0, 0, -5.0]])))[0]
