@@ -308,6 +308,7 @@ def pseudo_label(
     out: Path = typer.Option(..., help="Output folder for the shards."),
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
     min_points: int = typer.Option(20, help="Crops with fewer raw points are not used for training."),
+    min_score: float | None = typer.Option(None, help="Keep only detections scored at least this high (before tracking). Default: all."),
 ) -> None:
     """Make pseudo-labels: tracks, per-frame association confidences and aligned crops, one shard per sequence."""
     from ssda_core.datasets import open_dataset
@@ -319,7 +320,7 @@ def pseudo_label(
     require_source(ds, dataset, detections)
     seqs = ds.sequences(split)
     with _progress(len(seqs), "pseudo-labelling sequences") as advance:
-        summary = write_pseudo_labels(ds, detections, associations, out, split, parse_classes(classes), min_points=min_points, on_sequence=advance)
+        summary = write_pseudo_labels(ds, detections, associations, out, split, parse_classes(classes), min_points=min_points, on_sequence=advance, min_score=min_score)
     typer.echo(f"wrote {summary['detections']} detections of {sum(s['tracks'] for s in summary['shards'])} tracks to {out}; "
                f"{summary['dropped']} crops have fewer than {min_points} points and are not used for training")
 

@@ -1,12 +1,16 @@
 """Make ssda_core/data/covariance_kitti_pointrcnn.json: covariances fitted on KITTI `train` with
 PointRCNN, then per-class settings chosen by sAMOTA on `train` (never `val`).
 
+Each class is tracked and scored on its own (the trackers of the classes never interact).
 Car chooses min_hits / max_age on GRID. Pedestrian and Cyclist, the classes below AB3DMOT's
-2023 code, also choose the gate and longer lives (EXTENDED_GRID): their few training tracks
-(1,035 and 379 matched detections) make the fitted covariances the least certain, so a wider
-gate may suit them. Car, already above both references, is not re-selected on the wider grid.
+2023 code, also choose the gate, longer lives and a score that confirms a track before
+min_hits (EXTENDED_GRID): their few training tracks (1,035 and 379 matched detections) make
+the fitted covariances the least certain, and on `train` their true detections score far
+above the false ones (Pedestrian: 87 % of true detections score >= 2, 9 % of false ones;
+Cyclist: 76 % and 12 %), so a confident detection may need no waiting. Car, already above
+both references, is not re-selected on the wider grid.
 
-    .venv/bin/python scripts/fit_kitti_defaults.py [../shared/data/kitti-tracking]   (about 10 minutes)
+    .venv/bin/python scripts/fit_kitti_defaults.py [../shared/data/kitti-tracking]   (about 15 minutes)
 """
 
 from __future__ import annotations
@@ -26,13 +30,9 @@ from ssda_core.tracking import TrackerConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 
-GRID = {"min_hits": (1, 2, 3), "max_age": (2, 3, 4), "gate": (11.0,)}
-EXTENDED_GRID = {"min_hits": (1, 2, 3), "max_age": (2, 3, 4, 6), "gate": (11.0, 16.0, 24.0)}
+GRID = {"min_hits": (1, 2, 3), "max_age": (2, 3, 4), "gate": (11.0,), "confirm_score": (None,)}
+EXTENDED_GRID = {"min_hits": (1, 2, 3), "max_age": (2, 3, 4, 6), "gate": (11.0, 16.0, 24.0), "confirm_score": (None, 2.0, 4.0)}
 EXTENDED_CLASSES = ("Pedestrian", "Cyclist")
-
-
-def in_grid(setting: dict, grid: dict) -> bool:
-    return all(setting[k] in v for k, v in grid.items())
 
 
 def main() -> None:
@@ -40,18 +40,19 @@ def main() -> None:
     ds = open_dataset(data)
     fitted, counts = fit_covariances(ds.sequences("train"), "pointrcnn")
     best: dict[str, tuple[float, dict]] = {}
-    for values in itertools.product(*EXTENDED_GRID.values()):
-        setting = dict(zip(EXTENDED_GRID, values))
-        cfg = fitted.with_overrides(**setting)
-        with tempfile.TemporaryDirectory() as tmp:
-            track_dataset(ds, "pointrcnn", tmp, "train", config=cfg)
-            table = evaluate_results(ds, tmp, "train")
-        for cls, m in table.items():
-            if not in_grid(setting, EXTENDED_GRID if cls in EXTENDED_CLASSES else GRID):
-                continue
+    for cls in fitted.classes:
+        grid = EXTENDED_GRID if cls in EXTENDED_CLASSES else GRID
+        for values in itertools.product(*grid.values()):
+            setting = dict(zip(grid, values))
+            if setting["confirm_score"] is not None and setting["min_hits"] == 1:
+                continue  # min_hits 1 confirms every track at once: the score changes nothing
+            cfg = fitted.with_overrides(**setting)
+            with tempfile.TemporaryDirectory() as tmp:
+                track_dataset(ds, "pointrcnn", tmp, "train", classes=(cls,), config=cfg)
+                m = evaluate_results(ds, tmp, "train", classes=(cls,))[cls]
             if cls not in best or m["sAMOTA"] > best[cls][0]:
                 best[cls] = (m["sAMOTA"], setting)
-        print(setting, {c: round(m["sAMOTA"], 2) for c, m in table.items()}, flush=True)
+            print(cls, setting, round(m["sAMOTA"], 2), flush=True)
     chosen = TrackerConfig({c: replace(v, **best[c][1]) for c, v in fitted.classes.items()})
     payload = {
         "source": {"dataset": "KITTI tracking training labels, PointRCNN detections", "fit_split": "train",

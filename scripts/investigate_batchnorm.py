@@ -2,7 +2,7 @@
 from the training batches or kept at their evaluation values? Scored on the simulated `val`
 split only (the paper experiment's `test` split is never looked at here).
 
-Same world and training as `ssda-viz experiment paper --profile quick` (12 sequences x 120
+Same world and training as `ssda-viz experiment paper --profile quick` had then (12 sequences x 120
 frames, seed 0; 3 epochs x 30 batches of 32 triplets, lr 1e-3, widths 64-128-256, CAC
 weighting and hard negatives), oracle and self regimes, two seeds.
 
@@ -50,7 +50,7 @@ def main() -> None:
         acc.setdefault("random-init", []).append(score_trials(val, PointNetEmbedding(emb), seed=seed).accuracy)
         for batchnorm, freeze in (("updated", False), ("frozen", True)):
             for regime, index in shards.items():
-                cfg = TrainConfig(epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, seed=seed,
+                cfg = TrainConfig(epochs=3, batch_size=p.batch_size, lr=p.lr, seed=seed,
                                   batches_per_epoch=p.batches_per_epoch, freeze_batchnorm=freeze)
                 ckpt = out / f"{regime}-{batchnorm}-seed{seed}.pt"
                 train(index, ckpt, cfg, emb=emb)

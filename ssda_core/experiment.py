@@ -46,7 +46,9 @@ class Profile:
 
 PROFILES = {
     # Sized for the 20-minute budget on two CPU cores: a narrower network, short training.
-    "quick": Profile(sequences=12, frames=120, epochs=3, batches_per_epoch=30, batch_size=32, lr=1e-3, widths=(64, 128, 256), seeds=2),
+    # 6 epochs, not 3: on the simulated val split (scripts/investigate_pseudo_labels.py) the
+    # self regime gained 3 points from them, the oracle 0.4.
+    "quick": Profile(sequences=12, frames=120, epochs=6, batches_per_epoch=30, batch_size=32, lr=1e-3, widths=(64, 128, 256), seeds=2),
     # A seconds-long run that exercises every step (the tests use it).
     "smoke": Profile(sequences=3, frames=10, epochs=1, batches_per_epoch=1, batch_size=4, lr=1e-3, widths=(16, 32, 64), seeds=1),
     "full": Profile(sequences=20, frames=200, epochs=20, batches_per_epoch=100, batch_size=64, lr=2e-5, widths=(64, 128, 1024), seeds=3),
@@ -114,9 +116,9 @@ def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int
     analysis = {}
     for regime in ("weakly", "self"):
         sh = shards[regime][1]
-        wrong, cac_wrong, cac_right = _pseudo_label_errors(sh)
-        analysis[regime] = {"wrong_associations": wrong, "mean_ac_wrong": cac_wrong, "mean_ac_right": cac_right,
-                            "detections": int(sum(len(s["track"]) for s in sh)), "dropped_crops": shards[regime][0]["dropped"]}
+        analysis[regime] = {**_pseudo_label_errors(sh), "detections": int(sum(len(s["track"]) for s in sh)),
+                            "no_truth_detections": int(sum(int((s["truth"] < 0).sum()) for s in sh)),
+                            "dropped_crops": shards[regime][0]["dropped"]}
     results = {"table1": table1, "table2": table2, "seeds": n_seeds, "profile": profile,
                "test_choices": len(tests[False]), "mean_candidates": float(np.mean([len(t.candidates) for t in tests[False]])),
                "pseudo_labels": analysis, "seconds": round(time.perf_counter() - start, 1)}
@@ -125,20 +127,28 @@ def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int
     return results
 
 
-def _pseudo_label_errors(shards: list[dict]) -> tuple[float, float | None, float | None]:
-    """Fraction of tracker associations that join different truth objects, and the mean AC of
-    wrong and right ones."""
-    ac_w, ac_r = [], []
+def _pseudo_label_errors(shards: list[dict]) -> dict:
+    """How the tracker's pseudo-labels go wrong, per association joining a track's consecutive
+    detections: ``wrong_associations`` the fraction that are not the same truth object, split
+    into ``switches`` (two different truth objects) and ``false_positive_links`` (a detection
+    that matches no truth object at either end: the detector's false positives, which the
+    tracker links into tracks of their own); the mean AC of wrong and right ones."""
+    ac_w, ac_r, switches = [], [], 0
     for sh in shards:
         order = np.lexsort((sh["frame"], sh["track"]))
         t, truth, ac = sh["track"][order], sh["truth"][order], sh["ac"][order]
         same_track = t[1:] == t[:-1]
         right = same_track & (truth[1:] == truth[:-1]) & (truth[1:] >= 0)
         wrong = same_track & ~right
+        switches += int((wrong & (truth[1:] >= 0) & (truth[:-1] >= 0)).sum())
         ac_w.extend(ac[1:][wrong].tolist())
         ac_r.extend(ac[1:][right].tolist())
     n = len(ac_w) + len(ac_r)
-    return (len(ac_w) / n if n else 0.0, float(np.mean(ac_w)) if ac_w else None, float(np.mean(ac_r)) if ac_r else None)
+    return {"wrong_associations": len(ac_w) / n if n else 0.0,
+            "switches": switches / n if n else 0.0,
+            "false_positive_links": (len(ac_w) - switches) / n if n else 0.0,
+            "mean_ac_wrong": float(np.mean(ac_w)) if ac_w else None,
+            "mean_ac_right": float(np.mean(ac_r)) if ac_r else None}
 
 
 PAPER_TABLE1 = {"oracle": (42.9, 39.4), "weakly": (42.7, 38.9), "self": (42.4, 39.5), "random-init": (38.8, 38.4), "random-choice": (25.3, 25.3)}
@@ -156,9 +166,12 @@ def results_markdown(r: dict) -> str:
     for regime, v in r["table2"].items():
         cells = " | ".join(f"{v[a]['accuracy']:.2f} ± {v[a]['accuracy_std']:.2f}" for a in ABLATIONS)
         lines.append(f"| {regime} | {cells} | {' / '.join(str(x) for x in PAPER_TABLE2[regime])} |")
-    lines += ["", "## Pseudo-labels", "", "| regime | detections | dropped crops | wrong associations | mean AC wrong | mean AC right |", "|---|---|---|---|---|---|"]
+    lines += ["", "## Pseudo-labels", "",
+              "| regime | detections | matching no truth | dropped crops | wrong associations | of which switches | of which false-positive links | mean AC wrong | mean AC right |",
+              "|---|---|---|---|---|---|---|---|---|"]
     for regime, a in r["pseudo_labels"].items():
         fmt = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731
-        lines.append(f"| {regime} | {a['detections']} | {a['dropped_crops']} | {100 * a['wrong_associations']:.2f} % | {fmt(a['mean_ac_wrong'])} | {fmt(a['mean_ac_right'])} |")
+        lines.append(f"| {regime} | {a['detections']} | {a['no_truth_detections']} | {a['dropped_crops']} | {100 * a['wrong_associations']:.2f} % | "
+                     f"{100 * a['switches']:.2f} % | {100 * a['false_positive_links']:.2f} % | {fmt(a['mean_ac_wrong'])} | {fmt(a['mean_ac_right'])} |")
     lines += ["", f"Run time: {r['seconds']:.0f} s."]
     return "\n".join(lines) + "\n"

@@ -6,7 +6,10 @@ training) and ``SSSS.meta.npz``: ``track`` (N,) track ids, ``frame`` (N,), ``cla
 ``ac`` (N,) the AC of the association that joined this detection to its track (1 for the
 track's first detection), ``n_raw`` (N,) raw points inside the enlarged box, ``boxes`` (N, 7),
 ``truth`` (N,) the truth object of each detection where labels exist (-1 otherwise; for
-analysis only, never for training).
+analysis only, never for training), ``score`` (N,) the detector's score (1 for truth boxes).
+
+``min_score`` keeps only the detections the detector scores at least that high, before
+tracking: the operating point of the detector, known without labels.
 """
 
 from __future__ import annotations
@@ -47,17 +50,19 @@ def frame_detections(frame, source: str, classes=CLASSES) -> Boxes:
 
 
 def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLASSES, config: TrackerConfig | None = None,
-                          n_points: int = 150, margin: float = 1.1, seed: int = 0) -> dict[str, np.ndarray]:
+                          n_points: int = 150, margin: float = 1.1, seed: int = 0, min_score: float | None = None) -> dict[str, np.ndarray]:
     """Rows of one sequence's shard (see the module doc)."""
     if associations not in ("tracker", "gt"):
         raise ConfigError(f"--associations must be tracker or gt, got {associations!r}")
     rng = np.random.default_rng([seed, getattr(sequence, "sequence_id", 0)])
     tracker = Tracker(config, classes) if associations == "tracker" else None
-    cols = {k: [] for k in ("track", "frame", "class_name", "ac", "n_raw", "boxes", "truth", "crops")}
+    cols = {k: [] for k in ("track", "frame", "class_name", "ac", "n_raw", "boxes", "truth", "score", "crops")}
     timestamps = sequence.timestamps
     for f in range(sequence.num_frames):
         frame = sequence[f]
         dets = frame_detections(frame, source, classes)
+        if min_score is not None:
+            dets = dets.select(dets.scores >= min_score)
         truth = assign_to_truth(dets, frame.gt) if source != "gt" else dets.track_ids.copy()
         track = np.full(len(dets), -1, np.int64)
         ac = np.ones(len(dets))
@@ -87,6 +92,7 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
             cols["ac"].append(ac[j])
             cols["boxes"].append(dets.params[j])
             cols["truth"].append(truth[j])
+            cols["score"].append(dets.scores[j])
     n = len(cols["track"])
     return {
         "crops": np.stack(cols["crops"]) if n else np.zeros((0, n_points, 3), np.float16),
@@ -97,17 +103,20 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
         "n_raw": np.array(cols["n_raw"], np.int64),
         "boxes": np.array(cols["boxes"], np.float64).reshape(-1, 7),
         "truth": np.array(cols["truth"], np.int64),
+        "score": np.array(cols["score"], np.float64),
     }
 
 
 def write_pseudo_labels(dataset, source: str, associations: str, out_dir: str | Path, split: str | None = None,
-                        classes=CLASSES, config: TrackerConfig | None = None, min_points: int = 20, on_sequence=None) -> dict:
+                        classes=CLASSES, config: TrackerConfig | None = None, min_points: int = 20, on_sequence=None,
+                        min_score: float | None = None) -> dict:
     """Write one shard per sequence and ``pseudo.json`` (counts, dropped crops)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    summary = {"source": source, "associations": associations, "min_points": min_points, "classes": list(classes), "shards": []}
+    summary = {"source": source, "associations": associations, "min_points": min_points, "min_score": min_score,
+               "classes": list(classes), "shards": []}
     for seq in dataset.sequences(split) if hasattr(dataset, "sequences") else dataset:
-        rows = pseudo_label_sequence(seq, source, associations, classes, config)
+        rows = pseudo_label_sequence(seq, source, associations, classes, config, min_score=min_score)
         with atomic_path(out_dir / f"{seq.name}.crops.npy", suffix=".npy") as tmp:
             np.save(tmp, rows.pop("crops"))
         with atomic_path(out_dir / f"{seq.name}.meta.npz", suffix=".npz") as tmp:

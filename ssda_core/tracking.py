@@ -55,6 +55,9 @@ class ClassTrackerConfig:
     matching: str = "greedy"  # or "hungarian"
     # Also report tracks that missed this frame (their predicted box) while they live.
     report_coasting: bool = False
+    # Report a track before min_hits in a frame whose matched detection scores at least this
+    # (None: never): a confident detector needs no waiting to be believed.
+    confirm_score: float | None = None
 
     def __post_init__(self) -> None:
         for name, n in (("P0", STATE_DIM), ("Q", STATE_DIM), ("R", OBS_DIM)):
@@ -323,7 +326,8 @@ class ClassTracker:
         # Update, age, births, reports, deaths (see the kernel).
         t.data, updated, born_ids, unmatched, *reported = kernels.update_birth_report(
             d, rows, cols, z, det_scores, inv_var, self._r_diag, self._cov0, self.next_id,
-            self.frame_count, cfg.min_hits, cfg.max_age, cfg.report_coasting)
+            self.frame_count, cfg.min_hits, cfg.max_age, cfg.report_coasting,
+            np.inf if cfg.confirm_score is None else float(cfg.confirm_score))
         self.next_id += len(unmatched)
 
         record = AssociationRecord(

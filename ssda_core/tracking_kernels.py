@@ -106,13 +106,15 @@ def association_confidence(m, rows, cols, eps):
 
 @njit(cache=True)
 def update_birth_report(d, rows, cols, z, det_scores, inv_var, r_diag, cov0, next_id,
-                        frame_count, min_hits, max_age, report_coasting):
+                        frame_count, min_hits, max_age, report_coasting, confirm_score):
     """The rest of a class's frame after matching, on the predicted state d (T, 30):
 
     update the matched tracks (yaw flipped by pi first when the detection points back; gains
     K = P H^T S^-1 per block; Joseph form (I - K H) P (I - K H)^T + K R K^T), age every track,
     start a track from each unmatched detection, report the confirmed tracks matched this frame
-    (and coasting ones with ``report_coasting``), drop the tracks too long unmatched.
+    (and coasting ones with ``report_coasting``), drop the tracks too long unmatched. Confirmed:
+    ``min_hits`` matches, or the first ``min_hits`` frames, or this frame's detection scoring at
+    least ``confirm_score``.
 
     Returns (state after deaths, updated boxes (T, 7), born ids, their detection columns,
     reported ids, their detection columns (-1 coasting), reported boxes (R, 7), their scores).
@@ -174,8 +176,9 @@ def update_birth_report(d, rows, cols, z, det_scores, inv_var, r_diag, cov0, nex
     early = frame_count <= min_hits
     report = np.zeros(n_t + n_b, np.bool_)
     for t in range(n_t + n_b):
-        confirmed = full[t, HITS] >= min_hits or early
-        report[t] = confirmed and (full[t, AGE] == 0.0 or report_coasting)
+        fresh = full[t, AGE] == 0.0
+        confirmed = full[t, HITS] >= min_hits or early or (fresh and full[t, SCORE] >= confirm_score)
+        report[t] = confirmed and (fresh or report_coasting)
     rep = full[report]
     rep_ids = rep[:, ID].astype(np.int64)
     rep_cols = det_col[report]

@@ -147,6 +147,12 @@ def test_pseudo_label_train_and_sot_end_to_end(tmp_path):
     assert res["choices"] > 10 and 0 <= res["accuracy"] <= 100 and res["mean_candidates"] >= 2
     chance = evaluate_sot([SimulatedSequence(SimConfig(frames=12, actors=14), seed=4, sequence_id=1)], "random-choice")
     assert chance.choices == res["choices"]
+    # --min-score keeps only the detections scored at least that high, before tracking.
+    r = run_cli("pseudo-label", root, "--detections", "simulated", "--split", "0", "--min-score", "5", "--out", tmp_path / "pl5")
+    assert r.returncode == 0, r.stderr
+    summary5, shards5 = load_pseudo_labels(tmp_path / "pl5")
+    assert summary5["min_score"] == 5.0 and 0 < summary5["detections"] < summary["detections"]
+    assert (shards5[0]["score"] >= 5).all() and (shards[0]["score"] < 5).any()
 
 
 def test_experiment_paper_smoke_profile_writes_both_tables(tmp_path):

@@ -202,5 +202,5 @@ def test_tracker_on_val_beats_published_ab3dmot(kitti_dataset, tmp_path):
     assert table["Car"]["sAMOTA"] >= 93.28 and table["Car"]["MOTA"] >= 86.24
     assert table["Pedestrian"]["sAMOTA"] >= 74.39
     assert table["Cyclist"]["sAMOTA"] >= 72.94
-    # Measured at submission: Car 94.00 / 87.39, Pedestrian 77.06, Cyclist 80.25.
+    # Measured at submission: Car 94.00 / 87.39, Pedestrian 76.83, Cyclist 80.25.
     assert table["Car"]["sAMOTA"] == pytest.approx(94.00, abs=0.01)

@@ -144,6 +144,27 @@ def test_birth_confirmation_and_death():
     assert len(tr.tracks.ids) == 0
 
 
+def test_confident_detection_confirms_before_min_hits():
+    """With confirm_score, a young track is reported in the frames whose detection scores at
+    least that, and waits for min_hits in the others; without it, it always waits."""
+    from dataclasses import replace
+
+    confident = ClassTracker("Car", replace(CFG, confirm_score=4.0))
+    plain = ClassTracker("Car", CFG)
+    got = {"confident": [], "plain": []}
+    for f in range(7):
+        # An old track at x = 0; from frame 3 a newcomer at x = 30 scoring 5, 1, 5, 5.
+        dets = np.array([box(0.0)] + ([box(30.0)] if f >= 3 else []))
+        scores = np.array([9.0] + ([[5.0, 1.0, 5.0, 5.0][f - 3]] if f >= 3 else []))
+        for name, tr in (("confident", confident), ("plain", plain)):
+            _, (ids, cols, boxes, reported_scores) = tr.step(f, 0.1 * f, dets, det_scores=scores)
+            got[name].append(ids.tolist())
+    # Frame 3: the newcomer (id 1) scores 5 >= 4: reported at birth; frame 4 scores 1 with 2
+    # hits: waits; frame 5 on: 3 hits (min_hits) anyway.
+    assert got["confident"][3:] == [[0, 1], [0], [0, 1], [0, 1]]
+    assert got["plain"][3:] == [[0], [0], [0, 1], [0, 1]]
+
+
 def test_gate_blocks_far_match_and_births_new_track():
     tr = ClassTracker("Car", CFG)
     tr.step(0, 0.0, np.array([box(0.0)]))

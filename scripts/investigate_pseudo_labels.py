@@ -1,0 +1,77 @@
+"""Which self-supervised pseudo-labels and how much training? Scored on the simulated `val`
+split only (the paper experiment's `test` split is never looked at here).
+
+More than half of the simulated detector's Car detections match no truth object (its false
+positives; the tracker links them into tracks of their own), and they score lower than the
+true ones. This trains the self regime on detections above a score threshold (``min_score``,
+applied before tracking; no labels needed) and the oracle and self regimes for the quick
+profile's 3 epochs and for 6, beside the untrained network.
+
+Same world and training otherwise as `ssda-viz experiment paper --profile quick` (12
+sequences x 120 frames, seed 0; 30 batches of 32 triplets an epoch, lr 1e-3, widths
+64-128-256, CAC weighting and hard negatives, BatchNorm frozen), two seeds.
+
+    .venv/bin/python scripts/investigate_pseudo_labels.py [--out runs/pseudo-val]   (about 15 minutes)
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ssda_core.datasets import open_dataset
+from ssda_core.embedding import EmbeddingConfig, PointNetEmbedding
+from ssda_core.experiment import PROFILES, REGIMES
+from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
+from ssda_core.sim import SimConfig, write_dataset
+from ssda_core.sot import collect_trials, score_trials
+from ssda_core.train import TrainConfig, TripletIndex, load_model, train
+
+# (regime, min_score, epochs)
+RUNS = [("oracle", None, 3), ("oracle", None, 6), ("self", None, 3), ("self", 2.0, 3), ("self", 4.0, 3), ("self", 6.0, 3),
+        ("self", None, 6), ("self", 4.0, 6)]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="runs/pseudo-val")
+    args = ap.parse_args()
+    out, p, start = Path(args.out), PROFILES["quick"], time.perf_counter()
+    data = out / "data"
+    if not (data / "splits.json").exists():
+        write_dataset(data, p.sequences, SimConfig(frames=p.frames), seed=0, overwrite=True)
+    ds = open_dataset(data)
+    indexes = {}
+    for regime, min_score in sorted({(r, s) for r, s, _ in RUNS}, key=str):
+        folder = out / "pseudo" / f"{regime}-{min_score}"
+        if not (folder / "pseudo.json").exists():
+            write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), min_score=min_score)
+        shards = load_pseudo_labels(folder)[1]
+        n = sum(len(s["track"]) for s in shards)
+        false = sum(int((s["truth"] < 0).sum()) for s in shards)
+        print(f"{regime}, min score {min_score}: {n} detections, {100 * false / n:.1f} % matching no truth object", flush=True)
+        indexes[(regime, min_score)] = TripletIndex(shards, 20, 10)
+    val = collect_trials(ds.sequences("val"), ("Car",), False, seed=0)
+    emb = EmbeddingConfig(widths=p.widths)
+    acc: dict[str, list[float]] = {}
+    for seed in range(p.seeds):
+        torch.manual_seed(seed)
+        acc.setdefault("random-init", []).append(score_trials(val, PointNetEmbedding(emb), seed=seed).accuracy)
+        for regime, min_score, epochs in RUNS:
+            cfg = TrainConfig(epochs=epochs, batch_size=p.batch_size, lr=p.lr, seed=seed, batches_per_epoch=p.batches_per_epoch)
+            ckpt = out / f"{regime}-{min_score}-{epochs}ep-seed{seed}.pt"
+            train(indexes[(regime, min_score)], ckpt, cfg, emb=emb)
+            key = f"{regime}, min score {min_score}, {epochs} epochs"
+            acc.setdefault(key, []).append(score_trials(val, load_model(ckpt), seed=seed).accuracy)
+            print(f"seed {seed} {key}: {acc[key][-1]:.2f} ({time.perf_counter() - start:.0f} s)", flush=True)
+    print(f"SOT accuracy on val ({len(val)} choices), mean ± std over {p.seeds} seeds:")
+    for key, values in acc.items():
+        print(f"  {key:<36} {np.mean(values):6.2f} ± {np.std(values):.2f}")
+
+
+if __name__ == "__main__":
+    main()
