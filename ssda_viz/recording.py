@@ -9,6 +9,7 @@ from __future__ import annotations
 import colorsys
 import os
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -187,10 +188,12 @@ class FrameColumns:
         rows[2].append(self._time)
         rows[3].append(payload)
 
-    def log_static_once(self, path: str, archetype) -> None:
+    def log_static_once(self, path: str, make_archetype: Callable[[], object]) -> None:
+        """Log ``make_archetype()`` as the path's static part the first time only: building
+        an archetype costs about half a millisecond, too much to throw away every frame."""
         if path not in self._static:
             self._static.add(path)
-            self.rec.log(path, archetype, static=True)
+            self.rec.log(path, make_archetype(), static=True)
 
     def flush(self) -> None:
         for path, (kind, frames, times, payloads) in self._rows.items():
@@ -304,7 +307,7 @@ def log_boxes(out: FrameColumns, path: str, boxes: Boxes, colors: np.ndarray, la
     if colors.ndim == 2 or len(colors) == 0:
         colors = pack_rgba(colors)
     class_ids = np.fromiter((class_id(c) for c in boxes.class_names), np.uint16, len(p))
-    out.log_static_once(path, rr.Boxes3D.from_fields(fill_mode=rr.components.FillMode.MajorWireframe, show_labels=labels is not None))
+    out.log_static_once(path, lambda: rr.Boxes3D.from_fields(fill_mode=rr.components.FillMode.MajorWireframe, show_labels=labels is not None))
     out.add(path, "boxes", (p[:, :3], p[:, 4:7] / 2, quats, colors, class_ids, labels))
 
 
@@ -324,7 +327,7 @@ def log_heatmap(out: FrameColumns, path: str, matrix: np.ndarray, high: float) -
     m = np.nan_to_num(np.asarray(matrix, dtype=np.float32), nan=high, posinf=high)
     if m.size == 0:
         m = np.zeros((1, 1), np.float32)
-    out.log_static_once(path, rr.DepthImage.from_fields(meter=1.0, colormap="viridis", depth_range=(0.0, high)))
+    out.log_static_once(path, lambda: rr.DepthImage.from_fields(meter=1.0, colormap="viridis", depth_range=(0.0, high)))
     out.add(path, "depth", np.ascontiguousarray(np.minimum(m, high)))
 
 
@@ -334,7 +337,7 @@ def log_axis_labels(out: FrameColumns, path: str, axes: dict[str, tuple[list[str
         f"**{c}** rows (tracks): " + (", ".join(rows) or "none") + "; columns (detections): " + (", ".join(cols) or "none")
         for c, (rows, cols) in axes.items()
     )
-    out.log_static_once(path, rr.TextDocument.from_fields(media_type=rr.MediaType.MARKDOWN))
+    out.log_static_once(path, lambda: rr.TextDocument.from_fields(media_type=rr.MediaType.MARKDOWN))
     out.add(path, "markdown", text)
 
 
@@ -343,7 +346,7 @@ def log_histogram(out: FrameColumns, path: str, values: np.ndarray, bins: np.nda
     counts, _ = np.histogram(np.asarray(values, dtype=np.float64), bins=bins)
     # Described batches, not BarChart.from_fields: its values converter warns on a chart
     # without values (rerun 0.41), and static values would hide the per-frame ones.
-    out.log_static_once(path, [
+    out.log_static_once(path, lambda: [
         rr.components.TensorDataBatch((bins[:-1] + bins[1:]) / 2).described(rr.BarChart.descriptor_abscissa()),
         rr.components.LengthBatch(np.diff(bins)).described(rr.BarChart.descriptor_widths()),
     ])
