@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 from collections import defaultdict
+from dataclasses import replace
 
 import numpy as np
 
@@ -76,9 +77,7 @@ def fit_covariances(sequences, source: str, classes=CLASSES, min_iou: float = 0.
         q = np.r_[q_obs, np.maximum(q_obs[:4] / dt**2, FLOOR)]
         p0 = np.r_[r, np.maximum(vel.var(0) / dt**2, FLOOR)]
         template = base.classes.get(c) or ClassTrackerConfig(P0=tuple(p0), Q=tuple(q), R=tuple(r))
-        fitted[c] = ClassTrackerConfig(
-            P0=tuple(p0), Q=tuple(q), R=tuple(r), gate=template.gate, min_hits=template.min_hits,
-            max_age=template.max_age, matching=template.matching,
-        )
+        # The template's settings (gate, life cycle, matching) are kept; only the covariances are fitted.
+        fitted[c] = replace(template, P0=tuple(p0), Q=tuple(q), R=tuple(r))
         counts[c] = {"matched_detections": len(err), "motion_steps": len(acc), "fitted": True}
     return TrackerConfig(fitted), counts

@@ -69,6 +69,9 @@ class ClassTrackerConfig:
             raise ConfigError(f"tracker config gate must be positive, got {self.gate}")
         if self.min_hits < 1 or self.max_age < 1:
             raise ConfigError("tracker config min_hits and max_age must be at least 1")
+        if self.confirm_score is not None and (isinstance(self.confirm_score, bool) or not isinstance(self.confirm_score, (int, float))
+                                               or np.isnan(self.confirm_score)):
+            raise ConfigError(f"tracker config confirm_score must be a number or null, got {self.confirm_score!r}")
         if self.matching not in ("greedy", "hungarian"):
             raise ConfigError(f"tracker config matching must be 'greedy' or 'hungarian', got {self.matching!r}")
 

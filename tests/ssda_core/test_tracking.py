@@ -163,6 +163,10 @@ def test_confident_detection_confirms_before_min_hits():
     # hits: waits; frame 5 on: 3 hits (min_hits) anyway.
     assert got["confident"][3:] == [[0, 1], [0], [0, 1], [0, 1]]
     assert got["plain"][3:] == [[0], [0], [0, 1], [0, 1]]
+    from ssda_core.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="confirm_score"):
+        replace(CFG, confirm_score="high")
 
 
 def test_gate_blocks_far_match_and_births_new_track():
