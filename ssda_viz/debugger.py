@@ -17,7 +17,7 @@ from ssda_core.pseudo import frame_detections
 from ssda_core.tracking import Tracker, TrackerConfig
 
 from . import recording as R
-from .render import View, contact_sheet, height_colors_rgba, render_frame, write_png
+from .render import View, contact_sheet, render_frame, write_png, xyz_and_height_colors
 
 
 @dataclass(frozen=True)
@@ -223,12 +223,12 @@ class _FrameLogger:
             R.log_points_static(self._rec)
             self._points_static_logged = True
         # Coloured by height; the points inside a reported track's box take the track's colour.
-        colors = height_colors_rgba(points)
+        xyz, colors = xyz_and_height_colors(points)
         if len(tracks):
-            labels = point_box_labels(points, tracks.params)
+            labels = point_box_labels(xyz, tracks.params)
             inside = labels >= 0
             colors[inside] = R.pack_rgba(R.track_colors(tracks.track_ids))[labels[inside]]
-        R.log_points(self._rec, points, colors)
+        R.log_points(self._rec, xyz, colors)
 
 
 def _judge_record(judge: R.Judge, record, det_truth: np.ndarray, dets: Boxes, frame: int):

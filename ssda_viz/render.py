@@ -90,18 +90,34 @@ HEIGHT_LUT_RGBA = pack_rgba(HEIGHT_LUT)
 
 def height_colors_rgba(points: np.ndarray) -> np.ndarray:
     """(N,) uint32 packed 0xRRGGBBAA colours, the ramp of :func:`height_colors_u8`: Rerun
-    takes these as they are. One compiled pass: the clip, cast and gather in numpy took
-    three passes over a sweep, on the thread that competes with the simulator for cores."""
-    return _height_gather(np.ascontiguousarray(np.asarray(points)[:, 2], dtype=np.float64), HEIGHT_LUT_RGBA)
+    takes these as they are. See :func:`xyz_and_height_colors` for the xyz in the same pass."""
+    return xyz_and_height_colors(points)[1]
+
+
+def xyz_and_height_colors(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """points (N, 3+) -> (N, 3) contiguous float32 xyz (what Rerun logs) and (N,) packed height
+    colours, in one compiled pass that releases the GIL: the strided copy, cast, clip and
+    gather in numpy took several passes over a sweep, on the thread that competes with the
+    simulator for cores."""
+    points = np.asarray(points)
+    if points.ndim != 2 or points.shape[1] < 3:
+        raise ValueError(f"points must be (N, 3+), got shape {points.shape}")
+    if points.dtype not in (np.float32, np.float64):
+        points = points.astype(np.float64)
+    return _xyz_and_height(points, HEIGHT_LUT_RGBA)
 
 
 @njit(cache=True, nogil=True)
-def _height_gather(z, lut):
-    out = np.empty(z.shape[0], np.uint32)
-    for i in range(z.shape[0]):
-        k = (z[i] + 2.0) * (255 / 4.0)
-        out[i] = lut[int(k) if 0.0 < k < 255.0 else (255 if k >= 255.0 else 0)]  # NaN -> 0, as numpy's cast
-    return out
+def _xyz_and_height(points, lut):
+    n = points.shape[0]
+    xyz = np.empty((n, 3), np.float32)
+    colors = np.empty(n, np.uint32)
+    for i in range(n):
+        for k in range(3):
+            xyz[i, k] = points[i, k]
+        h = (float(points[i, 2]) + 2.0) * (255 / 4.0)
+        colors[i] = lut[int(h) if 0.0 < h < 255.0 else (255 if h >= 255.0 else 0)]  # NaN -> 0, as numpy's cast
+    return xyz, colors
 
 
 def height_colors(points: np.ndarray) -> np.ndarray:

@@ -313,7 +313,7 @@ class _BrokenPoints:
 
 def test_an_error_on_the_points_thread_surfaces_and_leaves_no_recording(tmp_path):
     seq = _BrokenPoints(SimulatedSequence(SimConfig(frames=5, actors=5), seed=1))
-    with pytest.raises(IndexError):
+    with pytest.raises(ValueError, match="points must be"):
         record_sequence(seq, "simulated", tmp_path / "x.rrd")
     assert list(tmp_path.iterdir()) == []
 

@@ -47,10 +47,16 @@ def test_chase_view_and_contact_sheet(tmp_path):
 def test_packed_height_colours_equal_the_ramp(dtype):
     """The compiled packed-colour pass gives the (N, 3) ramp's colours, clipped at both ends;
     NaN heights take the lowest colour, as numpy's cast gives them."""
-    from ssda_viz.render import height_colors_rgba, height_colors_u8, pack_rgba
+    from ssda_viz.render import height_colors_rgba, height_colors_u8, pack_rgba, xyz_and_height_colors
 
-    pts = np.random.default_rng(0).uniform(-4, 4, (50000, 3)).astype(dtype)
+    pts = np.random.default_rng(0).uniform(-4, 4, (50000, 4)).astype(dtype)
     pts[:3, 2] = [-2.0, 2.0, 1e9]
     np.testing.assert_array_equal(height_colors_rgba(pts), pack_rgba(height_colors_u8(pts)))
+    xyz, colors = xyz_and_height_colors(pts[::2])  # a strided view, as a decimated sweep is
+    assert xyz.dtype == np.float32 and xyz.flags["C_CONTIGUOUS"]
+    np.testing.assert_array_equal(xyz, pts[::2, :3].astype(np.float32))
+    np.testing.assert_array_equal(colors, height_colors_rgba(pts)[::2])
+    with pytest.raises(ValueError, match="points must be"):
+        xyz_and_height_colors(pts[:, :2])
     nan = np.array([[0, 0, np.nan]], dtype)
     assert height_colors_rgba(nan)[0] == pack_rgba(height_colors_u8(np.array([[0, 0, -5.0]])))[0]
