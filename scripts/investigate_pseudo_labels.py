@@ -20,15 +20,13 @@ import argparse
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
+from val_study import PROFILE, print_table, quick_world
 
-from ssda_core.datasets import open_dataset
 from ssda_core.embedding import EmbeddingConfig, PointNetEmbedding
-from ssda_core.experiment import PROFILES, REGIMES
+from ssda_core.experiment import REGIMES
 from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
-from ssda_core.sim import SimConfig, write_dataset
-from ssda_core.sot import collect_trials, score_trials
+from ssda_core.sot import score_trials
 from ssda_core.train import TrainConfig, TripletIndex, load_model, train
 
 # (regime, min_score, epochs)
@@ -40,11 +38,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="runs/pseudo-val")
     args = ap.parse_args()
-    out, p, start = Path(args.out), PROFILES["quick"], time.perf_counter()
-    data = out / "data"
-    if not (data / "splits.json").exists():
-        write_dataset(data, p.sequences, SimConfig(frames=p.frames), seed=0, overwrite=True)
-    ds = open_dataset(data)
+    out, p, start = Path(args.out), PROFILE, time.perf_counter()
+    ds, val = quick_world(out)
     indexes = {}
     for regime, min_score in sorted({(r, s) for r, s, _ in RUNS}, key=str):
         folder = out / "pseudo" / f"{regime}-{min_score}"
@@ -55,7 +50,6 @@ def main() -> None:
         false = sum(int((s["truth"] < 0).sum()) for s in shards)
         print(f"{regime}, min score {min_score}: {n} detections, {100 * false / n:.1f} % matching no truth object", flush=True)
         indexes[(regime, min_score)] = TripletIndex(shards, 20, 10)
-    val = collect_trials(ds.sequences("val"), ("Car",), False, seed=0)
     emb = EmbeddingConfig(widths=p.widths)
     acc: dict[str, list[float]] = {}
     for seed in range(p.seeds):
@@ -68,9 +62,7 @@ def main() -> None:
             key = f"{regime}, min score {min_score}, {epochs} epochs"
             acc.setdefault(key, []).append(score_trials(val, load_model(ckpt), seed=seed).accuracy)
             print(f"seed {seed} {key}: {acc[key][-1]:.2f} ({time.perf_counter() - start:.0f} s)", flush=True)
-    print(f"SOT accuracy on val ({len(val)} choices), mean ± std over {p.seeds} seeds:")
-    for key, values in acc.items():
-        print(f"  {key:<36} {np.mean(values):6.2f} ± {np.std(values):.2f}")
+    print_table(acc, len(val))
 
 
 if __name__ == "__main__":

@@ -7,8 +7,8 @@ from ssda_core.geometry import (
     fold_angle_half_pi,
     iou3d_matrix,
     iou3d_pairs,
-    points_in_boxes,
     point_box_labels,
+    points_in_boxes,
     points_in_boxes_index,
     wrap_angle,
 )

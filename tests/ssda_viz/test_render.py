@@ -47,7 +47,12 @@ def test_chase_view_and_contact_sheet(tmp_path):
 def test_packed_height_colours_equal_the_ramp(dtype):
     """The compiled packed-colour pass gives the (N, 3) ramp's colours, clipped at both ends;
     NaN heights take the lowest colour, as numpy's cast gives them."""
-    from ssda_viz.render import height_colors_rgba, height_colors_u8, pack_rgba, xyz_and_height_colors
+    from ssda_viz.render import (
+        height_colors_rgba,
+        height_colors_u8,
+        pack_rgba,
+        xyz_and_height_colors,
+    )
 
     pts = np.random.default_rng(0).uniform(-4, 4, (50000, 4)).astype(dtype)
     pts[:3, 2] = [-2.0, 2.0, 1e9]

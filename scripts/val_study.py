@@ -1,0 +1,32 @@
+"""What the val-split investigations share: the quick profile's simulated world (written once
+under OUT/data), its `val` SOT choices, and the table they print. The `test` split is never
+looked at here."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ssda_core.datasets import open_dataset
+from ssda_core.experiment import PROFILES
+from ssda_core.sim import SimConfig, write_dataset
+from ssda_core.sot import collect_trials
+
+PROFILE = PROFILES["quick"]
+
+
+def quick_world(out: Path):
+    """The experiment's world (12 sequences x 120 frames, seed 0) and its val SOT choices."""
+    data = out / "data"
+    if not (data / "splits.json").exists():
+        write_dataset(data, PROFILE.sequences, SimConfig(frames=PROFILE.frames), seed=0, overwrite=True)
+    ds = open_dataset(data)
+    return ds, collect_trials(ds.sequences("val"), ("Car",), False, seed=0)
+
+
+def print_table(acc: dict[str, list[float]], choices: int) -> None:
+    width = max(map(len, acc))
+    print(f"SOT accuracy on val ({choices} choices), mean ± std over {PROFILE.seeds} seeds:")
+    for key, values in acc.items():
+        print(f"  {key:<{width}} {np.mean(values):6.2f} ± {np.std(values):.2f}")
