@@ -77,8 +77,6 @@ def height_colors_u8(points: np.ndarray) -> np.ndarray:
     return HEIGHT_LUT[k]
 
 
-
-
 def pack_rgba(colors: np.ndarray) -> np.ndarray:
     """(N, 3) uint8 -> (N,) uint32 0xRRGGBBAA, opaque (Rerun's packed colour)."""
     c = np.asarray(colors, dtype=np.uint32).reshape(-1, 3)
