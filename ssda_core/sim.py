@@ -333,7 +333,8 @@ class StaticGeometry:
 
 
 def _heading_from_motion(x, y, fallback):
-    dx, dy = np.gradient(x), np.gradient(y)
+    # One sample has no motion to differentiate (a one-frame sequence): the fallback heading.
+    dx, dy = (np.gradient(x), np.gradient(y)) if len(x) > 1 else (np.zeros_like(x), np.zeros_like(y))
     moving = np.hypot(dx, dy) > 0.02
     yaw = np.where(moving, np.arctan2(dy, dx), np.nan)
     # Hold the last heading while stopped.

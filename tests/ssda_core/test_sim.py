@@ -59,6 +59,15 @@ def test_frames_are_sensible():
     assert np.array_equal(seq.simulate(2).points, f.points)
 
 
+def test_one_frame_sequence_simulates(tmp_path):
+    """A single frame has no motion to take headings from: the actors keep their lane's."""
+    seq = SimulatedSequence(SimConfig(frames=1, actors=20), seed=0)
+    f = seq[0]
+    assert len(f.points) > 90_000 and len(f.gt) > 0 and np.all(np.isfinite(f.gt.params))
+    r = run_cli("simulate", tmp_path / "one", "--sequences", "1", "--frames", "1")
+    assert r.returncode == 0, r.stderr
+
+
 def test_every_actor_has_its_own_shape_and_twins_are_close():
     rng = np.random.default_rng(0)
     cars = [random_shape(rng, "Car") for _ in range(5)]
