@@ -6,9 +6,9 @@ Car chooses min_hits / max_age on GRID. Pedestrian and Cyclist, the classes belo
 2023 code, also choose the gate, longer lives and a score that confirms a track before
 min_hits (EXTENDED_GRID): their few training tracks (1,035 and 379 matched detections) make
 the fitted covariances the least certain, and on `train` their true detections score far
-above the false ones (Pedestrian: 87 % of true detections score >= 2, 9 % of false ones;
-Cyclist: 76 % and 12 %), so a confident detection may need no waiting. Car, already above
-both references, is not re-selected on the wider grid.
+above the false ones (printed first: the share scoring >= 2 of the detections that match a
+truth box by 3D IoU >= 0.25 and of those that match none), so a confident detection may need
+no waiting. Car, already above both references, is not re-selected on the wider grid.
 
     .venv/bin/python scripts/fit_kitti_defaults.py [../shared/data/kitti-tracking]   (about 15 minutes)
 """
@@ -22,10 +22,13 @@ import tempfile
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 from ssda_core.covariance import fit_covariances
 from ssda_core.datasets import open_dataset
 from ssda_core.mot_eval import evaluate_results
 from ssda_core.pipeline import track_dataset
+from ssda_core.pseudo import assign_to_truth
 from ssda_core.tracking import TrackerConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,10 +38,26 @@ EXTENDED_GRID = {"min_hits": (1, 2, 3), "max_age": (2, 3, 4, 6), "gate": (11.0, 
 EXTENDED_CLASSES = ("Pedestrian", "Cyclist")
 
 
+def print_score_separation(ds, threshold: float = 2.0) -> None:
+    scores = {c: ([], []) for c in EXTENDED_CLASSES}  # class -> (true, false) detection scores
+    for seq in ds.sequences("train"):
+        for f in range(seq.num_frames):
+            frame = seq[f]
+            for c, (true, false) in scores.items():
+                d = frame.detections["pointrcnn"].select(frame.detections["pointrcnn"].class_names == c)
+                truth = assign_to_truth(d, frame.gt)
+                true.extend(d.scores[truth >= 0])
+                false.extend(d.scores[truth < 0])
+    for c, (true, false) in scores.items():
+        print(f"{c} on train: {100 * np.mean(np.array(true) >= threshold):.0f} % of {len(true)} true detections score >= {threshold:g}, "
+              f"{100 * np.mean(np.array(false) >= threshold):.0f} % of {len(false)} false ones", flush=True)
+
+
 def main() -> None:
     data = Path(sys.argv[1]) if len(sys.argv) > 1 else ROOT.parent / "shared" / "data" / "kitti-tracking"
     ds = open_dataset(data)
     fitted, counts = fit_covariances(ds.sequences("train"), "pointrcnn")
+    print_score_separation(ds)
     best: dict[str, tuple[float, dict]] = {}
     for cls in fitted.classes:
         grid = EXTENDED_GRID if cls in EXTENDED_CLASSES else GRID
