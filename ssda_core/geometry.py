@@ -11,7 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import shapely
 from numba import njit
 
 BOX_DIM = 7
@@ -271,46 +270,71 @@ def crop_and_align(
     return Crop(aligned.astype(np.float32), n_raw)
 
 
-def _bev_polygons(boxes: np.ndarray) -> np.ndarray:
-    return shapely.polygons(bev_corners(boxes))
-
-
 def iou3d_matrix(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
-    """Exact 3D IoU of rotated boxes: BEV polygon intersection times height overlap.
+    """Exact 3D IoU of rotated boxes: BEV rectangle intersection times height overlap.
 
     boxes_a (N, 7), boxes_b (M, 7) -> (N, M) in [0, 1]. Pairs whose bounding circles do
-    not touch are skipped (IoU 0) without building their intersection.
+    not touch, or whose heights do not overlap, are 0 without clipping. Compiled (the same
+    areas as shapely's polygon intersection to rounding: tests/ssda_core/test_geometry.py), without the GIL.
     """
-    a = np.asarray(boxes_a, dtype=np.float64).reshape(-1, BOX_DIM)
-    b = np.asarray(boxes_b, dtype=np.float64).reshape(-1, BOX_DIM)
-    out = np.zeros((len(a), len(b)))
+    a = np.ascontiguousarray(boxes_a, dtype=np.float64).reshape(-1, BOX_DIM)
+    b = np.ascontiguousarray(boxes_b, dtype=np.float64).reshape(-1, BOX_DIM)
     if len(a) == 0 or len(b) == 0:
-        return out
-    ra = 0.5 * np.hypot(a[:, L], a[:, W])
-    rb = 0.5 * np.hypot(b[:, L], b[:, W])
-    dist = np.hypot(a[:, None, X] - b[None, :, X], a[:, None, Y] - b[None, :, Y])
-    z_overlap = np.minimum(a[:, None, Z] + a[:, None, H] / 2, b[None, :, Z] + b[None, :, H] / 2) - np.maximum(
-        a[:, None, Z] - a[:, None, H] / 2, b[None, :, Z] - b[None, :, H] / 2
-    )
-    ii, jj = np.nonzero((dist <= ra[:, None] + rb[None, :]) & (z_overlap > 0))
-    if len(ii) == 0:
-        return out
-    inter_area = shapely.area(shapely.intersection(_bev_polygons(a)[ii], _bev_polygons(b)[jj]))
-    inter = inter_area * z_overlap[ii, jj]
-    vol_a = a[:, L] * a[:, W] * a[:, H]
-    vol_b = b[:, L] * b[:, W] * b[:, H]
-    out[ii, jj] = inter / (vol_a[ii] + vol_b[jj] - inter)
+        return np.zeros((len(a), len(b)))
+    return _iou3d_matrix(a, b, np.ascontiguousarray(bev_corners(a)), np.ascontiguousarray(bev_corners(b)))
+
+
+@njit(cache=True, nogil=True)
+def _iou3d_matrix(a, b, corners_a, corners_b):
+    n, m = a.shape[0], b.shape[0]
+    out = np.zeros((n, m))
+    buffer = np.empty((2, 16, 2))  # clipped polygons: a convex quad cut by four half-planes
+    for i in range(n):
+        ra = 0.5 * np.hypot(a[i, L], a[i, W])
+        vol_a = a[i, L] * a[i, W] * a[i, H]
+        for j in range(m):
+            z_overlap = min(a[i, Z] + a[i, H] / 2, b[j, Z] + b[j, H] / 2) - max(a[i, Z] - a[i, H] / 2, b[j, Z] - b[j, H] / 2)
+            if z_overlap <= 0:
+                continue
+            rb = 0.5 * np.hypot(b[j, L], b[j, W])
+            if np.hypot(a[i, X] - b[j, X], a[i, Y] - b[j, Y]) > ra + rb:
+                continue
+            inter = _convex_intersection_area(corners_a[i], corners_b[j], buffer) * z_overlap
+            out[i, j] = inter / (vol_a + b[j, L] * b[j, W] * b[j, H] - inter)
     return out
 
 
-def iou3d_pairs(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
-    """3D IoU of paired boxes. (N, 7), (N, 7) -> (N,)."""
-    a = np.asarray(boxes_a, dtype=np.float64).reshape(-1, BOX_DIM)
-    b = np.asarray(boxes_b, dtype=np.float64).reshape(-1, BOX_DIM)
-    z_overlap = np.clip(
-        np.minimum(a[:, Z] + a[:, H] / 2, b[:, Z] + b[:, H] / 2) - np.maximum(a[:, Z] - a[:, H] / 2, b[:, Z] - b[:, H] / 2),
-        0,
-        None,
-    )
-    inter = shapely.area(shapely.intersection(_bev_polygons(a), _bev_polygons(b))) * z_overlap
-    return inter / (a[:, L] * a[:, W] * a[:, H] + b[:, L] * b[:, W] * b[:, H] - inter)
+@njit(cache=True, nogil=True)
+def _convex_intersection_area(subject, clip, buffer):
+    """Area of the intersection of two convex polygons given counter-clockwise, (4, 2) each
+    (Sutherland-Hodgman: the subject clipped by each edge of ``clip``; shoelace area)."""
+    cur, nxt = buffer[0], buffer[1]
+    count = subject.shape[0]
+    for k in range(count):
+        cur[k, 0], cur[k, 1] = subject[k, 0], subject[k, 1]
+    n_clip = clip.shape[0]
+    for e in range(n_clip):
+        if count == 0:
+            return 0.0
+        ex0, ey0 = clip[e, 0], clip[e, 1]
+        ex1, ey1 = clip[(e + 1) % n_clip, 0], clip[(e + 1) % n_clip, 1]
+        dx, dy = ex1 - ex0, ey1 - ey0
+        out = 0
+        for k in range(count):
+            px, py = cur[k, 0], cur[k, 1]
+            qx, qy = cur[(k + 1) % count, 0], cur[(k + 1) % count, 1]
+            sp = dx * (py - ey0) - dy * (px - ex0)  # >= 0: left of the edge, inside
+            sq = dx * (qy - ey0) - dy * (qx - ex0)
+            if sp >= 0:
+                nxt[out, 0], nxt[out, 1] = px, py
+                out += 1
+            if (sp >= 0) != (sq >= 0):
+                t = sp / (sp - sq)
+                nxt[out, 0], nxt[out, 1] = px + t * (qx - px), py + t * (qy - py)
+                out += 1
+        cur, nxt = nxt, cur
+        count = out
+    area = 0.0
+    for k in range(count):
+        area += cur[k, 0] * cur[(k + 1) % count, 1] - cur[(k + 1) % count, 0] * cur[k, 1]
+    return max(0.5 * area, 0.0)

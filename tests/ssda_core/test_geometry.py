@@ -2,11 +2,11 @@ import numpy as np
 import pytest
 
 from ssda_core.geometry import (
+    bev_corners,
     box_corners,
     crop_and_align,
     fold_angle_half_pi,
     iou3d_matrix,
-    iou3d_pairs,
     point_box_labels,
     points_in_boxes,
     points_in_boxes_index,
@@ -120,22 +120,47 @@ def test_iou_identity_disjoint_and_known_overlap():
     assert iou3d_matrix(u, v)[0, 0] == pytest.approx(1 / 3)
     # Shift in z by half: same.
     w = np.array([[0, 0, 0.5, 0, 1, 1, 1.0]])
-    assert iou3d_pairs(u, w)[0] == pytest.approx(1 / 3)
+    assert iou3d_matrix(u, w)[0, 0] == pytest.approx(1 / 3)
     # A square rotated by 45 degrees inside a bigger one: area ratio.
     r = np.array([[0, 0, 0, np.pi / 4, 1, 1, 1.0]])
     big = np.array([[0, 0, 0, 0, 2, 2, 1.0]])
     assert iou3d_matrix(r, big)[0, 0] == pytest.approx(1 / 4)
 
 
-def test_iou_matrix_equals_pairs():
+def _shapely_iou3d(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Reference: BEV polygons intersected by shapely (GEOS) times the height overlap."""
+    shapely = pytest.importorskip("shapely")
+    ii, jj = np.meshgrid(range(len(a)), range(len(b)), indexing="ij")
+    ii, jj = ii.ravel(), jj.ravel()
+    area = shapely.area(shapely.intersection(shapely.polygons(bev_corners(a)[ii]), shapely.polygons(bev_corners(b)[jj])))
+    z = np.clip(np.minimum(a[ii, 2] + a[ii, 6] / 2, b[jj, 2] + b[jj, 6] / 2) - np.maximum(a[ii, 2] - a[ii, 6] / 2, b[jj, 2] - b[jj, 6] / 2), 0, None)
+    inter = area * z
+    vol = lambda x: x[:, 4] * x[:, 5] * x[:, 6]  # noqa: E731
+    return (inter / (vol(a)[ii] + vol(b)[jj] - inter)).reshape(len(a), len(b))
+
+
+def test_iou_matrix_equals_shapely_reference():
     rng = np.random.default_rng(2)
-    a = np.c_[rng.uniform(-3, 3, (7, 3)), rng.uniform(-3, 3, 7), rng.uniform(1, 4, (7, 3))]
-    b = np.c_[rng.uniform(-3, 3, (5, 3)), rng.uniform(-3, 3, 5), rng.uniform(1, 4, (5, 3))]
+    a = np.c_[rng.uniform(-3, 3, (60, 3)), rng.uniform(-3, 3, 60), rng.uniform(0.3, 4, (60, 3))]
+    b = np.c_[rng.uniform(-3, 3, (50, 3)), rng.uniform(-3, 3, 50), rng.uniform(0.3, 4, (50, 3))]
+    # Edge cases: the same box, its 180-degree twin, a shared edge, a box nested inside,
+    # a corner just touching, a thin sliver crossing.
+    base = np.array([1.0, 2.0, 0.0, 0.4, 4.0, 2.0, 1.5])
+    special = np.array([
+        base,
+        base + [0, 0, 0, np.pi, 0, 0, 0],
+        base + [4.0 * np.cos(0.4), 4.0 * np.sin(0.4), 0, 0, 0, 0, 0],
+        base * [1, 1, 1, 1, 0.5, 0.5, 0.5],
+        [1 + 2.0 * np.cos(0.4) - np.sin(0.4) + 0.5, 2 + 2.0 * np.sin(0.4) + np.cos(0.4) + 0.5, 0, 0.4 + np.pi / 4, 1, 1, 1.5],
+        [1.0, 2.0, 0.0, 0.4 + np.pi / 2, 10.0, 0.01, 1.5],
+    ])
+    a, b = np.r_[a, special], np.r_[b, special]
     m = iou3d_matrix(a, b)
-    ii, jj = np.meshgrid(range(7), range(5), indexing="ij")
-    p = iou3d_pairs(a[ii.ravel()], b[jj.ravel()]).reshape(7, 5)
-    assert np.allclose(m, p)
-    assert (m > 0).any()
+    np.testing.assert_allclose(m, _shapely_iou3d(a, b), rtol=1e-9, atol=1e-12)
+    assert (m > 0).sum() > 100
+    assert m[-6, -6] == pytest.approx(1.0) and m[-6, -5] == pytest.approx(1.0)
+    assert m[-6, -4] == pytest.approx(0.0, abs=1e-12)  # sharing an edge: no volume in common
+    assert m[-6, -3] == pytest.approx(1 / 8)
 
 
 def _scene(rng):
