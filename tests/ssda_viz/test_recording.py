@@ -325,3 +325,9 @@ def test_bar_chart_bins_are_static_and_counts_per_frame(recorded):
     assert [f for f, _ in counts] == list(range(8))
     static = [c for c in store.stream().filter(content=f"/{R.PATH_AC_FRAME}", components="BarChart:abscissa")]
     assert static and all(c.is_static for c in static)
+
+
+def test_track_colours_vectorised_equal_the_scalar_ones():
+    ids = np.r_[np.arange(0, 3000), np.arange(1_000_000, 1_001_000), 2_000_000 + np.arange(500)]
+    np.testing.assert_array_equal(R.track_colors(ids), np.array([R.track_color(i) for i in ids], np.uint8))
+    assert R.track_colors([]).shape == (0, 3)
