@@ -17,7 +17,14 @@ from ssda_core.pseudo import frame_detections
 from ssda_core.tracking import Tracker, TrackerConfig
 
 from . import recording as R
-from .render import View, contact_sheet, render_frame, write_png, xyz_and_height_colors
+from .render import (
+    View,
+    contact_sheet,
+    paint_by_label,
+    render_frame,
+    write_png,
+    xyz_and_height_colors,
+)
 
 
 @dataclass(frozen=True)
@@ -225,9 +232,7 @@ class _FrameLogger:
         # Coloured by height; the points inside a reported track's box take the track's colour.
         xyz, colors = xyz_and_height_colors(points)
         if len(tracks):
-            labels = point_box_labels(xyz, tracks.params)
-            inside = labels >= 0
-            colors[inside] = R.pack_rgba(R.track_colors(tracks.track_ids))[labels[inside]]
+            paint_by_label(colors, point_box_labels(xyz, tracks.params), R.pack_rgba(R.track_colors(tracks.track_ids)))
         R.log_points(self._rec, xyz, colors)
 
 

@@ -118,6 +118,28 @@ def _xyz_and_height(points, lut):
     return xyz, colors
 
 
+def paint_by_label(colors: np.ndarray, labels: np.ndarray, palette: np.ndarray) -> np.ndarray:
+    """In place: ``colors[i] = palette[labels[i]]`` where ``labels[i] >= 0`` (the points inside
+    a box take its colour). colors (N,) uint32, labels (N,) int, palette (M,) uint32. Compiled
+    and without the GIL, like the passes before it; numpy's mask and gather held it."""
+    colors = np.asarray(colors)
+    labels = np.ascontiguousarray(labels, dtype=np.int64)
+    palette = np.ascontiguousarray(palette, dtype=np.uint32)
+    if colors.dtype != np.uint32 or colors.shape != labels.shape:
+        raise ValueError(f"colors must be (N,) uint32 like labels {labels.shape}, got {colors.dtype} {colors.shape}")
+    if len(labels) and labels.max() >= len(palette):
+        raise ValueError(f"label {labels.max()} has no colour in a palette of {len(palette)}")
+    _paint_by_label(colors, labels, palette)
+    return colors
+
+
+@njit(cache=True, nogil=True)
+def _paint_by_label(colors, labels, palette):
+    for i in range(labels.shape[0]):
+        if labels[i] >= 0:
+            colors[i] = palette[labels[i]]
+
+
 def height_colors(points: np.ndarray) -> np.ndarray:
     """(N, 3) float colours in [0, 1], the same ramp as :func:`height_colors_u8`."""
     return height_colors_u8(points) / 255.0

@@ -65,3 +65,21 @@ def test_packed_height_colours_equal_the_ramp(dtype):
         xyz_and_height_colors(pts[:, :2])
     nan = np.array([[0, 0, np.nan]], dtype)
     assert height_colors_rgba(nan)[0] == pack_rgba(height_colors_u8(np.array([[0, 0, -5.0]])))[0]
+
+
+def test_paint_by_label_equals_the_numpy_gather():
+    from ssda_viz.render import paint_by_label
+
+    rng = np.random.default_rng(1)
+    colors = rng.integers(0, 2**32, 10000, dtype=np.uint32)
+    labels = rng.integers(-1, 7, 10000)
+    palette = rng.integers(0, 2**32, 7, dtype=np.uint32)
+    expected = colors.copy()
+    expected[labels >= 0] = palette[labels[labels >= 0]]
+    out = paint_by_label(colors, labels, palette)
+    assert out is colors
+    np.testing.assert_array_equal(colors, expected)
+    with pytest.raises(ValueError, match="no colour"):
+        paint_by_label(colors, labels, palette[:3])
+    with pytest.raises(ValueError, match="colors must be"):
+        paint_by_label(colors.astype(np.int64), labels, palette)
