@@ -7,6 +7,7 @@ Timelines: ``frame`` (sequence index) and ``sensor_time`` (timestamp from the se
 from __future__ import annotations
 
 import colorsys
+import functools
 import os
 import tempfile
 from collections.abc import Callable
@@ -57,20 +58,11 @@ def track_color(track_id: int) -> tuple[int, int, int]:
 
 
 def track_colors(ids: np.ndarray) -> np.ndarray:
-    """:func:`track_color` of each id, vectorised (it runs on every frame's tracks and points):
-    (N,) -> (N, 3) uint8."""
-    ids = np.asarray(ids, dtype=np.int64).reshape(-1)
-    h = (ids * 0.618033988749895) % 1.0
-    # colorsys.hsv_to_rgb at s = 0.75, v = 0.95, as arrays.
-    s, v = 0.75, 0.95
-    sector = (h * 6.0).astype(np.int64) % 6
-    f = h * 6.0 - np.floor(h * 6.0)
-    p, q, t = v * (1.0 - s), v * (1.0 - s * f), v * (1.0 - s * (1.0 - f))
-    vv = np.full_like(h, v)
-    pp = np.full_like(h, p)
-    table = np.stack([np.stack(c, -1) for c in ((vv, t, pp), (q, vv, pp), (pp, vv, t), (pp, q, vv), (t, pp, vv), (vv, pp, q))])
-    rgb = table[sector, np.arange(len(ids))]
-    return (rgb * 255).astype(np.uint8).reshape(-1, 3)
+    """(N,) ids -> (N, 3) uint8 :func:`track_color` (cached: the same ids come every frame)."""
+    return np.array([_cached_track_color(int(i)) for i in ids], dtype=np.uint8).reshape(-1, 3)
+
+
+_cached_track_color = functools.lru_cache(maxsize=1 << 16)(track_color)
 
 
 class Recording:
@@ -319,8 +311,7 @@ def log_boxes(out: FrameColumns, path: str, boxes: Boxes, colors: np.ndarray, la
     colors = np.asarray(colors)
     if colors.ndim == 2 or len(colors) == 0:
         colors = pack_rgba(colors)
-    names, inverse = np.unique(np.asarray(boxes.class_names, dtype=str), return_inverse=True)
-    class_ids = np.array([class_id(n) for n in names], np.uint16)[inverse.reshape(-1)] if len(p) else np.zeros(0, np.uint16)
+    class_ids = np.fromiter((class_id(c) for c in boxes.class_names), np.uint16, len(p))
     out.log_static_once(path, lambda: rr.Boxes3D.from_fields(fill_mode=rr.components.FillMode.MajorWireframe, show_labels=labels is not None))
     out.add(path, "boxes", (p[:, :3], p[:, 4:7] / 2, quats, colors, class_ids, labels))
 

@@ -327,7 +327,8 @@ def test_bar_chart_bins_are_static_and_counts_per_frame(recorded):
     assert static and all(c.is_static for c in static)
 
 
-def test_track_colours_vectorised_equal_the_scalar_ones():
+def test_track_colours_equal_the_scalar_ones_cached_or_not():
     ids = np.r_[np.arange(0, 3000), np.arange(1_000_000, 1_001_000), 2_000_000 + np.arange(500)]
-    np.testing.assert_array_equal(R.track_colors(ids), np.array([R.track_color(i) for i in ids], np.uint8))
+    for _ in range(2):  # computed, then from the cache
+        np.testing.assert_array_equal(R.track_colors(ids), np.array([R.track_color(i) for i in ids], np.uint8))
     assert R.track_colors([]).shape == (0, 3)
