@@ -63,6 +63,7 @@ def main() -> None:
           f"simulation + tracking {b:.2f} s, with recording {g:.2f} s")
     print(f"logging costs {100 * (g / b - 1):.1f} % on top (best vs best), {100 * (statistics.median(pairs) - 1):.1f} % "
           f"(median of pairs; bar: < 25 %); {size / args.frames / 1e6:.2f} MB per frame")
+    print("each pair (sorted): " + ", ".join(f"{100 * (r - 1):.1f}" for r in pairs) + " %")
     print(f"CPU time, all threads (less sensitive to other load, but counts work that overlaps): "
           f"{100 * (min(logged_cpu) / min(base_cpu) - 1):.1f} % on top")
 
