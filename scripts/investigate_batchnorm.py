@@ -11,12 +11,10 @@ weighting and hard negatives), oracle and self regimes, two seeds.
 
 from __future__ import annotations
 
-import argparse
 import time
-from pathlib import Path
 
 import torch
-from val_study import PROFILE, print_table, quick_world
+from val_study import PROFILE, open_study, print_table
 
 from ssda_core.embedding import EmbeddingConfig, PointNetEmbedding
 from ssda_core.experiment import REGIMES
@@ -26,11 +24,8 @@ from ssda_core.train import TrainConfig, TripletIndex, load_model, train
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="runs/bn-val")
-    args = ap.parse_args()
-    out, p, start = Path(args.out), PROFILE, time.perf_counter()
-    ds, val = quick_world(out)
+    out, ds, val = open_study(__doc__, "runs/bn-val")
+    p, start = PROFILE, time.perf_counter()
     shards = {}
     for regime in ("oracle", "self"):
         folder = out / "pseudo" / regime

@@ -16,12 +16,10 @@ sequences x 120 frames, seed 0; 30 batches of 32 triplets an epoch, lr 1e-3, wid
 
 from __future__ import annotations
 
-import argparse
 import time
-from pathlib import Path
 
 import torch
-from val_study import PROFILE, print_table, quick_world
+from val_study import PROFILE, open_study, print_table
 
 from ssda_core.embedding import EmbeddingConfig, PointNetEmbedding
 from ssda_core.experiment import REGIMES
@@ -35,11 +33,8 @@ RUNS = [("oracle", None, 3), ("oracle", None, 6), ("self", None, 3), ("self", 2.
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="runs/pseudo-val")
-    args = ap.parse_args()
-    out, p, start = Path(args.out), PROFILE, time.perf_counter()
-    ds, val = quick_world(out)
+    out, ds, val = open_study(__doc__, "runs/pseudo-val")
+    p, start = PROFILE, time.perf_counter()
     indexes = {}
     for regime, min_score in sorted({(r, s) for r, s, _ in RUNS}, key=str):
         folder = out / "pseudo" / f"{regime}-{min_score}"

@@ -4,6 +4,7 @@ looked at here."""
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +24,15 @@ def quick_world(out: Path):
         write_dataset(data, PROFILE.sequences, SimConfig(frames=PROFILE.frames), seed=0, overwrite=True)
     ds = open_dataset(data)
     return ds, collect_trials(ds.sequences("val"), ("Car",), False, seed=0)
+
+
+def open_study(doc: str, default_out: str):
+    """A study's command line (``--out``, default ``default_out``) and its world: (out, dataset,
+    val SOT choices)."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--out", default=default_out)
+    out = Path(ap.parse_args().out)
+    return (out, *quick_world(out))
 
 
 def print_table(acc: dict[str, list[float]], choices: int) -> None:
