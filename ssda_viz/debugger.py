@@ -196,7 +196,7 @@ class _FrameLogger:
             R.log_heatmap(out_columns, f"{base}/heatmap", record.mahalanobis, high=2 * self._gates[c])
             axes[c] = ([f"track {i}" for i in record.track_ids], [f"det {j} ({dets.scores[j]:.2f})" for j in record.detection_indices])
             if det_truth is not None:
-                errs = _judge_record(judge, record, det_truth, dets, f)
+                errs = _judge_record(judge, record, det_truth, f)
                 for _kind, row, col, text in errs:
                     R.log_error(out_columns, text)
                     summary.errors += 1
@@ -236,7 +236,7 @@ class _FrameLogger:
         R.log_points(self._rec, xyz, colors)
 
 
-def _judge_record(judge: R.Judge, record, det_truth: np.ndarray, dets: Boxes, frame: int):
+def _judge_record(judge: R.Judge, record, det_truth: np.ndarray, frame: int):
     """Judge one class's associations of a frame; update the judge. Returns error rows
     (kind, row or None, column or None, text)."""
     errors = []
