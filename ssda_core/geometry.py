@@ -214,9 +214,9 @@ def _point_box_labels(points, boxes, margin):
         if not (fx >= 0.0 and fy >= 0.0 and fx < nx and fy < ny):  # also rejects NaN
             continue
         c = int(fx) * ny + int(fy)
+        pz = float(points[p, 2])
         for k in range(offsets[c], offsets[c + 1]):
             b = members[k]
-            pz = float(points[p, 2])
             dx, dy = px - boxes[b, X], py - boxes[b, Y]
             if (abs(cos[b] * dx + sin[b] * dy) <= half[b, 0] and abs(-sin[b] * dx + cos[b] * dy) <= half[b, 1]
                     and abs(pz - boxes[b, Z]) <= half[b, 2]):
