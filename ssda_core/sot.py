@@ -98,14 +98,21 @@ def score_trials(trials: list[SotTrial], scorer: str | torch.nn.Module, seed: in
     n_cand = np.array([len(t.candidates) for t in trials])
     if isinstance(scorer, torch.nn.Module):
         scorer.eval()
-        flat = np.concatenate([np.stack([t.anchor for t in trials])] + [t.candidates for t in trials])
+        # The trials of a frame share its candidates' crops (one array): embed each once.
+        first: dict[int, int] = {}  # id of a candidates array -> its first trial
+        for k, t in enumerate(trials):
+            first.setdefault(id(t.candidates), k)
+        unique = list(first.values())
+        offsets = np.cumsum([0] + [len(trials[k].candidates) for k in unique])
+        start_of = {id(trials[k].candidates): int(o) for k, o in zip(unique, offsets)}
+        flat = np.concatenate([np.stack([t.anchor for t in trials])] + [trials[k].candidates for k in unique])
         emb = torch.cat([_embed(scorer, flat[i:i + batch]) for i in range(0, len(flat), batch)])
         anchors, cands = emb[: len(trials)], emb[len(trials):]
-        correct, off = 0, 0
+        correct = 0
         for k, t in enumerate(trials):
+            off = start_of[id(t.candidates)]
             pick = int(torch.argmax(cands[off:off + len(t.candidates)] @ anchors[k]))
             correct += int(pick == t.target)
-            off += len(t.candidates)
     elif scorer == "random-choice":
         correct = int(sum(int(rng.integers(n)) == t.target for n, t in zip(n_cand, trials)))
     else:

@@ -188,3 +188,26 @@ def test_fast_embedding_matches_the_model():
     assert torch.allclose(fp32, ref, rtol=1e-4, atol=1e-4)
     bf16 = FastEmbedding(model)(x)
     assert torch.nn.functional.cosine_similarity(bf16, ref).min() > 0.999
+
+
+def test_sot_scoring_embeds_shared_candidates_once_with_the_same_choices():
+    from ssda_core.sot import SotTrial, score_trials
+
+    torch.manual_seed(0)
+    model = PointNetEmbedding(SMALL).eval()
+    rng = np.random.default_rng(0)
+    frames = [rng.normal(size=(n, 150, 3)).astype(np.float32) for n in (2, 3, 4, 3)]
+    # Several anchors per frame, as collect_trials makes them: the frame's candidates are one array.
+    shared = [SotTrial(rng.normal(size=(150, 3)).astype(np.float32), cands, int(rng.integers(len(cands))))
+              for cands in frames for _ in range(3)]
+    copies = [SotTrial(t.anchor, t.candidates.copy(), t.target) for t in shared]
+
+    def choice(t):  # one trial at a time, nothing shared
+        with torch.no_grad():
+            e = torch.nn.functional.normalize(model(torch.from_numpy(np.concatenate([t.anchor[None], t.candidates]))), dim=1)
+        return int(torch.argmax(e[1:] @ e[0]))
+
+    expected = 100.0 * sum(choice(t) == t.target for t in shared) / len(shared)
+    assert 0 < expected < 100  # the check can tell a wrong offset from a right one
+    assert score_trials(shared, model).accuracy == pytest.approx(expected)
+    assert score_trials(copies, model).accuracy == pytest.approx(expected)
