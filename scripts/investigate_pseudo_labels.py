@@ -7,7 +7,7 @@ true ones. This trains the self regime on detections above a score threshold (``
 applied before tracking; no labels needed) and the oracle and self regimes for the quick
 profile's 3 epochs and for 6, beside the untrained network.
 
-Same world and training otherwise as `ssda-viz experiment paper --profile quick` (12
+Same world and training otherwise as `ssda-viz experiment paper --profile quick` had then (12
 sequences x 120 frames, seed 0; 30 batches of 32 triplets an epoch, lr 1e-3, widths
 64-128-256, CAC weighting and hard negatives, BatchNorm frozen), two seeds.
 

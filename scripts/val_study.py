@@ -5,6 +5,7 @@ looked at here."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -14,29 +15,32 @@ from ssda_core.experiment import PROFILES
 from ssda_core.sim import SimConfig, write_dataset
 from ssda_core.sot import collect_trials
 
-PROFILE = PROFILES["quick"]
+# The world these studies were run on: the quick profile's of the time (12 sequences x 120
+# frames; the profile has since grown to 25 x 100 for a larger test split), kept so that their
+# numbers in the README still reproduce.
+PROFILE = dataclasses.replace(PROFILES["quick"], sequences=12, frames=120)
 
 
-def quick_world(out: Path):
-    """The experiment's world (12 sequences x 120 frames, seed 0) and its val SOT choices."""
+def quick_world(out: Path, profile=PROFILE):
+    """A study's world (``profile``'s sequences and frames, seed 0) and its val SOT choices."""
     data = out / "data"
     if not (data / "splits.json").exists():
-        write_dataset(data, PROFILE.sequences, SimConfig(frames=PROFILE.frames), seed=0, overwrite=True)
+        write_dataset(data, profile.sequences, SimConfig(frames=profile.frames), seed=0, overwrite=True)
     ds = open_dataset(data)
     return ds, collect_trials(ds.sequences("val"), ("Car",), False, seed=0)
 
 
-def open_study(doc: str, default_out: str):
+def open_study(doc: str, default_out: str, profile=PROFILE):
     """A study's command line (``--out``, default ``default_out``) and its world: (out, dataset,
     val SOT choices)."""
     ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--out", default=default_out)
     out = Path(ap.parse_args().out)
-    return (out, *quick_world(out))
+    return (out, *quick_world(out, profile))
 
 
 def print_table(acc: dict[str, list[float]], choices: int) -> None:
     width = max(map(len, acc))
-    print(f"SOT accuracy on val ({choices} choices), mean ± std over {PROFILE.seeds} seeds:")
+    print(f"SOT accuracy on val ({choices} choices), mean ± std over {len(next(iter(acc.values())))} seeds:")
     for key, values in acc.items():
         print(f"  {key:<{width}} {np.mean(values):6.2f} ± {np.std(values):.2f}")
