@@ -337,6 +337,9 @@ def train_cmd(
     no_hard_negatives: bool = typer.Option(False, "--no-hard-negatives", help="A random negative instead of the hardest."),
     seed: int = typer.Option(0, help="Random seed."),
     resume: bool = typer.Option(False, "--resume", help="Continue from OUT if it exists."),
+    min_track_length: int | None = typer.Option(
+        None, help="Anchors only from tracks of at least this many detections (short tracks are mostly the detector's "
+                   "false positives); every detection can still be a negative. Default: 3."),
     update_batchnorm: bool = typer.Option(False, "--update-batchnorm",
                                           help="Update BatchNorm statistics from the training batches (default: keep them at their evaluation values)."),
 ) -> None:
@@ -347,8 +350,9 @@ def train_cmd(
     summary, shards = load_pseudo_labels(pseudo)
     cfg = TrainConfig(epochs=epochs, batch_size=batch_size, lr=lr, uncertainty=not no_uncertainty,
                       hard_negatives=not no_hard_negatives, seed=seed, min_points=summary.get("min_points", 20),
-                      batches_per_epoch=batches_per_epoch, freeze_batchnorm=not update_batchnorm)
-    index = TripletIndex(shards, cfg.min_points, cfg.max_gap)
+                      batches_per_epoch=batches_per_epoch, freeze_batchnorm=not update_batchnorm,
+                      **({} if min_track_length is None else {"min_track_length": min_track_length}))
+    index = TripletIndex(shards, cfg.min_points, cfg.max_gap, cfg.min_track_length)
     if len(index.anchors) == 0:
         fail(f"{pseudo}: no usable track (no track with two usable detections and a negative in the frame)")
     n_batches = batches_per_epoch or max(1, len(index.anchors) // batch_size)
@@ -573,10 +577,11 @@ def demo(
     summary = write_pseudo_labels(ds, "simulated", "tracker", out / "pseudo", "train")
     stage(3, f"training the embedding briefly on {summary['detections']} pseudo-labelled detections")
     emb = EmbeddingConfig(widths=(64, 128, 256))
-    index = TripletIndex(load_pseudo_labels(out / "pseudo")[1], 20, 10)
+    cfg = TrainConfig(epochs=3, batches_per_epoch=20, batch_size=32, lr=1e-3, seed=seed)
+    index = TripletIndex(load_pseudo_labels(out / "pseudo")[1], cfg.min_points, cfg.max_gap, cfg.min_track_length)
     ckpt = out / "embedding.pt"
     with _progress(3 * 20, "training") as advance:
-        train(index, ckpt, TrainConfig(epochs=3, batches_per_epoch=20, batch_size=32, lr=1e-3, seed=seed), emb=emb,
+        train(index, ckpt, cfg, emb=emb,
               on_batch=lambda _loss: advance())
     model = load_model(ckpt)
     stage(4, "single-object association accuracy on the test split")

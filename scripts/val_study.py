@@ -19,6 +19,8 @@ from ssda_core.sot import collect_trials
 # frames; the profile has since grown to 25 x 100 for a larger test split), kept so that their
 # numbers in the README still reproduce.
 PROFILE = dataclasses.replace(PROFILES["quick"], sequences=12, frames=120)
+# The world of the later studies: the quick profile's 25 sequences x 100 frames.
+PROFILE_25 = dataclasses.replace(PROFILES["quick"], sequences=25, frames=100)
 
 
 def quick_world(out: Path, profile=PROFILE):

@@ -59,6 +59,9 @@ PROFILES = {
 }
 
 
+TRAIN = TrainConfig()  # what the profiles leave at the library's defaults
+
+
 def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int | None = None, classes=("Car",),
                          log: Callable[[str], None] = print) -> dict:
     if profile not in PROFILES:
@@ -93,7 +96,7 @@ def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int
         record("random-init", PointNetEmbedding(emb), seed)
         record("random-choice", "random-choice", seed)
         for regime in REGIMES:
-            index = TripletIndex(shards[regime][1], 20, 10)
+            index = TripletIndex(shards[regime][1], TRAIN.min_points, TRAIN.max_gap, TRAIN.min_track_length)
             for ablation, (unc, hard) in ABLATIONS.items():
                 if regime == "oracle" and ablation != "both":
                     continue

@@ -1,8 +1,8 @@
 """Triplet training of the PointNet embedding from pseudo-labels (the paper's algorithm).
 
-A triplet: a track and two of its usable detections in distinct frames t and t + k
-(1 <= k <= ``max_gap``), weighted by their CAC (the product of the ACs between them; 1 with
-``uncertainty=False``); the negative is another usable detection of the same class in frame t,
+A triplet: a track (of at least ``min_track_length`` detections) and two of its usable
+detections in distinct frames t and t + k (1 <= k <= ``max_gap``), weighted by their CAC (the
+product of the ACs between them; 1 with ``uncertainty=False``); the negative is another usable detection of the same class in frame t,
 the hardest one under the current network (highest cosine to the anchor, computed batched)
 or, with ``hard_negatives=False``, a random one. The loss is averaged over the batch.
 Every epoch ends with an atomically written checkpoint holding the model, the optimiser and
@@ -35,6 +35,11 @@ class TrainConfig:
     seed: int = 0
     max_gap: int = 10
     min_points: int = 20
+    # Anchors only from tracks of at least this many detections (TripletIndex): the tracker's
+    # short tracks are mostly the detector's false positives. 3, chosen on the simulated val
+    # split (scripts/investigate_track_length.py): self-supervised +2.4 points over 1; the
+    # truth-box regimes lose a dozen of 5,500 anchors.
+    min_track_length: int = 3
     batches_per_epoch: int | None = None  # default: usable anchors / batch size
     # BatchNorm kept at its evaluation statistics while training (a learned per-channel affine):
     # the network trained is then the one evaluated and used to mine negatives. Updating the
@@ -45,16 +50,21 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0 or self.max_gap < 1:
             raise ConfigError("--epochs and --batch-size must be >= 1 and --lr > 0")
+        if self.min_track_length < 1:
+            raise ConfigError(f"--min-track-length must be >= 1, got {self.min_track_length}")
 
 
 class TripletIndex:
     """Which triplets the shards allow: per usable row, its track's other usable rows within
     ``max_gap`` frames and the usable rows of other tracks of its class in its frame."""
 
-    def __init__(self, shards: list[dict], min_points: int, max_gap: int):
-        crops, track, frame, cls, log_ac, key = [], [], [], [], [], []
+    def __init__(self, shards: list[dict], min_points: int, max_gap: int, min_track_length: int = 1):
+        """``min_track_length``: anchors (and so positives) only from tracks of at least that
+        many detections (usable or not); every usable detection can still be a negative."""
+        crops, track, frame, cls, log_ac, key, long_track = [], [], [], [], [], [], []
         for s, sh in enumerate(shards):
             usable = np.asarray(sh["n_raw"]) >= min_points
+            ids, inverse, counts = np.unique(sh["track"], return_inverse=True, return_counts=True)
             # Cumulative log AC along each track (over all its detections, usable or not):
             # CAC between two of its detections is exp(cum[later] - cum[earlier]).
             cum = np.zeros(len(sh["track"]))
@@ -71,12 +81,14 @@ class TripletIndex:
             cls.append(sh["class_name"][idx])
             log_ac.append(cum[idx])
             key.append(np.full(len(idx), s))
+            long_track.append(counts[inverse][idx] >= min_track_length)
         self.crops = np.concatenate(crops).astype(np.float32) if crops else np.zeros((0, 150, 3), np.float32)
         self.track = np.concatenate(track)
         self.frame = np.concatenate(frame)
         self.cls = np.concatenate(cls)
         self.cum_log_ac = np.concatenate(log_ac)
         self.shard = np.concatenate(key)
+        eligible = np.concatenate(long_track) if long_track else np.zeros(0, bool)
         self.positives: list[np.ndarray] = []
         self.negatives: list[np.ndarray] = []
         by_track: dict[int, np.ndarray] = {}
@@ -92,7 +104,7 @@ class TripletIndex:
             self.positives.append(rows[(gap >= 1) & (gap <= max_gap)])
             cand = by_frame[int(group[i])]
             self.negatives.append(cand[(self.track[cand] != self.track[i]) & (self.cls[cand] == self.cls[i])])
-        self.anchors = np.array([i for i in range(len(self.track)) if len(self.positives[i]) and len(self.negatives[i])], np.int64)
+        self.anchors = np.array([i for i in range(len(self.track)) if eligible[i] and len(self.positives[i]) and len(self.negatives[i])], np.int64)
 
     def cac(self, a: np.ndarray, p: np.ndarray) -> np.ndarray:
         return np.exp(self.cum_log_ac[p] - self.cum_log_ac[a])

@@ -68,6 +68,22 @@ def test_index_weights_are_products_of_acs():
     assert all(len(idx.negatives[i]) == 3 for i in idx.anchors)
 
 
+def test_index_min_track_length_limits_anchors_not_negatives():
+    sh = _shard(np.random.default_rng(0))  # 4 tracks x 6 frames
+    keep = (sh["track"] != 3) | (sh["frame"] < 2)  # track 3: two detections
+    sh = {k: v[keep] for k, v in sh.items()}
+    sh["n_raw"][(sh["track"] == 2) & (sh["frame"] == 5)] = 5  # unusable, still counts in its track's length
+    every = TripletIndex([sh], 20, 10)
+    assert set(every.track[every.anchors]) == {0, 1, 2, 3}
+    for length, tracks in ((3, {0, 1, 2}), (6, {0, 1, 2}), (7, set())):
+        idx = TripletIndex([sh], 20, 10, min_track_length=length)
+        assert set(idx.track[idx.anchors]) == tracks
+        # The short track's detections are still negatives of the others' anchors.
+        assert all((idx.track[idx.negatives[i]] == 3).sum() == (idx.frame[i] < 2) for i in idx.anchors)
+    with pytest.raises(ConfigError, match="min-track-length"):
+        TrainConfig(min_track_length=0)
+
+
 @pytest.mark.parametrize("freeze", [True, False])
 def test_batchnorm_statistics_frozen_or_updated_in_training(tmp_path, freeze):
     """Frozen (the default): the trained network keeps BatchNorm's initial statistics, so the
@@ -139,8 +155,12 @@ def test_pseudo_label_train_and_sot_end_to_end(tmp_path):
     summary, shards = load_pseudo_labels(tmp_path / "pl")
     assert summary["detections"] > 50 and shards[0]["crops"].shape[1:] == (150, 3)
     assert ((shards[0]["ac"] > 0) & (shards[0]["ac"] <= 1)).all()
-    r = run_cli("train", tmp_path / "pl", "--out", tmp_path / "m.pt", "--epochs", "1", "--batches-per-epoch", "1", "--batch-size", "4")
+    r = run_cli("train", tmp_path / "pl", "--out", tmp_path / "m.pt", "--epochs", "1", "--batches-per-epoch", "1", "--batch-size", "4",
+                "--min-track-length", "3")
     assert r.returncode == 0, r.stderr
+    assert load_checkpoint(tmp_path / "m.pt")["train"]["min_track_length"] == 3
+    r = run_cli("train", tmp_path / "pl", "--out", tmp_path / "m0.pt", "--min-track-length", "0")
+    assert r.returncode == 2 and "--min-track-length must be >= 1" in r.stderr and not (tmp_path / "m0.pt").exists()
     r = run_cli("eval", "sot", root, "--checkpoint", tmp_path / "m.pt", "--split", "1", "--json")
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)

@@ -1,0 +1,61 @@
+"""Train only from long tracks? Scored on the simulated `val` split only (the paper
+experiment's `test` split is never looked at here).
+
+In the self regime most of the tracker's short tracks are the simulated detector's false
+positives (placed on random clutter points each frame, so not the same thing from frame to
+frame) and its long tracks are cars: ``min_track_length`` takes anchors and positives only
+from tracks of at least that many detections (no labels needed) while every detection stays
+a possible negative. This trains the three regimes with a few lengths beside the untrained
+network, in the quick profile's world (25 sequences x 100 frames, seed 0) and training (6
+epochs x 30 batches of 32 triplets, lr 1e-3, widths 64-128-256, CAC weighting and hard
+negatives, BatchNorm frozen), two seeds.
+
+    .venv/bin/python scripts/investigate_track_length.py [--out runs/tracklen-val]   (about 20 minutes)
+"""
+
+from __future__ import annotations
+
+import time
+
+import torch
+from val_study import PROFILE_25, open_study, print_table
+
+from ssda_core.embedding import EmbeddingConfig, PointNetEmbedding
+from ssda_core.experiment import REGIMES
+from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
+from ssda_core.sot import score_trials
+from ssda_core.train import TrainConfig, TripletIndex, load_model, train
+
+LENGTHS = {"oracle": (1, 6), "weakly": (1, 6), "self": (1, 3, 6, 11)}
+
+
+def main() -> None:
+    out, ds, val = open_study(__doc__, "runs/tracklen-val", PROFILE_25)
+    p, start = PROFILE_25, time.perf_counter()
+    indexes = {}
+    for regime, lengths in LENGTHS.items():
+        folder = out / "pseudo" / regime
+        if not (folder / "pseudo.json").exists():
+            write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",))
+        shards = load_pseudo_labels(folder)[1]
+        for length in lengths:
+            index = indexes[(regime, length)] = TripletIndex(shards, 20, 10, min_track_length=length)
+            print(f"{regime}, min track length {length}: {len(index.anchors)} anchors", flush=True)
+    emb = EmbeddingConfig(widths=p.widths)
+    acc: dict[str, list[float]] = {}
+    for seed in range(p.seeds):
+        torch.manual_seed(seed)
+        acc.setdefault("random-init", []).append(score_trials(val, PointNetEmbedding(emb), seed=seed).accuracy)
+        for (regime, length), index in indexes.items():
+            cfg = TrainConfig(epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, seed=seed, batches_per_epoch=p.batches_per_epoch,
+                              min_track_length=length)
+            ckpt = out / f"{regime}-len{length}-seed{seed}.pt"
+            train(index, ckpt, cfg, emb=emb)
+            key = f"{regime}, min track length {length}"
+            acc.setdefault(key, []).append(score_trials(val, load_model(ckpt), seed=seed).accuracy)
+            print(f"seed {seed} {key}: {acc[key][-1]:.2f} ({time.perf_counter() - start:.0f} s)", flush=True)
+    print_table(acc, len(val))
+
+
+if __name__ == "__main__":
+    main()
