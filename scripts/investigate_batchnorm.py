@@ -11,40 +11,28 @@ weighting and hard negatives), oracle and self regimes, two seeds.
 
 from __future__ import annotations
 
-import time
+from val_study import PROFILE, open_study, print_table, train_and_score
 
-import torch
-from val_study import PROFILE, open_study, print_table
-
-from ssda_core.embedding import EmbeddingConfig, PointNetEmbedding
 from ssda_core.experiment import REGIMES
 from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
-from ssda_core.sot import score_trials
-from ssda_core.train import TrainConfig, TripletIndex, load_model, train
+from ssda_core.train import TrainConfig, TripletIndex
 
 
 def main() -> None:
     out, ds, val = open_study(__doc__, "runs/bn-val")
-    p, start = PROFILE, time.perf_counter()
+    p = PROFILE
     shards = {}
     for regime in ("oracle", "self"):
         folder = out / "pseudo" / regime
         if not folder.exists():
             write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",))
-        shards[regime] = TripletIndex(load_pseudo_labels(folder)[1], 20, 10)
-    emb = EmbeddingConfig(widths=p.widths)
-    acc: dict[str, list[float]] = {}
-    for seed in range(p.seeds):
-        torch.manual_seed(seed)
-        acc.setdefault("random-init", []).append(score_trials(val, PointNetEmbedding(emb), seed=seed).accuracy)
-        for batchnorm, freeze in (("updated", False), ("frozen", True)):
-            for regime, index in shards.items():
-                cfg = TrainConfig(epochs=3, batch_size=p.batch_size, lr=p.lr, seed=seed,
-                                  batches_per_epoch=p.batches_per_epoch, freeze_batchnorm=freeze)
-                ckpt = out / f"{regime}-{batchnorm}-seed{seed}.pt"
-                train(index, ckpt, cfg, emb=emb)
-                acc.setdefault(f"{regime}, BatchNorm {batchnorm}", []).append(score_trials(val, load_model(ckpt), seed=seed).accuracy)
-        print(f"seed {seed} done ({time.perf_counter() - start:.0f} s)", flush=True)
+        shards[regime] = TripletIndex(load_pseudo_labels(folder)[1], 20, 10, min_track_length=1)
+    variants = [(f"{regime}, BatchNorm {batchnorm}", index,
+                 lambda seed, freeze=freeze: TrainConfig(epochs=3, batch_size=p.batch_size, lr=p.lr, seed=seed,
+                                                         batches_per_epoch=p.batches_per_epoch, freeze_batchnorm=freeze,
+                                                         min_track_length=1))
+                for batchnorm, freeze in (("updated", False), ("frozen", True)) for regime, index in shards.items()]
+    acc = train_and_score(out, val, p, variants)
     print_table(acc, len(val))
 
 

@@ -16,16 +16,11 @@ sequences x 120 frames, seed 0; 30 batches of 32 triplets an epoch, lr 1e-3, wid
 
 from __future__ import annotations
 
-import time
+from val_study import PROFILE, open_study, print_table, train_and_score
 
-import torch
-from val_study import PROFILE, open_study, print_table
-
-from ssda_core.embedding import EmbeddingConfig, PointNetEmbedding
 from ssda_core.experiment import REGIMES
 from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
-from ssda_core.sot import score_trials
-from ssda_core.train import TrainConfig, TripletIndex, load_model, train
+from ssda_core.train import TrainConfig, TripletIndex
 
 # (regime, min_score, epochs)
 RUNS = [("oracle", None, 3), ("oracle", None, 6), ("self", None, 3), ("self", 2.0, 3), ("self", 4.0, 3), ("self", 6.0, 3),
@@ -34,7 +29,7 @@ RUNS = [("oracle", None, 3), ("oracle", None, 6), ("self", None, 3), ("self", 2.
 
 def main() -> None:
     out, ds, val = open_study(__doc__, "runs/pseudo-val")
-    p, start = PROFILE, time.perf_counter()
+    p = PROFILE
     indexes = {}
     for regime, min_score in sorted({(r, s) for r, s, _ in RUNS}, key=str):
         folder = out / "pseudo" / f"{regime}-{min_score}"
@@ -44,19 +39,12 @@ def main() -> None:
         n = sum(len(s["track"]) for s in shards)
         false = sum(int((s["truth"] < 0).sum()) for s in shards)
         print(f"{regime}, min score {min_score}: {n} detections, {100 * false / n:.1f} % matching no truth object", flush=True)
-        indexes[(regime, min_score)] = TripletIndex(shards, 20, 10)
-    emb = EmbeddingConfig(widths=p.widths)
-    acc: dict[str, list[float]] = {}
-    for seed in range(p.seeds):
-        torch.manual_seed(seed)
-        acc.setdefault("random-init", []).append(score_trials(val, PointNetEmbedding(emb), seed=seed).accuracy)
-        for regime, min_score, epochs in RUNS:
-            cfg = TrainConfig(epochs=epochs, batch_size=p.batch_size, lr=p.lr, seed=seed, batches_per_epoch=p.batches_per_epoch)
-            ckpt = out / f"{regime}-{min_score}-{epochs}ep-seed{seed}.pt"
-            train(indexes[(regime, min_score)], ckpt, cfg, emb=emb)
-            key = f"{regime}, min score {min_score}, {epochs} epochs"
-            acc.setdefault(key, []).append(score_trials(val, load_model(ckpt), seed=seed).accuracy)
-            print(f"seed {seed} {key}: {acc[key][-1]:.2f} ({time.perf_counter() - start:.0f} s)", flush=True)
+        indexes[(regime, min_score)] = TripletIndex(shards, 20, 10, min_track_length=1)
+    variants = [(f"{regime}, min score {min_score}, {epochs} epochs", indexes[(regime, min_score)],
+                 lambda seed, epochs=epochs: TrainConfig(epochs=epochs, batch_size=p.batch_size, lr=p.lr, seed=seed,
+                                                         batches_per_epoch=p.batches_per_epoch, min_track_length=1))
+                for regime, min_score, epochs in RUNS]
+    acc = train_and_score(out, val, p, variants)
     print_table(acc, len(val))
 
 

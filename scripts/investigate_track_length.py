@@ -15,23 +15,18 @@ negatives, BatchNorm frozen), two seeds.
 
 from __future__ import annotations
 
-import time
+from val_study import PROFILE_25, open_study, print_table, train_and_score
 
-import torch
-from val_study import PROFILE_25, open_study, print_table
-
-from ssda_core.embedding import EmbeddingConfig, PointNetEmbedding
 from ssda_core.experiment import REGIMES
 from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
-from ssda_core.sot import score_trials
-from ssda_core.train import TrainConfig, TripletIndex, load_model, train
+from ssda_core.train import TrainConfig, TripletIndex
 
 LENGTHS = {"oracle": (1, 6), "weakly": (1, 6), "self": (1, 3, 6, 11)}
 
 
 def main() -> None:
     out, ds, val = open_study(__doc__, "runs/tracklen-val", PROFILE_25)
-    p, start = PROFILE_25, time.perf_counter()
+    p = PROFILE_25
     indexes = {}
     for regime, lengths in LENGTHS.items():
         folder = out / "pseudo" / regime
@@ -41,19 +36,11 @@ def main() -> None:
         for length in lengths:
             index = indexes[(regime, length)] = TripletIndex(shards, 20, 10, min_track_length=length)
             print(f"{regime}, min track length {length}: {len(index.anchors)} anchors", flush=True)
-    emb = EmbeddingConfig(widths=p.widths)
-    acc: dict[str, list[float]] = {}
-    for seed in range(p.seeds):
-        torch.manual_seed(seed)
-        acc.setdefault("random-init", []).append(score_trials(val, PointNetEmbedding(emb), seed=seed).accuracy)
-        for (regime, length), index in indexes.items():
-            cfg = TrainConfig(epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, seed=seed, batches_per_epoch=p.batches_per_epoch,
-                              min_track_length=length)
-            ckpt = out / f"{regime}-len{length}-seed{seed}.pt"
-            train(index, ckpt, cfg, emb=emb)
-            key = f"{regime}, min track length {length}"
-            acc.setdefault(key, []).append(score_trials(val, load_model(ckpt), seed=seed).accuracy)
-            print(f"seed {seed} {key}: {acc[key][-1]:.2f} ({time.perf_counter() - start:.0f} s)", flush=True)
+    variants = [(f"{regime}, min track length {length}", index,
+                 lambda seed, length=length: TrainConfig(epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, seed=seed,
+                                                         batches_per_epoch=p.batches_per_epoch, min_track_length=length))
+                for (regime, length), index in indexes.items()]
+    acc = train_and_score(out, val, p, variants)
     print_table(acc, len(val))
 
 

@@ -6,14 +6,19 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from ssda_core.datasets import open_dataset
+from ssda_core.embedding import EmbeddingConfig, PointNetEmbedding
 from ssda_core.experiment import PROFILES
 from ssda_core.sim import SimConfig, write_dataset
-from ssda_core.sot import collect_trials
+from ssda_core.sot import collect_trials, score_trials
+from ssda_core.train import TrainConfig, TripletIndex, load_model, train
 
 # The world these studies were run on: the quick profile's of the time (12 sequences x 120
 # frames; the profile has since grown to 25 x 100 for a larger test split), kept so that their
@@ -39,6 +44,23 @@ def open_study(doc: str, default_out: str, profile=PROFILE):
     ap.add_argument("--out", default=default_out)
     out = Path(ap.parse_args().out)
     return (out, *quick_world(out, profile))
+
+
+def train_and_score(out: Path, val, profile, variants: list[tuple[str, TripletIndex, Callable[[int], TrainConfig]]]) -> dict[str, list[float]]:
+    """Per seed of ``profile``: the untrained network, then each variant (name, index, its
+    TrainConfig for a seed) trained to ``OUT/<name>-seed<seed>.pt`` and scored on ``val``.
+    Returns name -> accuracy per seed."""
+    emb, start = EmbeddingConfig(widths=profile.widths), time.perf_counter()
+    acc: dict[str, list[float]] = {}
+    for seed in range(profile.seeds):
+        torch.manual_seed(seed)
+        acc.setdefault("random-init", []).append(score_trials(val, PointNetEmbedding(emb), seed=seed).accuracy)
+        for name, index, config in variants:
+            ckpt = out / f"{name.replace(', ', '-').replace(' ', '-')}-seed{seed}.pt"
+            train(index, ckpt, config(seed), emb=emb)
+            acc.setdefault(name, []).append(score_trials(val, load_model(ckpt), seed=seed).accuracy)
+            print(f"seed {seed} {name}: {acc[name][-1]:.2f} ({time.perf_counter() - start:.0f} s)", flush=True)
+    return acc
 
 
 def print_table(acc: dict[str, list[float]], choices: int) -> None:

@@ -58,9 +58,10 @@ class TripletIndex:
     """Which triplets the shards allow: per usable row, its track's other usable rows within
     ``max_gap`` frames and the usable rows of other tracks of its class in its frame."""
 
-    def __init__(self, shards: list[dict], min_points: int, max_gap: int, min_track_length: int = 1):
+    def __init__(self, shards: list[dict], min_points: int, max_gap: int, min_track_length: int = TrainConfig.min_track_length):
         """``min_track_length``: anchors (and so positives) only from tracks of at least that
         many detections (usable or not); every usable detection can still be a negative."""
+        self.min_points, self.max_gap, self.min_track_length = min_points, max_gap, min_track_length
         crops, track, frame, cls, log_ac, key, long_track = [], [], [], [], [], [], []
         for s, sh in enumerate(shards):
             usable = np.asarray(sh["n_raw"]) >= min_points
@@ -158,6 +159,9 @@ def train(index: TripletIndex, out: str | Path, config: TrainConfig = TrainConfi
     """Train and checkpoint to ``out`` after every epoch. Returns the mean loss per epoch."""
     if len(index.anchors) == 0:
         raise ConfigError("no usable triplet: no track has two usable detections with another detection of its class in the frame")
+    made, asked = (index.min_points, index.max_gap, index.min_track_length), (config.min_points, config.max_gap, config.min_track_length)
+    if made != asked:  # the checkpoint records the config: it must be what the triplets were drawn by
+        raise ConfigError(f"the triplet index was made with min_points, max_gap, min_track_length {made}, the config says {asked}")
     torch.manual_seed(config.seed)
     model = PointNetEmbedding(emb)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)

@@ -68,13 +68,18 @@ def test_index_weights_are_products_of_acs():
     assert all(len(idx.negatives[i]) == 3 for i in idx.anchors)
 
 
-def test_index_min_track_length_limits_anchors_not_negatives():
+def test_index_min_track_length_limits_anchors_not_negatives(tmp_path):
     sh = _shard(np.random.default_rng(0))  # 4 tracks x 6 frames
     keep = (sh["track"] != 3) | (sh["frame"] < 2)  # track 3: two detections
     sh = {k: v[keep] for k, v in sh.items()}
     sh["n_raw"][(sh["track"] == 2) & (sh["frame"] == 5)] = 5  # unusable, still counts in its track's length
-    every = TripletIndex([sh], 20, 10)
+    every = TripletIndex([sh], 20, 10, min_track_length=1)
     assert set(every.track[every.anchors]) == {0, 1, 2, 3}
+    default = TripletIndex([sh], 20, 10)
+    assert default.min_track_length == TrainConfig().min_track_length == 3 and set(default.track[default.anchors]) == {0, 1, 2}
+    with pytest.raises(ConfigError, match="triplet index was made with"):  # the checkpoint would misreport how
+        train(every, tmp_path / "m.pt", TrainConfig(epochs=1, batch_size=4), emb=SMALL)
+    assert not (tmp_path / "m.pt").exists()
     for length, tracks in ((3, {0, 1, 2}), (6, {0, 1, 2}), (7, set())):
         idx = TripletIndex([sh], 20, 10, min_track_length=length)
         assert set(idx.track[idx.anchors]) == tracks
