@@ -2,11 +2,11 @@
 
 A triplet: a track (of at least ``min_track_length`` detections) and two of its usable
 detections in distinct frames t and t + k (1 <= k <= ``max_gap``), weighted by their CAC (the
-product of the ACs between them; 1 with ``uncertainty=False``); the negative is another usable detection of the same class in frame t,
-the hardest one under the current network (highest cosine to the anchor, computed batched)
-or, with ``hard_negatives=False``, a random one. The loss is averaged over the batch.
-Every epoch ends with an atomically written checkpoint holding the model, the optimiser and
-the random state, so that a killed run resumes to the same result.
+product of the ACs between them; 1 with ``uncertainty=False``); the negative is another usable
+detection of the same class in frame t, the hardest one under the current network (highest
+cosine to the anchor, computed batched) or, with ``hard_negatives=False``, a random one. The
+loss is averaged over the batch. Every epoch ends with an atomically written checkpoint holding
+the model, the optimiser and the random state, so that a killed run resumes to the same result.
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ class TripletIndex:
         crops, track, frame, cls, log_ac, key, long_track = [], [], [], [], [], [], []
         for s, sh in enumerate(shards):
             usable = np.asarray(sh["n_raw"]) >= min_points
-            ids, inverse, counts = np.unique(sh["track"], return_inverse=True, return_counts=True)
+            _, inverse, counts = np.unique(sh["track"], return_inverse=True, return_counts=True)
             # Cumulative log AC along each track (over all its detections, usable or not):
             # CAC between two of its detections is exp(cum[later] - cum[earlier]).
             cum = np.zeros(len(sh["track"]))
