@@ -289,6 +289,11 @@ def _iou3d_matrix(a, b, corners_a, corners_b):
     n, m = a.shape[0], b.shape[0]
     out = np.zeros((n, m))
     buffer = np.empty((2, 16, 2))  # clipped polygons: a convex quad cut by four half-planes
+    # Bounding-circle radius and volume of each box, once (not once per pair).
+    radius_b, vol_b = np.empty(m), np.empty(m)
+    for j in range(m):
+        radius_b[j] = 0.5 * np.hypot(b[j, L], b[j, W])
+        vol_b[j] = b[j, L] * b[j, W] * b[j, H]
     for i in range(n):
         ra = 0.5 * np.hypot(a[i, L], a[i, W])
         vol_a = a[i, L] * a[i, W] * a[i, H]
@@ -296,11 +301,10 @@ def _iou3d_matrix(a, b, corners_a, corners_b):
             z_overlap = min(a[i, Z] + a[i, H] / 2, b[j, Z] + b[j, H] / 2) - max(a[i, Z] - a[i, H] / 2, b[j, Z] - b[j, H] / 2)
             if z_overlap <= 0:
                 continue
-            rb = 0.5 * np.hypot(b[j, L], b[j, W])
-            if np.hypot(a[i, X] - b[j, X], a[i, Y] - b[j, Y]) > ra + rb:
+            if np.hypot(a[i, X] - b[j, X], a[i, Y] - b[j, Y]) > ra + radius_b[j]:
                 continue
             inter = _convex_intersection_area(corners_a[i], corners_b[j], buffer) * z_overlap
-            out[i, j] = inter / (vol_a + b[j, L] * b[j, W] * b[j, H] - inter)
+            out[i, j] = inter / (vol_a + vol_b[j] - inter)
     return out
 
 
