@@ -15,6 +15,7 @@ negatives, BatchNorm frozen), two seeds.
 
 from __future__ import annotations
 
+import numpy as np
 from val_study import PROFILE_25, open_study, print_table, train_and_score
 
 from ssda_core.experiment import REGIMES
@@ -33,9 +34,12 @@ def main() -> None:
         if not (folder / "pseudo.json").exists():
             write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",))
         shards = load_pseudo_labels(folder)[1]
+        # The truth object of each index row (analysis only: training never sees it).
+        truth = np.concatenate([s["truth"][s["n_raw"] >= 20] for s in shards])
         for length in lengths:
             index = indexes[(regime, length)] = TripletIndex(shards, 20, 10, min_track_length=length)
-            print(f"{regime}, min track length {length}: {len(index.anchors)} anchors", flush=True)
+            print(f"{regime}, min track length {length}: {len(index.anchors)} anchors, "
+                  f"{100 * (truth[index.anchors] < 0).mean():.1f} % matching no truth object", flush=True)
     variants = [(f"{regime}, min track length {length}", index,
                  lambda seed, length=length: TrainConfig(epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, seed=seed,
                                                          batches_per_epoch=p.batches_per_epoch, min_track_length=length))

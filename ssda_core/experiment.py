@@ -49,9 +49,9 @@ PROFILES = {
     # 6 epochs, not 3: on the simulated val split (scripts/investigate_pseudo_labels.py) the
     # self regime gained 3 points from them, the oracle 0.4.
     # 25 sequences x 100 frames (test: 5), not 12 x 120 (test: 2): the 2 test sequences held 17
-    # Car tracks, two of them 35 % of the choices (the evidence of about 10 equal tracks: (sum
-    # of choices)^2 / sum of squares), too few to judge a bar of 2 points; the 5 hold 48 (34.8
-    # equal ones). Decided from the truth tracks alone, before a model was scored on this world.
+    # Car tracks, the evidence of about 10 equal ones (scripts/split_evidence.py), too few to
+    # judge a bar of 2 points; the 5 hold 48 (34.8 equal ones). Decided from the truth tracks
+    # alone, before a model was scored on this world.
     "quick": Profile(sequences=25, frames=100, epochs=6, batches_per_epoch=30, batch_size=32, lr=1e-3, widths=(64, 128, 256), seeds=2),
     # A seconds-long run that exercises every step (the tests use it).
     "smoke": Profile(sequences=3, frames=10, epochs=1, batches_per_epoch=1, batch_size=4, lr=1e-3, widths=(16, 32, 64), seeds=1),
