@@ -309,6 +309,8 @@ def pseudo_label(
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
     min_points: int = typer.Option(20, help="Crops with fewer raw points are not used for training."),
     min_score: float | None = typer.Option(None, help="Keep only detections scored at least this high (before tracking). Default: all."),
+    crop_box: str = typer.Option("track", help="Cut each crop from the tracker's updated box (track: less noise, the track's heading) "
+                                 "or from the detector's box (detection). With --associations gt both are the detection."),
 ) -> None:
     """Make pseudo-labels: tracks, per-frame association confidences and aligned crops, one shard per sequence."""
     from ssda_core.datasets import open_dataset
@@ -316,11 +318,13 @@ def pseudo_label(
 
     if associations not in ("tracker", "gt"):
         fail(f"--associations must be tracker or gt, got {associations!r}")
+    if crop_box not in ("track", "detection"):
+        fail(f"--crop-box must be track or detection, got {crop_box!r}")
     ds = open_dataset(dataset)
     require_source(ds, dataset, detections)
     seqs = ds.sequences(split)
     with _progress(len(seqs), "pseudo-labelling sequences") as advance:
-        summary = write_pseudo_labels(ds, detections, associations, out, split, parse_classes(classes), min_points=min_points, on_sequence=advance, min_score=min_score)
+        summary = write_pseudo_labels(ds, detections, associations, out, split, parse_classes(classes), min_points=min_points, on_sequence=advance, min_score=min_score, crop_box=crop_box)
     typer.echo(f"wrote {summary['detections']} detections of {sum(s['tracks'] for s in summary['shards'])} tracks to {out}; "
                f"{summary['dropped']} crops have fewer than {min_points} points and are not used for training")
 

@@ -32,7 +32,7 @@ def main() -> None:
     for regime, lengths in LENGTHS.items():
         folder = out / "pseudo" / regime
         if not (folder / "pseudo.json").exists():
-            write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",))
+            write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), crop_box="detection")
         shards = load_pseudo_labels(folder)[1]
         # The truth object of each index row (analysis only: training never sees it).
         truth = np.concatenate([s["truth"][s["n_raw"] >= 20] for s in shards])

@@ -4,12 +4,20 @@ and aligned crops, streamed to disk one shard per sequence.
 A shard is ``SSSS.crops.npy`` (N, n_points, 3) float16 aligned crops (memory-mapped when
 training) and ``SSSS.meta.npz``: ``track`` (N,) track ids, ``frame`` (N,), ``class_name`` (N,),
 ``ac`` (N,) the AC of the association that joined this detection to its track (1 for the
-track's first detection), ``n_raw`` (N,) raw points inside the enlarged box, ``boxes`` (N, 7),
-``truth`` (N,) the truth object of each detection where labels exist (-1 otherwise; for
+track's first detection), ``n_raw`` (N,) raw points inside the enlarged box, ``boxes`` (N, 7)
+the box each crop is aligned to, ``truth`` (N,) the truth object of each detection where labels exist (-1 otherwise; for
 analysis only, never for training), ``score`` (N,) the detector's score (1 for truth boxes).
 
 ``min_score`` keeps only the detections the detector scores at least that high, before
 tracking: the operating point of the detector, known without labels.
+
+``crop_box`` says which box a crop is cut from and aligned to: ``"track"`` (the default) the
+tracker's box after the update (its Kalman estimate: the detection merged with the track's
+prediction, in the track's heading, so a detection flipped by 180 degrees is cut in the same
+orientation as the rest of its track), ``"detection"`` the detector's box. A new track's box
+is its detection; with ``--associations gt`` there is no tracker and both are the detection.
+"track" was chosen on the simulated val split (``scripts/investigate_crop_box.py``): the
+self-supervised embedding gained 0.4-1.2 points on each of three seeds.
 """
 
 from __future__ import annotations
@@ -24,6 +32,8 @@ from .errors import ConfigError, DataFormatError, MissingDataError
 from .geometry import crop_and_align, iou3d_matrix
 from .io import atomic_path, read_json, write_text_atomic
 from .tracking import Tracker, TrackerConfig, greedy_match
+
+CROP_BOXES = ("detection", "track")
 
 
 def assign_to_truth(dets: Boxes, gt: Boxes | None, min_iou: float = 0.25) -> np.ndarray:
@@ -50,10 +60,13 @@ def frame_detections(frame, source: str, classes=CLASSES) -> Boxes:
 
 
 def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLASSES, config: TrackerConfig | None = None,
-                          n_points: int = 150, margin: float = 1.1, seed: int = 0, min_score: float | None = None) -> dict[str, np.ndarray]:
+                          n_points: int = 150, margin: float = 1.1, seed: int = 0, min_score: float | None = None,
+                          crop_box: str = "track") -> dict[str, np.ndarray]:
     """Rows of one sequence's shard (see the module doc)."""
     if associations not in ("tracker", "gt"):
         raise ConfigError(f"--associations must be tracker or gt, got {associations!r}")
+    if crop_box not in CROP_BOXES:
+        raise ConfigError(f"--crop-box must be one of {', '.join(CROP_BOXES)}, got {crop_box!r}")
     rng = np.random.default_rng([seed, getattr(sequence, "sequence_id", 0)])
     tracker = Tracker(config, classes) if associations == "tracker" else None
     cols = {k: [] for k in ("track", "frame", "class_name", "ac", "n_raw", "boxes", "truth", "score", "crops")}
@@ -66,12 +79,15 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
         truth = assign_to_truth(dets, frame.gt) if source != "gt" else dets.track_ids.copy()
         track = np.full(len(dets), -1, np.int64)
         ac = np.ones(len(dets))
+        boxes = dets.params.copy()
         if tracker is not None:
             out = tracker.step(f, float(timestamps[f]), dets)
             for rec in out.records:
                 for (row, col), conf in zip(rec.matches, rec.confidence):
                     j = rec.detection_indices[col]
                     track[j], ac[j] = rec.track_ids[row], conf
+                    if crop_box == "track":
+                        boxes[j] = rec.updated[row]
                 for tid, col in zip(rec.born, rec.born_detections):
                     track[rec.detection_indices[col]] = tid
         else:
@@ -83,14 +99,14 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
         if points is None:
             raise MissingDataError(f"sequence {sequence.name} frame {f}", "no point cloud (pseudo-labels need crops)")
         for j in np.nonzero(keep)[0]:
-            crop = crop_and_align(points[:, :3], dets.params[j], n_points=n_points, margin=margin, rng=rng)
+            crop = crop_and_align(points[:, :3], boxes[j], n_points=n_points, margin=margin, rng=rng)
             cols["crops"].append(crop.points.astype(np.float16))
             cols["n_raw"].append(crop.n_raw)
             cols["track"].append(track[j])
             cols["frame"].append(f)
             cols["class_name"].append(dets.class_names[j])
             cols["ac"].append(ac[j])
-            cols["boxes"].append(dets.params[j])
+            cols["boxes"].append(boxes[j])
             cols["truth"].append(truth[j])
             cols["score"].append(dets.scores[j])
     n = len(cols["track"])
@@ -109,14 +125,14 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
 
 def write_pseudo_labels(dataset, source: str, associations: str, out_dir: str | Path, split: str | None = None,
                         classes=CLASSES, config: TrackerConfig | None = None, min_points: int = 20, on_sequence=None,
-                        min_score: float | None = None) -> dict:
+                        min_score: float | None = None, crop_box: str = "track") -> dict:
     """Write one shard per sequence and ``pseudo.json`` (counts, dropped crops)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = {"source": source, "associations": associations, "min_points": min_points, "min_score": min_score,
-               "classes": list(classes), "shards": []}
+               "crop_box": crop_box, "classes": list(classes), "shards": []}
     for seq in dataset.sequences(split) if hasattr(dataset, "sequences") else dataset:
-        rows = pseudo_label_sequence(seq, source, associations, classes, config, min_score=min_score)
+        rows = pseudo_label_sequence(seq, source, associations, classes, config, min_score=min_score, crop_box=crop_box)
         with atomic_path(out_dir / f"{seq.name}.crops.npy", suffix=".npy") as tmp:
             np.save(tmp, rows.pop("crops"))
         with atomic_path(out_dir / f"{seq.name}.meta.npz", suffix=".npz") as tmp:

@@ -142,6 +142,8 @@ def test_bad_checkpoints_and_pseudo_folders(tmp_path):
     for args, needle in [
         (["eval", "sot", str(tmp_path), "--checkpoint", str(bad)], "not a loadable checkpoint"),
         (["train", str(tmp_path / "empty"), "--out", str(tmp_path / "o.pt")], "no pseudo-labels here"),
+        (["pseudo-label", str(tmp_path), "--detections", "gt", "--crop-box", "truth", "--out", str(tmp_path / "pl")],
+         "--crop-box must be track or detection"),
     ]:
         (tmp_path / "empty").mkdir(exist_ok=True)
         r = run_cli(*args)

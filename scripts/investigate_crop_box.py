@@ -1,0 +1,103 @@
+"""Cut the self regime's crops from the tracker's boxes? Scored on the simulated `val` split
+only (the paper experiment's `test` split is never looked at here).
+
+The self regime's crops were cut from the simulated detector's boxes, which carry its noise
+(mean error on this world's train split: centre 0.17 m, length 0.22 m, yaw 2.6 degrees) while
+the SOT candidates are truth boxes. The tracker's box after the update (``pseudo-label
+--crop-box track``) is closer to the truth (centre 0.14 m, length 0.07 m, yaw 1.7 degrees) and
+keeps its track's heading when a detection flips by 180 degrees (a track born from a flipped
+detection stays flipped: 3.4 % of the boxes either way); no labels needed. It prints these.
+
+This trains the weakly and self regimes on crops of each kind, beside the untrained network,
+and two uses of the detector's score on the self regime's track-box crops: anchors only from
+tracks whose mean detection score is at least 4 (every detection still a negative), and those
+tracks dropped altogether. 4 lies between the Car false positives' mean score (1.7) and the
+most occluded true detections' (6.7) in the detector model fitted on KITTI `train`; the script
+prints the anchors' share matching no truth object. All in the quick profile's world (25
+sequences x 100 frames, seed 0) and training (6 epochs x 30 batches of 32 triplets, lr 1e-3,
+widths 64-128-256, CAC weighting and hard negatives, BatchNorm frozen, anchors from tracks of
+at least 3), three seeds.
+
+    .venv/bin/python scripts/investigate_crop_box.py [--out runs/cropbox-val]   (about 15 minutes; 25 in a slow hour)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from val_study import PROFILE_25, open_study, print_table, train_and_score
+
+from ssda_core.experiment import REGIMES
+from ssda_core.pseudo import CROP_BOXES, load_pseudo_labels, write_pseudo_labels
+from ssda_core.train import TrainConfig, TripletIndex
+
+
+def box_errors(shards: list[dict], truth_boxes: dict) -> str:
+    """Mean centre, length and yaw error of the crops' boxes against their truth boxes (analysis
+    only), and the share flipped by more than 90 degrees."""
+    err = []
+    for sh in shards:
+        for box, frame, truth in zip(sh["boxes"], sh["frame"], sh["truth"]):
+            if truth >= 0:
+                g = truth_boxes[(sh["sequence"], int(frame), int(truth))]
+                dyaw = abs((box[3] - g[3] + np.pi) % (2 * np.pi) - np.pi)
+                err.append([np.hypot(*(box[:2] - g[:2])), abs(box[4] - g[4]), min(dyaw, np.pi - dyaw), dyaw > np.pi / 2])
+    e = np.array(err)
+    return (f"centre {e[:, 0].mean():.3f} m, length {e[:, 1].mean():.3f} m, yaw {np.degrees(e[:, 2].mean()):.2f} deg, "
+            f"{100 * e[:, 3].mean():.2f} % flipped")
+
+
+MIN_TRACK_SCORE = 4.0
+
+
+def track_mean_score(shard: dict) -> np.ndarray:
+    """(N,) the mean detection score of each row's track."""
+    _, inverse = np.unique(shard["track"], return_inverse=True)
+    return (np.bincount(inverse, shard["score"]) / np.bincount(inverse))[inverse]
+
+
+def usable_truth(shards: list[dict]) -> np.ndarray:
+    """The truth object of each TripletIndex row (analysis only: training never sees it)."""
+    return np.concatenate([s["truth"][s["n_raw"] >= 20] for s in shards])
+
+
+def score_variants(shards: list[dict]) -> list[tuple[str, TripletIndex, np.ndarray]]:
+    """The two uses of the track's mean score (see the module doc): (name, index, its rows' truth)."""
+    anchors_only = TripletIndex(shards, 20, 10)
+    usable_score = np.concatenate([track_mean_score(s)[s["n_raw"] >= 20] for s in shards])
+    anchors_only.anchors = anchors_only.anchors[usable_score[anchors_only.anchors] >= MIN_TRACK_SCORE]
+    kept = []
+    for s in shards:
+        keep = track_mean_score(s) >= MIN_TRACK_SCORE
+        kept.append({key: value if key == "sequence" else value[keep] for key, value in s.items()})
+    return [(f"self, track boxes, anchors of tracks scoring >= {MIN_TRACK_SCORE:g}", anchors_only, usable_truth(shards)),
+            (f"self, track boxes, tracks scoring < {MIN_TRACK_SCORE:g} dropped", TripletIndex(kept, 20, 10), usable_truth(kept))]
+
+
+def main() -> None:
+    p = dataclasses.replace(PROFILE_25, seeds=3)
+    out, ds, val = open_study(__doc__, "runs/cropbox-val", p)
+    truth_boxes = {(seq.name, f, int(t)): b for seq in ds.sequences("train") for f in range(seq.num_frames)
+                   for t, b in zip(seq[f].gt.track_ids, seq[f].gt.params)}
+    variants = []
+    for regime in ("weakly", "self"):
+        for crop_box in CROP_BOXES:
+            folder = out / "pseudo" / f"{regime}-{crop_box}"
+            if not (folder / "pseudo.json").exists():
+                write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), crop_box=crop_box)
+            shards = load_pseudo_labels(folder)[1]
+            print(f"{regime}, crops from the {crop_box} boxes: {box_errors(shards, truth_boxes)}", flush=True)
+            variants.append((f"{regime}, {crop_box} boxes", TripletIndex(shards, 20, 10), usable_truth(shards)))
+            if (regime, crop_box) == ("self", "track"):
+                variants += score_variants(shards)
+    for name, index, truth in variants:
+        print(f"{name}: {len(index.anchors)} anchors, {100 * (truth[index.anchors] < 0).mean():.1f} % matching no truth object")
+    acc = train_and_score(out, val, p, [(name, index, lambda seed: TrainConfig(
+        epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, seed=seed, batches_per_epoch=p.batches_per_epoch))
+        for name, index, _ in variants])
+    print_table(acc, len(val))
+
+
+if __name__ == "__main__":
+    main()
