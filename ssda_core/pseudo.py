@@ -17,7 +17,7 @@ prediction, in the track's heading, so a detection flipped by 180 degrees is cut
 orientation as the rest of its track), ``"detection"`` the detector's box. A new track's box
 is its detection; with ``--associations gt`` there is no tracker and both are the detection.
 "track" was chosen on the simulated val split (``scripts/investigate_crop_box.py``): the
-self-supervised embedding gained 0.4-1.2 points on each of three seeds.
+self-supervised embedding gained 0.3-1.2 points on each of three seeds.
 """
 
 from __future__ import annotations
