@@ -55,6 +55,7 @@ PROFILES = {
     "quick": Profile(sequences=25, frames=100, epochs=6, batches_per_epoch=30, batch_size=32, lr=1e-3, widths=(64, 128, 256), seeds=2),
     # A seconds-long run that exercises every step (the tests use it).
     "smoke": Profile(sequences=3, frames=10, epochs=1, batches_per_epoch=1, batch_size=4, lr=1e-3, widths=(16, 32, 64), seeds=1),
+    # Not run here: 27 trainings of 20 epochs at about 100 s an epoch, some 15 hours (README).
     "full": Profile(sequences=20, frames=200, epochs=20, batches_per_epoch=100, batch_size=64, lr=2e-5, widths=(64, 128, 1024), seeds=3),
 }
 
