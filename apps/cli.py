@@ -314,12 +314,9 @@ def pseudo_label(
 ) -> None:
     """Make pseudo-labels: tracks, per-frame association confidences and aligned crops, one shard per sequence."""
     from ssda_core.datasets import open_dataset
-    from ssda_core.pseudo import write_pseudo_labels
+    from ssda_core.pseudo import check_options, write_pseudo_labels
 
-    if associations not in ("tracker", "gt"):
-        fail(f"--associations must be tracker or gt, got {associations!r}")
-    if crop_box not in ("track", "detection"):
-        fail(f"--crop-box must be track or detection, got {crop_box!r}")
+    check_options(associations, crop_box)
     ds = open_dataset(dataset)
     require_source(ds, dataset, detections)
     seqs = ds.sequences(split)

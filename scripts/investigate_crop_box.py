@@ -26,9 +26,10 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from val_study import PROFILE_25, open_study, print_table, train_and_score
+from val_study import PROFILE_25, open_study, print_table, train_and_score, usable_truth
 
 from ssda_core.experiment import REGIMES
+from ssda_core.geometry import fold_angle_half_pi, wrap_angle
 from ssda_core.pseudo import CROP_BOXES, load_pseudo_labels, write_pseudo_labels
 from ssda_core.train import TrainConfig, TripletIndex
 
@@ -41,8 +42,9 @@ def box_errors(shards: list[dict], truth_boxes: dict) -> str:
         for box, frame, truth in zip(sh["boxes"], sh["frame"], sh["truth"]):
             if truth >= 0:
                 g = truth_boxes[(sh["sequence"], int(frame), int(truth))]
-                dyaw = abs((box[3] - g[3] + np.pi) % (2 * np.pi) - np.pi)
-                err.append([np.hypot(*(box[:2] - g[:2])), abs(box[4] - g[4]), min(dyaw, np.pi - dyaw), dyaw > np.pi / 2])
+                dyaw = box[3] - g[3]
+                err.append([np.hypot(*(box[:2] - g[:2])), abs(box[4] - g[4]), abs(fold_angle_half_pi(dyaw)),
+                            abs(wrap_angle(dyaw)) > np.pi / 2])
     e = np.array(err)
     return (f"centre {e[:, 0].mean():.3f} m, length {e[:, 1].mean():.3f} m, yaw {np.degrees(e[:, 2].mean()):.2f} deg, "
             f"{100 * e[:, 3].mean():.2f} % flipped")
@@ -57,13 +59,9 @@ def track_mean_score(shard: dict) -> np.ndarray:
     return (np.bincount(inverse, shard["score"]) / np.bincount(inverse))[inverse]
 
 
-def usable_truth(shards: list[dict]) -> np.ndarray:
-    """The truth object of each TripletIndex row (analysis only: training never sees it)."""
-    return np.concatenate([s["truth"][s["n_raw"] >= 20] for s in shards])
-
-
 def score_variants(shards: list[dict]) -> list[tuple[str, TripletIndex, np.ndarray]]:
     """The two uses of the track's mean score (see the module doc): (name, index, its rows' truth)."""
+    # A study only, not kept: the index's anchors are narrowed from outside.
     anchors_only = TripletIndex(shards, 20, 10)
     usable_score = np.concatenate([track_mean_score(s)[s["n_raw"] >= 20] for s in shards])
     anchors_only.anchors = anchors_only.anchors[usable_score[anchors_only.anchors] >= MIN_TRACK_SCORE]

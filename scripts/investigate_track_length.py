@@ -15,8 +15,7 @@ negatives, BatchNorm frozen), two seeds.
 
 from __future__ import annotations
 
-import numpy as np
-from val_study import PROFILE_25, open_study, print_table, train_and_score
+from val_study import PROFILE_25, open_study, print_table, train_and_score, usable_truth
 
 from ssda_core.experiment import REGIMES
 from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
@@ -34,8 +33,7 @@ def main() -> None:
         if not (folder / "pseudo.json").exists():
             write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), crop_box="detection")
         shards = load_pseudo_labels(folder)[1]
-        # The truth object of each index row (analysis only: training never sees it).
-        truth = np.concatenate([s["truth"][s["n_raw"] >= 20] for s in shards])
+        truth = usable_truth(shards)
         for length in lengths:
             index = indexes[(regime, length)] = TripletIndex(shards, 20, 10, min_track_length=length)
             print(f"{regime}, min track length {length}: {len(index.anchors)} anchors, "

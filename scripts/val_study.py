@@ -63,6 +63,12 @@ def train_and_score(out: Path, val, profile, variants: list[tuple[str, TripletIn
     return acc
 
 
+def usable_truth(shards: list[dict], min_points: int = 20) -> np.ndarray:
+    """The truth object of each TripletIndex row (its usable rows, in order; -1: none). For the
+    analysis only: training never sees it."""
+    return np.concatenate([s["truth"][s["n_raw"] >= min_points] for s in shards])
+
+
 def print_table(acc: dict[str, list[float]], choices: int) -> None:
     width = max(map(len, acc))
     print(f"SOT accuracy on val ({choices} choices), mean ± std over {len(next(iter(acc.values())))} seeds:")

@@ -36,6 +36,14 @@ from .tracking import Tracker, TrackerConfig, greedy_match
 CROP_BOXES = ("detection", "track")
 
 
+def check_options(associations: str, crop_box: str) -> None:
+    """Raise ConfigError for an unknown ``associations`` or ``crop_box``."""
+    if associations not in ("tracker", "gt"):
+        raise ConfigError(f"--associations must be tracker or gt, got {associations!r}")
+    if crop_box not in CROP_BOXES:
+        raise ConfigError(f"--crop-box must be one of {', '.join(CROP_BOXES)}, got {crop_box!r}")
+
+
 def assign_to_truth(dets: Boxes, gt: Boxes | None, min_iou: float = 0.25) -> np.ndarray:
     """Truth id of each detection (-1: none): greedy on 3D IoU >= ``min_iou`` within a class."""
     out = np.full(len(dets), -1, np.int64)
@@ -63,10 +71,7 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
                           n_points: int = 150, margin: float = 1.1, seed: int = 0, min_score: float | None = None,
                           crop_box: str = "track") -> dict[str, np.ndarray]:
     """Rows of one sequence's shard (see the module doc)."""
-    if associations not in ("tracker", "gt"):
-        raise ConfigError(f"--associations must be tracker or gt, got {associations!r}")
-    if crop_box not in CROP_BOXES:
-        raise ConfigError(f"--crop-box must be one of {', '.join(CROP_BOXES)}, got {crop_box!r}")
+    check_options(associations, crop_box)
     rng = np.random.default_rng([seed, getattr(sequence, "sequence_id", 0)])
     tracker = Tracker(config, classes) if associations == "tracker" else None
     cols = {k: [] for k in ("track", "frame", "class_name", "ac", "n_raw", "boxes", "truth", "score", "crops")}
@@ -127,6 +132,7 @@ def write_pseudo_labels(dataset, source: str, associations: str, out_dir: str | 
                         classes=CLASSES, config: TrackerConfig | None = None, min_points: int = 20, on_sequence=None,
                         min_score: float | None = None, crop_box: str = "track") -> dict:
     """Write one shard per sequence and ``pseudo.json`` (counts, dropped crops)."""
+    check_options(associations, crop_box)  # before anything is written
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = {"source": source, "associations": associations, "min_points": min_points, "min_score": min_score,

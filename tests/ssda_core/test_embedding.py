@@ -143,11 +143,14 @@ def test_bad_checkpoints_and_pseudo_folders(tmp_path):
         (["eval", "sot", str(tmp_path), "--checkpoint", str(bad)], "not a loadable checkpoint"),
         (["train", str(tmp_path / "empty"), "--out", str(tmp_path / "o.pt")], "no pseudo-labels here"),
         (["pseudo-label", str(tmp_path), "--detections", "gt", "--crop-box", "truth", "--out", str(tmp_path / "pl")],
-         "--crop-box must be track or detection"),
+         "--crop-box must be one of detection, track"),
+        (["pseudo-label", str(tmp_path), "--detections", "gt", "--associations", "truth", "--out", str(tmp_path / "pl")],
+         "--associations must be tracker or gt"),
     ]:
         (tmp_path / "empty").mkdir(exist_ok=True)
         r = run_cli(*args)
         assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not (tmp_path / "pl").exists()
 
 
 def test_pseudo_label_train_and_sot_end_to_end(tmp_path):
