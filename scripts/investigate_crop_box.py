@@ -4,9 +4,10 @@ only (the paper experiment's `test` split is never looked at here).
 The self regime's crops were cut from the simulated detector's boxes, which carry its noise
 (mean error on this world's train split: centre 0.17 m, length 0.22 m, yaw 2.6 degrees) while
 the SOT candidates are truth boxes. The tracker's box after the update (``pseudo-label
---crop-box track``) is closer to the truth (centre 0.14 m, length 0.07 m, yaw 1.7 degrees) and
-keeps its track's heading when a detection flips by 180 degrees (a track born from a flipped
-detection stays flipped: 3.4 % of the boxes either way); no labels needed. It prints these.
+--crop-box track``) is closer to the truth (centre 0.14 m, length 0.07 m, yaw 1.7 degrees); a
+detection flipped by 180 degrees stays flipped in it (the tracker turns the track to the
+measurement's heading before the update: 3.4 % of the boxes either way); no labels needed.
+It prints these.
 
 This trains the weakly and self regimes on crops of each kind, beside the untrained network,
 and two uses of the detector's score on the self regime's track-box crops: anchors only from
@@ -30,7 +31,7 @@ from val_study import PROFILE_25, open_study, print_table, train_and_score, usab
 
 from ssda_core.experiment import REGIMES
 from ssda_core.geometry import fold_angle_half_pi, wrap_angle
-from ssda_core.pseudo import CROP_BOXES, load_pseudo_labels, write_pseudo_labels
+from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
 from ssda_core.train import TrainConfig, TripletIndex
 
 
@@ -80,7 +81,7 @@ def main() -> None:
                    for t, b in zip(seq[f].gt.track_ids, seq[f].gt.params)}
     variants = []
     for regime in ("weakly", "self"):
-        for crop_box in CROP_BOXES:
+        for crop_box in ("detection", "track"):
             folder = out / "pseudo" / f"{regime}-{crop_box}"
             if not (folder / "pseudo.json").exists():
                 write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), crop_box=crop_box)

@@ -13,11 +13,14 @@ tracking: the operating point of the detector, known without labels.
 
 ``crop_box`` says which box a crop is cut from and aligned to: ``"track"`` (the default) the
 tracker's box after the update (its Kalman estimate: the detection merged with the track's
-prediction, in the track's heading, so a detection flipped by 180 degrees is cut in the same
-orientation as the rest of its track), ``"detection"`` the detector's box. A new track's box
-is its detection; with ``--associations gt`` there is no tracker and both are the detection.
-"track" was chosen on the simulated val split (``scripts/investigate_crop_box.py``): the
-self-supervised embedding gained 0.3-1.2 points on each of three seeds.
+prediction; a new track's box is its detection; a detection flipped by 180 degrees stays
+flipped, as the tracker turns the track to the measurement's heading before the update),
+``"detection"`` the detector's box, ``"smoothed"`` the detections' boxes smoothed along their
+whole track, past and future frames (:func:`smooth_track_boxes`; flips undone). With
+``--associations gt`` there is no tracker and every kind is the detection. On the simulated
+val split "track" beat "detection" for the self-supervised embedding on each of three seeds,
+by 0.3-1.2 points (``scripts/investigate_crop_box.py``); "smoothed", closer still to the truth,
+did not beat "track" over six seeds (``scripts/investigate_smoothing.py``).
 """
 
 from __future__ import annotations
@@ -29,11 +32,12 @@ import numpy as np
 
 from .boxes import CLASSES, Boxes
 from .errors import ConfigError, DataFormatError, MissingDataError
-from .geometry import crop_and_align, iou3d_matrix
+from .geometry import crop_and_align, fold_angle_half_pi, iou3d_matrix, wrap_angle
 from .io import atomic_path, read_json, write_text_atomic
 from .tracking import Tracker, TrackerConfig, greedy_match
 
-CROP_BOXES = ("detection", "track")
+CROP_BOXES = ("detection", "track", "smoothed")
+SMOOTH_HALF_WINDOW = 3  # frames either side
 
 
 def check_options(associations: str, crop_box: str) -> None:
@@ -67,6 +71,36 @@ def frame_detections(frame, source: str, classes=CLASSES) -> Boxes:
     return d.select(np.isin(d.class_names, classes))
 
 
+def smooth_track_boxes(track: np.ndarray, frame: np.ndarray, boxes: np.ndarray, half_window: int = SMOOTH_HALF_WINDOW) -> np.ndarray:
+    """Offline box estimates along each track: centre and heading fitted by a straight line in
+    time to the track's boxes within ``half_window`` frames (the mean where fewer than 3), the
+    size the median of the track's sizes. The heading is continuous along the track (each yaw
+    folded to within 90 degrees of the one before) and points the way most of its boxes do, so
+    a box flipped by 180 degrees takes its track's direction.
+
+    track (N,), frame (N,), boxes (N, 7) -> (N, 7).
+    """
+    out = boxes.astype(np.float64).copy()
+    for t in np.unique(track):
+        rows = np.nonzero(track == t)[0]
+        rows = rows[np.argsort(frame[rows], kind="stable")]
+        times, b = frame[rows].astype(np.float64), boxes[rows]
+        heading = b[0, 3] + np.concatenate([[0.0], np.cumsum(fold_angle_half_pi(np.diff(b[:, 3])))])
+        if (np.abs(wrap_angle(b[:, 3] - heading)) > np.pi / 2).mean() > 0.5:
+            heading = heading + np.pi  # the first box was one of the flipped ones
+        values = np.c_[b[:, :3], heading]
+        for i, r in enumerate(rows):
+            near = np.abs(times - times[i]) <= half_window
+            if near.sum() >= 3:
+                design = np.c_[np.ones(near.sum()), times[near] - times[i]]
+                fit = np.linalg.lstsq(design, values[near], rcond=None)[0][0]
+            else:
+                fit = values[near].mean(0)
+            out[r, :3], out[r, 3] = fit[:3], wrap_angle(fit[3])
+        out[rows, 4:7] = np.median(b[:, 4:7], axis=0)
+    return out
+
+
 def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLASSES, config: TrackerConfig | None = None,
                           n_points: int = 150, margin: float = 1.1, seed: int = 0, min_score: float | None = None,
                           crop_box: str = "track") -> dict[str, np.ndarray]:
@@ -74,8 +108,11 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
     check_options(associations, crop_box)
     rng = np.random.default_rng([seed, getattr(sequence, "sequence_id", 0)])
     tracker = Tracker(config, classes) if associations == "tracker" else None
-    cols = {k: [] for k in ("track", "frame", "class_name", "ac", "n_raw", "boxes", "truth", "score", "crops")}
+    cols = {k: [] for k in ("track", "frame", "class_name", "ac", "boxes", "truth", "score")}
     timestamps = sequence.timestamps
+    # Pass 1, the tracks; pass 2, the crops (smoothing needs each track whole first). The
+    # frames with rows are kept between the passes: their point clouds load lazily.
+    frames = {}
     for f in range(sequence.num_frames):
         frame = sequence[f]
         dets = frame_detections(frame, source, classes)
@@ -97,35 +134,34 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
                     track[rec.detection_indices[col]] = tid
         else:
             track = truth.copy()  # the oracle: truth ids; detections without truth are dropped
-        keep = track >= 0
-        if not keep.any():
+        keep = np.nonzero(track >= 0)[0]
+        if not len(keep):
             continue
-        points = frame.points
-        if points is None:
-            raise MissingDataError(f"sequence {sequence.name} frame {f}", "no point cloud (pseudo-labels need crops)")
-        for j in np.nonzero(keep)[0]:
-            crop = crop_and_align(points[:, :3], boxes[j], n_points=n_points, margin=margin, rng=rng)
-            cols["crops"].append(crop.points.astype(np.float16))
-            cols["n_raw"].append(crop.n_raw)
-            cols["track"].append(track[j])
-            cols["frame"].append(f)
-            cols["class_name"].append(dets.class_names[j])
-            cols["ac"].append(ac[j])
-            cols["boxes"].append(boxes[j])
-            cols["truth"].append(truth[j])
-            cols["score"].append(dets.scores[j])
-    n = len(cols["track"])
-    return {
-        "crops": np.stack(cols["crops"]) if n else np.zeros((0, n_points, 3), np.float16),
+        frames[f] = frame
+        for key, values in (("track", track), ("class_name", dets.class_names), ("ac", ac), ("boxes", boxes),
+                            ("truth", truth), ("score", dets.scores)):
+            cols[key].extend(values[keep])
+        cols["frame"].extend([f] * len(keep))
+    rows = {
         "track": np.array(cols["track"], np.int64),
         "frame": np.array(cols["frame"], np.int64),
         "class_name": np.array(cols["class_name"], dtype=str),
         "ac": np.array(cols["ac"], np.float64),
-        "n_raw": np.array(cols["n_raw"], np.int64),
         "boxes": np.array(cols["boxes"], np.float64).reshape(-1, 7),
         "truth": np.array(cols["truth"], np.int64),
         "score": np.array(cols["score"], np.float64),
     }
+    if crop_box == "smoothed" and tracker is not None:
+        rows["boxes"] = smooth_track_boxes(rows["track"], rows["frame"], rows["boxes"])
+    crops, n_raw = np.zeros((len(rows["track"]), n_points, 3), np.float16), np.zeros(len(rows["track"]), np.int64)
+    for f in list(frames):
+        points = frames.pop(f).points  # let each frame's points go once cropped
+        if points is None:
+            raise MissingDataError(f"sequence {sequence.name} frame {f}", "no point cloud (pseudo-labels need crops)")
+        for i in np.nonzero(rows["frame"] == f)[0]:
+            crop = crop_and_align(points[:, :3], rows["boxes"][i], n_points=n_points, margin=margin, rng=rng)
+            crops[i], n_raw[i] = crop.points, crop.n_raw
+    return {"crops": crops, "n_raw": n_raw, **rows}
 
 
 def write_pseudo_labels(dataset, source: str, associations: str, out_dir: str | Path, split: str | None = None,

@@ -3,7 +3,7 @@ import pytest
 
 from ssda_core.errors import ConfigError
 from ssda_core.geometry import crop_and_align
-from ssda_core.pseudo import frame_detections, pseudo_label_sequence
+from ssda_core.pseudo import frame_detections, pseudo_label_sequence, smooth_track_boxes
 from ssda_core.sim import SimConfig, SimulatedSequence
 from ssda_core.tracking import Tracker
 
@@ -33,5 +33,31 @@ def test_track_crop_boxes_are_the_trackers_updated_boxes():
     for i in np.nonzero(moved)[0][:20]:
         points = seq[int(by_track["frame"][i])].points[:, :3]
         assert by_track["n_raw"][i] == crop_and_align(points, by_track["boxes"][i]).n_raw
+    # Smoothed: the detections' boxes smoothed along each track, everything else the same.
+    smoothed = pseudo_label_sequence(seq, "simulated", "tracker", ("Car",), crop_box="smoothed")
+    np.testing.assert_array_equal(smoothed["track"], by_detection["track"])
+    np.testing.assert_allclose(smoothed["boxes"], smooth_track_boxes(by_detection["track"], by_detection["frame"], by_detection["boxes"]))
     with pytest.raises(ConfigError, match="--crop-box"):
         pseudo_label_sequence(seq, "simulated", "tracker", ("Car",), crop_box="truth")
+
+
+def test_smoothing_fits_lines_takes_median_sizes_and_undoes_flips():
+    frames = np.arange(10)
+    moving = np.c_[2.0 + 1.5 * frames, -1.0 + 0.2 * frames, np.full(10, -0.8), 0.3 + 0.01 * frames,
+                   np.full(10, 4.0), np.full(10, 1.8), np.full(10, 1.5)]
+    noisy = moving.copy()
+    noisy[3, 4] = 5.0                  # one bad length: the median ignores it
+    noisy[[0, 6], 3] += np.pi          # two flipped boxes, the first among them
+    still = np.array([[10.0, 5.0, -0.8, -2.0, 4.2, 1.7, 1.4], [10.2, 5.0, -0.8, -2.0, 4.2, 1.7, 1.4]])
+    track = np.r_[np.full(10, 7), [9, 9]]
+    frame = np.r_[frames, [4, 5]]
+    order = np.random.default_rng(0).permutation(12)  # rows in any order
+    out = smooth_track_boxes(track[order], frame[order], np.r_[noisy, still][order])
+    back = np.empty_like(out)
+    back[order] = out
+    # A straight line in time is reproduced exactly, with the majority's heading.
+    np.testing.assert_allclose(back[:10, :4], moving[:, :4], atol=1e-9)
+    np.testing.assert_allclose(back[:10, 4:], moving[:, 4:], atol=1e-9)
+    # Two boxes: their mean; the tracks do not mix.
+    np.testing.assert_allclose(back[10:, :3], [[10.1, 5.0, -0.8]] * 2)
+    np.testing.assert_allclose(back[10:, 3:], still[:, 3:])

@@ -1,0 +1,50 @@
+"""Smooth the crops' boxes along each track? Scored on the simulated `val` split only (the
+paper experiment's `test` split is never looked at here).
+
+Pseudo-labelling is offline, so a detection's box can be estimated from its whole track, past
+and future, not only from the past as the tracker's filter does: ``pseudo-label --crop-box
+smoothed`` fits the centre and heading by a straight line in time over 3 frames either side
+and takes the track's median size (``ssda_core.pseudo.smooth_track_boxes``; no labels
+needed). It prints each kind of box's mean error against the truth. This trains the weakly
+and self regimes on crops cut from the tracker's boxes (``track``, the default of
+scripts/investigate_crop_box.py) and from the smoothed ones, beside the untrained network, in
+the quick profile's world (25 sequences x 100 frames, seed 0) and training (6 epochs x 30
+batches of 32 triplets, lr 1e-3, widths 64-128-256, CAC weighting and hard negatives,
+BatchNorm frozen, anchors from tracks of at least 3), six seeds.
+
+    .venv/bin/python scripts/investigate_smoothing.py [--out runs/cropbox-val]   (about 15 minutes)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from investigate_crop_box import box_errors
+from val_study import PROFILE_25, open_study, print_table, train_and_score
+
+from ssda_core.experiment import REGIMES
+from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
+from ssda_core.train import TrainConfig, TripletIndex
+
+
+def main() -> None:
+    p = dataclasses.replace(PROFILE_25, seeds=6)
+    out, ds, val = open_study(__doc__, "runs/cropbox-val", p)
+    truth_boxes = {(seq.name, f, int(t)): b for seq in ds.sequences("train") for f in range(seq.num_frames)
+                   for t, b in zip(seq[f].gt.track_ids, seq[f].gt.params)}
+    variants = []
+    for regime in ("weakly", "self"):
+        for crop_box in ("track", "smoothed"):
+            folder = out / "pseudo" / f"{regime}-{crop_box}"
+            if not (folder / "pseudo.json").exists():
+                write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), crop_box=crop_box)
+            shards = load_pseudo_labels(folder)[1]
+            print(f"{regime}, crops from the {crop_box} boxes: {box_errors(shards, truth_boxes)}", flush=True)
+            variants.append((f"{regime}, {crop_box} boxes", TripletIndex(shards, 20, 10), lambda seed: TrainConfig(
+                epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, seed=seed, batches_per_epoch=p.batches_per_epoch)))
+    acc = train_and_score(out, val, p, variants)
+    print_table(acc, len(val))
+
+
+if __name__ == "__main__":
+    main()
