@@ -111,7 +111,8 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
     cols = {k: [] for k in ("track", "frame", "class_name", "ac", "boxes", "truth", "score")}
     timestamps = sequence.timestamps
     # Pass 1, the tracks; pass 2, the crops (smoothing needs each track whole first). The
-    # frames with rows are kept between the passes: their point clouds load lazily.
+    # frames with rows are kept between the passes: a dataset on disk loads a frame's points
+    # only when it is cropped (an in-memory simulated sequence already holds them).
     frames = {}
     for f in range(sequence.num_frames):
         frame = sequence[f]
