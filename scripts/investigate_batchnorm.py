@@ -11,11 +11,11 @@ weighting and hard negatives), oracle and self regimes, two seeds.
 
 from __future__ import annotations
 
-from val_study import PROFILE, open_study, print_table, train_and_score
+from val_study import PROFILE, open_study, print_table, profile_config, train_and_score
 
 from ssda_core.experiment import REGIMES
 from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
-from ssda_core.train import TrainConfig, TripletIndex
+from ssda_core.train import TripletIndex
 
 
 def main() -> None:
@@ -28,9 +28,7 @@ def main() -> None:
             write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), crop_box="detection")
         shards[regime] = TripletIndex(load_pseudo_labels(folder)[1], 20, 10, min_track_length=1)
     variants = [(f"{regime}, BatchNorm {batchnorm}", index,
-                 lambda seed, freeze=freeze: TrainConfig(epochs=3, batch_size=p.batch_size, lr=p.lr, seed=seed,
-                                                         batches_per_epoch=p.batches_per_epoch, freeze_batchnorm=freeze,
-                                                         min_track_length=1))
+                 lambda seed, freeze=freeze: profile_config(p, seed, epochs=3, freeze_batchnorm=freeze, min_track_length=1))
                 for batchnorm, freeze in (("updated", False), ("frozen", True)) for regime, index in shards.items()]
     acc = train_and_score(out, val, p, variants)
     print_table(acc, len(val))

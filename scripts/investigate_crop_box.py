@@ -27,12 +27,19 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from val_study import PROFILE_25, open_study, print_table, train_and_score, usable_truth
+from val_study import (
+    PROFILE_25,
+    open_study,
+    print_table,
+    profile_config,
+    train_and_score,
+    usable_truth,
+)
 
 from ssda_core.experiment import REGIMES
 from ssda_core.geometry import fold_angle_half_pi, wrap_angle
 from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
-from ssda_core.train import TrainConfig, TripletIndex
+from ssda_core.train import TripletIndex
 
 
 def box_errors(shards: list[dict], truth_boxes: dict) -> str:
@@ -49,6 +56,23 @@ def box_errors(shards: list[dict], truth_boxes: dict) -> str:
     e = np.array(err)
     return (f"centre {e[:, 0].mean():.3f} m, length {e[:, 1].mean():.3f} m, yaw {np.degrees(e[:, 2].mean()):.2f} deg, "
             f"{100 * e[:, 3].mean():.2f} % flipped")
+
+
+def train_truth_boxes(ds) -> dict:
+    """(sequence, frame, truth id) -> truth box (7,) over the train split (analysis only)."""
+    return {(seq.name, f, int(t)): b for seq in ds.sequences("train") for f in range(seq.num_frames)
+            for t, b in zip(seq[f].gt.track_ids, seq[f].gt.params)}
+
+
+def crop_box_shards(out, ds, regime: str, crop_box: str, truth_boxes: dict) -> list[dict]:
+    """The regime's train-split shards with crops from ``crop_box`` boxes, under
+    OUT/pseudo/<regime>-<crop_box> (written once); prints their boxes' errors."""
+    folder = out / "pseudo" / f"{regime}-{crop_box}"
+    if not (folder / "pseudo.json").exists():
+        write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), crop_box=crop_box)
+    shards = load_pseudo_labels(folder)[1]
+    print(f"{regime}, crops from the {crop_box} boxes: {box_errors(shards, truth_boxes)}", flush=True)
+    return shards
 
 
 MIN_TRACK_SCORE = 4.0
@@ -77,24 +101,17 @@ def score_variants(shards: list[dict]) -> list[tuple[str, TripletIndex, np.ndarr
 def main() -> None:
     p = dataclasses.replace(PROFILE_25, seeds=3)
     out, ds, val = open_study(__doc__, "runs/cropbox-val", p)
-    truth_boxes = {(seq.name, f, int(t)): b for seq in ds.sequences("train") for f in range(seq.num_frames)
-                   for t, b in zip(seq[f].gt.track_ids, seq[f].gt.params)}
+    truth_boxes = train_truth_boxes(ds)
     variants = []
     for regime in ("weakly", "self"):
         for crop_box in ("detection", "track"):
-            folder = out / "pseudo" / f"{regime}-{crop_box}"
-            if not (folder / "pseudo.json").exists():
-                write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), crop_box=crop_box)
-            shards = load_pseudo_labels(folder)[1]
-            print(f"{regime}, crops from the {crop_box} boxes: {box_errors(shards, truth_boxes)}", flush=True)
+            shards = crop_box_shards(out, ds, regime, crop_box, truth_boxes)
             variants.append((f"{regime}, {crop_box} boxes", TripletIndex(shards, 20, 10), usable_truth(shards)))
             if (regime, crop_box) == ("self", "track"):
                 variants += score_variants(shards)
     for name, index, truth in variants:
         print(f"{name}: {len(index.anchors)} anchors, {100 * (truth[index.anchors] < 0).mean():.1f} % matching no truth object")
-    acc = train_and_score(out, val, p, [(name, index, lambda seed: TrainConfig(
-        epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, seed=seed, batches_per_epoch=p.batches_per_epoch))
-        for name, index, _ in variants])
+    acc = train_and_score(out, val, p, [(name, index, lambda seed: profile_config(p, seed)) for name, index, _ in variants])
     print_table(acc, len(val))
 
 

@@ -16,11 +16,11 @@ sequences x 120 frames, seed 0; 30 batches of 32 triplets an epoch, lr 1e-3, wid
 
 from __future__ import annotations
 
-from val_study import PROFILE, open_study, print_table, train_and_score
+from val_study import PROFILE, open_study, print_table, profile_config, train_and_score
 
 from ssda_core.experiment import REGIMES
 from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
-from ssda_core.train import TrainConfig, TripletIndex
+from ssda_core.train import TripletIndex
 
 # (regime, min_score, epochs)
 RUNS = [("oracle", None, 3), ("oracle", None, 6), ("self", None, 3), ("self", 2.0, 3), ("self", 4.0, 3), ("self", 6.0, 3),
@@ -41,8 +41,7 @@ def main() -> None:
         print(f"{regime}, min score {min_score}: {n} detections, {100 * false / n:.1f} % matching no truth object", flush=True)
         indexes[(regime, min_score)] = TripletIndex(shards, 20, 10, min_track_length=1)
     variants = [(f"{regime}, min score {min_score}, {epochs} epochs", indexes[(regime, min_score)],
-                 lambda seed, epochs=epochs: TrainConfig(epochs=epochs, batch_size=p.batch_size, lr=p.lr, seed=seed,
-                                                         batches_per_epoch=p.batches_per_epoch, min_track_length=1))
+                 lambda seed, epochs=epochs: profile_config(p, seed, epochs=epochs, min_track_length=1))
                 for regime, min_score, epochs in RUNS]
     acc = train_and_score(out, val, p, variants)
     print_table(acc, len(val))

@@ -19,29 +19,19 @@ from __future__ import annotations
 
 import dataclasses
 
-from investigate_crop_box import box_errors
-from val_study import PROFILE_25, open_study, print_table, train_and_score
+from investigate_crop_box import crop_box_shards, train_truth_boxes
+from val_study import PROFILE_25, open_study, print_table, profile_config, train_and_score
 
-from ssda_core.experiment import REGIMES
-from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
-from ssda_core.train import TrainConfig, TripletIndex
+from ssda_core.train import TripletIndex
 
 
 def main() -> None:
     p = dataclasses.replace(PROFILE_25, seeds=6)
     out, ds, val = open_study(__doc__, "runs/cropbox-val", p)
-    truth_boxes = {(seq.name, f, int(t)): b for seq in ds.sequences("train") for f in range(seq.num_frames)
-                   for t, b in zip(seq[f].gt.track_ids, seq[f].gt.params)}
-    variants = []
-    for regime in ("weakly", "self"):
-        for crop_box in ("track", "smoothed"):
-            folder = out / "pseudo" / f"{regime}-{crop_box}"
-            if not (folder / "pseudo.json").exists():
-                write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), crop_box=crop_box)
-            shards = load_pseudo_labels(folder)[1]
-            print(f"{regime}, crops from the {crop_box} boxes: {box_errors(shards, truth_boxes)}", flush=True)
-            variants.append((f"{regime}, {crop_box} boxes", TripletIndex(shards, 20, 10), lambda seed: TrainConfig(
-                epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, seed=seed, batches_per_epoch=p.batches_per_epoch)))
+    truth_boxes = train_truth_boxes(ds)
+    variants = [(f"{regime}, {crop_box} boxes", TripletIndex(crop_box_shards(out, ds, regime, crop_box, truth_boxes), 20, 10),
+                 lambda seed: profile_config(p, seed))
+                for regime in ("weakly", "self") for crop_box in ("track", "smoothed")]
     acc = train_and_score(out, val, p, variants)
     print_table(acc, len(val))
 

@@ -15,11 +15,18 @@ negatives, BatchNorm frozen), two seeds.
 
 from __future__ import annotations
 
-from val_study import PROFILE_25, open_study, print_table, train_and_score, usable_truth
+from val_study import (
+    PROFILE_25,
+    open_study,
+    print_table,
+    profile_config,
+    train_and_score,
+    usable_truth,
+)
 
 from ssda_core.experiment import REGIMES
 from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
-from ssda_core.train import TrainConfig, TripletIndex
+from ssda_core.train import TripletIndex
 
 LENGTHS = {"oracle": (1, 6), "weakly": (1, 6), "self": (1, 3, 6, 11)}
 
@@ -39,8 +46,7 @@ def main() -> None:
             print(f"{regime}, min track length {length}: {len(index.anchors)} anchors, "
                   f"{100 * (truth[index.anchors] < 0).mean():.1f} % matching no truth object", flush=True)
     variants = [(f"{regime}, min track length {length}", index,
-                 lambda seed, length=length: TrainConfig(epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, seed=seed,
-                                                         batches_per_epoch=p.batches_per_epoch, min_track_length=length))
+                 lambda seed, length=length: profile_config(p, seed, min_track_length=length))
                 for (regime, length), index in indexes.items()]
     acc = train_and_score(out, val, p, variants)
     print_table(acc, len(val))

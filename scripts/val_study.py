@@ -46,6 +46,12 @@ def open_study(doc: str, default_out: str, profile=PROFILE):
     return (out, *quick_world(out, profile))
 
 
+def profile_config(profile, seed: int, **overrides) -> TrainConfig:
+    """The TrainConfig of ``profile``'s training for ``seed``, with ``overrides``."""
+    settings = dict(epochs=profile.epochs, batch_size=profile.batch_size, lr=profile.lr, batches_per_epoch=profile.batches_per_epoch)
+    return TrainConfig(seed=seed, **{**settings, **overrides})
+
+
 def train_and_score(out: Path, val, profile, variants: list[tuple[str, TripletIndex, Callable[[int], TrainConfig]]]) -> dict[str, list[float]]:
     """Per seed of ``profile``: the untrained network, then each variant (name, index, its
     TrainConfig for a seed) trained to ``OUT/<name>-seed<seed>.pt`` and scored on ``val``.
