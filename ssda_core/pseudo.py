@@ -6,7 +6,8 @@ training) and ``SSSS.meta.npz``: ``track`` (N,) track ids, ``frame`` (N,), ``cla
 ``ac`` (N,) the AC of the association that joined this detection to its track (1 for the
 track's first detection), ``n_raw`` (N,) raw points inside the enlarged box, ``boxes`` (N, 7)
 the box each crop is aligned to, ``truth`` (N,) the truth object of each detection where labels exist (-1 otherwise; for
-analysis only, never for training), ``score`` (N,) the detector's score (1 for truth boxes).
+analysis only, never for training), ``score`` (N,) the detector's score (1 for truth boxes),
+``interpolated`` (N,) whether the row fills a track's gap (see ``fill_gaps`` below).
 
 ``min_score`` keeps only the detections the detector scores at least that high, before
 tracking: the operating point of the detector, known without labels.
@@ -21,6 +22,11 @@ whole track, past and future frames (:func:`smooth_track_boxes`; flips undone). 
 val split "track" beat "detection" for the self-supervised embedding on each of three seeds,
 by 0.3-1.2 points (``scripts/investigate_crop_box.py``); "smoothed", closer still to the truth,
 did not beat "track" over six seeds (``scripts/investigate_smoothing.py``).
+
+``fill_gaps`` (library only) adds a row for each frame a track coasted through, its box
+interpolated (:func:`interpolate_track_gaps`; ``interpolated`` (N,) marks these rows, whose
+``score`` is NaN). On the simulated val split it lowered the self-supervised accuracy
+(``scripts/investigate_gap_filling.py``), so it is off by default.
 """
 
 from __future__ import annotations
@@ -101,21 +107,62 @@ def smooth_track_boxes(track: np.ndarray, frame: np.ndarray, boxes: np.ndarray, 
     return out
 
 
+def interpolate_track_gaps(track: np.ndarray, frame: np.ndarray, boxes: np.ndarray, ac: np.ndarray,
+                           tracks: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Rows for the frames a track coasted through (no detection between two of its
+    detections): each box interpolated linearly in time between the detections either side
+    (the heading turned by the shorter way, a 180-degree twin being the same box).
+
+    The gap exists only because the detection after it joined the track, so the first filled
+    row of a gap carries that association's AC and the detection after the gap then carries 1:
+    the CAC of any pair reaching into or across the gap counts that AC once.
+
+    track (N,), frame (N,), boxes (N, 7), ac (N,) -> {"track" (M,), "frame" (M,), "boxes" (M, 7),
+    "ac" (M,), "source" (M,) the row of the detection after each gap}; ``ac`` is updated in place.
+    ``tracks``: fill only these track ids (all when None).
+    """
+    new = {"track": [], "frame": [], "boxes": [], "ac": [], "source": []}
+    for t in np.unique(track) if tracks is None else np.intersect1d(np.unique(track), tracks):
+        rows = np.nonzero(track == t)[0]
+        rows = rows[np.argsort(frame[rows], kind="stable")]
+        for before, after in zip(rows[:-1], rows[1:]):
+            span = int(frame[after] - frame[before])
+            if span < 2:
+                continue
+            start, end = boxes[before].astype(np.float64), boxes[after].astype(np.float64)
+            turn = fold_angle_half_pi(end[3] - start[3])
+            for step in range(1, span):
+                w = step / span
+                box = start + w * (end - start)
+                box[3] = wrap_angle(start[3] + w * turn)
+                new["track"].append(t)
+                new["frame"].append(frame[before] + step)
+                new["boxes"].append(box)
+                new["ac"].append(ac[after] if step == 1 else 1.0)
+                new["source"].append(after)
+            ac[after] = 1.0
+    return {"track": np.array(new["track"], np.int64), "frame": np.array(new["frame"], np.int64),
+            "boxes": np.array(new["boxes"], np.float64).reshape(-1, 7), "ac": np.array(new["ac"], np.float64),
+            "source": np.array(new["source"], np.int64)}
+
+
 def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLASSES, config: TrackerConfig | None = None,
                           n_points: int = 150, margin: float = 1.1, seed: int = 0, min_score: float | None = None,
-                          crop_box: str = "track") -> dict[str, np.ndarray]:
-    """Rows of one sequence's shard (see the module doc)."""
+                          crop_box: str = "track", fill_gaps: bool = False,
+                          fill_min_track_score: float | None = None) -> dict[str, np.ndarray]:
+    """Rows of one sequence's shard (see the module doc). ``fill_gaps``: add rows for the frames
+    a track coasted through (:func:`interpolate_track_gaps`; tracker associations only)."""
     check_options(associations, crop_box)
     rng = np.random.default_rng([seed, getattr(sequence, "sequence_id", 0)])
     tracker = Tracker(config, classes) if associations == "tracker" else None
     cols = {k: [] for k in ("track", "frame", "class_name", "ac", "boxes", "truth", "score")}
     timestamps = sequence.timestamps
-    # Pass 1, the tracks; pass 2, the crops (smoothing needs each track whole first). The
-    # frames with rows are kept between the passes: a dataset on disk loads a frame's points
+    # Pass 1, the tracks; pass 2, the crops (smoothing and gap filling need each track whole
+    # first). The frames are kept between the passes: a dataset on disk loads a frame's points
     # only when it is cropped (an in-memory simulated sequence already holds them).
     frames = {}
     for f in range(sequence.num_frames):
-        frame = sequence[f]
+        frame = frames[f] = sequence[f]
         dets = frame_detections(frame, source, classes)
         if min_score is not None:
             dets = dets.select(dets.scores >= min_score)
@@ -136,9 +183,6 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
         else:
             track = truth.copy()  # the oracle: truth ids; detections without truth are dropped
         keep = np.nonzero(track >= 0)[0]
-        if not len(keep):
-            continue
-        frames[f] = frame
         for key, values in (("track", track), ("class_name", dets.class_names), ("ac", ac), ("boxes", boxes),
                             ("truth", truth), ("score", dets.scores)):
             cols[key].extend(values[keep])
@@ -152,37 +196,65 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
         "truth": np.array(cols["truth"], np.int64),
         "score": np.array(cols["score"], np.float64),
     }
+    rows["interpolated"] = np.zeros(len(rows["track"]), bool)
     if crop_box == "smoothed" and tracker is not None:
         rows["boxes"] = smooth_track_boxes(rows["track"], rows["frame"], rows["boxes"])
+    if fill_gaps and tracker is not None:
+        rows = _with_filled_gaps(rows, frames, fill_min_track_score)
+    # Filled rows draw their crops' points from their own stream, so the detections' crops
+    # are the same with and without them.
+    fill_rng = np.random.default_rng([seed, getattr(sequence, "sequence_id", 0), 1])
     crops, n_raw = np.zeros((len(rows["track"]), n_points, 3), np.float16), np.zeros(len(rows["track"]), np.int64)
-    for f in list(frames):
-        points = frames.pop(f).points  # let each frame's points go once cropped
+    for f in np.unique(rows["frame"]):
+        points = frames.pop(int(f)).points  # let each frame's points go once cropped
         if points is None:
             raise MissingDataError(f"sequence {sequence.name} frame {f}", "no point cloud (pseudo-labels need crops)")
         for i in np.nonzero(rows["frame"] == f)[0]:
-            crop = crop_and_align(points[:, :3], rows["boxes"][i], n_points=n_points, margin=margin, rng=rng)
+            crop = crop_and_align(points[:, :3], rows["boxes"][i], n_points=n_points, margin=margin,
+                                  rng=fill_rng if rows["interpolated"][i] else rng)
             crops[i], n_raw[i] = crop.points, crop.n_raw
     return {"crops": crops, "n_raw": n_raw, **rows}
 
 
+def _with_filled_gaps(rows: dict[str, np.ndarray], frames: dict, min_track_score: float | None) -> dict[str, np.ndarray]:
+    """``rows`` with the rows of :func:`interpolate_track_gaps` appended (only for tracks whose
+    mean detection score is at least ``min_track_score``, when given): no detector score (NaN),
+    the class of the detection after the gap, truth assigned as for detections."""
+    ids, inverse = np.unique(rows["track"], return_inverse=True)
+    tracks = None if min_track_score is None else ids[np.bincount(inverse, rows["score"]) / np.bincount(inverse) >= min_track_score]
+    filled = interpolate_track_gaps(rows["track"], rows["frame"], rows["boxes"], rows["ac"], tracks)
+    names = rows["class_name"][filled["source"]]
+    truth = np.full(len(names), -1, np.int64)
+    for f in np.unique(filled["frame"]):
+        sel = np.nonzero(filled["frame"] == f)[0]
+        truth[sel] = assign_to_truth(Boxes(filled["boxes"][sel], names[sel]), frames[int(f)].gt)
+    extra = {"track": filled["track"], "frame": filled["frame"], "class_name": names, "ac": filled["ac"],
+             "boxes": filled["boxes"], "truth": truth, "score": np.full(len(names), np.nan),
+             "interpolated": np.ones(len(names), bool)}
+    return {k: np.concatenate([rows[k], extra[k]]) for k in rows}
+
+
 def write_pseudo_labels(dataset, source: str, associations: str, out_dir: str | Path, split: str | None = None,
                         classes=CLASSES, config: TrackerConfig | None = None, min_points: int = 20, on_sequence=None,
-                        min_score: float | None = None, crop_box: str = "track") -> dict:
+                        min_score: float | None = None, crop_box: str = "track", fill_gaps: bool = False,
+                        fill_min_track_score: float | None = None) -> dict:
     """Write one shard per sequence and ``pseudo.json`` (counts, dropped crops)."""
     check_options(associations, crop_box)  # before anything is written
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = {"source": source, "associations": associations, "min_points": min_points, "min_score": min_score,
-               "crop_box": crop_box, "classes": list(classes), "shards": []}
+               "crop_box": crop_box, "fill_gaps": fill_gaps, "fill_min_track_score": fill_min_track_score, "classes": list(classes), "shards": []}
     for seq in dataset.sequences(split) if hasattr(dataset, "sequences") else dataset:
-        rows = pseudo_label_sequence(seq, source, associations, classes, config, min_score=min_score, crop_box=crop_box)
+        rows = pseudo_label_sequence(seq, source, associations, classes, config, min_score=min_score, crop_box=crop_box,
+                                     fill_gaps=fill_gaps, fill_min_track_score=fill_min_track_score)
         with atomic_path(out_dir / f"{seq.name}.crops.npy", suffix=".npy") as tmp:
             np.save(tmp, rows.pop("crops"))
         with atomic_path(out_dir / f"{seq.name}.meta.npz", suffix=".npz") as tmp:
             np.savez(tmp, **rows)
         usable = rows["n_raw"] >= min_points
         summary["shards"].append({"sequence": seq.name, "detections": int(len(usable)), "usable": int(usable.sum()),
-                                  "dropped": int((~usable).sum()), "tracks": int(len(np.unique(rows["track"])))})
+                                  "dropped": int((~usable).sum()), "tracks": int(len(np.unique(rows["track"]))),
+                                  "interpolated": int(rows["interpolated"].sum())})
         if on_sequence is not None:
             on_sequence()
     summary["detections"] = sum(s["detections"] for s in summary["shards"])
