@@ -309,9 +309,10 @@ def pseudo_label(
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
     min_points: int = typer.Option(20, help="Crops with fewer raw points are not used for training."),
     min_score: float | None = typer.Option(None, help="Keep only detections scored at least this high (before tracking). Default: all."),
-    crop_box: str = typer.Option("track", help="Cut each crop from the tracker's updated box (track: less noise than the detection), "
-                                 "the detector's box (detection), or the detections' boxes smoothed along the whole track (smoothed). "
-                                 "With --associations gt all are the detection."),
+    crop_box: str = typer.Option("auto", help="Cut each crop from: the detections' boxes smoothed along the whole track by the tracker's "
+                                 "Kalman filter, forwards and backwards (rts); the tracker's box after each update (track); the detector's box "
+                                 "(detection); a line fit over 3 frames either side (smoothed). auto: rts for a detector, detection for "
+                                 "--detections gt (truth boxes are exact). With --associations gt all are the detection."),
 ) -> None:
     """Make pseudo-labels: tracks, per-frame association confidences and aligned crops, one shard per sequence."""
     from ssda_core.datasets import open_dataset

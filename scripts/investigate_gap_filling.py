@@ -4,8 +4,8 @@ experiment's `test` split is never looked at here).
 The simulated detector misses views that the truth boxes of the weakly supervised regime
 keep: on the quick world's train split the self-supervised pseudo-labels hold 86.6 % of the
 truth views with at least 20 points that the weakly supervised ones hold. Where a track
-misses a frame and then goes on, the object was there: ``pseudo-label --fill-gaps`` adds a
-row for each such frame, its box interpolated between the detections either side
+misses a frame and then goes on, the object was there: ``pseudo_label_sequence(...,
+fill_gaps=True)`` (library only) adds a row for each such frame, its box interpolated between the detections either side
 (``ssda_core.pseudo.interpolate_track_gaps``; no labels needed). Most tracks with gaps are
 chains of false positives, so a second variant fills only the tracks whose mean detection
 score is at least 4 (the threshold of scripts/investigate_crop_box.py, from the detector
@@ -43,7 +43,8 @@ def shards_of(out, ds, regime: str, fill_gaps: bool, min_track_score: float | No
     name = f"{regime}-track" + ("-filled" if fill_gaps else "") + (f"-score{min_track_score:g}" if min_track_score is not None else "")
     folder = out / "pseudo" / name
     if not (folder / "pseudo.json").exists():
-        write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), fill_gaps=fill_gaps, fill_min_track_score=min_track_score)
+        write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), crop_box="track", fill_gaps=fill_gaps,
+                            fill_min_track_score=min_track_score)
     return load_pseudo_labels(folder)[1]
 
 

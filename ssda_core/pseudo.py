@@ -12,16 +12,21 @@ analysis only, never for training), ``score`` (N,) the detector's score (1 for t
 ``min_score`` keeps only the detections the detector scores at least that high, before
 tracking: the operating point of the detector, known without labels.
 
-``crop_box`` says which box a crop is cut from and aligned to: ``"track"`` (the default) the
-tracker's box after the update (its Kalman estimate: the detection merged with the track's
-prediction; a new track's box is its detection; a detection flipped by 180 degrees stays
-flipped, as the tracker turns the track to the measurement's heading before the update),
-``"detection"`` the detector's box, ``"smoothed"`` the detections' boxes smoothed along their
-whole track, past and future frames (:func:`smooth_track_boxes`; flips undone). With
-``--associations gt`` there is no tracker and every kind is the detection. On the simulated
-val split "track" beat "detection" for the self-supervised embedding on each of three seeds,
-by 0.3-1.2 points (``scripts/investigate_crop_box.py``); "smoothed", closer still to the truth,
-did not beat "track" over six seeds (``scripts/investigate_smoothing.py``).
+``crop_box`` says which box a crop is cut from and aligned to: ``"rts"`` the detections' boxes
+smoothed along their whole track by the tracker's own Kalman filter, forwards then backwards
+(Rauch-Tung-Striebel, :func:`rts_smooth_track_boxes`; flips undone), ``"track"`` the tracker's
+box after the update (the detection merged with the track's prediction; a new track's box is
+its detection; a detection flipped by 180 degrees stays flipped, as the tracker turns the
+track to the measurement's heading before the update), ``"detection"`` the detector's box,
+``"smoothed"`` the detections' boxes fitted by a line over 3 frames either side
+(:func:`smooth_track_boxes`), and ``"auto"`` (the default) ``"rts"`` for a detector's boxes
+and ``"detection"`` for truth boxes, which are exact. With ``--associations gt`` there is no
+tracker and every kind is the detection. On the simulated val split, for the self-supervised
+embedding: "track" beat "detection" on each of three seeds, by 0.3-1.2 points
+(``scripts/investigate_crop_box.py``); "smoothed" did not beat "track" over six seeds
+(``scripts/investigate_smoothing.py``); "rts" did, by 1.6 points (higher on four of six seeds;
+``scripts/investigate_rts.py``). Smoothing the truth boxes of the weakly supervised regime
+only moved them off the truth (1.1 points lower, within the spread).
 
 ``fill_gaps`` (library only) adds a row for each frame a track coasted through, its box
 interpolated (:func:`interpolate_track_gaps`; ``interpolated`` (N,) marks these rows, whose
@@ -40,9 +45,9 @@ from .boxes import CLASSES, Boxes
 from .errors import ConfigError, DataFormatError, MissingDataError
 from .geometry import crop_and_align, fold_angle_half_pi, iou3d_matrix, wrap_angle
 from .io import atomic_path, read_json, write_text_atomic
-from .tracking import Tracker, TrackerConfig, greedy_match
+from .tracking import OBS_DIM, STATE_DIM, Tracker, TrackerConfig, greedy_match, transition_matrix
 
-CROP_BOXES = ("detection", "track", "smoothed")
+CROP_BOXES = ("auto", "rts", "track", "detection", "smoothed")
 SMOOTH_HALF_WINDOW = 3  # frames either side
 
 
@@ -52,6 +57,14 @@ def check_options(associations: str, crop_box: str) -> None:
         raise ConfigError(f"--associations must be tracker or gt, got {associations!r}")
     if crop_box not in CROP_BOXES:
         raise ConfigError(f"--crop-box must be one of {', '.join(CROP_BOXES)}, got {crop_box!r}")
+
+
+def resolve_crop_box(crop_box: str, source: str) -> str:
+    """``"auto"``: ``"rts"`` for a detector's boxes, ``"detection"`` for truth boxes (``source``
+    "gt"), which are exact and only lose by smoothing; any other kind as it is."""
+    if crop_box != "auto":
+        return crop_box
+    return "detection" if source == "gt" else "rts"
 
 
 def assign_to_truth(dets: Boxes, gt: Boxes | None, min_iou: float = 0.25) -> np.ndarray:
@@ -91,10 +104,7 @@ def smooth_track_boxes(track: np.ndarray, frame: np.ndarray, boxes: np.ndarray, 
         rows = np.nonzero(track == t)[0]
         rows = rows[np.argsort(frame[rows], kind="stable")]
         times, b = frame[rows].astype(np.float64), boxes[rows]
-        heading = b[0, 3] + np.concatenate([[0.0], np.cumsum(fold_angle_half_pi(np.diff(b[:, 3])))])
-        if (np.abs(wrap_angle(b[:, 3] - heading)) > np.pi / 2).mean() > 0.5:
-            heading = heading + np.pi  # the first box was one of the flipped ones
-        values = np.c_[b[:, :3], heading]
+        values = np.c_[b[:, :3], _continuous_heading(b[:, 3])]
         for i, r in enumerate(rows):
             near = np.abs(times - times[i]) <= half_window
             if near.sum() >= 3:
@@ -104,6 +114,54 @@ def smooth_track_boxes(track: np.ndarray, frame: np.ndarray, boxes: np.ndarray, 
                 fit = values[near].mean(0)
             out[r, :3], out[r, 3] = fit[:3], wrap_angle(fit[3])
         out[rows, 4:7] = np.median(b[:, 4:7], axis=0)
+    return out
+
+
+def _continuous_heading(yaw: np.ndarray) -> np.ndarray:
+    """A track's yaws (in time order) as one continuous heading: each folded to within 90
+    degrees of the one before, pointing the way most of them do."""
+    heading = yaw[0] + np.concatenate([[0.0], np.cumsum(fold_angle_half_pi(np.diff(yaw)))])
+    if (np.abs(wrap_angle(yaw - heading)) > np.pi / 2).mean() > 0.5:
+        heading = heading + np.pi  # the first box was one of the flipped ones
+    return heading
+
+
+def rts_smooth_track_boxes(track: np.ndarray, frame: np.ndarray, class_name: np.ndarray, boxes: np.ndarray,
+                           timestamps: np.ndarray, config: TrackerConfig) -> np.ndarray:
+    """Offline box estimates along each track: the tracker's own constant-velocity Kalman
+    filter (its class's P0, Q, R) run over the track's boxes, frames without one predicted
+    only, then smoothed backwards (Rauch-Tung-Striebel, filterpy's ``rts_smoother``): each
+    estimate uses the whole track, past and future. The heading is continuous along the track
+    and points the way most of its boxes do (flips undone).
+
+    track (N,), frame (N,), class_name (N,), boxes (N, 7), timestamps (frames,) -> (N, 7).
+    """
+    from filterpy.kalman import KalmanFilter
+
+    out = boxes.astype(np.float64).copy()
+    for t in np.unique(track):
+        rows = np.nonzero(track == t)[0]
+        rows = rows[np.argsort(frame[rows], kind="stable")]
+        if len(rows) < 2:
+            continue
+        c = config.for_class(str(class_name[rows[0]]))
+        z = boxes[rows].astype(np.float64)
+        z[:, 3] = _continuous_heading(z[:, 3])
+        span = np.arange(frame[rows[0]], frame[rows[-1]] + 1)
+        by_frame = dict(zip(frame[rows].tolist(), z))
+        kf = KalmanFilter(dim_x=STATE_DIM, dim_z=OBS_DIM)
+        kf.H = np.eye(OBS_DIM, STATE_DIM)
+        kf.R = np.diag(c.R)
+        kf.P = np.diag(c.P0)
+        kf.x = np.r_[z[0], np.zeros(STATE_DIM - OBS_DIM)].reshape(-1, 1)
+        Fs = [np.eye(STATE_DIM)] + [transition_matrix(max(float(timestamps[b] - timestamps[a]), 1e-3)) for a, b in zip(span[:-1], span[1:])]
+        Qs = [np.zeros((STATE_DIM, STATE_DIM))] + [np.diag(c.Q)] * (len(span) - 1)
+        zs = [by_frame[f].reshape(-1, 1) if f in by_frame else None for f in span.tolist()]  # (7, 1) columns
+        means, covariances, _, _ = kf.batch_filter(zs, Fs=Fs, Qs=Qs)
+        smoothed = kf.rts_smoother(means, covariances, Fs=Fs, Qs=Qs)[0][:, :OBS_DIM, 0]
+        at = frame[rows] - span[0]
+        out[rows] = smoothed[at]
+        out[rows, 3] = wrap_angle(smoothed[at, 3])
     return out
 
 
@@ -148,11 +206,12 @@ def interpolate_track_gaps(track: np.ndarray, frame: np.ndarray, boxes: np.ndarr
 
 def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLASSES, config: TrackerConfig | None = None,
                           n_points: int = 150, margin: float = 1.1, seed: int = 0, min_score: float | None = None,
-                          crop_box: str = "track", fill_gaps: bool = False,
+                          crop_box: str = "auto", fill_gaps: bool = False,
                           fill_min_track_score: float | None = None) -> dict[str, np.ndarray]:
     """Rows of one sequence's shard (see the module doc). ``fill_gaps``: add rows for the frames
     a track coasted through (:func:`interpolate_track_gaps`; tracker associations only)."""
     check_options(associations, crop_box)
+    crop_box = resolve_crop_box(crop_box, source)
     rng = np.random.default_rng([seed, getattr(sequence, "sequence_id", 0)])
     tracker = Tracker(config, classes) if associations == "tracker" else None
     cols = {k: [] for k in ("track", "frame", "class_name", "ac", "boxes", "truth", "score")}
@@ -199,6 +258,9 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
     rows["interpolated"] = np.zeros(len(rows["track"]), bool)
     if crop_box == "smoothed" and tracker is not None:
         rows["boxes"] = smooth_track_boxes(rows["track"], rows["frame"], rows["boxes"])
+    if crop_box == "rts" and tracker is not None:
+        rows["boxes"] = rts_smooth_track_boxes(rows["track"], rows["frame"], rows["class_name"], rows["boxes"],
+                                               np.asarray(timestamps, np.float64), tracker.config)
     if fill_gaps and tracker is not None:
         rows = _with_filled_gaps(rows, frames, fill_min_track_score)
     # Filled rows draw their crops' points from their own stream, so the detections' crops
@@ -236,14 +298,14 @@ def _with_filled_gaps(rows: dict[str, np.ndarray], frames: dict, min_track_score
 
 def write_pseudo_labels(dataset, source: str, associations: str, out_dir: str | Path, split: str | None = None,
                         classes=CLASSES, config: TrackerConfig | None = None, min_points: int = 20, on_sequence=None,
-                        min_score: float | None = None, crop_box: str = "track", fill_gaps: bool = False,
+                        min_score: float | None = None, crop_box: str = "auto", fill_gaps: bool = False,
                         fill_min_track_score: float | None = None) -> dict:
     """Write one shard per sequence and ``pseudo.json`` (counts, dropped crops)."""
     check_options(associations, crop_box)  # before anything is written
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     summary = {"source": source, "associations": associations, "min_points": min_points, "min_score": min_score,
-               "crop_box": crop_box, "fill_gaps": fill_gaps, "fill_min_track_score": fill_min_track_score, "classes": list(classes), "shards": []}
+               "crop_box": resolve_crop_box(crop_box, source), "fill_gaps": fill_gaps, "fill_min_track_score": fill_min_track_score, "classes": list(classes), "shards": []}
     for seq in dataset.sequences(split) if hasattr(dataset, "sequences") else dataset:
         rows = pseudo_label_sequence(seq, source, associations, classes, config, min_score=min_score, crop_box=crop_box,
                                      fill_gaps=fill_gaps, fill_min_track_score=fill_min_track_score)

@@ -7,16 +7,17 @@ from ssda_core.pseudo import (
     frame_detections,
     interpolate_track_gaps,
     pseudo_label_sequence,
+    rts_smooth_track_boxes,
     smooth_track_boxes,
 )
 from ssda_core.sim import SimConfig, SimulatedSequence
-from ssda_core.tracking import Tracker
+from ssda_core.tracking import Tracker, TrackerConfig
 
 
 def test_track_crop_boxes_are_the_trackers_updated_boxes():
     seq = SimulatedSequence(SimConfig(frames=10, actors=12), seed=3)
     by_detection = pseudo_label_sequence(seq, "simulated", "tracker", ("Car",), crop_box="detection")
-    by_track = pseudo_label_sequence(seq, "simulated", "tracker", ("Car",))
+    by_track = pseudo_label_sequence(seq, "simulated", "tracker", ("Car",), crop_box="track")
     for key in ("track", "frame", "ac", "truth", "score"):
         np.testing.assert_array_equal(by_track[key], by_detection[key])
     # The same tracker run by hand: a matched detection's box is its track's updated box, a
@@ -42,6 +43,14 @@ def test_track_crop_boxes_are_the_trackers_updated_boxes():
     smoothed = pseudo_label_sequence(seq, "simulated", "tracker", ("Car",), crop_box="smoothed")
     np.testing.assert_array_equal(smoothed["track"], by_detection["track"])
     np.testing.assert_allclose(smoothed["boxes"], smooth_track_boxes(by_detection["track"], by_detection["frame"], by_detection["boxes"]))
+    rts = pseudo_label_sequence(seq, "simulated", "tracker", ("Car",), crop_box="rts")
+    np.testing.assert_array_equal(rts["track"], by_detection["track"])
+    np.testing.assert_allclose(rts["boxes"], rts_smooth_track_boxes(by_detection["track"], by_detection["frame"], by_detection["class_name"],
+                                                                    by_detection["boxes"], seq.timestamps, TrackerConfig.default()))
+    # The default: RTS-smoothed boxes for a detector, the boxes themselves for truth boxes.
+    np.testing.assert_array_equal(pseudo_label_sequence(seq, "simulated", "tracker", ("Car",))["boxes"], rts["boxes"])
+    truth_rows = pseudo_label_sequence(seq, "gt", "tracker", ("Car",))
+    np.testing.assert_array_equal(truth_rows["boxes"], pseudo_label_sequence(seq, "gt", "tracker", ("Car",), crop_box="detection")["boxes"])
     with pytest.raises(ConfigError, match="--crop-box"):
         pseudo_label_sequence(seq, "simulated", "tracker", ("Car",), crop_box="truth")
 
@@ -113,3 +122,31 @@ def test_filled_rows_join_the_shard_and_leave_the_detections_crops_alone():
     # Only tracks scoring high enough on average are filled.
     strict = pseudo_label_sequence(seq, "simulated", "tracker", ("Car",), fill_gaps=True, fill_min_track_score=1e9)
     assert len(strict["track"]) == n
+
+
+def test_rts_smoothing_beats_the_noise_undoes_flips_and_bridges_gaps():
+    rng = np.random.default_rng(0)
+    config = TrackerConfig.default()
+    n = 40
+    frames = np.arange(n)
+    frames = frames[frames != 17]  # a frame without a detection
+    timestamps = 0.1 * np.arange(n)
+    truth = np.c_[5.0 + 1.2 * frames, 2.0 - 0.3 * frames, np.full(len(frames), -0.9), np.full(len(frames), -0.24),
+                  np.full(len(frames), 4.0), np.full(len(frames), 1.7), np.full(len(frames), 1.5)]
+    noisy = truth + rng.normal(0, 1, truth.shape) * np.sqrt(config.for_class("Car").R)
+    noisy[[3, 20], 3] += np.pi  # two flipped boxes
+    still = np.tile([[20.0, -4.0, -0.8, 1.0, 4.2, 1.8, 1.4]], (5, 1))  # a parked car, no noise
+    lone = np.array([[1.0, 1.0, -1.0, 0.0, 4.0, 1.6, 1.5]])  # a one-box track: left alone
+    track = np.r_[np.zeros(len(frames), int), np.full(5, 1), [2]]
+    frame = np.r_[frames, np.arange(5), [7]]
+    names = np.full(len(track), "Car")
+    out = rts_smooth_track_boxes(track, frame, names, np.r_[noisy, still, lone], timestamps, config)
+    moving = out[: len(frames)]
+    err = moving - truth
+    err[:, 3] = np.angle(np.exp(1j * err[:, 3]))
+    # Flips undone, and the centre and heading closer to the truth than the detections.
+    assert np.all(np.abs(err[:, 3]) < np.radians(5))
+    raw = noisy[:, :2] - truth[:, :2]
+    assert np.sqrt((err[:, :2] ** 2).mean()) < 0.6 * np.sqrt((raw ** 2).mean())
+    np.testing.assert_allclose(out[len(frames):len(frames) + 5], still, atol=1e-9)
+    np.testing.assert_allclose(out[-1], lone[0])
