@@ -143,7 +143,7 @@ def test_bad_checkpoints_and_pseudo_folders(tmp_path):
         (["eval", "sot", str(tmp_path), "--checkpoint", str(bad)], "not a loadable checkpoint"),
         (["train", str(tmp_path / "empty"), "--out", str(tmp_path / "o.pt")], "no pseudo-labels here"),
         (["pseudo-label", str(tmp_path), "--detections", "gt", "--crop-box", "truth", "--out", str(tmp_path / "pl")],
-         "--crop-box must be one of detection, track, smoothed"),
+         "--crop-box must be one of auto, rts, track, detection, smoothed"),
         (["pseudo-label", str(tmp_path), "--detections", "gt", "--associations", "truth", "--out", str(tmp_path / "pl")],
          "--associations must be tracker or gt"),
     ]:
