@@ -38,24 +38,26 @@ from val_study import (
 
 from ssda_core.experiment import REGIMES
 from ssda_core.geometry import fold_angle_half_pi, wrap_angle
-from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
+from ssda_core.pseudo import load_pseudo_labels, track_mean_score, write_pseudo_labels
 from ssda_core.train import TripletIndex
+
+
+def matched_truth_boxes(shards: list[dict], truth_boxes: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(boxes (M, 7), their truth boxes (M, 7)) of the rows that match a truth object (analysis
+    only)."""
+    pairs = [(box, truth_boxes[(sh["sequence"], int(frame), int(truth))]) for sh in shards
+             for box, frame, truth in zip(sh["boxes"], sh["frame"], sh["truth"]) if truth >= 0]
+    return np.array([b for b, _ in pairs]).reshape(-1, 7), np.array([g for _, g in pairs]).reshape(-1, 7)
 
 
 def box_errors(shards: list[dict], truth_boxes: dict) -> str:
     """Mean centre, length and yaw error of the crops' boxes against their truth boxes (analysis
     only), and the share flipped by more than 90 degrees."""
-    err = []
-    for sh in shards:
-        for box, frame, truth in zip(sh["boxes"], sh["frame"], sh["truth"]):
-            if truth >= 0:
-                g = truth_boxes[(sh["sequence"], int(frame), int(truth))]
-                dyaw = box[3] - g[3]
-                err.append([np.hypot(*(box[:2] - g[:2])), abs(box[4] - g[4]), abs(fold_angle_half_pi(dyaw)),
-                            abs(wrap_angle(dyaw)) > np.pi / 2])
-    e = np.array(err)
-    return (f"centre {e[:, 0].mean():.3f} m, length {e[:, 1].mean():.3f} m, yaw {np.degrees(e[:, 2].mean()):.2f} deg, "
-            f"{100 * e[:, 3].mean():.2f} % flipped")
+    boxes, truth = matched_truth_boxes(shards, truth_boxes)
+    dyaw = boxes[:, 3] - truth[:, 3]
+    centre, length = np.hypot(*(boxes[:, :2] - truth[:, :2]).T), np.abs(boxes[:, 4] - truth[:, 4])
+    return (f"centre {centre.mean():.3f} m, length {length.mean():.3f} m, yaw {np.degrees(np.abs(fold_angle_half_pi(dyaw)).mean()):.2f} deg, "
+            f"{100 * (np.abs(wrap_angle(dyaw)) > np.pi / 2).mean():.2f} % flipped")
 
 
 def train_truth_boxes(ds) -> dict:
@@ -78,21 +80,15 @@ def crop_box_shards(out, ds, regime: str, crop_box: str, truth_boxes: dict) -> l
 MIN_TRACK_SCORE = 4.0
 
 
-def track_mean_score(shard: dict) -> np.ndarray:
-    """(N,) the mean detection score of each row's track."""
-    _, inverse = np.unique(shard["track"], return_inverse=True)
-    return (np.bincount(inverse, shard["score"]) / np.bincount(inverse))[inverse]
-
-
 def score_variants(shards: list[dict]) -> list[tuple[str, TripletIndex, np.ndarray]]:
     """The two uses of the track's mean score (see the module doc): (name, index, its rows' truth)."""
     # A study only, not kept: the index's anchors are narrowed from outside.
     anchors_only = TripletIndex(shards, 20, 10)
-    usable_score = np.concatenate([track_mean_score(s)[s["n_raw"] >= 20] for s in shards])
+    usable_score = np.concatenate([track_mean_score(s["track"], s["score"])[s["n_raw"] >= 20] for s in shards])
     anchors_only.anchors = anchors_only.anchors[usable_score[anchors_only.anchors] >= MIN_TRACK_SCORE]
     kept = []
     for s in shards:
-        keep = track_mean_score(s) >= MIN_TRACK_SCORE
+        keep = track_mean_score(s["track"], s["score"]) >= MIN_TRACK_SCORE
         kept.append({key: value if key == "sequence" else value[keep] for key, value in s.items()})
     return [(f"self, track boxes, anchors of tracks scoring >= {MIN_TRACK_SCORE:g}", anchors_only, usable_truth(shards)),
             (f"self, track boxes, tracks scoring < {MIN_TRACK_SCORE:g} dropped", TripletIndex(kept, 20, 10), usable_truth(kept))]

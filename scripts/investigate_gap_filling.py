@@ -24,14 +24,21 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from val_study import PROFILE_25, open_study, print_table, profile_config, train_and_score
+from investigate_crop_box import MIN_TRACK_SCORE
+from val_study import (
+    PROFILE_25,
+    open_study,
+    print_table,
+    profile_config,
+    train_and_score,
+    truth_views,
+)
 
 from ssda_core.experiment import REGIMES
 from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
 from ssda_core.train import TripletIndex
 
 MIN_POINTS = 20
-MIN_TRACK_SCORE = 4.0
 
 
 VARIANTS = {"": (False, None), ", gaps filled": (True, None), f", gaps of tracks scoring >= {MIN_TRACK_SCORE:g} filled": (True, MIN_TRACK_SCORE)}
@@ -46,12 +53,6 @@ def shards_of(out, ds, regime: str, fill_gaps: bool, min_track_score: float | No
         write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), crop_box="track", fill_gaps=fill_gaps,
                             fill_min_track_score=min_track_score)
     return load_pseudo_labels(folder)[1]
-
-
-def truth_views(shards: list[dict]) -> set:
-    """(sequence, truth object, frame) of the usable rows that match a truth object."""
-    return {(s["sequence"], t, f) for s in shards
-            for t, f in zip(s["truth"][s["n_raw"] >= MIN_POINTS], s["frame"][s["n_raw"] >= MIN_POINTS]) if t >= 0}
 
 
 def main() -> None:

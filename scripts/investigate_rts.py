@@ -23,7 +23,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from investigate_crop_box import crop_box_shards, train_truth_boxes
+from investigate_crop_box import crop_box_shards, matched_truth_boxes, train_truth_boxes
 from val_study import PROFILE_25, open_study, print_table, profile_config, train_and_score
 
 from ssda_core.geometry import fold_angle_half_pi
@@ -35,15 +35,10 @@ NAMES = ("longitudinal", "lateral", "z", "yaw", "length", "width", "height")
 def signed_errors(shards: list[dict], truth_boxes: dict) -> np.ndarray:
     """(M, 7) box-minus-truth of the truth-matched rows: centre in the truth box's frame, yaw
     folded (analysis only)."""
-    err = []
-    for sh in shards:
-        for box, frame, truth in zip(sh["boxes"], sh["frame"], sh["truth"]):
-            if truth >= 0:
-                g = truth_boxes[(sh["sequence"], int(frame), int(truth))]
-                d = box - g
-                c, s = np.cos(g[3]), np.sin(g[3])
-                err.append([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2], fold_angle_half_pi(d[3]), d[4], d[5], d[6]])
-    return np.array(err)
+    boxes, truth = matched_truth_boxes(shards, truth_boxes)
+    d = boxes - truth
+    c, s = np.cos(truth[:, 3]), np.sin(truth[:, 3])
+    return np.c_[c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2], fold_angle_half_pi(d[:, 3]), d[:, 4:]]
 
 
 def main() -> None:

@@ -28,7 +28,14 @@ import dataclasses
 
 import numpy as np
 from investigate_crop_box import crop_box_shards, train_truth_boxes
-from val_study import PROFILE_25, open_study, print_table, profile_config, train_and_score
+from val_study import (
+    PROFILE_25,
+    open_study,
+    print_table,
+    profile_config,
+    train_and_score,
+    truth_views,
+)
 
 from ssda_core.geometry import crop_and_align
 from ssda_core.train import TripletIndex
@@ -61,11 +68,11 @@ def with_truth_boxes(shards: list[dict], ds, truth_boxes: dict, keep: tuple[int,
 
 def on_views_of(shards: list[dict], other: list[dict]) -> list[dict]:
     """The rows of ``shards`` whose (truth object, frame) is a usable truth-matched row of
-    ``other`` (the same sequences, in order; analysis only)."""
+    ``other`` (analysis only)."""
+    views = truth_views(other, MIN_POINTS)
     out = []
-    for sh, o in zip(shards, other):
-        keep_views = {(int(t), int(f)) for t, f, n in zip(o["truth"], o["frame"], o["n_raw"]) if t >= 0 and n >= MIN_POINTS}
-        keep = np.array([(int(t), int(f)) in keep_views for t, f in zip(sh["truth"], sh["frame"])], bool)
+    for sh in shards:
+        keep = np.array([(sh["sequence"], t, f) in views for t, f in zip(sh["truth"], sh["frame"])], bool)
         out.append({k: v if k == "sequence" else np.asarray(v)[keep] for k, v in sh.items()})
     return out
 

@@ -75,6 +75,13 @@ def usable_truth(shards: list[dict], min_points: int = 20) -> np.ndarray:
     return np.concatenate([s["truth"][s["n_raw"] >= min_points] for s in shards])
 
 
+def truth_views(shards: list[dict], min_points: int = 20) -> set:
+    """(sequence, truth object, frame) of the usable rows that match a truth object (analysis
+    only)."""
+    return {(s["sequence"], t, f) for s in shards
+            for t, f in zip(s["truth"][s["n_raw"] >= min_points], s["frame"][s["n_raw"] >= min_points]) if t >= 0}
+
+
 def print_table(acc: dict[str, list[float]], choices: int) -> None:
     width = max(map(len, acc))
     print(f"SOT accuracy on val ({choices} choices), mean ± std over {len(next(iter(acc.values())))} seeds:")

@@ -278,12 +278,19 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
     return {"crops": crops, "n_raw": n_raw, **rows}
 
 
+def track_mean_score(track: np.ndarray, score: np.ndarray) -> np.ndarray:
+    """(N,) the mean detection score of each row's track. track (N,), score (N,)."""
+    _, inverse = np.unique(track, return_inverse=True)
+    return (np.bincount(inverse, score) / np.bincount(inverse))[inverse]
+
+
 def _with_filled_gaps(rows: dict[str, np.ndarray], frames: dict, min_track_score: float | None) -> dict[str, np.ndarray]:
     """``rows`` with the rows of :func:`interpolate_track_gaps` appended (only for tracks whose
     mean detection score is at least ``min_track_score``, when given): no detector score (NaN),
     the class of the detection after the gap, truth assigned as for detections."""
-    ids, inverse = np.unique(rows["track"], return_inverse=True)
-    tracks = None if min_track_score is None else ids[np.bincount(inverse, rows["score"]) / np.bincount(inverse) >= min_track_score]
+    tracks = None
+    if min_track_score is not None:
+        tracks = np.unique(rows["track"][track_mean_score(rows["track"], rows["score"]) >= min_track_score])
     filled = interpolate_track_gaps(rows["track"], rows["frame"], rows["boxes"], rows["ac"], tracks)
     names = rows["class_name"][filled["source"]]
     truth = np.full(len(names), -1, np.int64)
