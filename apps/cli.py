@@ -251,12 +251,20 @@ def track(
     matching: str | None = typer.Option(None, help="Override the matching of every class: greedy or hungarian."),
     association: Path | None = typer.Option(None, help="Association model from fit-association: match on it (the Mahalanobis gate kept)."),
     checkpoint: Path | None = typer.Option(None, help="Embedding checkpoint, for an association model that uses appearance."),
+    scores: str = typer.Option(
+        "track-mean",
+        help="Score column: 'track-mean' (each box gets its track's mean detection score, which is what the KITTI "
+        "evaluation ranks by, written so that the evaluation's re-averaging cannot change it) or 'detection' "
+        "(each box's own detection score, as AB3DMOT writes).",
+    ),
 ) -> None:
     """Track detections with the probabilistic Kalman tracker; write KITTI results and association records."""
     from ssda_core.datasets import open_dataset
-    from ssda_core.pipeline import track_dataset
+    from ssda_core.pipeline import SCORE_MODES, track_dataset
     from ssda_core.tracking import TrackerConfig
 
+    if scores not in SCORE_MODES:
+        fail(f"--scores must be {' or '.join(SCORE_MODES)}, got {scores!r}")
     ds = open_dataset(dataset)
     require_source(ds, dataset, detections)
     config = TrackerConfig.load(covariance) if covariance else TrackerConfig.default()
@@ -272,7 +280,7 @@ def track(
     model, embedder = _association_options(association, checkpoint)
     with _progress(total, "tracking") as advance:
         counts = track_dataset(ds, detections, out, split, class_names, config, on_frame=advance,
-                               association_model=model, embedder=embedder)
+                               association_model=model, embedder=embedder, scores=scores)
     typer.echo(f"wrote {sum(counts.values())} track boxes ({', '.join(f'{k} {v}' for k, v in counts.items())}) "
                f"for {len(sequences)} sequences to {out}")
 
@@ -481,6 +489,12 @@ def eval_mot(
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
     min_iou: float = typer.Option(0.25, help="3D IoU a match needs (0.25, 0.5, 0.7)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object: class -> metric -> value."),
+    exact_means: bool = typer.Option(
+        False, "--exact-means",
+        help="Average each track's scores once. By default every threshold's pass re-averages the previous "
+        "pass's means as the published evaluation does, which can drop the track that defines a threshold; "
+        "use this to compare outputs written with per-detection scores like for like.",
+    ),
 ) -> None:
     """Evaluate KITTI 3D MOT results (sAMOTA, AMOTA, AMOTP, MOTA, MOTP, IDS, FRAG, FP, FN)."""
     from ssda_core.datasets import open_dataset
@@ -488,7 +502,7 @@ def eval_mot(
 
     if not 0.0 < min_iou <= 1.0:
         fail(f"--min-iou must be in (0, 1], got {min_iou}")
-    table = evaluate_results(open_dataset(dataset), results, split, parse_classes(classes), EvalConfig(min_iou=min_iou))
+    table = evaluate_results(open_dataset(dataset), results, split, parse_classes(classes), EvalConfig(min_iou=min_iou, reaverage=not exact_means))
     if as_json:
         typer.echo(json.dumps(table, indent=2))
         return

@@ -370,6 +370,13 @@ def format_detection_rows(frames, class_names, bbox2d, scores, cam_boxes) -> str
     return "".join(lines)
 
 
+def _score_text(score: float) -> str:
+    """Six decimals where they read back exactly, else the shortest text that does: a score
+    is never changed by writing it (track-mean scores rely on that, see mot_eval)."""
+    text = f"{score:.6f}"
+    return text if float(text) == score else repr(score)
+
+
 def format_object_rows(objects: KittiObjects, with_score: bool) -> str:
     """KITTI label (17 columns) or results (18 columns) text."""
     lines = []
@@ -382,7 +389,7 @@ def format_object_rows(objects: KittiObjects, with_score: bool) -> str:
             f"{h:.6f} {w:.6f} {l:.6f} {x:.6f} {y:.6f} {z:.6f} {ry:.6f}"
         )
         if with_score:
-            line += f" {objects.scores[i]:.6f}"
+            line += f" {_score_text(float(objects.scores[i]))}"
         lines.append(line + "\n")
     return "".join(lines)
 

@@ -1,6 +1,6 @@
 """KITTI 3D MOT evaluation with the rules behind the published AB3DMOT numbers.
 
-The rules (see the project's ``docs/kitti-mot-eval.md`` for the full list):
+The rules (the README's "KITTI 3D MOT evaluation" section says where they come from):
 
 - Per frame, ground truth and tracker boxes of the class are matched by the Hungarian
   algorithm on ``1 - IoU3D``; a pair counts only when ``IoU3D >= min_iou`` (0.25).
@@ -20,6 +20,12 @@ them (with both, the shared reference results score exactly the published table)
   from high to low) is never excused by the 25 px / DontCare / neighbour-class rules later;
 - each pass re-averages the track scores that the previous pass assigned (sequential float
   sums), so a track whose mean equals a threshold may fall just below it and be dropped.
+
+That second detail drops, at some thresholds, the very track whose score defines them: on
+PointRCNN `val` it costs AB3DMOT's 2021 Cyclist output 14 points of sAMOTA (72.94 against 87.27
+with each mean taken once). ``EvalConfig(reaverage=False)`` (``eval mot --exact-means``) takes
+each track's mean once, for like-for-like comparisons; ``track_mean_scores`` writes scores that
+the re-averaging leaves exactly unchanged, so an output scores the same either way.
 """
 
 from __future__ import annotations
@@ -46,6 +52,8 @@ class EvalConfig:
     max_truncation: float = 0
     max_occlusion: int = 2
     min_height_px: float = 25.0
+    # True: re-average every pass as the published evaluation does; False: each track's mean once.
+    reaverage: bool = True
 
 
 @dataclass
@@ -68,12 +76,15 @@ class _Sequence:
     trk_excusable: np.ndarray  # (R,) bool: small, in DontCare, or neighbour class
     valid: np.ndarray = field(default=None)  # (R,) bool, persists across passes (see module doc)
     passes: int = 0
+    reaverage: bool = True
 
     def rescore(self) -> np.ndarray:
         """Per-row track-mean scores for this pass, recomputed the evaluation's way: each pass
         averages (by sequential float summation) the values the previous pass assigned to the
         track's rows. Re-averaging n copies of m need not give m back exactly, and a track whose
         mean equals a threshold can fall just below it: the published numbers depend on that."""
+        if self.passes and not self.reaverage:
+            return self.track_score[self.trk_track]
         for k, raw in enumerate(self.raw_scores):
             n = len(raw)
             values = raw if self.passes == 0 else np.full(n, self.track_score[k])
@@ -151,7 +162,32 @@ def _prepare_sequence(labels: KittiObjects, results: KittiObjects, cls: str, num
                 iou=iou3d_matrix(gt_boxes[gi], trk_boxes[ti]),
             )
         )
-    return _Sequence(frames, trk.track_ids, inverse.reshape(-1), np.zeros(len(ids)), raw_scores, excusable, np.zeros(len(trk), dtype=bool))
+    return _Sequence(frames, trk.track_ids, inverse.reshape(-1), np.zeros(len(ids)), raw_scores, excusable,
+                     np.zeros(len(trk), dtype=bool), reaverage=cfg.reaverage)
+
+
+# Multiples of 2^-16 below 2^20 in magnitude: n copies (n < 2^17) sum without rounding.
+TRACK_SCORE_GRID = 2.0 ** -16
+
+
+def track_mean_scores(track_ids: np.ndarray, scores: np.ndarray) -> np.ndarray:
+    """Each row's score replaced by its track's mean score, rounded to a multiple of 2^-16.
+
+    track_ids (N,), scores (N,) of one class of one sequence -> (N,). The evaluation replaces
+    every box's score by its track's mean anyway, but re-averages it each pass (module doc), so
+    a track can drop just below the threshold its own score defines. n equal multiples of 2^-16
+    sum exactly and divide back exactly: these scores survive every pass unchanged, and the
+    output scores what it would with each mean taken once. Written losslessly
+    (``format_object_rows``), they read back bit for bit."""
+    track_ids = np.asarray(track_ids)
+    scores = np.asarray(scores, dtype=np.float64)
+    if len(scores) == 0:
+        return scores.copy()
+    ids, inverse = np.unique(track_ids, return_inverse=True)
+    means = np.bincount(inverse, weights=scores, minlength=len(ids)) / np.bincount(inverse, minlength=len(ids))
+    if np.any(np.abs(means) >= 2.0 ** 20) or not np.all(np.isfinite(means)):
+        raise ValueError("track scores must be finite and below 2^20 in magnitude")
+    return (np.round(means / TRACK_SCORE_GRID) * TRACK_SCORE_GRID)[inverse]
 
 
 def _group(frames: np.ndarray, n: int) -> list[np.ndarray]:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -16,7 +17,11 @@ from .kitti import (
     observation_angle,
     project_to_image,
 )
+from .mot_eval import track_mean_scores
 from .tracking import TrackerConfig, track_sequence
+
+ScoreMode = Literal["track-mean", "detection"]
+SCORE_MODES: tuple[str, ...] = ("track-mean", "detection")
 
 
 def tracks_to_kitti(tracks: Boxes, sequence) -> KittiObjects:
@@ -52,10 +57,17 @@ def track_dataset(
     on_frame: Callable[[], None] | None = None,
     association_model=None,
     embedder=None,
+    scores: ScoreMode = "track-mean",
 ) -> dict[str, int]:
     """Track every sequence of ``split``; write ``OUT/<Class>/SSSS.txt`` (18-column KITTI results)
     and ``OUT/records/SSSS.npz`` (association records), each file atomically.
+
+    ``scores``: "track-mean" writes every box with its track's mean detection score in the
+    sequence (``mot_eval.track_mean_scores``: what the evaluation uses, made immune to its
+    re-averaging); "detection" writes each box's matched detection score (as AB3DMOT does).
     Returns the number of reported boxes per class."""
+    if scores not in SCORE_MODES:
+        raise ValueError(f"scores must be one of {', '.join(SCORE_MODES)}, got {scores!r}")
     out_dir = Path(out_dir)
     totals = dict.fromkeys(classes, 0)
     for seq in dataset.sequences(split):
@@ -69,7 +81,10 @@ def track_dataset(
             if rows is None:
                 text = ""
             else:
-                text = format_object_rows(rows.select(rows.types == c), with_score=True)
+                rows_c = rows.select(rows.types == c)
+                if scores == "track-mean":
+                    rows_c.scores[:] = track_mean_scores(rows_c.track_ids, rows_c.scores)
+                text = format_object_rows(rows_c, with_score=True)
             totals[c] += text.count("\n")
             write_text_atomic(out_dir / c / f"{seq.name}.txt", text)
         save_records(out_dir / "records" / f"{seq.name}.npz", [r for o in outputs for r in o.records])

@@ -1,6 +1,8 @@
 import json
 import shutil
 
+import numpy as np
+import pytest
 from conftest import run_cli
 
 
@@ -107,7 +109,9 @@ def test_track_then_eval_on_one_sequence(kitti_root, tmp_path):
     rows = read_objects(out / "Car" / "0001.txt", with_score=True)
     assert len(rows) > 100 and set(rows.types) == {"Car"}
     assert (rows.bbox2d[:, 3] > rows.bbox2d[:, 1]).all() and (rows.bbox2d >= 0).all()  # real 2D boxes
-    assert len(set(rows.scores)) > 10  # real scores
+    # Default --scores track-mean: one score per track, the mean of its detections' scores.
+    per_track = {k: set(rows.scores[rows.track_ids == k]) for k in set(rows.track_ids)}
+    assert all(len(v) == 1 for v in per_track.values()) and len({v.pop() for v in per_track.values()}) > 10
     line = (out / "Car" / "0001.txt").read_text().splitlines()[0]
     assert len(line.split()) == 18
     records = load_records(out / "records" / "0001.npz")
@@ -118,6 +122,16 @@ def test_track_then_eval_on_one_sequence(kitti_root, tmp_path):
     assert r.returncode == 0, r.stderr
     car = json.loads(r.stdout)["Car"]
     assert car["sAMOTA"] > 80 and set(car) >= {"sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG", "FP", "FN"}
+    # --scores detection: each box its own detection's score (same tracks, same boxes); scored
+    # with --exact-means it gives what the track-mean output gives under the published rules.
+    raw = tmp_path / "raw"
+    assert run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--out", raw, "--scores", "detection").returncode == 0
+    raw_rows = read_objects(raw / "Car" / "0001.txt", with_score=True)
+    assert np.array_equal(raw_rows.track_ids, rows.track_ids) and np.array_equal(raw_rows.cam_boxes, rows.cam_boxes)
+    assert max(len(set(raw_rows.scores[raw_rows.track_ids == k])) for k in per_track) > 1
+    r = run_cli("eval", "mot", kitti_root, "--results", raw, "--split", "1", "--classes", "car", "--json", "--exact-means")
+    assert json.loads(r.stdout)["Car"]["sAMOTA"] == pytest.approx(car["sAMOTA"], abs=0.01)
+    _assert_one_line_error(run_cli("track", kitti_root, "--detections", "pointrcnn", "--out", tmp_path / "o", "--scores", "max"), "--scores")
 
 
 def test_track_nan_detection_exits_2(kitti_root, tmp_path):

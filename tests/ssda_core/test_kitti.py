@@ -5,8 +5,10 @@ from ssda_core.errors import DataFormatError, MissingDataError
 from ssda_core.geometry import wrap_angle
 from ssda_core.kitti import (
     Calibration,
+    KittiObjects,
     camera_to_lidar,
     camera_to_pseudo_lidar,
+    format_object_rows,
     lidar_to_camera,
     read_calibration,
     read_detections,
@@ -112,3 +114,18 @@ def test_truncated_velodyne(tmp_path):
 def test_missing_calibration(tmp_path):
     with pytest.raises(MissingDataError, match="calibration file not found"):
         read_calibration(tmp_path / "0000.txt")
+
+
+def test_results_scores_are_written_losslessly(tmp_path):
+    scores = np.array([3.2407, -0.5214996337890625, 0.1 + 0.2, 7.0])
+    n = len(scores)
+    objects = KittiObjects(
+        frames=np.arange(n), track_ids=np.arange(n), types=np.array(["Car"] * n), truncation=np.zeros(n),
+        occlusion=np.zeros(n, np.int64), alpha=np.zeros(n), bbox2d=np.tile([1.0, 2.0, 30.0, 40.0], (n, 1)),
+        cam_boxes=np.tile([1.0, 1.5, 20.0, 0.1, 1.5, 1.6, 4.0], (n, 1)), scores=scores,
+    )
+    text = format_object_rows(objects, with_score=True)
+    assert [line.split()[-1] for line in text.splitlines()] == ["3.240700", "-0.5214996337890625", "0.30000000000000004", "7.000000"]
+    path = tmp_path / "0000.txt"
+    path.write_text(text)
+    assert np.array_equal(read_objects(path, with_score=True).scores, scores)  # bit for bit
