@@ -4,13 +4,17 @@ PointRCNN, then per-class settings chosen by sAMOTA on `train` (never `val`).
 Each class is tracked and scored on its own (the trackers of the classes never interact).
 Car chooses min_hits / max_age on GRID. Pedestrian and Cyclist, the classes below AB3DMOT's
 2023 code, also choose the gate, longer lives and a score that confirms a track before
-min_hits (EXTENDED_GRID): their few training tracks (1,035 and 379 matched detections) make
+min_hits, whether to report coasting tracks' predicted boxes, and greedy or Hungarian
+matching (EXTENDED_GRID): their few training tracks (1,035 and 379 matched detections) make
 the fitted covariances the least certain, and on `train` their true detections score far
 above the false ones (printed first: the share scoring >= 2 of the detections that match a
 truth box by 3D IoU >= 0.25 and of those that match none), so a confident detection may need
 no waiting. Car, already above both references, is not re-selected on the wider grid.
 
-    .venv/bin/python scripts/fit_kitti_defaults.py [../shared/data/kitti-tracking]   (about 15 minutes)
+The results are written with track-mean scores (the default of ``track_dataset``), so the
+evaluation's re-averaging quirk (see ``ssda_core.mot_eval``) adds no noise to the selection.
+
+    .venv/bin/python scripts/fit_kitti_defaults.py [../shared/data/kitti-tracking]   (about an hour)
 """
 
 from __future__ import annotations
@@ -33,8 +37,10 @@ from ssda_core.tracking import TrackerConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 
-GRID = {"min_hits": (1, 2, 3), "max_age": (2, 3, 4), "gate": (11.0,), "confirm_score": (None,)}
-EXTENDED_GRID = {"min_hits": (1, 2, 3), "max_age": (2, 3, 4, 6), "gate": (11.0, 16.0, 24.0), "confirm_score": (None, 2.0, 4.0)}
+GRID = {"min_hits": (1, 2, 3), "max_age": (2, 3, 4), "gate": (11.0,), "confirm_score": (None,), "report_coasting": (False,),
+        "matching": ("greedy",)}
+EXTENDED_GRID = {"min_hits": (1, 2, 3), "max_age": (2, 3, 4, 6), "gate": (11.0, 16.0, 24.0), "confirm_score": (None, 2.0, 4.0),
+                 "report_coasting": (False, True), "matching": ("greedy", "hungarian")}
 EXTENDED_CLASSES = ("Pedestrian", "Cyclist")
 
 
