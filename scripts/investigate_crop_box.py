@@ -38,7 +38,8 @@ from val_study import (
 
 from ssda_core.experiment import REGIMES
 from ssda_core.geometry import fold_angle_half_pi, wrap_angle
-from ssda_core.pseudo import load_pseudo_labels, track_mean_score, write_pseudo_labels
+from ssda_core.mot_eval import track_mean_score
+from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
 from ssda_core.train import TripletIndex
 
 

@@ -24,7 +24,7 @@ them (with both, the shared reference results score exactly the published table)
 That second detail drops, at some thresholds, the very track whose score defines them: on
 PointRCNN `val` it costs AB3DMOT's 2021 Cyclist output 14 points of sAMOTA (72.94 against 87.27
 with each mean taken once). ``EvalConfig(reaverage=False)`` (``eval mot --exact-means``) takes
-each track's mean once, for like-for-like comparisons; ``track_mean_scores`` writes scores that
+each track's mean once, for like-for-like comparisons; ``exact_track_mean_scores`` writes scores that
 the re-averaging leaves exactly unchanged, so an output scores the same either way.
 """
 
@@ -170,7 +170,13 @@ def _prepare_sequence(labels: KittiObjects, results: KittiObjects, cls: str, num
 TRACK_SCORE_GRID = 2.0 ** -16
 
 
-def track_mean_scores(track_ids: np.ndarray, scores: np.ndarray) -> np.ndarray:
+def track_mean_score(track: np.ndarray, score: np.ndarray) -> np.ndarray:
+    """(N,) the mean score of each row's track (what the evaluation ranks tracks by). track (N,), score (N,)."""
+    _, inverse = np.unique(track, return_inverse=True)
+    return (np.bincount(inverse, score) / np.bincount(inverse))[inverse]
+
+
+def exact_track_mean_scores(track_ids: np.ndarray, scores: np.ndarray) -> np.ndarray:
     """Each row's score replaced by its track's mean score, rounded to a multiple of 2^-16.
 
     track_ids (N,), scores (N,) of one class of one sequence -> (N,). The evaluation replaces
@@ -179,15 +185,10 @@ def track_mean_scores(track_ids: np.ndarray, scores: np.ndarray) -> np.ndarray:
     sum exactly and divide back exactly: these scores survive every pass unchanged, and the
     output scores what it would with each mean taken once. Written losslessly
     (``format_object_rows``), they read back bit for bit."""
-    track_ids = np.asarray(track_ids)
-    scores = np.asarray(scores, dtype=np.float64)
-    if len(scores) == 0:
-        return scores.copy()
-    ids, inverse = np.unique(track_ids, return_inverse=True)
-    means = np.bincount(inverse, weights=scores, minlength=len(ids)) / np.bincount(inverse, minlength=len(ids))
+    means = track_mean_score(np.asarray(track_ids), np.asarray(scores, dtype=np.float64))
     if np.any(np.abs(means) >= 2.0 ** 20) or not np.all(np.isfinite(means)):
         raise ValueError("track scores must be finite and below 2^20 in magnitude")
-    return (np.round(means / TRACK_SCORE_GRID) * TRACK_SCORE_GRID)[inverse]
+    return np.round(means / TRACK_SCORE_GRID) * TRACK_SCORE_GRID
 
 
 def _group(frames: np.ndarray, n: int) -> list[np.ndarray]:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 
@@ -17,11 +17,11 @@ from .kitti import (
     observation_angle,
     project_to_image,
 )
-from .mot_eval import track_mean_scores
+from .mot_eval import exact_track_mean_scores
 from .tracking import TrackerConfig, track_sequence
 
 ScoreMode = Literal["track-mean", "detection"]
-SCORE_MODES: tuple[str, ...] = ("track-mean", "detection")
+SCORE_MODES: tuple[str, ...] = get_args(ScoreMode)
 
 
 def tracks_to_kitti(tracks: Boxes, sequence) -> KittiObjects:
@@ -63,7 +63,7 @@ def track_dataset(
     and ``OUT/records/SSSS.npz`` (association records), each file atomically.
 
     ``scores``: "track-mean" writes every box with its track's mean detection score in the
-    sequence (``mot_eval.track_mean_scores``: what the evaluation uses, made immune to its
+    sequence (``mot_eval.exact_track_mean_scores``: what the evaluation uses, made immune to its
     re-averaging); "detection" writes each box's matched detection score (as AB3DMOT does).
     Returns the number of reported boxes per class."""
     if scores not in SCORE_MODES:
@@ -83,7 +83,7 @@ def track_dataset(
             else:
                 rows_c = rows.select(rows.types == c)
                 if scores == "track-mean":
-                    rows_c.scores[:] = track_mean_scores(rows_c.track_ids, rows_c.scores)
+                    rows_c.scores[:] = exact_track_mean_scores(rows_c.track_ids, rows_c.scores)
                 text = format_object_rows(rows_c, with_score=True)
             totals[c] += text.count("\n")
             write_text_atomic(out_dir / c / f"{seq.name}.txt", text)

@@ -45,6 +45,7 @@ from .boxes import CLASSES, Boxes
 from .errors import ConfigError, DataFormatError, MissingDataError
 from .geometry import crop_and_align, fold_angle_half_pi, iou3d_matrix, wrap_angle
 from .io import atomic_path, read_json, write_text_atomic
+from .mot_eval import track_mean_score
 from .tracking import OBS_DIM, STATE_DIM, Tracker, TrackerConfig, greedy_match, transition_matrix
 
 CROP_BOXES = ("auto", "rts", "track", "detection", "smoothed")
@@ -276,12 +277,6 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
                                   rng=fill_rng if rows["interpolated"][i] else rng)
             crops[i], n_raw[i] = crop.points, crop.n_raw
     return {"crops": crops, "n_raw": n_raw, **rows}
-
-
-def track_mean_score(track: np.ndarray, score: np.ndarray) -> np.ndarray:
-    """(N,) the mean detection score of each row's track. track (N,), score (N,)."""
-    _, inverse = np.unique(track, return_inverse=True)
-    return (np.bincount(inverse, score) / np.bincount(inverse))[inverse]
 
 
 def _with_filled_gaps(rows: dict[str, np.ndarray], frames: dict, min_track_score: float | None) -> dict[str, np.ndarray]:

@@ -11,7 +11,7 @@ from ssda_core.mot_eval import (
     EvalConfig,
     evaluate_class,
     evaluate_results,
-    track_mean_scores,
+    exact_track_mean_scores,
 )
 
 # ../shared/data/README.md, scored with 3D IoU 0.25 on the val split.
@@ -169,9 +169,9 @@ def test_reaveraging_can_drop_the_track_that_defines_a_threshold():
     # Each mean taken once: 39 of the 40 recall steps reached (the first is dropped), all sMOTA 1.
     exact = evaluate_class({0: objs(gt, False)}, {0: objs(trk)}, {0: 40}, "Car", EvalConfig(reaverage=False))
     assert exact["sAMOTA"] == pytest.approx(97.5)
-    # Written with track_mean_scores the same output scores that under the published rules too.
+    # Written with exact_track_mean_scores the same output scores that under the published rules too.
     written = objs(trk)
-    written.scores[:] = track_mean_scores(written.track_ids, written.scores)
+    written.scores[:] = exact_track_mean_scores(written.track_ids, written.scores)
     assert evaluate_class({0: objs(gt, False)}, {0: written}, {0: 40}, "Car")["sAMOTA"] == pytest.approx(97.5)
 
 
@@ -179,7 +179,7 @@ def test_track_mean_scores_survive_every_reaveraging():
     rng = np.random.default_rng(3)
     ids = rng.integers(0, 60, 5000)
     scores = rng.uniform(-1.0, 16.0, len(ids))
-    out = track_mean_scores(ids, scores)
+    out = exact_track_mean_scores(ids, scores)
     for k in np.unique(ids):
         rows = out[ids == k]
         assert np.all(rows == rows[0])  # one score per track
@@ -189,7 +189,7 @@ def test_track_mean_scores_survive_every_reaveraging():
             value = np.cumsum(np.full(len(rows), value))[-1] / float(len(rows))
         assert value == rows[0]
     with pytest.raises(ValueError, match="finite"):
-        track_mean_scores(np.array([1, 1]), np.array([1.0, np.nan]))
+        exact_track_mean_scores(np.array([1, 1]), np.array([1.0, np.nan]))
 
 
 def test_independent_count_at_one_threshold():
