@@ -14,7 +14,7 @@ no waiting. Car, already above both references, is not re-selected on the wider 
 The results are written with track-mean scores (the default of ``track_dataset``), so the
 evaluation's re-averaging quirk (see ``ssda_core.mot_eval``) adds no noise to the selection.
 
-    .venv/bin/python scripts/fit_kitti_defaults.py [../shared/data/kitti-tracking]   (about an hour)
+    .venv/bin/python scripts/fit_kitti_defaults.py [../shared/data/kitti-tracking]   (about 40 minutes)
 """
 
 from __future__ import annotations
