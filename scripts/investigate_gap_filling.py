@@ -26,6 +26,7 @@ import dataclasses
 import numpy as np
 from investigate_crop_box import MIN_TRACK_SCORE
 from val_study import (
+    MIN_POINTS,
     PROFILE_25,
     open_study,
     print_table,
@@ -37,9 +38,6 @@ from val_study import (
 from ssda_core.experiment import REGIMES
 from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
 from ssda_core.train import TripletIndex
-
-MIN_POINTS = 20
-
 
 VARIANTS = {"": (False, None), ", gaps filled": (True, None), f", gaps of tracks scoring >= {MIN_TRACK_SCORE:g} filled": (True, MIN_TRACK_SCORE)}
 

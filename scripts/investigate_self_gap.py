@@ -29,6 +29,7 @@ import dataclasses
 import numpy as np
 from investigate_crop_box import crop_box_shards, train_truth_boxes
 from val_study import (
+    MIN_POINTS,
     PROFILE_25,
     open_study,
     print_table,
@@ -39,9 +40,6 @@ from val_study import (
 
 from ssda_core.geometry import crop_and_align
 from ssda_core.train import TripletIndex
-
-MIN_POINTS = 20
-
 
 VERTICAL, HORIZONTAL = (2, 6), (0, 1, 3, 4, 5)  # z, h; x, y, yaw, l, w
 

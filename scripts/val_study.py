@@ -24,6 +24,8 @@ from ssda_core.train import TrainConfig, TripletIndex, load_model, train
 # frames; the profile has since grown to 25 x 100 for a larger test split), kept so that their
 # numbers in the README still reproduce.
 PROFILE = dataclasses.replace(PROFILES["quick"], sequences=12, frames=120)
+# Crops with fewer points are never trained on (the training default).
+MIN_POINTS = TrainConfig.min_points
 # The world of the later studies: the quick profile's 25 sequences x 100 frames.
 PROFILE_25 = dataclasses.replace(PROFILES["quick"], sequences=25, frames=100)
 
@@ -69,13 +71,13 @@ def train_and_score(out: Path, val, profile, variants: list[tuple[str, TripletIn
     return acc
 
 
-def usable_truth(shards: list[dict], min_points: int = 20) -> np.ndarray:
+def usable_truth(shards: list[dict], min_points: int = MIN_POINTS) -> np.ndarray:
     """The truth object of each TripletIndex row (its usable rows, in order; -1: none). For the
     analysis only: training never sees it."""
     return np.concatenate([s["truth"][s["n_raw"] >= min_points] for s in shards])
 
 
-def truth_views(shards: list[dict], min_points: int = 20) -> set:
+def truth_views(shards: list[dict], min_points: int = MIN_POINTS) -> set:
     """(sequence, truth object, frame) of the usable rows that match a truth object (analysis
     only)."""
     return {(s["sequence"], t, f) for s in shards
