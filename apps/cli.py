@@ -28,6 +28,19 @@ experiment_app = typer.Typer(help="Run the paper's experiments on the built-in w
 app.add_typer(experiment_app, name="experiment")
 
 DatasetArg = typer.Argument(..., help="Dataset folder: KITTI tracking layout or the AV2 sample.", show_default=False)
+DEVICE_HELP = ("Where the embedding runs: auto (a CUDA GPU if torch sees one, else the CPU), cpu or cuda. "
+               "The precision follows the machine: bfloat16 only where it is native and measured faster.")
+
+
+def DeviceOpt():  # noqa: N802 - a fresh typer option per command
+    return typer.Option("auto", "--device", help=DEVICE_HELP)
+
+
+def compute_plan(device: str):
+    """The device and precision for ``--device`` (a one-line error for cuda without a GPU)."""
+    from ssda_core.compute import plan
+
+    return plan(device)
 
 
 def fail(message: str) -> None:
@@ -171,6 +184,7 @@ def sequence(
     point_stride: int = typer.Option(1, help="Log every N-th LiDAR point (smaller recordings)."),
     sim_frames: int = typer.Option(60, help="Frames of the built-in simulated sequence (no DATASET)."),
     spawn: bool = typer.Option(False, "--spawn", help="Start the Rerun viewer and stream the recording into it live, as the file is written (needs a display)."),
+    device: str = DeviceOpt(),
 ) -> None:
     """Track a sequence and write a Rerun recording to debug it frame by frame."""
     import os
@@ -184,7 +198,7 @@ def sequence(
         fail("--render-every and --point-stride must be at least 1")
     if spawn and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         fail("--spawn: no display here (DISPLAY is not set); write the file and open it where there is one: rerun FILE.rrd")
-    model = None
+    model, compute = None, compute_plan(device)
     if checkpoint is not None:
         from ssda_core.train import load_model
 
@@ -210,6 +224,7 @@ def sequence(
         summary = record_sequence(
             s, source, path, (start, stop), {"dataset": str(dataset or "built-in simulation (seed 0)"), "ssda_version": _version()},
             point_stride=point_stride, render=render_opts, on_frame=advance, embedding=model, viewer_url=viewer_url,
+            compute=compute,
         )
     size = os.path.getsize(summary.path)
     typer.echo(f"wrote {summary.path} ({summary.frames} frames, {size / 1e6:.1f} MB, {size / max(summary.frames, 1) / 1e6:.2f} MB/frame; "
@@ -257,6 +272,7 @@ def track(
         "evaluation ranks by, written so that the evaluation's re-averaging cannot change it) or 'detection' "
         "(each box's own detection score, as AB3DMOT writes).",
     ),
+    device: str = DeviceOpt(),
 ) -> None:
     """Track detections with the probabilistic Kalman tracker; write KITTI results and association records."""
     from ssda_core.datasets import open_dataset
@@ -277,7 +293,7 @@ def track(
         config.for_class(c)
     sequences = ds.sequences(split)
     total = sum(s.num_frames for s in sequences)
-    model, embedder = _association_options(association, checkpoint)
+    model, embedder = _association_options(association, checkpoint, device)
     with _progress(total, "tracking") as advance:
         counts = track_dataset(ds, detections, out, split, class_names, config, on_frame=advance,
                                association_model=model, embedder=embedder, scores=scores)
@@ -353,11 +369,13 @@ def train_cmd(
                    "false positives); every detection can still be a negative. Default: 3."),
     update_batchnorm: bool = typer.Option(False, "--update-batchnorm",
                                           help="Update BatchNorm statistics from the training batches (default: keep them at their evaluation values)."),
+    device: str = DeviceOpt(),
 ) -> None:
     """Train the PointNet embedding with the CAC-weighted cosine triplet loss."""
     from ssda_core.pseudo import load_pseudo_labels
     from ssda_core.train import TrainConfig, TripletIndex, train
 
+    compute = compute_plan(device)
     summary, shards = load_pseudo_labels(pseudo)
     cfg = TrainConfig(epochs=epochs, batch_size=batch_size, lr=lr, uncertainty=not no_uncertainty,
                       hard_negatives=not no_hard_negatives, seed=seed, min_points=summary.get("min_points", 20),
@@ -380,8 +398,9 @@ def train_cmd(
     with Progress(TextColumn("training"), BarColumn(), MofNCompleteColumn(), TextColumn("loss {task.fields[loss]:.4f}"),
                   TimeRemainingColumn(), console=console, disable=not console.is_terminal) as progress:
         task = progress.add_task("train", total=epochs * n_batches, loss=0.0)
-        losses = train(index, out, cfg, resume=resume, on_batch=lambda loss: progress.update(task, advance=1, loss=loss))
-    typer.echo(f"wrote {out}: {len(losses)} epochs, loss per epoch " + ", ".join(f"{x:.4f}" for x in losses))
+        losses = train(index, out, cfg, resume=resume, on_batch=lambda loss: progress.update(task, advance=1, loss=loss),
+                       compute=compute)
+    typer.echo(f"wrote {out}: {len(losses)} epochs on {compute.describe()}, loss per epoch " + ", ".join(f"{x:.4f}" for x in losses))
 
 
 @eval_app.command("sot")
@@ -394,6 +413,7 @@ def eval_sot(
     frames: str | None = typer.Option(None, help="Frame range A:B of every sequence (B exclusive)."),
     seed: int = typer.Option(0, help="Random seed (crops, noise, random baselines)."),
     as_json: bool = typer.Option(False, "--json", help="Print accuracy, choices and mean_candidates as JSON."),
+    device: str = DeviceOpt(),
 ) -> None:
     """Single-object association accuracy of an embedding on ground-truth tracks."""
     import torch
@@ -415,7 +435,7 @@ def eval_sot(
     rng = None
     if frames is not None:
         rng = parse_frames(frames, min(s.num_frames for s in seqs))
-    result = evaluate_sot(seqs, scorer, parse_classes(classes), noise, seed, rng)
+    result = evaluate_sot(seqs, scorer, parse_classes(classes), noise, seed, rng, compute=compute_plan(device))
     if as_json:
         typer.echo(json.dumps(result.to_json()))
     else:
@@ -425,18 +445,25 @@ def eval_sot(
 @experiment_app.command("paper")
 def experiment_paper(
     out: Path = typer.Option(..., help="Output folder: results.md, results.json, data, pseudo-labels, checkpoints."),
-    profile: str = typer.Option("quick", help="quick (sized for under 20 minutes on two cores), full, or smoke (seconds, for tests)."),
-    seeds: int | None = typer.Option(None, help="Seeds; the profile's default (quick 2, full 3)."),
+    profile: str = typer.Option("quick", help="smoke (seconds, for tests), quick (at most 20 minutes on two cores), "
+                                "standard (the paper's design with 5 seeds and 100+ test tracks, about 90 minutes on two cores) "
+                                "or full (the paper's 1024-d network and training length; meant for a GPU)."),
+    seeds: int | None = typer.Option(None, help="Seeds; the profile's default (quick 3, standard 5, full 3)."),
+    device: str = DeviceOpt(),
+    as_json: bool = typer.Option(False, "--json", help="Print results.json instead of the tables."),
 ) -> None:
-    """The paper's Tables 1 and 2: three regimes, four ablations, baselines, with and without noise."""
+    """The paper's Tables 1-3 on the built-in world, and every claim as an effect with a 95 % interval and a verdict."""
     from ssda_core.experiment import run_paper_experiment
 
-    results = run_paper_experiment(out, profile, seeds, log=lambda m: typer.echo(m, err=True))
+    results = run_paper_experiment(out, profile, seeds, log=lambda m: typer.echo(m, err=True), device=device)
+    if as_json:
+        typer.echo(json.dumps(results, indent=1))
+        return
     typer.echo((out / "results.md").read_text())
     typer.echo(f"wrote {out / 'results.md'} and {out / 'results.json'} ({results['seconds']:.0f} s)")
 
 
-def _association_options(association: Path | None, checkpoint: Path | None):
+def _association_options(association: Path | None, checkpoint: Path | None, device: str = "auto"):
     """(association model or None, crop embedder or None) from the CLI options."""
     if association is None:
         if checkpoint is not None:
@@ -451,7 +478,7 @@ def _association_options(association: Path | None, checkpoint: Path | None):
             fail(f"{association}: this association model uses appearance; pass --checkpoint")
         from ssda_core.train import load_model
 
-        embedder = crop_embedder(load_model(checkpoint))
+        embedder = crop_embedder(load_model(checkpoint), compute=compute_plan(device))
     return model, embedder
 
 
@@ -463,6 +490,7 @@ def fit_association_cmd(
     split: str = typer.Option("train", help="The labelled split to fit on (never the evaluation split)."),
     out: Path = typer.Option(..., help="Output JSON."),
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+    device: str = DeviceOpt(),
 ) -> None:
     """Fit the logistic association score on (m, a, d, log m, log a, log d) from a labelled split."""
     from ssda_core.association import crop_embedder, fit_association, save_model
@@ -474,7 +502,7 @@ def fit_association_cmd(
     if checkpoint is not None:
         from ssda_core.train import load_model
 
-        embedder = crop_embedder(load_model(checkpoint))
+        embedder = crop_embedder(load_model(checkpoint), compute=compute_plan(device))
     model, info = fit_association(ds.sequences(split), detections, classes=parse_classes(classes), embedder=embedder)
     save_model(out, model, info)
     typer.echo(f"wrote {out}: features {', '.join(model.names)}; {info['pairs']} pairs ({info['positive']} positive), "

@@ -151,21 +151,19 @@ def save_model(path: str | Path, model: AssociationModel, info: dict) -> None:
     write_text_atomic(path, json.dumps({**model.to_json(), "fit": info}, indent=1) + "\n")
 
 
-def crop_embedder(model, n_points: int = 150):
+def crop_embedder(model, n_points: int = 150, compute=None):
     """embedder(frame, boxes) for :func:`collect_pairs` and tracking: normalised embeddings of
-    the boxes' aligned crops."""
-    import torch
-
+    the boxes' aligned crops, through :class:`FastEmbedding` on ``compute`` (a
+    :class:`ssda_core.compute.ComputePlan`; default what this machine does natively)."""
     from .embedding import FastEmbedding
     from .geometry import crop_and_align
 
-    fast = FastEmbedding(model)
+    fast = FastEmbedding(model, compute)
 
     def embed(frame, boxes: Boxes) -> np.ndarray:
         points = frame.points
         rng = np.random.default_rng(0)
         crops = np.stack([crop_and_align(points[:, :3], b, n_points=n_points, rng=rng).points for b in boxes.params])
-        e = fast(torch.from_numpy(crops.astype(np.float32)))
-        return torch.nn.functional.normalize(e, dim=1).numpy().astype(np.float64)
+        return fast.normalized(crops.astype(np.float32)).cpu().numpy().astype(np.float64)
 
     return embed

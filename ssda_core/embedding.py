@@ -18,6 +18,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+from .compute import ComputePlan, plan
+
 
 @dataclass(frozen=True)
 class EmbeddingConfig:
@@ -86,7 +88,8 @@ def triplet_loss(anchor: torch.Tensor, positive: torch.Tensor, negative: torch.T
 
 
 def embed(model: nn.Module, crops, batch_size: int = 256) -> torch.Tensor:
-    """Embeddings of many crops ((N, P, C) array or tensor) in eval mode, without gradients."""
+    """Embeddings of many crops ((N, P, C) array or tensor) through the module itself, in eval
+    mode, float32, without gradients: the reference the fast paths are checked against."""
     import numpy as np
 
     x = torch.as_tensor(np.asarray(crops, dtype=np.float32))
@@ -98,47 +101,134 @@ def embed(model: nn.Module, crops, batch_size: int = 256) -> torch.Tensor:
     return torch.cat(out) if out else torch.zeros((0, getattr(model, "dim", 1)))
 
 
+Layer = tuple[torch.Tensor, torch.Tensor]  # (W^T (C_in, C_out), b (C_out,)): rows @ W^T + b
+
+
+@dataclass(frozen=True)
+class FoldedWeights:
+    """The network as matmuls over points-as-rows, each Conv1d + BatchNorm (running
+    statistics) folded into one (W^T, b). Built from the parameters by differentiable
+    expressions, so gradients reach the Conv1d and BatchNorm parameters as through the module."""
+
+    transform: list[Layer] | None  # the T-Net's shared layers, 3 -> ... -> 256
+    head: list[Layer] | None  # its two Linear layers -> 9
+    layers: list[Layer]  # C -> ... -> D
+
+    @staticmethod
+    def of(model: "PointNetEmbedding") -> "FoldedWeights":
+        t = model.transform
+        head = None if t is None else [(m.weight.t(), m.bias) for m in t.head if isinstance(m, nn.Linear)]
+        return FoldedWeights(None if t is None else _fold(t.features), head, _fold(model.features))
+
+    def cast(self, dtype: torch.dtype, detach: bool = False, device: torch.device | None = None) -> "FoldedWeights":
+        """The same weights in ``dtype`` (on ``device``); the cast is differentiable unless ``detach``."""
+        def conv(layers):
+            if layers is None:
+                return None
+            return [((w.detach() if detach else w).to(device, dtype), (b.detach() if detach else b).to(device, dtype)) for w, b in layers]
+        return FoldedWeights(conv(self.transform), conv(self.head), conv(self.layers))
+
+
+def _rows_mlp(x: torch.Tensor, layers: list[Layer]) -> torch.Tensor:
+    for w, b in layers:
+        x = torch.relu(torch.addmm(b, x, w))
+    return x
+
+
+class _LinearMaxPool(torch.autograd.Function):
+    """max over points of ``x @ W + b`` for (B, N, C) x, in chunks of crops so that the (N, D)
+    pre-pool activations stay in cache and are never kept: only the winning point per
+    channel is. Its backward scatters each channel's gradient to that point (a dense (chunk,
+    N, D) matrix, in cache) and runs the two matmuls from it: about 3x faster than autograd
+    through ``amax`` on the 1024-d layer (bfloat16, 2 cores, measured)."""
+
+    @staticmethod
+    def forward(ctx, x, w, b, chunk: int):
+        B, N, C = x.shape
+        values = x.new_empty(B, w.shape[1])
+        winner = torch.empty(B, w.shape[1], dtype=torch.long, device=x.device)
+        for i in range(0, B, chunk):
+            z = torch.addmm(b, x[i:i + chunk].reshape(-1, C), w).view(-1, N, w.shape[1])
+            torch.max(z, dim=1, out=(values[i:i + chunk], winner[i:i + chunk]))
+        ctx.save_for_backward(x, w, winner)
+        ctx.chunk = chunk
+        return values
+
+    @staticmethod
+    def backward(ctx, grad):
+        x, w, winner = ctx.saved_tensors
+        B, N, C = x.shape
+        D = w.shape[1]
+        grad = grad.to(x.dtype)
+        grad_x = torch.empty_like(x)
+        grad_w = torch.zeros(C, D, dtype=torch.float32, device=x.device)
+        for i in range(0, B, ctx.chunk):
+            g = grad[i:i + ctx.chunk]
+            dense = torch.zeros(len(g), N, D, dtype=x.dtype, device=x.device)
+            dense = dense.scatter_(1, winner[i:i + ctx.chunk].unsqueeze(1), g.unsqueeze(1)).view(-1, D)
+            grad_x[i:i + ctx.chunk] = (dense @ w.t()).view(-1, N, C)
+            grad_w += (x[i:i + ctx.chunk].reshape(-1, C).t() @ dense).float()
+        return grad_x, grad_w.to(w.dtype), grad.float().sum(0).to(w.dtype), None
+
+
+def linear_max(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor, chunk: int = 8) -> torch.Tensor:
+    """(B, N, C) -> (B, D): ``max_n (x[:, n] @ w + b)``; with gradients through
+    :class:`_LinearMaxPool`, without them through ``amax`` (the faster reduction) per chunk."""
+    if torch.is_grad_enabled() and (x.requires_grad or w.requires_grad or b.requires_grad):
+        return _LinearMaxPool.apply(x, w, b, chunk)
+    B, N, C = x.shape
+    return torch.cat([torch.addmm(b, x[i:i + chunk].reshape(-1, C), w).view(-1, N, w.shape[1]).amax(dim=1)
+                      for i in range(0, B, chunk)])
+
+
+def folded_forward(weights: FoldedWeights, crops: torch.Tensor) -> torch.Tensor:
+    """crops (B, N, C) -> embeddings (B, D): the module's forward with its BatchNorm at the
+    running statistics (eval mode, or training with frozen BatchNorm), points as matmul rows,
+    in the dtype of ``weights`` (``crops`` must have it too). The T-Net's last ReLU is taken
+    after its max-pool: max and ReLU commute."""
+    B, N, C = crops.shape
+    x = crops
+    if weights.transform is not None:
+        h = _rows_mlp(x[..., :3].reshape(B * N, 3), weights.transform[:-1]).view(B, N, -1)
+        g = torch.relu(linear_max(h, *weights.transform[-1]))
+        (w1, b1), (w2, b2) = weights.head
+        t = torch.addmm(b2, torch.relu(torch.addmm(b1, g, w1)), w2).view(B, 3, 3)
+        t = t + torch.eye(3, device=t.device, dtype=t.dtype)
+        xyz = torch.bmm(x[..., :3], t.transpose(1, 2))
+        x = torch.cat([xyz, x[..., 3:]], dim=2)
+    h = _rows_mlp(x.reshape(B * N, C), weights.layers[:-1]).view(B, N, -1)
+    return linear_max(h, *weights.layers[-1])
+
+
 class FastEmbedding:
-    """Inference-only PointNet: each Conv1d + BatchNorm (eval statistics) folded into one
-    matrix, points as rows of matmuls, optional bfloat16 (AMX / AVX-512 on these CPUs), chunks
-    of crops so that the widest activations stay in cache. Same embeddings as the model in
-    eval mode (to rounding; a test compares them)."""
+    """Inference-only PointNet for every tool that embeds (mining, SOT scoring, tracking with
+    appearance, the debugger): the folded matmuls of :func:`folded_forward` on the device and
+    in the precision of a :class:`ssda_core.compute.ComputePlan` (by default what this machine
+    does natively and fastest), in chunks of crops so that the widest activations stay in
+    cache on a CPU. Same embeddings as the module in eval mode (float32: to rounding; bfloat16:
+    cosine > 0.999; a test compares them). Returns float32 on the plan's device."""
 
-    def __init__(self, model: PointNetEmbedding, bf16: bool = True, chunk: int = 32):
-        model = model.eval()
-        self.bf16 = bf16
-        self.chunk = chunk
-        self.transform = None
-        if model.transform is not None:
-            self.transform = (_fold(model.transform.features), [l for l in model.transform.head if isinstance(l, nn.Linear)])
-        self.layers = _fold(model.features)
+    def __init__(self, model: "PointNetEmbedding", compute: ComputePlan | None = None, chunk: int | None = None):
+        self.plan = compute if compute is not None else plan()
+        self.chunk = chunk or (32 if self.plan.device.type == "cpu" else 4096)
+        self.weights = FoldedWeights.of(model.eval()).cast(self.plan.dtype, detach=True, device=self.plan.device)
+        self.dim = model.dim
 
-    def _mlp(self, x: torch.Tensor, layers, last_relu: bool) -> torch.Tensor:
-        for k, (w, b) in enumerate(layers):
-            x = torch.addmm(b, x, w)
-            if last_relu or k < len(layers) - 1:
-                x = torch.relu(x)
-        return x
-
-    def __call__(self, crops: torch.Tensor) -> torch.Tensor:
+    def __call__(self, crops) -> torch.Tensor:
+        x = torch.as_tensor(crops)
         out = []
-        with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bf16):
-            for i in range(0, len(crops), self.chunk):
-                x = crops[i:i + self.chunk]
-                B, N, C = x.shape
-                if self.transform is not None:
-                    feats, (l1, l2) = self.transform
-                    g = self._mlp(x[..., :3].reshape(B * N, 3), feats, True).view(B, N, -1).amax(dim=1)
-                    t = l2(torch.relu(l1(g))).view(B, 3, 3) + torch.eye(3)
-                    xyz = torch.bmm(x[..., :3], t.transpose(1, 2).to(x.dtype))
-                    x = torch.cat([xyz, x[..., 3:]], dim=2)
-                h = self._mlp(x.reshape(B * N, C), self.layers, False)
-                out.append(h.view(B, N, -1).amax(dim=1).float())
-        return torch.cat(out)
+        with torch.no_grad():
+            for i in range(0, len(x), self.chunk):
+                chunk = x[i:i + self.chunk].to(self.plan.device, self.plan.dtype, non_blocking=True)
+                out.append(folded_forward(self.weights, chunk).float())
+        return torch.cat(out) if out else torch.zeros((0, self.dim), device=self.plan.device)
+
+    def normalized(self, crops) -> torch.Tensor:
+        return F.normalize(self(crops), dim=1)
 
 
-def _fold(seq: nn.Sequential) -> list[tuple[torch.Tensor, torch.Tensor]]:
-    """(W^T, b) per Conv1d(1x1) + BatchNorm1d pair, the BatchNorm folded in."""
+def _fold(seq: nn.Sequential) -> list[Layer]:
+    """(W^T, b) per Conv1d(1x1) + BatchNorm1d pair, the BatchNorm's running statistics folded in."""
     mods = list(seq)
     out = []
     for i, m in enumerate(mods):
@@ -147,5 +237,5 @@ def _fold(seq: nn.Sequential) -> list[tuple[torch.Tensor, torch.Tensor]]:
             scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
             w = m.weight.squeeze(-1) * scale[:, None]
             b = (m.bias - bn.running_mean) * scale + bn.bias
-            out.append((w.t().contiguous().detach(), b.detach()))
+            out.append((w.t(), b))
     return out

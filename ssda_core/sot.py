@@ -15,6 +15,8 @@ import numpy as np
 import torch
 
 from .boxes import CLASSES
+from .compute import ComputePlan
+from .embedding import FastEmbedding
 from .errors import ConfigError, MissingDataError
 from .geometry import crop_and_align
 
@@ -44,11 +46,13 @@ def _crops(points, boxes, rng, n_points=150):
 
 @dataclass(frozen=True)
 class SotTrial:
-    """One choice: the anchor's crop (P, 3), the candidates' crops (n, P, 3), the right index."""
+    """One choice: the anchor's crop (P, 3), the candidates' crops (n, P, 3), the right index,
+    and the truth track it belongs to (sequence-qualified), by which the intervals resample."""
 
     anchor: np.ndarray
     candidates: np.ndarray
     target: int
+    track: int = -1
 
 
 def collect_trials(sequences, classes=CLASSES, noise: bool = False, seed: int = 0,
@@ -56,7 +60,7 @@ def collect_trials(sequences, classes=CLASSES, noise: bool = False, seed: int = 
     """The choices of the protocol above, with their crops (made once, scored by any model)."""
     rng = np.random.default_rng(seed)
     trials: list[SotTrial] = []
-    for seq in sequences:
+    for s_index, seq in enumerate(sequences):
         if not seq.has_points:
             raise MissingDataError(f"sequence {seq.name}", "no point clouds (SOT accuracy needs crops)")
         if seq.gt is None:
@@ -84,20 +88,24 @@ def collect_trials(sequences, classes=CLASSES, noise: bool = False, seed: int = 
                 boxes = perturb(gt.params[sel], rng) if noise else gt.params[sel]
                 cand = _crops(points, boxes, rng)
                 for k in targets:
-                    trials.append(SotTrial(anchors[int(ids[sel[k]])], cand, k))
+                    tid = int(ids[sel[k]])
+                    trials.append(SotTrial(anchors[tid], cand, k, s_index * 1_000_000 + tid))
         if on_sequence is not None:
             on_sequence()
     return trials
 
 
-def score_trials(trials: list[SotTrial], scorer: str | torch.nn.Module, seed: int = 0, batch: int = 512) -> SotResult:
-    """Accuracy of ``scorer`` (a model, or "random-choice") on collected trials."""
+def trial_choices(trials: list[SotTrial], scorer: str | torch.nn.Module, seed: int = 0, batch: int = 512,
+                  compute: ComputePlan | None = None) -> np.ndarray:
+    """(T,) bool: whether ``scorer`` (a model, or "random-choice") chose right in each trial; a
+    model embeds through :class:`FastEmbedding` on ``compute`` (default: what this machine does
+    natively), each frame's shared candidates once."""
     if not trials:
         raise ConfigError("no usable track: no frame has a tracked object beside another of its class")
     rng = np.random.default_rng(seed)
     n_cand = np.array([len(t.candidates) for t in trials])
+    targets = np.array([t.target for t in trials])
     if isinstance(scorer, torch.nn.Module):
-        scorer.eval()
         # The trials of a frame share its candidates' crops (one array): embed each once.
         first: dict[int, int] = {}  # id of a candidates array -> its first trial
         for k, t in enumerate(trials):
@@ -106,30 +114,29 @@ def score_trials(trials: list[SotTrial], scorer: str | torch.nn.Module, seed: in
         offsets = np.cumsum([0] + [len(trials[k].candidates) for k in unique])
         start_of = {id(trials[k].candidates): int(o) for k, o in zip(unique, offsets)}
         flat = np.concatenate([np.stack([t.anchor for t in trials])] + [trials[k].candidates for k in unique])
-        emb = torch.cat([_embed(scorer, flat[i:i + batch]) for i in range(0, len(flat), batch)])
+        fast = FastEmbedding(scorer, compute)
+        emb = torch.cat([fast.normalized(flat[i:i + batch]) for i in range(0, len(flat), batch)]).cpu()
         anchors, cands = emb[: len(trials)], emb[len(trials):]
-        correct = 0
-        for k, t in enumerate(trials):
-            off = start_of[id(t.candidates)]
-            pick = int(torch.argmax(cands[off:off + len(t.candidates)] @ anchors[k]))
-            correct += int(pick == t.target)
+        picks = np.array([int(torch.argmax(cands[start_of[id(t.candidates)]:start_of[id(t.candidates)] + len(t.candidates)] @ anchors[k]))
+                          for k, t in enumerate(trials)])
     elif scorer == "random-choice":
-        correct = int(sum(int(rng.integers(n)) == t.target for n, t in zip(n_cand, trials)))
+        picks = np.array([int(rng.integers(n)) for n in n_cand])
     else:
         raise ConfigError(f"unknown SOT scorer {scorer!r}")
-    return SotResult(100.0 * correct / len(trials), len(trials), float(n_cand.mean()))
+    return picks == targets
+
+
+def score_trials(trials: list[SotTrial], scorer: str | torch.nn.Module, seed: int = 0, batch: int = 512,
+                 compute: ComputePlan | None = None) -> SotResult:
+    """Accuracy of ``scorer`` (see :func:`trial_choices`) on collected trials."""
+    correct = trial_choices(trials, scorer, seed, batch, compute)
+    return SotResult(100.0 * float(correct.mean()), len(trials), float(np.mean([len(t.candidates) for t in trials])))
 
 
 def evaluate_sot(sequences, scorer: str | torch.nn.Module, classes=CLASSES, noise: bool = False, seed: int = 0,
-                 frames: tuple[int, int] | None = None, on_sequence=None) -> SotResult:
+                 frames: tuple[int, int] | None = None, on_sequence=None, compute: ComputePlan | None = None) -> SotResult:
     """``scorer``: a model, or "random-choice" (a uniformly random candidate)."""
     if not isinstance(scorer, torch.nn.Module) and scorer != "random-choice":
         raise ConfigError(f"unknown SOT scorer {scorer!r}")
-    return score_trials(collect_trials(sequences, classes, noise, seed, frames, on_sequence), scorer, seed)
+    return score_trials(collect_trials(sequences, classes, noise, seed, frames, on_sequence), scorer, seed, compute=compute)
 
-
-def _embed(model, crops):
-    if model is None:
-        return None
-    with torch.no_grad():
-        return torch.nn.functional.normalize(model(torch.from_numpy(np.asarray(crops, np.float32))), dim=1)

@@ -17,8 +17,17 @@ from typing import Callable
 
 import numpy as np
 import torch
+from torch.nn import functional as F
 
-from .embedding import EmbeddingConfig, FastEmbedding, PointNetEmbedding, triplet_loss
+from .compute import ComputePlan, plan
+from .embedding import (
+    EmbeddingConfig,
+    FastEmbedding,
+    FoldedWeights,
+    PointNetEmbedding,
+    folded_forward,
+    triplet_loss,
+)
 from .errors import ConfigError, DataFormatError, MissingDataError
 from .io import atomic_path
 
@@ -106,9 +115,31 @@ class TripletIndex:
             cand = by_frame[int(group[i])]
             self.negatives.append(cand[(self.track[cand] != self.track[i]) & (self.cls[cand] == self.cls[i])])
         self.anchors = np.array([i for i in range(len(self.track)) if eligible[i] and len(self.positives[i]) and len(self.negatives[i])], np.int64)
+        # The same lists flat (row i's are rows[ptr[i]:ptr[i + 1]]), for sampling a batch at once.
+        self.positive_ptr, self.positive_rows = _flat(self.positives)
+        self.negative_ptr, self.negative_rows = _flat(self.negatives)
 
     def cac(self, a: np.ndarray, p: np.ndarray) -> np.ndarray:
         return np.exp(self.cum_log_ac[p] - self.cum_log_ac[a])
+
+    def candidates(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The negative candidates of anchors ``a`` (B,) as a padded (B, C) matrix of rows and its
+        (B, C) validity mask, C the most any of them has."""
+        lo, n = self.negative_ptr[a], self.negative_ptr[a + 1] - self.negative_ptr[a]
+        cols = np.arange(int(n.max()) if len(a) else 0)
+        valid = cols[None, :] < n[:, None]
+        return self.negative_rows[np.where(valid, lo[:, None] + cols[None, :], 0)], valid
+
+
+def _flat(lists: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    ptr = np.zeros(len(lists) + 1, np.int64)
+    ptr[1:] = np.cumsum([len(x) for x in lists])
+    return ptr, (np.concatenate(lists).astype(np.int64) if lists else np.zeros(0, np.int64))
+
+
+def _pick(ptr: np.ndarray, rows: np.ndarray, a: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One uniformly drawn member of each of the lists ``a`` (B,) of a flat (ptr, rows)."""
+    return rows[ptr[a] + rng.integers(0, ptr[a + 1] - ptr[a])]
 
 
 def _checkpoint_payload(model, optimizer, epoch, rng, config: TrainConfig, emb: EmbeddingConfig, losses) -> dict:
@@ -154,16 +185,31 @@ def load_model(path: str | Path) -> PointNetEmbedding:
     return model
 
 
+LOOPS = ("fused", "reference")
+
+
 def train(index: TripletIndex, out: str | Path, config: TrainConfig = TrainConfig(), resume: bool = False,
-          emb: EmbeddingConfig = EmbeddingConfig(), on_batch: Callable[[float], None] | None = None) -> list[float]:
-    """Train and checkpoint to ``out`` after every epoch. Returns the mean loss per epoch."""
+          emb: EmbeddingConfig = EmbeddingConfig(), on_batch: Callable[[float], None] | None = None,
+          compute: ComputePlan | None = None, loop: str = "fused", stats: dict | None = None) -> list[float]:
+    """Train and checkpoint to ``out`` after every epoch. Returns the mean loss per epoch.
+
+    ``compute``: device and matmul precision (default :func:`ssda_core.compute.plan`, what the
+    machine does natively). ``loop="fused"`` (default) embeds each distinct crop of a batch once,
+    mines negatives for the whole batch in one masked matmul and runs the network as folded
+    matmuls (:func:`fused_batch`); ``"reference"`` is the loop of ssda 0.1 (module forward of
+    anchor, positive and negative, one Python step per triplet; kept for the benchmark and the
+    equivalence test). With frozen BatchNorm the two compute the same loss and gradients for
+    the same triplets (float32; a test)."""
+    if loop not in LOOPS:
+        raise ConfigError(f"loop must be one of {', '.join(LOOPS)}, got {loop!r}")
     if len(index.anchors) == 0:
         raise ConfigError("no usable triplet: no track has two usable detections with another detection of its class in the frame")
     made, asked = (index.min_points, index.max_gap, index.min_track_length), (config.min_points, config.max_gap, config.min_track_length)
     if made != asked:  # the checkpoint records the config: it must be what the triplets were drawn by
         raise ConfigError(f"the triplet index was made with min_points, max_gap, min_track_length {made}, the config says {asked}")
+    compute = compute if compute is not None else plan()
     torch.manual_seed(config.seed)
-    model = PointNetEmbedding(emb)
+    model = PointNetEmbedding(emb).to(compute.device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     rng = np.random.default_rng(config.seed)
     losses: list[float] = []
@@ -178,37 +224,20 @@ def train(index: TripletIndex, out: str | Path, config: TrainConfig = TrainConfi
         start_epoch = payload["epoch"]
         losses = list(payload["losses"])
     n_batches = config.batches_per_epoch or max(1, len(index.anchors) // config.batch_size)
-    crops = torch.from_numpy(index.crops)
+    # Without frozen BatchNorm an embedding depends on its batch: only the reference loop applies.
+    fused = loop == "fused" and config.freeze_batchnorm
+    crops = torch.from_numpy(index.crops).to(compute.device)
     for epoch in range(start_epoch, config.epochs):
         epoch_losses = []
         for _ in range(n_batches):
-            a = rng.choice(index.anchors, size=config.batch_size, replace=len(index.anchors) < config.batch_size)
-            p = np.array([rng.choice(index.positives[i]) for i in a])
-            if config.hard_negatives:
-                # The hardest negative under the current network: one batched no-grad pass
-                # over every candidate of the batch.
-                cand = [index.negatives[i] for i in a]
-                flat = np.concatenate(cand)
-                # The folded bfloat16 forward: the same embeddings to ~1e-5 in cosine, much faster.
-                emb_all = torch.nn.functional.normalize(FastEmbedding(model)(crops[np.concatenate([a, flat])]), dim=1)
-                anchor_e, cand_e = emb_all[: len(a)], emb_all[len(a):]
-                n, off = [], 0
-                for k, c in enumerate(cand):
-                    sims = cand_e[off:off + len(c)] @ anchor_e[k]
-                    n.append(c[int(torch.argmax(sims))])
-                    off += len(c)
-                n = np.array(n)
+            if fused:
+                a = rng.choice(index.anchors, size=config.batch_size, replace=len(index.anchors) < config.batch_size)
+                p = _pick(index.positive_ptr, index.positive_rows, a, rng)
+                n = None if config.hard_negatives else _pick(index.negative_ptr, index.negative_rows, a, rng)
+                w = index.cac(a, p) if config.uncertainty else np.ones(len(a))
+                loss = fused_batch(model, crops, index, a, p, n, w, compute, stats)
             else:
-                n = np.array([rng.choice(index.negatives[i]) for i in a])
-            w = torch.as_tensor(index.cac(a, p) if config.uncertainty else np.ones(len(a)), dtype=torch.float32)
-            model.train()
-            if config.freeze_batchnorm:
-                for module in model.modules():
-                    if isinstance(module, torch.nn.BatchNorm1d):
-                        module.eval()
-            out_e = model(crops[np.concatenate([a, p, n])])
-            ea, ep, en = out_e.split(len(a))
-            loss = triplet_loss(ea, ep, en, w)
+                loss = reference_batch(model, crops, index, config, rng)
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
@@ -218,3 +247,65 @@ def train(index: TripletIndex, out: str | Path, config: TrainConfig = TrainConfi
         losses.append(float(np.mean(epoch_losses)))
         save_checkpoint(out, _checkpoint_payload(model, optimizer, epoch + 1, rng, config, emb, losses))
     return losses
+
+
+def fused_batch(model: PointNetEmbedding, crops: torch.Tensor, index: TripletIndex, a: np.ndarray, p: np.ndarray,
+                n: np.ndarray | None, weight: np.ndarray, compute: ComputePlan, stats: dict | None = None) -> torch.Tensor:
+    """The loss of one batch of triplets (anchors a, positives p (B,) rows of ``crops``), the
+    negatives ``n`` given or, with ``n=None``, the hardest candidate of each anchor under the
+    current network. Each distinct crop is embedded once per pass: the mining pass (no
+    gradient) over the anchors and all their candidates, the training pass over the distinct
+    rows of a, p and n. Needs the BatchNorm frozen (its running statistics are folded in).
+    ``stats`` (optional) counts the crops each pass embedded, for the benchmark's FLOP count."""
+    dev, dtype = compute.device, compute.dtype
+    if n is None:
+        cand, valid = index.candidates(a)
+        rows, inverse = np.unique(np.concatenate([a, cand.ravel()]), return_inverse=True)
+        with torch.no_grad():
+            weights = FoldedWeights.of(model).cast(dtype, detach=True)
+            e = F.normalize(folded_forward(weights, crops[torch.from_numpy(rows).to(dev)].to(dtype)).float(), dim=1)
+        sims = e[torch.from_numpy(inverse[: len(a)]).to(dev)] @ e.t()  # (B, distinct rows)
+        cand_cols = torch.from_numpy(inverse[len(a):].reshape(cand.shape)).to(dev)
+        sims = sims.gather(1, cand_cols).masked_fill(~torch.from_numpy(valid).to(dev), -torch.inf)
+        n = cand[np.arange(len(a)), sims.argmax(dim=1).cpu().numpy()]
+        if stats is not None:
+            stats["mined"] = stats.get("mined", 0) + len(rows)
+    rows, inverse = np.unique(np.concatenate([a, p, n]), return_inverse=True)
+    if stats is not None:
+        stats["trained"] = stats.get("trained", 0) + len(rows)
+    # Master weights stay float32 (Adam updates them); the matmuls run in the plan's dtype.
+    e = folded_forward(FoldedWeights.of(model).cast(dtype), crops[torch.from_numpy(rows).to(dev)].to(dtype)).float()
+    ea, ep, en = e[torch.from_numpy(inverse).to(dev)].split(len(a))
+    return triplet_loss(ea, ep, en, torch.as_tensor(weight, dtype=torch.float32, device=dev))
+
+
+def reference_batch(model: PointNetEmbedding, crops: torch.Tensor, index: TripletIndex, config: TrainConfig,
+                    rng: np.random.Generator, hardest: Callable | None = None) -> torch.Tensor:
+    """The loss of one batch as ssda 0.1 computed it: triplets drawn one at a time, the
+    negatives mined through :class:`FastEmbedding` in bfloat16 whatever the machine
+    (``hardest`` overrides that embedder), the module's forward over anchors, positives and
+    negatives concatenated."""
+    a = rng.choice(index.anchors, size=config.batch_size, replace=len(index.anchors) < config.batch_size)
+    p = np.array([rng.choice(index.positives[i]) for i in a])
+    if config.hard_negatives:
+        cand = [index.negatives[i] for i in a]
+        flat = np.concatenate(cand)
+        embedder = hardest or FastEmbedding(model, ComputePlan(crops.device, torch.bfloat16, "ssda 0.1"))
+        emb_all = F.normalize(embedder(crops[np.concatenate([a, flat])]), dim=1)
+        anchor_e, cand_e = emb_all[: len(a)], emb_all[len(a):]
+        n, off = [], 0
+        for k, c in enumerate(cand):
+            sims = cand_e[off:off + len(c)] @ anchor_e[k]
+            n.append(c[int(torch.argmax(sims))])
+            off += len(c)
+        n = np.array(n)
+    else:
+        n = np.array([rng.choice(index.negatives[i]) for i in a])
+    w = torch.as_tensor(index.cac(a, p) if config.uncertainty else np.ones(len(a)), dtype=torch.float32, device=crops.device)
+    model.train()  # after the mining, which ran in eval mode
+    if config.freeze_batchnorm:
+        for module in model.modules():
+            if isinstance(module, torch.nn.BatchNorm1d):
+                module.eval()
+    ea, ep, en = model(crops[np.concatenate([a, p, n])]).split(len(a))
+    return triplet_loss(ea, ep, en, w)

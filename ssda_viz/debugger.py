@@ -62,13 +62,20 @@ def record_sequence(
     hard_negative_anchors: int = 3,
     flush_every: int = 10,
     viewer_url: str | None = None,
+    compute=None,
 ) -> RecordSummary:
     """Track ``sequence`` with detections ``source`` ("gt" for truth boxes) and record it.
     With an ``embedding`` model (and point clouds), also log hard negatives for a few anchors
-    per frame (see :func:`_log_hard_negatives`). Per-frame data is sent ``flush_every`` frames
+    per frame (see :func:`_log_hard_negatives`), embedded through
+    :class:`ssda_core.embedding.FastEmbedding` on ``compute`` (a
+    :class:`ssda_core.compute.ComputePlan`; default what this machine does natively). Per-frame data is sent ``flush_every`` frames
     at a time (see :class:`~ssda_viz.recording.FrameColumns`). With ``viewer_url`` the
     recording also streams live to that viewer."""
     start, stop = frames if frames is not None else (0, sequence.num_frames)
+    if embedding is not None:
+        from ssda_core.embedding import FastEmbedding
+
+        embedding = FastEmbedding(embedding, compute)
     tracker = Tracker(config, classes)
     previous_crops: dict[int, np.ndarray] = {}  # track id -> crop of its last detection
     summary = RecordSummary(Path(path))
@@ -281,14 +288,12 @@ def _assign(judge: R.Judge, track_id: int, truth: int) -> None:
     judge.object_track[truth] = track_id
 
 
-def _log_hard_negatives(rec, model, records, dets: Boxes, points: np.ndarray, previous: dict, n_anchors: int) -> dict:
+def _log_hard_negatives(rec, embedder, records, dets: Boxes, points: np.ndarray, previous: dict, n_anchors: int) -> dict:
     """For the ``n_anchors`` least confident matches of the frame: the anchor (the track's
     previous detection), the positive (its match now) and the hardest negative (the other
     detection of the class now most similar to the anchor), as aligned crops side by side
     under ``/hard_negatives/<k>``, with their cosines and the positive pair's CAC (one step:
     the match's AC). Returns the crops of this frame's matched and new tracks."""
-    import torch
-
     from ssda_core.geometry import crop_and_align
 
     rng = np.random.default_rng(0)
@@ -316,8 +321,7 @@ def _log_hard_negatives(rec, model, records, dets: Boxes, points: np.ndarray, pr
         neg_js = [int(j) for j in r.detection_indices if int(j) != pos_j]
         anchor = previous[tid]
         batch = np.stack([anchor, crop(pos_j)] + [crop(j) for j in neg_js]).astype(np.float32)
-        with torch.no_grad():
-            e = torch.nn.functional.normalize(model(torch.from_numpy(batch)), dim=1)
+        e = embedder.normalized(batch).cpu()
         cos = (e[1:] @ e[0]).numpy()
         base = f"{R.PATH_HARD_NEGATIVES}/{k}"
         layout = [("anchor", anchor, (255, 255, 255)), ("positive", batch[1], (80, 220, 80))]

@@ -196,28 +196,108 @@ def test_experiment_paper_smoke_profile_writes_both_tables(tmp_path):
         assert 0 <= row["accuracy"] <= 100
     assert set(results["table2"]) == {"weakly", "self"}
     assert all(set(v) == {"none", "uncertainty", "hard-negatives", "both"} for v in results["table2"].values())
+    # Every claim: an effect inside its interval, the paper's effect where it gives one, a verdict.
+    claims = results["claims"]
+    assert {"self vs oracle", "self vs random-init (noise)", "uncertainty alone (self)",
+            "hard negatives on top of uncertainty (weakly)"} <= set(claims)
+    assert any(k.startswith("appearance in tracking: AMOTA") for k in claims)
+    for c in claims.values():
+        assert set(c) == {"effect", "ci_low", "ci_high", "paper_effect", "verdict"}
+        assert c["ci_low"] <= c["effect"] <= c["ci_high"]
+        assert c["verdict"] in ("reproduced", "refuted", "inconclusive")
+    assert claims["self vs random-init"]["paper_effect"] == 3.6
+    assert set(results["table3"]) >= {"motion", "motion + score", "motion + score + appearance"}
     md = (tmp_path / "exp" / "results.md").read_text()
-    assert "Table 1" in md and "Table 2" in md and "42.9" in md
+    assert "Table 1" in md and "Table 2" in md and "42.9" in md and "Table 3" in md and "| verdict |" in md
     r = run_cli("experiment", "paper", "--profile", "huge", "--out", tmp_path / "x")
     assert r.returncode == 2 and "--profile must be one of" in r.stderr
 
 
-def test_fast_embedding_matches_the_model():
-    from ssda_core.embedding import FastEmbedding
-
+def _warm_model(config=EmbeddingConfig()):
     torch.manual_seed(1)
-    model = PointNetEmbedding()
+    model = PointNetEmbedding(config)
     model.train()
     with torch.no_grad():
         model(torch.randn(32, 150, 3))  # move the BatchNorm statistics off their defaults
-    model.eval()
+    return model.eval()
+
+
+@pytest.mark.parametrize("precision", ["fp32", "bf16", "auto"])
+def test_every_fast_path_matches_the_module(precision):
+    """Each path a machine may pick, forced here whatever this CPU has (CUDA's code path is the
+    same code on another device)."""
+    from ssda_core.compute import plan
+    from ssda_core.embedding import FastEmbedding, embed
+
+    model = _warm_model()
     x = torch.randn(40, 150, 3)
-    with torch.no_grad():
-        ref = model(x)
-    fp32 = FastEmbedding(model, bf16=False)(x)
-    assert torch.allclose(fp32, ref, rtol=1e-4, atol=1e-4)
-    bf16 = FastEmbedding(model)(x)
-    assert torch.nn.functional.cosine_similarity(bf16, ref).min() > 0.999
+    ref = embed(model, x)
+    fast = FastEmbedding(model, plan("cpu", precision))
+    got = fast(x)
+    assert got.shape == ref.shape and got.dtype == torch.float32
+    if fast.plan.dtype == torch.float32:
+        assert torch.allclose(got, ref, rtol=1e-4, atol=1e-4)
+    assert torch.nn.functional.cosine_similarity(got, ref).min() > 0.999
+    assert fast(x[:0]).shape == (0, model.dim)
+
+
+def test_folded_training_forward_has_the_modules_gradients():
+    """The fused loop's forward (BatchNorm folded, points as matmul rows, the custom max-pool
+    backward) gives the module's embeddings and the same gradients for every parameter."""
+    from ssda_core.embedding import FoldedWeights, folded_forward
+
+    model = _warm_model(EmbeddingConfig(widths=(16, 32, 64)))
+    x = torch.randn(6, 150, 3)
+    g = torch.randn(6, 64)
+    (model(x) * g).sum().backward()
+    ref = {n: p.grad.clone() for n, p in model.named_parameters()}
+    model.zero_grad()
+    (folded_forward(FoldedWeights.of(model), x) * g).sum().backward()
+    for n, p in model.named_parameters():
+        assert torch.allclose(p.grad, ref[n], rtol=1e-4, atol=1e-5), n
+
+
+@pytest.mark.parametrize("hard", [True, False])
+def test_fused_batch_gives_the_reference_loss_and_gradients(hard):
+    """For the same triplets (the reference's own draws), the fused loop's batch -- each
+    distinct crop once, the negatives mined in one masked matmul -- gives ssda 0.1's loss and
+    gradients (float32 both), hard negatives or random ones."""
+    from ssda_core.compute import plan
+    from ssda_core.embedding import FastEmbedding
+    from ssda_core.train import fused_batch, reference_batch
+
+    idx = TripletIndex([_shard(np.random.default_rng(3), n_tracks=6)], 20, 10)
+    model = _warm_model(SMALL)
+    crops = torch.from_numpy(idx.crops)
+    cfg = TrainConfig(batch_size=12, hard_negatives=hard)
+    fp32 = plan("cpu", "fp32")
+    loss = reference_batch(model, crops, idx, cfg, np.random.default_rng(5), hardest=FastEmbedding(model, fp32))
+    loss.backward()
+    ref = [p.grad.clone() for p in model.parameters()]
+    model.zero_grad()
+    rng = np.random.default_rng(5)  # the reference's draws, in its order
+    a = rng.choice(idx.anchors, size=12, replace=len(idx.anchors) < 12)
+    p = np.array([rng.choice(idx.positives[i]) for i in a])
+    n = None if hard else np.array([rng.choice(idx.negatives[i]) for i in a])
+    stats: dict = {}
+    got = fused_batch(model, crops, idx, a, p, n, idx.cac(a, p), fp32, stats)
+    got.backward()
+    assert got.item() == pytest.approx(loss.item(), rel=1e-5) and loss.item() > 0
+    for r, q in zip(ref, model.parameters()):
+        assert torch.allclose(q.grad, r, rtol=1e-4, atol=1e-6)
+    assert stats["trained"] <= 3 * 12 and (stats.get("mined", 0) > 0) == hard
+
+
+def test_training_loops_both_learn_and_bfloat16_training_runs(tmp_path):
+    from ssda_core.compute import plan
+
+    idx = TripletIndex([_shard(np.random.default_rng(4))], 20, 10)
+    cfg = TrainConfig(epochs=2, batch_size=8, lr=1e-3, batches_per_epoch=4, seed=0)
+    for loop, precision in (("fused", "bf16"), ("reference", "fp32")):
+        losses = train(idx, tmp_path / f"{loop}.pt", cfg, emb=SMALL, loop=loop, compute=plan("cpu", precision))
+        assert len(losses) == 2 and all(np.isfinite(losses))
+    with pytest.raises(ConfigError, match="loop must be one of"):
+        train(idx, tmp_path / "x.pt", cfg, emb=SMALL, loop="fast")
 
 
 def test_sot_scoring_embeds_shared_candidates_once_with_the_same_choices():
@@ -237,7 +317,10 @@ def test_sot_scoring_embeds_shared_candidates_once_with_the_same_choices():
             e = torch.nn.functional.normalize(model(torch.from_numpy(np.concatenate([t.anchor[None], t.candidates]))), dim=1)
         return int(torch.argmax(e[1:] @ e[0]))
 
+    from ssda_core.compute import plan
+
     expected = 100.0 * sum(choice(t) == t.target for t in shared) / len(shared)
     assert 0 < expected < 100  # the check can tell a wrong offset from a right one
-    assert score_trials(shared, model).accuracy == pytest.approx(expected)
-    assert score_trials(copies, model).accuracy == pytest.approx(expected)
+    fp32 = plan("cpu", "fp32")  # the module's own precision: near-ties may go either way in bfloat16
+    assert score_trials(shared, model, compute=fp32).accuracy == pytest.approx(expected)
+    assert score_trials(copies, model, compute=fp32).accuracy == pytest.approx(expected)
