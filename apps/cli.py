@@ -36,9 +36,28 @@ def DeviceOpt():  # noqa: N802 - a fresh typer option per command
     return typer.Option("auto", "--device", help=DEVICE_HELP)
 
 
+def JsonOpt():  # noqa: N802
+    return typer.Option(False, "--json", help="Print the result as one JSON object (for scripts) instead of a line.")
+
+
+SPLIT_RULE = ("Named split (train, val, test, from the dataset's splits) or a comma list of sequence ids. "
+              "One rule sets every default: commands that learn use train, commands that score against the truth "
+              "use val, commands that only run or show use all sequences; test is scored only when named.")
+
+
+def SplitOpt(default: str | None):  # noqa: N802
+    said = {None: "all sequences", "train": "train", "val": "val"}[default]
+    return typer.Option(default, help=f"{SPLIT_RULE} Here: {said}.")
+
+
+def emit(as_json: bool, result: dict, text: str) -> None:
+    """The command's result: one JSON object with --json, else the human line."""
+    typer.echo(json.dumps(result, indent=1, default=str) if as_json else text)
+
+
 def compute_plan(device: str):
     """The device and precision for ``--device`` (a one-line error for cuda without a GPU)."""
-    from ssda_core.compute import plan
+    from ssda_core.embedding.compute import plan
 
     return plan(device)
 
@@ -51,12 +70,12 @@ def fail(message: str) -> None:
 @app.command()
 def info(
     dataset: Path = DatasetArg,
-    split: str | None = typer.Option(None, help="Named split or comma list of sequence ids; all by default."),
+    split: str | None = SplitOpt(None),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of a table."),
 ) -> None:
     """Show what a dataset holds: sequences, frames, classes, track ids, detection sources."""
-    from ssda_core.datasets import open_dataset
-    from ssda_core.summary import dataset_summary
+    from ssda_core.data.datasets import open_dataset
+    from ssda_core.data.summary import dataset_summary
 
     summary = dataset_summary(open_dataset(dataset), split)
     if as_json:
@@ -89,7 +108,7 @@ CLASS_HELP = "Comma list of classes (Car, Pedestrian, Cyclist)."
 
 
 def parse_classes(text: str) -> tuple[str, ...]:
-    from ssda_core.boxes import CLASSES
+    from ssda_core.data.boxes import CLASSES
 
     out = []
     for part in text.split(","):
@@ -134,23 +153,34 @@ def _progress(total: int, description: str):
 
 @app.command()
 def simulate(
-    out: Path = typer.Argument(..., help="Output dataset folder (KITTI tracking layout).", show_default=False),
+    legacy_out: Path | None = typer.Argument(None, help="Deprecated: give the folder with --out.", show_default=False, metavar="[OUT]"),
+    out: Path | None = typer.Option(None, help="Output dataset folder (KITTI tracking layout)."),
     sequences: int = typer.Option(4, help="Number of sequences."),
     frames: int = typer.Option(100, help="Frames per sequence (10 Hz)."),
     actors: int = typer.Option(20, help="Actors per sequence (moving and parked)."),
     seed: int = typer.Option(0, help="Random seed: the same seed gives byte-identical files."),
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists and is not empty."),
+    as_json: bool = JsonOpt(),
 ) -> None:
     """Simulate a LiDAR world with a simulated detector; write it in the KITTI tracking layout."""
-    from ssda_core.sim import SimConfig, write_dataset
+    from ssda_core.sim.world import SimConfig, write_dataset
+
+    if legacy_out is not None:
+        if out is not None:
+            fail("give the output folder once: --out DIR")
+        typer.echo("simulate OUT is deprecated and will go in the next release: use simulate --out OUT", err=True)
+        out = legacy_out
+    if out is None:
+        fail("missing --out: the dataset folder to write")
 
     if sequences < 1:
         fail(f"--sequences must be at least 1, got {sequences}")
     config = SimConfig(frames=frames, actors=actors, classes=parse_classes(classes))
     with _progress(sequences * frames, "simulating") as advance:
         write_dataset(out, sequences, config, seed, overwrite, on_frame=advance)
-    typer.echo(f"wrote {sequences} sequences x {frames} frames to {out} (detections: simulated; splits.json: train/val/test)")
+    emit(as_json, {"out": str(out), "sequences": sequences, "frames": frames, "detections": "simulated"},
+         f"wrote {sequences} sequences x {frames} frames to {out} (detections: simulated; splits.json: train/val/test)")
 
 
 def parse_frames(text: str | None, n: int) -> tuple[int, int]:
@@ -185,11 +215,12 @@ def sequence(
     sim_frames: int = typer.Option(60, help="Frames of the built-in simulated sequence (no DATASET)."),
     spawn: bool = typer.Option(False, "--spawn", help="Start the Rerun viewer and stream the recording into it live, as the file is written (needs a display)."),
     device: str = DeviceOpt(),
+    as_json: bool = JsonOpt(),
 ) -> None:
     """Track a sequence and write a Rerun recording to debug it frame by frame."""
     import os
 
-    from ssda_core.datasets import open_dataset
+    from ssda_core.data.datasets import open_dataset
     from ssda_viz.debugger import RenderOptions, record_sequence
 
     if view not in ("bev", "chase"):
@@ -200,11 +231,11 @@ def sequence(
         fail("--spawn: no display here (DISPLAY is not set); write the file and open it where there is one: rerun FILE.rrd")
     model, compute = None, compute_plan(device)
     if checkpoint is not None:
-        from ssda_core.train import load_model
+        from ssda_core.embedding.train import load_model
 
         model = load_model(checkpoint)
     if dataset is None:
-        from ssda_core.sim import SimConfig, SimulatedSequence
+        from ssda_core.sim.world import SimConfig, SimulatedSequence
 
         s = SimulatedSequence(SimConfig(frames=sim_frames), seed=0)
         name, source = "sim", detections or "simulated"
@@ -226,12 +257,19 @@ def sequence(
             point_stride=point_stride, render=render_opts, on_frame=advance, embedding=model, viewer_url=viewer_url,
             compute=compute,
         )
+    from ssda_viz.demo import rerun_command
+
     size = os.path.getsize(summary.path)
+    if as_json:
+        emit(True, {"path": str(summary.path), "frames": summary.frames, "bytes": size, "errors": summary.errors,
+                    "id_switches": summary.id_switches, "renders": [str(r) for r in summary.renders],
+                    "contact_sheet": summary.contact_sheet and str(summary.contact_sheet), "open": rerun_command(summary.path)}, "")
+        return
     typer.echo(f"wrote {summary.path} ({summary.frames} frames, {size / 1e6:.1f} MB, {size / max(summary.frames, 1) / 1e6:.2f} MB/frame; "
                f"{summary.errors} association errors, {summary.id_switches} ID switches)")
     if summary.contact_sheet is not None:
         typer.echo(f"renders: {len(summary.renders)} PNGs in {render}, contact sheet {summary.contact_sheet}")
-    typer.echo(f"open it with: rerun {summary.path}")
+    typer.echo(f"open it with: {rerun_command(summary.path)}")
 
 
 def _spawn_viewer(port: int = 9876) -> str:
@@ -260,7 +298,7 @@ def track(
     dataset: Path = DatasetArg,
     detections: str = typer.Option(..., help="Detection source under DATASET/detections/, or 'gt' for ground-truth boxes."),
     out: Path = typer.Option(..., help="Output folder: <Class>/SSSS.txt results and records/SSSS.npz."),
-    split: str | None = typer.Option(None, help="Named split or comma list of sequence ids; all by default."),
+    split: str | None = SplitOpt(None),
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
     covariance: Path | None = typer.Option(None, help="Tracker config JSON from fit-covariance; the shipped KITTI/PointRCNN fit by default."),
     matching: str | None = typer.Option(None, help="Override the matching of every class: greedy or hungarian."),
@@ -273,11 +311,12 @@ def track(
         "(each box's own detection score, as AB3DMOT writes).",
     ),
     device: str = DeviceOpt(),
+    as_json: bool = JsonOpt(),
 ) -> None:
     """Track detections with the probabilistic Kalman tracker; write KITTI results and association records."""
-    from ssda_core.datasets import open_dataset
-    from ssda_core.pipeline import SCORE_MODES, track_dataset
-    from ssda_core.tracking import TrackerConfig
+    from ssda_core.data.datasets import open_dataset
+    from ssda_core.pipelines.track import SCORE_MODES, track_dataset
+    from ssda_core.tracking.tracker import TrackerConfig
 
     if scores not in SCORE_MODES:
         fail(f"--scores must be {' or '.join(SCORE_MODES)}, got {scores!r}")
@@ -297,22 +336,24 @@ def track(
     with _progress(total, "tracking") as advance:
         counts = track_dataset(ds, detections, out, split, class_names, config, on_frame=advance,
                                association_model=model, embedder=embedder, scores=scores)
-    typer.echo(f"wrote {sum(counts.values())} track boxes ({', '.join(f'{k} {v}' for k, v in counts.items())}) "
-               f"for {len(sequences)} sequences to {out}")
+    emit(as_json, {"out": str(out), "sequences": len(sequences), "track_boxes": counts},
+         f"wrote {sum(counts.values())} track boxes ({', '.join(f'{k} {v}' for k, v in counts.items())}) "
+         f"for {len(sequences)} sequences to {out}")
 
 
 @app.command("fit-covariance")
 def fit_covariance(
     dataset: Path = DatasetArg,
     detections: str = typer.Option(..., help="Detection source under DATASET/detections/."),
-    split: str = typer.Option("train", help="Split to fit on (never the evaluation split)."),
+    split: str = SplitOpt("train"),
     out: Path = typer.Option(..., help="Output JSON (tracker config with P0, Q, R per class)."),
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+    as_json: bool = JsonOpt(),
 ) -> None:
     """Estimate the tracker's per-class P0, Q, R from ground truth and detections (Chiu et al.)."""
-    from ssda_core.covariance import fit_covariances
-    from ssda_core.datasets import open_dataset
+    from ssda_core.data.datasets import open_dataset
     from ssda_core.io import write_text_atomic
+    from ssda_core.tracking.covariance import fit_covariances
 
     ds = open_dataset(dataset)
     require_source(ds, dataset, detections, allow_gt=False)
@@ -320,7 +361,8 @@ def fit_covariance(
     payload = {"source": {"dataset": str(dataset), "detections": detections, "split": split, "counts": counts},
                "classes": config.to_json()}
     write_text_atomic(out, json.dumps(payload, indent=1) + "\n")
-    typer.echo(f"wrote {out}: " + ", ".join(f"{c} ({v['matched_detections']} matched detections)" for c, v in counts.items()))
+    emit(as_json, {"out": str(out), "counts": counts},
+         f"wrote {out}: " + ", ".join(f"{c} ({v['matched_detections']} matched detections)" for c, v in counts.items()))
 
 
 @app.command("pseudo-label")
@@ -328,7 +370,7 @@ def pseudo_label(
     dataset: Path = DatasetArg,
     detections: str = typer.Option(..., help="Detection source, or 'gt' for ground-truth boxes."),
     associations: str = typer.Option("tracker", help="tracker (self-/weakly supervised) or gt (the oracle)."),
-    split: str | None = typer.Option("train", help="Named split or comma list of sequence ids."),
+    split: str | None = SplitOpt("train"),
     out: Path = typer.Option(..., help="Output folder for the shards."),
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
     min_points: int = typer.Option(20, help="Crops with fewer raw points are not used for training."),
@@ -337,10 +379,11 @@ def pseudo_label(
                                  "Kalman filter, forwards and backwards (rts); the tracker's box after each update (track); the detector's box "
                                  "(detection); a line fit over 3 frames either side (smoothed). auto: rts for a detector, detection for "
                                  "--detections gt (truth boxes are exact). With --associations gt all are the detection."),
+    as_json: bool = JsonOpt(),
 ) -> None:
     """Make pseudo-labels: tracks, per-frame association confidences and aligned crops, one shard per sequence."""
-    from ssda_core.datasets import open_dataset
-    from ssda_core.pseudo import check_options, write_pseudo_labels
+    from ssda_core.data.datasets import open_dataset
+    from ssda_core.embedding.pseudo_labels import check_options, write_pseudo_labels
 
     check_options(associations, crop_box)
     ds = open_dataset(dataset)
@@ -348,8 +391,10 @@ def pseudo_label(
     seqs = ds.sequences(split)
     with _progress(len(seqs), "pseudo-labelling sequences") as advance:
         summary = write_pseudo_labels(ds, detections, associations, out, split, parse_classes(classes), min_points=min_points, on_sequence=advance, min_score=min_score, crop_box=crop_box)
-    typer.echo(f"wrote {summary['detections']} detections of {sum(s['tracks'] for s in summary['shards'])} tracks to {out}; "
-               f"{summary['dropped']} crops have fewer than {min_points} points and are not used for training")
+    emit(as_json, {"out": str(out), "detections": summary["detections"], "tracks": sum(s["tracks"] for s in summary["shards"]),
+                   "dropped": summary["dropped"]},
+         f"wrote {summary['detections']} detections of {sum(s['tracks'] for s in summary['shards'])} tracks to {out}; "
+         f"{summary['dropped']} crops have fewer than {min_points} points and are not used for training")
 
 
 @app.command("train")
@@ -370,10 +415,11 @@ def train_cmd(
     update_batchnorm: bool = typer.Option(False, "--update-batchnorm",
                                           help="Update BatchNorm statistics from the training batches (default: keep them at their evaluation values)."),
     device: str = DeviceOpt(),
+    as_json: bool = JsonOpt(),
 ) -> None:
     """Train the PointNet embedding with the CAC-weighted cosine triplet loss."""
-    from ssda_core.pseudo import load_pseudo_labels
-    from ssda_core.train import TrainConfig, TripletIndex, train
+    from ssda_core.embedding.pseudo_labels import load_pseudo_labels
+    from ssda_core.embedding.train import TrainConfig, TripletIndex, train
 
     compute = compute_plan(device)
     summary, shards = load_pseudo_labels(pseudo)
@@ -400,14 +446,15 @@ def train_cmd(
         task = progress.add_task("train", total=epochs * n_batches, loss=0.0)
         losses = train(index, out, cfg, resume=resume, on_batch=lambda loss: progress.update(task, advance=1, loss=loss),
                        compute=compute)
-    typer.echo(f"wrote {out}: {len(losses)} epochs on {compute.describe()}, loss per epoch " + ", ".join(f"{x:.4f}" for x in losses))
+    emit(as_json, {"out": str(out), "epochs": len(losses), "losses": losses, "compute": compute.describe()},
+         f"wrote {out}: {len(losses)} epochs on {compute.describe()}, loss per epoch " + ", ".join(f"{x:.4f}" for x in losses))
 
 
 @eval_app.command("sot")
 def eval_sot(
     dataset: Path = DatasetArg,
     checkpoint: str = typer.Option(..., help="A checkpoint, or random-init (an untrained network, seeded) or random-choice."),
-    split: str | None = typer.Option(None, help="Named split or comma list of sequence ids; all by default."),
+    split: str | None = SplitOpt("val"),
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
     noise: bool = typer.Option(False, "--noise", help="Perturb the candidate boxes (+-10 % of size, +-5 degrees)."),
     frames: str | None = typer.Option(None, help="Frame range A:B of every sequence (B exclusive)."),
@@ -418,10 +465,10 @@ def eval_sot(
     """Single-object association accuracy of an embedding on ground-truth tracks."""
     import torch
 
-    from ssda_core.datasets import open_dataset
-    from ssda_core.embedding import PointNetEmbedding
-    from ssda_core.sot import evaluate_sot
-    from ssda_core.train import load_model
+    from ssda_core.data.datasets import open_dataset
+    from ssda_core.embedding.model import PointNetEmbedding
+    from ssda_core.embedding.sot import evaluate_sot
+    from ssda_core.embedding.train import load_model
 
     if checkpoint == "random-choice":
         scorer = "random-choice"
@@ -453,7 +500,7 @@ def experiment_paper(
     as_json: bool = typer.Option(False, "--json", help="Print results.json instead of the tables."),
 ) -> None:
     """The paper's Tables 1-3 on the built-in world, and every claim as an effect with a 95 % interval and a verdict."""
-    from ssda_core.experiment import run_paper_experiment
+    from ssda_core.pipelines.paper import run_paper_experiment
 
     results = run_paper_experiment(out, profile, seeds, log=lambda m: typer.echo(m, err=True), device=device)
     if as_json:
@@ -469,14 +516,14 @@ def _association_options(association: Path | None, checkpoint: Path | None, devi
         if checkpoint is not None:
             fail("--checkpoint needs --association (an association model that uses appearance)")
         return None, None
-    from ssda_core.association import AssociationModel, crop_embedder
+    from ssda_core.embedding.association import AssociationModel, crop_embedder
 
     model = AssociationModel.load(association)
     embedder = None
     if model.uses_appearance:
         if checkpoint is None:
             fail(f"{association}: this association model uses appearance; pass --checkpoint")
-        from ssda_core.train import load_model
+        from ssda_core.embedding.train import load_model
 
         embedder = crop_embedder(load_model(checkpoint), compute=compute_plan(device))
     return model, embedder
@@ -487,33 +534,35 @@ def fit_association_cmd(
     dataset: Path = DatasetArg,
     detections: str = typer.Option(..., help="Detection source (or gt)."),
     checkpoint: Path | None = typer.Option(None, help="Embedding checkpoint: adds the appearance terms (a, log a)."),
-    split: str = typer.Option("train", help="The labelled split to fit on (never the evaluation split)."),
+    split: str = SplitOpt("train"),
     out: Path = typer.Option(..., help="Output JSON."),
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
     device: str = DeviceOpt(),
+    as_json: bool = JsonOpt(),
 ) -> None:
     """Fit the logistic association score on (m, a, d, log m, log a, log d) from a labelled split."""
-    from ssda_core.association import crop_embedder, fit_association, save_model
-    from ssda_core.datasets import open_dataset
+    from ssda_core.data.datasets import open_dataset
+    from ssda_core.embedding.association import crop_embedder, fit_association, save_model
 
     ds = open_dataset(dataset)
     require_source(ds, dataset, detections)
     embedder = None
     if checkpoint is not None:
-        from ssda_core.train import load_model
+        from ssda_core.embedding.train import load_model
 
         embedder = crop_embedder(load_model(checkpoint), compute=compute_plan(device))
     model, info = fit_association(ds.sequences(split), detections, classes=parse_classes(classes), embedder=embedder)
     save_model(out, model, info)
-    typer.echo(f"wrote {out}: features {', '.join(model.names)}; {info['pairs']} pairs ({info['positive']} positive), "
-               f"train accuracy {100 * info['train_accuracy']:.1f} %")
+    emit(as_json, {"out": str(out), "features": list(model.names), **info},
+         f"wrote {out}: features {', '.join(model.names)}; {info['pairs']} pairs ({info['positive']} positive), "
+         f"train accuracy {100 * info['train_accuracy']:.1f} %")
 
 
 @eval_app.command("mot")
 def eval_mot(
     dataset: Path = DatasetArg,
     results: Path = typer.Option(..., help="Results folder: <Class>/SSSS.txt (or SSSS.txt) in the 18-column KITTI format."),
-    split: str = typer.Option("val", help="Named split or comma list of sequence ids."),
+    split: str = SplitOpt("val"),
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
     min_iou: float = typer.Option(0.25, help="3D IoU a match needs (0.25, 0.5, 0.7)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object: class -> metric -> value."),
@@ -525,8 +574,8 @@ def eval_mot(
     ),
 ) -> None:
     """Evaluate KITTI 3D MOT results (sAMOTA, AMOTA, AMOTP, MOTA, MOTP, IDS, FRAG, FP, FN)."""
-    from ssda_core.datasets import open_dataset
-    from ssda_core.mot_eval import EvalConfig, evaluate_results
+    from ssda_core.data.datasets import open_dataset
+    from ssda_core.evaluation.kitti_mot import EvalConfig, evaluate_results
 
     if not 0.0 < min_iou <= 1.0:
         fail(f"--min-iou must be in (0, 1], got {min_iou}")
@@ -541,14 +590,14 @@ def eval_mot(
 def report(
     dataset: Path = DatasetArg,
     detections: str = typer.Option(..., help="Detection source, or 'gt' for ground-truth boxes as detections."),
-    split: str | None = typer.Option(None, help="Named split or comma list of sequence ids; all by default."),
+    split: str | None = SplitOpt("val"),
     out: Path = typer.Option(Path("report.html"), help="The HTML page to write (self-contained)."),
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
     as_json: bool = typer.Option(False, "--json", help="Print the numbers as JSON: class|all -> mean_conf_correct, ..."),
 ) -> None:
     """Confidence vs correctness: judge every association against ground truth; write an HTML report."""
-    from ssda_core.confidence import Judged, judge_sequence, report_numbers
-    from ssda_core.datasets import open_dataset
+    from ssda_core.data.datasets import open_dataset
+    from ssda_core.evaluation.judgement import Judged, judge_sequence, report_numbers
     from ssda_viz.report import render_report, write_report
 
     ds = open_dataset(dataset)
@@ -579,102 +628,28 @@ def report(
 @app.command()
 def demo(
     out: Path = typer.Option(Path("demo-out"), help="Output folder (an earlier demo there is replaced)."),
-    sequences: int = typer.Option(6, help="Simulated sequences (train / val / test by splits.json)."),
-    frames: int = typer.Option(80, help="Frames per simulated sequence."),
+    sequences: int = typer.Option(10, help="Simulated sequences (train / val / test by splits.json: 6 / 2 / 2 of 10)."),
+    frames: int = typer.Option(60, help="Frames per simulated sequence."),
     seed: int = typer.Option(0, help="Random seed."),
     render_every: int = typer.Option(20, help="Render every N-th frame of the recorded sequence."),
+    device: str = DeviceOpt(),
 ) -> None:
     """The whole method on the built-in world: simulate, pseudo-label, train, fit the association,
-    track with appearance, evaluate, report and record."""
+    track with appearance, evaluate, report and record; says what it found, with intervals."""
     import time
 
-    import torch
+    from ssda_core.pipelines.demo import DemoConfig
+    from ssda_viz.demo import run_demo
 
-    from ssda_core.association import crop_embedder, fit_association, save_model
-    from ssda_core.confidence import Judged, judge_sequence, report_numbers
-    from ssda_core.datasets import open_dataset
-    from ssda_core.embedding import EmbeddingConfig, PointNetEmbedding
-    from ssda_core.io import write_text_atomic
-    from ssda_core.mot_eval import evaluate_results
-    from ssda_core.pipeline import track_dataset
-    from ssda_core.pseudo import load_pseudo_labels, write_pseudo_labels
-    from ssda_core.sim import SimConfig, write_dataset
-    from ssda_core.sot import collect_trials, score_trials
-    from ssda_core.train import TrainConfig, TripletIndex, load_model, train
-    from ssda_viz.debugger import RenderOptions, record_sequence
-    from ssda_viz.report import render_report, write_report
-
-    if sequences < 3:
-        fail("--sequences must be at least 3 (train, val and test)")
+    config = DemoConfig(sequences=sequences, frames=frames, seed=seed)
     start = time.perf_counter()
-    stages = 8
+    step = iter(range(1, 100))
 
-    def stage(k: int, text: str) -> None:
-        typer.echo(f"[{k}/{stages}] {text} ({time.perf_counter() - start:.0f} s)", err=True)
+    def stage(text: str) -> None:
+        typer.echo(f"[{next(step)}] {text} ({time.perf_counter() - start:.0f} s)", err=True)
 
-    data = out / "data"
-    stage(1, f"simulating {sequences} sequences x {frames} frames (64-beam LiDAR, simulated detector)")
-    with _progress(sequences * frames, "simulating") as advance:
-        write_dataset(data, sequences, SimConfig(frames=frames), seed, overwrite=True, on_frame=advance)
-    ds = open_dataset(data)
-    test = ds.split_ids("test")
-    stage(2, "pseudo-labels: simulated detections + the tracker, train split (no labels used)")
-    summary = write_pseudo_labels(ds, "simulated", "tracker", out / "pseudo", "train")
-    stage(3, f"training the embedding briefly on {summary['detections']} pseudo-labelled detections")
-    emb = EmbeddingConfig(widths=(64, 128, 256))
-    cfg = TrainConfig(epochs=3, batches_per_epoch=20, batch_size=32, lr=1e-3, seed=seed)
-    index = TripletIndex(load_pseudo_labels(out / "pseudo")[1], cfg.min_points, cfg.max_gap, cfg.min_track_length)
-    ckpt = out / "embedding.pt"
-    with _progress(3 * 20, "training") as advance:
-        train(index, ckpt, cfg, emb=emb,
-              on_batch=lambda _loss: advance())
-    model = load_model(ckpt)
-    stage(4, "single-object association accuracy on the test split")
-    trials = collect_trials(ds.sequences("test"), ("Car",), False, seed)
-    torch.manual_seed(seed)
-    sot = {"trained": score_trials(trials, model), "random-init": score_trials(trials, PointNetEmbedding(emb)),
-           "random-choice": score_trials(trials, "random-choice", seed)}
-    stage(5, "fitting the association score on the val split (motion + score, and + appearance)")
-    embedder = crop_embedder(model)
-    m_score, _ = fit_association(ds.sequences("val"), "simulated")
-    m_app, _ = fit_association(ds.sequences("val"), "simulated", embedder=embedder)
-    save_model(out / "association_score.json", m_score, {})
-    save_model(out / "association_appearance.json", m_app, {})
-    stage(6, "tracking the test split: motion only, and motion + score + appearance; KITTI 3D MOT")
-    track_dataset(ds, "simulated", out / "tracks_motion", "test")
-    track_dataset(ds, "simulated", out / "tracks_appearance", "test", association_model=m_app, embedder=embedder)
-    mot_motion = evaluate_results(ds, out / "tracks_motion", "test")
-    mot_app = evaluate_results(ds, out / "tracks_appearance", "test")
-    stage(7, "confidence-vs-correctness report")
-    parts: dict[int, list] = {}
-    for s in ds.sequences("test"):
-        for k, j in judge_sequence(s, "simulated").items():
-            parts.setdefault(k, []).append(j)
-    judged = {k: Judged.concatenate(v) for k, v in parts.items()}
-    numbers = report_numbers(judged)
-    write_report(out / "report.html", render_report("Association confidence vs correctness: the demo's test split", judged, numbers))
-    stage(8, "recording the test sequence for the Rerun debugger, with renders")
-    seq = ds.sequence(test[-1])
-    with _progress(seq.num_frames, "recording") as advance:
-        rec = record_sequence(seq, "simulated", out / "demo.rrd", properties={"dataset": str(data)}, point_stride=2,
-                              render=RenderOptions(out / "renders", render_every, "bev"), on_frame=advance, embedding=model)
-    lines = ["# ssda demo", "", f"SOT accuracy (Car, test split, {sot['trained'].choices} choices, "
-             f"{sot['trained'].mean_candidates:.2f} candidates): trained {sot['trained'].accuracy:.2f} %, "
-             f"random-init {sot['random-init'].accuracy:.2f} %, random choice {sot['random-choice'].accuracy:.2f} %", "",
-             "| class | AMOTA motion | AMOTA motion + score + appearance | sAMOTA motion | sAMOTA with appearance |", "|---|---|---|---|---|"]
-    for c in mot_motion:
-        lines.append(f"| {c} | {mot_motion[c]['AMOTA']:.2f} | {mot_app.get(c, {}).get('AMOTA', float('nan')):.2f} | "
-                     f"{mot_motion[c]['sAMOTA']:.2f} | {mot_app.get(c, {}).get('sAMOTA', float('nan')):.2f} |")
-    a = numbers["ac"]["all"]
-    lines += ["", f"Confidence: mean AC {a['mean_conf_correct']:.3f} for correct vs "
-              f"{(a['mean_conf_incorrect'] or float('nan')):.3f} for incorrect associations, AUROC {a['auroc'] or float('nan'):.3f}", "",
-              f"Files: {out / 'demo.rrd'} (open with: rerun {out / 'demo.rrd'}), {out / 'report.html'}, "
-              f"{len(rec.renders)} renders and a contact sheet in {out / 'renders'}, dataset {data}.",
-              f"Run time: {time.perf_counter() - start:.0f} s."]
-    text = "\n".join(lines) + "\n"
-    write_text_atomic(out / "summary.md", text)
-    write_text_atomic(out / "mot.json", json.dumps({"motion": mot_motion, "appearance": mot_app}, indent=2) + "\n")
-    typer.echo(text)
+    typer.echo(run_demo(out, config, device, render_every, stage, _progress))
+
 
 def format_mot_table(table: dict[str, dict[str, float]]) -> str:
     cols = ("sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG", "FP", "FN")

@@ -25,9 +25,9 @@ import time
 import numpy as np
 import torch
 
-from ssda_core.compute import cpu_bf16_instructions, plan
-from ssda_core.embedding import EmbeddingConfig, FastEmbedding, PointNetEmbedding
-from ssda_core.train import TrainConfig, TripletIndex, train
+from ssda_core.embedding.compute import cpu_bf16_instructions, plan
+from ssda_core.embedding.model import EmbeddingConfig, FastEmbedding, PointNetEmbedding
+from ssda_core.embedding.train import TrainConfig, TripletIndex, train
 
 POINTS = 150
 

@@ -13,8 +13,8 @@ import time
 
 import numpy as np
 
-from ssda_core.geometry import point_box_labels, points_in_boxes_index
-from ssda_core.sim import SimConfig, SimulatedSequence
+from ssda_core.data.geometry import point_box_labels, points_in_boxes_index
+from ssda_core.sim.world import SimConfig, SimulatedSequence
 from ssda_viz.render import HEIGHT_LUT_RGBA, xyz_and_height_colors
 
 

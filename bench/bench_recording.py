@@ -16,8 +16,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from ssda_core.sim import SimConfig, SimulatedSequence
-from ssda_core.tracking import Tracker
+from ssda_core.sim.world import SimConfig, SimulatedSequence
+from ssda_core.tracking.tracker import Tracker
 from ssda_viz.debugger import record_sequence
 
 

@@ -17,8 +17,8 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from ssda_core.sim import SimConfig, SimulatedSequence
-from ssda_core.tracking import Tracker
+from ssda_core.sim.world import SimConfig, SimulatedSequence
+from ssda_core.tracking.tracker import Tracker
 from ssda_viz.debugger import record_sequence
 
 TICK = os.sysconf("SC_CLK_TCK")

@@ -12,7 +12,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from ssda_core.sim import SimConfig, SimulatedSequence, write_dataset
+from ssda_core.sim.world import SimConfig, SimulatedSequence, write_dataset
 
 
 def main() -> None:

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ssda_core.datasets import open_dataset
-from ssda_core.tracking import (
+from ssda_core.data.datasets import open_dataset
+from ssda_core.tracking.tracker import (
     ClassTracker,
     TrackerConfig,
     mahalanobis_matrix,

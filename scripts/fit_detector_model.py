@@ -1,4 +1,4 @@
-"""Make ssda_core/data/detector_pointrcnn.json: the simulated detector's error model, measured
+"""Make ssda_core/defaults/detector_pointrcnn.json: the simulated detector's error model, measured
 from PointRCNN against the labels of KITTI tracking `train`.
 
     .venv/bin/python scripts/fit_detector_model.py [../shared/data/kitti-tracking]
@@ -10,8 +10,8 @@ import json
 import sys
 from pathlib import Path
 
-from ssda_core.datasets import open_dataset
-from ssda_core.detector_model import fit_detector_model
+from ssda_core.data.datasets import open_dataset
+from ssda_core.sim.detector_model import fit_detector_model
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -22,7 +22,7 @@ def main() -> None:
     payload = {"source": {"dataset": "KITTI tracking training labels", "detections": "pointrcnn", "split": "train",
                           "counts": counts, "command": "scripts/fit_detector_model.py"},
                "classes": model.to_json()}
-    out = ROOT / "ssda_core" / "data" / "detector_pointrcnn.json"
+    out = ROOT / "ssda_core" / "defaults" / "detector_pointrcnn.json"
     out.write_text(json.dumps(payload, indent=1) + "\n")
     print(json.dumps(payload, indent=1))
 

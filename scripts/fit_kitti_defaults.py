@@ -1,4 +1,4 @@
-"""Make ssda_core/data/covariance_kitti_pointrcnn.json: covariances fitted on KITTI `train` with
+"""Make ssda_core/defaults/covariance_kitti_pointrcnn.json: covariances fitted on KITTI `train` with
 PointRCNN, then per-class settings chosen by sAMOTA on `train` (never `val`).
 
 Each class is tracked and scored on its own (the trackers of the classes never interact).
@@ -28,12 +28,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ssda_core.covariance import fit_covariances
-from ssda_core.datasets import open_dataset
-from ssda_core.mot_eval import evaluate_results
-from ssda_core.pipeline import track_dataset
-from ssda_core.pseudo import assign_to_truth
-from ssda_core.tracking import TrackerConfig
+from ssda_core.data.datasets import open_dataset
+from ssda_core.evaluation.judgement import assign_to_truth
+from ssda_core.evaluation.kitti_mot import evaluate_results
+from ssda_core.pipelines.track import track_dataset
+from ssda_core.tracking.covariance import fit_covariances
+from ssda_core.tracking.tracker import TrackerConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -85,7 +85,7 @@ def main() -> None:
                    "grid": GRID, "extended_grid": {"classes": EXTENDED_CLASSES, **EXTENDED_GRID}, "command": "scripts/fit_kitti_defaults.py"},
         "classes": chosen.to_json(),
     }
-    out = ROOT / "ssda_core" / "data" / "covariance_kitti_pointrcnn.json"
+    out = ROOT / "ssda_core" / "defaults" / "covariance_kitti_pointrcnn.json"
     out.write_text(json.dumps(payload, indent=1) + "\n")
     print(f"wrote {out}")
 

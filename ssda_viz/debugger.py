@@ -11,10 +11,10 @@ from typing import Callable
 
 import numpy as np
 
-from ssda_core.boxes import CLASSES, Boxes
-from ssda_core.geometry import point_box_labels
-from ssda_core.pseudo import frame_detections
-from ssda_core.tracking import Tracker, TrackerConfig
+from ssda_core.data.base import frame_detections
+from ssda_core.data.boxes import CLASSES, Boxes
+from ssda_core.data.geometry import point_box_labels
+from ssda_core.tracking.tracker import Tracker, TrackerConfig
 
 from . import recording as R
 from .render import (
@@ -73,7 +73,7 @@ def record_sequence(
     recording also streams live to that viewer."""
     start, stop = frames if frames is not None else (0, sequence.num_frames)
     if embedding is not None:
-        from ssda_core.embedding import FastEmbedding
+        from ssda_core.embedding.model import FastEmbedding
 
         embedding = FastEmbedding(embedding, compute)
     tracker = Tracker(config, classes)
@@ -294,7 +294,7 @@ def _log_hard_negatives(rec, embedder, records, dets: Boxes, points: np.ndarray,
     detection of the class now most similar to the anchor), as aligned crops side by side
     under ``/hard_negatives/<k>``, with their cosines and the positive pair's CAC (one step:
     the match's AC). Returns the crops of this frame's matched and new tracks."""
-    from ssda_core.geometry import crop_and_align
+    from ssda_core.data.geometry import crop_and_align
 
     rng = np.random.default_rng(0)
     crops = {}  # detection index -> crop

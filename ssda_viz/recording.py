@@ -19,7 +19,7 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
-from ssda_core.boxes import CLASSES, Boxes
+from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.errors import SsdaError
 
 from .render import pack_rgba
@@ -392,6 +392,6 @@ class Judge:
     @staticmethod
     def assign(detections: Boxes, gt: Boxes, min_iou: float) -> np.ndarray:
         """Truth id of each detection (-1: none)."""
-        from ssda_core.pseudo import assign_to_truth
+        from ssda_core.evaluation.judgement import assign_to_truth
 
         return assign_to_truth(detections, gt, min_iou)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ssda_core.confidence import Judged
+from ssda_core.evaluation.judgement import Judged
 
 CORRECT, INCORRECT = "#2e9d57", "#d9483b"
 

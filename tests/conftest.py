@@ -31,7 +31,7 @@ def av2_root() -> Path:
 
 @pytest.fixture(scope="session")
 def kitti_dataset(kitti_root):
-    from ssda_core.datasets import open_dataset
+    from ssda_core.data.datasets import open_dataset
 
     return open_dataset(kitti_root)
 

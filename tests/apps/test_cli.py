@@ -75,7 +75,7 @@ def test_missing_calibration_exits_2(kitti_root, tmp_path):
 def test_truncated_bin_exits_2(kitti_root, tmp_path):
     import numpy as np
 
-    from ssda_core.datasets import open_dataset
+    from ssda_core.data.datasets import open_dataset
     from ssda_core.errors import DataFormatError
 
     root = _copy_seq(kitti_root, tmp_path)
@@ -100,8 +100,8 @@ def test_missing_dataset_exits_2(tmp_path):
 
 
 def test_track_then_eval_on_one_sequence(kitti_root, tmp_path):
-    from ssda_core.io import load_records
-    from ssda_core.kitti import read_objects
+    from ssda_core.data.kitti import read_objects
+    from ssda_core.tracking.records import load_records
 
     out = tmp_path / "out"
     r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--out", out)
@@ -159,7 +159,7 @@ def test_every_command_has_help():
 
 
 def test_fit_covariance_writes_a_loadable_config(kitti_root, tmp_path):
-    from ssda_core.tracking import TrackerConfig
+    from ssda_core.tracking.tracker import TrackerConfig
 
     out = tmp_path / "cov.json"
     r = run_cli("fit-covariance", kitti_root, "--detections", "pointrcnn", "--split", "0,2", "--out", out, "--classes", "Car")

@@ -13,7 +13,7 @@ import pytest
 from conftest import run_cli
 from rerun.chunk import RrdReader
 
-from ssda_core.sim import SimConfig, SimulatedSequence
+from ssda_core.sim.world import SimConfig, SimulatedSequence
 from ssda_viz import recording as R
 from ssda_viz.debugger import record_sequence
 
@@ -199,8 +199,8 @@ def test_spawn_without_a_display_fails_before_writing(tmp_path):
 def test_hard_negatives_with_a_checkpoint(tmp_path):
     import torch
 
-    from ssda_core.embedding import EmbeddingConfig, PointNetEmbedding
-    from ssda_core.train import ARCHITECTURE, save_checkpoint
+    from ssda_core.embedding.model import EmbeddingConfig, PointNetEmbedding
+    from ssda_core.embedding.train import ARCHITECTURE, save_checkpoint
 
     torch.manual_seed(0)
     cfg = EmbeddingConfig(widths=(16, 32, 64))
@@ -260,8 +260,8 @@ def test_recorded_matrices_and_points_equal_the_trackers(tmp_path):
     """Rows sent in batches of frames carry each frame's own data: the Car Mahalanobis layer
     equals an independent tracker run frame by frame, and the points inside a reported track's
     box carry that track's colour (they are coloured on a background thread)."""
-    from ssda_core.geometry import points_in_boxes
-    from ssda_core.tracking import Tracker
+    from ssda_core.data.geometry import points_in_boxes
+    from ssda_core.tracking.tracker import Tracker
     from ssda_viz.render import height_colors_rgba
 
     seq = SimulatedSequence(SimConfig(frames=13, actors=12), seed=4)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from ssda_core.boxes import Boxes
+from ssda_core.data.boxes import Boxes
 from ssda_viz.render import View, contact_sheet, render_frame, write_png
 
 

@@ -9,7 +9,7 @@ import pytest
 from conftest import run_cli
 from PIL import Image
 
-from ssda_core.confidence import auroc
+from ssda_core.evaluation.judgement import auroc
 
 
 def test_auroc_exact():

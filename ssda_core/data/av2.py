@@ -1,0 +1,215 @@
+"""The Argoverse 2 sensor-log sample layout (one log)::
+
+    ROOT/annotations.feather            cuboids: timestamp_ns, track_uuid, category, length_m, width_m,
+                                        height_m, qw, qx, qy, qz, tx_m, ty_m, tz_m, num_interior_pts
+    ROOT/sensors/lidar/<timestamp>.feather   sweeps: x, y, z, intensity, ... (ego frame)
+    ROOT/city_SE3_egovehicle.feather    ego poses
+
+Boxes are in the ego-vehicle frame (x forward, y left, z up), which is the library's LiDAR frame.
+AV2 categories map to the library's classes by :data:`AV2_CLASS_MAP` (others keep their AV2 name).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from ssda_core.data.base import Frame, resolve_split
+from ssda_core.data.boxes import Boxes
+from ssda_core.errors import DataFormatError, MissingDataError
+
+AV2_CLASS_MAP = {
+    "REGULAR_VEHICLE": "Car",
+    "PEDESTRIAN": "Pedestrian",
+    "BICYCLIST": "Cyclist",
+    "MOTORCYCLIST": "Cyclist",
+}
+
+_ANNOTATION_COLUMNS = (
+    "timestamp_ns", "track_uuid", "category", "length_m", "width_m", "height_m",
+    "qw", "qx", "qy", "qz", "tx_m", "ty_m", "tz_m", "num_interior_pts",
+)
+
+
+def _read_feather(path: Path, columns: tuple[str, ...]):
+    from pyarrow import feather
+
+    if not path.is_file():
+        raise MissingDataError(path, "file not found")
+    try:
+        table = feather.read_table(path)
+    except Exception as e:  # pyarrow raises several types for a damaged file
+        raise DataFormatError(path, f"unreadable feather file ({type(e).__name__})") from None
+    missing = [c for c in columns if c not in table.column_names]
+    if missing:
+        raise DataFormatError(path, f"missing columns: {', '.join(missing)}")
+    return table
+
+
+def quaternion_yaw(qw, qx, qy, qz) -> np.ndarray:
+    """Heading about +z of rotations given as quaternions (w, x, y, z)."""
+    return np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+
+
+def read_av2_lidar(path: str | Path) -> np.ndarray:
+    """An AV2 sweep -> (N, 4) float32 (x, y, z, intensity), ego frame."""
+    table = _read_feather(Path(path), ("x", "y", "z", "intensity"))
+    pts = np.stack([table.column(c).to_numpy().astype(np.float32) for c in ("x", "y", "z", "intensity")], 1)
+    if not np.all(np.isfinite(pts)):
+        raise DataFormatError(path, "point cloud has NaN or infinite values")
+    return pts
+
+
+class Av2Sequence:
+    """The single log of the sample as a :class:`~ssda_core.datasets.Sequence`."""
+
+    def __init__(self, root: Path):
+        self.root = root
+        self.name = "0000"
+        self.sequence_id = 0
+        path = root / "annotations.feather"
+        table = _read_feather(path, _ANNOTATION_COLUMNS)
+        col = {c: table.column(c).to_numpy(zero_copy_only=False) for c in _ANNOTATION_COLUMNS}
+        numeric = np.stack([col[c].astype(np.float64) for c in _ANNOTATION_COLUMNS[3:13]], 1)
+        if not np.all(np.isfinite(numeric)):
+            raise DataFormatError(path, f"row {int(np.nonzero(~np.isfinite(numeric).all(1))[0][0])}: NaN or infinite value")
+        sizes = numeric[:, :3]
+        if np.any(sizes <= 0):
+            raise DataFormatError(path, f"row {int(np.nonzero((sizes <= 0).any(1))[0][0])}: non-positive cuboid size")
+        self.timestamps_ns = np.unique(col["timestamp_ns"].astype(np.int64))
+        frames = np.searchsorted(self.timestamps_ns, col["timestamp_ns"].astype(np.int64))
+        uuids, track_ids = np.unique(col["track_uuid"].astype(str), return_inverse=True)
+        self.track_uuids = uuids
+        yaw = quaternion_yaw(*(numeric[:, i] for i in range(3, 7)))
+        params = np.c_[numeric[:, 7:10], yaw, sizes]
+        self.categories = col["category"].astype(str)
+        self.gt = Boxes(
+            params,
+            np.array([AV2_CLASS_MAP.get(c, c) for c in self.categories]),
+            track_ids=track_ids,
+            frames=frames,
+            num_points=col["num_interior_pts"].astype(np.int64),
+        )
+        self._order = np.argsort(frames, kind="stable")
+        self._starts = np.searchsorted(frames[self._order], np.arange(len(self.timestamps_ns) + 1))
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.timestamps_ns)
+
+    @property
+    def timestamps(self) -> np.ndarray:
+        """(F,) seconds from the first sweep."""
+        return (self.timestamps_ns - self.timestamps_ns[0]) * 1e-9
+
+    def __len__(self) -> int:
+        return self.num_frames
+
+    @cached_property
+    def lidar_files(self) -> dict[int, Path]:
+        folder = self.root / "sensors" / "lidar"
+        files = {}
+        if folder.is_dir():
+            index = {int(t): i for i, t in enumerate(self.timestamps_ns)}
+            for p in folder.glob("*.feather"):
+                if p.stem.isdigit() and int(p.stem) in index:
+                    files[index[int(p.stem)]] = p
+        return files
+
+    @property
+    def has_points(self) -> bool:
+        return bool(self.lidar_files)
+
+    @property
+    def detection_sources(self) -> tuple[str, ...]:
+        return ()
+
+    def detections(self, source: str) -> Boxes:
+        from ssda_core.errors import ConfigError
+
+        raise ConfigError(f"{self.root}: the AV2 sample has no detection source {source!r} (ground truth only)")
+
+    @cached_property
+    def ego_poses(self) -> np.ndarray | None:
+        path = self.root / "city_SE3_egovehicle.feather"
+        if not path.is_file():
+            return None
+        cols = ("timestamp_ns", "qw", "qx", "qy", "qz", "tx_m", "ty_m", "tz_m")
+        table = _read_feather(path, cols)
+        ts = table.column("timestamp_ns").to_numpy().astype(np.int64)
+        q = np.stack([table.column(c).to_numpy() for c in cols[1:5]], 1)
+        t = np.stack([table.column(c).to_numpy() for c in cols[5:]], 1)
+        lookup = {int(v): i for i, v in enumerate(ts)}
+        poses = np.full((self.num_frames, 4, 4), np.nan)
+        for f, stamp in enumerate(self.timestamps_ns):
+            i = lookup.get(int(stamp))
+            if i is not None:
+                poses[f] = _pose(q[i], t[i])
+        return poses
+
+    def __iter__(self) -> Iterator[Frame]:
+        for i in range(self.num_frames):
+            yield self[i]
+
+    def __getitem__(self, index: int) -> Frame:
+        if not 0 <= index < self.num_frames:
+            raise IndexError(f"sequence {self.name} has frames 0..{self.num_frames - 1}, not {index}")
+        rows = self._order[self._starts[index]:self._starts[index + 1]]
+        path = self.lidar_files.get(index)
+        poses = self.ego_poses
+        return Frame(
+            index=index,
+            timestamp=(self.timestamps_ns[index] - self.timestamps_ns[0]) * 1e-9,
+            load_points=(lambda: read_av2_lidar(path)) if path is not None else (lambda: None),
+            gt=self.gt.select(rows),
+            detections={},
+            ego_pose=None if poses is None or np.isnan(poses[index]).any() else poses[index],
+        )
+
+
+def _pose(q: np.ndarray, t: np.ndarray) -> np.ndarray:
+    w, x, y, z = q / np.linalg.norm(q)
+    r = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    out = np.eye(4)
+    out[:3, :3] = r
+    out[:3, 3] = t
+    return out
+
+
+class Av2Dataset:
+    """The AV2 sample as a one-sequence dataset (sequence id 0)."""
+
+    kind = "av2"
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+        self._sequence = Av2Sequence(self.root)
+        self.sequence_ids = (0,)
+        self.detection_sources: tuple[str, ...] = ()
+        self.splits = {"all": (0,)}
+
+    @property
+    def name(self) -> str:
+        return self.root.resolve().name
+
+    def sequence(self, sequence_id: int | str) -> Av2Sequence:
+        if str(sequence_id) not in ("0", "0000"):
+            from ssda_core.errors import ConfigError
+
+            raise ConfigError(f"{self.root}: no sequence {sequence_id!r}; the AV2 sample has one sequence, 0")
+        return self._sequence
+
+    def sequences(self, split: str | None = None) -> list[Av2Sequence]:
+        return [self.sequence(i) for i in self.split_ids(split)]
+
+    def split_ids(self, split: str | None) -> tuple[int, ...]:
+        return resolve_split(split, self.splits, self.sequence_ids, str(self.root))

@@ -1,0 +1,82 @@
+"""What every data source gives: frames and sequences, named splits, and a frame's boxes of
+one detection source."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from ssda_core.data.boxes import CLASSES, Boxes
+from ssda_core.errors import ConfigError
+
+FRAME_PERIOD_S = 0.1  # KITTI and the simulator record at 10 Hz
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One time step of a sequence.
+
+    index: the sequence's 0-based frame index. timestamp: seconds from the sequence start.
+    points: (N, 4) float32 (x, y, z, intensity) in the LiDAR frame, or None where the dataset has none.
+    gt: ground-truth boxes with track ids (None where the dataset has no labels).
+    detections: source name -> Boxes with scores.
+    ego_pose: (4, 4) world-from-LiDAR, or None.
+    dontcare: (K, 4) image boxes of KITTI DontCare regions.
+    """
+
+    index: int
+    timestamp: float
+    load_points: Callable[[], np.ndarray | None] = field(repr=False, compare=False)
+    gt: Boxes | None
+    detections: dict[str, Boxes]
+    ego_pose: np.ndarray | None = None
+    dontcare: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+
+    @property
+    def points(self) -> np.ndarray | None:
+        return self.load_points()
+
+
+class Sequence(Protocol):
+    name: str
+    num_frames: int
+
+    def __len__(self) -> int: ...
+    def __getitem__(self, index: int) -> Frame: ...
+    @property
+    def timestamps(self) -> np.ndarray: ...
+    def __iter__(self) -> Iterator[Frame]: ...
+    @property
+    def has_points(self) -> bool: ...
+    @property
+    def gt(self) -> Boxes | None: ...
+    def detections(self, source: str) -> Boxes: ...
+
+
+def resolve_split(split: str | None, splits: dict[str, tuple[int, ...]], ids: tuple[int, ...], where: str) -> tuple[int, ...]:
+    if split is None or split == "":
+        return ids
+    if split in splits:
+        return splits[split]
+    parts = [p.strip() for p in split.split(",") if p.strip()]
+    if parts and all(p.isdigit() for p in parts):
+        chosen = tuple(int(p) for p in parts)
+        unknown = [i for i in chosen if i not in ids]
+        if unknown:
+            raise ConfigError(f"{where}: split {split!r} names sequences not in the dataset: {unknown}")
+        return chosen
+    raise ConfigError(f"{where}: unknown split {split!r}; known: {', '.join(sorted(splits))}, or a comma list of sequence ids")
+
+
+def frame_detections(frame, source: str, classes=CLASSES) -> Boxes:
+    """A frame's detections of ``source`` (of ``classes``); "gt": its truth boxes, score 1."""
+    if source == "gt":
+        if frame.gt is None:
+            raise ConfigError("--detections gt needs ground truth, and this dataset has none")
+        g = frame.gt.select(np.isin(frame.gt.class_names, classes))
+        return Boxes(g.params, g.class_names, scores=np.ones(len(g)), track_ids=g.track_ids, frames=g.frames)
+    d = frame.detections[source]
+    return d.select(np.isin(d.class_names, classes))

@@ -1,0 +1,324 @@
+"""One ``Dataset`` / ``Sequence`` / ``Frame`` interface over every data source.
+
+Frames load lazily: a sequence keeps its (small) label and detection tables in memory and
+reads a frame's point cloud only when that frame's ``points`` is asked for.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from ssda_core.data.base import FRAME_PERIOD_S, Frame, Sequence, resolve_split  # noqa: F401 (Sequence: public here too)
+from ssda_core.data.boxes import CLASSES, Boxes
+from ssda_core.data.kitti import (
+    Calibration,
+    KittiObjects,
+    camera_to_lidar,
+    kitti_image_size,
+    read_calibration,
+    read_detections,
+    read_objects,
+    read_oxts_poses,
+    read_velodyne,
+)
+from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
+from ssda_core.io import read_json
+
+
+def _no_points() -> None:
+    return None
+
+
+class KittiSequence:
+    """One sequence of a KITTI tracking layout (see :class:`KittiTrackingDataset`)."""
+
+    def __init__(self, root: Path, sequence_id: int, detection_sources: tuple[str, ...]):
+        self.root = root
+        self.sequence_id = sequence_id
+        self.name = f"{sequence_id:04d}"
+        self._sources = detection_sources
+        self._det_cache: dict[str, Boxes] = {}
+
+    @cached_property
+    def calibration(self) -> Calibration:
+        return read_calibration(self.root / "training" / "calib" / f"{self.name}.txt")
+
+    @property
+    def label_path(self) -> Path:
+        return self.root / "training" / "label_02" / f"{self.name}.txt"
+
+    @property
+    def velodyne_dir(self) -> Path:
+        return self.root / "training" / "velodyne" / self.name
+
+    @cached_property
+    def labels(self) -> KittiObjects | None:
+        """The raw camera-frame label rows (DontCare included), or None without a label file."""
+        return read_objects(self.label_path, with_score=False) if self.label_path.is_file() else None
+
+    @cached_property
+    def gt(self) -> Boxes | None:
+        lab = self.labels
+        if lab is None:
+            return None
+        keep = lab.types != "DontCare"
+        lab = lab.select(keep)
+        num_points = self._num_points(len(lab))
+        return Boxes(
+            camera_to_lidar(lab.cam_boxes, self.calibration),
+            lab.types,
+            track_ids=lab.track_ids,
+            frames=lab.frames,
+            bbox2d=lab.bbox2d,
+            truncation=lab.truncation,
+            occlusion=lab.occlusion,
+            num_points=num_points,
+        )
+
+    def _num_points(self, n_rows: int) -> np.ndarray | None:
+        """Optional ``training/num_points/SSSS.txt`` (the simulator writes it): the number of
+        points inside each non-DontCare label row's box, one integer a line."""
+        path = self.root / "training" / "num_points" / f"{self.name}.txt"
+        if not path.is_file():
+            return None
+        lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+        if len(lines) != n_rows:
+            raise DataFormatError(path, f"{len(lines)} counts for {n_rows} label rows")
+        try:
+            return np.array([int(v) for v in lines], np.int64)
+        except ValueError:
+            raise DataFormatError(path, "counts must be integers") from None
+
+    @cached_property
+    def _dontcare(self) -> tuple[np.ndarray, np.ndarray]:
+        lab = self.labels
+        if lab is None:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 4))
+        dc = lab.types == "DontCare"
+        return lab.frames[dc], lab.bbox2d[dc]
+
+    @cached_property
+    def _velodyne_files(self) -> list[Path]:
+        return sorted(self.velodyne_dir.glob("*.bin")) if self.velodyne_dir.is_dir() else []
+
+    @property
+    def has_points(self) -> bool:
+        return bool(self._velodyne_files)
+
+    @cached_property
+    def ego_poses(self) -> np.ndarray | None:
+        """(F, 4, 4) world-from-LiDAR from oxts, or None."""
+        path = self.root / "training" / "oxts" / f"{self.name}.txt"
+        if not path.is_file():
+            return None
+        imu_poses = read_oxts_poses(path)
+        velo_to_imu = np.linalg.inv(self.calibration.Tr_imu_to_velo)
+        return imu_poses @ velo_to_imu
+
+    @cached_property
+    def num_frames(self) -> int:
+        n = len(self._velodyne_files)
+        if self.gt is not None and len(self.labels):
+            n = max(n, int(self.labels.frames.max()) + 1)
+        if self.ego_poses is not None:
+            n = max(n, len(self.ego_poses))
+        for source in self._sources:
+            d = self.detections(source)
+            if len(d):
+                n = max(n, int(d.frames.max()) + 1)
+        return n
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        return kitti_image_size(self.sequence_id)
+
+    @property
+    def timestamps(self) -> np.ndarray:
+        """(F,) seconds from the sequence start (KITTI records at 10 Hz)."""
+        return np.arange(self.num_frames) * FRAME_PERIOD_S
+
+    def detections(self, source: str) -> Boxes:
+        """All detections of ``source`` in this sequence (every class folder), LiDAR frame."""
+        if source not in self._det_cache:
+            if source not in self._sources:
+                raise ConfigError(
+                    f"{self.root}: no detection source {source!r}; available: {', '.join(self._sources) or 'none'}"
+                )
+            parts = []
+            folder = self.root / "detections" / source
+            for class_dir in sorted(p for p in folder.iterdir() if p.is_dir()):
+                path = class_dir / f"{self.name}.txt"
+                if not path.is_file():
+                    continue
+                det = read_detections(path, expected_class=class_dir.name if class_dir.name in CLASSES else None)
+                parts.append(
+                    Boxes(
+                        camera_to_lidar(det.cam_boxes, self.calibration),
+                        det.class_names,
+                        scores=det.scores,
+                        frames=det.frames,
+                        bbox2d=det.bbox2d,
+                    )
+                )
+            self._det_cache[source] = Boxes.concatenate(parts)
+        return self._det_cache[source]
+
+    def __len__(self) -> int:
+        return self.num_frames
+
+    def __iter__(self) -> Iterator[Frame]:
+        for i in range(self.num_frames):
+            yield self[i]
+
+    @cached_property
+    def _frame_index(self) -> dict[str, dict[int, np.ndarray]]:
+        """Row indices per frame of the GT and each detection table (computed once, O(N))."""
+        out: dict[str, dict[int, np.ndarray]] = {}
+        tables = {"__gt__": self.gt} | {s: self.detections(s) for s in self._sources}
+        for key, boxes in tables.items():
+            if boxes is None:
+                continue
+            order = np.argsort(boxes.frames, kind="stable")
+            frames = boxes.frames[order]
+            uniq, starts = np.unique(frames, return_index=True)
+            ends = np.r_[starts[1:], len(frames)]
+            out[key] = {int(f): order[s:e] for f, s, e in zip(uniq, starts, ends)}
+        return out
+
+    def __getitem__(self, index: int) -> Frame:
+        if not 0 <= index < self.num_frames:
+            raise IndexError(f"sequence {self.name} has frames 0..{self.num_frames - 1}, not {index}")
+        empty = np.zeros(0, dtype=np.int64)
+        idx = self._frame_index
+        gt = self.gt.select(idx["__gt__"].get(index, empty)) if self.gt is not None else None
+        dets = {s: self.detections(s).select(idx[s].get(index, empty)) for s in self._sources}
+        dc_frames, dc_boxes = self._dontcare
+        files = self._velodyne_files
+        path = self.velodyne_dir / f"{index:06d}.bin"
+        load = (lambda: read_velodyne(path)) if files else _no_points
+        return Frame(
+            index=index,
+            timestamp=index * FRAME_PERIOD_S,
+            load_points=load,
+            gt=gt,
+            detections=dets,
+            ego_pose=None if self.ego_poses is None or index >= len(self.ego_poses) else self.ego_poses[index],
+            dontcare=dc_boxes[dc_frames == index],
+        )
+
+
+# The validation split of the AB3DMOT benchmark (its seqmap.val); the other training sequences form `train`.
+KITTI_VAL = (1, 6, 8, 10, 12, 13, 14, 15, 16, 18, 19)
+KITTI_SOT_TEST = (19, 20)
+
+
+class KittiTrackingDataset:
+    """A folder in the KITTI tracking layout::
+
+        DATASET/training/label_02/SSSS.txt
+        DATASET/training/calib/SSSS.txt
+        DATASET/training/velodyne/SSSS/FFFFFF.bin   (optional)
+        DATASET/training/oxts/SSSS.txt              (optional)
+        DATASET/detections/<NAME>/<Class>/SSSS.txt  (optional, 15 columns)
+        DATASET/splits.json                         (optional: {"name": [ids...]})
+        DATASET/seqmap.val                          (optional: the val split)
+    """
+
+    kind = "kitti"
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+        training = self.root / "training"
+        if not training.is_dir():
+            raise MissingDataError(training, "not a KITTI tracking dataset (no training/ folder)")
+        ids = set()
+        for sub in ("label_02", "calib", "velodyne", "oxts"):
+            folder = training / sub
+            if folder.is_dir():
+                for p in folder.iterdir():
+                    if p.stem.isdigit():
+                        ids.add(int(p.stem))
+        self.sequence_ids: tuple[int, ...] = tuple(sorted(ids))
+        det_root = self.root / "detections"
+        self.detection_sources: tuple[str, ...] = (
+            tuple(sorted(p.name for p in det_root.iterdir() if p.is_dir())) if det_root.is_dir() else ()
+        )
+        self._sequences: dict[int, KittiSequence] = {}
+
+    @property
+    def name(self) -> str:
+        return self.root.resolve().name
+
+    def sequence(self, sequence_id: int | str) -> KittiSequence:
+        sid = int(sequence_id)
+        if sid not in self.sequence_ids:
+            raise ConfigError(f"{self.root}: no sequence {sequence_id!r}; it has {_format_ids(self.sequence_ids)}")
+        if sid not in self._sequences:
+            self._sequences[sid] = KittiSequence(self.root, sid, self.detection_sources)
+        return self._sequences[sid]
+
+    def sequences(self, split: str | None = None) -> list[KittiSequence]:
+        return [self.sequence(i) for i in self.split_ids(split)]
+
+    @cached_property
+    def splits(self) -> dict[str, tuple[int, ...]]:
+        splits: dict[str, tuple[int, ...]] = {}
+        seqmap = self.root / "seqmap.val"
+        val = _read_seqmap(seqmap) if seqmap.is_file() else KITTI_VAL
+        if all(i in self.sequence_ids for i in val):
+            splits["val"] = tuple(val)
+            splits["train"] = tuple(i for i in self.sequence_ids if i not in val)
+        if all(i in self.sequence_ids for i in KITTI_SOT_TEST):
+            splits["sot-test"] = KITTI_SOT_TEST
+        path = self.root / "splits.json"
+        if path.is_file():
+            data = read_json(path)
+            if not isinstance(data, dict):
+                raise DataFormatError(path, "expected an object of split name -> list of sequence ids")
+            for name, ids in data.items():
+                if not isinstance(ids, list) or not all(isinstance(i, int) for i in ids):
+                    raise DataFormatError(path, f"split {name!r} must be a list of integer sequence ids")
+                unknown = [i for i in ids if i not in self.sequence_ids]
+                if unknown:
+                    raise DataFormatError(path, f"split {name!r} names sequences not in the dataset: {unknown}")
+                splits[name] = tuple(ids)
+        splits["all"] = self.sequence_ids
+        return splits
+
+    def split_ids(self, split: str | None) -> tuple[int, ...]:
+        """Sequence ids of a named split, a comma list of ids (``"19,20"``), or all (None)."""
+        return resolve_split(split, self.splits, self.sequence_ids, str(self.root))
+
+
+def _read_seqmap(path: Path) -> tuple[int, ...]:
+    ids = []
+    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        head = line.split()[0]
+        if not head.isdigit():
+            raise DataFormatError(path, f"expected a sequence id, got {head!r}", lineno)
+        ids.append(int(head))
+    return tuple(ids)
+
+
+def _format_ids(ids: tuple[int, ...]) -> str:
+    if not ids:
+        return "no sequences"
+    return ", ".join(str(i) for i in ids)
+
+
+def open_dataset(path: str | Path):
+    """Open a dataset folder: the KITTI tracking layout or the Argoverse 2 sample layout."""
+    path = Path(path)
+    if not path.exists():
+        raise MissingDataError(path, "dataset folder not found")
+    if (path / "annotations.feather").is_file():
+        from ssda_core.data.av2 import Av2Dataset
+
+        return Av2Dataset(path)
+    return KittiTrackingDataset(path)

@@ -1,0 +1,464 @@
+"""KITTI tracking layout: calibration, labels, detections, results files, LiDAR <-> camera boxes.
+
+Camera boxes (KITTI rectified camera frame: x right, y down, z forward) are rows of
+``(x, y, z, ry, h, w, l)`` with (x, y, z) the *bottom* centre and ``ry`` the yaw about camera y.
+LiDAR boxes follow :mod:`ssda_core.geometry`. The heading maps as ``yaw = -ry - pi/2``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ssda_core.data.geometry import wrap_angle
+from ssda_core.errors import DataFormatError, MissingDataError
+
+# Type codes of the 15-column detection files.
+DETECTION_TYPE_CODES = {1: "Pedestrian", 2: "Car", 3: "Cyclist"}
+DETECTION_CODE_OF = {v: k for k, v in DETECTION_TYPE_CODES.items()}
+
+_CALIB_ALIASES = {
+    "R_rect": "R0_rect",
+    "Tr_velo_cam": "Tr_velo_to_cam",
+    "Tr_imu_velo": "Tr_imu_to_velo",
+}
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """One sequence's calibration. Matrices are float64.
+
+    P2: (3, 4) left colour camera projection (rectified).
+    R0_rect: (3, 3) rectifying rotation.
+    Tr_velo_to_cam: (4, 4) LiDAR -> reference camera.
+    Tr_imu_to_velo: (4, 4) IMU -> LiDAR (identity where the file has none).
+    """
+
+    P2: np.ndarray
+    R0_rect: np.ndarray
+    Tr_velo_to_cam: np.ndarray
+    Tr_imu_to_velo: np.ndarray
+
+    @property
+    def velo_to_rect(self) -> np.ndarray:
+        """(4, 4) LiDAR -> rectified camera."""
+        r0 = np.eye(4)
+        r0[:3, :3] = self.R0_rect
+        return r0 @ self.Tr_velo_to_cam
+
+    @property
+    def rect_to_velo(self) -> np.ndarray:
+        return np.linalg.inv(self.velo_to_rect)
+
+    @staticmethod
+    def identity() -> Calibration:
+        """A calibration whose camera frame is the LiDAR frame's axes permuted (for synthetic data)."""
+        tr = np.eye(4)
+        tr[:3, :3] = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+        p2 = np.array([[721.5377, 0.0, 609.5593, 0.0], [0.0, 721.5377, 172.854, 0.0], [0.0, 0.0, 1.0, 0.0]])
+        return Calibration(p2, np.eye(3), tr, np.eye(4))
+
+    def to_text(self) -> str:
+        def row(name: str, m: np.ndarray) -> str:
+            return name + ": " + " ".join(f"{v:.12e}" for v in np.asarray(m).reshape(-1)) + "\n"
+
+        p = self.P2
+        return (
+            row("P0", p) + row("P1", p) + row("P2", p) + row("P3", p) + row("R0_rect", self.R0_rect)
+            + row("Tr_velo_to_cam", self.Tr_velo_to_cam[:3]) + row("Tr_imu_to_velo", self.Tr_imu_to_velo[:3])
+        )
+
+
+def _homogeneous(m: np.ndarray) -> np.ndarray:
+    out = np.eye(4)
+    out[:3, :4] = m
+    return out
+
+
+def read_calibration(path: str | Path) -> Calibration:
+    """Read a KITTI tracking calibration file (both ``R0_rect:`` and ``R_rect`` spellings)."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingDataError(path, "calibration file not found")
+    rows: dict[str, np.ndarray] = {}
+    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+        parts = line.split()
+        if not parts:
+            continue
+        key = parts[0].rstrip(":")
+        key = _CALIB_ALIASES.get(key, key)
+        try:
+            values = np.array([float(v) for v in parts[1:]])
+        except ValueError:
+            raise DataFormatError(path, f"calibration row {key!r} has a non-numeric value", lineno) from None
+        if not np.all(np.isfinite(values)):
+            raise DataFormatError(path, f"calibration row {key!r} has NaN or infinite values", lineno)
+        expected = 9 if key == "R0_rect" else 12
+        if key in ("P0", "P1", "P2", "P3", "R0_rect", "Tr_velo_to_cam", "Tr_imu_to_velo") and len(values) != expected:
+            raise DataFormatError(path, f"calibration row {key!r} has {len(values)} values, expected {expected}", lineno)
+        rows[key] = values
+    for key in ("P2", "R0_rect", "Tr_velo_to_cam"):
+        if key not in rows:
+            raise DataFormatError(path, f"calibration has no {key} row")
+    imu = _homogeneous(rows["Tr_imu_to_velo"].reshape(3, 4)) if "Tr_imu_to_velo" in rows else np.eye(4)
+    return Calibration(
+        rows["P2"].reshape(3, 4), rows["R0_rect"].reshape(3, 3), _homogeneous(rows["Tr_velo_to_cam"].reshape(3, 4)), imu
+    )
+
+
+def camera_to_lidar(cam_boxes: np.ndarray, calib: Calibration) -> np.ndarray:
+    """KITTI camera boxes (N, 7) ``(x, y, z, ry, h, w, l)`` (bottom centre) -> LiDAR boxes (N, 7)."""
+    cam = np.asarray(cam_boxes, dtype=np.float64).reshape(-1, 7)
+    h, w, l = cam[:, 4], cam[:, 5], cam[:, 6]
+    centre = cam[:, :3].copy()
+    centre[:, 1] -= h / 2.0  # camera y points down: the centre is above the bottom
+    velo = (np.c_[centre, np.ones(len(cam))] @ calib.rect_to_velo.T)[:, :3]
+    yaw = wrap_angle(-cam[:, 3] - np.pi / 2.0)
+    return np.c_[velo, yaw, l, w, h]
+
+
+def lidar_to_camera(boxes: np.ndarray, calib: Calibration) -> np.ndarray:
+    """LiDAR boxes (N, 7) -> KITTI camera boxes (N, 7) ``(x, y, z, ry, h, w, l)`` (bottom centre)."""
+    b = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
+    rect = (np.c_[b[:, :3], np.ones(len(b))] @ calib.velo_to_rect.T)[:, :3]
+    rect[:, 1] += b[:, 6] / 2.0
+    ry = wrap_angle(-b[:, 3] - np.pi / 2.0)
+    return np.c_[rect, ry, b[:, 6], b[:, 5], b[:, 4]]
+
+
+def camera_to_pseudo_lidar(cam_boxes: np.ndarray) -> np.ndarray:
+    """Camera boxes -> the same boxes in a frame that is the camera's axes permuted
+    (x' = z, y' = -x, z' = -y). A rigid map, so IoU computed there is the camera-frame IoU exactly;
+    the evaluator uses it where no calibration is involved."""
+    cam = np.asarray(cam_boxes, dtype=np.float64).reshape(-1, 7)
+    h = cam[:, 4]
+    return np.c_[cam[:, 2], -cam[:, 0], -cam[:, 1] + h / 2.0, wrap_angle(-cam[:, 3] - np.pi / 2.0), cam[:, 6], cam[:, 5], h]
+
+
+def observation_angle(cam_boxes: np.ndarray) -> np.ndarray:
+    """KITTI alpha = ry - atan2(x, z) from camera boxes, wrapped to [-pi, pi)."""
+    cam = np.asarray(cam_boxes, dtype=np.float64).reshape(-1, 7)
+    return wrap_angle(cam[:, 3] - np.arctan2(cam[:, 0], cam[:, 2]))
+
+
+def project_to_image(boxes: np.ndarray, calib: Calibration, image_size: tuple[int, int]) -> np.ndarray:
+    """2D boxes (N, 4) ``(x1, y1, x2, y2)``: the P2 projection of LiDAR boxes' corners, clipped to
+    ``image_size = (width, height)``. Boxes with a corner behind the camera are clipped at z = 0.1."""
+    from ssda_core.data.geometry import box_corners
+
+    b = np.asarray(boxes, dtype=np.float64).reshape(-1, 7)
+    if len(b) == 0:
+        return np.zeros((0, 4))
+    corners = box_corners(b).reshape(-1, 3)
+    rect = (np.c_[corners, np.ones(len(corners))] @ calib.velo_to_rect.T)
+    rect[:, 2] = np.maximum(rect[:, 2], 0.1)
+    uvw = rect @ calib.P2.T
+    uv = (uvw[:, :2] / uvw[:, 2:3]).reshape(-1, 8, 2)
+    width, height = image_size
+    x1 = np.clip(uv[..., 0].min(1), 0, width - 1)
+    x2 = np.clip(uv[..., 0].max(1), 0, width - 1)
+    y1 = np.clip(uv[..., 1].min(1), 0, height - 1)
+    y2 = np.clip(uv[..., 1].max(1), 0, height - 1)
+    return np.c_[x1, y1, x2, y2]
+
+
+# Image sizes of the KITTI tracking training sequences (image_02).
+def kitti_image_size(sequence_id: int) -> tuple[int, int]:
+    if sequence_id <= 13:
+        return (1242, 375)
+    if sequence_id <= 17:
+        return (1224, 370)
+    if sequence_id <= 19:
+        return (1238, 374)
+    return (1241, 376)
+
+
+@dataclass(frozen=True)
+class KittiObjects:
+    """Rows of a KITTI label or results file, camera frame, as columns.
+
+    frames (N,) int64; track_ids (N,) int64; types (N,) str as written; truncation (N,) float;
+    occlusion (N,) int64; alpha (N,); bbox2d (N, 4); cam_boxes (N, 7) ``(x, y, z, ry, h, w, l)``;
+    scores (N,) (NaN for label files).
+    """
+
+    frames: np.ndarray
+    track_ids: np.ndarray
+    types: np.ndarray
+    truncation: np.ndarray
+    occlusion: np.ndarray
+    alpha: np.ndarray
+    bbox2d: np.ndarray
+    cam_boxes: np.ndarray
+    scores: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def select(self, index) -> KittiObjects:
+        return KittiObjects(*(getattr(self, f)[index] for f in self.__dataclass_fields__))
+
+
+def _parse_floats(path: Path, lineno: int, fields: list[str]) -> np.ndarray:
+    try:
+        values = np.array([float(v) for v in fields])
+    except ValueError:
+        bad = next(v for v in fields if not _is_float(v))
+        raise DataFormatError(path, f"non-numeric value {bad!r}", lineno) from None
+    if not np.all(np.isfinite(values)):
+        raise DataFormatError(path, "NaN or infinite value", lineno)
+    return values
+
+
+def _is_float(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def read_objects(path: str | Path, with_score: bool | None = None) -> KittiObjects:
+    """Read a KITTI tracking label file (17 columns) or results file (18 columns).
+
+    ``with_score`` None accepts both; True requires 18 columns; False requires 17.
+    DontCare rows are kept (their sizes are -1). Any other row needs finite values and
+    positive h, w, l.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise MissingDataError(path, "file not found")
+    frames, ids, types, numeric = [], [], [], []
+    allowed = {17, 18} if with_score is None else ({18} if with_score else {17})
+    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+        fields = line.split()
+        if not fields:
+            continue
+        if len(fields) not in allowed:
+            want = " or ".join(str(n) for n in sorted(allowed))
+            raise DataFormatError(path, f"{len(fields)} columns, expected {want}", lineno)
+        try:
+            frame, track = int(float(fields[0])), int(float(fields[1]))
+        except ValueError:
+            raise DataFormatError(path, "frame and track id must be integers", lineno) from None
+        if frame < 0:
+            raise DataFormatError(path, f"negative frame {frame}", lineno)
+        values = _parse_floats(path, lineno, fields[3:])
+        if fields[2] != "DontCare" and np.any(values[7:10] <= 0):
+            raise DataFormatError(path, f"non-positive box size h, w, l = {values[7]:g}, {values[8]:g}, {values[9]:g}", lineno)
+        frames.append(frame)
+        ids.append(track)
+        types.append(fields[2])
+        numeric.append(values if len(values) == 15 else np.r_[values, np.nan])
+    arr = np.array(numeric).reshape(-1, 15)
+    return KittiObjects(
+        frames=np.array(frames, dtype=np.int64),
+        track_ids=np.array(ids, dtype=np.int64),
+        types=np.array(types, dtype=str),
+        truncation=arr[:, 0],
+        occlusion=arr[:, 1].astype(np.int64),
+        alpha=arr[:, 2],
+        bbox2d=arr[:, 3:7],
+        cam_boxes=np.c_[arr[:, 10:13], arr[:, 13], arr[:, 7:10]],
+        scores=arr[:, 14].copy(),
+    )
+
+
+@dataclass(frozen=True)
+class KittiDetections:
+    """Rows of a 15-column detection file ``frame,type,x1,y1,x2,y2,score,h,w,l,x,y,z,ry,alpha``.
+
+    frames (N,), class_names (N,) str, bbox2d (N, 4), scores (N,), cam_boxes (N, 7) ``(x, y, z, ry, h, w, l)``.
+    """
+
+    frames: np.ndarray
+    class_names: np.ndarray
+    bbox2d: np.ndarray
+    scores: np.ndarray
+    cam_boxes: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+
+def read_detections(path: str | Path, expected_class: str | None = None) -> KittiDetections:
+    """Read a detection file. ``expected_class`` (the folder name) must match every row's type code."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingDataError(path, "detection file not found")
+    arr = _fast_table(path, ",", 15)
+    if arr is not None and _detections_valid(arr, expected_class):
+        return _detections_from_array(arr)
+    # Slow path: find and name the first bad line.
+    rows = []
+    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+        if not line.strip():
+            continue
+        fields = line.replace(" ", "").split(",")
+        if len(fields) != 15:
+            raise DataFormatError(path, f"{len(fields)} columns, expected 15", lineno)
+        values = _parse_floats(path, lineno, fields)
+        code = int(values[1])
+        if code not in DETECTION_TYPE_CODES or values[1] != code:
+            raise DataFormatError(path, f"unknown class code {fields[1]!r} (1=Pedestrian, 2=Car, 3=Cyclist)", lineno)
+        if expected_class is not None and DETECTION_TYPE_CODES[code] != expected_class:
+            raise DataFormatError(
+                path, f"class code {code} ({DETECTION_TYPE_CODES[code]}) in the {expected_class} folder", lineno
+            )
+        if values[0] < 0 or values[0] != int(values[0]):
+            raise DataFormatError(path, f"frame must be a non-negative integer, got {fields[0]!r}", lineno)
+        if np.any(values[7:10] <= 0):
+            raise DataFormatError(path, f"non-positive box size h, w, l = {values[7]:g}, {values[8]:g}, {values[9]:g}", lineno)
+        rows.append(values)
+    return _detections_from_array(np.array(rows).reshape(-1, 15))
+
+
+def _fast_table(path: Path, delimiter: str | None, columns: int) -> np.ndarray | None:
+    """Parse a numeric table in one go; None when anything is off (the caller then names the line)."""
+    import warnings
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            arr = np.loadtxt(path, delimiter=delimiter, ndmin=2, dtype=np.float64)
+    except ValueError:
+        return None
+    if arr.size == 0:
+        return np.zeros((0, columns))
+    if arr.shape[1] != columns or not np.all(np.isfinite(arr)):
+        return None
+    return arr
+
+
+def _detections_valid(arr: np.ndarray, expected_class: str | None) -> bool:
+    if len(arr) == 0:
+        return True
+    codes = arr[:, 1]
+    if not np.all(np.isin(codes, list(DETECTION_TYPE_CODES))):
+        return False
+    if expected_class is not None and not np.all(codes == DETECTION_CODE_OF[expected_class]):
+        return False
+    return bool(np.all(arr[:, 0] >= 0) and np.all(arr[:, 0] == np.round(arr[:, 0])) and np.all(arr[:, 7:10] > 0))
+
+
+def _detections_from_array(arr: np.ndarray) -> KittiDetections:
+    codes = arr[:, 1].astype(int)
+    return KittiDetections(
+        frames=arr[:, 0].astype(np.int64),
+        class_names=np.array([DETECTION_TYPE_CODES[c] for c in codes], dtype=str).reshape(-1),
+        bbox2d=arr[:, 2:6],
+        scores=arr[:, 6],
+        cam_boxes=np.c_[arr[:, 10:13], arr[:, 13], arr[:, 7:10]],
+    )
+
+
+def format_detection_rows(frames, class_names, bbox2d, scores, cam_boxes) -> str:
+    """Inverse of :func:`read_detections`: the 15-column text."""
+    cam = np.asarray(cam_boxes).reshape(-1, 7)
+    alpha = observation_angle(cam)
+    lines = []
+    for i in range(len(cam)):
+        x1, y1, x2, y2 = bbox2d[i]
+        x, y, z, ry, h, w, l = cam[i]
+        lines.append(
+            f"{int(frames[i])},{DETECTION_CODE_OF[str(class_names[i])]},{x1:.4f},{y1:.4f},{x2:.4f},{y2:.4f},"
+            f"{scores[i]:.4f},{h:.4f},{w:.4f},{l:.4f},{x:.4f},{y:.4f},{z:.4f},{ry:.4f},{alpha[i]:.4f}\n"
+        )
+    return "".join(lines)
+
+
+def _score_text(score: float) -> str:
+    """Six decimals where they read back exactly, else the shortest text that does: a score
+    is never changed by writing it (track-mean scores rely on that, see mot_eval)."""
+    text = f"{score:.6f}"
+    return text if float(text) == score else repr(score)
+
+
+def format_object_rows(objects: KittiObjects, with_score: bool) -> str:
+    """KITTI label (17 columns) or results (18 columns) text."""
+    lines = []
+    for i in range(len(objects)):
+        x, y, z, ry, h, w, l = objects.cam_boxes[i]
+        x1, y1, x2, y2 = objects.bbox2d[i]
+        line = (
+            f"{int(objects.frames[i])} {int(objects.track_ids[i])} {objects.types[i]} {objects.truncation[i]:g} "
+            f"{int(objects.occlusion[i])} {objects.alpha[i]:.6f} {x1:.6f} {y1:.6f} {x2:.6f} {y2:.6f} "
+            f"{h:.6f} {w:.6f} {l:.6f} {x:.6f} {y:.6f} {z:.6f} {ry:.6f}"
+        )
+        if with_score:
+            line += f" {_score_text(float(objects.scores[i]))}"
+        lines.append(line + "\n")
+    return "".join(lines)
+
+
+def read_velodyne(path: str | Path) -> np.ndarray:
+    """A KITTI ``.bin`` point cloud: float32 (x, y, z, reflectance) rows -> (N, 4) float32."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingDataError(path, "point cloud not found")
+    size = path.stat().st_size
+    if size % 16:
+        raise DataFormatError(path, f"truncated point cloud: {size} bytes is not a multiple of 16 (4 float32 per point)")
+    pts = np.fromfile(path, dtype=np.float32).reshape(-1, 4)
+    if not np.all(np.isfinite(pts)):
+        raise DataFormatError(path, "point cloud has NaN or infinite values")
+    return pts
+
+
+def read_oxts_poses(path: str | Path) -> np.ndarray:
+    """KITTI oxts rows -> (F, 4, 4) world-from-IMU poses (Mercator projection as in the KITTI devkit),
+    the first frame's position at the origin."""
+    path = Path(path)
+    rows = []
+    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+        fields = line.split()
+        if not fields:
+            continue
+        if len(fields) < 6:
+            raise DataFormatError(path, f"{len(fields)} columns, expected 30", lineno)
+        rows.append(_parse_floats(path, lineno, fields[:6]))
+    if not rows:
+        return np.zeros((0, 4, 4))
+    arr = np.array(rows)
+    lat0 = arr[0, 0]
+    scale = math.cos(lat0 * math.pi / 180.0)
+    earth = 6378137.0
+    poses = np.zeros((len(arr), 4, 4))
+    for i, (lat, lon, alt, roll, pitch, yaw) in enumerate(arr):
+        tx = scale * lon * math.pi * earth / 180.0
+        ty = scale * earth * math.log(math.tan((90.0 + lat) * math.pi / 360.0))
+        rx, ry_, rz = _rot("x", roll), _rot("y", pitch), _rot("z", yaw)
+        poses[i, :3, :3] = rz @ ry_ @ rx
+        poses[i, :3, 3] = (tx, ty, alt)
+        poses[i, 3, 3] = 1.0
+    poses[:, :3, 3] -= poses[0, :3, 3]
+    return poses
+
+
+def _rot(axis: str, a: float) -> np.ndarray:
+    c, s = math.cos(a), math.sin(a)
+    if axis == "x":
+        return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    if axis == "y":
+        return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def pose_to_oxts_row(pose: np.ndarray, lat0: float = 49.0) -> str:
+    """Inverse of :func:`read_oxts_poses` for one pose relative to the first (planar poses suffice for
+    synthetic data): 30 columns, the rest zeros."""
+    earth = 6378137.0
+    scale = math.cos(lat0 * math.pi / 180.0)
+    ty0 = scale * earth * math.log(math.tan((90.0 + lat0) * math.pi / 360.0))
+    tx, ty, alt = pose[:3, 3]
+    lon = tx * 180.0 / (scale * math.pi * earth)
+    lat = math.atan(math.exp((ty + ty0) / (scale * earth))) * 360.0 / math.pi - 90.0
+    r = pose[:3, :3]
+    yaw = math.atan2(r[1, 0], r[0, 0])
+    pitch = math.asin(max(-1.0, min(1.0, -r[2, 0])))
+    roll = math.atan2(r[2, 1], r[2, 2])
+    vals = [lat, lon, alt, roll, pitch, yaw] + [0.0] * 24
+    return " ".join(f"{v:.12g}" for v in vals) + "\n"

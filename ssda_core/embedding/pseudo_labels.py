@@ -1,0 +1,331 @@
+"""Pseudo-labels for the embedding: tracks of detections with their association confidences
+and aligned crops, streamed to disk one shard per sequence.
+
+A shard is ``SSSS.crops.npy`` (N, n_points, 3) float16 aligned crops (memory-mapped when
+training) and ``SSSS.meta.npz``: ``track`` (N,) track ids, ``frame`` (N,), ``class_name`` (N,),
+``ac`` (N,) the AC of the association that joined this detection to its track (1 for the
+track's first detection), ``n_raw`` (N,) raw points inside the enlarged box, ``boxes`` (N, 7)
+the box each crop is aligned to, ``truth`` (N,) the truth object of each detection where labels exist (-1 otherwise; for
+analysis only, never for training), ``score`` (N,) the detector's score (1 for truth boxes),
+``interpolated`` (N,) whether the row fills a track's gap (see ``fill_gaps`` below).
+
+``min_score`` keeps only the detections the detector scores at least that high, before
+tracking: the operating point of the detector, known without labels.
+
+``crop_box`` says which box a crop is cut from and aligned to: ``"rts"`` the detections' boxes
+smoothed along their whole track by the tracker's own Kalman filter, forwards then backwards
+(Rauch-Tung-Striebel, :func:`rts_smooth_track_boxes`; flips undone), ``"track"`` the tracker's
+box after the update (the detection merged with the track's prediction; a new track's box is
+its detection; a detection flipped by 180 degrees stays flipped, as the tracker turns the
+track to the measurement's heading before the update), ``"detection"`` the detector's box,
+``"smoothed"`` the detections' boxes fitted by a line over 3 frames either side
+(:func:`smooth_track_boxes`), and ``"auto"`` (the default) ``"rts"`` for a detector's boxes
+and ``"detection"`` for truth boxes, which are exact. With ``--associations gt`` there is no
+tracker and every kind is the detection. On the simulated val split, for the self-supervised
+embedding: "track" beat "detection" on each of three seeds, by 0.3-1.2 points
+(``studies/investigate_crop_box.py``); "smoothed" did not beat "track" over six seeds
+(``studies/investigate_smoothing.py``); "rts" did, by 1.6 points (higher on four of six seeds;
+``studies/investigate_rts.py``). Smoothing the truth boxes of the weakly supervised regime
+only moved them off the truth (1.1 points lower, within the spread).
+
+``fill_gaps`` (library only) adds a row for each frame a track coasted through, its box
+interpolated (:func:`interpolate_track_gaps`; ``interpolated`` (N,) marks these rows, whose
+``score`` is NaN). On the simulated val split it lowered the self-supervised accuracy
+(``studies/investigate_gap_filling.py``), so it is off by default.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ssda_core.data.base import frame_detections
+from ssda_core.data.boxes import CLASSES, Boxes
+from ssda_core.data.geometry import crop_and_align, fold_angle_half_pi, wrap_angle
+from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
+from ssda_core.evaluation.judgement import assign_to_truth
+from ssda_core.evaluation.kitti_mot import track_mean_score
+from ssda_core.io import atomic_path, read_json, write_text_atomic
+from ssda_core.tracking.tracker import (
+    OBS_DIM,
+    STATE_DIM,
+    Tracker,
+    TrackerConfig,
+    transition_matrix,
+)
+
+CROP_BOXES = ("auto", "rts", "track", "detection", "smoothed")
+SMOOTH_HALF_WINDOW = 3  # frames either side
+
+
+def check_options(associations: str, crop_box: str) -> None:
+    """Raise ConfigError for an unknown ``associations`` or ``crop_box``."""
+    if associations not in ("tracker", "gt"):
+        raise ConfigError(f"--associations must be tracker or gt, got {associations!r}")
+    if crop_box not in CROP_BOXES:
+        raise ConfigError(f"--crop-box must be one of {', '.join(CROP_BOXES)}, got {crop_box!r}")
+
+
+def resolve_crop_box(crop_box: str, source: str) -> str:
+    """``"auto"``: ``"rts"`` for a detector's boxes, ``"detection"`` for truth boxes (``source``
+    "gt"), which are exact and only lose by smoothing; any other kind as it is."""
+    if crop_box != "auto":
+        return crop_box
+    return "detection" if source == "gt" else "rts"
+
+
+def smooth_track_boxes(track: np.ndarray, frame: np.ndarray, boxes: np.ndarray, half_window: int = SMOOTH_HALF_WINDOW) -> np.ndarray:
+    """Offline box estimates along each track: centre and heading fitted by a straight line in
+    time to the track's boxes within ``half_window`` frames (the mean where fewer than 3), the
+    size the median of the track's sizes. The heading is continuous along the track (each yaw
+    folded to within 90 degrees of the one before) and points the way most of its boxes do, so
+    a box flipped by 180 degrees takes its track's direction.
+
+    track (N,), frame (N,), boxes (N, 7) -> (N, 7).
+    """
+    out = boxes.astype(np.float64).copy()
+    for t in np.unique(track):
+        rows = np.nonzero(track == t)[0]
+        rows = rows[np.argsort(frame[rows], kind="stable")]
+        times, b = frame[rows].astype(np.float64), boxes[rows]
+        values = np.c_[b[:, :3], _continuous_heading(b[:, 3])]
+        for i, r in enumerate(rows):
+            near = np.abs(times - times[i]) <= half_window
+            if near.sum() >= 3:
+                design = np.c_[np.ones(near.sum()), times[near] - times[i]]
+                fit = np.linalg.lstsq(design, values[near], rcond=None)[0][0]
+            else:
+                fit = values[near].mean(0)
+            out[r, :3], out[r, 3] = fit[:3], wrap_angle(fit[3])
+        out[rows, 4:7] = np.median(b[:, 4:7], axis=0)
+    return out
+
+
+def _continuous_heading(yaw: np.ndarray) -> np.ndarray:
+    """A track's yaws (in time order) as one continuous heading: each folded to within 90
+    degrees of the one before, pointing the way most of them do."""
+    heading = yaw[0] + np.concatenate([[0.0], np.cumsum(fold_angle_half_pi(np.diff(yaw)))])
+    if (np.abs(wrap_angle(yaw - heading)) > np.pi / 2).mean() > 0.5:
+        heading = heading + np.pi  # the first box was one of the flipped ones
+    return heading
+
+
+def rts_smooth_track_boxes(track: np.ndarray, frame: np.ndarray, class_name: np.ndarray, boxes: np.ndarray,
+                           timestamps: np.ndarray, config: TrackerConfig) -> np.ndarray:
+    """Offline box estimates along each track: the tracker's own constant-velocity Kalman
+    filter (its class's P0, Q, R) run over the track's boxes, frames without one predicted
+    only, then smoothed backwards (Rauch-Tung-Striebel, filterpy's ``rts_smoother``): each
+    estimate uses the whole track, past and future. The heading is continuous along the track
+    and points the way most of its boxes do (flips undone).
+
+    track (N,), frame (N,), class_name (N,), boxes (N, 7), timestamps (frames,) -> (N, 7).
+    """
+    from filterpy.kalman import KalmanFilter
+
+    out = boxes.astype(np.float64).copy()
+    for t in np.unique(track):
+        rows = np.nonzero(track == t)[0]
+        rows = rows[np.argsort(frame[rows], kind="stable")]
+        if len(rows) < 2:
+            continue
+        c = config.for_class(str(class_name[rows[0]]))
+        z = boxes[rows].astype(np.float64)
+        z[:, 3] = _continuous_heading(z[:, 3])
+        span = np.arange(frame[rows[0]], frame[rows[-1]] + 1)
+        by_frame = dict(zip(frame[rows].tolist(), z))
+        kf = KalmanFilter(dim_x=STATE_DIM, dim_z=OBS_DIM)
+        kf.H = np.eye(OBS_DIM, STATE_DIM)
+        kf.R = np.diag(c.R)
+        kf.P = np.diag(c.P0)
+        kf.x = np.r_[z[0], np.zeros(STATE_DIM - OBS_DIM)].reshape(-1, 1)
+        Fs = [np.eye(STATE_DIM)] + [transition_matrix(max(float(timestamps[b] - timestamps[a]), 1e-3)) for a, b in zip(span[:-1], span[1:])]
+        Qs = [np.zeros((STATE_DIM, STATE_DIM))] + [np.diag(c.Q)] * (len(span) - 1)
+        zs = [by_frame[f].reshape(-1, 1) if f in by_frame else None for f in span.tolist()]  # (7, 1) columns
+        means, covariances, _, _ = kf.batch_filter(zs, Fs=Fs, Qs=Qs)
+        smoothed = kf.rts_smoother(means, covariances, Fs=Fs, Qs=Qs)[0][:, :OBS_DIM, 0]
+        at = frame[rows] - span[0]
+        out[rows] = smoothed[at]
+        out[rows, 3] = wrap_angle(smoothed[at, 3])
+    return out
+
+
+def interpolate_track_gaps(track: np.ndarray, frame: np.ndarray, boxes: np.ndarray, ac: np.ndarray,
+                           tracks: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Rows for the frames a track coasted through (no detection between two of its
+    detections): each box interpolated linearly in time between the detections either side
+    (the heading turned by the shorter way, a 180-degree twin being the same box).
+
+    The gap exists only because the detection after it joined the track, so the first filled
+    row of a gap carries that association's AC and the detection after the gap then carries 1:
+    the CAC of any pair reaching into or across the gap counts that AC once.
+
+    track (N,), frame (N,), boxes (N, 7), ac (N,) -> {"track" (M,), "frame" (M,), "boxes" (M, 7),
+    "ac" (M,), "source" (M,) the row of the detection after each gap}; ``ac`` is updated in place.
+    ``tracks``: fill only these track ids (all when None).
+    """
+    new = {"track": [], "frame": [], "boxes": [], "ac": [], "source": []}
+    for t in np.unique(track) if tracks is None else np.intersect1d(np.unique(track), tracks):
+        rows = np.nonzero(track == t)[0]
+        rows = rows[np.argsort(frame[rows], kind="stable")]
+        for before, after in zip(rows[:-1], rows[1:]):
+            span = int(frame[after] - frame[before])
+            if span < 2:
+                continue
+            start, end = boxes[before].astype(np.float64), boxes[after].astype(np.float64)
+            turn = fold_angle_half_pi(end[3] - start[3])
+            for step in range(1, span):
+                w = step / span
+                box = start + w * (end - start)
+                box[3] = wrap_angle(start[3] + w * turn)
+                new["track"].append(t)
+                new["frame"].append(frame[before] + step)
+                new["boxes"].append(box)
+                new["ac"].append(ac[after] if step == 1 else 1.0)
+                new["source"].append(after)
+            ac[after] = 1.0
+    return {"track": np.array(new["track"], np.int64), "frame": np.array(new["frame"], np.int64),
+            "boxes": np.array(new["boxes"], np.float64).reshape(-1, 7), "ac": np.array(new["ac"], np.float64),
+            "source": np.array(new["source"], np.int64)}
+
+
+def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLASSES, config: TrackerConfig | None = None,
+                          n_points: int = 150, margin: float = 1.1, seed: int = 0, min_score: float | None = None,
+                          crop_box: str = "auto", fill_gaps: bool = False,
+                          fill_min_track_score: float | None = None) -> dict[str, np.ndarray]:
+    """Rows of one sequence's shard (see the module doc). ``fill_gaps``: add rows for the frames
+    a track coasted through (:func:`interpolate_track_gaps`; tracker associations only)."""
+    check_options(associations, crop_box)
+    crop_box = resolve_crop_box(crop_box, source)
+    rng = np.random.default_rng([seed, getattr(sequence, "sequence_id", 0)])
+    tracker = Tracker(config, classes) if associations == "tracker" else None
+    cols = {k: [] for k in ("track", "frame", "class_name", "ac", "boxes", "truth", "score")}
+    timestamps = sequence.timestamps
+    # Pass 1, the tracks; pass 2, the crops (smoothing and gap filling need each track whole
+    # first). The frames are kept between the passes: a dataset on disk loads a frame's points
+    # only when it is cropped (an in-memory simulated sequence already holds them).
+    frames = {}
+    for f in range(sequence.num_frames):
+        frame = frames[f] = sequence[f]
+        dets = frame_detections(frame, source, classes)
+        if min_score is not None:
+            dets = dets.select(dets.scores >= min_score)
+        truth = assign_to_truth(dets, frame.gt) if source != "gt" else dets.track_ids.copy()
+        track = np.full(len(dets), -1, np.int64)
+        ac = np.ones(len(dets))
+        boxes = dets.params.copy()
+        if tracker is not None:
+            out = tracker.step(f, float(timestamps[f]), dets)
+            for rec in out.records:
+                for (row, col), conf in zip(rec.matches, rec.confidence):
+                    j = rec.detection_indices[col]
+                    track[j], ac[j] = rec.track_ids[row], conf
+                    if crop_box == "track":
+                        boxes[j] = rec.updated[row]
+                for tid, col in zip(rec.born, rec.born_detections):
+                    track[rec.detection_indices[col]] = tid
+        else:
+            track = truth.copy()  # the oracle: truth ids; detections without truth are dropped
+        keep = np.nonzero(track >= 0)[0]
+        for key, values in (("track", track), ("class_name", dets.class_names), ("ac", ac), ("boxes", boxes),
+                            ("truth", truth), ("score", dets.scores)):
+            cols[key].extend(values[keep])
+        cols["frame"].extend([f] * len(keep))
+    rows = {
+        "track": np.array(cols["track"], np.int64),
+        "frame": np.array(cols["frame"], np.int64),
+        "class_name": np.array(cols["class_name"], dtype=str),
+        "ac": np.array(cols["ac"], np.float64),
+        "boxes": np.array(cols["boxes"], np.float64).reshape(-1, 7),
+        "truth": np.array(cols["truth"], np.int64),
+        "score": np.array(cols["score"], np.float64),
+    }
+    rows["interpolated"] = np.zeros(len(rows["track"]), bool)
+    if crop_box == "smoothed" and tracker is not None:
+        rows["boxes"] = smooth_track_boxes(rows["track"], rows["frame"], rows["boxes"])
+    if crop_box == "rts" and tracker is not None:
+        rows["boxes"] = rts_smooth_track_boxes(rows["track"], rows["frame"], rows["class_name"], rows["boxes"],
+                                               np.asarray(timestamps, np.float64), tracker.config)
+    if fill_gaps and tracker is not None:
+        rows = _with_filled_gaps(rows, frames, fill_min_track_score)
+    # Filled rows draw their crops' points from their own stream, so the detections' crops
+    # are the same with and without them.
+    fill_rng = np.random.default_rng([seed, getattr(sequence, "sequence_id", 0), 1])
+    crops, n_raw = np.zeros((len(rows["track"]), n_points, 3), np.float16), np.zeros(len(rows["track"]), np.int64)
+    for f in np.unique(rows["frame"]):
+        points = frames.pop(int(f)).points  # let each frame's points go once cropped
+        if points is None:
+            raise MissingDataError(f"sequence {sequence.name} frame {f}", "no point cloud (pseudo-labels need crops)")
+        for i in np.nonzero(rows["frame"] == f)[0]:
+            crop = crop_and_align(points[:, :3], rows["boxes"][i], n_points=n_points, margin=margin,
+                                  rng=fill_rng if rows["interpolated"][i] else rng)
+            crops[i], n_raw[i] = crop.points, crop.n_raw
+    return {"crops": crops, "n_raw": n_raw, **rows}
+
+
+def _with_filled_gaps(rows: dict[str, np.ndarray], frames: dict, min_track_score: float | None) -> dict[str, np.ndarray]:
+    """``rows`` with the rows of :func:`interpolate_track_gaps` appended (only for tracks whose
+    mean detection score is at least ``min_track_score``, when given): no detector score (NaN),
+    the class of the detection after the gap, truth assigned as for detections."""
+    tracks = None
+    if min_track_score is not None:
+        tracks = np.unique(rows["track"][track_mean_score(rows["track"], rows["score"]) >= min_track_score])
+    filled = interpolate_track_gaps(rows["track"], rows["frame"], rows["boxes"], rows["ac"], tracks)
+    names = rows["class_name"][filled["source"]]
+    truth = np.full(len(names), -1, np.int64)
+    for f in np.unique(filled["frame"]):
+        sel = np.nonzero(filled["frame"] == f)[0]
+        truth[sel] = assign_to_truth(Boxes(filled["boxes"][sel], names[sel]), frames[int(f)].gt)
+    extra = {"track": filled["track"], "frame": filled["frame"], "class_name": names, "ac": filled["ac"],
+             "boxes": filled["boxes"], "truth": truth, "score": np.full(len(names), np.nan),
+             "interpolated": np.ones(len(names), bool)}
+    return {k: np.concatenate([rows[k], extra[k]]) for k in rows}
+
+
+def write_pseudo_labels(dataset, source: str, associations: str, out_dir: str | Path, split: str | None = None,
+                        classes=CLASSES, config: TrackerConfig | None = None, min_points: int = 20, on_sequence=None,
+                        min_score: float | None = None, crop_box: str = "auto", fill_gaps: bool = False,
+                        fill_min_track_score: float | None = None) -> dict:
+    """Write one shard per sequence and ``pseudo.json`` (counts, dropped crops)."""
+    check_options(associations, crop_box)  # before anything is written
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summary = {"source": source, "associations": associations, "min_points": min_points, "min_score": min_score,
+               "crop_box": resolve_crop_box(crop_box, source), "fill_gaps": fill_gaps, "fill_min_track_score": fill_min_track_score, "classes": list(classes), "shards": []}
+    for seq in dataset.sequences(split) if hasattr(dataset, "sequences") else dataset:
+        rows = pseudo_label_sequence(seq, source, associations, classes, config, min_score=min_score, crop_box=crop_box,
+                                     fill_gaps=fill_gaps, fill_min_track_score=fill_min_track_score)
+        with atomic_path(out_dir / f"{seq.name}.crops.npy", suffix=".npy") as tmp:
+            np.save(tmp, rows.pop("crops"))
+        with atomic_path(out_dir / f"{seq.name}.meta.npz", suffix=".npz") as tmp:
+            np.savez(tmp, **rows)
+        usable = rows["n_raw"] >= min_points
+        summary["shards"].append({"sequence": seq.name, "detections": int(len(usable)), "usable": int(usable.sum()),
+                                  "dropped": int((~usable).sum()), "tracks": int(len(np.unique(rows["track"]))),
+                                  "interpolated": int(rows["interpolated"].sum())})
+        if on_sequence is not None:
+            on_sequence()
+    summary["detections"] = sum(s["detections"] for s in summary["shards"])
+    summary["dropped"] = sum(s["dropped"] for s in summary["shards"])
+    write_text_atomic(out_dir / "pseudo.json", json.dumps(summary, indent=1) + "\n")
+    return summary
+
+
+def load_pseudo_labels(folder: str | Path) -> tuple[dict, list[dict]]:
+    """(summary, shards); each shard's ``crops`` is memory-mapped."""
+    folder = Path(folder)
+    summary = read_json(folder / "pseudo.json", "no pseudo-labels here (pseudo.json missing; run ssda-viz pseudo-label)")
+    shards = []
+    for entry in summary.get("shards", []):
+        name = entry["sequence"]
+        try:
+            meta = dict(np.load(folder / f"{name}.meta.npz"))
+            meta["crops"] = np.load(folder / f"{name}.crops.npy", mmap_mode="r")
+        except (OSError, ValueError) as e:
+            raise DataFormatError(folder / f"{name}.meta.npz", f"unreadable shard ({type(e).__name__})") from None
+        meta["sequence"] = name
+        shards.append(meta)
+    if not shards or sum(len(s["track"]) for s in shards) == 0:
+        raise DataFormatError(folder, "the pseudo-label folder holds no detections")
+    return summary, shards

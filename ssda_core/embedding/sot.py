@@ -1,0 +1,142 @@
+"""Single-object association accuracy (the paper's evaluation).
+
+For each ground-truth track, its first-frame box is the anchor; in each later frame where it
+appears together with at least one other box of its class, every truth box of the class is a
+candidate and the one whose embedding is most similar (cosine) to the anchor's is chosen.
+Accuracy = correct choices / choices. ``noise`` perturbs the candidate boxes first: centre and
+size by uniform +-10 % of the box size, yaw by uniform +-5 degrees.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ssda_core.data.boxes import CLASSES
+from ssda_core.data.geometry import crop_and_align
+from ssda_core.embedding.compute import ComputePlan
+from ssda_core.embedding.model import FastEmbedding
+from ssda_core.errors import ConfigError, MissingDataError
+
+
+@dataclass(frozen=True)
+class SotResult:
+    accuracy: float  # percent
+    choices: int
+    mean_candidates: float
+
+    def to_json(self) -> dict:
+        return {"accuracy": self.accuracy, "choices": self.choices, "mean_candidates": self.mean_candidates}
+
+
+def perturb(boxes: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    b = np.array(boxes, dtype=np.float64, copy=True)
+    size = b[:, 4:7]
+    b[:, 0:3] += rng.uniform(-0.1, 0.1, (len(b), 3)) * size
+    b[:, 4:7] = size * (1 + rng.uniform(-0.1, 0.1, (len(b), 3)))
+    b[:, 3] += np.deg2rad(rng.uniform(-5, 5, len(b)))
+    return b
+
+
+def _crops(points, boxes, rng, n_points=150):
+    return np.stack([crop_and_align(points[:, :3], b, n_points=n_points, rng=rng).points for b in boxes]) if len(boxes) else np.zeros((0, n_points, 3), np.float32)
+
+
+@dataclass(frozen=True)
+class SotTrial:
+    """One choice: the anchor's crop (P, 3), the candidates' crops (n, P, 3), the right index,
+    and the truth track it belongs to (sequence-qualified), by which the intervals resample."""
+
+    anchor: np.ndarray
+    candidates: np.ndarray
+    target: int
+    track: int = -1
+
+
+def collect_trials(sequences, classes=CLASSES, noise: bool = False, seed: int = 0,
+                   frames: tuple[int, int] | None = None, on_sequence=None) -> list[SotTrial]:
+    """The choices of the protocol above, with their crops (made once, scored by any model)."""
+    rng = np.random.default_rng(seed)
+    trials: list[SotTrial] = []
+    for s_index, seq in enumerate(sequences):
+        if not seq.has_points:
+            raise MissingDataError(f"sequence {seq.name}", "no point clouds (SOT accuracy needs crops)")
+        if seq.gt is None:
+            raise MissingDataError(f"sequence {seq.name}", "no ground truth")
+        start, stop = frames if frames is not None else (0, seq.num_frames)
+        anchors: dict[int, np.ndarray] = {}
+        for f in range(start, stop):
+            frame = seq[f]
+            gt = frame.gt.select(np.isin(frame.gt.class_names, classes))
+            if len(gt) == 0:
+                continue
+            points = frame.points
+            ids = gt.track_ids
+            new = [k for k in range(len(gt)) if int(ids[k]) not in anchors]
+            for k, crop in zip(new, _crops(points, gt.params[new], rng)):
+                anchors[int(ids[k])] = crop
+            fresh = {int(ids[k]) for k in new}
+            for c in classes:
+                sel = np.nonzero(gt.class_names == c)[0]
+                if len(sel) < 2:
+                    continue
+                targets = [k for k in range(len(sel)) if int(ids[sel[k]]) not in fresh]
+                if not targets:
+                    continue
+                boxes = perturb(gt.params[sel], rng) if noise else gt.params[sel]
+                cand = _crops(points, boxes, rng)
+                for k in targets:
+                    tid = int(ids[sel[k]])
+                    trials.append(SotTrial(anchors[tid], cand, k, s_index * 1_000_000 + tid))
+        if on_sequence is not None:
+            on_sequence()
+    return trials
+
+
+def trial_choices(trials: list[SotTrial], scorer: str | torch.nn.Module, seed: int = 0, batch: int = 512,
+                  compute: ComputePlan | None = None) -> np.ndarray:
+    """(T,) bool: whether ``scorer`` (a model, or "random-choice") chose right in each trial; a
+    model embeds through :class:`FastEmbedding` on ``compute`` (default: what this machine does
+    natively), each frame's shared candidates once."""
+    if not trials:
+        raise ConfigError("no usable track: no frame has a tracked object beside another of its class")
+    rng = np.random.default_rng(seed)
+    n_cand = np.array([len(t.candidates) for t in trials])
+    targets = np.array([t.target for t in trials])
+    if isinstance(scorer, torch.nn.Module):
+        # The trials of a frame share its candidates' crops (one array): embed each once.
+        first: dict[int, int] = {}  # id of a candidates array -> its first trial
+        for k, t in enumerate(trials):
+            first.setdefault(id(t.candidates), k)
+        unique = list(first.values())
+        offsets = np.cumsum([0] + [len(trials[k].candidates) for k in unique])
+        start_of = {id(trials[k].candidates): int(o) for k, o in zip(unique, offsets)}
+        flat = np.concatenate([np.stack([t.anchor for t in trials])] + [trials[k].candidates for k in unique])
+        fast = FastEmbedding(scorer, compute)
+        emb = torch.cat([fast.normalized(flat[i:i + batch]) for i in range(0, len(flat), batch)]).cpu()
+        anchors, cands = emb[: len(trials)], emb[len(trials):]
+        picks = np.array([int(torch.argmax(cands[start_of[id(t.candidates)]:start_of[id(t.candidates)] + len(t.candidates)] @ anchors[k]))
+                          for k, t in enumerate(trials)])
+    elif scorer == "random-choice":
+        picks = np.array([int(rng.integers(n)) for n in n_cand])
+    else:
+        raise ConfigError(f"unknown SOT scorer {scorer!r}")
+    return picks == targets
+
+
+def score_trials(trials: list[SotTrial], scorer: str | torch.nn.Module, seed: int = 0, batch: int = 512,
+                 compute: ComputePlan | None = None) -> SotResult:
+    """Accuracy of ``scorer`` (see :func:`trial_choices`) on collected trials."""
+    correct = trial_choices(trials, scorer, seed, batch, compute)
+    return SotResult(100.0 * float(correct.mean()), len(trials), float(np.mean([len(t.candidates) for t in trials])))
+
+
+def evaluate_sot(sequences, scorer: str | torch.nn.Module, classes=CLASSES, noise: bool = False, seed: int = 0,
+                 frames: tuple[int, int] | None = None, on_sequence=None, compute: ComputePlan | None = None) -> SotResult:
+    """``scorer``: a model, or "random-choice" (a uniformly random candidate)."""
+    if not isinstance(scorer, torch.nn.Module) and scorer != "random-choice":
+        raise ConfigError(f"unknown SOT scorer {scorer!r}")
+    return score_trials(collect_trials(sequences, classes, noise, seed, frames, on_sequence), scorer, seed, compute=compute)
+

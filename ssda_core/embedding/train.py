@@ -1,0 +1,311 @@
+"""Triplet training of the PointNet embedding from pseudo-labels (the paper's algorithm).
+
+A triplet: a track (of at least ``min_track_length`` detections) and two of its usable
+detections in distinct frames t and t + k (1 <= k <= ``max_gap``), weighted by their CAC (the
+product of the ACs between them; 1 with ``uncertainty=False``); the negative is another usable
+detection of the same class in frame t, the hardest one under the current network (highest
+cosine to the anchor, computed batched) or, with ``hard_negatives=False``, a random one. The
+loss is averaged over the batch. Every epoch ends with an atomically written checkpoint holding
+the model, the optimiser and the random state, so that a killed run resumes to the same result.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+from torch.nn import functional as F
+
+from ssda_core.embedding.compute import ComputePlan, plan
+from ssda_core.embedding.model import (
+    EmbeddingConfig,
+    FastEmbedding,
+    FoldedWeights,
+    PointNetEmbedding,
+    folded_forward,
+    triplet_loss,
+)
+from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
+from ssda_core.io import atomic_path
+
+ARCHITECTURE = "ssda-pointnet-v1"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    epochs: int = 10
+    batch_size: int = 64
+    lr: float = 2e-5
+    uncertainty: bool = True
+    hard_negatives: bool = True
+    seed: int = 0
+    max_gap: int = 10
+    min_points: int = 20
+    # Anchors only from tracks of at least this many detections (TripletIndex): the tracker's
+    # short tracks are mostly the detector's false positives. 3, chosen on the simulated val
+    # split (studies/investigate_track_length.py): self-supervised +2.4 points over 1; the
+    # truth-box regimes lose a dozen of 5,500 anchors.
+    min_track_length: int = 3
+    batches_per_epoch: int | None = None  # default: usable anchors / batch size
+    # BatchNorm kept at its evaluation statistics while training (a learned per-channel affine):
+    # the network trained is then the one evaluated and used to mine negatives. Updating the
+    # statistics from anchor / positive / negative batches instead gained half as much over an
+    # untrained network on the simulated val split (README, embedding section).
+    freeze_batchnorm: bool = True
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0 or self.max_gap < 1:
+            raise ConfigError("--epochs and --batch-size must be >= 1 and --lr > 0")
+        if self.min_track_length < 1:
+            raise ConfigError(f"--min-track-length must be >= 1, got {self.min_track_length}")
+
+
+class TripletIndex:
+    """Which triplets the shards allow: per usable row, its track's other usable rows within
+    ``max_gap`` frames and the usable rows of other tracks of its class in its frame."""
+
+    def __init__(self, shards: list[dict], min_points: int, max_gap: int, min_track_length: int = TrainConfig.min_track_length):
+        """``min_track_length``: anchors (and so positives) only from tracks of at least that
+        many detections (usable or not); every usable detection can still be a negative."""
+        self.min_points, self.max_gap, self.min_track_length = min_points, max_gap, min_track_length
+        crops, track, frame, cls, log_ac, key, long_track = [], [], [], [], [], [], []
+        for s, sh in enumerate(shards):
+            usable = np.asarray(sh["n_raw"]) >= min_points
+            _, inverse, counts = np.unique(sh["track"], return_inverse=True, return_counts=True)
+            # Cumulative log AC along each track (over all its detections, usable or not):
+            # CAC between two of its detections is exp(cum[later] - cum[earlier]).
+            cum = np.zeros(len(sh["track"]))
+            for t in np.unique(sh["track"]):
+                rows = np.nonzero(sh["track"] == t)[0]
+                rows = rows[np.argsort(sh["frame"][rows], kind="stable")]
+                la = np.log(np.clip(sh["ac"][rows], 1e-12, 1.0))
+                la[0] = 0.0  # the first detection of a track joins nothing
+                cum[rows] = np.cumsum(la)
+            idx = np.nonzero(usable)[0]
+            crops.append(sh["crops"][idx] if len(idx) else np.zeros((0,) + sh["crops"].shape[1:], np.float16))
+            track.append(sh["track"][idx] + (s << 32))
+            frame.append(sh["frame"][idx])
+            cls.append(sh["class_name"][idx])
+            log_ac.append(cum[idx])
+            key.append(np.full(len(idx), s))
+            long_track.append(counts[inverse][idx] >= min_track_length)
+        self.crops = np.concatenate(crops).astype(np.float32) if crops else np.zeros((0, 150, 3), np.float32)
+        self.track = np.concatenate(track)
+        self.frame = np.concatenate(frame)
+        self.cls = np.concatenate(cls)
+        self.cum_log_ac = np.concatenate(log_ac)
+        self.shard = np.concatenate(key)
+        eligible = np.concatenate(long_track) if long_track else np.zeros(0, bool)
+        self.positives: list[np.ndarray] = []
+        self.negatives: list[np.ndarray] = []
+        by_track: dict[int, np.ndarray] = {}
+        for t in np.unique(self.track):
+            by_track[int(t)] = np.nonzero(self.track == t)[0]
+        group = self.shard * 10_000_000 + self.frame
+        by_frame: dict[tuple, np.ndarray] = {}
+        for g in np.unique(group):
+            by_frame[int(g)] = np.nonzero(group == g)[0]
+        for i in range(len(self.track)):
+            rows = by_track[int(self.track[i])]
+            gap = self.frame[rows] - self.frame[i]
+            self.positives.append(rows[(gap >= 1) & (gap <= max_gap)])
+            cand = by_frame[int(group[i])]
+            self.negatives.append(cand[(self.track[cand] != self.track[i]) & (self.cls[cand] == self.cls[i])])
+        self.anchors = np.array([i for i in range(len(self.track)) if eligible[i] and len(self.positives[i]) and len(self.negatives[i])], np.int64)
+        # The same lists flat (row i's are rows[ptr[i]:ptr[i + 1]]), for sampling a batch at once.
+        self.positive_ptr, self.positive_rows = _flat(self.positives)
+        self.negative_ptr, self.negative_rows = _flat(self.negatives)
+
+    def cac(self, a: np.ndarray, p: np.ndarray) -> np.ndarray:
+        return np.exp(self.cum_log_ac[p] - self.cum_log_ac[a])
+
+    def candidates(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The negative candidates of anchors ``a`` (B,) as a padded (B, C) matrix of rows and its
+        (B, C) validity mask, C the most any of them has."""
+        lo, n = self.negative_ptr[a], self.negative_ptr[a + 1] - self.negative_ptr[a]
+        cols = np.arange(int(n.max()) if len(a) else 0)
+        valid = cols[None, :] < n[:, None]
+        return self.negative_rows[np.where(valid, lo[:, None] + cols[None, :], 0)], valid
+
+
+def _flat(lists: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    ptr = np.zeros(len(lists) + 1, np.int64)
+    ptr[1:] = np.cumsum([len(x) for x in lists])
+    return ptr, (np.concatenate(lists).astype(np.int64) if lists else np.zeros(0, np.int64))
+
+
+def _pick(ptr: np.ndarray, rows: np.ndarray, a: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One uniformly drawn member of each of the lists ``a`` (B,) of a flat (ptr, rows)."""
+    return rows[ptr[a] + rng.integers(0, ptr[a + 1] - ptr[a])]
+
+
+def _checkpoint_payload(model, optimizer, epoch, rng, config: TrainConfig, emb: EmbeddingConfig, losses) -> dict:
+    return {
+        "architecture": ARCHITECTURE,
+        "embedding": emb.to_json(),
+        "train": asdict(config),
+        "epoch": epoch,
+        "model": model.state_dict(),
+        "optimizer": optimizer.state_dict(),
+        "numpy_rng": rng.bit_generator.state,
+        "torch_rng": torch.get_rng_state(),
+        "losses": list(losses),
+    }
+
+
+def save_checkpoint(path: str | Path, payload: dict) -> None:
+    with atomic_path(path, suffix=".pt") as tmp:
+        torch.save(payload, tmp)
+
+
+def load_checkpoint(path: str | Path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise MissingDataError(path, "checkpoint not found")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:  # torch raises many types for a damaged file
+        raise DataFormatError(path, f"not a loadable checkpoint ({type(e).__name__})") from None
+    if not isinstance(payload, dict) or payload.get("architecture") != ARCHITECTURE:
+        raise DataFormatError(path, f"checkpoint of another architecture (expected {ARCHITECTURE})")
+    return payload
+
+
+def load_model(path: str | Path) -> PointNetEmbedding:
+    payload = load_checkpoint(path)
+    model = PointNetEmbedding(EmbeddingConfig.from_json(payload["embedding"]))
+    try:
+        model.load_state_dict(payload["model"])
+    except (RuntimeError, KeyError) as e:
+        raise DataFormatError(path, f"checkpoint weights do not fit the architecture ({type(e).__name__})") from None
+    model.eval()
+    return model
+
+
+LOOPS = ("fused", "reference")
+
+
+def train(index: TripletIndex, out: str | Path, config: TrainConfig = TrainConfig(), resume: bool = False,
+          emb: EmbeddingConfig = EmbeddingConfig(), on_batch: Callable[[float], None] | None = None,
+          compute: ComputePlan | None = None, loop: str = "fused", stats: dict | None = None) -> list[float]:
+    """Train and checkpoint to ``out`` after every epoch. Returns the mean loss per epoch.
+
+    ``compute``: device and matmul precision (default :func:`ssda_core.compute.plan`, what the
+    machine does natively). ``loop="fused"`` (default) embeds each distinct crop of a batch once,
+    mines negatives for the whole batch in one masked matmul and runs the network as folded
+    matmuls (:func:`fused_batch`); ``"reference"`` is the loop of ssda 0.1 (module forward of
+    anchor, positive and negative, one Python step per triplet; kept for the benchmark and the
+    equivalence test). With frozen BatchNorm the two compute the same loss and gradients for
+    the same triplets (float32; a test)."""
+    if loop not in LOOPS:
+        raise ConfigError(f"loop must be one of {', '.join(LOOPS)}, got {loop!r}")
+    if len(index.anchors) == 0:
+        raise ConfigError("no usable triplet: no track has two usable detections with another detection of its class in the frame")
+    made, asked = (index.min_points, index.max_gap, index.min_track_length), (config.min_points, config.max_gap, config.min_track_length)
+    if made != asked:  # the checkpoint records the config: it must be what the triplets were drawn by
+        raise ConfigError(f"the triplet index was made with min_points, max_gap, min_track_length {made}, the config says {asked}")
+    compute = compute if compute is not None else plan()
+    torch.manual_seed(config.seed)
+    model = PointNetEmbedding(emb).to(compute.device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
+    rng = np.random.default_rng(config.seed)
+    losses: list[float] = []
+    start_epoch = 0
+    out = Path(out)
+    if resume and out.is_file():
+        payload = load_checkpoint(out)
+        model.load_state_dict(payload["model"])
+        optimizer.load_state_dict(payload["optimizer"])
+        rng.bit_generator.state = payload["numpy_rng"]
+        torch.set_rng_state(payload["torch_rng"])
+        start_epoch = payload["epoch"]
+        losses = list(payload["losses"])
+    n_batches = config.batches_per_epoch or max(1, len(index.anchors) // config.batch_size)
+    # Without frozen BatchNorm an embedding depends on its batch: only the reference loop applies.
+    fused = loop == "fused" and config.freeze_batchnorm
+    crops = torch.from_numpy(index.crops).to(compute.device)
+    for epoch in range(start_epoch, config.epochs):
+        epoch_losses = []
+        for _ in range(n_batches):
+            if fused:
+                a = rng.choice(index.anchors, size=config.batch_size, replace=len(index.anchors) < config.batch_size)
+                p = _pick(index.positive_ptr, index.positive_rows, a, rng)
+                n = None if config.hard_negatives else _pick(index.negative_ptr, index.negative_rows, a, rng)
+                w = index.cac(a, p) if config.uncertainty else np.ones(len(a))
+                loss = fused_batch(model, crops, index, a, p, n, w, compute, stats)
+            else:
+                loss = reference_batch(model, crops, index, config, rng)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            epoch_losses.append(float(loss.detach()))
+            if on_batch is not None:
+                on_batch(epoch_losses[-1])
+        losses.append(float(np.mean(epoch_losses)))
+        save_checkpoint(out, _checkpoint_payload(model, optimizer, epoch + 1, rng, config, emb, losses))
+    return losses
+
+
+def fused_batch(model: PointNetEmbedding, crops: torch.Tensor, index: TripletIndex, a: np.ndarray, p: np.ndarray,
+                n: np.ndarray | None, weight: np.ndarray, compute: ComputePlan, stats: dict | None = None) -> torch.Tensor:
+    """The loss of one batch of triplets (anchors a, positives p (B,) rows of ``crops``), the
+    negatives ``n`` given or, with ``n=None``, the hardest candidate of each anchor under the
+    current network. Each distinct crop is embedded once per pass: the mining pass (no
+    gradient) over the anchors and all their candidates, the training pass over the distinct
+    rows of a, p and n. Needs the BatchNorm frozen (its running statistics are folded in).
+    ``stats`` (optional) counts the crops each pass embedded, for the benchmark's FLOP count."""
+    dev, dtype = compute.device, compute.dtype
+    if n is None:
+        cand, valid = index.candidates(a)
+        rows, inverse = np.unique(np.concatenate([a, cand.ravel()]), return_inverse=True)
+        with torch.no_grad():
+            weights = FoldedWeights.of(model).cast(dtype, detach=True)
+            e = F.normalize(folded_forward(weights, crops[torch.from_numpy(rows).to(dev)].to(dtype)).float(), dim=1)
+        sims = e[torch.from_numpy(inverse[: len(a)]).to(dev)] @ e.t()  # (B, distinct rows)
+        cand_cols = torch.from_numpy(inverse[len(a):].reshape(cand.shape)).to(dev)
+        sims = sims.gather(1, cand_cols).masked_fill(~torch.from_numpy(valid).to(dev), -torch.inf)
+        n = cand[np.arange(len(a)), sims.argmax(dim=1).cpu().numpy()]
+        if stats is not None:
+            stats["mined"] = stats.get("mined", 0) + len(rows)
+    rows, inverse = np.unique(np.concatenate([a, p, n]), return_inverse=True)
+    if stats is not None:
+        stats["trained"] = stats.get("trained", 0) + len(rows)
+    # Master weights stay float32 (Adam updates them); the matmuls run in the plan's dtype.
+    e = folded_forward(FoldedWeights.of(model).cast(dtype), crops[torch.from_numpy(rows).to(dev)].to(dtype)).float()
+    ea, ep, en = e[torch.from_numpy(inverse).to(dev)].split(len(a))
+    return triplet_loss(ea, ep, en, torch.as_tensor(weight, dtype=torch.float32, device=dev))
+
+
+def reference_batch(model: PointNetEmbedding, crops: torch.Tensor, index: TripletIndex, config: TrainConfig,
+                    rng: np.random.Generator, hardest: Callable | None = None) -> torch.Tensor:
+    """The loss of one batch as ssda 0.1 computed it: triplets drawn one at a time, the
+    negatives mined through :class:`FastEmbedding` in bfloat16 whatever the machine
+    (``hardest`` overrides that embedder), the module's forward over anchors, positives and
+    negatives concatenated."""
+    a = rng.choice(index.anchors, size=config.batch_size, replace=len(index.anchors) < config.batch_size)
+    p = np.array([rng.choice(index.positives[i]) for i in a])
+    if config.hard_negatives:
+        cand = [index.negatives[i] for i in a]
+        flat = np.concatenate(cand)
+        embedder = hardest or FastEmbedding(model, ComputePlan(crops.device, torch.bfloat16, "ssda 0.1"))
+        emb_all = F.normalize(embedder(crops[np.concatenate([a, flat])]), dim=1)
+        anchor_e, cand_e = emb_all[: len(a)], emb_all[len(a):]
+        n, off = [], 0
+        for k, c in enumerate(cand):
+            sims = cand_e[off:off + len(c)] @ anchor_e[k]
+            n.append(c[int(torch.argmax(sims))])
+            off += len(c)
+        n = np.array(n)
+    else:
+        n = np.array([rng.choice(index.negatives[i]) for i in a])
+    w = torch.as_tensor(index.cac(a, p) if config.uncertainty else np.ones(len(a)), dtype=torch.float32, device=crops.device)
+    model.train()  # after the mining, which ran in eval mode
+    if config.freeze_batchnorm:
+        for module in model.modules():
+            if isinstance(module, torch.nn.BatchNorm1d):
+                module.eval()
+    ea, ep, en = model(crops[np.concatenate([a, p, n])]).split(len(a))
+    return triplet_loss(ea, ep, en, w)

@@ -1,0 +1,22 @@
+"""Scoring against the truth: the KITTI 3D MOT evaluation (AB3DMOT's protocol, :mod:`.kitti_mot`),
+the judgement of every association as correct or not (:mod:`.judgement`), and effects with
+intervals and verdicts for the paper's claims (:mod:`.claims`).
+"""
+
+from ssda_core.evaluation.claims import Claim, claim, paired_bootstrap, verdict
+from ssda_core.evaluation.judgement import (
+           Judged,
+           assign_to_truth,
+           auroc,
+           judge_sequence,
+           report_numbers,
+)
+from ssda_core.evaluation.kitti_mot import (
+           EvalConfig,
+           evaluate_class,
+           evaluate_results,
+           track_mean_score,
+)
+
+__all__ = ["Claim", "claim", "paired_bootstrap", "verdict", "Judged", "assign_to_truth", "auroc", "judge_sequence",
+           "report_numbers", "EvalConfig", "evaluate_class", "evaluate_results", "track_mean_score"]

@@ -1,0 +1,150 @@
+"""Association confidence against correctness.
+
+Every association the tracker makes is judged against ground truth: correct when the matched
+detection and the track's previous detection belong to the same ground-truth object
+(detections are assigned to truth by 3D IoU >= 0.25, greedily, within a class). Across k
+frames of a track, the cumulative confidence CAC (the product of the k ACs between two of its
+detections) is judged the same way on the two end detections.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ssda_core.data.base import frame_detections
+from ssda_core.data.boxes import CLASSES, Boxes
+from ssda_core.data.geometry import iou3d_matrix
+from ssda_core.tracking.tracker import Tracker, TrackerConfig, greedy_match
+
+CAC_STEPS = (1, 2, 5, 10)
+
+
+def assign_to_truth(dets: Boxes, gt: Boxes | None, min_iou: float = 0.25) -> np.ndarray:
+    """Truth id of each detection (-1: none): greedy on 3D IoU >= ``min_iou`` within a class."""
+    out = np.full(len(dets), -1, np.int64)
+    if gt is None or len(gt) == 0 or len(dets) == 0:
+        return out
+    same = dets.class_names[:, None] == gt.class_names[None, :]
+    iou = np.where(same, iou3d_matrix(dets.params, gt.params), 0.0)
+    r, c = greedy_match(-iou, -min_iou + 1e-12)
+    out[r] = gt.track_ids[c]
+    return out
+
+
+
+@dataclass(frozen=True)
+class Judged:
+    """Judged associations (or k-step pairs), as columns.
+
+    confidence (N,), correct (N,) bool, class_name (N,), sequence (N,), frame (N,) the frame of
+    the later detection, track (N,), object_before (N,), object_after (N,) (-1: no truth object).
+    """
+
+    confidence: np.ndarray
+    correct: np.ndarray
+    class_name: np.ndarray
+    sequence: np.ndarray
+    frame: np.ndarray
+    track: np.ndarray
+    object_before: np.ndarray
+    object_after: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.confidence)
+
+    def select(self, mask) -> "Judged":
+        return Judged(*(getattr(self, f)[mask] for f in self.__dataclass_fields__))
+
+    @staticmethod
+    def concatenate(parts: list["Judged"]) -> "Judged":
+        parts = [p for p in parts if len(p)] or parts[:1]
+        return Judged(*(np.concatenate([getattr(p, f) for p in parts]) for f in Judged.__dataclass_fields__))
+
+
+def judge_sequence(sequence, source: str, config: TrackerConfig | None = None, classes=CLASSES, steps=CAC_STEPS) -> dict[int, Judged]:
+    """Run the tracker over a sequence and judge it: k -> judged k-step pairs (k = 1 is AC)."""
+    tracker = Tracker(config, classes)
+    history: dict[int, list[tuple[int, float, int, str]]] = {}  # track -> [(frame, AC, truth object, class)]
+    timestamps = sequence.timestamps
+    for f in range(sequence.num_frames):
+        frame = sequence[f]
+        dets = frame_detections(frame, source, classes)
+        truth = assign_to_truth(dets, frame.gt) if source != "gt" else dets.track_ids
+        out = tracker.step(f, float(timestamps[f]), dets)
+        for rec in out.records:
+            for (row, col), ac in zip(rec.matches, rec.confidence):
+                j = rec.detection_indices[col]
+                history.setdefault(int(rec.track_ids[row]), []).append((f, float(ac), int(truth[j]), rec.class_name))
+            for tid, col in zip(rec.born, rec.born_detections):
+                history[int(tid)] = [(f, 1.0, int(truth[rec.detection_indices[col]]), rec.class_name)]
+    out: dict[int, Judged] = {}
+    for k in steps:
+        cols = {name: [] for name in Judged.__dataclass_fields__}
+        for tid, h in history.items():
+            if len(h) <= k:
+                continue
+            acs = np.array([e[1] for e in h])
+            objs = np.array([e[2] for e in h])
+            log_cum = np.cumsum(np.log(np.clip(acs, 1e-300, 1.0)))
+            i = np.arange(len(h) - k)
+            cac = np.exp(log_cum[i + k] - log_cum[i])
+            before, after = objs[i], objs[i + k]
+            cols["confidence"].append(cac)
+            cols["correct"].append((before >= 0) & (before == after))
+            cols["class_name"].append(np.full(len(i), h[0][3]))
+            cols["sequence"].append(np.full(len(i), sequence.name))
+            cols["frame"].append(np.array([h[j + k][0] for j in i]))
+            cols["track"].append(np.full(len(i), tid))
+            cols["object_before"].append(before)
+            cols["object_after"].append(after)
+        empty = {"confidence": np.zeros(0), "correct": np.zeros(0, bool), "class_name": np.zeros(0, str),
+                 "sequence": np.zeros(0, str), "frame": np.zeros(0, np.int64), "track": np.zeros(0, np.int64),
+                 "object_before": np.zeros(0, np.int64), "object_after": np.zeros(0, np.int64)}
+        out[k] = Judged(**{n: np.concatenate(v) if v else empty[n] for n, v in cols.items()})
+    return out
+
+
+def auroc(scores: np.ndarray, positive: np.ndarray) -> float:
+    """Area under the ROC curve of ``scores`` as a detector of ``positive`` (ties count half);
+    NaN without both classes."""
+    from scipy.stats import rankdata
+
+    scores = np.asarray(scores, dtype=np.float64)
+    positive = np.asarray(positive, dtype=bool)
+    n_pos, n_neg = int(positive.sum()), int((~positive).sum())
+    if n_pos == 0 or n_neg == 0:
+        return float("nan")
+    ranks = rankdata(scores)
+    return float((ranks[positive].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
+
+
+def summarize(j: Judged, bins: int = 10) -> dict:
+    """Numbers of one group: means, AUROC, counts, the reliability curve."""
+    c, ok = j.confidence, j.correct
+    edges = np.linspace(0, 1, bins + 1)
+    which = np.clip(np.digitize(c, edges) - 1, 0, bins - 1)
+    reliability = []
+    for b in range(bins):
+        sel = which == b
+        reliability.append({"low": float(edges[b]), "high": float(edges[b + 1]), "n": int(sel.sum()),
+                            "fraction_correct": float(ok[sel].mean()) if sel.any() else None})
+    return {
+        "mean_conf_correct": float(c[ok].mean()) if ok.any() else None,
+        "mean_conf_incorrect": float(c[~ok].mean()) if (~ok).any() else None,
+        "auroc": None if np.isnan(a := auroc(c, ok)) else a,
+        "n_correct": int(ok.sum()),
+        "n_incorrect": int((~ok).sum()),
+        "reliability": reliability,
+    }
+
+
+def report_numbers(judged: dict[int, Judged], classes=CLASSES) -> dict:
+    """{"ac": {class|all: summary}, "cac": {k: {class|all: summary}}}."""
+    def by_class(j: Judged) -> dict:
+        out = {c: summarize(j.select(j.class_name == c)) for c in classes if (j.class_name == c).any()}
+        out["all"] = summarize(j)
+        return out
+
+    return {"ac": by_class(judged[1]), "cac": {str(k): by_class(v) for k, v in judged.items()}}

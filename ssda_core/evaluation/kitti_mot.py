@@ -1,0 +1,405 @@
+"""KITTI 3D MOT evaluation with the rules behind the published AB3DMOT numbers.
+
+The rules (the README's "KITTI 3D MOT evaluation" section says where they come from):
+
+- Per frame, ground truth and tracker boxes of the class are matched by the Hungarian
+  algorithm on ``1 - IoU3D``; a pair counts only when ``IoU3D >= min_iou`` (0.25).
+- Ground truth with truncation > 0 or occlusion > 2, and the neighbouring class (Van for Car,
+  Person_sitting for Pedestrian), is ignored: neither TP nor FN. DontCare rows become regions.
+- An unmatched tracker box is no FP when its 2D height is <= 25 px, when more than half of its
+  2D box lies in a DontCare region, or when it is of the neighbouring class.
+- Each box's score is replaced by its track's mean score in the sequence; 40 recall thresholds
+  are taken from the true positives' scores; at each, whole tracks below it are dropped and
+  CLEAR MOT is recounted. sAMOTA / AMOTA / AMOTP are sums over the thresholds / 40.
+  MOTA, MOTP, IDS, FRAG, FP, FN are reported at the threshold with the best MOTA.
+- IDS and FRAG are counted on ground-truth trajectories as in the KITTI devkit.
+
+Two details of that evaluation are kept on purpose because the published numbers depend on
+them (with both, the shared reference results score exactly the published table):
+- a tracker box matched in an earlier pass (the full pass runs first, then the thresholds
+  from high to low) is never excused by the 25 px / DontCare / neighbour-class rules later;
+- each pass re-averages the track scores that the previous pass assigned (sequential float
+  sums), so a track whose mean equals a threshold may fall just below it and be dropped.
+
+That second detail drops, at some thresholds, the very track whose score defines them: on
+PointRCNN `val` it costs AB3DMOT's 2021 Cyclist output 14 points of sAMOTA (72.94 against 87.27
+with each mean taken once). ``EvalConfig(reaverage=False)`` (``eval mot --exact-means``) takes
+each track's mean once, for like-for-like comparisons; ``exact_track_mean_scores`` writes scores that
+the re-averaging leaves exactly unchanged, so an output scores the same either way.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from ssda_core.data.geometry import iou3d_matrix
+from ssda_core.data.kitti import KittiObjects, camera_to_pseudo_lidar, read_objects
+from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
+
+NUM_SAMPLE_POINTS = 41  # 40 recall thresholds plus the dropped 0
+MAX_COST = 1e9
+NEIGHBOUR_CLASSES = {"car": ("van",), "pedestrian": ("person_sitting",)}
+METRIC_NAMES = ("sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG", "FP", "FN", "MT", "ML", "recall", "precision")
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    min_iou: float = 0.25
+    max_truncation: float = 0
+    max_occlusion: int = 2
+    min_height_px: float = 25.0
+    # True: re-average every pass as the published evaluation does; False: each track's mean once.
+    reaverage: bool = True
+
+
+@dataclass
+class _Frame:
+    gt_boxes: np.ndarray  # (G, 7) pseudo-LiDAR
+    gt_ids: np.ndarray  # (G,)
+    gt_ignore: np.ndarray  # (G,) bool: truncated / occluded / neighbour class
+    gt_truncation: np.ndarray
+    trk_rows: np.ndarray  # (T,) row indices into the sequence's tracker table
+    iou: np.ndarray  # (G, T) against every tracker box of the frame
+
+
+@dataclass
+class _Sequence:
+    frames: list[_Frame]
+    trk_ids: np.ndarray  # (R,) per tracker row
+    trk_track: np.ndarray  # (R,) index of the row's track in ``track_score``
+    track_score: np.ndarray  # (K,) each track's current score (raw row scores before the first pass)
+    raw_scores: list  # per track, its rows' raw scores in frame order
+    trk_excusable: np.ndarray  # (R,) bool: small, in DontCare, or neighbour class
+    valid: np.ndarray = field(default=None)  # (R,) bool, persists across passes (see module doc)
+    passes: int = 0
+    reaverage: bool = True
+
+    def rescore(self) -> np.ndarray:
+        """Per-row track-mean scores for this pass, recomputed the evaluation's way: each pass
+        averages (by sequential float summation) the values the previous pass assigned to the
+        track's rows. Re-averaging n copies of m need not give m back exactly, and a track whose
+        mean equals a threshold can fall just below it: the published numbers depend on that."""
+        if self.passes and not self.reaverage:
+            return self.track_score[self.trk_track]
+        for k, raw in enumerate(self.raw_scores):
+            n = len(raw)
+            values = raw if self.passes == 0 else np.full(n, self.track_score[k])
+            self.track_score[k] = np.cumsum(values)[-1] / float(n)  # cumsum adds left to right
+        self.passes += 1
+        return self.track_score[self.trk_track]
+
+
+def _matches_class(types: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
+    low = np.char.lower(types.astype(str))
+    out = np.zeros(len(types), dtype=bool)
+    for n in names:
+        out |= np.char.find(low, n) >= 0
+    return out
+
+
+def _overlap_own_area(boxes: np.ndarray, regions: np.ndarray) -> np.ndarray:
+    """(T, 4) x (D, 4) 2D boxes -> (T, D) intersection over the first box's own area."""
+    if len(boxes) == 0 or len(regions) == 0:
+        return np.zeros((len(boxes), len(regions)))
+    x1 = np.maximum(boxes[:, None, 0], regions[None, :, 0])
+    y1 = np.maximum(boxes[:, None, 1], regions[None, :, 1])
+    x2 = np.minimum(boxes[:, None, 2], regions[None, :, 2])
+    y2 = np.minimum(boxes[:, None, 3], regions[None, :, 3])
+    w, h = x2 - x1, y2 - y1
+    inter = np.where((w > 0) & (h > 0), w * h, 0.0)
+    area = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return inter / area[:, None]
+
+
+def _prepare_sequence(labels: KittiObjects, results: KittiObjects, cls: str, num_frames: int, cfg: EvalConfig, path: Path) -> _Sequence:
+    neighbours = NEIGHBOUR_CLASSES.get(cls, ())
+    keep = _matches_class(labels.types, (cls, *neighbours, "dontcare"))
+    lab = labels.select(keep)
+    is_dc = np.char.lower(lab.types.astype(str)) == "dontcare"
+    valid_gt = (~is_dc) & (lab.track_ids != -1)
+    gt = lab.select(valid_gt)
+    dc = lab.select(is_dc)
+    gt_neighbour = _matches_class(gt.types, neighbours) if neighbours else np.zeros(len(gt), bool)
+    gt_ignore = (gt.occlusion > cfg.max_occlusion) | (gt.truncation > cfg.max_truncation) | gt_neighbour
+
+    trk = results.select(_matches_class(results.types, (cls, *neighbours)) & (results.track_ids != -1))
+    if len(trk):
+        key = trk.frames * (int(trk.track_ids.max()) + 1) + trk.track_ids
+        uniq, counts = np.unique(key, return_counts=True)
+        if np.any(counts > 1):
+            dup = np.nonzero(np.isin(key, uniq[counts > 1]))[0][0]
+            raise DataFormatError(path, f"track id {int(trk.track_ids[dup])} occurs twice in frame {int(trk.frames[dup])}")
+    ids, inverse = np.unique(trk.track_ids, return_inverse=True)
+    order = np.argsort(trk.frames, kind="stable")  # frame order, file order within a frame
+    raw_scores = [trk.scores[order[inverse[order] == k]] for k in range(len(ids))]
+    trk_neighbour = _matches_class(trk.types, neighbours) if neighbours else np.zeros(len(trk), bool)
+    height = np.abs(trk.bbox2d[:, 1] - trk.bbox2d[:, 3])
+    excusable = trk_neighbour | (height <= cfg.min_height_px)
+
+    n = max(num_frames, int(gt.frames.max()) + 1 if len(gt) else 0, int(trk.frames.max()) + 1 if len(trk) else 0)
+    gt_boxes = camera_to_pseudo_lidar(gt.cam_boxes)
+    trk_boxes = camera_to_pseudo_lidar(trk.cam_boxes)
+    gt_by_frame = _group(gt.frames, n)
+    trk_by_frame = _group(trk.frames, n)
+    dc_by_frame = _group(dc.frames, n)
+    frames = []
+    for f in range(n):
+        gi, ti, di = gt_by_frame[f], trk_by_frame[f], dc_by_frame[f]
+        if len(ti) and len(di):
+            excusable[ti] |= (_overlap_own_area(trk.bbox2d[ti], dc.bbox2d[di]) > 0.5).any(1)
+        frames.append(
+            _Frame(
+                gt_boxes=gt_boxes[gi],
+                gt_ids=gt.track_ids[gi],
+                gt_ignore=gt_ignore[gi],
+                gt_truncation=gt.truncation[gi],
+                trk_rows=ti,
+                iou=iou3d_matrix(gt_boxes[gi], trk_boxes[ti]),
+            )
+        )
+    return _Sequence(frames, trk.track_ids, inverse.reshape(-1), np.zeros(len(ids)), raw_scores, excusable,
+                     np.zeros(len(trk), dtype=bool), reaverage=cfg.reaverage)
+
+
+# Multiples of 2^-16 below 2^20 in magnitude: n copies (n < 2^17) sum without rounding.
+TRACK_SCORE_GRID = 2.0 ** -16
+
+
+def track_mean_score(track: np.ndarray, score: np.ndarray) -> np.ndarray:
+    """(N,) the mean score of each row's track (what the evaluation ranks tracks by). track (N,), score (N,)."""
+    _, inverse = np.unique(track, return_inverse=True)
+    return (np.bincount(inverse, score) / np.bincount(inverse))[inverse]
+
+
+def exact_track_mean_scores(track_ids: np.ndarray, scores: np.ndarray) -> np.ndarray:
+    """Each row's score replaced by its track's mean score, rounded to a multiple of 2^-16.
+
+    track_ids (N,), scores (N,) of one class of one sequence -> (N,). The evaluation replaces
+    every box's score by its track's mean anyway, but re-averages it each pass (module doc), so
+    a track can drop just below the threshold its own score defines. n equal multiples of 2^-16
+    sum exactly and divide back exactly: these scores survive every pass unchanged, and the
+    output scores what it would with each mean taken once. Written losslessly
+    (``format_object_rows``), they read back bit for bit."""
+    means = track_mean_score(np.asarray(track_ids), np.asarray(scores, dtype=np.float64))
+    if np.any(np.abs(means) >= 2.0 ** 20) or not np.all(np.isfinite(means)):
+        raise ValueError("track scores must be finite and below 2^20 in magnitude")
+    return np.round(means / TRACK_SCORE_GRID) * TRACK_SCORE_GRID
+
+
+def _group(frames: np.ndarray, n: int) -> list[np.ndarray]:
+    order = np.argsort(frames, kind="stable")
+    bounds = np.searchsorted(frames[order], np.arange(n + 1))
+    return [order[bounds[f]:bounds[f + 1]] for f in range(n)]
+
+
+@dataclass
+class _Counts:
+    tp: int = 0  # includes ignored true positives (as the devkit's)
+    fp: int = 0
+    fn: int = 0
+    n_gt: int = 0
+    total_iou: float = 0.0
+    ids: int = 0
+    frag: int = 0
+    mt: int = 0
+    ml: int = 0
+    n_trajectories: int = 0
+    scores: list = field(default_factory=list)
+
+
+def _clear_mot(seqs: list[_Sequence], threshold: float, cfg: EvalConfig) -> _Counts:
+    out = _Counts()
+    min_cost = 1.0 - cfg.min_iou
+    for seq in seqs:
+        scores = seq.rescore()
+        kept = scores >= threshold
+        trajectories: dict[int, list[int]] = {}
+        ignored_traj: dict[int, list[bool]] = {}
+        for fr in seq.frames:
+            rows = fr.trk_rows[kept[fr.trk_rows]]
+            cols = np.nonzero(kept[fr.trk_rows])[0]
+            n_g, n_t = len(fr.gt_ids), len(rows)
+            out.n_gt += n_g
+            matched_trk = np.full(n_g, -1, dtype=np.int64)
+            n_assoc = 0
+            tp_frame = 0
+            if n_g and n_t:
+                cost = 1.0 - fr.iou[:, cols]
+                cost = np.where(cost <= min_cost, cost, MAX_COST)
+                r, c = linear_sum_assignment(cost)
+                n_assoc = len(r)
+                for i, j in zip(r, c):
+                    if cost[i, j] < MAX_COST:
+                        row = rows[j]
+                        matched_trk[i] = seq.trk_ids[row]
+                        seq.valid[row] = True
+                        out.total_iou += 1.0 - cost[i, j]
+                        out.tp += 1
+                        tp_frame += 1
+                        out.scores.append(scores[row])
+                    else:
+                        out.fn += 1
+            ignored_trackers = int(np.count_nonzero(seq.trk_excusable[rows] & ~seq.valid[rows]))
+            ign = fr.gt_ignore
+            ignored_fn = int(np.count_nonzero(ign & (matched_trk < 0)))
+            ignored_tp = int(np.count_nonzero(ign & (matched_trk >= 0)))
+            tp_frame -= ignored_tp
+            out.n_gt -= ignored_fn + ignored_tp
+            out.fn += n_g - n_assoc - ignored_fn
+            out.fp += n_t - tp_frame - ignored_trackers - ignored_tp
+            for k in range(n_g):
+                gid = int(fr.gt_ids[k])
+                trajectories.setdefault(gid, []).append(int(matched_trk[k]))
+                ignored_traj.setdefault(gid, []).append(bool(ign[k]))
+        for gid, g in trajectories.items():
+            _trajectory_counts(g, ignored_traj[gid], out)
+    return out
+
+
+def _trajectory_counts(g: list[int], ign: list[bool], out: _Counts) -> None:
+    """ID switches, fragmentations and MT / ML of one ground-truth trajectory (devkit rules)."""
+    if all(ign):
+        return
+    out.n_trajectories += 1
+    if all(x == -1 for x in g):
+        out.ml += 1
+        return
+    last_id = g[0]
+    tracked = 1 if g[0] >= 0 else 0
+    n = len(g)
+    for f in range(1, n):
+        if ign[f]:
+            last_id = -1
+            continue
+        if last_id != g[f] and last_id != -1 and g[f] != -1 and g[f - 1] != -1:
+            out.ids += 1
+        if f < n - 1 and g[f - 1] != g[f] and last_id != -1 and g[f] != -1 and g[f + 1] != -1:
+            out.frag += 1
+        if g[f] != -1:
+            tracked += 1
+            last_id = g[f]
+    f = n - 1
+    if n > 1 and g[f - 1] != g[f] and last_id != -1 and g[f] != -1 and not ign[f]:
+        out.frag += 1
+    ratio = tracked / float(n - sum(ign))
+    if ratio > 0.8:
+        out.mt += 1
+    elif ratio < 0.2:
+        out.ml += 1
+
+
+def _thresholds(scores: list[float], num_gt: int) -> tuple[list[float], list[float]]:
+    """One score threshold per 1/40 recall step, from the true positives' scores (devkit rule)."""
+    s = np.sort(np.asarray(scores, dtype=np.float64))[::-1]
+    current = 0.0
+    thresholds, recalls = [], []
+    for i, score in enumerate(s):
+        left = (i + 1) / float(num_gt)
+        right = (i + 2) / float(num_gt) if i < len(s) - 1 else left
+        if (right - current) < (current - left) and i < len(s) - 1:
+            continue
+        thresholds.append(float(score))
+        recalls.append(current)
+        current += 1.0 / (NUM_SAMPLE_POINTS - 1.0)
+    return thresholds[1:], recalls[1:]
+
+
+def _metrics(c: _Counts, recall_threshold: float) -> dict[str, float]:
+    if c.n_gt == 0:
+        mota = smota = float("-inf")
+    else:
+        mota = 1.0 - (c.fn + c.fp + c.ids) / float(c.n_gt)
+        smota = min(1.0, max(0.0, 1.0 - (c.fn + c.fp + c.ids - (1.0 - recall_threshold) * c.n_gt) / float(recall_threshold * c.n_gt)))
+    motp = c.total_iou / c.tp if c.tp else 0.0
+    recall = c.tp / float(c.tp + c.fn) if (c.tp + c.fn) and (c.tp + c.fp) else 0.0
+    precision = c.tp / float(c.tp + c.fp) if (c.tp + c.fn) and (c.tp + c.fp) else 0.0
+    return {"MOTA": mota, "sMOTA": smota, "MOTP": motp, "recall": recall, "precision": precision}
+
+
+def evaluate_class(
+    labels: dict[int, KittiObjects],
+    results: dict[int, KittiObjects],
+    num_frames: dict[int, int],
+    cls: str,
+    cfg: EvalConfig = EvalConfig(),
+    result_paths: dict[int, Path] | None = None,
+) -> dict[str, float] | None:
+    """Evaluate one class over sequences. Returns metric name -> value, percentages 0-100
+    (IDS, FRAG, FP, FN, MT, ML as counts), or None when the tracker has no box of the class."""
+    cls = cls.lower()
+    paths = result_paths or {}
+    seqs = [
+        _prepare_sequence(labels[s], results[s], cls, num_frames[s], cfg, paths.get(s, Path(f"{s:04d}.txt")))
+        for s in sorted(labels)
+    ]
+    if sum(len(s.trk_ids) for s in seqs) == 0:
+        return None
+    full = _clear_mot(seqs, -10000.0, cfg)
+    thresholds, recalls = _thresholds(full.scores, full.tp + full.fn)
+    sum_smota = sum_mota = sum_motp = 0.0
+    best_mota, best_threshold = 0.0, -10000.0
+    for threshold, recall in zip(thresholds, recalls):
+        m = _metrics(_clear_mot(seqs, threshold, cfg), recall)
+        sum_smota += m["sMOTA"]
+        sum_mota += m["MOTA"]
+        sum_motp += m["MOTP"]
+        if m["MOTA"] > best_mota:
+            best_mota, best_threshold = m["MOTA"], threshold
+    best = _clear_mot(seqs, best_threshold, cfg)
+    bm = _metrics(best, 1.0)
+    steps = NUM_SAMPLE_POINTS - 1
+    return {
+        "sAMOTA": 100.0 * sum_smota / steps,
+        "AMOTA": 100.0 * sum_mota / steps,
+        "AMOTP": 100.0 * sum_motp / steps,
+        "MOTA": 100.0 * bm["MOTA"],
+        "MOTP": 100.0 * bm["MOTP"],
+        "IDS": best.ids,
+        "FRAG": best.frag,
+        "FP": best.fp,
+        "FN": best.fn,
+        "MT": 100.0 * best.mt / max(best.n_trajectories, 1),
+        "ML": 100.0 * best.ml / max(best.n_trajectories, 1),
+        "recall": 100.0 * bm["recall"],
+        "precision": 100.0 * bm["precision"],
+    }
+
+
+def results_path(results_dir: Path, cls: str, sequence_name: str) -> Path:
+    """Where a class's results of a sequence are: ``DIR/<Class>/SSSS.txt`` or ``DIR/SSSS.txt``."""
+    per_class = results_dir / cls / f"{sequence_name}.txt"
+    if (results_dir / cls).is_dir():
+        return per_class
+    return results_dir / f"{sequence_name}.txt"
+
+
+def evaluate_results(dataset, results_dir: str | Path, split: str | None = "val", classes=("Car", "Pedestrian", "Cyclist"), cfg: EvalConfig = EvalConfig()) -> dict[str, dict[str, float]]:
+    """Evaluate a results folder against a KITTI dataset's labels: class name -> metrics."""
+    results_dir = Path(results_dir)
+    if not results_dir.is_dir():
+        raise MissingDataError(results_dir, "results folder not found")
+    sequences = dataset.sequences(split)
+    out: dict[str, dict[str, float]] = {}
+    for cls in classes:
+        labels, results, frames, paths = {}, {}, {}, {}
+        for seq in sequences:
+            if seq.labels is None:
+                raise MissingDataError(seq.label_path, "label file not found (evaluation needs ground truth)")
+            path = results_path(results_dir, cls, seq.name)
+            if not path.is_file():
+                raise MissingDataError(path, f"results folder is missing sequence {seq.name} ({cls})")
+            labels[seq.sequence_id] = seq.labels
+            results[seq.sequence_id] = read_objects(path, with_score=True)
+            frames[seq.sequence_id] = seq.num_frames
+            paths[seq.sequence_id] = path
+        metrics = evaluate_class(labels, results, frames, cls, cfg, paths)
+        if metrics is not None:
+            out[cls] = metrics
+    if not out:
+        raise ConfigError(f"{results_dir}: no tracker box of {', '.join(classes)} in the results")
+    return out

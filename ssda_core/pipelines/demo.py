@@ -1,0 +1,146 @@
+"""The demo's pipeline: the paper's method end to end on a small built-in world, with the two
+effects it is about measured honestly (an interval each, words where it spans zero).
+
+simulate -> pseudo-labels from the simulated detector and the tracker (train split, no labels)
+-> a short CAC-weighted triplet training with hard negatives -> SOT accuracy of the trained
+network against an untrained one of the same seed (test split, paired, bootstrap over tracks)
+-> the association score fitted on val without and with appearance -> the test split tracked
+with motion only, motion + score and motion + score + appearance (KITTI 3D MOT, Car, per test
+sequence) -> every association judged against the truth (the report's numbers).
+
+The recording, renders and report are drawn by :mod:`ssda_viz.demo`.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from contextlib import AbstractContextManager, nullcontext
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ssda_core.data.datasets import open_dataset
+from ssda_core.embedding.association import save_model
+from ssda_core.embedding.compute import ComputePlan, plan
+from ssda_core.embedding.model import EmbeddingConfig, PointNetEmbedding
+from ssda_core.embedding.pseudo_labels import load_pseudo_labels, write_pseudo_labels
+from ssda_core.embedding.sot import collect_trials, trial_choices
+from ssda_core.embedding.train import TrainConfig, TripletIndex, load_model, train
+from ssda_core.errors import ConfigError
+from ssda_core.evaluation.claims import Claim, claim
+from ssda_core.evaluation.judgement import Judged, judge_sequence, report_numbers
+from ssda_core.io import write_text_atomic
+from ssda_core.pipelines.paper import TrackingArms
+from ssda_core.sim.world import SimConfig, write_dataset
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """The demo's world and training: 10 sequences (train 6, val 2, test 2) of 60 frames, the
+    quick profile's 256-d network trained 3 epochs of 20 batches of 32 triplets."""
+
+    sequences: int = 10
+    frames: int = 60
+    seed: int = 0
+    epochs: int = 3
+    batches_per_epoch: int = 20
+    batch_size: int = 32
+    widths: tuple[int, ...] = (64, 128, 256)
+
+    def __post_init__(self) -> None:
+        if self.sequences < 3:
+            raise ConfigError("--sequences must be at least 3 (train, val and test)")
+        if self.frames < 2:
+            raise ConfigError(f"--frames must be at least 2, got {self.frames}")
+
+
+@dataclass
+class DemoResult:
+    out: Path
+    data: Path
+    dataset: object
+    model: PointNetEmbedding
+    compute: ComputePlan
+    sot: dict[str, float]  # arm -> accuracy (%)
+    sot_choices: int
+    sot_tracks: int
+    sot_effect: Claim  # trained - random-init, points
+    tracking: dict  # association -> pooled Car metrics
+    tracking_effect: Claim | None  # appearance - motion only, AMOTA points (None: no Car tracks)
+    test_sequences: int
+    judged: dict[int, Judged]
+    numbers: dict
+    seconds: float
+
+
+Stage = Callable[[str], None]
+Progress = Callable[[int, str], AbstractContextManager[Callable[[], None]]]
+
+
+def _no_progress(total: int, what: str) -> AbstractContextManager[Callable[[], None]]:
+    return nullcontext(lambda *_: None)
+
+
+def run_demo_pipeline(out: str | Path, config: DemoConfig = DemoConfig(), device: str = "auto",
+                      stage: Stage = lambda _t: None, progress: Progress = _no_progress) -> DemoResult:
+    """Everything of the demo but the drawing; writes ``out``/data, pseudo, embedding.pt, the
+    association models, tracks_{motion,score,appearance}/ and mot.json."""
+    out = Path(out)
+    compute = plan(device)
+    start = time.perf_counter()
+    stage(f"simulating {config.sequences} sequences x {config.frames} frames (64-beam LiDAR, simulated detector); "
+          f"the embedding runs on {compute.describe()}")
+    data = out / "data"
+    with progress(config.sequences * config.frames, "simulating") as advance:
+        write_dataset(data, config.sequences, SimConfig(frames=config.frames), config.seed, overwrite=True, on_frame=advance)
+    ds = open_dataset(data)
+    stage("pseudo-labels: simulated detections + the tracker, train split (no labels used)")
+    summary = write_pseudo_labels(ds, "simulated", "tracker", out / "pseudo", "train")
+    stage(f"training the embedding briefly on {summary['detections']} pseudo-labelled detections")
+    emb = EmbeddingConfig(widths=config.widths)
+    cfg = TrainConfig(epochs=config.epochs, batches_per_epoch=config.batches_per_epoch, batch_size=config.batch_size,
+                      lr=1e-3, seed=config.seed)
+    index = TripletIndex(load_pseudo_labels(out / "pseudo")[1], cfg.min_points, cfg.max_gap, cfg.min_track_length)
+    ckpt = out / "embedding.pt"
+    with progress(cfg.epochs * config.batches_per_epoch, "training") as advance:
+        train(index, ckpt, cfg, emb=emb, on_batch=lambda _loss: advance(), compute=compute)
+    model = load_model(ckpt)
+    stage("single-object association accuracy on the test split: trained against an untrained network of the same seed")
+    trials = collect_trials(ds.sequences("test"), ("Car",), False, config.seed)
+    torch.manual_seed(config.seed)
+    arms = {"trained": model, "random-init": PointNetEmbedding(emb), "random-choice": "random-choice"}
+    correct = {k: trial_choices(trials, v, seed=config.seed, compute=compute) for k, v in arms.items()}
+    groups = np.array([t.track for t in trials])
+    sot_effect = claim(correct["trained"][None], correct["random-init"][None], groups, paper_effect=42.4 - 38.8)
+    stage("tracking the test split: motion only, motion + score, motion + score + appearance (scores fitted on val)")
+    tracking = TrackingArms(ds, out, ("Car",), stage, prefix="tracks_")
+    tracking.add_seed(model, config.seed, compute, name="appearance")
+    save_model(out / "association_score.json", tracking.score_model, {})
+    save_model(out / "association_appearance.json", tracking.appearance_models[0], {})
+    table, claims = tracking.results()
+    write_text_atomic(out / "mot.json", json.dumps({k: table[k] for k in ("motion", "motion + score", "motion + score + appearance")},
+                                                   indent=2) + "\n")
+    stage("judging every association of the test split against the truth")
+    parts: dict[int, list] = {}
+    for s in ds.sequences("test"):
+        for k, j in judge_sequence(s, "simulated").items():
+            parts.setdefault(k, []).append(j)
+    judged = {k: Judged.concatenate(v) for k, v in parts.items()}
+    return DemoResult(out, data, ds, model, compute, {k: 100.0 * float(v.mean()) for k, v in correct.items()},
+                      len(trials), int(len(np.unique(groups))), sot_effect, table,
+                      claims.get("appearance in tracking: AMOTA vs motion"), table["test_sequences"], judged,
+                      report_numbers(judged), time.perf_counter() - start)
+
+
+def effect_words(c: Claim | None, unit: str) -> str:
+    """``+1.23 points [-0.50, +2.96]: no measurable difference`` and the like."""
+    if c is None:
+        return "not measurable here (no Car track in the test split)"
+    text = f"{c.effect:+.2f} {unit} [{c.ci_low:+.2f}, {c.ci_high:+.2f}]"
+    if c.ci_low <= 0 <= c.ci_high:
+        return text + ": no measurable difference"
+    return text + (": better" if c.ci_low > 0 else ": worse")

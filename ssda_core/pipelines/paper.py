@@ -1,0 +1,317 @@
+"""The paper's tables on the built-in world: three training regimes, four ablations, baselines.
+
+Regimes (detections + associations of the pseudo-labels): ``oracle`` (truth boxes + truth
+ids), ``weakly`` (truth boxes + the tracker), ``self`` (simulated detections + the tracker).
+Ablations: ``none`` (no uncertainty weighting, random negatives), ``uncertainty``,
+``hard-negatives``, ``both``. Baselines: ``random-init`` (an untrained network of the same
+seed) and ``random-choice``. Everything is scored by SOT accuracy on the simulated ``test``
+split, with and without noise; mean and spread over seeds. Table 3: tracking the test split
+with the learned association score, without and with the self-supervised embedding. Every
+claim of the paper becomes an effect with a 95 % interval and a verdict (:mod:`ssda_core.claims`).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from ssda_core.data.datasets import open_dataset
+from ssda_core.embedding.association import crop_embedder, fit_association
+from ssda_core.embedding.compute import plan
+from ssda_core.embedding.model import EmbeddingConfig, PointNetEmbedding
+from ssda_core.embedding.pseudo_labels import load_pseudo_labels, write_pseudo_labels
+from ssda_core.embedding.sot import collect_trials, trial_choices
+from ssda_core.embedding.train import TrainConfig, TripletIndex, load_model, train
+from ssda_core.errors import ConfigError
+from ssda_core.evaluation.claims import Claim, claim
+from ssda_core.evaluation.kitti_mot import evaluate_results
+from ssda_core.io import write_text_atomic
+from ssda_core.pipelines.track import track_dataset
+from ssda_core.sim.world import SimConfig, write_dataset
+
+REGIMES = {"oracle": ("gt", "gt"), "weakly": ("gt", "tracker"), "self": ("simulated", "tracker")}
+ABLATIONS = {"none": (False, False), "uncertainty": (True, False), "hard-negatives": (False, True), "both": (True, True)}
+
+
+@dataclass(frozen=True)
+class Profile:
+    sequences: int
+    frames: int
+    epochs: int
+    batches_per_epoch: int
+    batch_size: int
+    lr: float
+    widths: tuple[int, ...]
+    seeds: int
+    # Table 3: fit the association score on val, track the test split with and without
+    # appearance (the self-supervised embedding of every seed), KITTI 3D MOT per test sequence.
+    tracking: bool = True
+
+
+PROFILES = {
+    # A seconds-long run that exercises every step (the tests use it).
+    "smoke": Profile(sequences=3, frames=10, epochs=1, batches_per_epoch=1, batch_size=4, lr=1e-3, widths=(16, 32, 64), seeds=1),
+    # Sized for at most 20 minutes on two CPU cores: a narrower network, short training.
+    # 6 epochs, not 3: on the simulated val split (studies/investigate_pseudo_labels.py) the
+    # self regime gained 3 points from them, the oracle 0.4.
+    # 25 sequences x 100 frames (test: 5, 48 Car tracks), not 12 x 120 (test: 2, 17 tracks,
+    # studies/split_evidence.py). Decided from the truth tracks alone.
+    "quick": Profile(sequences=25, frames=100, epochs=6, batches_per_epoch=30, batch_size=32, lr=1e-3, widths=(64, 128, 256), seeds=3),
+    # The paper's design at a size that decides within 90 minutes on two CPU cores: 55
+    # sequences (test: 11, over 100 Car tracks), 5 seeds, the quick network trained 3x longer.
+    "standard": Profile(sequences=55, frames=100, epochs=6, batches_per_epoch=90, batch_size=32, lr=1e-3, widths=(64, 128, 256), seeds=5),
+    # The paper's network and optimiser (input transform, 3-64-128-1024, Adam lr 2e-5, batch
+    # 64), trained 100 epochs of 100 batches; meant for a GPU (--device cuda). FLOPs and time
+    # estimates: docs/embedding.md.
+    "full": Profile(sequences=55, frames=100, epochs=100, batches_per_epoch=100, batch_size=64, lr=2e-5, widths=(64, 128, 1024), seeds=3),
+}
+
+
+TRAIN = TrainConfig()  # what the profiles leave at the library's defaults
+
+# The paper's numbers (Tables 1-3; Table 3 is nuScenes Car AMOTA with PanoNet3D detections).
+PAPER_TABLE1 = {"oracle": (42.9, 39.4), "weakly": (42.7, 38.9), "self": (42.4, 39.5), "random-init": (38.8, 38.4), "random-choice": (25.3, 25.3)}
+PAPER_TABLE2 = {"weakly": (40.3, 41.9, 41.4, 42.7), "self": (39.7, 41.4, 41.3, 42.4)}
+PAPER_TABLE3_CAR = {"motion": 74.5, "motion + score": 74.3, "motion + score + appearance": 75.0}
+
+
+def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int | None = None, classes=("Car",),
+                         log: Callable[[str], None] = print, device: str = "auto") -> dict:
+    if profile not in PROFILES:
+        raise ConfigError(f"--profile must be one of {', '.join(PROFILES)}, got {profile!r}")
+    p = PROFILES[profile]
+    n_seeds = seeds if seeds is not None else p.seeds
+    if n_seeds < 1:
+        raise ConfigError(f"--seeds must be at least 1, got {n_seeds}")
+    compute = plan(device)
+    out = Path(out_dir)
+    start = time.perf_counter()
+    log(f"simulating {p.sequences} sequences x {p.frames} frames; the embedding runs on {compute.describe()}")
+    data = write_dataset(out / "data", p.sequences, SimConfig(frames=p.frames), seed=0, overwrite=True)
+    ds = open_dataset(data)
+    shards = {}
+    for regime, (source, assoc) in REGIMES.items():
+        log(f"pseudo-labels: {regime} ({source} + {assoc})")
+        summary = write_pseudo_labels(ds, source, assoc, out / "pseudo" / regime, "train", classes)
+        shards[regime] = (summary, load_pseudo_labels(out / "pseudo" / regime)[1])
+    log("collecting the SOT test choices (with and without noise)")
+    tests = {False: collect_trials(ds.sequences("test"), classes, False, seed=0),
+             True: collect_trials(ds.sequences("test"), classes, True, seed=0)}
+    emb = EmbeddingConfig(widths=p.widths)
+    # arm -> "clean" / "noise" -> one (choices,) bool array per seed: the paired data of the claims.
+    choices: dict[str, dict[str, list[np.ndarray]]] = {}
+    tracking = TrackingArms(ds, out / "tracking", classes, log) if p.tracking else None
+
+    def record(key: str, model_or_name, seed: int) -> None:
+        for noise, trials in tests.items():
+            c = trial_choices(trials, model_or_name, seed=seed, compute=compute)
+            choices.setdefault(key, {}).setdefault("noise" if noise else "clean", []).append(c)
+
+    for seed in range(n_seeds):
+        torch.manual_seed(seed)
+        record("random-init", PointNetEmbedding(emb), seed)
+        record("random-choice", "random-choice", seed)
+        for regime in REGIMES:
+            index = TripletIndex(shards[regime][1], TRAIN.min_points, TRAIN.max_gap, TRAIN.min_track_length)
+            for ablation, (unc, hard) in ABLATIONS.items():
+                if regime == "oracle" and ablation != "both":
+                    continue
+                cfg = TrainConfig(epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, uncertainty=unc, hard_negatives=hard,
+                                  seed=seed, batches_per_epoch=p.batches_per_epoch)
+                ckpt = out / "checkpoints" / f"{regime}-{ablation}-seed{seed}.pt"
+                losses = train(index, ckpt, cfg, emb=emb, compute=compute)
+                record(f"{regime}/{ablation}", load_model(ckpt), seed)
+                log(f"seed {seed} {regime}/{ablation}: loss {losses[-1]:.4f}, accuracy "
+                    f"{100 * choices[f'{regime}/{ablation}']['clean'][-1].mean():.2f} % ({time.perf_counter() - start:.0f} s)")
+        if tracking is not None:
+            tracking.add_seed(load_model(out / "checkpoints" / f"self-both-seed{seed}.pt"), seed, compute)
+            log(f"seed {seed} tracking with appearance ({time.perf_counter() - start:.0f} s)")
+
+    def stat(values):
+        return float(np.mean(values)), float(np.std(values))
+
+    def acc(key, kind="clean"):
+        return [100.0 * float(c.mean()) for c in choices[key][kind]]
+
+    table1 = {}
+    for row, key in TABLE1_ARMS.items():
+        m, s = stat(acc(key))
+        mn, sn = stat(acc(key, "noise"))
+        table1[row] = {"accuracy": m, "accuracy_std": s, "accuracy_noise": mn, "accuracy_noise_std": sn}
+    table2 = {r: {a: dict(zip(("accuracy", "accuracy_std"), stat(acc(f"{r}/{a}")))) for a in ABLATIONS} for r in ("weakly", "self")}
+    groups = {kind: np.array([t.track for t in tests[kind == "noise"]]) for kind in ("clean", "noise")}
+    claims = sot_claims(choices, groups)
+    table3 = None
+    if tracking is not None:
+        table3, tracking_claims = tracking.results()
+        claims.update(tracking_claims)
+    # How wrong are the tracker's pseudo-labels, and what CAC do they get? (Truth is used here
+    # for the analysis only, never in training.)
+    analysis = {}
+    for regime in ("weakly", "self"):
+        sh = shards[regime][1]
+        analysis[regime] = {**_pseudo_label_errors(sh), "detections": int(sum(len(s["track"]) for s in sh)),
+                            "no_truth_detections": int(sum(int((s["truth"] < 0).sum()) for s in sh)),
+                            "dropped_crops": shards[regime][0]["dropped"]}
+    results = {"table1": table1, "table2": table2, "table3": table3, "claims": {k: c.to_json() for k, c in claims.items()},
+               "seeds": n_seeds, "profile": profile, "compute": compute.describe(),
+               "test_choices": len(tests[False]), "test_tracks": int(len(np.unique(groups["clean"]))),
+               "mean_candidates": float(np.mean([len(t.candidates) for t in tests[False]])),
+               "pseudo_labels": analysis, "seconds": round(time.perf_counter() - start, 1)}
+    write_text_atomic(out / "results.json", json.dumps(results, indent=1) + "\n")
+    write_text_atomic(out / "results.md", results_markdown(results))
+    return results
+
+
+TABLE1_ARMS = {"oracle": "oracle/both", "weakly": "weakly/both", "self": "self/both", "random-init": "random-init",
+               "random-choice": "random-choice"}
+# name -> (arm a, arm b, the paper's effect a - b without noise, with noise (None: not in the paper)).
+SOT_CLAIMS: dict[str, tuple[str, str, float, float | None]] = {
+    "self vs oracle": ("self/both", "oracle/both", 42.4 - 42.9, 39.5 - 39.4),
+    "weakly vs oracle": ("weakly/both", "oracle/both", 42.7 - 42.9, 38.9 - 39.4),
+    "oracle vs random-init": ("oracle/both", "random-init", 42.9 - 38.8, 39.4 - 38.4),
+    "weakly vs random-init": ("weakly/both", "random-init", 42.7 - 38.8, 38.9 - 38.4),
+    "self vs random-init": ("self/both", "random-init", 42.4 - 38.8, 39.5 - 38.4),
+}
+for _r, (_none, _unc, _hard, _both) in PAPER_TABLE2.items():
+    SOT_CLAIMS.update({
+        f"uncertainty alone ({_r})": (f"{_r}/uncertainty", f"{_r}/none", _unc - _none, None),
+        f"uncertainty on top of hard negatives ({_r})": (f"{_r}/both", f"{_r}/hard-negatives", _both - _hard, None),
+        f"hard negatives alone ({_r})": (f"{_r}/hard-negatives", f"{_r}/none", _hard - _none, None),
+        f"hard negatives on top of uncertainty ({_r})": (f"{_r}/both", f"{_r}/uncertainty", _both - _unc, None),
+    })
+
+
+def sot_claims(choices: dict[str, dict[str, list[np.ndarray]]], groups: dict[str, np.ndarray]) -> dict[str, Claim]:
+    """Every SOT claim without and with box noise (" (noise)"), paired over the same choices,
+    bootstrapped over seeds and test tracks. Where the paper gives no number with noise, the
+    verdict reads the interval against the sign of its effect without noise."""
+    out = {}
+    for name, (a, b, paper, paper_noise) in SOT_CLAIMS.items():
+        for kind, suffix, effect in (("clean", "", paper), ("noise", " (noise)", paper_noise)):
+            ca, cb = np.stack(choices[a][kind]), np.stack(choices[b][kind])
+            out[name + suffix] = claim(ca, cb, groups[kind], None if effect is None else round(effect, 2),
+                                       expected_sign=paper if effect is None else effect)
+    return out
+
+
+class TrackingArms:
+    """Table 3 on the built-in world: the tracker on the test split's simulated detections
+    with (1) motion only, (2) the association score over motion + detection score and (3) over
+    motion + score + appearance (each seed's self-supervised embedding), both scores fitted on
+    the val split; KITTI 3D MOT (Car) per test sequence, so that the claims resample sequences.
+    Results go to ``out / (prefix + name)``; the fitted association models stay in
+    ``score_model`` and ``appearance_models``."""
+
+    METRICS = ("AMOTA", "sAMOTA", "IDS")
+
+    def __init__(self, ds, out: Path, classes, log, prefix: str = ""):
+        self.ds, self.out, self.classes, self.log, self.prefix = ds, Path(out), tuple(classes), log, prefix
+        self.test = [str(i) for i in ds.split_ids("test")]
+        self.cls = self.classes[0]
+        log("tracking the test split: motion only, and motion + score (fitted on val)")
+        self.motion = self._run("motion", None, None)
+        self.score_model, _ = fit_association(ds.sequences("val"), "simulated", classes=self.classes)
+        self.score = self._run("score", self.score_model, None)
+        self.appearance: list[dict[str, np.ndarray]] = []
+        self.appearance_models: list = []
+
+    def _run(self, name: str, model, embedder) -> dict[str, np.ndarray]:
+        """metric -> (test sequences,) values, and "pooled" -> the split's metrics."""
+        folder = self.out / (self.prefix + name)
+        track_dataset(self.ds, "simulated", folder, ",".join(self.test), self.classes, association_model=model, embedder=embedder)
+        per = {m: [] for m in self.METRICS}
+        for sid in self.test:
+            metrics = evaluate_results(self.ds, folder, sid, self.classes).get(self.cls, {})
+            for m in self.METRICS:
+                per[m].append(float(metrics.get(m, np.nan)))
+        pooled = evaluate_results(self.ds, folder, ",".join(self.test), self.classes).get(self.cls, {})
+        return {**{m: np.array(v) for m, v in per.items()}, "pooled": {m: float(pooled.get(m, np.nan)) for m in self.METRICS}}
+
+    def add_seed(self, model, seed: int, compute, name: str | None = None) -> None:
+        embedder = crop_embedder(model, compute=compute)
+        app_model, _ = fit_association(self.ds.sequences("val"), "simulated", classes=self.classes, embedder=embedder)
+        self.appearance_models.append(app_model)
+        self.appearance.append(self._run(name or f"appearance-seed{seed}", app_model, embedder))
+
+    def results(self) -> tuple[dict, dict[str, Claim]]:
+        table = {"motion": self.motion["pooled"], "motion + score": self.score["pooled"],
+                 "motion + score + appearance": {m: float(np.mean([a["pooled"][m] for a in self.appearance])) for m in self.METRICS},
+                 "paper_car_amota": PAPER_TABLE3_CAR, "test_sequences": len(self.test)}
+        claims = {}
+        paper_app = PAPER_TABLE3_CAR["motion + score + appearance"]
+        for base, base_name in ((self.score, "motion + score"), (self.motion, "motion")):
+            for m, paper, sign in (("AMOTA", paper_app - PAPER_TABLE3_CAR[base_name], 1.0), ("sAMOTA", None, 1.0), ("IDS", None, -1.0)):
+                app = np.stack([a[m] for a in self.appearance])  # (seeds, sequences)
+                ref = np.broadcast_to(base[m], app.shape)
+                keep = np.isfinite(app).all(0) & np.isfinite(ref).all(0)  # sequences with Car tracks in every arm
+                if not keep.any():
+                    continue
+                claims[f"appearance in tracking: {m} vs {base_name}"] = claim(
+                    app[:, keep], ref[:, keep], np.nonzero(keep)[0], None if paper is None else round(paper, 2), sign, scale=1.0)
+        return table, claims
+
+
+def _pseudo_label_errors(shards: list[dict]) -> dict:
+    """How the tracker's pseudo-labels go wrong, per association joining a track's consecutive
+    detections: ``wrong_associations`` the fraction that are not the same truth object, split
+    into ``switches`` (two different truth objects) and ``false_positive_links`` (a detection
+    that matches no truth object at either end: the detector's false positives, which the
+    tracker links into tracks of their own); the mean AC of wrong and right ones."""
+    ac_w, ac_r, switches = [], [], 0
+    for sh in shards:
+        order = np.lexsort((sh["frame"], sh["track"]))
+        t, truth, ac = sh["track"][order], sh["truth"][order], sh["ac"][order]
+        same_track = t[1:] == t[:-1]
+        right = same_track & (truth[1:] == truth[:-1]) & (truth[1:] >= 0)
+        wrong = same_track & ~right
+        switches += int((wrong & (truth[1:] >= 0) & (truth[:-1] >= 0)).sum())
+        ac_w.extend(ac[1:][wrong].tolist())
+        ac_r.extend(ac[1:][right].tolist())
+    n = len(ac_w) + len(ac_r)
+    return {"wrong_associations": len(ac_w) / n if n else 0.0,
+            "switches": switches / n if n else 0.0,
+            "false_positive_links": (len(ac_w) - switches) / n if n else 0.0,
+            "mean_ac_wrong": float(np.mean(ac_w)) if ac_w else None,
+            "mean_ac_right": float(np.mean(ac_r)) if ac_r else None}
+
+
+def results_markdown(r: dict) -> str:
+    lines = [f"# SOT association accuracy on the simulator ({r['profile']} profile, {r['seeds']} seeds, "
+             f"{r['test_choices']} test choices of {r['test_tracks']} tracks, {r['mean_candidates']:.2f} candidates each; "
+             "mean ± standard deviation over seeds)", "",
+             "## Table 1", "", "| row | accuracy | with noise | paper | paper with noise |", "|---|---|---|---|---|"]
+    for row, v in r["table1"].items():
+        pa, pn = PAPER_TABLE1[row]
+        lines.append(f"| {row} | {v['accuracy']:.2f} ± {v['accuracy_std']:.2f} | {v['accuracy_noise']:.2f} ± {v['accuracy_noise_std']:.2f} | {pa} | {pn} |")
+    lines += ["", "## Table 2 (accuracy without noise)", "", "| regime | none | uncertainty | hard negatives | both | paper |", "|---|---|---|---|---|---|"]
+    for regime, v in r["table2"].items():
+        cells = " | ".join(f"{v[a]['accuracy']:.2f} ± {v[a]['accuracy_std']:.2f}" for a in ABLATIONS)
+        lines.append(f"| {regime} | {cells} | {' / '.join(str(x) for x in PAPER_TABLE2[regime])} |")
+    if r.get("table3"):
+        t3 = r["table3"]
+        lines += ["", f"## Table 3 (tracking the test split's {t3['test_sequences']} sequences, Car, KITTI 3D MOT)", "",
+                  "| association | AMOTA | sAMOTA | ID switches | paper AMOTA (nuScenes Car) |", "|---|---|---|---|---|"]
+        for row in ("motion", "motion + score", "motion + score + appearance"):
+            v = t3[row]
+            lines.append(f"| {row} | {v['AMOTA']:.2f} | {v['sAMOTA']:.2f} | {v['IDS']:.1f} | {t3['paper_car_amota'][row]} |")
+    lines += ["", "## Claims (effect a - b in points; 95 % interval, paired, bootstrap over seeds and test tracks or sequences)", "",
+              "| claim | effect | 95 % interval | paper | verdict |", "|---|---|---|---|---|"]
+    for name, c in r["claims"].items():
+        paper = "-" if c["paper_effect"] is None else f"{c['paper_effect']:+.2f}"
+        lines.append(f"| {name} | {c['effect']:+.2f} | [{c['ci_low']:+.2f}, {c['ci_high']:+.2f}] | {paper} | {c['verdict']} |")
+    lines += ["", "## Pseudo-labels", "",
+              "| regime | detections | matching no truth | dropped crops | wrong associations | of which switches | of which false-positive links | mean AC wrong | mean AC right |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for regime, a in r["pseudo_labels"].items():
+        fmt = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731
+        lines.append(f"| {regime} | {a['detections']} | {a['no_truth_detections']} | {a['dropped_crops']} | {100 * a['wrong_associations']:.2f} % | "
+                     f"{100 * a['switches']:.2f} % | {100 * a['false_positive_links']:.2f} % | {fmt(a['mean_ac_wrong'])} | {fmt(a['mean_ac_right'])} |")
+    lines += ["", f"Embedding on {r['compute']}. Run time: {r['seconds']:.0f} s."]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,92 @@
+"""End-to-end jobs over datasets, used by the CLI: tracking to KITTI results files."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Literal, get_args
+
+import numpy as np
+
+from ssda_core.data.boxes import CLASSES, Boxes
+from ssda_core.data.kitti import (
+    KittiObjects,
+    format_object_rows,
+    lidar_to_camera,
+    observation_angle,
+    project_to_image,
+)
+from ssda_core.evaluation.kitti_mot import exact_track_mean_scores
+from ssda_core.io import write_text_atomic
+from ssda_core.tracking.records import save_records
+from ssda_core.tracking.tracker import TrackerConfig, track_sequence
+
+ScoreMode = Literal["track-mean", "detection"]
+SCORE_MODES: tuple[str, ...] = get_args(ScoreMode)
+
+
+def tracks_to_kitti(tracks: Boxes, sequence) -> KittiObjects:
+    """Reported tracks -> KITTI results rows (camera frame, bottom centre). The 2D box is the
+    matched detection's (as AB3DMOT writes it); where a detection has none, the projection of
+    the 3D box clipped to the image."""
+    cam = lidar_to_camera(tracks.params, sequence.calibration)
+    bbox = tracks.bbox2d.copy()
+    missing = ~np.all(np.isfinite(bbox), axis=1)
+    if missing.any():
+        bbox[missing] = project_to_image(tracks.params[missing], sequence.calibration, sequence.image_size)
+    return KittiObjects(
+        frames=tracks.frames,
+        track_ids=tracks.track_ids,
+        types=tracks.class_names,
+        truncation=np.zeros(len(tracks)),
+        occlusion=np.zeros(len(tracks), np.int64),
+        alpha=observation_angle(cam),
+        bbox2d=bbox,
+        cam_boxes=cam,
+        scores=np.nan_to_num(tracks.scores, nan=1.0),
+    )
+
+
+def track_dataset(
+    dataset,
+    source: str,
+    out_dir: str | Path,
+    split: str | None = None,
+    classes=CLASSES,
+    config: TrackerConfig | None = None,
+    association_costs=None,
+    on_frame: Callable[[], None] | None = None,
+    association_model=None,
+    embedder=None,
+    scores: ScoreMode = "track-mean",
+) -> dict[str, int]:
+    """Track every sequence of ``split``; write ``OUT/<Class>/SSSS.txt`` (18-column KITTI results)
+    and ``OUT/records/SSSS.npz`` (association records), each file atomically.
+
+    ``scores``: "track-mean" writes every box with its track's mean detection score in the
+    sequence (``mot_eval.exact_track_mean_scores``: what the evaluation uses, made immune to its
+    re-averaging); "detection" writes each box's matched detection score (as AB3DMOT does).
+    Returns the number of reported boxes per class."""
+    if scores not in SCORE_MODES:
+        raise ValueError(f"scores must be one of {', '.join(SCORE_MODES)}, got {scores!r}")
+    out_dir = Path(out_dir)
+    totals = dict.fromkeys(classes, 0)
+    for seq in dataset.sequences(split):
+        from ssda_core.tracking.tracker import LearnedAssociation
+
+        learned = LearnedAssociation(association_model, embedder) if association_model is not None else None
+        outputs = list(track_sequence(seq, source, config, classes, association_costs, on_frame, learned))
+        tracks = Boxes.concatenate([o.tracks for o in outputs])
+        rows = tracks_to_kitti(tracks, seq) if len(tracks) else None
+        for c in classes:
+            if rows is None:
+                text = ""
+            else:
+                rows_c = rows.select(rows.types == c)
+                if scores == "track-mean":
+                    rows_c.scores[:] = exact_track_mean_scores(rows_c.track_ids, rows_c.scores)
+                text = format_object_rows(rows_c, with_score=True)
+            totals[c] += text.count("\n")
+            write_text_atomic(out_dir / c / f"{seq.name}.txt", text)
+        save_records(out_dir / "records" / f"{seq.name}.npz", [r for o in outputs for r in o.records])
+    return totals

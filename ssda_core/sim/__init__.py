@@ -1,0 +1,17 @@
+"""The built-in world: roads with moving and parked actors, a 64-beam LiDAR cast against their
+meshes, and a detector whose errors are measured from PointRCNN on KITTI (:mod:`.detector_model`),
+written in the KITTI tracking layout (:func:`write_dataset`) or streamed (:class:`SimulatedSequence`).
+"""
+
+from ssda_core.sim.detector_model import DetectorModel, fit_detector_model
+from ssda_core.sim.world import (
+           DETECTION_SOURCE,
+           SIM_CLASSES,
+           SimConfig,
+           SimulatedSequence,
+           split_ids,
+           write_dataset,
+)
+
+__all__ = ["DetectorModel", "fit_detector_model", "DETECTION_SOURCE", "SIM_CLASSES", "SimConfig", "SimulatedSequence",
+           "split_ids", "write_dataset"]

@@ -1,0 +1,83 @@
+"""Fit the tracker's per-class covariances from ground truth and detections (Chiu et al. 2020).
+
+- R (7,): variance of detection-minus-truth errors (yaw folded to [-pi/2, pi/2)) of detections
+  matched to ground truth (greedy on 3D IoU >= ``min_iou``, per frame).
+- Q (11,): variance of the truth's frame-to-frame motion not explained by constant velocity:
+  for (x, y, z, yaw) the second difference of the track, for their velocities the change of
+  velocity per frame, for (l, w, h) the frame-to-frame size change (floored, see ``FLOOR``).
+- P0 (11,): R for the observed part, the variance of the truth's velocity for the rest.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import replace
+
+import numpy as np
+
+from ssda_core.data.boxes import CLASSES
+from ssda_core.data.geometry import fold_angle_half_pi, iou3d_matrix
+from ssda_core.tracking.tracker import ClassTrackerConfig, TrackerConfig, greedy_match
+
+FLOOR = 1e-4  # variances never below this (sizes of a rigid truth box never change)
+
+
+def _matched_errors(gt, det, min_iou: float) -> np.ndarray:
+    iou = iou3d_matrix(gt.params, det.params)
+    rows, cols = greedy_match(-iou, -min_iou + 1e-12)
+    err = det.params[cols] - gt.params[rows]
+    err[:, 3] = fold_angle_half_pi(err[:, 3])
+    return err
+
+
+def fit_covariances(sequences, source: str, classes=CLASSES, min_iou: float = 0.25, base: TrackerConfig | None = None, dt: float = 0.1) -> tuple[TrackerConfig, dict]:
+    """Fit P0, Q, R per class over ``sequences``. Returns the config (other settings from
+    ``base``) and counts of what the fit used."""
+    errors: dict[str, list] = defaultdict(list)
+    second_diffs: dict[str, list] = defaultdict(list)
+    velocities: dict[str, list] = defaultdict(list)
+    for seq in sequences:
+        gt_all, det_all = seq.gt, seq.detections(source)
+        for c in classes:
+            g, d = gt_all.of_class(c), det_all.of_class(c)
+            g_order, d_order = np.argsort(g.frames, kind="stable"), np.argsort(d.frames, kind="stable")
+            g_b = np.searchsorted(g.frames[g_order], np.arange(seq.num_frames + 1))
+            d_b = np.searchsorted(d.frames[d_order], np.arange(seq.num_frames + 1))
+            for f in range(seq.num_frames):
+                gf, df = g.select(g_order[g_b[f]:g_b[f + 1]]), d.select(d_order[d_b[f]:d_b[f + 1]])
+                if len(gf) and len(df):
+                    errors[c].append(_matched_errors(gf, df, min_iou))
+            for tid in np.unique(g.track_ids):
+                tr = g.select(g.track_ids == tid)
+                o = np.argsort(tr.frames)
+                frames, p = tr.frames[o], tr.params[o]
+                if len(p) < 3:
+                    continue
+                consecutive = np.diff(frames) == 1
+                step = np.diff(p, axis=0)
+                step[:, 3] = fold_angle_half_pi(step[:, 3])
+                velocities[c].append(step[consecutive][:, :4])
+                both = consecutive[1:] & consecutive[:-1]
+                acc = step[1:] - step[:-1]
+                second_diffs[c].append(acc[both])
+    base = base or TrackerConfig.default()
+    fitted, counts = {}, {}
+    for c in classes:
+        if not errors[c] or not second_diffs[c]:
+            if c in base.classes:
+                fitted[c] = base.classes[c]
+            counts[c] = {"matched_detections": 0, "motion_steps": 0, "fitted": False}
+            continue
+        err = np.concatenate(errors[c])
+        acc = np.concatenate(second_diffs[c])
+        vel = np.concatenate(velocities[c])
+        r = np.maximum(err.var(0), FLOOR)
+        q_obs = np.maximum(acc.var(0), FLOOR)
+        # Velocities are per second in the state: per-frame differences / dt.
+        q = np.r_[q_obs, np.maximum(q_obs[:4] / dt**2, FLOOR)]
+        p0 = np.r_[r, np.maximum(vel.var(0) / dt**2, FLOOR)]
+        template = base.classes.get(c) or ClassTrackerConfig(P0=tuple(p0), Q=tuple(q), R=tuple(r))
+        # The template's settings (gate, life cycle, matching) are kept; only the covariances are fitted.
+        fitted[c] = replace(template, P0=tuple(p0), Q=tuple(q), R=tuple(r))
+        counts[c] = {"matched_detections": len(err), "motion_steps": len(acc), "fitted": True}
+    return TrackerConfig(fitted), counts

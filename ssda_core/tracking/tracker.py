@@ -1,0 +1,470 @@
+"""Probabilistic 3D multi-object tracker (Chiu et al. 2020) with association confidence.
+
+Per class, every track is a constant-velocity Kalman filter over the 11-variable state
+``(x, y, z, yaw, l, w, h, vx, vy, vz, vyaw)`` observing ``(x, y, z, yaw, l, w, h)``. Tracks and
+detections are associated on the Mahalanobis distance ``sqrt(d^T S^-1 d)``,
+``S = H P H^T + R``, the yaw difference folded into [-pi/2, pi/2) (a box and its 180-degree
+twin are the same box), by greedy matching in ascending distance under a gate (or the
+Hungarian algorithm).
+
+The filters of one class are stepped together as stacked arrays, in compiled loops
+(:mod:`ssda_core.tracking_kernels`): the same equations as filterpy's ``KalmanFilter`` (a
+test checks every step against it), without a Python object per track on the hot path.
+
+Association confidence of a match (i, j) (track i, detection j) of a frame::
+
+    AC = 1 - exp(-min(min_{k != j} m_ik / (m_ij + eps), min_{k != i} m_kj / (m_ij + eps))),  eps = 1e-4
+
+over the full Mahalanobis matrix of the class. A row (or column) with no competitor counts
+as an infinite ratio, so a lone match gets AC = 1. The cumulative confidence between two
+frames of a track, CAC, is the product of the per-frame ACs between them
+(:func:`cumulative_confidence`).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, replace
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from ssda_core.data.boxes import CLASSES, Boxes
+from ssda_core.data.geometry import fold_angle_half_pi
+from ssda_core.errors import ConfigError, DataFormatError
+from ssda_core.tracking import kernels as kernels
+
+STATE_DIM = 11
+OBS_DIM = 7
+STATE_NAMES = ("x", "y", "z", "yaw", "l", "w", "h", "vx", "vy", "vz", "vyaw")
+CONFIDENCE_EPS = 1e-4
+
+
+@dataclass(frozen=True)
+class ClassTrackerConfig:
+    """Tracker settings of one class. Covariances are diagonals: P0 and Q (11,), R (7,)."""
+
+    P0: tuple[float, ...]
+    Q: tuple[float, ...]
+    R: tuple[float, ...]
+    gate: float = 11.0
+    min_hits: int = 3
+    max_age: int = 2
+    matching: str = "greedy"  # or "hungarian"
+    # Also report tracks that missed this frame (their predicted box) while they live.
+    report_coasting: bool = False
+    # Report a track before min_hits in a frame whose matched detection scores at least this
+    # (None: never): a confident detector needs no waiting to be believed.
+    confirm_score: float | None = None
+
+    def __post_init__(self) -> None:
+        for name, n in (("P0", STATE_DIM), ("Q", STATE_DIM), ("R", OBS_DIM)):
+            v = np.asarray(getattr(self, name), dtype=float)
+            if v.shape != (n,) or not np.all(np.isfinite(v)) or np.any(v <= 0):
+                raise ConfigError(f"tracker config {name}: expected {n} positive finite variances, got {list(v)}")
+            object.__setattr__(self, name, tuple(float(x) for x in v))
+        if self.gate <= 0:
+            raise ConfigError(f"tracker config gate must be positive, got {self.gate}")
+        if self.min_hits < 1 or self.max_age < 1:
+            raise ConfigError("tracker config min_hits and max_age must be at least 1")
+        if self.confirm_score is not None and (isinstance(self.confirm_score, bool) or not isinstance(self.confirm_score, (int, float))
+                                               or np.isnan(self.confirm_score)):
+            raise ConfigError(f"tracker config confirm_score must be a number or null, got {self.confirm_score!r}")
+        if self.matching not in ("greedy", "hungarian"):
+            raise ConfigError(f"tracker config matching must be 'greedy' or 'hungarian', got {self.matching!r}")
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Per-class settings; ``classes`` maps a class name (e.g. "Car") to its config."""
+
+    classes: dict[str, ClassTrackerConfig]
+
+    def for_class(self, name: str) -> ClassTrackerConfig:
+        if name not in self.classes:
+            raise ConfigError(f"no tracker settings for class {name!r}; have {', '.join(self.classes)}")
+        return self.classes[name]
+
+    def with_overrides(self, **kwargs) -> TrackerConfig:
+        return TrackerConfig({k: replace(v, **kwargs) for k, v in self.classes.items()})
+
+    def to_json(self) -> dict:
+        return {k: {f: getattr(v, f) for f in v.__dataclass_fields__} for k, v in self.classes.items()}
+
+    @staticmethod
+    def from_json(data: dict, source: str = "<config>") -> TrackerConfig:
+        try:
+            classes = {str(k): ClassTrackerConfig(**v) for k, v in data.items()}
+        except TypeError as e:
+            raise DataFormatError(source, f"bad tracker config: {e}") from None
+        except ConfigError as e:
+            raise DataFormatError(source, str(e)) from None
+        return TrackerConfig(classes)
+
+    @staticmethod
+    def load(path: str | Path) -> TrackerConfig:
+        from ssda_core.io import read_json
+
+        data = read_json(path, "covariance file not found")
+        if not isinstance(data, dict):
+            raise DataFormatError(path, "expected an object of class name -> tracker settings")
+        return TrackerConfig.from_json(data.get("classes", data), str(path))
+
+    @staticmethod
+    def default() -> TrackerConfig:
+        """Covariances fitted on KITTI ``train`` with PointRCNN (see ``ssda-viz fit-covariance``)."""
+        text = resources.files("ssda_core").joinpath("defaults/covariance_kitti_pointrcnn.json").read_text()
+        data = json.loads(text)
+        return TrackerConfig.from_json(data.get("classes", data), "ssda_core/defaults/covariance_kitti_pointrcnn.json")
+
+
+def transition_matrix(dt: float) -> np.ndarray:
+    f = np.eye(STATE_DIM)
+    f[0, 7] = f[1, 8] = f[2, 9] = f[3, 10] = dt
+    return f
+
+
+
+
+def association_confidence(mahalanobis: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """AC of each match (rows[k], cols[k]) of a (T, D) Mahalanobis matrix; see the module doc."""
+    m = np.ascontiguousarray(mahalanobis, dtype=np.float64).reshape(np.shape(mahalanobis))
+    rows = np.ascontiguousarray(rows, dtype=np.int64)
+    cols = np.ascontiguousarray(cols, dtype=np.int64)
+    if len(rows) == 0:
+        return np.zeros(0)
+    return kernels.association_confidence(m, rows, cols, CONFIDENCE_EPS)
+
+
+def cumulative_confidence(confidences: np.ndarray, start: int, end: int) -> float:
+    """CAC between positions ``start`` < ``end`` of a track's per-frame AC list: the product of
+    the ACs of the associations after ``start`` up to and including ``end``."""
+    c = np.asarray(confidences, dtype=np.float64)
+    if not 0 <= start < end <= len(c) - 1:
+        raise ValueError(f"need 0 <= start < end < {len(c)}, got {start}, {end}")
+    return float(np.prod(c[start + 1:end + 1]))
+
+
+def greedy_match(cost: np.ndarray, gate: float) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs in ascending cost (ties in row-major order), each row and column used once, cost < gate."""
+    cost = np.ascontiguousarray(cost, dtype=np.float64)
+    if cost.size == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return kernels.greedy_match(cost, float(gate))
+
+
+def hungarian_match(cost: np.ndarray, gate: float) -> tuple[np.ndarray, np.ndarray]:
+    if cost.size == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    big = 1e6 + gate
+    r, c = linear_sum_assignment(np.where(cost < gate, cost, big))
+    keep = cost[r, c] < gate
+    return r[keep].astype(np.int64), c[keep].astype(np.int64)
+
+
+@dataclass(frozen=True)
+class AssociationRecord:
+    """What the tracker did for one class in one frame.
+
+    track_ids: (T,) ids of the tracks that existed before this frame's detections (the rows).
+    detection_indices: (D,) indices into the frame's detections of this class (the columns).
+    mahalanobis: (T, D) distances; association: (T, D) the score matched on (the Mahalanobis
+      distance unless an association model is used; lower is better).
+    matches: (M, 2) (row, column) pairs; confidence: (M,) AC of each match.
+    predicted: (T, 7) predicted boxes; updated: (T, 7) boxes after the update (= predicted
+      for unmatched tracks).
+    born: (B,) new track ids; born_detections: (B,) the columns they started from.
+    """
+
+    frame: int
+    class_name: str
+    track_ids: np.ndarray
+    detection_indices: np.ndarray
+    mahalanobis: np.ndarray
+    association: np.ndarray
+    matches: np.ndarray
+    confidence: np.ndarray
+    predicted: np.ndarray
+    updated: np.ndarray
+    born: np.ndarray
+    born_detections: np.ndarray
+
+
+@dataclass
+class _Tracks:
+    """Stacked filter state of one class's live tracks: one (T, 30) array, so that births and
+    deaths touch one array (per-row views: ``x``, ``cov``, ``ids``, ``hits``, ``age``, ``score``).
+
+    With diagonal P0, Q and R, F coupling each of x, y, z, yaw only with its own velocity, and
+    H = [I 0], the covariance stays block diagonal: 2 x 2 blocks (position, its velocity) and
+    1 x 1 blocks for the sizes. ``cov`` (T, 15) holds exactly those entries: the 7 observed
+    variances, the 4 position-velocity covariances, the 4 velocity variances.
+    """
+
+    X, COV, ID, HITS, AGE, SCORE = slice(0, 11), slice(11, 26), 26, 27, 28, 29
+    WIDTH = 30
+
+    def __init__(self) -> None:
+        self.data = np.zeros((0, self.WIDTH))
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.data[:, self.X]
+
+    @property
+    def cov(self) -> np.ndarray:
+        return self.data[:, self.COV]
+
+    @property
+    def ids(self) -> np.ndarray:
+        return self.data[:, self.ID].astype(np.int64)
+
+    @property
+    def hits(self) -> np.ndarray:
+        return self.data[:, self.HITS]
+
+    @property
+    def age_since_update(self) -> np.ndarray:
+        return self.data[:, self.AGE]
+
+    @property
+    def P(self) -> np.ndarray:
+        """The full (T, 11, 11) covariances."""
+        c = self.cov
+        P = np.zeros((len(c), STATE_DIM, STATE_DIM))
+        i7, i4 = np.arange(OBS_DIM), np.arange(4)
+        P[:, i7, i7] = c[:, :7]
+        P[:, i4, i4 + 7] = P[:, i4 + 7, i4] = c[:, 7:11]
+        P[:, i4 + 7, i4 + 7] = c[:, 11:15]
+        return P
+
+
+@dataclass(frozen=True)
+class FrameOutput:
+    """Reported tracks of one frame (all classes): boxes with track ids and scores, the
+    index of each one's matched detection in the frame's detections, and the records."""
+
+    tracks: Boxes
+    detection_index: np.ndarray
+    records: list[AssociationRecord]
+
+
+def mahalanobis_matrix(predicted: np.ndarray, S_inv: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """All-pairs Mahalanobis distances. predicted (T, 7), S_inv (T, 7, 7), z (D, 7) -> (T, D);
+    the yaw difference folded into [-pi/2, pi/2)."""
+    diff = z[None, :, :] - predicted[:, None, :]  # (T, D, 7)
+    diff[..., 3] = fold_angle_half_pi(diff[..., 3])
+    return np.sqrt(np.maximum(np.einsum("tdi,tij,tdj->td", diff, S_inv, diff), 0.0))
+
+
+def mahalanobis_matrix_loop(predicted: np.ndarray, S_inv: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """The same as :func:`mahalanobis_matrix`, one pair at a time (the benchmark's baseline)."""
+    out = np.zeros((len(predicted), len(z)))
+    for i in range(len(predicted)):
+        for j in range(len(z)):
+            d = z[j] - predicted[i]
+            d[3] = fold_angle_half_pi(d[3])
+            out[i, j] = np.sqrt(max(float(d @ S_inv[i] @ d), 0.0))
+    return out
+
+
+class ClassTracker:
+    """Tracks of one class. Call :meth:`step` once per frame, in order."""
+
+    mahalanobis = staticmethod(mahalanobis_matrix)
+
+    def __init__(self, class_name: str, config: ClassTrackerConfig, id_offset: int = 0):
+        self.class_name = class_name
+        self.config = config
+        self._r_diag = np.asarray(config.R)
+        p0 = np.asarray(config.P0)
+        self._cov0 = np.r_[p0[:OBS_DIM], np.zeros(4), p0[OBS_DIM:]]  # see _Tracks
+        q = np.asarray(config.Q)
+        self._q_obs, self._q_vel = q[:OBS_DIM], q[OBS_DIM:]
+        self.tracks = _Tracks()
+        self.next_id = id_offset
+        self.frame_count = 0
+        self.last_timestamp: float | None = None
+
+    def step(self, frame: int, timestamp: float, det_params: np.ndarray, association_cost=None, det_scores=None):
+        """Advance to a frame with this class's detections (D, 7).
+
+        ``association_cost``: optional callable (mahalanobis (T, D), predicted (T, 7), track ids (T,)) -> (T, D)
+        score to match on instead of the Mahalanobis distance (the gate still applies to it and
+        to the Mahalanobis distance).
+
+        Returns (record, reported): reported = (track ids, detection columns (-1 for a coasting
+        track), boxes (R, 7), scores (R,): the matched detection's, or the last one's) for the
+        tracks reported in this frame.
+        """
+        cfg = self.config
+        dt = 0.1 if self.last_timestamp is None else max(timestamp - self.last_timestamp, 1e-3)
+        self.last_timestamp = timestamp
+        self.frame_count += 1
+        t = self.tracks
+        d = t.data
+        z = np.ascontiguousarray(det_params, dtype=np.float64).reshape(-1, OBS_DIM)
+        n_t, n_d = len(d), len(z)
+        if n_t == 0 and n_d == 0:  # nothing to track (frequent for rare classes): skip the work
+            return _empty_record(frame, self.class_name), _EMPTY_REPORT
+        det_scores = np.ones(n_d) if det_scores is None else np.ascontiguousarray(det_scores, dtype=np.float64)
+        record_ids = d[:, t.ID].astype(np.int64)
+        # Predict in place; S = H P H^T + R is diagonal (see _Tracks), inv_var its reciprocals.
+        predicted, inv_var, maha = kernels.predict_and_distances(d, dt, self._q_obs, self._q_vel, self._r_diag, z)
+        if self.mahalanobis is not mahalanobis_matrix:  # a replacement (the benchmark's per-pair loop) gets the full inverse
+            S_inv = np.zeros((n_t, OBS_DIM, OBS_DIM))
+            S_inv[:, np.arange(OBS_DIM), np.arange(OBS_DIM)] = inv_var
+            maha = self.mahalanobis(predicted, S_inv, z)
+
+        if association_cost is None:
+            score, cost, gate = maha, maha, cfg.gate
+        else:  # match on the model's score; the Mahalanobis gate still applies
+            score = np.ascontiguousarray(association_cost(maha, predicted, record_ids), dtype=np.float64)
+            cost, gate = np.where(maha < cfg.gate, score, np.inf), np.inf
+        rows, cols = (greedy_match if cfg.matching == "greedy" else hungarian_match)(cost, gate)
+        confidence = kernels.association_confidence(score, rows, cols, CONFIDENCE_EPS)
+
+        # Update, age, births, reports, deaths (see the kernel).
+        t.data, updated, born_ids, unmatched, *reported = kernels.update_birth_report(
+            d, rows, cols, z, det_scores, inv_var, self._r_diag, self._cov0, self.next_id,
+            self.frame_count, cfg.min_hits, cfg.max_age, cfg.report_coasting,
+            np.inf if cfg.confirm_score is None else float(cfg.confirm_score))
+        self.next_id += len(unmatched)
+
+        record = AssociationRecord(
+            frame=frame,
+            class_name=self.class_name,
+            track_ids=record_ids,
+            detection_indices=np.arange(n_d),
+            mahalanobis=maha,
+            association=score,
+            matches=np.column_stack([rows, cols]) if len(rows) else np.zeros((0, 2), np.int64),
+            confidence=confidence,
+            predicted=predicted,
+            updated=updated,
+            born=born_ids,
+            born_detections=unmatched,
+        )
+        return record, tuple(reported)
+
+
+class Tracker:
+    """All classes of a sequence. Track ids are unique per class; ``id_stride`` separates
+    classes so that ids are unique over the whole sequence too."""
+
+    def __init__(self, config: TrackerConfig | None = None, classes=CLASSES, id_stride: int = 1_000_000):
+        self.config = config or TrackerConfig.default()
+        self.classes = tuple(classes)
+        self.trackers = {c: ClassTracker(c, self.config.for_class(c), i * id_stride) for i, c in enumerate(self.classes)}
+
+    def step(self, frame: int, timestamp: float, detections: Boxes, association_costs: dict | None = None) -> FrameOutput:
+        """Track one frame's detections (all classes mixed; other classes are ignored)."""
+        records, parts, det_index = [], [], []
+        for c, tracker in self.trackers.items():
+            idx = np.nonzero(detections.class_names == c)[0]
+            cost_fn = association_costs.get(c) if association_costs else None
+            if cost_fn is not None:
+                cost_fn = _bind(cost_fn, detections, idx)
+            record, (ids, cols, boxes, scores) = tracker.step(
+                frame, timestamp, detections.params[idx], cost_fn, np.nan_to_num(detections.scores[idx], nan=1.0)
+            )
+            records.append(replace(record, detection_indices=idx))
+            matched = cols >= 0
+            src = np.where(matched, idx[np.maximum(cols, 0)] if len(idx) else -1, -1)
+            det_index.append(src)
+            bbox = np.full((len(ids), 4), np.nan)
+            bbox[matched] = detections.bbox2d[src[matched]]
+            parts.append(
+                Boxes(boxes, np.full(len(ids), c), scores=scores, track_ids=ids, frames=np.full(len(ids), frame), bbox2d=bbox)
+            )
+        return FrameOutput(Boxes.concatenate(parts), np.concatenate(det_index) if det_index else np.zeros(0, np.int64), records)
+
+
+_EMPTY_REPORT = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, OBS_DIM)), np.zeros(0))
+
+
+def _empty_record(frame: int, class_name: str) -> AssociationRecord:
+    e_i, e_m = np.zeros(0, np.int64), np.zeros((0, 0))
+    return AssociationRecord(frame, class_name, e_i, e_i, e_m, e_m, np.zeros((0, 2), np.int64), np.zeros(0),
+                             np.zeros((0, OBS_DIM)), np.zeros((0, OBS_DIM)), e_i, e_i)
+
+
+def _bind(cost_fn, detections: Boxes, idx: np.ndarray):
+    def bound(maha, predicted, track_ids):
+        return cost_fn(maha, predicted, track_ids, detections.select(idx), idx)
+
+    return bound
+
+
+class LearnedAssociation:
+    """Per-frame association costs from an :class:`~ssda_core.association.AssociationModel`
+    (1 - P(same object)), with each track's last detection embedding for the appearance term."""
+
+    def __init__(self, model, embedder=None):
+        if model.uses_appearance and embedder is None:
+            raise ConfigError("this association model uses appearance: pass --checkpoint")
+        self.model = model
+        self.embedder = embedder if model.uses_appearance else None
+        self.track_emb: dict[int, np.ndarray] = {}
+        self.det_emb: np.ndarray | None = None
+
+    def costs(self, frame, detections: Boxes, classes) -> dict:
+        self.det_emb = self.embedder(frame, detections) if self.embedder is not None and len(detections) else None
+
+        def cost(maha, predicted, track_ids, dets_c, idx):
+            cos = None
+            if self.det_emb is not None:
+                dim = self.det_emb.shape[1]
+                te = np.stack([self.track_emb.get(int(t), np.zeros(dim)) for t in track_ids]) if len(track_ids) else np.zeros((0, dim))
+                cos = te @ self.det_emb[idx].T
+            elif self.embedder is not None:  # a frame without detections: an empty (tracks, 0) matrix
+                cos = np.zeros((len(track_ids), len(idx)))
+            # No threshold on the probability beyond the Mahalanobis gate: on KITTI train, also
+            # requiring P > 0.5 broke tracks (Car IDS 4 -> 929).
+            return self.model.cost(maha, dets_c.scores, cos)
+
+        return dict.fromkeys(classes, cost)
+
+    def update(self, out) -> None:
+        if self.det_emb is None:
+            return
+        for rec in out.records:
+            for row, col in rec.matches:
+                self.track_emb[int(rec.track_ids[row])] = self.det_emb[rec.detection_indices[col]]
+            for tid, col in zip(rec.born, rec.born_detections):
+                self.track_emb[int(tid)] = self.det_emb[rec.detection_indices[col]]
+
+
+def track_sequence(sequence, source: str, config: TrackerConfig | None = None, classes=CLASSES, association_costs=None,
+                   progress=None, association: LearnedAssociation | None = None):
+    """Run the tracker over a whole sequence: yields one :class:`FrameOutput` per frame.
+    ``association``: match on a learned association score instead of the Mahalanobis distance."""
+    tracker = Tracker(config, classes)
+    dets = sequence.detections(source) if source != "gt" else _gt_as_detections(sequence)
+    order = np.argsort(dets.frames, kind="stable")
+    bounds = np.searchsorted(dets.frames[order], np.arange(sequence.num_frames + 1))
+    timestamps = sequence.timestamps
+    for f in range(sequence.num_frames):
+        frame_dets = dets.select(order[bounds[f]:bounds[f + 1]])
+        costs = association_costs
+        if association is not None:
+            frame = sequence[f] if association.embedder is not None else None
+            costs = association.costs(frame, frame_dets, classes)
+        out = tracker.step(f, float(timestamps[f]), frame_dets, costs)
+        if association is not None:
+            association.update(out)
+        if progress is not None:
+            progress()
+        yield out
+
+
+def _gt_as_detections(sequence) -> Boxes:
+    """Ground-truth boxes as detections of score 1 (the paper's ground-truth-detection regime)."""
+    gt = sequence.gt
+    if gt is None:
+        raise ConfigError(f"sequence {sequence.name} has no ground truth to use as detections")
+    keep = np.isin(gt.class_names, CLASSES)
+    gt = gt.select(keep)
+    return Boxes(gt.params, gt.class_names, scores=np.ones(len(gt)), frames=gt.frames, bbox2d=gt.bbox2d)

@@ -1,0 +1,65 @@
+"""The demo: :func:`ssda_core.pipelines.demo.run_demo_pipeline`, then its report, its Rerun
+recording of the last test sequence (tracked with the trained embedding's hard negatives) with
+headless renders, and a summary that says what was found."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from ssda_core.io import write_text_atomic
+from ssda_core.pipelines.demo import (
+    DemoConfig,
+    Progress,
+    Stage,
+    _no_progress,
+    effect_words,
+    run_demo_pipeline,
+)
+from ssda_viz.debugger import RenderOptions, record_sequence
+from ssda_viz.report import render_report, write_report
+
+
+def rerun_command(path: str | Path) -> str:
+    """A command that opens ``path`` from a fresh shell: the viewer installed beside this Python
+    (the project's .venv) by its full path, else ``python -m rerun``."""
+    exe = Path(sys.executable).parent / "rerun"
+    return f"{exe} {path}" if exe.is_file() else f"{sys.executable} -m rerun {path}"
+
+
+def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), device: str = "auto", render_every: int = 20,
+             stage: Stage = lambda _t: None, progress: Progress = _no_progress) -> str:
+    """Run the demo into ``out``; returns the summary (also written to ``out``/summary.md)."""
+    start = time.perf_counter()
+    out = Path(out)
+    r = run_demo_pipeline(out, config, device, stage, progress)
+    stage("writing the confidence-vs-correctness report")
+    write_report(out / "report.html", render_report("Association confidence vs correctness: the demo's test split", r.judged, r.numbers))
+    stage("recording the last test sequence for the Rerun debugger, with renders")
+    seq = r.dataset.sequence(r.dataset.split_ids("test")[-1])
+    with progress(seq.num_frames, "recording") as advance:
+        rec = record_sequence(seq, "simulated", out / "demo.rrd", properties={"dataset": str(r.data)}, point_stride=2,
+                              render=RenderOptions(out / "renders", render_every, "bev"), on_frame=advance, embedding=r.model,
+                              compute=r.compute)
+    a = r.numbers["ac"]["all"]
+    lines = ["# ssda demo", "",
+             f"SOT accuracy (Car, test split, {r.sot_choices} choices of {r.sot_tracks} tracks): trained "
+             f"{r.sot['trained']:.2f} %, random-init {r.sot['random-init']:.2f} %, random choice {r.sot['random-choice']:.2f} %.",
+             f"Trained minus random-init: {effect_words(r.sot_effect, 'points')} "
+             "(95 % interval, paired, bootstrap over the test tracks; one seed).", "",
+             f"Tracking the test split ({r.test_sequences} sequences; association scores fitted on val):", "",
+             "| class | association | AMOTA | sAMOTA | ID switches |", "|---|---|---|---|---|"]
+    for row in ("motion", "motion + score", "motion + score + appearance"):
+        m = r.tracking[row]
+        lines.append(f"| Car | {row} | {m['AMOTA']:.2f} | {m['sAMOTA']:.2f} | {m['IDS']:.0f} |")
+    lines += ["", f"Appearance minus motion-only AMOTA: {effect_words(r.tracking_effect, 'points')} "
+              f"(95 % interval over the {r.test_sequences} test sequences).", "",
+              f"Confidence: mean AC {a['mean_conf_correct']:.3f} for correct vs "
+              f"{(a['mean_conf_incorrect'] or float('nan')):.3f} for incorrect associations, AUROC {a['auroc'] or float('nan'):.3f}.", "",
+              f"Files: {out / 'demo.rrd'} (open with: {rerun_command(out / 'demo.rrd')}), {out / 'report.html'}, "
+              f"{len(rec.renders)} renders and a contact sheet in {out / 'renders'}, dataset {r.data}.",
+              f"Embedding on {r.compute.describe()}. Run time: {time.perf_counter() - start:.0f} s."]
+    text = "\n".join(lines) + "\n"
+    write_text_atomic(out / "summary.md", text)
+    return text

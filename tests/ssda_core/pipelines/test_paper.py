@@ -1,0 +1,49 @@
+import json
+
+import numpy as np
+from conftest import run_cli
+
+from ssda_core.pipelines.paper import _pseudo_label_errors
+
+
+def test_pseudo_label_errors_split_switches_from_false_positive_links():
+    """Track 1: truth 5, 5, 6 (a right link, a switch); track 2: truth -1, -1 (a false-positive
+    link); track 3: truth 7, -1 (a link to a false positive). Frames out of order on purpose."""
+    shard = {
+        "track": np.array([1, 2, 1, 3, 1, 2, 3]),
+        "frame": np.array([2, 0, 0, 4, 1, 1, 5]),
+        "truth": np.array([6, -1, 5, 7, 5, -1, -1]),
+        "ac": np.array([0.4, 1.0, 1.0, 1.0, 0.9, 0.7, 0.6]),
+    }
+    got = _pseudo_label_errors([shard])
+    assert got["wrong_associations"] == 0.75
+    assert got["switches"] == 0.25 and got["false_positive_links"] == 0.5
+    assert np.isclose(got["mean_ac_wrong"], np.mean([0.4, 0.7, 0.6])) and got["mean_ac_right"] == 0.9
+
+
+def test_experiment_paper_smoke_profile_writes_both_tables(tmp_path):
+    r = run_cli("experiment", "paper", "--profile", "smoke", "--out", tmp_path / "exp")
+    assert r.returncode == 0, r.stderr
+    results = json.loads((tmp_path / "exp" / "results.json").read_text())
+    assert results["profile"] == "smoke" and results["seeds"] == 1
+    assert set(results["table1"]) == {"oracle", "weakly", "self", "random-init", "random-choice"}
+    for row in results["table1"].values():
+        assert set(row) == {"accuracy", "accuracy_std", "accuracy_noise", "accuracy_noise_std"}
+        assert 0 <= row["accuracy"] <= 100
+    assert set(results["table2"]) == {"weakly", "self"}
+    assert all(set(v) == {"none", "uncertainty", "hard-negatives", "both"} for v in results["table2"].values())
+    # Every claim: an effect inside its interval, the paper's effect where it gives one, a verdict.
+    claims = results["claims"]
+    assert {"self vs oracle", "self vs random-init (noise)", "uncertainty alone (self)",
+            "hard negatives on top of uncertainty (weakly)"} <= set(claims)
+    assert any(k.startswith("appearance in tracking: AMOTA") for k in claims)
+    for c in claims.values():
+        assert set(c) == {"effect", "ci_low", "ci_high", "paper_effect", "verdict"}
+        assert c["ci_low"] <= c["effect"] <= c["ci_high"]
+        assert c["verdict"] in ("reproduced", "refuted", "inconclusive")
+    assert claims["self vs random-init"]["paper_effect"] == 3.6
+    assert set(results["table3"]) >= {"motion", "motion + score", "motion + score + appearance"}
+    md = (tmp_path / "exp" / "results.md").read_text()
+    assert "Table 1" in md and "Table 2" in md and "42.9" in md and "Table 3" in md and "| verdict |" in md
+    r = run_cli("experiment", "paper", "--profile", "huge", "--out", tmp_path / "x")
+    assert r.returncode == 2 and "--profile must be one of" in r.stderr

@@ -1,0 +1,166 @@
+import hashlib
+import json
+
+import numpy as np
+import pytest
+from conftest import run_cli
+
+from ssda_core.data.geometry import fold_angle_half_pi, iou3d_matrix
+from ssda_core.errors import ConfigError
+from ssda_core.sim.detector_model import DetectorModel
+from ssda_core.sim.world import SimConfig, SimulatedSequence, random_shape, twin_of, write_dataset
+from ssda_core.tracking.tracker import greedy_match
+
+
+def _digest(root):
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*")):
+        if p.is_file():
+            h.update(str(p.relative_to(root)).encode())
+            h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def test_same_seed_gives_identical_bytes_and_loader_reads_it(tmp_path):
+    cfg = SimConfig(frames=4, actors=8)
+    a = write_dataset(tmp_path / "a", 2, cfg, seed=7)
+    b = write_dataset(tmp_path / "b", 2, cfg, seed=7)
+    c = write_dataset(tmp_path / "c", 2, cfg, seed=8)
+    assert _digest(a) == _digest(b) != _digest(c)
+    r = run_cli("info", a, "--json")
+    assert r.returncode == 0, r.stderr
+    info = json.loads(r.stdout)
+    assert info["sequences"] == 2 and info["frames"] == 8 and info["has_points"]
+    assert "simulated" in info["detections"] and info["track_ids"] > 0
+    assert set(info["splits"]) >= {"train", "val", "test"}
+    # The loader gets the labels back, with each box's number of points.
+    from ssda_core.data.datasets import open_dataset
+
+    seq_mem = SimulatedSequence(cfg, seed=7, sequence_id=1)
+    seq_disk = open_dataset(a).sequence(1)
+    assert np.array_equal(seq_disk.gt.num_points, seq_mem.gt.num_points)
+    assert np.array_equal(seq_disk.gt.track_ids, seq_mem.gt.track_ids)
+    assert np.allclose(seq_disk.gt.params[:, :3], seq_mem.gt.params[:, :3], atol=1e-5)
+
+
+def test_frames_are_sensible():
+    seq = SimulatedSequence(SimConfig(frames=3, actors=20), seed=1)
+    f = seq.simulate(2)
+    # 64 x 2048 rays, ~5 % dropout, a few rays to the sky.
+    assert 90_000 < len(f.points) < 131_072 and f.points.dtype == np.float32
+    ground = f.points[:, 2] < -1.6
+    assert ground.mean() > 0.3 and np.all((f.points[:, 3] >= 0) & (f.points[:, 3] <= 1))
+    assert len(f.gt) > 0 and np.all(f.gt.num_points >= 0)
+    visible = f.gt.num_points > 20
+    assert visible.any()
+    # Boxes stand on the ground 1.73 m below the sensor.
+    assert np.allclose(f.gt.params[:, 2] - f.gt.params[:, 6] / 2, -1.73, atol=0.02)
+    # Same frame twice: the same points.
+    assert np.array_equal(seq.simulate(2).points, f.points)
+
+
+def test_one_frame_sequence_simulates(tmp_path):
+    """A single frame has no motion to take headings from: the actors keep their lane's."""
+    seq = SimulatedSequence(SimConfig(frames=1, actors=20), seed=0)
+    f = seq[0]
+    assert len(f.points) > 90_000 and len(f.gt) > 0 and np.all(np.isfinite(f.gt.params))
+    r = run_cli("simulate", "--out", tmp_path / "one", "--sequences", "1", "--frames", "1", "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["out"] == str(tmp_path / "one") and (tmp_path / "one" / "splits.json").is_file()
+    # The positional folder of earlier releases still works for one release, with a deprecation line.
+    r = run_cli("simulate", tmp_path / "two", "--sequences", "1", "--frames", "1")
+    assert r.returncode == 0 and "deprecated" in r.stderr and (tmp_path / "two" / "splits.json").is_file()
+    r = run_cli("simulate", tmp_path / "three", "--out", tmp_path / "four", "--frames", "1")
+    assert r.returncode == 2 and "--out DIR" in r.stderr
+
+
+def test_every_actor_has_its_own_shape_and_twins_are_close():
+    rng = np.random.default_rng(0)
+    cars = [random_shape(rng, "Car") for _ in range(5)]
+    assert len({c.params for c in cars}) == 5
+    twin = twin_of(cars[0], rng)
+    assert twin.params != cars[0].params
+    assert np.allclose(twin.size, cars[0].size, rtol=0.05)
+    sizes = {lab: random_shape(rng, lab).size for lab in ("Van", "Truck", "Pedestrian", "Cyclist")}
+    assert sizes["Truck"][0] > sizes["Van"][0] > 4 and sizes["Pedestrian"][0] < 1 and 1.5 < sizes["Cyclist"][0] < 2.2
+
+
+def test_detector_statistics_match_its_model():
+    """Measured miss rate, centre / yaw error and false positives against the configured model."""
+    model = DetectorModel.default()
+    seq = SimulatedSequence(SimConfig(frames=60, actors=25, classes=("Car",)), seed=3)
+    gt_all, det_all = seq.gt, seq.detections()
+    car = model.classes["Car"]
+    errors, expected_hits, hits, fps = [], 0.0, 0, 0
+    for f in range(seq.num_frames):
+        g = gt_all.select((gt_all.frames == f) & (gt_all.class_names == "Car"))
+        d = det_all.select(det_all.frames == f)
+        eligible = (g.occlusion <= 2) & (g.num_points >= 3)
+        iou = iou3d_matrix(g.params, d.params)
+        rows, cols = greedy_match(-iou, -0.1)
+        fps += len(d) - len(cols)
+        expected_hits += car.rate(g.occlusion[eligible], np.hypot(g.params[eligible, 0], g.params[eligible, 1])).sum()
+        hits += int(eligible[rows].sum())
+        e = d.params[cols] - g.params[rows]
+        e[:, 3] = fold_angle_half_pi(e[:, 3])
+        errors.append(e)
+    err = np.concatenate(errors)
+
+    assert len(err) > 200  # enough pairs for the spreads below to be meaningful
+    # Detection count within 5 % of the model's expectation.
+    assert hits == pytest.approx(expected_hits, rel=0.05)
+    # Centre and yaw error spreads within 20 % of the configured ones.
+    assert err[:, :2].std(0) == pytest.approx(np.asarray(car.error_std[:2]), rel=0.2)
+    assert err[:, 3].std() == pytest.approx(car.error_std[3], rel=0.2)
+    # False positives per frame: Poisson mean within 4 standard errors.
+    lam = car.fp_per_frame
+    assert abs(fps / seq.num_frames - lam) < 4 * np.sqrt(lam / seq.num_frames)
+
+
+def test_interrupted_run_leaves_nothing_under_the_final_name(tmp_path):
+    calls = []
+
+    def boom():
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        write_dataset(tmp_path / "ds", 1, SimConfig(frames=5, actors=4), on_frame=boom)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_impossible_parameters():
+    with pytest.raises(ConfigError, match="--frames must be at least 1"):
+        SimConfig(frames=0)
+    with pytest.raises(ConfigError, match="--actors must not be negative"):
+        SimConfig(actors=-1)
+    with pytest.raises(ConfigError, match="unknown class 'Tram'"):
+        SimConfig(classes=("Car", "Tram"))
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--frames", "0"], "--frames must be at least 1"),
+        (["--sequences", "-2"], "--sequences must be at least 1"),
+        (["--actors", "-1"], "--actors must not be negative"),
+        (["--classes", "car,tram"], "unknown class 'tram'"),
+    ],
+)
+def test_simulate_bad_parameters_exit_2(tmp_path, args, needle):
+    r = run_cli("simulate", "--out", tmp_path / "out", *args)
+    assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_simulate_refuses_non_empty_out_without_overwrite(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    r = run_cli("simulate", "--out", out, "--sequences", "1", "--frames", "2", "--actors", "3")
+    assert r.returncode == 2 and "exists and is not empty" in r.stderr
+    assert (out / "keep.txt").read_text() == "mine"
+    r = run_cli("simulate", "--out", out, "--sequences", "1", "--frames", "2", "--actors", "3", "--overwrite")
+    assert r.returncode == 0, r.stderr
+    assert not (out / "keep.txt").exists() and (out / "training" / "velodyne" / "0000" / "000001.bin").is_file()

@@ -1,0 +1,42 @@
+"""The house: ssda_core's packages import only the ones below them, and never the layers above."""
+
+import ast
+from pathlib import Path
+
+CORE = Path(__file__).resolve().parents[1] / "ssda_core"
+ORDER = ["errors", "io", "data", "tracking", "sim", "evaluation", "embedding", "pipelines"]
+
+
+def _imports(path: Path):
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            yield node.module, node.lineno
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                yield a.name, node.lineno
+
+
+def test_each_package_imports_only_the_packages_below_it():
+    wrong = []
+    for path in CORE.rglob("*.py"):
+        rel = path.relative_to(CORE)
+        own = rel.parts[0].removesuffix(".py") if rel.parts[0] != "__init__.py" else None
+        for module, line in _imports(path):
+            top = module.split(".")[0]
+            if top in ("rerun", "ssda_viz", "apps"):
+                wrong.append(f"{rel}:{line} imports {module}")
+            if own is None or top != "ssda_core" or module == "ssda_core":
+                continue
+            other = module.split(".")[1]
+            if ORDER.index(other) > ORDER.index(own):
+                wrong.append(f"{rel}:{line} ({own}) imports {module}, a package above it")
+    assert not wrong, "\n".join(wrong)
+
+
+def test_every_package_says_what_it_is_and_what_it_exports():
+    for pkg in ORDER[2:]:
+        init = CORE / pkg / "__init__.py"
+        tree = ast.parse(init.read_text())
+        assert ast.get_docstring(tree), f"{init} has no docstring"
+        names = [n for n in tree.body if isinstance(n, ast.Assign) and any(getattr(t, "id", "") == "__all__" for t in n.targets)]
+        assert names, f"{init} has no __all__"
