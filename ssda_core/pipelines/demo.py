@@ -116,7 +116,6 @@ def run_demo_pipeline(out: str | Path, config: DemoConfig = DemoConfig(), device
     correct = {k: trial_choices(trials, v, seed=config.seed, compute=compute) for k, v in arms.items()}
     groups = np.array([t.track for t in trials])
     sot_effect = claim(correct["trained"][None], correct["random-init"][None], groups, paper_effect=42.4 - 38.8)
-    stage("tracking the test split: motion only, motion + score, motion + score + appearance (scores fitted on val)")
     tracking = TrackingArms(ds, out, ("Car",), stage, prefix="tracks_")
     tracking.add_seed(model, config.seed, compute, name="appearance")
     save_model(out / "association_score.json", tracking.score_model, {})
@@ -140,7 +139,10 @@ def effect_words(c: Claim | None, unit: str) -> str:
     """``+1.23 points [-0.50, +2.96]: no measurable difference`` and the like."""
     if c is None:
         return "not measurable here (no Car track in the test split)"
-    text = f"{c.effect:+.2f} {unit} [{c.ci_low:+.2f}, {c.ci_high:+.2f}]"
+    def num(x: float) -> str:
+        return f"{x + 0.0:+.2f}".replace("-0.00", "+0.00")  # no "-0.00" for a rounded zero
+
+    text = f"{num(c.effect)} {unit} [{num(c.ci_low)}, {num(c.ci_high)}]"
     if c.ci_low <= 0 <= c.ci_high:
         return text + ": no measurable difference"
     return text + (": better" if c.ci_low > 0 else ": worse")

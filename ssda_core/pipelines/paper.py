@@ -215,7 +215,7 @@ class TrackingArms:
         self.ds, self.out, self.classes, self.log, self.prefix = ds, Path(out), tuple(classes), log, prefix
         self.test = [str(i) for i in ds.split_ids("test")]
         self.cls = self.classes[0]
-        log("tracking the test split: motion only, and motion + score (fitted on val)")
+        log("tracking the test split: motion only, motion + score, motion + score + appearance (scores fitted on val)")
         self.motion = self._run("motion", None, None)
         self.score_model, _ = fit_association(ds.sequences("val"), "simulated", classes=self.classes)
         self.score = self._run("score", self.score_model, None)
