@@ -12,7 +12,7 @@ truth box by 3D IoU >= 0.25 and of those that match none), so a confident detect
 no waiting. Car, already above both references, is not re-selected on the wider grid.
 
 The results are written with track-mean scores (the default of ``track_dataset``), so the
-evaluation's re-averaging quirk (see ``ssda_core.mot_eval``) adds no noise to the selection.
+evaluation's re-averaging quirk (see ``ssda_core.evaluation.kitti_mot``) adds no noise to the selection.
 
     .venv/bin/python scripts/fit_kitti_defaults.py [../shared/data/kitti-tracking]   (about 40 minutes)
 """

@@ -67,8 +67,8 @@ def record_sequence(
     """Track ``sequence`` with detections ``source`` ("gt" for truth boxes) and record it.
     With an ``embedding`` model (and point clouds), also log hard negatives for a few anchors
     per frame (see :func:`_log_hard_negatives`), embedded through
-    :class:`ssda_core.embedding.FastEmbedding` on ``compute`` (a
-    :class:`ssda_core.compute.ComputePlan`; default what this machine does natively). Per-frame data is sent ``flush_every`` frames
+    :class:`ssda_core.embedding.model.FastEmbedding` on ``compute`` (a
+    :class:`ssda_core.embedding.compute.ComputePlan`; default what this machine does natively). Per-frame data is sent ``flush_every`` frames
     at a time (see :class:`~ssda_viz.recording.FrameColumns`). With ``viewer_url`` the
     recording also streams live to that viewer."""
     start, stop = frames if frames is not None else (0, sequence.num_frames)

@@ -21,7 +21,7 @@ from ssda_core.data.geometry import box_corners
 _RENDERER = None
 _SIZE = None
 
-# Box edges between the corners of ssda_core.geometry.box_corners.
+# Box edges between the corners of ssda_core.data.geometry.box_corners.
 _EDGES = [(0, 1), (1, 2), (2, 3), (3, 0), (4, 5), (5, 6), (6, 7), (7, 4), (0, 4), (1, 5), (2, 6), (3, 7), (0, 5), (3, 4)]
 
 

@@ -6,7 +6,7 @@ keep: on the quick world's train split the self-supervised pseudo-labels hold 86
 truth views with at least 20 points that the weakly supervised ones hold. Where a track
 misses a frame and then goes on, the object was there: ``pseudo_label_sequence(...,
 fill_gaps=True)`` (library only) adds a row for each such frame, its box interpolated between the detections either side
-(``ssda_core.pseudo.interpolate_track_gaps``; no labels needed). Most tracks with gaps are
+(``ssda_core.embedding.pseudo_labels.interpolate_track_gaps``; no labels needed). Most tracks with gaps are
 chains of false positives, so a second variant fills only the tracks whose mean detection
 score is at least 4 (the threshold of studies/investigate_crop_box.py, from the detector
 model, not from val). This prints how many truth views each variant holds and how many filled

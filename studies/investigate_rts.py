@@ -6,7 +6,7 @@ supervised one on val: in its boxes' x, y, yaw, length and width (its crops re-c
 truth boxes close the gap; missed views and false positives cost little). The line fit of
 ``--crop-box smoothed`` lowered the typical error but added a heavy tail, and did not help.
 ``--crop-box rts`` runs the tracker's own Kalman filter over each whole track and smooths it
-backwards (Rauch-Tung-Striebel; ``ssda_core.pseudo.rts_smooth_track_boxes``; no labels
+backwards (Rauch-Tung-Striebel; ``ssda_core.embedding.pseudo_labels.rts_smooth_track_boxes``; no labels
 needed). This prints each kind of box's errors against the truth (longitudinal and lateral in
 the truth box's frame; analysis only), then trains the self regime on crops from the
 tracker's boxes and from the RTS-smoothed ones, and the weakly supervised regime (truth boxes

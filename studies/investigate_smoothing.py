@@ -4,7 +4,7 @@ paper experiment's `test` split is never looked at here).
 Pseudo-labelling is offline, so a detection's box can be estimated from its whole track, past
 and future, not only from the past as the tracker's filter does: ``pseudo-label --crop-box
 smoothed`` fits the centre and heading by a straight line in time over 3 frames either side
-and takes the track's median size (``ssda_core.pseudo.smooth_track_boxes``; no labels
+and takes the track's median size (``ssda_core.embedding.pseudo_labels.smooth_track_boxes``; no labels
 needed). It prints each kind of box's mean error against the truth. This trains the weakly
 and self regimes on crops cut from the tracker's boxes (``track``, the default of
 studies/investigate_crop_box.py) and from the smoothed ones, beside the untrained network, in

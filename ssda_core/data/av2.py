@@ -64,7 +64,7 @@ def read_av2_lidar(path: str | Path) -> np.ndarray:
 
 
 class Av2Sequence:
-    """The single log of the sample as a :class:`~ssda_core.datasets.Sequence`."""
+    """The single log of the sample as a :class:`~ssda_core.data.base.Sequence`."""
 
     def __init__(self, root: Path):
         self.root = root

@@ -2,7 +2,7 @@
 
 Camera boxes (KITTI rectified camera frame: x right, y down, z forward) are rows of
 ``(x, y, z, ry, h, w, l)`` with (x, y, z) the *bottom* centre and ``ry`` the yaw about camera y.
-LiDAR boxes follow :mod:`ssda_core.geometry`. The heading maps as ``yaw = -ry - pi/2``.
+LiDAR boxes follow :mod:`ssda_core.data.geometry`. The heading maps as ``yaw = -ry - pi/2``.
 """
 
 from __future__ import annotations

@@ -155,7 +155,7 @@ def save_model(path: str | Path, model: AssociationModel, info: dict) -> None:
 def crop_embedder(model, n_points: int = 150, compute=None):
     """embedder(frame, boxes) for :func:`collect_pairs` and tracking: normalised embeddings of
     the boxes' aligned crops, through :class:`FastEmbedding` on ``compute`` (a
-    :class:`ssda_core.compute.ComputePlan`; default what this machine does natively)."""
+    :class:`ssda_core.embedding.compute.ComputePlan`; default what this machine does natively)."""
     from ssda_core.data.geometry import crop_and_align
     from ssda_core.embedding.model import FastEmbedding
 

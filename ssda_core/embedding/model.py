@@ -1,6 +1,6 @@
 """PointNet embedding of aligned box crops, and the uncertainty-weighted cosine triplet loss.
 
-Input: crops (B, N, C) of points aligned to their box (:func:`ssda_core.geometry.crop_and_align`),
+Input: crops (B, N, C) of points aligned to their box (:func:`ssda_core.data.geometry.crop_and_align`),
 C = 3 (xyz) or 4 (with intensity). Output: (B, D) embeddings, D = 1024 by default: the
 max-pooled global feature after a learned input transform and shared per-point layers
 3 -> 64 -> 128 -> 1024 (Qi et al. 2017).
@@ -203,7 +203,7 @@ def folded_forward(weights: FoldedWeights, crops: torch.Tensor) -> torch.Tensor:
 class FastEmbedding:
     """Inference-only PointNet for every tool that embeds (mining, SOT scoring, tracking with
     appearance, the debugger): the folded matmuls of :func:`folded_forward` on the device and
-    in the precision of a :class:`ssda_core.compute.ComputePlan` (by default what this machine
+    in the precision of a :class:`ssda_core.embedding.compute.ComputePlan` (by default what this machine
     does natively and fastest), in chunks of crops so that the widest activations stay in
     cache on a CPU. Same embeddings as the module in eval mode (float32: to rounding; bfloat16:
     cosine > 0.999; a test compares them). Returns float32 on the plan's device."""

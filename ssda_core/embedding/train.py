@@ -142,13 +142,15 @@ def _pick(ptr: np.ndarray, rows: np.ndarray, a: np.ndarray, rng: np.random.Gener
     return rows[ptr[a] + rng.integers(0, ptr[a + 1] - ptr[a])]
 
 
-def _checkpoint_payload(model, optimizer, epoch, rng, config: TrainConfig, emb: EmbeddingConfig, losses) -> dict:
+def _checkpoint_payload(model, optimizer, epoch, rng, config: TrainConfig, emb: EmbeddingConfig, losses,
+                        how: str = "") -> dict:
     return {
         "architecture": ARCHITECTURE,
         "embedding": emb.to_json(),
         "train": asdict(config),
+        "how": how,  # loop and compute plan: the same seed on another machine's precision trains other weights
         "epoch": epoch,
-        "model": model.state_dict(),
+        "model": {k: v.cpu() for k, v in model.state_dict().items()},
         "optimizer": optimizer.state_dict(),
         "numpy_rng": rng.bit_generator.state,
         "torch_rng": torch.get_rng_state(),
@@ -193,7 +195,7 @@ def train(index: TripletIndex, out: str | Path, config: TrainConfig = TrainConfi
           compute: ComputePlan | None = None, loop: str = "fused", stats: dict | None = None) -> list[float]:
     """Train and checkpoint to ``out`` after every epoch. Returns the mean loss per epoch.
 
-    ``compute``: device and matmul precision (default :func:`ssda_core.compute.plan`, what the
+    ``compute``: device and matmul precision (default :func:`ssda_core.embedding.compute.plan`, what the
     machine does natively). ``loop="fused"`` (default) embeds each distinct crop of a batch once,
     mines negatives for the whole batch in one masked matmul and runs the network as folded
     matmuls (:func:`fused_batch`); ``"reference"`` is the loop of ssda 0.1 (module forward of
@@ -245,7 +247,8 @@ def train(index: TripletIndex, out: str | Path, config: TrainConfig = TrainConfi
             if on_batch is not None:
                 on_batch(epoch_losses[-1])
         losses.append(float(np.mean(epoch_losses)))
-        save_checkpoint(out, _checkpoint_payload(model, optimizer, epoch + 1, rng, config, emb, losses))
+        how = f"{'fused' if fused else 'reference'} loop, {compute.describe()}"
+        save_checkpoint(out, _checkpoint_payload(model, optimizer, epoch + 1, rng, config, emb, losses, how))
     return losses
 
 

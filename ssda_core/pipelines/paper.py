@@ -7,7 +7,7 @@ Ablations: ``none`` (no uncertainty weighting, random negatives), ``uncertainty`
 seed) and ``random-choice``. Everything is scored by SOT accuracy on the simulated ``test``
 split, with and without noise; mean and spread over seeds. Table 3: tracking the test split
 with the learned association score, without and with the self-supervised embedding. Every
-claim of the paper becomes an effect with a 95 % interval and a verdict (:mod:`ssda_core.claims`).
+claim of the paper becomes an effect with a 95 % interval and a verdict (:mod:`ssda_core.evaluation.claims`).
 """
 
 from __future__ import annotations

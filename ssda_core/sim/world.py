@@ -16,7 +16,7 @@ z up; the ground lies 1.73 m below).
 Ground truth: boxes with track ids for actors within ``label_range`` in the front
 ``fov_deg``, with the number of points inside and a KITTI occlusion level from the visible
 fraction of the actor (rays hitting it with and without occluders). The simulated detector
-(:mod:`ssda_core.detector_model`, statistics measured from PointRCNN on KITTI) turns them
+(:mod:`ssda_core.sim.detector_model`, statistics measured from PointRCNN on KITTI) turns them
 into detections.
 
 Everything is a function of (seed, sequence, frame): frames can be made in any order, and the
@@ -768,7 +768,7 @@ DETECTION_SOURCE = "simulated"
 
 
 class SimulatedSequence:
-    """A simulated sequence in memory, with the :class:`~ssda_core.datasets.Sequence` interface.
+    """A simulated sequence in memory, with the :class:`~ssda_core.data.base.Sequence` interface.
     Frames are simulated on demand (points are not kept); the ground truth and detections of
     the whole sequence are simulated once, when first asked for."""
 

@@ -15,7 +15,7 @@ _RECORD_ARRAYS = ("track_ids", "detection_indices", "predicted", "updated", "bor
 
 
 def save_records(path: str | Path, records) -> None:
-    """Store a sequence's :class:`~ssda_core.tracking.AssociationRecord` list in one ``.npz``:
+    """Store a sequence's :class:`~ssda_core.tracking.tracker.AssociationRecord` list in one ``.npz``:
     per-record arrays concatenated, with counts to split them again."""
     recs = list(records)
     data = {

@@ -8,7 +8,7 @@ twin are the same box), by greedy matching in ascending distance under a gate (o
 Hungarian algorithm).
 
 The filters of one class are stepped together as stacked arrays, in compiled loops
-(:mod:`ssda_core.tracking_kernels`): the same equations as filterpy's ``KalmanFilter`` (a
+(:mod:`ssda_core.tracking.kernels`): the same equations as filterpy's ``KalmanFilter`` (a
 test checks every step against it), without a Python object per track on the hot path.
 
 Association confidence of a match (i, j) (track i, detection j) of a frame::
@@ -34,7 +34,7 @@ from scipy.optimize import linear_sum_assignment
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.geometry import fold_angle_half_pi
 from ssda_core.errors import ConfigError, DataFormatError
-from ssda_core.tracking import kernels as kernels
+from ssda_core.tracking import kernels
 
 STATE_DIM = 11
 OBS_DIM = 7
@@ -399,7 +399,7 @@ def _bind(cost_fn, detections: Boxes, idx: np.ndarray):
 
 
 class LearnedAssociation:
-    """Per-frame association costs from an :class:`~ssda_core.association.AssociationModel`
+    """Per-frame association costs from an :class:`~ssda_core.embedding.association.AssociationModel`
     (1 - P(same object)), with each track's last detection embedding for the appearance term."""
 
     def __init__(self, model, embedder=None):
