@@ -493,9 +493,9 @@ def eval_sot(
 def experiment_paper(
     out: Path = typer.Option(..., help="Output folder: results.md, results.json, data, pseudo-labels, checkpoints."),
     profile: str = typer.Option("quick", help="smoke (seconds, for tests), quick (at most 20 minutes on two cores), "
-                                "standard (the paper's design with 5 seeds and 100+ test tracks, about 90 minutes on two cores) "
+                                "standard (the paper's design with 8 seeds and 100+ test tracks, at most 90 minutes on two cores) "
                                 "or full (the paper's 1024-d network and training length; meant for a GPU)."),
-    seeds: int | None = typer.Option(None, help="Seeds; the profile's default (quick 3, standard 5, full 3)."),
+    seeds: int | None = typer.Option(None, help="Seeds; the profile's default (quick 3, standard 8, full 3)."),
     device: str = DeviceOpt(),
     as_json: bool = typer.Option(False, "--json", help="Print results.json instead of the tables."),
 ) -> None:

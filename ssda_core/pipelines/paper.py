@@ -63,13 +63,15 @@ PROFILES = {
     # 25 sequences x 100 frames (test: 5, 48 Car tracks), not 12 x 120 (test: 2, 17 tracks,
     # studies/split_evidence.py). Decided from the truth tracks alone.
     "quick": Profile(sequences=25, frames=100, epochs=6, batches_per_epoch=30, batch_size=32, lr=1e-3, widths=(64, 128, 256), seeds=3),
-    # The paper's design at a size that decides within 90 minutes on two CPU cores: 55
-    # sequences (test: 11, over 100 Car tracks), 5 seeds, the quick network trained 3x longer.
-    "standard": Profile(sequences=55, frames=100, epochs=6, batches_per_epoch=90, batch_size=32, lr=1e-3, widths=(64, 128, 256), seeds=5),
+    # The paper's design at a size that decides within 90 minutes on two CPU cores: 60
+    # sequences (test: 12, over 100 Car tracks), 8 seeds (the seeds' spread is what left the
+    # quick profile's small effects undecided), the quick network trained 3x longer. About 55
+    # minutes here (an AMX CPU; docs/embedding.md).
+    "standard": Profile(sequences=60, frames=100, epochs=6, batches_per_epoch=90, batch_size=32, lr=1e-3, widths=(64, 128, 256), seeds=8),
     # The paper's network and optimiser (input transform, 3-64-128-1024, Adam lr 2e-5, batch
     # 64), trained 100 epochs of 100 batches; meant for a GPU (--device cuda). FLOPs and time
     # estimates: docs/embedding.md.
-    "full": Profile(sequences=55, frames=100, epochs=100, batches_per_epoch=100, batch_size=64, lr=2e-5, widths=(64, 128, 1024), seeds=3),
+    "full": Profile(sequences=60, frames=100, epochs=100, batches_per_epoch=100, batch_size=64, lr=2e-5, widths=(64, 128, 1024), seeds=3),
 }
 
 
