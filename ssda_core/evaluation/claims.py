@@ -34,6 +34,12 @@ class Claim:
         return asdict(self)
 
 
+def signed(x: float, digits: int = 2) -> str:
+    """``+1.23``; a value that rounds to zero prints as ``+0.00``, never ``-0.00``."""
+    text = f"{x:+.{digits}f}"
+    return "+" + text[1:] if float(text) == 0 else text
+
+
 def verdict(ci_low: float, ci_high: float, expected_sign: float) -> str:
     """``expected_sign`` > 0: the paper says arm a is better; < 0: worse."""
     if ci_low > 0 or ci_high < 0:

@@ -31,7 +31,7 @@ from ssda_core.embedding.pseudo_labels import load_pseudo_labels, write_pseudo_l
 from ssda_core.embedding.sot import collect_trials, trial_choices
 from ssda_core.embedding.train import TrainConfig, TripletIndex, load_model, train
 from ssda_core.errors import ConfigError
-from ssda_core.evaluation.claims import Claim, claim
+from ssda_core.evaluation.claims import Claim, claim, signed
 from ssda_core.evaluation.judgement import Judged, judge_sequence, report_numbers
 from ssda_core.io import write_text_atomic
 from ssda_core.pipelines.paper import TrackingArms
@@ -139,10 +139,7 @@ def effect_words(c: Claim | None, unit: str) -> str:
     """``+1.23 points [-0.50, +2.96]: no measurable difference`` and the like."""
     if c is None:
         return "not measurable here (no Car track in the test split)"
-    def num(x: float) -> str:
-        return f"{x + 0.0:+.2f}".replace("-0.00", "+0.00")  # no "-0.00" for a rounded zero
-
-    text = f"{num(c.effect)} {unit} [{num(c.ci_low)}, {num(c.ci_high)}]"
+    text = f"{signed(c.effect)} {unit} [{signed(c.ci_low)}, {signed(c.ci_high)}]"
     if c.ci_low <= 0 <= c.ci_high:
         return text + ": no measurable difference"
     return text + (": better" if c.ci_low > 0 else ": worse")

@@ -29,7 +29,7 @@ from ssda_core.embedding.pseudo_labels import load_pseudo_labels, write_pseudo_l
 from ssda_core.embedding.sot import collect_trials, trial_choices
 from ssda_core.embedding.train import TrainConfig, TripletIndex, load_model, train
 from ssda_core.errors import ConfigError
-from ssda_core.evaluation.claims import Claim, claim
+from ssda_core.evaluation.claims import Claim, claim, signed
 from ssda_core.evaluation.kitti_mot import evaluate_results
 from ssda_core.io import write_text_atomic
 from ssda_core.pipelines.track import track_dataset
@@ -306,8 +306,8 @@ def results_markdown(r: dict) -> str:
     lines += ["", "## Claims (effect a - b in points; 95 % interval, paired, bootstrap over seeds and test tracks or sequences)", "",
               "| claim | effect | 95 % interval | paper | verdict |", "|---|---|---|---|---|"]
     for name, c in r["claims"].items():
-        paper = "-" if c["paper_effect"] is None else f"{c['paper_effect']:+.2f}"
-        lines.append(f"| {name} | {c['effect']:+.2f} | [{c['ci_low']:+.2f}, {c['ci_high']:+.2f}] | {paper} | {c['verdict']} |")
+        paper = "-" if c["paper_effect"] is None else signed(c["paper_effect"])
+        lines.append(f"| {name} | {signed(c['effect'])} | [{signed(c['ci_low'])}, {signed(c['ci_high'])}] | {paper} | {c['verdict']} |")
     lines += ["", "## Pseudo-labels", "",
               "| regime | detections | matching no truth | dropped crops | wrong associations | of which switches | of which false-positive links | mean AC wrong | mean AC right |",
               "|---|---|---|---|---|---|---|---|---|"]

@@ -1,7 +1,11 @@
 import numpy as np
 import pytest
 
-from ssda_core.evaluation.claims import claim, paired_bootstrap, verdict
+from ssda_core.evaluation.claims import claim, paired_bootstrap, signed, verdict
+
+
+def test_signed_never_prints_minus_zero():
+    assert signed(-0.001) == "+0.00" and signed(-0.006) == "-0.01" and signed(1.234) == "+1.23"
 
 
 def test_verdict_reads_the_interval_against_the_papers_sign():
