@@ -633,6 +633,7 @@ def demo(
     seed: int = typer.Option(0, help="Random seed."),
     render_every: int = typer.Option(20, help="Render every N-th frame of the recorded sequence."),
     device: str = DeviceOpt(),
+    as_json: bool = JsonOpt(),
 ) -> None:
     """The whole method on the built-in world: simulate, pseudo-label, train, fit the association,
     track with appearance, evaluate, report and record; says what it found, with intervals."""
@@ -648,7 +649,8 @@ def demo(
     def stage(text: str) -> None:
         typer.echo(f"[{next(step)}] {text} ({time.perf_counter() - start:.0f} s)", err=True)
 
-    typer.echo(run_demo(out, config, device, render_every, stage, _progress))
+    text, numbers = run_demo(out, config, device, render_every, stage, _progress)
+    emit(as_json, numbers, text)
 
 
 def format_mot_table(table: dict[str, dict[str, float]]) -> str:

@@ -4,6 +4,7 @@ headless renders, and a summary that says what was found."""
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from pathlib import Path
@@ -20,6 +21,8 @@ from ssda_core.pipelines.demo import (
 from ssda_viz.debugger import RenderOptions, record_sequence
 from ssda_viz.report import render_report, write_report
 
+ASSOCIATIONS = ("motion", "motion + score", "motion + score + appearance")
+
 
 def rerun_command(path: str | Path) -> str:
     """A command that opens ``path`` from a fresh shell: the viewer installed beside this Python
@@ -29,8 +32,9 @@ def rerun_command(path: str | Path) -> str:
 
 
 def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), device: str = "auto", render_every: int = 20,
-             stage: Stage = lambda _t: None, progress: Progress = _no_progress) -> str:
-    """Run the demo into ``out``; returns the summary (also written to ``out``/summary.md)."""
+             stage: Stage = lambda _t: None, progress: Progress = _no_progress) -> tuple[str, dict]:
+    """Run the demo into ``out``; returns the summary (also written to ``out``/summary.md) and
+    its numbers (also ``out``/summary.json)."""
     start = time.perf_counter()
     out = Path(out)
     r = run_demo_pipeline(out, config, device, stage, progress)
@@ -50,7 +54,7 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), device: str = "
              "(95 % interval, paired, bootstrap over the test tracks; one seed).", "",
              f"Tracking the test split ({r.test_sequences} sequences; association scores fitted on val):", "",
              "| class | association | AMOTA | sAMOTA | ID switches |", "|---|---|---|---|---|"]
-    for row in ("motion", "motion + score", "motion + score + appearance"):
+    for row in ASSOCIATIONS:
         m = r.tracking[row]
         lines.append(f"| Car | {row} | {m['AMOTA']:.2f} | {m['sAMOTA']:.2f} | {m['IDS']:.0f} |")
     lines += ["", f"Appearance minus motion-only AMOTA: {effect_words(r.tracking_effect, 'points')} "
@@ -61,5 +65,12 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), device: str = "
               f"{len(rec.renders)} renders and a contact sheet in {out / 'renders'}, dataset {r.data}.",
               f"Embedding on {r.compute.describe()}. Run time: {time.perf_counter() - start:.0f} s."]
     text = "\n".join(lines) + "\n"
+    numbers = {"sot_accuracy": r.sot, "sot_choices": r.sot_choices, "sot_tracks": r.sot_tracks,
+               "trained_minus_random_init": r.sot_effect.to_json(), "tracking_car": {k: r.tracking[k] for k in ASSOCIATIONS},
+               "appearance_minus_motion_amota": r.tracking_effect.to_json() if r.tracking_effect else None,
+               "mean_ac_correct": a["mean_conf_correct"], "mean_ac_incorrect": a["mean_conf_incorrect"], "auroc": a["auroc"],
+               "recording": str(out / "demo.rrd"), "open": rerun_command(out / "demo.rrd"), "report": str(out / "report.html"),
+               "compute": r.compute.describe(), "seconds": round(time.perf_counter() - start, 1)}
     write_text_atomic(out / "summary.md", text)
-    return text
+    write_text_atomic(out / "summary.json", json.dumps(numbers, indent=1) + "\n")
+    return text, numbers

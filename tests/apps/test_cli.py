@@ -1,5 +1,6 @@
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -176,6 +177,35 @@ def test_demo_runs_the_pipeline_on_the_built_in_world(tmp_path):
     r = run_cli("demo", "--out", tmp_path / "d", "--sequences", "3", "--frames", "10", "--render-every", "5")
     assert r.returncode == 0, r.stderr
     assert "SOT accuracy" in r.stdout and "| Car |" in r.stdout and "rerun " in r.stdout
+    # It says what it found: each effect with its interval, in words.
+    assert "Trained minus random-init:" in r.stdout and "Appearance minus motion-only AMOTA:" in r.stdout
+    assert any(w in r.stdout for w in ("no measurable difference", ": better", ": worse", "not measurable here"))
+    numbers = json.loads((tmp_path / "d" / "summary.json").read_text())
+    e = numbers["trained_minus_random_init"]
+    assert e["ci_low"] <= e["effect"] <= e["ci_high"] and numbers["open"].split()[0].endswith("rerun")
     for name in ("summary.md", "mot.json", "demo.rrd", "report.html", "embedding.pt", "association_appearance.json",
                  "data/splits.json", "tracks_appearance/Car/0002.txt", "renders/0002_contact_sheet.png"):
         assert (tmp_path / "d" / name).is_file(), name
+
+
+def test_the_readme_tour_runs_and_every_step_speaks_json(tmp_path):
+    """The README's one-command-at-a-time tour on a tiny world, each step with --json."""
+    sim, pl, ckpt = tmp_path / "sim", tmp_path / "pl", tmp_path / "self.pt"
+
+    def step(*args):
+        r = run_cli(*map(str, args), "--json")
+        assert r.returncode == 0, (args, r.stderr)
+        return json.loads(r.stdout)
+
+    assert step("simulate", "--out", sim, "--sequences", "4", "--frames", "12")["sequences"] == 4
+    assert step("pseudo-label", sim, "--detections", "simulated", "--out", pl)["detections"] > 0
+    assert step("train", pl, "--out", ckpt, "--epochs", "1", "--batch-size", "8", "--batches-per-epoch", "2", "--lr", "1e-3")["epochs"] == 1
+    assert 0 <= step("eval", "sot", sim, "--checkpoint", ckpt, "--split", "test", "--classes", "Car")["accuracy"] <= 100
+    fit = step("fit-association", sim, "--detections", "simulated", "--split", "val", "--checkpoint", ckpt, "--out", tmp_path / "a.json")
+    assert fit["features"] == ["m", "a", "d", "log m", "log a", "log d"]
+    trk = step("track", sim, "--detections", "simulated", "--split", "test", "--association", tmp_path / "a.json",
+               "--checkpoint", ckpt, "--out", tmp_path / "trk")
+    assert trk["sequences"] == 1 and sum(trk["track_boxes"].values()) > 0
+    assert "Car" in step("eval", "mot", sim, "--results", tmp_path / "trk", "--split", "test")
+    rec = step("sequence", sim, "--seq", "3", "--checkpoint", ckpt, "--out", tmp_path / "s.rrd", "--point-stride", "8")
+    assert rec["frames"] == 12 and Path(rec["path"]).is_file() and rec["open"].endswith(str(tmp_path / "s.rrd"))
