@@ -229,11 +229,11 @@ def sequence(
         fail("--render-every and --point-stride must be at least 1")
     if spawn and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         fail("--spawn: no display here (DISPLAY is not set); write the file and open it where there is one: rerun FILE.rrd")
-    model, compute = None, compute_plan(device)
+    model, compute = None, None
     if checkpoint is not None:
         from ssda_core.embedding.train import load_model
 
-        model = load_model(checkpoint)
+        model, compute = load_model(checkpoint), compute_plan(device)
     if dataset is None:
         from ssda_core.sim.world import SimConfig, SimulatedSequence
 
@@ -257,7 +257,7 @@ def sequence(
             point_stride=point_stride, render=render_opts, on_frame=advance, embedding=model, viewer_url=viewer_url,
             compute=compute,
         )
-    from ssda_viz.demo import rerun_command
+    from ssda_viz.recording import rerun_command
 
     size = os.path.getsize(summary.path)
     if as_json:

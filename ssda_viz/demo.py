@@ -5,7 +5,6 @@ headless renders, and a summary that says what was found."""
 from __future__ import annotations
 
 import json
-import sys
 import time
 from pathlib import Path
 
@@ -19,16 +18,10 @@ from ssda_core.pipelines.demo import (
     run_demo_pipeline,
 )
 from ssda_viz.debugger import RenderOptions, record_sequence
+from ssda_viz.recording import rerun_command
 from ssda_viz.report import render_report, write_report
 
 ASSOCIATIONS = ("motion", "motion + score", "motion + score + appearance")
-
-
-def rerun_command(path: str | Path) -> str:
-    """A command that opens ``path`` from a fresh shell: the viewer installed beside this Python
-    (the project's .venv) by its full path, else ``python -m rerun``."""
-    exe = Path(sys.executable).parent / "rerun"
-    return f"{exe} {path}" if exe.is_file() else f"{sys.executable} -m rerun {path}"
 
 
 def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), device: str = "auto", render_every: int = 20,

@@ -9,6 +9,7 @@ from __future__ import annotations
 import colorsys
 import functools
 import os
+import sys
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -395,3 +396,10 @@ class Judge:
         from ssda_core.evaluation.judgement import assign_to_truth
 
         return assign_to_truth(detections, gt, min_iou)
+
+
+def rerun_command(path: str | Path) -> str:
+    """A command that opens ``path`` from a fresh shell: the viewer installed beside this Python
+    (the project's .venv) by its full path, else ``python -m rerun``."""
+    exe = Path(sys.executable).parent / "rerun"
+    return f"{exe} {path}" if exe.is_file() else f"{sys.executable} -m rerun {path}"
