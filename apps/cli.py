@@ -665,7 +665,13 @@ def format_mot_table(table: dict[str, dict[str, float]]) -> str:
 def main() -> None:
     """Console-script entry point: runs the app and turns bad input into one line + exit 2."""
     try:
-        app(standalone_mode=False)
+        # Outside standalone mode typer returns, instead of raising, the exit code of a
+        # typer.Exit -- and turns Ctrl-C into Exit(130): honour it, or Ctrl-C would exit 0.
+        code = app(standalone_mode=False)
+        if code == 130:
+            raise KeyboardInterrupt
+        if isinstance(code, int) and code:
+            sys.exit(code)
     except click.exceptions.Exit as e:
         sys.exit(e.exit_code)
     except click.ClickException as e:

@@ -209,3 +209,25 @@ def test_the_readme_tour_runs_and_every_step_speaks_json(tmp_path):
     assert "Car" in step("eval", "mot", sim, "--results", tmp_path / "trk", "--split", "test")
     rec = step("sequence", sim, "--seq", "3", "--checkpoint", ckpt, "--out", tmp_path / "s.rrd", "--point-stride", "8")
     assert rec["frames"] == 12 and Path(rec["path"]).is_file() and rec["open"].endswith(str(tmp_path / "s.rrd"))
+
+
+def test_ctrl_c_exits_130_and_leaves_nothing_at_out(tmp_path):
+    """SIGINT while simulate writes: exit code 130, one line on stderr, no folder at --out and
+    no partial folder left (typer hands Ctrl-C back as a return value; it used to exit 0)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "sim"
+    p = subprocess.Popen([sys.executable, "-c", "from apps.cli import main; main()", "simulate", "--out", str(out),
+                          "--sequences", "5"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 60
+    while not list(tmp_path.glob("sim.partial-*")) and time.time() < deadline and p.poll() is None:
+        time.sleep(0.1)
+    time.sleep(0.5)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "interrupted"
+    assert not out.exists() and not list(tmp_path.glob("sim.partial-*"))
