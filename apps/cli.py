@@ -195,6 +195,8 @@ def parse_frames(text: str | None, n: int) -> tuple[int, int]:
         b = int(parts[1]) if parts[1] else n
     except ValueError:
         fail(f"--frames: expected A:B, got {text!r}")
+    if a >= b and 0 <= a <= n and 0 <= b <= n:
+        fail(f"--frames {text}: empty range; A must be below B (B is exclusive)")
     if not 0 <= a < b <= n:
         fail(f"--frames {text}: out of bounds; the sequence has frames 0..{n - 1} (B is exclusive)")
     return a, b

@@ -10,6 +10,14 @@ from pathlib import Path
 from ssda_core.errors import DataFormatError, SsdaError
 
 
+def give_umask_permissions(path: str | Path, directory: bool = False) -> None:
+    """chmod ``path`` to what ``open`` / ``mkdir`` would have given it under the process's umask
+    (``mkstemp`` and ``mkdtemp`` make 0600 / 0700, which the rename would otherwise keep)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(path, (0o777 if directory else 0o666) & ~mask)
+
+
 @contextmanager
 def atomic_path(path: str | Path, suffix: str = ""):
     """Yield a temporary path beside ``path``; on success rename it onto ``path``, otherwise
@@ -22,6 +30,7 @@ def atomic_path(path: str | Path, suffix: str = ""):
         raise SsdaError(f"{path}: cannot write ({e.strerror})") from None
     os.close(fd)
     try:
+        give_umask_permissions(tmp)
         yield Path(tmp)
         os.replace(tmp, path)
     except BaseException:

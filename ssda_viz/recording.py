@@ -22,6 +22,7 @@ import rerun.blueprint as rrb
 
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.errors import SsdaError
+from ssda_core.io import give_umask_permissions
 
 from .render import pack_rgba
 
@@ -78,6 +79,7 @@ class Recording:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".partial", dir=self.path.parent)
             os.close(fd)
+            give_umask_permissions(tmp)
         except OSError as e:
             raise SsdaError(f"{self.path}: cannot write ({e.strerror})") from None
         self._tmp = Path(tmp)

@@ -254,7 +254,11 @@ class KittiTrackingDataset:
         return self.root.resolve().name
 
     def sequence(self, sequence_id: int | str) -> KittiSequence:
-        sid = int(sequence_id)
+        text = str(sequence_id).strip()
+        if not text.isdigit():  # "abc", "1.5", "scene-0003": a KITTI sequence id is a number
+            raise ConfigError(f"{self.root}: no sequence {sequence_id!r} (KITTI sequence ids are numbers); "
+                              f"it has {_format_ids(self.sequence_ids)}")
+        sid = int(text)
         if sid not in self.sequence_ids:
             raise ConfigError(f"{self.root}: no sequence {sequence_id!r}; it has {_format_ids(self.sequence_ids)}")
         if sid not in self._sequences:

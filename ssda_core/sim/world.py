@@ -40,6 +40,7 @@ from ssda_core.data.geometry import (
 )
 from ssda_core.data.kitti import Calibration, project_to_image
 from ssda_core.errors import ConfigError
+from ssda_core.io import give_umask_permissions
 from ssda_core.sim.detector_model import DetectorModel
 
 SIM_CLASSES = CLASSES
@@ -876,6 +877,7 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.partial-", dir=out.parent))
+        give_umask_permissions(tmp, directory=True)
     except OSError as e:
         raise ConfigError(f"{out}: cannot write ({e.strerror})") from None
     try:

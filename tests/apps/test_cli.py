@@ -231,3 +231,14 @@ def test_ctrl_c_exits_130_and_leaves_nothing_at_out(tmp_path):
     assert p.returncode == 130, err
     assert err.strip().splitlines()[-1] == "interrupted"
     assert not out.exists() and not list(tmp_path.glob("sim.partial-*"))
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--seq", "abc"], "no sequence 'abc'"),
+    (["--seq", "1.5"], "no sequence '1.5'"),
+    (["--seq", "scene-0003"], "KITTI sequence ids are numbers"),
+    (["--seq", "0", "--frames", "10:5"], "empty range"),
+])
+def test_bad_sequence_and_frame_range_are_one_line(kitti_root, tmp_path, args, needle):
+    r = run_cli("sequence", kitti_root, "--detections", "pointrcnn", *args, "--out", tmp_path / "x.rrd")
+    assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
