@@ -330,16 +330,21 @@ def evaluate_class(
     result_paths: dict[int, Path] | None = None,
 ) -> dict[str, float] | None:
     """Evaluate one class over sequences. Returns metric name -> value, percentages 0-100
-    (IDS, FRAG, FP, FN, MT, ML as counts), or None when the tracker has no box of the class."""
+    (IDS, FRAG, FP, FN as counts, MT and ML as percentages of the truth trajectories), all zero
+    but FN and ML when the tracker has no box of a class the truth has, or None when neither has one."""
     cls = cls.lower()
     paths = result_paths or {}
     seqs = [
         _prepare_sequence(labels[s], results[s], cls, num_frames[s], cfg, paths.get(s, Path(f"{s:04d}.txt")))
         for s in sorted(labels)
     ]
-    if sum(len(s.trk_ids) for s in seqs) == 0:
-        return None
     full = _clear_mot(seqs, -10000.0, cfg)
+    if sum(len(s.trk_ids) for s in seqs) == 0:
+        if full.fn == 0:
+            return None  # neither truth nor tracker boxes: the class is not in this data
+        # Truth but no tracker box: a tracker that found nothing, scored as such (it used to
+        # drop the class without a word).
+        return {**dict.fromkeys(METRIC_NAMES, 0.0), "IDS": 0, "FRAG": 0, "FP": 0, "FN": full.fn, "ML": 100.0}
     thresholds, recalls = _thresholds(full.scores, full.tp + full.fn)
     sum_smota = sum_mota = sum_motp = 0.0
     best_mota, best_threshold = 0.0, -10000.0

@@ -7,6 +7,7 @@ import pytest
 from ssda_core.data.kitti import KittiObjects
 from ssda_core.errors import DataFormatError, MissingDataError
 from ssda_core.evaluation.kitti_mot import (
+    METRIC_NAMES,
     TRACK_SCORE_GRID,
     EvalConfig,
     evaluate_class,
@@ -247,3 +248,13 @@ def test_tracker_on_val_beats_published_ab3dmot(kitti_dataset, tmp_path):
     assert table["Car"]["sAMOTA"] >= 93.16 and table["Pedestrian"]["sAMOTA"] >= 80.77 and table["Cyclist"]["sAMOTA"] >= 91.92
     assert table["Car"]["sAMOTA"] == pytest.approx(94.72, abs=0.01)
     assert table["Pedestrian"]["sAMOTA"] == pytest.approx(80.81, abs=0.01)
+
+
+def test_a_class_with_truth_but_no_tracker_box_scores_zero_not_nothing():
+    """It used to be left out of the table without a word; a tracker that found nothing scores
+    zero with every truth box a miss. A class absent from both stays absent."""
+    gt = [gt_row(f, 1, 0.0) for f in range(10)] + [gt_row(f, 2, 5.0) for f in range(10)]
+    m = run(gt, [], frames=10)
+    assert m["sAMOTA"] == m["AMOTA"] == m["MOTA"] == 0.0 and m["FN"] == 20 and m["FP"] == 0 and m["ML"] == 100.0
+    assert set(m) == set(METRIC_NAMES)
+    assert run([], [], frames=10) is None
