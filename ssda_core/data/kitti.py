@@ -78,12 +78,16 @@ def _homogeneous(m: np.ndarray) -> np.ndarray:
     return out
 
 
+ROTATION_TOLERANCE = 1e-3
+
+
 def read_calibration(path: str | Path) -> Calibration:
     """Read a KITTI tracking calibration file (both ``R0_rect:`` and ``R_rect`` spellings)."""
     path = Path(path)
     if not path.is_file():
         raise MissingDataError(path, "calibration file not found")
     rows: dict[str, np.ndarray] = {}
+    lines: dict[str, int] = {}
     for lineno, line in enumerate(path.read_text().splitlines(), 1):
         parts = line.split()
         if not parts:
@@ -100,9 +104,17 @@ def read_calibration(path: str | Path) -> Calibration:
         if key in ("P0", "P1", "P2", "P3", "R0_rect", "Tr_velo_to_cam", "Tr_imu_to_velo") and len(values) != expected:
             raise DataFormatError(path, f"calibration row {key!r} has {len(values)} values, expected {expected}", lineno)
         rows[key] = values
+        lines[key] = lineno
     for key in ("P2", "R0_rect", "Tr_velo_to_cam"):
         if key not in rows:
             raise DataFormatError(path, f"calibration has no {key} row")
+    # Both rotations get inverted (LiDAR <-> camera): a singular or non-rotation one would give
+    # a LinAlgError or silently wrong boxes. Real files are orthonormal to ~1e-7.
+    for key, rot in (("R0_rect", rows["R0_rect"].reshape(3, 3)), ("Tr_velo_to_cam", rows["Tr_velo_to_cam"].reshape(3, 4)[:, :3])):
+        off = float(np.abs(rot @ rot.T - np.eye(3)).max())
+        if off > ROTATION_TOLERANCE or np.linalg.det(rot) <= 0:
+            raise DataFormatError(path, f"calibration row {key!r} is not a rotation (R R^T is off the identity by {off:.3g}, "
+                                        f"det {np.linalg.det(rot):.3g}; tolerance {ROTATION_TOLERANCE})", lines[key])
     imu = _homogeneous(rows["Tr_imu_to_velo"].reshape(3, 4)) if "Tr_imu_to_velo" in rows else np.eye(4)
     return Calibration(
         rows["P2"].reshape(3, 4), rows["R0_rect"].reshape(3, 3), _homogeneous(rows["Tr_velo_to_cam"].reshape(3, 4)), imu

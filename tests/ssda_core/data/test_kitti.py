@@ -64,6 +64,17 @@ def test_calibration_reads_both_spellings(tmp_path, kitti_root):
     assert np.allclose(a.velo_to_rect, b.velo_to_rect) and np.allclose(a.Tr_imu_to_velo, b.Tr_imu_to_velo)
 
 
+@pytest.mark.parametrize("rect", ["0 0 0 0 0 0 0 0 0", "1 0 0 0 1 0 0 0 1.0001e-9", "1 0 0 0 1 0 0 0 -1", "1.01 0 0 0 1 0 0 0 1"])
+def test_a_calibration_rotation_that_is_not_one_is_refused(tmp_path, kitti_root, rect):
+    """A singular R_rect gave a 62-line LinAlgError traceback; a skewed one gave wrong boxes silently."""
+    lines = (kitti_root / "training/calib/0000.txt").read_text().splitlines()
+    k = next(i for i, line in enumerate(lines) if line.startswith("R0_rect") or line.startswith("R_rect"))
+    lines[k] = "R_rect " + rect
+    (tmp_path / "bad.txt").write_text("\n".join(lines) + "\n")
+    with pytest.raises(DataFormatError, match=rf"bad.txt:{k + 1}: calibration row 'R0_rect' is not a rotation"):
+        read_calibration(tmp_path / "bad.txt")
+
+
 @pytest.mark.parametrize(
     "line, problem",
     [
