@@ -79,6 +79,10 @@ def _homogeneous(m: np.ndarray) -> np.ndarray:
 
 
 ROTATION_TOLERANCE = 1e-3
+# A sequence's frame count follows from the frame indices in its files: a bound keeps one bad
+# number from sizing memory (a frame 1e9 made `track` grow past 23 GB). 100,000 frames is
+# nearly three hours at 10 Hz; KITTI's longest sequence has 1,059.
+MAX_FRAMES = 100_000
 
 
 def read_calibration(path: str | Path) -> Calibration:
@@ -236,13 +240,15 @@ def _is_float(text: str) -> bool:
 def read_objects(path: str | Path, with_score: bool | None = None) -> KittiObjects:
     """Read a KITTI tracking label file (17 columns) or results file (18 columns).
 
-    ``with_score`` None accepts both; True requires 18 columns; False requires 17.
-    DontCare rows are kept (their sizes are -1). Any other row needs finite values and
-    positive h, w, l.
+    ``with_score`` None accepts both; True requires 18 columns; False (a label file) requires
+    17 and one object per track id and frame. DontCare rows are kept (their sizes are -1). Any
+    other row needs finite values and positive h, w, l; frames below :data:`MAX_FRAMES`.
     """
     path = Path(path)
     if not path.is_file():
         raise MissingDataError(path, "file not found")
+    labels = with_score is False
+    seen: dict[tuple[int, int], int] = {}  # (frame, track id) -> first line
     frames, ids, types, numeric = [], [], [], []
     allowed = {17, 18} if with_score is None else ({18} if with_score else {17})
     for lineno, line in enumerate(path.read_text().splitlines(), 1):
@@ -258,9 +264,15 @@ def read_objects(path: str | Path, with_score: bool | None = None) -> KittiObjec
             raise DataFormatError(path, "frame and track id must be integers", lineno) from None
         if frame < 0:
             raise DataFormatError(path, f"negative frame {frame}", lineno)
+        if frame >= MAX_FRAMES:
+            raise DataFormatError(path, f"frame {frame} is past the limit of {MAX_FRAMES:,} frames a sequence", lineno)
         values = _parse_floats(path, lineno, fields[3:])
         if fields[2] != "DontCare" and np.any(values[7:10] <= 0):
             raise DataFormatError(path, f"non-positive box size h, w, l = {values[7]:g}, {values[8]:g}, {values[9]:g}", lineno)
+        if labels and track >= 0 and fields[2] != "DontCare":
+            first = seen.setdefault((frame, track), lineno)
+            if first != lineno:
+                raise DataFormatError(path, f"track id {track} names two objects in frame {frame} (also line {first})", lineno)
         frames.append(frame)
         ids.append(track)
         types.append(fields[2])
@@ -322,6 +334,8 @@ def read_detections(path: str | Path, expected_class: str | None = None) -> Kitt
             )
         if values[0] < 0 or values[0] != int(values[0]):
             raise DataFormatError(path, f"frame must be a non-negative integer, got {fields[0]!r}", lineno)
+        if values[0] >= MAX_FRAMES:
+            raise DataFormatError(path, f"frame {int(values[0])} is past the limit of {MAX_FRAMES:,} frames a sequence", lineno)
         if np.any(values[7:10] <= 0):
             raise DataFormatError(path, f"non-positive box size h, w, l = {values[7]:g}, {values[8]:g}, {values[9]:g}", lineno)
         rows.append(values)
@@ -353,7 +367,7 @@ def _detections_valid(arr: np.ndarray, expected_class: str | None) -> bool:
         return False
     if expected_class is not None and not np.all(codes == DETECTION_CODE_OF[expected_class]):
         return False
-    return bool(np.all(arr[:, 0] >= 0) and np.all(arr[:, 0] == np.round(arr[:, 0])) and np.all(arr[:, 7:10] > 0))
+    return bool(np.all(arr[:, 0] >= 0) and np.all(arr[:, 0] < MAX_FRAMES) and np.all(arr[:, 0] == np.round(arr[:, 0])) and np.all(arr[:, 7:10] > 0))
 
 
 def _detections_from_array(arr: np.ndarray) -> KittiDetections:

@@ -84,6 +84,8 @@ def test_a_calibration_rotation_that_is_not_one_is_refused(tmp_path, kitti_root,
         (LABEL.replace("2.000000 1.823255", "0.000000 1.823255"), "non-positive box size"),
         (LABEL.replace("1.823255 4.433886", "-1.823255 4.433886"), "non-positive box size"),
         (LABEL.replace("296.744956", "abc"), "non-numeric value 'abc'"),
+        (LABEL, "track id 3 names two objects in frame 0 (also line 1)"),
+        (LABEL.replace("0 3 Car", "1000000000 3 Car"), "frame 1000000000 is past the limit of 100,000 frames"),
     ],
 )
 def test_bad_label_lines_name_file_and_line(tmp_path, line, problem):
@@ -103,6 +105,7 @@ def test_bad_label_lines_name_file_and_line(tmp_path, line, problem):
         (DET.replace("1.5206", "-1.5206"), "non-positive box size"),
         (DET.replace("0,2,", "0,7,"), "unknown class code"),
         (DET.replace("0,2,", "0,1,"), "in the Car folder"),
+        (DET.replace("0,2,", "1000000000,2,"), "frame 1000000000 is past the limit of 100,000 frames"),
     ],
 )
 def test_bad_detection_lines(tmp_path, line, problem):
