@@ -599,7 +599,7 @@ def report(
 ) -> None:
     """Confidence vs correctness: judge every association against ground truth; write an HTML report."""
     from ssda_core.data.datasets import open_dataset
-    from ssda_core.evaluation.judgement import Judged, judge_sequence, report_numbers
+    from ssda_core.evaluation.judgement import judge_sequences, report_numbers
     from ssda_viz.report import render_report, write_report
 
     ds = open_dataset(dataset)
@@ -608,13 +608,8 @@ def report(
     seqs = ds.sequences(split)
     if any(s.gt is None for s in seqs):
         fail(f"{dataset}: the report needs ground truth, and a sequence of the split has none")
-    parts: dict[int, list] = {}
     with _progress(len(seqs), "judging sequences") as advance:
-        for seq in seqs:
-            for k, j in judge_sequence(seq, detections, classes=class_names).items():
-                parts.setdefault(k, []).append(j)
-            advance()
-    judged = {k: Judged.concatenate(v) for k, v in parts.items()}
+        judged = judge_sequences(seqs, detections, classes=class_names, on_sequence=advance)
     numbers = report_numbers(judged, class_names)
     title = f"Association confidence vs correctness: {ds.name}, detections {detections}, split {split or 'all'}"
     write_report(out, render_report(title, judged, numbers))

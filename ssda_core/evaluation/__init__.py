@@ -3,20 +3,22 @@ the judgement of every association as correct or not (:mod:`.judgement`), and ef
 intervals and verdicts for the paper's claims (:mod:`.claims`).
 """
 
-from ssda_core.evaluation.claims import Claim, claim, paired_bootstrap, verdict
+from ssda_core.evaluation.claims import Claim, claim, paired_bootstrap, signed, verdict
 from ssda_core.evaluation.judgement import (
-           Judged,
-           assign_to_truth,
-           auroc,
-           judge_sequence,
-           report_numbers,
+    Judged,
+    assign_to_truth,
+    auroc,
+    judge_sequence,
+    judge_sequences,
+    report_numbers,
 )
 from ssda_core.evaluation.kitti_mot import (
-           EvalConfig,
-           evaluate_class,
-           evaluate_results,
-           track_mean_score,
+    EvalConfig,
+    evaluate_class,
+    evaluate_results,
+    track_mean_score,
 )
 
-__all__ = ["Claim", "claim", "paired_bootstrap", "verdict", "Judged", "assign_to_truth", "auroc", "judge_sequence",
-           "report_numbers", "EvalConfig", "evaluate_class", "evaluate_results", "track_mean_score"]
+__all__ = ["Claim", "claim", "paired_bootstrap", "signed", "verdict", "Judged", "assign_to_truth", "auroc",
+           "judge_sequence", "judge_sequences", "report_numbers", "EvalConfig", "evaluate_class", "evaluate_results",
+           "track_mean_score"]

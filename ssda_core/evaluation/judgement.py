@@ -106,6 +106,18 @@ def judge_sequence(sequence, source: str, config: TrackerConfig | None = None, c
     return out
 
 
+def judge_sequences(sequences, source: str, config: TrackerConfig | None = None, classes=CLASSES, steps=CAC_STEPS,
+                    on_sequence=None) -> dict[int, Judged]:
+    """:func:`judge_sequence` over many sequences, each k's pairs concatenated."""
+    parts: dict[int, list[Judged]] = {}
+    for seq in sequences:
+        for k, j in judge_sequence(seq, source, config, classes, steps).items():
+            parts.setdefault(k, []).append(j)
+        if on_sequence is not None:
+            on_sequence()
+    return {k: Judged.concatenate(v) for k, v in parts.items()}
+
+
 def auroc(scores: np.ndarray, positive: np.ndarray) -> float:
     """Area under the ROC curve of ``scores`` as a detector of ``positive`` (ties count half);
     NaN without both classes."""

@@ -32,7 +32,7 @@ from ssda_core.embedding.sot import collect_trials, trial_choices
 from ssda_core.embedding.train import TrainConfig, TripletIndex, load_model, train
 from ssda_core.errors import ConfigError
 from ssda_core.evaluation.claims import Claim, claim, signed
-from ssda_core.evaluation.judgement import Judged, judge_sequence, report_numbers
+from ssda_core.evaluation.judgement import Judged, judge_sequences, report_numbers
 from ssda_core.io import write_text_atomic
 from ssda_core.pipelines.paper import TrackingArms
 from ssda_core.sim.world import SimConfig, write_dataset
@@ -124,11 +124,7 @@ def run_demo_pipeline(out: str | Path, config: DemoConfig = DemoConfig(), device
     write_text_atomic(out / "mot.json", json.dumps({k: table[k] for k in ("motion", "motion + score", "motion + score + appearance")},
                                                    indent=2) + "\n")
     stage("judging every association of the test split against the truth")
-    parts: dict[int, list] = {}
-    for s in ds.sequences("test"):
-        for k, j in judge_sequence(s, "simulated").items():
-            parts.setdefault(k, []).append(j)
-    judged = {k: Judged.concatenate(v) for k, v in parts.items()}
+    judged = judge_sequences(ds.sequences("test"), "simulated")
     return DemoResult(out, data, ds, model, compute, {k: 100.0 * float(v.mean()) for k, v in correct.items()},
                       len(trials), int(len(np.unique(groups))), sot_effect, table,
                       claims.get("appearance in tracking: AMOTA vs motion"), table["test_sequences"], judged,
