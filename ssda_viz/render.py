@@ -9,6 +9,9 @@ bird's-eye view is a narrow perspective from high above); a renderer in a forked
 from __future__ import annotations
 
 import math
+import os
+import sys
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -32,10 +35,25 @@ def renderer(width: int, height: int):
 
     if _RENDERER is None or _SIZE != (width, height):
         _RENDERER = None  # drop the old one before making a new one
-        _RENDERER = o3d.visualization.rendering.OffscreenRenderer(width, height)
+        with _stdout_to_stderr():  # Filament prints its backend lines on stdout, into --json output
+            _RENDERER = o3d.visualization.rendering.OffscreenRenderer(width, height)
+            _RENDERER.render_to_image()  # the first image of a new renderer comes back blank
         _SIZE = (width, height)
-        _RENDERER.render_to_image()  # the first image of a new renderer comes back blank
     return _RENDERER
+
+
+@contextmanager
+def _stdout_to_stderr():
+    """Send what native code writes to file descriptor 1 to 2 for a while (Python's own
+    sys.stdout is flushed first and unchanged)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(2, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 @dataclass(frozen=True)

@@ -207,8 +207,11 @@ def test_the_readme_tour_runs_and_every_step_speaks_json(tmp_path):
                "--checkpoint", ckpt, "--out", tmp_path / "trk")
     assert trk["sequences"] == 1 and sum(trk["track_boxes"].values()) > 0
     assert "Car" in step("eval", "mot", sim, "--results", tmp_path / "trk", "--split", "test")
-    rec = step("sequence", sim, "--seq", "3", "--checkpoint", ckpt, "--out", tmp_path / "s.rrd", "--point-stride", "8")
+    # With renders: Open3D's renderer prints on stdout from native code, which must not reach --json.
+    rec = step("sequence", sim, "--seq", "3", "--checkpoint", ckpt, "--out", tmp_path / "s.rrd", "--point-stride", "8",
+               "--render", tmp_path / "renders", "--render-every", "6")
     assert rec["frames"] == 12 and Path(rec["path"]).is_file() and rec["open"].endswith(str(tmp_path / "s.rrd"))
+    assert len(rec["renders"]) == 2
 
 
 def test_ctrl_c_exits_130_and_leaves_nothing_at_out(tmp_path):
