@@ -36,6 +36,11 @@ def DeviceOpt():  # noqa: N802 - a fresh typer option per command
     return typer.Option("auto", "--device", help=DEVICE_HELP)
 
 
+def OverwriteOpt():  # noqa: N802
+    return typer.Option(False, "--overwrite", help="Replace --out whole if it exists and is not empty (refused otherwise). "
+                        "The folder is built under OUT.partial-* and renamed at the end: an interrupted run leaves nothing.")
+
+
 def JsonOpt():  # noqa: N802
     return typer.Option(False, "--json", help="Print the result as one JSON object (for scripts) instead of a line.")
 
@@ -312,6 +317,7 @@ def track(
         "evaluation ranks by, written so that the evaluation's re-averaging cannot change it) or 'detection' "
         "(each box's own detection score, as AB3DMOT writes).",
     ),
+    overwrite: bool = OverwriteOpt(),
     device: str = DeviceOpt(),
     as_json: bool = JsonOpt(),
 ) -> None:
@@ -337,7 +343,7 @@ def track(
     model, embedder = _association_options(association, checkpoint, device)
     with _progress(total, "tracking") as advance:
         counts = track_dataset(ds, detections, out, split, class_names, config, on_frame=advance,
-                               association_model=model, embedder=embedder, scores=scores)
+                               association_model=model, embedder=embedder, scores=scores, overwrite=overwrite)
     emit(as_json, {"out": str(out), "sequences": len(sequences), "track_boxes": counts},
          f"wrote {sum(counts.values())} track boxes ({', '.join(f'{k} {v}' for k, v in counts.items())}) "
          f"for {len(sequences)} sequences to {out}")
@@ -381,6 +387,7 @@ def pseudo_label(
                                  "Kalman filter, forwards and backwards (rts); the tracker's box after each update (track); the detector's box "
                                  "(detection); a line fit over 3 frames either side (smoothed). auto: rts for a detector, detection for "
                                  "--detections gt (truth boxes are exact). With --associations gt all are the detection."),
+    overwrite: bool = OverwriteOpt(),
     as_json: bool = JsonOpt(),
 ) -> None:
     """Make pseudo-labels: tracks, per-frame association confidences and aligned crops, one shard per sequence."""
@@ -392,7 +399,7 @@ def pseudo_label(
     require_source(ds, dataset, detections)
     seqs = ds.sequences(split)
     with _progress(len(seqs), "pseudo-labelling sequences") as advance:
-        summary = write_pseudo_labels(ds, detections, associations, out, split, parse_classes(classes), min_points=min_points, on_sequence=advance, min_score=min_score, crop_box=crop_box)
+        summary = write_pseudo_labels(ds, detections, associations, out, split, parse_classes(classes), min_points=min_points, on_sequence=advance, min_score=min_score, crop_box=crop_box, overwrite=overwrite)
     emit(as_json, {"out": str(out), "detections": summary["detections"], "tracks": sum(s["tracks"] for s in summary["shards"]),
                    "dropped": summary["dropped"]},
          f"wrote {summary['detections']} detections of {sum(s['tracks'] for s in summary['shards'])} tracks to {out}; "

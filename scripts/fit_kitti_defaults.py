@@ -73,7 +73,7 @@ def main() -> None:
                 continue  # min_hits 1 confirms every track at once: the score changes nothing
             cfg = fitted.with_overrides(**setting)
             with tempfile.TemporaryDirectory() as tmp:
-                track_dataset(ds, "pointrcnn", tmp, "train", classes=(cls,), config=cfg)
+                track_dataset(ds, "pointrcnn", tmp, "train", classes=(cls,), config=cfg, overwrite=True)
                 m = evaluate_results(ds, tmp, "train", classes=(cls,))[cls]
             if cls not in best or m["sAMOTA"] > best[cls][0]:
                 best[cls] = (m["sAMOTA"], setting)

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
-from ssda_core.errors import DataFormatError, SsdaError
+from ssda_core.errors import ConfigError, DataFormatError, SsdaError
 
 
 def give_umask_permissions(path: str | Path, directory: bool = False) -> None:
@@ -35,6 +36,33 @@ def atomic_path(path: str | Path, suffix: str = ""):
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+@contextmanager
+def output_folder(out: str | Path, overwrite: bool = False):
+    """The one output policy of every command that writes a folder: refuse a non-empty ``out``
+    unless ``overwrite``; yield a fresh ``OUT.partial-*`` folder beside it to build in; on
+    success replace ``out`` with it whole, on any error or interrupt remove it, so that nothing
+    half-written or stale is ever left under ``out``."""
+    out = Path(out)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not overwrite:
+        raise ConfigError(f"{out}: exists and is not empty (use --overwrite to replace it)")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.partial-", dir=out.parent))
+        give_umask_permissions(tmp, directory=True)
+    except OSError as e:
+        raise SsdaError(f"{out}: cannot write ({e.strerror})") from None
+    try:
+        yield tmp
+        if out.is_dir():
+            shutil.rmtree(out)
+        elif out.exists():
+            out.unlink()
+        tmp.rename(out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
         raise
 
 

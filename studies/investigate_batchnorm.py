@@ -25,7 +25,7 @@ def main() -> None:
     for regime in ("oracle", "self"):
         folder = out / "pseudo" / regime
         if not folder.exists():
-            write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), crop_box="detection")
+            write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), overwrite=True, crop_box="detection")
         shards[regime] = TripletIndex(load_pseudo_labels(folder)[1], 20, 10, min_track_length=1)
     variants = [(f"{regime}, BatchNorm {batchnorm}", index,
                  lambda seed, freeze=freeze: profile_config(p, seed, epochs=3, freeze_batchnorm=freeze, min_track_length=1))

@@ -72,7 +72,7 @@ def crop_box_shards(out, ds, regime: str, crop_box: str, truth_boxes: dict) -> l
     OUT/pseudo/<regime>-<crop_box> (written once); prints their boxes' errors."""
     folder = out / "pseudo" / f"{regime}-{crop_box}"
     if not (folder / "pseudo.json").exists():
-        write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), crop_box=crop_box)
+        write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), overwrite=True, crop_box=crop_box)
     shards = load_pseudo_labels(folder)[1]
     print(f"{regime}, crops from the {crop_box} boxes: {box_errors(shards, truth_boxes)}", flush=True)
     return shards

@@ -48,7 +48,7 @@ def shards_of(out, ds, regime: str, fill_gaps: bool, min_track_score: float | No
     name = f"{regime}-track" + ("-filled" if fill_gaps else "") + (f"-score{min_track_score:g}" if min_track_score is not None else "")
     folder = out / "pseudo" / name
     if not (folder / "pseudo.json").exists():
-        write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), crop_box="track", fill_gaps=fill_gaps,
+        write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), overwrite=True, crop_box="track", fill_gaps=fill_gaps,
                             fill_min_track_score=min_track_score)
     return load_pseudo_labels(folder)[1]
 

@@ -100,7 +100,7 @@ def score_prefilter(data: Path, tmp: Path, min_score: float) -> Path:
 
 def sAMOTA(ds, cls: str, config: TrackerConfig, tmp: Path, name: str) -> float:
     out = tmp / name
-    track_dataset(ds, "pointrcnn", out, "train", classes=(cls,), config=config)
+    track_dataset(ds, "pointrcnn", out, "train", classes=(cls,), config=config, overwrite=True)
     return mot_eval.evaluate_results(ds, out, "train", classes=(cls,))[cls]["sAMOTA"]
 
 
@@ -110,7 +110,7 @@ def main() -> None:
     config = TrackerConfig.default()
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
-        track_dataset(ds, "pointrcnn", tmp / "shipped", "train", config=config)
+        track_dataset(ds, "pointrcnn", tmp / "shipped", "train", config=config, overwrite=True)
         print("1. learned track score (2-fold over train sequences)", flush=True)
         learned_track_score(ds, tmp / "shipped")
         prefiltered = {s: open_dataset(score_prefilter(data, tmp, s)) for s in (0.0, 1.0, 2.0)}

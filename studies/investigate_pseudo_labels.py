@@ -34,7 +34,7 @@ def main() -> None:
     for regime, min_score in sorted({(r, s) for r, s, _ in RUNS}, key=str):
         folder = out / "pseudo" / f"{regime}-{min_score}"
         if not (folder / "pseudo.json").exists():
-            write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), min_score=min_score, crop_box="detection")
+            write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), overwrite=True, min_score=min_score, crop_box="detection")
         shards = load_pseudo_labels(folder)[1]
         n = sum(len(s["track"]) for s in shards)
         false = sum(int((s["truth"] < 0).sum()) for s in shards)

@@ -38,7 +38,7 @@ def main() -> None:
     for regime, lengths in LENGTHS.items():
         folder = out / "pseudo" / regime
         if not (folder / "pseudo.json").exists():
-            write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), crop_box="detection")
+            write_pseudo_labels(ds, *REGIMES[regime], folder, "train", ("Car",), overwrite=True, crop_box="detection")
         shards = load_pseudo_labels(folder)[1]
         truth = usable_truth(shards)
         for length in lengths:

@@ -47,7 +47,7 @@ from ssda_core.data.geometry import crop_and_align, fold_angle_half_pi, wrap_ang
 from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
 from ssda_core.evaluation.judgement import assign_to_truth
 from ssda_core.evaluation.kitti_mot import track_mean_score
-from ssda_core.io import atomic_path, read_json, write_text_atomic
+from ssda_core.io import atomic_path, output_folder, read_json, write_text_atomic
 from ssda_core.tracking.tracker import (
     OBS_DIM,
     STATE_DIM,
@@ -286,11 +286,18 @@ def _with_filled_gaps(rows: dict[str, np.ndarray], frames: dict, min_track_score
 def write_pseudo_labels(dataset, source: str, associations: str, out_dir: str | Path, split: str | None = None,
                         classes=CLASSES, config: TrackerConfig | None = None, min_points: int = 20, on_sequence=None,
                         min_score: float | None = None, crop_box: str = "auto", fill_gaps: bool = False,
-                        fill_min_track_score: float | None = None) -> dict:
-    """Write one shard per sequence and ``pseudo.json`` (counts, dropped crops)."""
+                        fill_min_track_score: float | None = None, overwrite: bool = False) -> dict:
+    """Write one shard per sequence and ``pseudo.json`` (counts, dropped crops), built under
+    ``OUT.partial-*`` and renamed at the end (:func:`ssda_core.io.output_folder`: a non-empty
+    ``OUT`` is refused unless ``overwrite``; a failed or interrupted run leaves nothing)."""
     check_options(associations, crop_box)  # before anything is written
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    with output_folder(out_dir, overwrite) as out_dir:
+        return _write_shards(dataset, source, associations, out_dir, split, classes, config, min_points, on_sequence,
+                             min_score, crop_box, fill_gaps, fill_min_track_score)
+
+
+def _write_shards(dataset, source, associations, out_dir: Path, split, classes, config, min_points, on_sequence,
+                  min_score, crop_box, fill_gaps, fill_min_track_score) -> dict:
     summary = {"source": source, "associations": associations, "min_points": min_points, "min_score": min_score,
                "crop_box": resolve_crop_box(crop_box, source), "fill_gaps": fill_gaps, "fill_min_track_score": fill_min_track_score, "classes": list(classes), "shards": []}
     for seq in dataset.sequences(split) if hasattr(dataset, "sequences") else dataset:

@@ -99,7 +99,7 @@ def run_demo_pipeline(out: str | Path, config: DemoConfig = DemoConfig(), device
         write_dataset(data, config.sequences, SimConfig(frames=config.frames), config.seed, overwrite=True, on_frame=advance)
     ds = open_dataset(data)
     stage("pseudo-labels: simulated detections + the tracker, train split (no labels used)")
-    summary = write_pseudo_labels(ds, "simulated", "tracker", out / "pseudo", "train")
+    summary = write_pseudo_labels(ds, "simulated", "tracker", out / "pseudo", "train", overwrite=True)
     stage(f"training the embedding briefly on {summary['detections']} pseudo-labelled detections")
     emb = EmbeddingConfig(widths=config.widths)
     cfg = TrainConfig(epochs=config.epochs, batches_per_epoch=config.batches_per_epoch, batch_size=config.batch_size,

@@ -100,7 +100,7 @@ def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int
     shards = {}
     for regime, (source, assoc) in REGIMES.items():
         log(f"pseudo-labels: {regime} ({source} + {assoc})")
-        summary = write_pseudo_labels(ds, source, assoc, out / "pseudo" / regime, "train", classes)
+        summary = write_pseudo_labels(ds, source, assoc, out / "pseudo" / regime, "train", classes, overwrite=True)
         shards[regime] = (summary, load_pseudo_labels(out / "pseudo" / regime)[1])
     log("collecting the SOT test choices (with and without noise)")
     tests = {False: collect_trials(ds.sequences("test"), classes, False, seed=0),
@@ -227,7 +227,8 @@ class TrackingArms:
     def _run(self, name: str, model, embedder) -> dict[str, np.ndarray]:
         """metric -> (test sequences,) values, and "pooled" -> the split's metrics."""
         folder = self.out / (self.prefix + name)
-        track_dataset(self.ds, "simulated", folder, ",".join(self.test), self.classes, association_model=model, embedder=embedder)
+        track_dataset(self.ds, "simulated", folder, ",".join(self.test), self.classes, association_model=model, embedder=embedder,
+                      overwrite=True)
         per = {m: [] for m in self.METRICS}
         for sid in self.test:
             metrics = evaluate_results(self.ds, folder, sid, self.classes).get(self.cls, {})

@@ -17,7 +17,7 @@ from ssda_core.data.kitti import (
     project_to_image,
 )
 from ssda_core.evaluation.kitti_mot import exact_track_mean_scores
-from ssda_core.io import write_text_atomic
+from ssda_core.io import output_folder, write_text_atomic
 from ssda_core.tracking.records import save_records
 from ssda_core.tracking.tracker import TrackerConfig, track_sequence
 
@@ -59,6 +59,7 @@ def track_dataset(
     association_model=None,
     embedder=None,
     scores: ScoreMode = "track-mean",
+    overwrite: bool = False,
 ) -> dict[str, int]:
     """Track every sequence of ``split``; write ``OUT/<Class>/SSSS.txt`` (18-column KITTI results)
     and ``OUT/records/SSSS.npz`` (association records), each file atomically.
@@ -66,27 +67,29 @@ def track_dataset(
     ``scores``: "track-mean" writes every box with its track's mean detection score in the
     sequence (``mot_eval.exact_track_mean_scores``: what the evaluation uses, made immune to its
     re-averaging); "detection" writes each box's matched detection score (as AB3DMOT does).
+    The folder is built under ``OUT.partial-*`` and renamed at the end (:func:`ssda_core.io.output_folder`):
+    a non-empty ``OUT`` is refused unless ``overwrite``, and an interrupted run leaves nothing.
     Returns the number of reported boxes per class."""
     if scores not in SCORE_MODES:
         raise ValueError(f"scores must be one of {', '.join(SCORE_MODES)}, got {scores!r}")
-    out_dir = Path(out_dir)
-    totals = dict.fromkeys(classes, 0)
-    for seq in dataset.sequences(split):
-        from ssda_core.tracking.tracker import LearnedAssociation
+    with output_folder(out_dir, overwrite) as out_dir:
+        totals = dict.fromkeys(classes, 0)
+        for seq in dataset.sequences(split):
+            from ssda_core.tracking.tracker import LearnedAssociation
 
-        learned = LearnedAssociation(association_model, embedder) if association_model is not None else None
-        outputs = list(track_sequence(seq, source, config, classes, association_costs, on_frame, learned))
-        tracks = Boxes.concatenate([o.tracks for o in outputs])
-        rows = tracks_to_kitti(tracks, seq) if len(tracks) else None
-        for c in classes:
-            if rows is None:
-                text = ""
-            else:
-                rows_c = rows.select(rows.types == c)
-                if scores == "track-mean":
-                    rows_c.scores[:] = exact_track_mean_scores(rows_c.track_ids, rows_c.scores)
-                text = format_object_rows(rows_c, with_score=True)
-            totals[c] += text.count("\n")
-            write_text_atomic(out_dir / c / f"{seq.name}.txt", text)
-        save_records(out_dir / "records" / f"{seq.name}.npz", [r for o in outputs for r in o.records])
+            learned = LearnedAssociation(association_model, embedder) if association_model is not None else None
+            outputs = list(track_sequence(seq, source, config, classes, association_costs, on_frame, learned))
+            tracks = Boxes.concatenate([o.tracks for o in outputs])
+            rows = tracks_to_kitti(tracks, seq) if len(tracks) else None
+            for c in classes:
+                if rows is None:
+                    text = ""
+                else:
+                    rows_c = rows.select(rows.types == c)
+                    if scores == "track-mean":
+                        rows_c.scores[:] = exact_track_mean_scores(rows_c.track_ids, rows_c.scores)
+                    text = format_object_rows(rows_c, with_score=True)
+                totals[c] += text.count("\n")
+                write_text_atomic(out_dir / c / f"{seq.name}.txt", text)
+            save_records(out_dir / "records" / f"{seq.name}.npz", [r for o in outputs for r in o.records])
     return totals

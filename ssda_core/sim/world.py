@@ -40,7 +40,7 @@ from ssda_core.data.geometry import (
 )
 from ssda_core.data.kitti import Calibration, project_to_image
 from ssda_core.errors import ConfigError
-from ssda_core.io import give_umask_permissions
+from ssda_core.io import output_folder
 from ssda_core.sim.detector_model import DetectorModel
 
 SIM_CLASSES = CLASSES
@@ -856,8 +856,6 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
     Written into ``OUT.partial-*`` beside ``out`` and renamed at the end: an interrupted run
     leaves no folder under the final name. The same seed gives byte-identical files."""
     import json
-    import shutil
-    import tempfile
     from pathlib import Path
 
     from ssda_core.data.kitti import (
@@ -872,15 +870,7 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
     out = Path(out)
     if sequences < 1:
         raise ConfigError(f"--sequences must be at least 1, got {sequences}")
-    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not overwrite:
-        raise ConfigError(f"{out}: exists and is not empty (use --overwrite to replace it)")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.partial-", dir=out.parent))
-        give_umask_permissions(tmp, directory=True)
-    except OSError as e:
-        raise ConfigError(f"{out}: cannot write ({e.strerror})") from None
-    try:
+    with output_folder(out, overwrite) as tmp:
         calib_text = Calibration.identity().to_text()
         for sid in range(sequences):
             seq = SimulatedSequence(config, seed, sid)
@@ -917,10 +907,4 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
         meta = {"generator": "ssda simulate", "seed": seed, "sequences": sequences, "frames": config.frames,
                 "actors": config.actors, "classes": list(config.classes)}
         (tmp / "simulation.json").write_text(json.dumps(meta, indent=1) + "\n")
-        if out.exists():
-            shutil.rmtree(out)
-        tmp.rename(out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out

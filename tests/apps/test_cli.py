@@ -245,3 +245,30 @@ def test_ctrl_c_exits_130_and_leaves_nothing_at_out(tmp_path):
 def test_bad_sequence_and_frame_range_are_one_line(kitti_root, tmp_path, args, needle):
     r = run_cli("sequence", kitti_root, "--detections", "pointrcnn", *args, "--out", tmp_path / "x.rrd")
     assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_track_refuses_a_non_empty_out_and_overwrite_replaces_it_whole(kitti_root, tmp_path):
+    """`track --out` an existing folder used to merge into it, keeping stale files."""
+    out = tmp_path / "trk"
+    out.mkdir()
+    (out / "stale.txt").write_text("from an earlier run\n")
+    args = ("track", kitti_root, "--detections", "pointrcnn", "--split", "0", "--classes", "Car", "--out", out)
+    r = run_cli(*args)
+    assert r.returncode == 2 and "exists and is not empty (use --overwrite" in r.stderr
+    assert (out / "stale.txt").is_file()
+    r = run_cli(*args, "--overwrite")
+    assert r.returncode == 0, r.stderr
+    assert not (out / "stale.txt").exists() and (out / "Car" / "0000.txt").is_file()
+    assert not list(tmp_path.glob("trk.partial-*"))
+
+
+def test_a_failed_pseudo_label_leaves_nothing_at_out(tmp_path):
+    """A run that stops on bad input (here: truth boxes asked of a dataset without labels for
+    the split's sequences) leaves no --out and no partial folder."""
+    from ssda_core.sim.world import SimConfig, write_dataset
+
+    data = write_dataset(tmp_path / "sim", 3, SimConfig(frames=3, actors=3))
+    (data / "training" / "label_02" / "0000.txt").unlink()
+    r = run_cli("pseudo-label", data, "--detections", "gt", "--associations", "gt", "--split", "0", "--out", tmp_path / "pl")
+    assert r.returncode == 2, r.stderr
+    assert not (tmp_path / "pl").exists() and not list(tmp_path.glob("pl.partial-*"))
