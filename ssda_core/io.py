@@ -66,6 +66,17 @@ def output_folder(out: str | Path, overwrite: bool = False):
         raise
 
 
+def read_text(path: str | Path) -> str:
+    """A text file's contents; bytes that are not UTF-8 are a typed error naming the file and
+    line, not a UnicodeDecodeError traceback."""
+    path = Path(path)
+    data = path.read_bytes()
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise DataFormatError(path, "not a text file (bytes that are not UTF-8)", data[: e.start].count(b"\n") + 1) from None
+
+
 def read_json(path: str | Path, missing: str = "file not found"):
     """Parse a JSON file; a missing or malformed one raises a typed error naming the file (and line)."""
     import json
@@ -76,7 +87,7 @@ def read_json(path: str | Path, missing: str = "file not found"):
     if not path.is_file():
         raise MissingDataError(path, missing)
     try:
-        return json.loads(path.read_text())
+        return json.loads(read_text(path))
     except json.JSONDecodeError as e:
         raise DataFormatError(path, f"invalid JSON: {e.msg}", e.lineno) from None
 

@@ -26,7 +26,7 @@ from ssda_core.data.kitti import (
     read_velodyne,
 )
 from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
-from ssda_core.io import read_json
+from ssda_core.io import read_json, read_text
 
 
 def _no_points() -> None:
@@ -85,7 +85,7 @@ class KittiSequence:
         path = self.root / "training" / "num_points" / f"{self.name}.txt"
         if not path.is_file():
             return None
-        lines = [ln for ln in path.read_text().splitlines() if ln.strip()]
+        lines = [ln for ln in read_text(path).splitlines() if ln.strip()]
         if len(lines) != n_rows:
             raise DataFormatError(path, f"{len(lines)} counts for {n_rows} label rows")
         try:
@@ -300,7 +300,7 @@ class KittiTrackingDataset:
 
 def _read_seqmap(path: Path) -> tuple[int, ...]:
     ids = []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(read_text(path).splitlines(), 1):
         if not line.strip():
             continue
         head = line.split()[0]

@@ -15,6 +15,7 @@ import numpy as np
 
 from ssda_core.data.geometry import wrap_angle
 from ssda_core.errors import DataFormatError, MissingDataError
+from ssda_core.io import read_text
 
 # Type codes of the 15-column detection files.
 DETECTION_TYPE_CODES = {1: "Pedestrian", 2: "Car", 3: "Cyclist"}
@@ -92,7 +93,7 @@ def read_calibration(path: str | Path) -> Calibration:
         raise MissingDataError(path, "calibration file not found")
     rows: dict[str, np.ndarray] = {}
     lines: dict[str, int] = {}
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(read_text(path).splitlines(), 1):
         parts = line.split()
         if not parts:
             continue
@@ -251,7 +252,7 @@ def read_objects(path: str | Path, with_score: bool | None = None) -> KittiObjec
     seen: dict[tuple[int, int], int] = {}  # (frame, track id) -> first line
     frames, ids, types, numeric = [], [], [], []
     allowed = {17, 18} if with_score is None else ({18} if with_score else {17})
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(read_text(path).splitlines(), 1):
         fields = line.split()
         if not fields:
             continue
@@ -318,7 +319,7 @@ def read_detections(path: str | Path, expected_class: str | None = None) -> Kitt
         return _detections_from_array(arr)
     # Slow path: find and name the first bad line.
     rows = []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(read_text(path).splitlines(), 1):
         if not line.strip():
             continue
         fields = line.replace(" ", "").split(",")
@@ -439,7 +440,7 @@ def read_oxts_poses(path: str | Path) -> np.ndarray:
     the first frame's position at the origin."""
     path = Path(path)
     rows = []
-    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+    for lineno, line in enumerate(read_text(path).splitlines(), 1):
         fields = line.split()
         if not fields:
             continue

@@ -1,0 +1,96 @@
+"""Every parser, fed arbitrary text or bytes: a value or the one typed error, never another
+exception (hypothesis); a valid file round-trips through the writer and the reader."""
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from ssda_core.data.kitti import (
+    KittiObjects,
+    format_object_rows,
+    read_calibration,
+    read_detections,
+    read_objects,
+    read_oxts_poses,
+    read_velodyne,
+)
+from ssda_core.errors import SsdaError
+from ssda_core.io import read_json
+
+FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+# Text that looks like the files: numbers, separators, words, odd floats, and anything else.
+TOKENS = st.sampled_from(["0", "1", "-1", "2", "3", "1.5", "-2.7", "1e9", "1e400", "nan", "inf", "-inf", "Car",
+                          "Pedestrian", "DontCare", "Van", ",", " ", "  ", "\t", "\n", "R_rect", "R0_rect:", "P2:",
+                          "Tr_velo_cam", "Tr_velo_to_cam:", "Tr_imu_velo", "x", "", "1000000000", "0.0"])
+FILE_TEXT = st.one_of(st.lists(TOKENS, max_size=80).map("".join), st.text(max_size=300))
+FILE_BYTES = st.one_of(FILE_TEXT.map(str.encode), st.binary(max_size=200))
+
+
+def _parses_or_typed_error(fn, path):
+    try:
+        fn(path)
+    except SsdaError as e:
+        assert "\n" not in str(e), str(e)
+
+
+@FUZZ
+@given(text=FILE_BYTES)
+def test_label_and_results_files(tmp_path, text):
+    path = tmp_path / "0000.txt"
+    path.write_bytes(text)
+    for with_score in (None, True, False):
+        _parses_or_typed_error(lambda p, w=with_score: read_objects(p, with_score=w), path)
+
+
+@FUZZ
+@given(text=FILE_BYTES)
+def test_detection_files(tmp_path, text):
+    path = tmp_path / "0000.txt"
+    path.write_bytes(text)
+    _parses_or_typed_error(lambda p: read_detections(p, expected_class="Car"), path)
+    _parses_or_typed_error(read_detections, path)
+
+
+@FUZZ
+@given(text=FILE_BYTES)
+def test_calibration_and_oxts_files(tmp_path, text):
+    path = tmp_path / "0000.txt"
+    path.write_bytes(text)
+    _parses_or_typed_error(read_calibration, path)
+    _parses_or_typed_error(read_oxts_poses, path)
+
+
+@FUZZ
+@given(data=st.binary(max_size=200))
+def test_velodyne_and_json_bytes(tmp_path, data):
+    path = tmp_path / "000000.bin"
+    path.write_bytes(data)
+    _parses_or_typed_error(read_velodyne, path)
+    json_path = tmp_path / "splits.json"
+    json_path.write_bytes(data)
+    _parses_or_typed_error(read_json, json_path)
+
+
+FINITE = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
+
+
+@FUZZ
+@given(rows=st.lists(st.tuples(st.integers(0, 2000), st.integers(0, 50), st.sampled_from(["Car", "Pedestrian", "Cyclist"]),
+                               FINITE, FINITE, FINITE, st.floats(0.1, 10), st.floats(0.1, 10), st.floats(0.1, 10),
+                               st.floats(-3.1, 3.1), FINITE), max_size=20,
+                     unique_by=lambda r: (r[0], r[1])))
+def test_results_files_round_trip(tmp_path, rows):
+    n = len(rows)
+    objs = KittiObjects(
+        frames=np.array([r[0] for r in rows], np.int64), track_ids=np.array([r[1] for r in rows], np.int64),
+        types=np.array([r[2] for r in rows], dtype=str), truncation=np.zeros(n), occlusion=np.zeros(n, np.int64),
+        alpha=np.zeros(n), bbox2d=np.tile([0.0, 0.0, 10.0, 10.0], (n, 1)),
+        cam_boxes=np.array([[r[3], r[4], r[5], r[9], r[6], r[7], r[8]] for r in rows]).reshape(-1, 7),
+        scores=np.array([r[10] for r in rows]))
+    path = tmp_path / "0000.txt"
+    path.write_text(format_object_rows(objs, with_score=True))
+    back = read_objects(path, with_score=True)
+    assert np.array_equal(back.frames, objs.frames) and np.array_equal(back.track_ids, objs.track_ids)
+    assert list(back.types) == list(objs.types)
+    assert np.allclose(back.cam_boxes, objs.cam_boxes, atol=1e-3) and np.allclose(back.scores, objs.scores, atol=1e-3)
