@@ -267,13 +267,19 @@ def sequence(
     from ssda_viz.recording import rerun_command
 
     size = os.path.getsize(summary.path)
+    judged = s.gt is not None  # without truth there is nothing to judge: no error counts, not zero
     if as_json:
-        emit(True, {"path": str(summary.path), "frames": summary.frames, "bytes": size, "errors": summary.errors,
-                    "id_switches": summary.id_switches, "renders": [str(r) for r in summary.renders],
+        emit(True, {"path": str(summary.path), "frames": summary.frames, "bytes": size, "judged": judged,
+                    "points": bool(s.has_points), "errors": summary.errors if judged else None,
+                    "id_switches": summary.id_switches if judged else None, "renders": [str(r) for r in summary.renders],
                     "contact_sheet": summary.contact_sheet and str(summary.contact_sheet), "open": rerun_command(summary.path)}, "")
         return
+    judgement = (f"{summary.errors} association errors, {summary.id_switches} ID switches" if judged
+                 else "no ground truth: associations not judged")
     typer.echo(f"wrote {summary.path} ({summary.frames} frames, {size / 1e6:.1f} MB, {size / max(summary.frames, 1) / 1e6:.2f} MB/frame; "
-               f"{summary.errors} association errors, {summary.id_switches} ID switches)")
+               f"{judgement})")
+    if not s.has_points:
+        typer.echo("no point clouds in this sequence: the recording holds boxes only (no points, crops or hard negatives)")
     if summary.contact_sheet is not None:
         typer.echo(f"renders: {len(summary.renders)} PNGs in {render}, contact sheet {summary.contact_sheet}")
     typer.echo(f"open it with: {rerun_command(summary.path)}")

@@ -272,3 +272,17 @@ def test_a_failed_pseudo_label_leaves_nothing_at_out(tmp_path):
     r = run_cli("pseudo-label", data, "--detections", "gt", "--associations", "gt", "--split", "0", "--out", tmp_path / "pl")
     assert r.returncode == 2, r.stderr
     assert not (tmp_path / "pl").exists() and not list(tmp_path.glob("pl.partial-*"))
+
+
+def test_sequence_without_truth_says_nothing_was_judged(tmp_path):
+    """A detector's output alone: not "0 association errors" but that nothing was judged."""
+    from ssda_core.sim.world import SimConfig, write_dataset
+
+    data = write_dataset(tmp_path / "sim", 1, SimConfig(frames=3, actors=3))
+    (data / "training" / "label_02" / "0000.txt").unlink()
+    r = run_cli("sequence", data, "--detections", "simulated", "--out", tmp_path / "s.rrd", "--point-stride", "16")
+    assert r.returncode == 0, r.stderr
+    assert "no ground truth: associations not judged" in r.stdout and "association errors" not in r.stdout
+    r = run_cli("sequence", data, "--detections", "simulated", "--out", tmp_path / "s.rrd", "--point-stride", "16", "--json")
+    got = json.loads(r.stdout)
+    assert got["judged"] is False and got["errors"] is None and got["points"] is True

@@ -85,6 +85,7 @@ def test_cli_writes_default_name_and_bad_input(tmp_path, kitti_root):
     assert r.returncode == 0, r.stderr
     paths = set(RrdReader(tmp_path / "k.rrd").store().schema().entity_paths())
     assert f"/{R.PATH_GT}" in paths and f"/{R.PATH_POINTS}" not in paths
+    assert "no point clouds in this sequence: the recording holds boxes only" in r.stdout
     for args, needle in [
         (["--seq", "77"], "no sequence '77'"),
         (["--frames", "0:5000"], "out of bounds"),
