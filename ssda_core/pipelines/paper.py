@@ -65,8 +65,8 @@ PROFILES = {
     "quick": Profile(sequences=25, frames=100, epochs=6, batches_per_epoch=30, batch_size=32, lr=1e-3, widths=(64, 128, 256), seeds=3),
     # The paper's design at a size that decides within 90 minutes on two CPU cores: 60
     # sequences (test: 12, over 100 Car tracks), 8 seeds (the seeds' spread is what left the
-    # quick profile's small effects undecided), the quick network trained 3x longer. About 55
-    # minutes here (an AMX CPU; docs/embedding.md).
+    # quick profile's small effects undecided), the quick network trained 3x longer. 57
+    # minutes measured here (a 2-core AMX CPU; docs/embedding.md); the quick profile 520 s.
     "standard": Profile(sequences=60, frames=100, epochs=6, batches_per_epoch=90, batch_size=32, lr=1e-3, widths=(64, 128, 256), seeds=8),
     # The paper's network and optimiser (input transform, 3-64-128-1024, Adam lr 2e-5, batch
     # 64), trained 100 epochs of 100 batches; meant for a GPU (--device cuda). FLOPs and time
