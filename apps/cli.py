@@ -51,8 +51,20 @@ SPLIT_RULE = ("Named split (train, val, test, from the dataset's splits) or a co
 
 
 def SplitOpt(default: str | None):  # noqa: N802
-    said = {None: "all sequences", "train": "train", "val": "val"}[default]
-    return typer.Option(default, help=f"{SPLIT_RULE} Here: {said}.")
+    """The option itself defaults to None; :func:`pick_split` applies the rule's default."""
+    said = "all sequences" if default is None else f"{default} (all sequences where the dataset has no {default} split)"
+    return typer.Option(None, help=f"{SPLIT_RULE} Here: {said}.")
+
+
+def pick_split(ds, split: str | None, default: str | None) -> str | None:
+    """``split`` as given, else the rule's ``default`` where the dataset names it, else all
+    (the AV2 sample, or a folder without splits, has only "all"; said on stderr)."""
+    if split is not None or default is None:
+        return split
+    if default in ds.splits:
+        return default
+    typer.echo(f"{ds.name}: no {default!r} split; using all its sequences", err=True)
+    return None
 
 
 def emit(as_json: bool, result: dict, text: str) -> None:
@@ -359,7 +371,7 @@ def track(
 def fit_covariance(
     dataset: Path = DatasetArg,
     detections: str = typer.Option(..., help="Detection source under DATASET/detections/."),
-    split: str = SplitOpt("train"),
+    split: str | None = SplitOpt("train"),
     out: Path = typer.Option(..., help="Output JSON (tracker config with P0, Q, R per class)."),
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
     as_json: bool = JsonOpt(),
@@ -371,6 +383,7 @@ def fit_covariance(
 
     ds = open_dataset(dataset)
     require_source(ds, dataset, detections, allow_gt=False)
+    split = pick_split(ds, split, "train")
     config, counts = fit_covariances(ds.sequences(split), detections, parse_classes(classes))
     payload = {"source": {"dataset": str(dataset), "detections": detections, "split": split, "counts": counts},
                "classes": config.to_json()}
@@ -403,6 +416,7 @@ def pseudo_label(
     check_options(associations, crop_box)
     ds = open_dataset(dataset)
     require_source(ds, dataset, detections)
+    split = pick_split(ds, split, "train")
     seqs = ds.sequences(split)
     with _progress(len(seqs), "pseudo-labelling sequences") as advance:
         summary = write_pseudo_labels(ds, detections, associations, out, split, parse_classes(classes), min_points=min_points, on_sequence=advance, min_score=min_score, crop_box=crop_box, overwrite=overwrite)
@@ -493,6 +507,7 @@ def eval_sot(
     else:
         scorer = load_model(checkpoint)  # before the dataset: a bad checkpoint fails fast
     ds = open_dataset(dataset)
+    split = pick_split(ds, split, "val")
     seqs = ds.sequences(split)
     rng = None
     if frames is not None:
@@ -549,7 +564,7 @@ def fit_association_cmd(
     dataset: Path = DatasetArg,
     detections: str = typer.Option(..., help="Detection source (or gt)."),
     checkpoint: Path | None = typer.Option(None, help="Embedding checkpoint: adds the appearance terms (a, log a)."),
-    split: str = SplitOpt("train"),
+    split: str | None = SplitOpt("train"),
     out: Path = typer.Option(..., help="Output JSON."),
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
     device: str = DeviceOpt(),
@@ -566,6 +581,7 @@ def fit_association_cmd(
         from ssda_core.embedding.train import load_model
 
         embedder = crop_embedder(load_model(checkpoint), compute=compute_plan(device))
+    split = pick_split(ds, split, "train")
     model, info = fit_association(ds.sequences(split), detections, classes=parse_classes(classes), embedder=embedder)
     save_model(out, model, info)
     emit(as_json, {"out": str(out), "features": list(model.names), **info},
@@ -577,7 +593,7 @@ def fit_association_cmd(
 def eval_mot(
     dataset: Path = DatasetArg,
     results: Path = typer.Option(..., help="Results folder: <Class>/SSSS.txt (or SSSS.txt) in the 18-column KITTI format."),
-    split: str = SplitOpt("val"),
+    split: str | None = SplitOpt("val"),
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
     min_iou: float = typer.Option(0.25, help="3D IoU a match needs (0.25, 0.5, 0.7)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object: class -> metric -> value."),
@@ -594,7 +610,9 @@ def eval_mot(
 
     if not 0.0 < min_iou <= 1.0:
         fail(f"--min-iou must be in (0, 1], got {min_iou}")
-    table = evaluate_results(open_dataset(dataset), results, split, parse_classes(classes), EvalConfig(min_iou=min_iou, reaverage=not exact_means))
+    ds = open_dataset(dataset)
+    table = evaluate_results(ds, results, pick_split(ds, split, "val"), parse_classes(classes),
+                             EvalConfig(min_iou=min_iou, reaverage=not exact_means))
     if as_json:
         typer.echo(json.dumps(table, indent=2))
         return
@@ -618,6 +636,7 @@ def report(
     ds = open_dataset(dataset)
     require_source(ds, dataset, detections)
     class_names = parse_classes(classes)
+    split = pick_split(ds, split, "val")
     seqs = ds.sequences(split)
     if any(s.gt is None for s in seqs):
         fail(f"{dataset}: the report needs ground truth, and a sequence of the split has none")

@@ -286,3 +286,14 @@ def test_sequence_without_truth_says_nothing_was_judged(tmp_path):
     r = run_cli("sequence", data, "--detections", "simulated", "--out", tmp_path / "s.rrd", "--point-stride", "16", "--json")
     got = json.loads(r.stdout)
     assert got["judged"] is False and got["errors"] is None and got["points"] is True
+
+
+def test_a_default_split_the_dataset_lacks_means_all_its_sequences(av2_root):
+    """The split rule's default (val for scoring) on the AV2 sample, which has only "all": all
+    its sequences, said on stderr; a named split it lacks is still an error."""
+    args = ("eval", "sot", av2_root, "--checkpoint", "random-choice", "--frames", "116:118")
+    r = run_cli(*args, "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["choices"] > 0 and "no 'val' split; using all its sequences" in r.stderr
+    r = run_cli(*args, "--split", "val")
+    assert r.returncode == 2 and "unknown split 'val'" in r.stderr
