@@ -117,8 +117,10 @@ def trial_choices(trials: list[SotTrial], scorer: str | torch.nn.Module, seed: i
         fast = FastEmbedding(scorer, compute)
         emb = torch.cat([fast.normalized(flat[i:i + batch]) for i in range(0, len(flat), batch)]).cpu()
         anchors, cands = emb[: len(trials)], emb[len(trials):]
-        picks = np.array([int(torch.argmax(cands[start_of[id(t.candidates)]:start_of[id(t.candidates)] + len(t.candidates)] @ anchors[k]))
-                          for k, t in enumerate(trials)])
+        picks = np.empty(len(trials), np.int64)
+        for k, t in enumerate(trials):
+            off = start_of[id(t.candidates)]
+            picks[k] = int(torch.argmax(cands[off:off + len(t.candidates)] @ anchors[k]))
     elif scorer == "random-choice":
         picks = np.array([int(rng.integers(n)) for n in n_cand])
     else:

@@ -261,11 +261,12 @@ def fused_batch(model: PointNetEmbedding, crops: torch.Tensor, index: TripletInd
     rows of a, p and n. Needs the BatchNorm frozen (its running statistics are folded in).
     ``stats`` (optional) counts the crops each pass embedded, for the benchmark's FLOP count."""
     dev, dtype = compute.device, compute.dtype
+    folded = FoldedWeights.of(model)  # once a batch: the mining pass takes a detached copy
     if n is None:
         cand, valid = index.candidates(a)
         rows, inverse = np.unique(np.concatenate([a, cand.ravel()]), return_inverse=True)
         with torch.no_grad():
-            weights = FoldedWeights.of(model).cast(dtype, detach=True)
+            weights = folded.cast(dtype, detach=True)
             e = F.normalize(folded_forward(weights, crops[torch.from_numpy(rows).to(dev)].to(dtype)).float(), dim=1)
         sims = e[torch.from_numpy(inverse[: len(a)]).to(dev)] @ e.t()  # (B, distinct rows)
         cand_cols = torch.from_numpy(inverse[len(a):].reshape(cand.shape)).to(dev)
@@ -277,7 +278,7 @@ def fused_batch(model: PointNetEmbedding, crops: torch.Tensor, index: TripletInd
     if stats is not None:
         stats["trained"] = stats.get("trained", 0) + len(rows)
     # Master weights stay float32 (Adam updates them); the matmuls run in the plan's dtype.
-    e = folded_forward(FoldedWeights.of(model).cast(dtype), crops[torch.from_numpy(rows).to(dev)].to(dtype)).float()
+    e = folded_forward(folded.cast(dtype), crops[torch.from_numpy(rows).to(dev)].to(dtype)).float()
     ea, ep, en = e[torch.from_numpy(inverse).to(dev)].split(len(a))
     return triplet_loss(ea, ep, en, torch.as_tensor(weight, dtype=torch.float32, device=dev))
 
