@@ -8,7 +8,7 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
-from ssda_core.errors import ConfigError, DataFormatError, SsdaError
+from ssda_core.errors import ConfigError, DataFormatError, MissingDataError, SsdaError
 
 
 def give_umask_permissions(path: str | Path, directory: bool = False) -> None:
@@ -80,8 +80,6 @@ def read_text(path: str | Path) -> str:
 def read_json(path: str | Path, missing: str = "file not found"):
     """Parse a JSON file; a missing or malformed one raises a typed error naming the file (and line)."""
     import json
-
-    from ssda_core.errors import MissingDataError
 
     path = Path(path)
     if not path.is_file():

@@ -13,8 +13,8 @@ from ssda_core.pipelines.demo import (
     DemoConfig,
     Progress,
     Stage,
-    _no_progress,
     effect_words,
+    no_progress,
     run_demo_pipeline,
 )
 from ssda_viz.debugger import RenderOptions, record_sequence
@@ -25,7 +25,7 @@ ASSOCIATIONS = ("motion", "motion + score", "motion + score + appearance")
 
 
 def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), device: str = "auto", render_every: int = 20,
-             stage: Stage = lambda _t: None, progress: Progress = _no_progress) -> tuple[str, dict]:
+             stage: Stage = lambda _t: None, progress: Progress = no_progress) -> tuple[str, dict]:
     """Run the demo into ``out``; returns the summary (also written to ``out``/summary.md) and
     its numbers (also ``out``/summary.json)."""
     start = time.perf_counter()

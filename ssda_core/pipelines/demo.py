@@ -81,12 +81,12 @@ Stage = Callable[[str], None]
 Progress = Callable[[int, str], AbstractContextManager[Callable[[], None]]]
 
 
-def _no_progress(total: int, what: str) -> AbstractContextManager[Callable[[], None]]:
+def no_progress(total: int, what: str) -> AbstractContextManager[Callable[[], None]]:
     return nullcontext(lambda *_: None)
 
 
 def run_demo_pipeline(out: str | Path, config: DemoConfig = DemoConfig(), device: str = "auto",
-                      stage: Stage = lambda _t: None, progress: Progress = _no_progress) -> DemoResult:
+                      stage: Stage = lambda _t: None, progress: Progress = no_progress) -> DemoResult:
     """Everything of the demo but the drawing; writes ``out``/data, pseudo, embedding.pt, the
     association models, tracks_{motion,score,appearance}/ and mot.json."""
     out = Path(out)
