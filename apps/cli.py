@@ -527,12 +527,14 @@ def experiment_paper(
                                 "or full (the paper's 1024-d network and training length; meant for a GPU)."),
     seeds: int | None = typer.Option(None, help="Seeds; the profile's default (quick 3, standard 8, full 3)."),
     device: str = DeviceOpt(),
+    overwrite: bool = OverwriteOpt(),
     as_json: bool = typer.Option(False, "--json", help="Print results.json instead of the tables."),
 ) -> None:
     """The paper's Tables 1-3 on the built-in world, and every claim as an effect with a 95 % interval and a verdict."""
     from ssda_core.pipelines.paper import run_paper_experiment
 
-    results = run_paper_experiment(out, profile, seeds, log=lambda m: typer.echo(m, err=True), device=device)
+    results = run_paper_experiment(out, profile, seeds, log=lambda m: typer.echo(m, err=True), device=device,
+                                   overwrite=overwrite)
     if as_json:
         typer.echo(json.dumps(results, indent=1))
         return
@@ -656,12 +658,14 @@ def report(
 
 @app.command()
 def demo(
-    out: Path = typer.Option(Path("demo-out"), help="Output folder (an earlier demo there is replaced)."),
+    out: Path = typer.Option(Path("demo-out"), help="Output folder; an earlier demo there is replaced, any other "
+                             "non-empty folder refused unless --overwrite."),
     sequences: int = typer.Option(10, help="Simulated sequences (train / val / test by splits.json: 6 / 2 / 2 of 10)."),
     frames: int = typer.Option(60, help="Frames per simulated sequence."),
     seed: int = typer.Option(0, help="Random seed."),
     render_every: int = typer.Option(20, help="Render every N-th frame of the recorded sequence."),
     device: str = DeviceOpt(),
+    overwrite: bool = OverwriteOpt(),
     as_json: bool = JsonOpt(),
 ) -> None:
     """The whole method on the built-in world: simulate, pseudo-label, train, fit the association,
@@ -678,7 +682,7 @@ def demo(
     def stage(text: str) -> None:
         typer.echo(f"[{next(step)}] {text} ({time.perf_counter() - start:.0f} s)", err=True)
 
-    text, numbers = run_demo(out, config, device, render_every, stage, _progress)
+    text, numbers = run_demo(out, config, device, render_every, stage, _progress, overwrite=overwrite)
     emit(as_json, numbers, text)
 
 

@@ -8,7 +8,7 @@ import json
 import time
 from pathlib import Path
 
-from ssda_core.io import write_text_atomic
+from ssda_core.io import output_folder, write_text_atomic
 from ssda_core.pipelines.demo import (
     DemoConfig,
     Progress,
@@ -25,19 +25,29 @@ ASSOCIATIONS = ("motion", "motion + score", "motion + score + appearance")
 
 
 def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), device: str = "auto", render_every: int = 20,
-             stage: Stage = lambda _t: None, progress: Progress = no_progress) -> tuple[str, dict]:
+             stage: Stage = lambda _t: None, progress: Progress = no_progress, overwrite: bool = False) -> tuple[str, dict]:
     """Run the demo into ``out``; returns the summary (also written to ``out``/summary.md) and
-    its numbers (also ``out``/summary.json)."""
-    start = time.perf_counter()
+    its numbers (also ``out``/summary.json). Built under ``OUT.partial-*`` and renamed at the
+    end (:func:`ssda_core.io.output_folder`); an earlier demo at ``out`` (its summary.json or
+    demo.rrd) is replaced, any other non-empty folder refused unless ``overwrite``."""
     out = Path(out)
-    r = run_demo_pipeline(out, config, device, stage, progress)
+    earlier_demo = (out / "summary.json").is_file() or (out / "demo.rrd").is_file()
+    with output_folder(out, overwrite or earlier_demo) as tmp:
+        return _run_demo(out, tmp, config, device, render_every, stage, progress)
+
+
+def _run_demo(out: Path, tmp: Path, config: DemoConfig, device: str, render_every: int, stage: Stage,
+              progress: Progress) -> tuple[str, dict]:
+    """The demo built in ``tmp``; what it prints and records names ``out``, where it will be."""
+    start = time.perf_counter()
+    r = run_demo_pipeline(tmp, config, device, stage, progress)
     stage("writing the confidence-vs-correctness report")
-    write_report(out / "report.html", render_report("Association confidence vs correctness: the demo's test split", r.judged, r.numbers))
+    write_report(tmp / "report.html", render_report("Association confidence vs correctness: the demo's test split", r.judged, r.numbers))
     stage("recording the last test sequence for the Rerun debugger, with renders")
     seq = r.dataset.sequence(r.dataset.split_ids("test")[-1])
     with progress(seq.num_frames, "recording") as advance:
-        rec = record_sequence(seq, "simulated", out / "demo.rrd", properties={"dataset": str(r.data)}, point_stride=2,
-                              render=RenderOptions(out / "renders", render_every, "bev"), on_frame=advance, embedding=r.model,
+        rec = record_sequence(seq, "simulated", tmp / "demo.rrd", properties={"dataset": str(out / "data")}, point_stride=2,
+                              render=RenderOptions(tmp / "renders", render_every, "bev"), on_frame=advance, embedding=r.model,
                               compute=r.compute)
     a = r.numbers["ac"]["all"]
     lines = ["# ssda demo", "",
@@ -55,7 +65,7 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), device: str = "
               f"Confidence: mean AC {a['mean_conf_correct']:.3f} for correct vs "
               f"{(a['mean_conf_incorrect'] or float('nan')):.3f} for incorrect associations, AUROC {a['auroc'] or float('nan'):.3f}.", "",
               f"Files: {out / 'demo.rrd'} (open with: {rerun_command(out / 'demo.rrd')}), {out / 'report.html'}, "
-              f"{len(rec.renders)} renders and a contact sheet in {out / 'renders'}, dataset {r.data}.",
+              f"{len(rec.renders)} renders and a contact sheet in {out / 'renders'}, dataset {out / 'data'}.",
               f"Embedding on {r.compute.describe()}. Run time: {time.perf_counter() - start:.0f} s."]
     text = "\n".join(lines) + "\n"
     numbers = {"sot_accuracy": r.sot, "sot_choices": r.sot_choices, "sot_tracks": r.sot_tracks,
@@ -64,6 +74,6 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), device: str = "
                "mean_ac_correct": a["mean_conf_correct"], "mean_ac_incorrect": a["mean_conf_incorrect"], "auroc": a["auroc"],
                "recording": str(out / "demo.rrd"), "open": rerun_command(out / "demo.rrd"), "report": str(out / "report.html"),
                "compute": r.compute.describe(), "seconds": round(time.perf_counter() - start, 1)}
-    write_text_atomic(out / "summary.md", text)
-    write_text_atomic(out / "summary.json", json.dumps(numbers, indent=1) + "\n")
+    write_text_atomic(tmp / "summary.md", text)
+    write_text_atomic(tmp / "summary.json", json.dumps(numbers, indent=1) + "\n")
     return text, numbers

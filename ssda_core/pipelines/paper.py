@@ -31,7 +31,7 @@ from ssda_core.embedding.train import TrainConfig, TripletIndex, load_model, tra
 from ssda_core.errors import ConfigError
 from ssda_core.evaluation.claims import Claim, claim, signed
 from ssda_core.evaluation.kitti_mot import evaluate_results
-from ssda_core.io import write_text_atomic
+from ssda_core.io import output_folder, write_text_atomic
 from ssda_core.pipelines.track import track_dataset
 from ssda_core.sim.world import SimConfig, write_dataset
 
@@ -84,7 +84,11 @@ PAPER_TABLE3_CAR = {"motion": 74.5, "motion + score": 74.3, "motion + score + ap
 
 
 def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int | None = None, classes=("Car",),
-                         log: Callable[[str], None] = print, device: str = "auto") -> dict:
+                         log: Callable[[str], None] = print, device: str = "auto", overwrite: bool = False) -> dict:
+    """Run a profile into ``out_dir`` (results.md, results.json, data, pseudo-labels,
+    checkpoints, tracking results). Built under ``OUT.partial-*`` and renamed at the end
+    (:func:`ssda_core.io.output_folder`): a non-empty ``out_dir`` is refused unless
+    ``overwrite``, and an interrupted run leaves nothing there."""
     if profile not in PROFILES:
         raise ConfigError(f"--profile must be one of {', '.join(PROFILES)}, got {profile!r}")
     p = PROFILES[profile]
@@ -92,7 +96,11 @@ def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int
     if n_seeds < 1:
         raise ConfigError(f"--seeds must be at least 1, got {n_seeds}")
     compute = plan(device)
-    out = Path(out_dir)
+    with output_folder(out_dir, overwrite) as out:
+        return _run(out, p, profile, n_seeds, classes, log, compute)
+
+
+def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, compute) -> dict:
     start = time.perf_counter()
     log(f"simulating {p.sequences} sequences x {p.frames} frames; the embedding runs on {compute.describe()}")
     data = write_dataset(out / "data", p.sequences, SimConfig(frames=p.frames), seed=0, overwrite=True)

@@ -186,6 +186,14 @@ def test_demo_runs_the_pipeline_on_the_built_in_world(tmp_path):
     for name in ("summary.md", "mot.json", "demo.rrd", "report.html", "embedding.pt", "association_appearance.json",
                  "data/splits.json", "tracks_appearance/Car/0002.txt", "renders/0002_contact_sheet.png"):
         assert (tmp_path / "d" / name).is_file(), name
+    # Built aside and renamed: what it names is where it is, nothing partial is left.
+    assert numbers["recording"] == str(tmp_path / "d" / "demo.rrd") and sorted(p.name for p in tmp_path.iterdir()) == ["d"]
+    # A folder that is not an earlier demo is refused without --overwrite, and left as it was.
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("keep")
+    r = run_cli("demo", "--out", tmp_path / "mine", "--sequences", "3", "--frames", "10")
+    assert r.returncode == 2 and "exists and is not empty (use --overwrite" in r.stderr
+    assert (tmp_path / "mine" / "notes.txt").read_text() == "keep"
 
 
 def test_the_readme_tour_runs_and_every_step_speaks_json(tmp_path):

@@ -47,3 +47,9 @@ def test_experiment_paper_smoke_profile_writes_both_tables(tmp_path):
     assert "Table 1" in md and "Table 2" in md and "42.9" in md and "Table 3" in md and "| verdict |" in md
     r = run_cli("experiment", "paper", "--profile", "huge", "--out", tmp_path / "x")
     assert r.returncode == 2 and "--profile must be one of" in r.stderr
+    # One output policy: built aside and renamed (nothing partial left), a non-empty folder
+    # refused without --overwrite and left as it was.
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["exp"]
+    r = run_cli("experiment", "paper", "--profile", "smoke", "--out", tmp_path / "exp")
+    assert r.returncode == 2 and "exists and is not empty (use --overwrite" in r.stderr
+    assert json.loads((tmp_path / "exp" / "results.json").read_text())["profile"] == "smoke"
