@@ -49,6 +49,36 @@ def _read_feather(path: Path, columns: tuple[str, ...]):
     return table
 
 
+def _numbers(table, path: Path, name: str, integer: bool = False) -> np.ndarray:
+    """Column ``name`` as float64 (int64 with ``integer``); a column of another type or with a
+    missing value is a typed error naming the file, the column and the row."""
+    import pyarrow.types as pat
+
+    col = table.column(name)
+    ok = pat.is_integer(col.type) or (not integer and pat.is_floating(col.type))
+    if not ok:
+        raise DataFormatError(path, f"column {name}: {col.type} values, expected {'integers' if integer else 'numbers'}")
+    values = col.to_numpy(zero_copy_only=False)
+    if col.null_count:
+        raise DataFormatError(path, f"column {name}, row {_first_null(col)}: missing value")
+    return values.astype(np.int64 if integer else np.float64)
+
+
+def _strings(table, path: Path, name: str) -> np.ndarray:
+    import pyarrow.types as pat
+
+    col = table.column(name)
+    if not (pat.is_string(col.type) or pat.is_large_string(col.type)):
+        raise DataFormatError(path, f"column {name}: {col.type} values, expected strings")
+    if col.null_count:
+        raise DataFormatError(path, f"column {name}, row {_first_null(col)}: missing value")
+    return col.to_numpy(zero_copy_only=False).astype(str)
+
+
+def _first_null(col) -> int:
+    return int(np.nonzero(np.asarray(col.is_null().to_numpy(zero_copy_only=False)))[0][0])
+
+
 def quaternion_yaw(qw, qx, qy, qz) -> np.ndarray:
     """Heading about +z of rotations given as quaternions (w, x, y, z)."""
     return np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
@@ -56,8 +86,9 @@ def quaternion_yaw(qw, qx, qy, qz) -> np.ndarray:
 
 def read_av2_lidar(path: str | Path) -> np.ndarray:
     """An AV2 sweep -> (N, 4) float32 (x, y, z, intensity), ego frame."""
-    table = _read_feather(Path(path), ("x", "y", "z", "intensity"))
-    pts = np.stack([table.column(c).to_numpy().astype(np.float32) for c in ("x", "y", "z", "intensity")], 1)
+    path = Path(path)
+    table = _read_feather(path, ("x", "y", "z", "intensity"))
+    pts = np.stack([_numbers(table, path, c) for c in ("x", "y", "z", "intensity")], 1).reshape(-1, 4).astype(np.float32)
     if not np.all(np.isfinite(pts)):
         raise DataFormatError(path, "point cloud has NaN or infinite values")
     return pts
@@ -72,8 +103,9 @@ class Av2Sequence:
         self.sequence_id = 0
         path = root / "annotations.feather"
         table = _read_feather(path, _ANNOTATION_COLUMNS)
-        col = {c: table.column(c).to_numpy(zero_copy_only=False) for c in _ANNOTATION_COLUMNS}
-        numeric = np.stack([col[c].astype(np.float64) for c in _ANNOTATION_COLUMNS[3:13]], 1)
+        col = {c: _numbers(table, path, c, integer=True) for c in ("timestamp_ns", "num_interior_pts")}
+        col.update({c: _strings(table, path, c) for c in ("track_uuid", "category")})
+        numeric = np.stack([_numbers(table, path, c) for c in _ANNOTATION_COLUMNS[3:13]], 1).reshape(-1, 10)
         if not np.all(np.isfinite(numeric)):
             raise DataFormatError(path, f"row {int(np.nonzero(~np.isfinite(numeric).all(1))[0][0])}: NaN or infinite value")
         sizes = numeric[:, :3]
@@ -139,9 +171,9 @@ class Av2Sequence:
             return None
         cols = ("timestamp_ns", "qw", "qx", "qy", "qz", "tx_m", "ty_m", "tz_m")
         table = _read_feather(path, cols)
-        ts = table.column("timestamp_ns").to_numpy().astype(np.int64)
-        q = np.stack([table.column(c).to_numpy() for c in cols[1:5]], 1)
-        t = np.stack([table.column(c).to_numpy() for c in cols[5:]], 1)
+        ts = _numbers(table, path, "timestamp_ns", integer=True)
+        q = np.stack([_numbers(table, path, c) for c in cols[1:5]], 1).reshape(-1, 4)
+        t = np.stack([_numbers(table, path, c) for c in cols[5:]], 1).reshape(-1, 3)
         lookup = {int(v): i for i, v in enumerate(ts)}
         poses = np.full((self.num_frames, 4, 4), np.nan)
         for f, stamp in enumerate(self.timestamps_ns):
@@ -171,7 +203,12 @@ class Av2Sequence:
 
 
 def _pose(q: np.ndarray, t: np.ndarray) -> np.ndarray:
-    w, x, y, z = q / np.linalg.norm(q)
+    """World-from-ego (4, 4) of a quaternion (w, x, y, z) and a translation; all NaN (no pose)
+    where the quaternion has no direction or a value is not finite."""
+    norm = float(np.linalg.norm(q))
+    if not (np.isfinite(norm) and norm > 0 and np.all(np.isfinite(t))):
+        return np.full((4, 4), np.nan)
+    w, x, y, z = q / norm
     r = np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],

@@ -94,3 +94,77 @@ def test_results_files_round_trip(tmp_path, rows):
     assert np.array_equal(back.frames, objs.frames) and np.array_equal(back.track_ids, objs.track_ids)
     assert list(back.types) == list(objs.types)
     assert np.allclose(back.cam_boxes, objs.cam_boxes, atol=1e-3) and np.allclose(back.scores, objs.scores, atol=1e-3)
+
+
+# AV2 feather files: every column of any arrow type (numbers with NaN / inf / nulls, strings,
+# booleans), some missing, any length; read through the loader as a user's log would be.
+_AV2_VALUE_COLUMNS = st.sampled_from(["int", "float", "string", "bool", "null"])
+
+
+def _column(kind: str, n: int, draw):
+    import pyarrow as pa
+
+    if kind == "int":
+        return pa.array(draw(st.lists(st.one_of(st.none(), st.integers(-2**62, 2**62)), min_size=n, max_size=n)), pa.int64())
+    if kind == "float":
+        return pa.array(draw(st.lists(st.one_of(st.none(), st.floats(allow_nan=True, allow_infinity=True)), min_size=n, max_size=n)),
+                        pa.float64())
+    if kind == "string":
+        return pa.array(draw(st.lists(st.one_of(st.none(), st.text(max_size=8)), min_size=n, max_size=n)), pa.string())
+    if kind == "bool":
+        return pa.array(draw(st.lists(st.booleans(), min_size=n, max_size=n)), pa.bool_())
+    return pa.nulls(n)
+
+
+@st.composite
+def _feather_table(draw, columns: tuple[str, ...]):
+    import pyarrow as pa
+
+    n = draw(st.integers(0, 6))
+    present = [c for c in columns if draw(st.integers(0, 12)) > 0]  # now and then a column is missing
+    return pa.table({c: _column(draw(_AV2_VALUE_COLUMNS), n, draw) for c in present}) if present else pa.table({"x": pa.nulls(n)})
+
+
+@st.composite
+def _valid_leaning_annotations(draw):
+    """Annotation tables of the right types, with odd values: the path most users' files take."""
+    import pyarrow as pa
+
+    n = draw(st.integers(0, 6))
+    floats = st.floats(allow_nan=True, allow_infinity=True)
+    cols = {"timestamp_ns": pa.array(draw(st.lists(st.integers(0, 2**62), min_size=n, max_size=n)), pa.int64()),
+            "track_uuid": pa.array(draw(st.lists(st.text(max_size=4), min_size=n, max_size=n)), pa.string()),
+            "category": pa.array(draw(st.lists(st.sampled_from(["REGULAR_VEHICLE", "PEDESTRIAN", "BUS", ""]), min_size=n, max_size=n)), pa.string()),
+            "num_interior_pts": pa.array(draw(st.lists(st.integers(-5, 10**6), min_size=n, max_size=n)), pa.int64())}
+    for c in ("length_m", "width_m", "height_m", "qw", "qx", "qy", "qz", "tx_m", "ty_m", "tz_m"):
+        cols[c] = pa.array(draw(st.lists(floats, min_size=n, max_size=n)), pa.float64())
+    return pa.table(cols)
+
+
+def _read_av2(root):
+    from ssda_core.data.av2 import Av2Sequence
+
+    seq = Av2Sequence(root)
+    for f in seq:  # frames, poses and sweeps: everything a command reads
+        f.points
+
+
+@FUZZ
+@given(annotations=st.one_of(_feather_table(_ANNOTATION_COLUMNS_FUZZ := (
+    "timestamp_ns", "track_uuid", "category", "length_m", "width_m", "height_m", "qw", "qx", "qy", "qz", "tx_m", "ty_m",
+    "tz_m", "num_interior_pts")), _valid_leaning_annotations()),
+       poses=_feather_table(("timestamp_ns", "qw", "qx", "qy", "qz", "tx_m", "ty_m", "tz_m")),
+       sweep=_feather_table(("x", "y", "z", "intensity")))
+def test_av2_feather_columns(tmp_path, annotations, poses, sweep):
+    from pyarrow import feather
+
+    root = tmp_path / "log"
+    (root / "sensors" / "lidar").mkdir(parents=True, exist_ok=True)
+    feather.write_feather(annotations, root / "annotations.feather")
+    feather.write_feather(poses, root / "city_SE3_egovehicle.feather")
+    stamps = annotations.column("timestamp_ns").to_pylist() if "timestamp_ns" in annotations.column_names else []
+    stamp = next((s for s in stamps if isinstance(s, int) and s >= 0), 0)
+    for old in (root / "sensors" / "lidar").glob("*.feather"):
+        old.unlink()
+    feather.write_feather(sweep, root / "sensors" / "lidar" / f"{stamp}.feather")
+    _parses_or_typed_error(_read_av2, root)
