@@ -200,8 +200,9 @@ class _FrameLogger:
                 matched[record.matches[:, 0], record.matches[:, 1]] = 1.0
                 ac[record.matches[:, 0], record.matches[:, 1]] = record.confidence
             R.log_association_matrices(out_columns, f"{base}/matrices", record.mahalanobis, record.association, matched, ac)
-            R.log_heatmap(out_columns, f"{base}/heatmap", record.mahalanobis, high=2 * self._gates[c])
             axes[c] = ([f"track {i}" for i in record.track_ids], [f"det {j} ({dets.scores[j]:.2f})" for j in record.detection_indices])
+            R.log_heatmap(out_columns, f"{base}/heatmap", c, record.mahalanobis, matched > 0, self._gates[c],
+                          [f"track {i}" for i in record.track_ids], [f"d{j} {dets.scores[j]:.2f}" for j in record.detection_indices])
             if det_truth is not None:
                 errs = _judge_record(judge, record, det_truth, f)
                 for _kind, row, col, text in errs:

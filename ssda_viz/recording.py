@@ -24,6 +24,7 @@ from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.errors import SsdaError
 from ssda_core.io import give_umask_permissions
 
+from .heatmap import draw_heatmap, png_bytes
 from .render import pack_rgba
 
 _TENSOR_TYPE = rr.encodings.TensorDataBatch._ARROW_DATATYPE  # Rerun's Arrow type of one tensor
@@ -265,11 +266,8 @@ def _tensor_columns(payloads):
     return rr.Tensor.columns(data=tensor_batch(payloads, ["layer", "track", "detection"]))
 
 
-def _depth_columns(payloads):
-    return rr.DepthImage.columns(
-        buffer=[m.tobytes() for m in payloads],
-        format=[rr.components.ImageFormat(width=m.shape[1], height=m.shape[0], channel_datatype=rr.ChannelDatatype.F32) for m in payloads],
-    )
+def _png_columns(payloads):
+    return rr.EncodedImage.columns(blob=payloads, media_type=["image/png"] * len(payloads))
 
 
 def _bars_columns(payloads):
@@ -284,7 +282,7 @@ def _text_log_columns(payloads):
     return rr.TextLog.columns(text=[t for t, _ in payloads], level=[level for _, level in payloads])
 
 
-_COLUMNS = {"boxes": _boxes_columns, "tensor": _tensor_columns, "depth": _depth_columns,
+_COLUMNS = {"boxes": _boxes_columns, "tensor": _tensor_columns, "png": _png_columns,
             "bars": _bars_columns, "markdown": _markdown_columns, "text_log": _text_log_columns}
 
 
@@ -329,14 +327,12 @@ def log_association_matrices(out: FrameColumns, path: str, mahalanobis: np.ndarr
     out.add(path, "tensor", np.stack([mahalanobis, score, matched, confidence]).astype(np.float32))
 
 
-def log_heatmap(out: FrameColumns, path: str, matrix: np.ndarray, high: float) -> None:
-    """A matrix as a colour-mapped image (rows = tracks, columns = detections), clipped at
-    ``high`` (fixed per path: the colour map and range are logged once)."""
-    m = np.nan_to_num(np.asarray(matrix, dtype=np.float32), nan=high, posinf=high)
-    if m.size == 0:
-        m = np.zeros((1, 1), np.float32)
-    out.log_static_once(path, lambda: rr.DepthImage.from_fields(meter=1.0, colormap="viridis", depth_range=(0.0, high)))
-    out.add(path, "depth", np.ascontiguousarray(np.minimum(m, high)))
+def log_heatmap(out: FrameColumns, path: str, title: str, mahalanobis: np.ndarray, matched: np.ndarray, gate: float,
+                rows: list[str], cols: list[str]) -> None:
+    """A class's matrix as a readable PNG (:func:`ssda_viz.heatmap.draw_heatmap`: values in the
+    cells, matched pairs outlined, rows = tracks and columns = detections labelled, a colour
+    scale with the gate); a frame with no tracks or no detections says so in words."""
+    out.add(path, "png", png_bytes(draw_heatmap(title, mahalanobis, matched, gate, rows, cols)))
 
 
 def log_axis_labels(out: FrameColumns, path: str, axes: dict[str, tuple[list[str], list[str]]]) -> None:

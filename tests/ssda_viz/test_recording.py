@@ -333,3 +333,47 @@ def test_track_colours_equal_the_scalar_ones_cached_or_not():
     for _ in range(2):  # computed, then from the cache
         np.testing.assert_array_equal(R.track_colors(ids), np.array([R.track_color(i) for i in ids], np.uint8))
     assert R.track_colors([]).shape == (0, 3)
+
+
+def test_heatmaps_are_readable_images_of_the_recorded_matrices(recorded):
+    """Each frame's heat map is a PNG of its matrix: one cell per (track, detection), the matched
+    cells outlined in white (as many as the matrix's matches), a colour scale below; a frame
+    with no tracks or no detections is a line of text, never a cell."""
+    import io
+
+    from PIL import Image
+
+    from ssda_viz import heatmap as H
+
+    path, _ = recorded
+    store = RrdReader(path).store()
+    matrices = dict(_rows(store, f"{R.PATH_ASSOCIATION}/Car/matrices", "Tensor:data"))
+    images = _rows(store, f"{R.PATH_ASSOCIATION}/Car/heatmap", "EncodedImage:blob")
+    assert [f for f, _ in images] == sorted(matrices)
+    seen_matches = 0
+    for f, blob in images:
+        img = np.asarray(Image.open(io.BytesIO(bytes(blob[0]))).convert("RGB"))
+        v = matrices[f][0]
+        _, T, D = (d["size"] if isinstance(d, dict) else d for d in v["shape"])
+        if T == 0 or D == 0:
+            assert img.shape[0] == 40  # the sentence, not a cell
+            continue
+        t, d = min(T, H.MAX_CELLS), min(D, H.MAX_CELLS)
+        assert img.shape[0] == 44 + t * H.CELL + 46
+        matched = np.asarray(v["buffer"], np.float32).reshape(4, T, D)[2][:t, :d] > 0
+        # A cell's top-left corner is white exactly where the pair was matched.
+        corners = np.array([[tuple(img[44 + i * H.CELL + 1, 70 + j * H.CELL + 1]) == H.MATCH_OUTLINE for j in range(d)]
+                            for i in range(t)])
+        assert np.array_equal(corners, matched), f
+        seen_matches += int(matched.sum())
+    assert seen_matches > 0
+
+
+def test_an_empty_matrix_is_a_sentence():
+    from ssda_viz.heatmap import draw_heatmap
+
+    img = draw_heatmap("Car", np.zeros((0, 3)), np.zeros((0, 3), bool), 11.0, [], ["d0 .9", "d1 .8", "d2 .1"])
+    assert img.shape[0] == 40 and (img > 200).any()  # text on the dark background
+    cells = draw_heatmap("Car", np.array([[0.0]]), np.array([[True]]), 11.0, ["track 1"], ["d0 .9"])
+    # A distance of 0 is the colour map's dark end, outlined as a match.
+    assert tuple(cells[44 + 19, 70 + 3]) == tuple(int(c) for c in (68, 1, 84))

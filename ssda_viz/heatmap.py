@@ -1,0 +1,94 @@
+"""An association matrix drawn as a readable image: one cell per (track, detection) pair,
+coloured by the Mahalanobis distance, each cell's value written in it, the matched pairs
+outlined, rows labelled with track ids, columns with detection indices and scores, and a colour
+scale with the gate marked. A frame without tracks or detections is drawn as a sentence that
+says so, never as a cell.
+
+Drawing only (numpy and Pillow); :func:`ssda_viz.recording.log_heatmap` logs the PNG.
+"""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+# Viridis at 5 stops (0, 0.25, 0.5, 0.75, 1), interpolated linearly: dark is close, yellow far.
+_VIRIDIS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], np.float64)
+MATCH_OUTLINE = (255, 255, 255)
+BACKGROUND = (24, 24, 28)
+TEXT = (230, 230, 230)
+CELL = 38  # pixels a cell is wide and tall
+MAX_CELLS = 40  # rows or columns drawn at most; the rest are counted in a note
+
+
+def viridis(x: np.ndarray) -> np.ndarray:
+    """(…) values in [0, 1] -> (…, 3) uint8 colours."""
+    t = np.clip(np.asarray(x, np.float64), 0.0, 1.0) * (len(_VIRIDIS) - 1)
+    lo = np.minimum(np.floor(t).astype(int), len(_VIRIDIS) - 2)
+    f = (t - lo)[..., None]
+    return np.round(_VIRIDIS[lo] * (1 - f) + _VIRIDIS[lo + 1] * f).astype(np.uint8)
+
+
+def draw_heatmap(title: str, mahalanobis: np.ndarray, matched: np.ndarray, gate: float,
+                 rows: list[str], cols: list[str]) -> np.ndarray:
+    """(H, W, 3) uint8 image of a class's matrix: ``mahalanobis`` (T, D) distances (inf / NaN
+    where not computed), ``matched`` (T, D) bool, the colour scale from 0 to 2 x ``gate``;
+    ``rows`` (T,) and ``cols`` (D,) the axis labels (e.g. "track 12", "d3 .87")."""
+    font = ImageFont.load_default()
+    m = np.asarray(mahalanobis, np.float64).reshape(len(rows), len(cols))
+    if m.size == 0:
+        text = f"{title}: {len(rows)} tracks x {len(cols)} detections - nothing to associate this frame"
+        img = Image.new("RGB", (max(360, 7 * len(text)), 40), BACKGROUND)
+        ImageDraw.Draw(img).text((10, 14), text, fill=TEXT, font=font)
+        return np.asarray(img)
+    t, d = min(len(rows), MAX_CELLS), min(len(cols), MAX_CELLS)
+    high = 2.0 * gate
+    left, top, bar = 70, 44, 46
+    width, height = left + d * CELL + 10, top + t * CELL + bar
+    img = Image.new("RGB", (max(width, 330), height), BACKGROUND)
+    draw = ImageDraw.Draw(img)
+    shown = m[:t, :d]
+    colours = viridis(np.where(np.isfinite(shown), shown, high) / high)
+    for i in range(t):
+        for j in range(d):
+            x0, y0 = left + j * CELL, top + i * CELL
+            c = tuple(int(v) for v in colours[i, j])
+            draw.rectangle([x0, y0, x0 + CELL - 2, y0 + CELL - 2], fill=c)
+            v = shown[i, j]
+            label = "-" if not np.isfinite(v) else (f"{v:.1f}" if v < 100 else ">99")
+            ink = (0, 0, 0) if sum(c) > 380 else (255, 255, 255)
+            draw.text((x0 + 6, y0 + 12), label, fill=ink, font=font)
+            if matched[i, j]:
+                draw.rectangle([x0, y0, x0 + CELL - 2, y0 + CELL - 2], outline=MATCH_OUTLINE, width=3)
+    for i in range(t):
+        draw.text((4, top + i * CELL + 12), rows[i][:10], fill=TEXT, font=font)
+    for j in range(d):
+        first, _, rest = cols[j].partition(" ")
+        draw.text((left + j * CELL + 3, top - 26), first[:6], fill=TEXT, font=font)
+        draw.text((left + j * CELL + 3, top - 14), rest[:6], fill=TEXT, font=font)
+    more = [f"{len(rows) - t} more tracks" if len(rows) > t else "", f"{len(cols) - d} more detections" if len(cols) > d else ""]
+    draw.text((4, 4), f"{title}: Mahalanobis, tracks x detections; outlined = matched"
+              + "".join(f"; {x}" for x in more if x), fill=TEXT, font=font)
+    # The colour scale: 0 .. 2 x gate, the gate marked.
+    y = top + t * CELL + 10
+    scale_w = max(width, 330) - left - 10
+    ramp = viridis(np.linspace(0, 1, scale_w))
+    img_arr = np.asarray(img).copy()
+    img_arr[y:y + 10, left:left + scale_w] = ramp[None]
+    img = Image.fromarray(img_arr)
+    draw = ImageDraw.Draw(img)
+    draw.text((left, y + 13), "0", fill=TEXT, font=font)
+    gx = left + scale_w // 2
+    draw.line([gx, y - 2, gx, y + 12], fill=TEXT, width=2)
+    draw.text((gx - 30, y + 13), f"gate {gate:g}", fill=TEXT, font=font)
+    draw.text((left + scale_w - 40, y + 13), f">= {high:g}", fill=TEXT, font=font)
+    draw.text((4, y), "scale", fill=TEXT, font=font)
+    return np.asarray(img)
+
+
+def png_bytes(image: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    Image.fromarray(image).save(buf, format="PNG", optimize=False, compress_level=3)
+    return buf.getvalue()
