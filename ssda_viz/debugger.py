@@ -216,7 +216,7 @@ class _FrameLogger:
         predicted = Boxes.concatenate(predicted_parts)
         R.log_boxes(out_columns, R.PATH_PREDICTED, predicted, R.track_colors(predicted.track_ids) // 2 + 60)
         errors = Boxes.concatenate(error_boxes)
-        R.log_boxes(out_columns, R.PATH_ERRORS, errors, np.tile(np.uint8([255, 40, 40]), (len(errors), 1)))
+        R.log_boxes(out_columns, R.PATH_ERRORS, errors, np.tile(np.uint8(R.INCORRECT_RGB), (len(errors), 1)))
 
         R.log_histogram(out_columns, R.PATH_AC_FRAME, np.array(frame_ac))
         # The running histograms change slowly: every 5th frame and the last.

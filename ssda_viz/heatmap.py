@@ -21,6 +21,7 @@ BACKGROUND = (24, 24, 28)
 TEXT = (230, 230, 230)
 CELL = 38  # pixels a cell is wide and tall
 MAX_CELLS = 40  # rows or columns drawn at most; the rest are counted in a note
+LABEL_CHARS = 16  # of a row label (e.g. "track 1000003")
 
 
 def viridis(x: np.ndarray) -> np.ndarray:
@@ -29,6 +30,11 @@ def viridis(x: np.ndarray) -> np.ndarray:
     lo = np.minimum(np.floor(t).astype(int), len(_VIRIDIS) - 2)
     f = (t - lo)[..., None]
     return np.round(_VIRIDIS[lo] * (1 - f) + _VIRIDIS[lo + 1] * f).astype(np.uint8)
+
+
+def left_margin(rows: list[str]) -> int:
+    """Pixels left of the first column: room for the longest row label (6 px a character)."""
+    return max(70, 10 + 6 * max((min(len(r), LABEL_CHARS) for r in rows), default=0))
 
 
 def draw_heatmap(title: str, mahalanobis: np.ndarray, matched: np.ndarray, gate: float,
@@ -45,7 +51,7 @@ def draw_heatmap(title: str, mahalanobis: np.ndarray, matched: np.ndarray, gate:
         return np.asarray(img)
     t, d = min(len(rows), MAX_CELLS), min(len(cols), MAX_CELLS)
     high = 2.0 * gate
-    left, top, bar = 70, 44, 46
+    left, top, bar = left_margin(rows), 44, 46
     width, height = left + d * CELL + 10, top + t * CELL + bar
     img = Image.new("RGB", (max(width, 330), height), BACKGROUND)
     draw = ImageDraw.Draw(img)
@@ -63,7 +69,7 @@ def draw_heatmap(title: str, mahalanobis: np.ndarray, matched: np.ndarray, gate:
             if matched[i, j]:
                 draw.rectangle([x0, y0, x0 + CELL - 2, y0 + CELL - 2], outline=MATCH_OUTLINE, width=3)
     for i in range(t):
-        draw.text((4, top + i * CELL + 12), rows[i][:10], fill=TEXT, font=font)
+        draw.text((4, top + i * CELL + 12), rows[i][:LABEL_CHARS], fill=TEXT, font=font)
     for j in range(d):
         first, _, rest = cols[j].partition(" ")
         draw.text((left + j * CELL + 3, top - 26), first[:6], fill=TEXT, font=font)

@@ -41,6 +41,12 @@ PATH_AC_FRAME = "confidence/frame"
 PATH_AC_CORRECT = "confidence/running_correct"
 PATH_AC_INCORRECT = "confidence/running_incorrect"
 PATH_SERIES = "series"  # + /{tracks,matches,mean_ac,id_switches}
+
+# The colours of a judgement, the same in the recording (histograms, error boxes) and the report.
+CORRECT_RGB = (46, 157, 87)
+INCORRECT_RGB = (217, 72, 59)
+NEUTRAL_RGB = (51, 103, 214)  # what is not judged: all of a frame's ACs
+HISTOGRAM_COLOURS = {PATH_AC_FRAME: NEUTRAL_RGB, PATH_AC_CORRECT: CORRECT_RGB, PATH_AC_INCORRECT: INCORRECT_RGB}
 PATH_ERROR_LOG = "log/errors"
 PATH_RENDER = "renders"  # + /<view>
 PATH_HARD_NEGATIVES = "hard_negatives"
@@ -132,7 +138,11 @@ def default_blueprint() -> rrb.Blueprint:
                 rrb.BarChartView(origin=PATH_AC_FRAME, name="AC this frame"),
                 rrb.BarChartView(origin=PATH_AC_CORRECT, name="AC of correct associations (running)"),
                 rrb.BarChartView(origin=PATH_AC_INCORRECT, name="AC of incorrect associations (running)"),
-                rrb.TimeSeriesView(origin=PATH_SERIES, name="tracks, matches, mean AC, ID switches"),
+                # Counts and the mean AC (0-1) on axes of their own.
+                rrb.TimeSeriesView(origin=PATH_SERIES, name="tracks, matches, ID switches (counts)",
+                                   contents=[f"+ /{PATH_SERIES}/{n}" for n in ("tracks", "matches", "id_switches")]),
+                rrb.TimeSeriesView(origin=PATH_SERIES, name="mean AC of the frame's matches (0-1)",
+                                   contents=[f"+ /{PATH_SERIES}/mean_ac"], axis_y=rrb.ScalarAxis(range=(0.0, 1.0))),
                 rrb.TextLogView(origin=PATH_ERROR_LOG, name="association errors"),
                 rrb.Spatial3DView(origin=PATH_HARD_NEGATIVES, name="hard negatives: anchor | positive | negative"),
             ),
@@ -353,6 +363,7 @@ def log_histogram(out: FrameColumns, path: str, values: np.ndarray, bins: np.nda
     out.log_static_once(path, lambda: [
         rr.components.TensorDataBatch((bins[:-1] + bins[1:]) / 2).described(rr.BarChart.descriptor_abscissa()),
         rr.components.LengthBatch(np.diff(bins)).described(rr.BarChart.descriptor_widths()),
+        rr.components.ColorBatch([HISTOGRAM_COLOURS.get(path, NEUTRAL_RGB)]).described(rr.BarChart.descriptor_color()),
     ])
     out.add(path, "bars", counts.astype(np.float32))
 

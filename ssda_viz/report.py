@@ -9,8 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from ssda_core.evaluation.judgement import Judged
+from ssda_viz.recording import CORRECT_RGB, INCORRECT_RGB
 
-CORRECT, INCORRECT = "#2e9d57", "#d9483b"
+# The judgement's colours, the same as the recording's.
+CORRECT, INCORRECT = ("#{:02x}{:02x}{:02x}".format(*c) for c in (CORRECT_RGB, INCORRECT_RGB))
 
 
 def _histogram_svg(figure_id: str, title: str, correct: np.ndarray, incorrect: np.ndarray, bins: int = 20) -> str:

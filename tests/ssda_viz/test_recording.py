@@ -326,6 +326,14 @@ def test_bar_chart_bins_are_static_and_counts_per_frame(recorded):
     assert [f for f, _ in counts] == list(range(8))
     static = [c for c in store.stream().filter(content=f"/{R.PATH_AC_FRAME}", components="BarChart:abscissa")]
     assert static and all(c.is_static for c in static)
+    # The judgement's colours, as in the report: correct green, incorrect red.
+    for path, rgb in ((R.PATH_AC_CORRECT, R.CORRECT_RGB), (R.PATH_AC_INCORRECT, R.INCORRECT_RGB)):
+        chunks = list(store.stream().filter(content=f"/{path}", components="BarChart:color"))
+        packed = chunks[0].to_record_batch().column("BarChart:color").to_pylist()[0][0]
+        assert packed >> 8 == (rgb[0] << 16) | (rgb[1] << 8) | rgb[2], path
+    from ssda_viz.report import CORRECT, INCORRECT
+
+    assert CORRECT == "#%02x%02x%02x" % R.CORRECT_RGB and INCORRECT == "#%02x%02x%02x" % R.INCORRECT_RGB
 
 
 def test_track_colours_equal_the_scalar_ones_cached_or_not():
@@ -349,6 +357,9 @@ def test_heatmaps_are_readable_images_of_the_recorded_matrices(recorded):
     store = RrdReader(path).store()
     matrices = dict(_rows(store, f"{R.PATH_ASSOCIATION}/Car/matrices", "Tensor:data"))
     images = _rows(store, f"{R.PATH_ASSOCIATION}/Car/heatmap", "EncodedImage:blob")
+    # The rows' labels of each frame, from the axes document ("**Car** rows (tracks): track 0, ...; columns ...").
+    labels = {f: v[0].split("**Car** rows (tracks): ")[1].split("; columns")[0].split(", ")
+              for f, v in _rows(store, f"{R.PATH_ASSOCIATION}/labels", "TextDocument:text")}
     assert [f for f, _ in images] == sorted(matrices)
     seen_matches = 0
     for f, blob in images:
@@ -362,7 +373,8 @@ def test_heatmaps_are_readable_images_of_the_recorded_matrices(recorded):
         assert img.shape[0] == 44 + t * H.CELL + 46
         matched = np.asarray(v["buffer"], np.float32).reshape(4, T, D)[2][:t, :d] > 0
         # A cell's top-left corner is white exactly where the pair was matched.
-        corners = np.array([[tuple(img[44 + i * H.CELL + 1, 70 + j * H.CELL + 1]) == H.MATCH_OUTLINE for j in range(d)]
+        left = H.left_margin(labels[f])
+        corners = np.array([[tuple(img[44 + i * H.CELL + 1, left + j * H.CELL + 1]) == H.MATCH_OUTLINE for j in range(d)]
                             for i in range(t)])
         assert np.array_equal(corners, matched), f
         seen_matches += int(matched.sum())
