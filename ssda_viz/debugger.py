@@ -18,10 +18,14 @@ from ssda_core.tracking.tracker import Tracker, TrackerConfig
 
 from . import recording as R
 from .render import (
+    DETECTION_RGB,
+    TRUTH_RGB,
+    BoxLayer,
     View,
+    annotate,
     contact_sheet,
     paint_by_label,
-    render_frame,
+    render_layers,
     write_png,
     xyz_and_height_colors,
 )
@@ -96,8 +100,7 @@ def record_sequence(
             R.set_time(rec, f, ts)  # for what this thread logs directly: renders, hard negatives
 
             if render is not None and (f - start) % render.every == 0:
-                tracks = out.tracks
-                image = render_frame(points, tracks, R.track_colors(tracks.track_ids), View(kind=render.view))
+                image = _render(points, frame.gt, dets, out.tracks, classes, View(kind=render.view), f"{sequence.name} frame {f}")
                 png = render.directory / f"{sequence.name}_{f:06d}_{render.view}.png"
                 write_png(png, image)
                 summary.renders.append(png)
@@ -114,6 +117,18 @@ def record_sequence(
         write_png(sheet, contact_sheet(sheet_images))
         summary.contact_sheet = sheet
     return summary
+
+
+def _render(points, gt: Boxes | None, dets: Boxes, tracks: Boxes, classes, view: View, title: str) -> np.ndarray:
+    """A headless render of a frame: truth (when the dataset has it), detections and the
+    reported tracks with their ids, each layer in the legend, the frame in the title."""
+    layers = []
+    if gt is not None:
+        g = gt.select(np.isin(gt.class_names, classes))
+        layers.append(BoxLayer("truth", g, np.tile(np.uint8(TRUTH_RGB), (len(g), 1))))
+    layers.append(BoxLayer("detections", dets, np.tile(np.uint8(DETECTION_RGB), (len(dets), 1))))
+    layers.append(BoxLayer("tracks (id)", tracks, R.track_colors(tracks.track_ids), [str(i) for i in tracks.track_ids]))
+    return annotate(render_layers(points, layers, view), view, layers, title if gt is not None else f"{title} (no truth)")
 
 
 class _FrameLogger:

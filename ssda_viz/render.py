@@ -163,6 +163,21 @@ def height_colors(points: np.ndarray) -> np.ndarray:
     return height_colors_u8(points) / 255.0
 
 
+@dataclass(frozen=True)
+class BoxLayer:
+    """One kind of box in a render: its legend name, boxes, colours (N, 3) uint8 and, drawn
+    beside each box in the bird's-eye view, optional labels (e.g. track ids)."""
+
+    name: str
+    boxes: Boxes
+    colors: np.ndarray
+    labels: list[str] | None = None
+
+
+TRUTH_RGB = (235, 235, 235)
+DETECTION_RGB = (0, 190, 255)
+
+
 def render_frame(
     points: np.ndarray | None,
     boxes: Boxes,
@@ -172,6 +187,13 @@ def render_frame(
     background=(0.05, 0.05, 0.08),
 ) -> np.ndarray:
     """Render points and boxes (colours (N, 3) uint8) to an (H, W, 3) uint8 image."""
+    return render_layers(points, [BoxLayer("boxes", boxes, box_colors)], view, point_colors, background)
+
+
+def render_layers(points: np.ndarray | None, layers: list[BoxLayer], view: View = View(),
+                  point_colors: np.ndarray | None = None, background=(0.05, 0.05, 0.08), _retry: bool = True) -> np.ndarray:
+    """Render points and layers of boxes (later layers drawn over earlier ones) to an (H, W, 3)
+    uint8 image, without annotations (:func:`annotate` adds them)."""
     import open3d as o3d
 
     r = renderer(view.width, view.height)
@@ -186,19 +208,63 @@ def render_frame(
         mat.shader = "defaultUnlit"
         mat.point_size = 2.0
         scene.add_geometry("points", pc, mat)
-    if len(boxes):
-        corners = box_corners(boxes.params).reshape(-1, 3)
-        lines = np.concatenate([np.array(_EDGES) + 8 * k for k in range(len(boxes))])
-        colors = np.repeat(np.asarray(box_colors, dtype=np.float64).reshape(-1, 3) / 255.0, len(_EDGES), axis=0)
+    for k, layer in enumerate(layers):
+        if not len(layer.boxes):
+            continue
+        # Each layer lifted a few centimetres over the last, so that the bird's-eye view shows
+        # the later (tracks over detections over truth) where boxes coincide.
+        corners = box_corners(layer.boxes.params).reshape(-1, 3) + [0.0, 0.0, 0.05 * k]
+        lines = np.concatenate([np.array(_EDGES) + 8 * i for i in range(len(layer.boxes))])
+        colors = np.repeat(np.asarray(layer.colors, dtype=np.float64).reshape(-1, 3) / 255.0, len(_EDGES), axis=0)
         ls = o3d.geometry.LineSet(o3d.utility.Vector3dVector(corners), o3d.utility.Vector2iVector(lines))
         ls.colors = o3d.utility.Vector3dVector(colors)
         mat = o3d.visualization.rendering.MaterialRecord()
         mat.shader = "unlitLine"
         mat.line_width = 3.0
-        scene.add_geometry("boxes", ls, mat)
+        scene.add_geometry(f"boxes-{k}", ls, mat)
     fov, centre, eye, up = view.camera()
     r.setup_camera(fov, list(centre), list(eye), list(up))
-    return np.asarray(r.render_to_image()).copy()
+    image = np.asarray(r.render_to_image()).copy()
+    drew = (points is not None and len(points)) or any(len(layer.boxes) for layer in layers)
+    if drew and _retry and int(image.max()) <= int(255 * max(background)) + 2:
+        # Filament hands back a blank first image of lines alone: a boxes-only first render of a
+        # process is empty, the whole scene set up again is not (measured; rendering the same
+        # scene twice is not enough).
+        return render_layers(points, layers, view, point_colors, background, _retry=False)
+    return image
+
+
+def annotate(image: np.ndarray, view: View, layers: list[BoxLayer], title: str) -> np.ndarray:
+    """The render with a title (e.g. the sequence and frame) top right, a legend (a swatch and
+    the name of each layer, with its box count) top left and, in the bird's-eye view, each
+    labelled box's label beside it."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    img = Image.fromarray(np.ascontiguousarray(image))
+    draw = ImageDraw.Draw(img)
+    font = ImageFont.load_default()
+    draw.rectangle([0, 0, 150, 8 + 14 * len(layers)], fill=(0, 0, 0))
+    for k, layer in enumerate(layers):
+        y = 5 + 14 * k
+        rgb = tuple(int(v) for v in (np.asarray(layer.colors).reshape(-1, 3)[0] if len(layer.boxes) else (128, 128, 128)))
+        if layer.labels is not None and len(layer.boxes) > 1:  # per-box colours: a striped swatch
+            for i, c in enumerate(np.asarray(layer.colors).reshape(-1, 3)[:4]):
+                draw.rectangle([6 + 4 * i, y, 9 + 4 * i, y + 9], fill=tuple(int(v) for v in c))
+        else:
+            draw.rectangle([6, y, 21, y + 9], fill=rgb)
+        draw.text((28, y - 1), f"{layer.name} ({len(layer.boxes)})", fill=(235, 235, 235), font=font)
+    width = int(draw.textlength(title, font=font))
+    draw.rectangle([image.shape[1] - width - 12, 0, image.shape[1], 18], fill=(0, 0, 0))
+    draw.text((image.shape[1] - width - 6, 4), title, fill=(235, 235, 235), font=font)
+    if view.kind == "bev":
+        for layer in layers:
+            if layer.labels is None or not len(layer.boxes):
+                continue
+            px = view.project_bev(layer.boxes.params[:, :2])
+            for (col, row), text, c in zip(px, layer.labels, np.asarray(layer.colors).reshape(-1, 3)):
+                if 0 <= col < image.shape[1] and 0 <= row < image.shape[0]:
+                    draw.text((col + 8, row - 6), text, fill=tuple(int(v) for v in c), font=font)
+    return np.asarray(img)
 
 
 def write_png(path: str | Path, image: np.ndarray) -> None:

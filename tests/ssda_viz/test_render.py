@@ -83,3 +83,44 @@ def test_paint_by_label_equals_the_numpy_gather():
         paint_by_label(colors, labels, palette[:3])
     with pytest.raises(ValueError, match="colors must be"):
         paint_by_label(colors.astype(np.int64), labels, palette)
+
+
+def test_layers_legend_title_and_ids():
+    """Truth, detections and tracks drawn in their colours, a legend swatch per layer, the
+    frame in the title, track ids beside the tracks in the bird's-eye view."""
+    from ssda_viz.render import DETECTION_RGB, TRUTH_RGB, BoxLayer, annotate, render_layers
+
+    view = View(kind="bev", width=640, height=480, centre=(25.0, 0.0))
+    truth = Boxes(np.array([[30.0, 5.0, -0.8, 0.0, 4.5, 2.0, 1.6]]), ["Car"])
+    dets = Boxes(np.array([[15.0, -6.0, -0.8, 0.0, 4.0, 1.8, 1.5]]), ["Car"])
+    tracks = Boxes(np.array([[40.0, -8.0, -0.8, 0.0, 4.0, 1.8, 1.5]]), ["Car"], track_ids=np.array([7]))
+    layers = [BoxLayer("truth", truth, np.uint8([TRUTH_RGB])), BoxLayer("detections", dets, np.uint8([DETECTION_RGB])),
+              BoxLayer("tracks (id)", tracks, np.uint8([[255, 0, 255]]), ["7"])]
+    raw = render_layers(None, layers, view)
+    img = annotate(raw, view, layers, "0000 frame 12").astype(int)
+    # Each layer's colour where its box is. The renderer desaturates line colours (cyan comes
+    # out about (133, 218, 220)), so compare hues: the lit pixels' mean deviation from grey
+    # points the way of the layer's colour, and the truth's white stays grey.
+    def hue(c):
+        c = np.asarray(c, float)
+        d = c - c.mean()
+        return d / (np.linalg.norm(d) + 1e-9), c.max() - c.min()
+
+    for layer in layers:
+        col, row = view.project_bev(layer.boxes.params[:, :2])[0]
+        patch = raw[int(row) - 30:int(row) + 30, int(col) - 30:int(col) + 30].reshape(-1, 3)
+        lit = patch[patch.astype(int).sum(1) > 150]
+        assert len(lit) > 10, layer.name
+        (got, spread), (want, want_spread) = hue(lit.mean(0)), hue(layer.colors[0])
+        if want_spread == 0:
+            assert spread < 25, (layer.name, lit.mean(0))
+        else:
+            assert spread > 40 and got @ want > 0.9, (layer.name, lit.mean(0))
+    # The legend: the swatch of each layer at its row, top left.
+    for k, layer in enumerate(layers):
+        assert tuple(img[5 + 14 * k + 4, 10]) == tuple(int(v) for v in layer.colors[0]), layer.name
+    # The title, top right: light text on black; the id "7" in the track's colour beside it.
+    assert (img[2:16, -100:] > 200).all(axis=2).sum() > 20
+    col, row = view.project_bev(tracks.params[:, :2])[0]
+    near = img[int(row) - 8:int(row) + 10, int(col) + 6:int(col) + 20].reshape(-1, 3)
+    assert ((near[:, 0] > 200) & (near[:, 1] < 60) & (near[:, 2] > 200)).sum() > 3
