@@ -11,7 +11,12 @@ defaults in ``defaults/detector_pointrcnn.json`` come from PointRCNN on KITTI ``
   (x, y, z, yaw folded to [-pi/2, pi/2), l, w, h), LiDAR frame;
 - ``flip_rate``: fraction of matched detections whose yaw is off by more than pi/2;
 - ``tp_score`` / ``fp_score`` (mean, std) by occlusion level for matched ones, overall for false
-  positives; ``fp_per_frame``: mean number of unmatched detections per frame.
+  positives; ``fp_per_frame``: mean number of unmatched detections per frame;
+- ``fp_persistent_share`` and ``fp_persistent_frames``: the share of those false positives that
+  stay on one physical thing, and for how many frames on average (geometric), as a real
+  detector's do (a wall, a pole, an unlabelled or badly localised object). Fitted by simulation
+  so that the simulated tracker's false-positive-only tracks are as long as PointRCNN's on
+  KITTI (``scripts/fit_detector_model.py``; 0 and 1: every false positive on its own).
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ import numpy as np
 
 from ssda_core.data.boxes import CLASSES
 from ssda_core.data.geometry import fold_angle_half_pi, iou3d_matrix, wrap_angle
+from ssda_core.errors import ConfigError
 
 DISTANCE_BINS = (0.0, 20.0, 40.0, 1e9)
 
@@ -37,6 +43,13 @@ class ClassDetectorModel:
     fp_score: tuple[float, float]
     fp_per_frame: float
     mean_size: tuple[float, float, float]  # l, w, h of the class's truth boxes
+    fp_persistent_share: float = 0.0
+    fp_persistent_frames: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.fp_persistent_share <= 1.0 or self.fp_persistent_frames < 1.0:
+            raise ConfigError(f"detector model: fp_persistent_share must be in [0, 1] and fp_persistent_frames >= 1, "
+                              f"got {self.fp_persistent_share}, {self.fp_persistent_frames}")
 
     def rate(self, occlusion: np.ndarray, distance: np.ndarray) -> np.ndarray:
         table = np.asarray(self.detection_rate)

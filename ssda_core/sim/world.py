@@ -78,10 +78,16 @@ class SimConfig:
     fov_deg: float = 90.0
     frame_period: float = 0.1
     twin_fraction: float = 0.3
+    # Pedestrians walk in groups of 1 + Poisson(this) (each group's members are drawn from the
+    # actors' pedestrians): fitted by scripts/fit_detector_model.py so that the share of
+    # pedestrians with another within 2 m matches KITTI train's (0 = everyone alone).
+    pedestrian_group_mean: float = 0.65
 
     def __post_init__(self) -> None:
         if self.frames < 1:
             raise ConfigError(f"--frames must be at least 1, got {self.frames}")
+        if self.pedestrian_group_mean < 0:
+            raise ConfigError(f"pedestrian_group_mean must not be negative, got {self.pedestrian_group_mean}")
         if self.actors < 0:
             raise ConfigError(f"--actors must not be negative, got {self.actors}")
         unknown = [c for c in self.classes if c not in SIM_CLASSES]
@@ -338,6 +344,21 @@ class StaticGeometry:
     radii: np.ndarray
 
 
+@dataclass(frozen=True)
+class _VehiclePath:
+    """A vehicle's shape and path: world x, y, yaw (F,) and road coordinates s, d (F,)."""
+
+    shape: ActorShape
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    s: np.ndarray
+    d: np.ndarray
+    kind: str  # "twin", "parked" or "driving"
+    speed: float
+    direction: int
+
+
 def _heading_from_motion(x, y, fallback):
     # One sample has no motion to differentiate (a one-frame sequence): the fallback heading.
     dx, dy = (np.gradient(x), np.gradient(y)) if len(x) > 1 else (np.zeros_like(x), np.zeros_like(y))
@@ -437,59 +458,37 @@ class World:
         actors: list[Actor] = []
         cars: list[tuple[ActorShape, float, float, float, int]] = []  # shape, s0, d, v, direction
         labels = self._labels(rng, cfg.actors)
+        walkers: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # the current group's members still to place
+        # Vehicles placed so far, as (s, d) per frame in road coordinates and (length, width): a
+        # vehicle that would overlap one of them in any frame is left out (vehicles do not
+        # drive through each other; on KITTI no two cars' centres are within 2 m).
+        vehicles: list[tuple[np.ndarray, np.ndarray, float, float]] = []
+
+        def clear(s, d, size) -> bool:
+            s, d = np.broadcast_to(s, (n_frames,)), np.broadcast_to(d, (n_frames,))
+            for s2, d2, l2, w2 in vehicles:
+                if np.any((np.abs(s - s2) < (size[0] + l2) / 2 + 0.5) & (np.abs(d - d2) < (size[1] + w2) / 2 + 0.2)):
+                    return False
+            vehicles.append((s, d, float(size[0]), float(size[1])))
+            return True
+
         for label in labels:
             shape = random_shape(rng, label)
-            if label == "Car" and cars and rng.random() < cfg.twin_fraction:
-                base, bs0, bd, bv, bdir = cars[int(rng.integers(len(cars)))]
-                shape = twin_of(base, rng)
-                # Close parallel traffic: the twin drives beside its original.
-                lanes = self.LANES_FORWARD if bdir > 0 else self.LANES_BACKWARD
-                d = lanes[1] if bd == lanes[0] else lanes[0]
-                s = bs0 + rng.uniform(-4, 4) + bdir * bv * t
-                dd = np.full(n_frames, d)
-                x, y, yaw = self._world_track(s, dd, bdir)
-            elif label in ("Car", "Van", "Truck"):
-                parked = rng.random() < 0.15
-                direction = 1 if rng.random() < 0.6 else -1
-                s0 = float(ego_s[0] + rng.uniform(-30, 110) if direction > 0 else ego_s[0] + rng.uniform(10, 180))
-                if parked:
-                    d = float(rng.choice([-8.0, 8.0]))
-                    s = np.full(n_frames, s0)
-                    dd = np.full(n_frames, d)
-                    x, y, _ = self.road.pose(s, dd)
-                    yaw = self.road.pose(s, dd)[2] + (0 if d < 0 else np.pi)
-                    actors.append(Actor(len(actors), shape, x, y, wrap_angle(yaw), float(rng.uniform(0.3, 0.8))))
-                    continue
-                lanes = self.LANES_FORWARD if direction > 0 else self.LANES_BACKWARD
-                d0 = float(rng.choice(lanes))
-                v = rng.uniform(5.0, 15.0)
-                s = s0 + direction * speed_profile(rng, t, v, stop_prob=0.25)
-                dd = np.full(n_frames, d0)
-                if rng.random() < 0.3:  # lane change
-                    other = lanes[1] if d0 == lanes[0] else lanes[0]
-                    tc = rng.uniform(0, max(t[-1] - 1, 0.5))
-                    a = np.clip((t - tc) / 3.0, 0, 1)
-                    dd = d0 + (other - d0) * (3 * a**2 - 2 * a**3)
-                x, y, yaw = self._world_track(s, dd, direction)
-                if label == "Car":
-                    cars.append((shape, s0, d0, v, direction))
-            elif label == "Pedestrian":
-                if rng.random() < 0.35:  # crossing the road
-                    s_c = float(ego_s[0] + rng.uniform(15, 70))
-                    side = rng.choice([-1, 1])
-                    tc = rng.uniform(-3, max(t[-1] - 4, 0))
-                    speed = rng.uniform(1.0, 1.7)
-                    dd = side * (9.0 - np.clip(t - tc, 0, None) * speed)
-                    dd = np.maximum(dd, -9.0) if side > 0 else np.minimum(dd, 9.0)
-                    s = np.full(n_frames, s_c)
-                    x, y, _ = self.road.pose(s, dd)
-                    yaw = _heading_from_motion(x, y, self.road.pose(s, dd)[2] - side * np.pi / 2)
+            if label in ("Car", "Van", "Truck"):
+                # Up to 8 tries at a free place; a vehicle that finds none is left out.
+                for _ in range(8):
+                    path = self._vehicle(rng, shape, label, ego_s, cars)
+                    if clear(path.s, path.d, path.shape.size):
+                        break
                 else:
-                    direction = rng.choice([-1, 1])
-                    d = float(rng.choice([-7.2, 7.2]) + rng.uniform(-0.6, 0.6))
-                    s = ego_s[0] + rng.uniform(-10, 90) + direction * rng.uniform(0.8, 1.8) * t
-                    dd = np.full(n_frames, d)
-                    x, y, yaw = self._world_track(s, dd, direction)
+                    continue
+                shape, x, y, yaw = path.shape, path.x, path.y, path.yaw
+                if label == "Car" and path.kind == "driving":
+                    cars.append((shape, float(path.s[0]), float(path.d[0]), path.speed, path.direction))
+            elif label == "Pedestrian":
+                if not walkers:  # a new group; its other members are the next pedestrians drawn
+                    walkers = self._pedestrian_group(rng, ego_s, 1 + int(rng.poisson(cfg.pedestrian_group_mean)))
+                x, y, yaw = walkers.pop(0)
             else:  # cyclist on the lane edge
                 direction = 1 if rng.random() < 0.6 else -1
                 d = -3.9 if direction > 0 else 3.9
@@ -498,6 +497,72 @@ class World:
                 x, y, yaw = self._world_track(s, dd, direction)
             actors.append(Actor(len(actors), shape, x, y, wrap_angle(yaw), float(rng.uniform(0.3, 0.8))))
         return actors
+
+    def _vehicle(self, rng, shape: ActorShape, label: str, ego_s: np.ndarray, cars: list) -> "_VehiclePath":
+        """One try at a vehicle's path: a car's near-twin beside its original (``twin_fraction``
+        of cars), a parked vehicle (15 %) or one driving in a lane, braking, stopping, changing
+        lanes."""
+        cfg, t, n_frames = self.config, self.times, self.config.frames
+        if label == "Car" and cars and rng.random() < cfg.twin_fraction:
+            base, bs0, bd, bv, bdir = cars[int(rng.integers(len(cars)))]
+            twin = twin_of(base, rng)
+            # Close parallel traffic: the twin drives beside its original.
+            lanes = self.LANES_FORWARD if bdir > 0 else self.LANES_BACKWARD
+            d = lanes[1] if bd == lanes[0] else lanes[0]
+            s = bs0 + rng.uniform(-4, 4) + bdir * bv * t
+            dd = np.full(n_frames, d)
+            x, y, yaw = self._world_track(s, dd, bdir)
+            return _VehiclePath(twin, x, y, yaw, s, dd, "twin", bv, bdir)
+        parked = rng.random() < 0.15
+        direction = 1 if rng.random() < 0.6 else -1
+        s0 = float(ego_s[0] + rng.uniform(-30, 110) if direction > 0 else ego_s[0] + rng.uniform(10, 180))
+        if parked:
+            d = float(rng.choice([-8.0, 8.0]))
+            s = np.full(n_frames, s0)
+            dd = np.full(n_frames, d)
+            x, y, _ = self.road.pose(s, dd)
+            yaw = self.road.pose(s, dd)[2] + (0 if d < 0 else np.pi)
+            return _VehiclePath(shape, x, y, yaw, s, dd, "parked", 0.0, direction)
+        lanes = self.LANES_FORWARD if direction > 0 else self.LANES_BACKWARD
+        d0 = float(rng.choice(lanes))
+        v = rng.uniform(5.0, 15.0)
+        s = s0 + direction * speed_profile(rng, t, v, stop_prob=0.25)
+        dd = np.full(n_frames, d0)
+        if rng.random() < 0.3:  # lane change
+            other = lanes[1] if d0 == lanes[0] else lanes[0]
+            tc = rng.uniform(0, max(t[-1] - 1, 0.5))
+            a = np.clip((t - tc) / 3.0, 0, 1)
+            dd = d0 + (other - d0) * (3 * a**2 - 2 * a**3)
+        x, y, yaw = self._world_track(s, dd, direction)
+        return _VehiclePath(shape, x, y, yaw, s, dd, "driving", v, direction)
+
+    def _pedestrian_group(self, rng, ego_s: np.ndarray, size: int) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """(x, y, yaw) per frame of each of ``size`` pedestrians walking together: across the
+        road (35 %) or along a sidewalk, the others 0.6-1.1 m beside and a little behind or
+        ahead of the first (KITTI's pedestrians walk in groups: 63 % have another within 2 m)."""
+        t, n_frames = self.times, self.config.frames
+        offsets = [(0.0, 0.0)] + [(rng.choice([-1, 1]) * rng.uniform(0.6, 1.1) * ((k + 1) // 2), rng.uniform(-0.6, 0.6))
+                                  for k in range(1, size)]
+        out = []
+        if rng.random() < 0.35:  # crossing the road: beside each other along the road
+            s_c = float(ego_s[0] + rng.uniform(15, 70))
+            side = rng.choice([-1, 1])
+            tc = rng.uniform(-3, max(t[-1] - 4, 0))
+            speed = rng.uniform(1.0, 1.7)
+            for beside, behind in offsets:
+                dd = side * (9.0 + behind - np.clip(t - tc, 0, None) * speed)
+                dd = np.maximum(dd, -9.0 + behind) if side > 0 else np.minimum(dd, 9.0 - behind)
+                s = np.full(n_frames, s_c + beside)
+                x, y, _ = self.road.pose(s, dd)
+                out.append((x, y, _heading_from_motion(x, y, self.road.pose(s, dd)[2] - side * np.pi / 2)))
+        else:  # along a sidewalk: beside each other across it
+            direction = rng.choice([-1, 1])
+            d = float(rng.choice([-7.2, 7.2]) + rng.uniform(-0.6, 0.6))
+            s0, speed = ego_s[0] + rng.uniform(-10, 90), rng.uniform(0.8, 1.8)
+            for beside, behind in offsets:
+                s = s0 + behind + direction * speed * t
+                out.append(self._world_track(s, np.full(n_frames, d + beside), direction))
+        return out
 
     def _world_track(self, s, d, direction):
         x, y, h = self.road.pose(s, d)
@@ -523,6 +588,18 @@ def ray_directions(lidar: LidarConfig) -> np.ndarray:
     ce = np.cos(el)[:, None]
     d = np.stack([ce * np.cos(az)[None], ce * np.sin(az)[None], np.repeat(np.sin(el)[:, None], len(az), 1)], -1)
     return d.reshape(-1, 3).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class PersistentFalsePositives:
+    """One class's persistent false positives of a sequence: alive in frames [birth, death),
+    at world ``xy`` (E, 2) with world ``yaw`` (E,) and size l, w, h (E, 3)."""
+
+    birth: np.ndarray
+    death: np.ndarray
+    xy: np.ndarray
+    yaw: np.ndarray
+    size: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -629,7 +706,7 @@ class Simulator:
         points[:, 3] = np.clip(albedo * (0.3 + 0.7 * cos_inc) + rng.normal(0, 0.02, len(idx)), 0, 1)
 
         gt = self._ground_truth(i, near, pose, n_full, points)
-        dets = self._detect(rng, gt, points)
+        dets = self._detect(rng, gt, points, i)
         dets = replace(dets, frames=np.full(len(dets), i, np.int64))
         return SimFrame(i, float(w.times[i]), points, gt, dets, pose)
 
@@ -712,10 +789,73 @@ class Simulator:
             idx = idx[~points_in_boxes(points[idx], gt.params, margin=1.2).any(0)]
         return idx
 
-    def _detect(self, rng, gt: Boxes, points: np.ndarray) -> Boxes:
-        """The simulated detector: misses, noise, yaw flips, scores, false positives."""
+    @cached_property
+    def persistent_false_positives(self) -> dict[str, "PersistentFalsePositives"]:
+        """Per class, the false positives that stay on one static thing (a wall, a pole, a
+        building's face) for a while, drawn once per sequence from its own random stream:
+        births Poisson at ``fp_per_frame * share / frames`` a frame, lifetimes geometric with
+        mean ``fp_persistent_frames``, each on a static part in view at its birth."""
+        w, cfg = self.world, self.config
+        rng = np.random.default_rng([w.seed, w.sequence_id, 0xFA15E])
+        n = cfg.frames
+        out = {}
+        for c in cfg.classes:
+            model = self.detector.classes[c]
+            rate = model.fp_per_frame * model.fp_persistent_share / model.fp_persistent_frames
+            births = np.repeat(np.arange(n), rng.poisson(rate, n)) if rate > 0 else np.zeros(0, np.int64)
+            lifetimes = rng.geometric(1.0 / model.fp_persistent_frames, len(births))
+            xy = np.array([self._static_spot(rng, int(f)) for f in births]).reshape(-1, 2)
+            size = np.asarray(model.mean_size) * (1 + rng.normal(0, 0.1, (len(births), 3)))
+            out[c] = PersistentFalsePositives(births, births + lifetimes, xy, rng.uniform(-np.pi, np.pi, len(births)),
+                                              np.maximum(size, 0.2))
+        return out
+
+    def _static_spot(self, rng, i: int) -> tuple[float, float]:
+        """A world point (x, y) on the face, toward the ego, of a static part in view at frame
+        ``i`` (4-50 m, inside the field of view); a point in view at 4-50 m when none is."""
+        w = self.world
+        ox, oy, oyaw = w.ego_x[i], w.ego_y[i], w.ego_yaw[i]
+        foot = w.static.vertices[:, :4, :2].astype(np.float64)  # (P, 4, 2) footprints
+        d = w.static.centres - (ox, oy)
+        dist = np.hypot(d[:, 0], d[:, 1])
+        bearing = np.abs(wrap_angle(np.arctan2(d[:, 1], d[:, 0]) - oyaw))
+        ok = np.nonzero((dist > 4) & (dist < 50) & (bearing < math.radians(self.config.fov_deg / 2) * 0.9))[0]
+        if len(ok) == 0:
+            r, a = rng.uniform(4, 50), oyaw + rng.uniform(-1, 1) * math.radians(self.config.fov_deg / 2) * 0.9
+            return ox + r * math.cos(a), oy + r * math.sin(a)
+        corners = foot[int(ok[rng.integers(len(ok))])]
+        near = np.argsort(np.hypot(corners[:, 0] - ox, corners[:, 1] - oy))[:2]
+        p = corners[near[0]] + rng.uniform(0, 1) * (corners[near[1]] - corners[near[0]])
+        return float(p[0]), float(p[1])
+
+    def _persistent_boxes(self, i: int, c: str, rng) -> np.ndarray:
+        """(K, 7) sensor-frame boxes of class ``c``'s persistent false positives alive and in
+        view at frame ``i``, with the class's detection noise on centre and yaw."""
+        fp = self.persistent_false_positives[c]
+        alive = np.nonzero((fp.birth <= i) & (i < fp.death))[0]
+        if len(alive) == 0:
+            return np.zeros((0, 7))
+        w, model = self.world, self.detector.classes[c]
+        cos, sin = math.cos(w.ego_yaw[i]), math.sin(w.ego_yaw[i])
+        dx, dy = fp.xy[alive, 0] - w.ego_x[i], fp.xy[alive, 1] - w.ego_y[i]
+        x, y = cos * dx + sin * dy, -sin * dx + cos * dy
+        keep = (x > 2) & (np.hypot(x, y) > 4) & (np.abs(np.arctan2(y, x)) < math.radians(self.config.fov_deg / 2))
+        std = np.asarray(model.error_std)
+        k = int(keep.sum())
+        size = fp.size[alive][keep]
+        return np.column_stack([
+            x[keep] + rng.normal(0, std[0], k), y[keep] + rng.normal(0, std[1], k),
+            -self.config.lidar.sensor_height + size[:, 2] / 2,
+            wrap_angle(fp.yaw[alive][keep] - w.ego_yaw[i] + rng.normal(0, std[3], k)), size,
+        ])
+
+    def _detect(self, rng, gt: Boxes, points: np.ndarray, i: int = 0) -> Boxes:
+        """The simulated detector: misses, noise, yaw flips, scores, false positives (on
+        clutter points of the frame, and the persistent ones of frame ``i``)."""
         rows, names, scores = [], [], []
         clutter = None
+        # Its own stream per frame: the persistent false positives leave the others' draws as they were.
+        rng_persistent = np.random.default_rng([self.world.seed, self.world.sequence_id, i, 0xFA15E])
         for c in self.config.classes:
             model = self.detector.classes[c]
             sel = np.nonzero(gt.class_names == c)[0]
@@ -737,8 +877,12 @@ class Simulator:
                     rows.append(b)
                     names.append(c)
                     scores.append(score[j])
-            # False positives on clutter: boxes on LiDAR points in view that lie in no truth box.
-            n_fp = rng.poisson(model.fp_per_frame)
+            for b in self._persistent_boxes(i, c, rng_persistent):
+                rows.append(b)
+                names.append(c)
+                scores.append(model.fp_score[0] + model.fp_score[1] * rng_persistent.normal())
+            # The other false positives, on clutter: boxes on LiDAR points in view in no truth box.
+            n_fp = rng.poisson(model.fp_per_frame * (1.0 - model.fp_persistent_share))
             if n_fp:
                 if clutter is None:
                     clutter = self._clutter_points(points, gt)

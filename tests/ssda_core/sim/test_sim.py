@@ -8,7 +8,7 @@ from conftest import run_cli
 from ssda_core.data.geometry import fold_angle_half_pi, iou3d_matrix
 from ssda_core.errors import ConfigError
 from ssda_core.sim.detector_model import DetectorModel
-from ssda_core.sim.world import SimConfig, SimulatedSequence, random_shape, twin_of, write_dataset
+from ssda_core.sim.world import LidarConfig, SimConfig, SimulatedSequence, random_shape, twin_of, write_dataset
 from ssda_core.tracking.tracker import greedy_match
 
 
@@ -112,9 +112,44 @@ def test_detector_statistics_match_its_model():
     # Centre and yaw error spreads within 20 % of the configured ones.
     assert err[:, :2].std(0) == pytest.approx(np.asarray(car.error_std[:2]), rel=0.2)
     assert err[:, 3].std() == pytest.approx(car.error_std[3], rel=0.2)
-    # False positives per frame: Poisson mean within 4 standard errors.
-    lam = car.fp_per_frame
-    assert abs(fps / seq.num_frames - lam) < 4 * np.sqrt(lam / seq.num_frames)
+    # False positives per frame: the model's mean within 4 standard errors. The persistent ones
+    # come in runs (births Poisson, lifetimes geometric with mean m): the count over the frames
+    # is compound Poisson, its variance lam * ((1 - share) + share * (2 - 1/m) * m) per frame.
+    lam, share, m = car.fp_per_frame, car.fp_persistent_share, car.fp_persistent_frames
+    spread = (1 - share) + share * (2 - 1 / m) * m
+    assert abs(fps / seq.num_frames - lam) < 4 * np.sqrt(lam * spread / seq.num_frames)
+
+
+def test_association_is_as_hard_as_on_kitti():
+    """The statistics the world and the detector are fitted to (scripts/fit_detector_model.py,
+    on seed 0), measured on other sequences (seed 1) against KITTI train's with PointRCNN: the
+    length of false-positive-only tracks, how often a false positive persists, how close
+    pedestrians walk. The simulator without persistent false positives and pedestrian groups
+    fails it (longer than 5: 2.5 % against 6.0 %; pedestrians within 2 m: 2 % against 63 %; cars
+    within 2 m of another: 9-20 %)."""
+    from importlib import resources
+
+    from ssda_core.evaluation.hardness import association_hardness
+
+    targets = json.loads(resources.files("ssda_core").joinpath("defaults/detector_pointrcnn.json").read_text())
+    kitti = targets["source"]["association_targets"]
+    seqs = [SimulatedSequence(SimConfig(frames=100), seed=1, sequence_id=i) for i in range(6)]
+    sim = association_hardness(seqs, "simulated", ("Car", "Pedestrian", "Cyclist")).numbers()
+    assert sim["fp_tracks"] > 1000
+    # Measured here: 2.26 and 5.5 % (Car persistence 30.2 %). The fit's residual (2.27 on its
+    # own world) and the spread between sequences (0.2) set the bounds; the simulator before
+    # the fit gave 1.90-2.03 and 1.7-2.5 %.
+    assert sim["fp_track_length_mean"] == pytest.approx(kitti["fp_track_length_mean"], abs=0.3)
+    assert sim["fp_tracks_longer_than_5"] == pytest.approx(kitti["fp_tracks_longer_than_5"], abs=0.025)
+    assert sim["classes"]["Car"]["fp_persistence"] == pytest.approx(kitti["classes"]["Car"]["fp_persistence"], abs=0.06)
+    # Vehicles never overlap: on KITTI no two cars' centres are within 2 m.
+    assert sim["classes"]["Car"]["neighbour_under_2m"] == 0.0
+    # Pedestrians: a sequence holds about 4, so many sequences, with a coarse LiDAR (which
+    # boxes are labelled does not depend on the points). Measured here: 0.688 against 0.634.
+    coarse = SimConfig(frames=60, lidar=LidarConfig(beams=8, azimuth_steps=256))
+    walkers = association_hardness([SimulatedSequence(coarse, seed=1, sequence_id=i) for i in range(30)], "simulated",
+                                   ("Pedestrian",)).numbers()["classes"]["Pedestrian"]
+    assert walkers["neighbour_under_2m"] == pytest.approx(kitti["classes"]["Pedestrian"]["neighbour_under_2m"], abs=0.12)
 
 
 def test_interrupted_run_leaves_nothing_under_the_final_name(tmp_path):
