@@ -628,9 +628,12 @@ def report(
     split: str | None = SplitOpt("val"),
     out: Path = typer.Option(Path("report.html"), help="The HTML page to write (self-contained)."),
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
-    as_json: bool = typer.Option(False, "--json", help="Print the numbers as JSON: class|all -> mean_conf_correct, ..."),
+    as_json: bool = typer.Option(False, "--json", help="Print the numbers as JSON: class|all -> mean_conf_correct, ..., "
+                                 "kinds (counts of correct, id_switch, truth_to_fp, fp_to_fp), association_errors and "
+                                 "carried_false_positives (mean AC of each against the correct ones, AUROC), missed."),
 ) -> None:
-    """Confidence vs correctness: judge every association against ground truth; write an HTML report."""
+    """Confidence vs correctness: judge every association against ground truth (correct, ID switch, object <-> false
+    positive, false positive carried on, missed match); write an HTML report."""
     from ssda_core.data.datasets import open_dataset
     from ssda_core.evaluation.judgement import judge_sequences, report_numbers
     from ssda_viz.report import render_report, write_report
@@ -643,17 +646,23 @@ def report(
     if any(s.gt is None for s in seqs):
         fail(f"{dataset}: the report needs ground truth, and a sequence of the split has none")
     with _progress(len(seqs), "judging sequences") as advance:
-        judged = judge_sequences(seqs, detections, classes=class_names, on_sequence=advance)
-    numbers = report_numbers(judged, class_names)
+        missed: list = []
+        judged = judge_sequences(seqs, detections, classes=class_names, on_sequence=advance, missed=missed)
+    numbers = report_numbers(judged, class_names, missed)
     title = f"Association confidence vs correctness: {ds.name}, detections {detections}, split {split or 'all'}"
     write_report(out, render_report(title, judged, numbers))
     if as_json:
-        keys = ("mean_conf_correct", "mean_conf_incorrect", "auroc", "n_correct", "n_incorrect")
-        typer.echo(json.dumps({c: {k: v[k] for k in keys} for c, v in numbers["ac"].items()}, indent=2))
+        keys = ("mean_conf_correct", "mean_conf_incorrect", "auroc", "n_correct", "n_incorrect", "kinds",
+                "association_errors", "carried_false_positives")
+        typer.echo(json.dumps({c: {**{k: v[k] for k in keys}, "missed": numbers["missed"].get(c, 0)}
+                               for c, v in numbers["ac"].items()}, indent=2))
     else:
         a = numbers["ac"]["all"]
+        e, fp = a["association_errors"], a["carried_false_positives"]
         typer.echo(f"AC: correct {a['mean_conf_correct']:.3f} vs incorrect {a['mean_conf_incorrect'] or float('nan'):.3f}, "
-                   f"AUROC {a['auroc']:.3f} ({a['n_correct']} correct, {a['n_incorrect']} incorrect); wrote {out}")
+                   f"AUROC {a['auroc'] or float('nan'):.3f} ({a['n_correct']} correct, {a['n_incorrect']} incorrect: "
+                   f"{e['n']} association errors, AUROC {e['auroc'] or float('nan'):.3f}; {fp['n']} false positives carried on, "
+                   f"AUROC {fp['auroc'] or float('nan'):.3f}; {numbers['missed']['all']} missed matches); wrote {out}")
 
 
 @app.command()

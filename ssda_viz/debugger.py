@@ -14,6 +14,7 @@ import numpy as np
 from ssda_core.data.base import frame_detections
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.geometry import point_box_labels
+from ssda_core.evaluation.judgement import KINDS, MISSED, association_kinds, missed_matches
 from ssda_core.tracking.tracker import Tracker, TrackerConfig
 
 from . import recording as R
@@ -45,8 +46,11 @@ class RecordSummary:
     frames: int = 0
     boxes_per_frame: list[int] = field(default_factory=list)  # reported tracks
     matrix_shapes: list[dict[str, tuple[int, int]]] = field(default_factory=list)
-    errors: int = 0
+    errors: int = 0  # error-log lines of association errors and missed matches
     id_switches: int = 0
+    # Associations per kind (ssda_core.evaluation.judgement.KINDS) and missed matches: the
+    # report's counts for the same sequence (a test).
+    judgement: dict[str, int] = field(default_factory=lambda: {k: 0 for k in (*KINDS, MISSED)})
     renders: list[Path] = field(default_factory=list)
     contact_sheet: Path | None = None
 
@@ -219,8 +223,11 @@ class _FrameLogger:
             R.log_heatmap(out_columns, f"{base}/heatmap", c, record.mahalanobis, matched > 0, self._gates[c],
                           [f"track {i}" for i in record.track_ids], [f"d{j} {dets.scores[j]:.2f}" for j in record.detection_indices])
             if det_truth is not None:
-                errs = _judge_record(judge, record, det_truth, f)
-                for _kind, row, col, text in errs:
+                errs = _judge_record(judge, record, det_truth, f, summary.judgement)
+                for kind, row, col, text in errs:
+                    if kind == "fp_to_fp":  # a detection error carried on: logged, not drawn as an error
+                        R.log_error(out_columns, text, "INFO")
+                        continue
                     R.log_error(out_columns, text)
                     summary.errors += 1
                     if row is not None:
@@ -259,39 +266,41 @@ class _FrameLogger:
         R.log_points(self._rec, xyz, colors)
 
 
-def _judge_record(judge: R.Judge, record, det_truth: np.ndarray, frame: int):
-    """Judge one class's associations of a frame; update the judge. Returns error rows
-    (kind, row or None, column or None, text)."""
+def _judge_record(judge: R.Judge, record, det_truth: np.ndarray, frame: int, counts: dict[str, int]):
+    """Judge one class's associations of a frame by the library's one judgement
+    (:func:`ssda_core.evaluation.judgement.association_kinds`, :func:`missed_matches`); update
+    the judge and ``counts``. Returns a line per association that is not correct and per missed
+    match: (kind, row or None, column or None, text)."""
     errors = []
-    matched_rows = set()
     truth_cols = det_truth[record.detection_indices] if len(record.detection_indices) else np.zeros(0, np.int64)
-    for (row, col), ac in zip(record.matches, record.confidence):
+    rows = record.matches[:, 0] if len(record.matches) else np.zeros(0, np.int64)
+    cols = record.matches[:, 1] if len(record.matches) else np.zeros(0, np.int64)
+    before = np.array([judge.track_object.get(int(record.track_ids[r]), -1) for r in rows], np.int64)
+    after = truth_cols[cols] if len(cols) else np.zeros(0, np.int64)
+    kinds = association_kinds(before, after)
+    missed = missed_matches(record.track_ids, rows, judge.track_object, truth_cols)
+    for row, col, ac, prev, now, kind in zip(rows, cols, record.confidence, before, after, kinds):
         tid = int(record.track_ids[row])
-        now = int(truth_cols[col])
-        prev = judge.track_object.get(tid, -1)
-        matched_rows.add(int(row))
-        if now >= 0 and now == prev:
-            judge.correct_ac.append(float(ac))
-        else:
-            judge.incorrect_ac.append(float(ac))
-        if now != prev:  # a false positive carried on by a false-positive track is no news
-            errors.append(("wrong", int(row), int(col),
-                           f"frame {frame} {record.class_name}: track {tid} (object {prev}) matched detection {int(record.detection_indices[col])} "
-                           f"(object {now}) with AC {ac:.2f}"))
-        _assign(judge, tid, now)
-    # Missed: a live track whose object is detected this frame but was not matched to it.
-    for row, tid in enumerate(record.track_ids):
-        prev = judge.track_object.get(int(tid), -1)
-        if row in matched_rows or prev < 0:
-            continue
-        cols = np.nonzero(truth_cols == prev)[0]
-        if len(cols):
-            errors.append(("missed", row, int(cols[0]),
-                           f"frame {frame} {record.class_name}: track {int(tid)} (object {prev}) missed detection "
-                           f"{int(record.detection_indices[cols[0]])} of the same object"))
+        counts[kind] += 1
+        (judge.correct_ac if kind == "correct" else judge.incorrect_ac).append(float(ac))
+        if kind != "correct":
+            errors.append((kind, int(row), int(col),
+                           f"frame {frame} {record.class_name} {KIND_WORDS[kind]}: track {tid} (object {prev}) matched detection "
+                           f"{int(record.detection_indices[col])} (object {now}) with AC {ac:.2f}"))
+        _assign(judge, tid, int(now))
+    for row, col in missed:
+        counts[MISSED] += 1
+        tid = int(record.track_ids[row])
+        errors.append((MISSED, row, col, f"frame {frame} {record.class_name} {KIND_WORDS[MISSED]}: track {tid} (object "
+                       f"{judge.track_object[tid]}) missed detection {int(record.detection_indices[col])} of the same object"))
     for tid, col in zip(record.born, record.born_detections):
         _assign(judge, int(tid), int(truth_cols[col]) if len(truth_cols) else -1)
     return errors
+
+
+# How the error log names each kind.
+KIND_WORDS = {"id_switch": "ID switch", "truth_to_fp": "object <-> false positive",
+              "fp_to_fp": "false positive carried on", MISSED: "missed match"}
 
 
 def _assign(judge: R.Judge, track_id: int, truth: int) -> None:

@@ -8,8 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ssda_core.evaluation.judgement import Judged
+from ssda_core.evaluation.judgement import ERROR_KINDS, Judged
 from ssda_viz.recording import CORRECT_RGB, INCORRECT_RGB
+
+KIND_NAMES = {"correct": "correct", "id_switch": "ID switch", "truth_to_fp": "object / false positive",
+              "fp_to_fp": "false positive carried on"}
 
 # The judgement's colours, the same as the recording's.
 CORRECT, INCORRECT = ("#{:02x}{:02x}{:02x}".format(*c) for c in (CORRECT_RGB, INCORRECT_RGB))
@@ -77,9 +80,19 @@ def render_report(title: str, judged: dict[int, Judged], numbers: dict, worst: i
            "td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}th{background:#f3f3f3}"
            ".row{display:flex;flex-wrap:wrap;gap:12px}</style></head><body>",
            f"<h1>{html.escape(title)}</h1>",
-           "<p>An association is <b>correct</b> when the matched detection and the track's previous detection belong "
-           "to the same ground-truth object (detections assigned to truth by 3D IoU &ge; 0.25). CAC at k judges the two "
-           "detections k associations apart.</p>",
+           "<p>Each association links a track's previous detection to the detection it is matched to now. Detections "
+           "are assigned to ground-truth objects by 3D IoU &ge; 0.25 within a class; a detection with no object is a "
+           "<b>false positive</b>, written object <b>-1</b>. Track ids are the tracker's (a track keeps its id while it "
+           "lives). The judgement (one for the report, the debugger and <code>report --json</code>): <b>correct</b> "
+           "(the same object at both ends); <b>ID switch</b> (two different objects); <b>object &harr; false positive</b> "
+           "(an object at one end, a false positive at the other); <b>false positive carried on</b> (false positives at "
+           "both ends: a detection error carried on, not an association between objects); and, without an AC, "
+           "<b>missed match</b> (a live track whose object is detected but not matched to it). <i>Incorrect</i> is every "
+           "association that is not correct; the <i>association errors</i> are ID switches and object &harr; false "
+           "positive.</p><p><b>AC</b>: the association confidence, from the ratio of the matched distance to its nearest "
+           "competitors (1: unambiguous). <b>CAC</b> at k: the product of the k ACs between two detections of a track "
+           "k associations apart, judged on those two. <b>AUROC</b>: the probability that a random correct association "
+           "has a higher confidence than a random incorrect one (0.5: no separation, 1: perfect).</p>",
            "<h2>Numbers</h2><table><tr><th>confidence</th><th>class</th><th>mean correct</th><th>mean incorrect</th>"
            "<th>AUROC</th><th>n correct</th><th>n incorrect</th></tr>"]
     for k, groups in numbers["cac"].items():
@@ -88,6 +101,23 @@ def render_report(title: str, judged: dict[int, Judged], numbers: dict, worst: i
             out.append(f"<tr><td>{name}</td><td>{cls}</td><td>{_fmt(s['mean_conf_correct'])}</td><td>{_fmt(s['mean_conf_incorrect'])}</td>"
                        f"<td>{_fmt(s['auroc'])}</td><td>{s['n_correct']}</td><td>{s['n_incorrect']}</td></tr>")
     out.append("</table>")
+    all_ac = numbers["ac"]["all"]
+    kinds = all_ac.get("kinds", {})
+    missed = numbers.get("missed", {}).get("all", 0)
+    out.append("<h2>Every association judged (AC, all classes)</h2><table><tr><th>correct</th><th>ID switch</th>"
+               "<th>object &harr; false positive</th><th>false positive carried on</th><th>missed match</th></tr>"
+               f"<tr><td>{kinds.get('correct', 0)}</td><td>{kinds.get('id_switch', 0)}</td><td>{kinds.get('truth_to_fp', 0)}</td>"
+               f"<td>{kinds.get('fp_to_fp', 0)}</td><td>{missed}</td></tr></table>")
+    out.append("<h2>Does confidence separate? Correct associations against each kind of error (AC)</h2><table><tr><th>class</th>"
+               "<th>against</th><th>n</th><th>mean AC correct</th><th>mean AC of these</th><th>AUROC</th></tr>")
+    for cls in [*classes, "all"]:
+        for key, name in (("association_errors", "association errors"), ("carried_false_positives", "false positives carried on")):
+            sep = numbers["ac"][cls].get(key)
+            if sep is not None:
+                out.append(f"<tr><td>{cls}</td><td>{name}</td><td>{sep['n']}</td><td>{_fmt(sep['mean_conf_correct'])}</td>"
+                           f"<td>{_fmt(sep['mean_conf_these'])}</td><td>{_fmt(sep['auroc'])}</td></tr>")
+    out.append("</table><p>The paper (Figure 3b) reports mean AC 0.80 against 0.39 with ground-truth boxes as detections "
+               "and 0.40 against 0.16 with a detector.</p>")
     out.append("<h2>AC of correct and incorrect associations (the paper's Figure 3b)</h2><div class='row'>")
     for cls in [*classes, "all"]:
         j = ac if cls == "all" else ac.select(ac.class_name == cls)
@@ -99,12 +129,14 @@ def render_report(title: str, judged: dict[int, Judged], numbers: dict, worst: i
     for cls in [*classes, "all"]:
         out.append(_reliability_svg(f"reliability-{cls}", f"AC reliability, {cls}", numbers["ac"][cls]["reliability"]))
     out.append("</div>")
-    wrong = ac.select(~ac.correct)
+    wrong = ac.select(np.isin(ac.kind, ERROR_KINDS))
     order = np.argsort(-wrong.confidence, kind="stable")[:worst]
-    out.append("<h2>Most confident wrong associations</h2><table><tr><th>AC</th><th>class</th><th>sequence</th><th>frame</th>"
+    out.append("<h2>Most confident association errors (ID switches, object &harr; false positive)</h2><table><tr><th>AC</th>"
+               "<th>kind</th><th>class</th><th>sequence</th><th>frame</th>"
                "<th>track</th><th>object before</th><th>object after</th><th>where to look</th></tr>")
     for i in order:
-        out.append(f"<tr><td>{wrong.confidence[i]:.3f}</td><td>{wrong.class_name[i]}</td><td>{wrong.sequence[i]}</td><td>{wrong.frame[i]}</td>"
+        out.append(f"<tr><td>{wrong.confidence[i]:.3f}</td><td>{KIND_NAMES[wrong.kind[i]]}</td><td>{wrong.class_name[i]}</td>"
+                   f"<td>{wrong.sequence[i]}</td><td>{wrong.frame[i]}</td>"
                    f"<td>{wrong.track[i]}</td><td>{wrong.object_before[i]}</td><td>{wrong.object_after[i]}</td>"
                    f"<td>ssda-viz sequence ... --seq {wrong.sequence[i]}: /world/errors, /log/errors at frame {wrong.frame[i]}</td></tr>")
     out.append("</table></body></html>")

@@ -1,10 +1,24 @@
-"""Association confidence against correctness.
+"""Association confidence against correctness: one judgement of every association, used by
+the report, the debugger, the experiment's pseudo-label analysis and ``report --json``.
 
-Every association the tracker makes is judged against ground truth: correct when the matched
-detection and the track's previous detection belong to the same ground-truth object
-(detections are assigned to truth by 3D IoU >= 0.25, greedily, within a class). Across k
-frames of a track, the cumulative confidence CAC (the product of the k ACs between two of its
-detections) is judged the same way on the two end detections.
+Detections are assigned to truth by 3D IoU >= 0.25, greedily, within a class (-1: no truth
+object, a false positive). An association links a track's previous detection (object
+``before``) to the detection it is matched to now (object ``after``); its kind
+(:func:`association_kinds`, :data:`KINDS`):
+
+- ``correct``: the same truth object at both ends;
+- ``id_switch``: two different truth objects;
+- ``truth_to_fp``: a truth object at one end, a false positive at the other (a track jumping
+  between an object and clutter);
+- ``fp_to_fp``: false positives at both ends: a detection error carried on, not an association
+  between objects (whether the two boxes are the same physical thing is not known: they match
+  no labelled object);
+
+and a live track whose object is detected in a frame without being matched to it is a
+``missed`` match (:data:`MISSED`; no AC). "Incorrect" is every kind but ``correct``; the
+association errors proper are ``id_switch`` and ``truth_to_fp``. Across k frames of a track,
+the cumulative confidence CAC (the product of the k ACs between two of its detections) is
+judged the same way on the two end detections.
 """
 
 from __future__ import annotations
@@ -19,6 +33,33 @@ from ssda_core.data.geometry import iou3d_matrix
 from ssda_core.tracking.tracker import Tracker, TrackerConfig, greedy_match
 
 CAC_STEPS = (1, 2, 5, 10)
+KINDS = ("correct", "id_switch", "truth_to_fp", "fp_to_fp")
+ERROR_KINDS = ("id_switch", "truth_to_fp")  # association errors between objects
+MISSED = "missed"
+
+
+def association_kinds(before: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """The kind (:data:`KINDS`) of associations from truth objects ``before`` (N,) to ``after``
+    (N,) (-1: a false positive)."""
+    before, after = np.asarray(before, np.int64), np.asarray(after, np.int64)
+    return np.select([(before >= 0) & (before == after), (before >= 0) & (after >= 0), (before >= 0) | (after >= 0)],
+                     ["correct", "id_switch", "truth_to_fp"], "fp_to_fp").astype("<U11")
+
+
+def missed_matches(track_ids: np.ndarray, matched_rows, track_object: dict[int, int], truth_of_columns: np.ndarray) -> list[tuple[int, int]]:
+    """(row, column) of each live track (``track_ids`` (T,), rows of a class's matrix) left
+    unmatched this frame although its object (``track_object``: track id -> truth object of its
+    last detection) is detected (``truth_of_columns`` (D,): the truth object of each column)."""
+    out = []
+    matched = set(int(r) for r in matched_rows)
+    for row, tid in enumerate(track_ids):
+        prev = track_object.get(int(tid), -1)
+        if row in matched or prev < 0:
+            continue
+        cols = np.nonzero(truth_of_columns == prev)[0]
+        if len(cols):
+            out.append((row, int(cols[0])))
+    return out
 
 
 def assign_to_truth(dets: Boxes, gt: Boxes | None, min_iou: float = 0.25) -> np.ndarray:
@@ -39,7 +80,8 @@ class Judged:
     """Judged associations (or k-step pairs), as columns.
 
     confidence (N,), correct (N,) bool, class_name (N,), sequence (N,), frame (N,) the frame of
-    the later detection, track (N,), object_before (N,), object_after (N,) (-1: no truth object).
+    the later detection, track (N,), object_before (N,), object_after (N,) (-1: no truth object),
+    kind (N,) (:data:`KINDS`).
     """
 
     confidence: np.ndarray
@@ -50,6 +92,7 @@ class Judged:
     track: np.ndarray
     object_before: np.ndarray
     object_after: np.ndarray
+    kind: np.ndarray
 
     def __len__(self) -> int:
         return len(self.confidence)
@@ -63,8 +106,11 @@ class Judged:
         return Judged(*(np.concatenate([getattr(p, f) for p in parts]) for f in Judged.__dataclass_fields__))
 
 
-def judge_sequence(sequence, source: str, config: TrackerConfig | None = None, classes=CLASSES, steps=CAC_STEPS) -> dict[int, Judged]:
-    """Run the tracker over a sequence and judge it: k -> judged k-step pairs (k = 1 is AC)."""
+def judge_sequence(sequence, source: str, config: TrackerConfig | None = None, classes=CLASSES, steps=CAC_STEPS,
+                   missed: list | None = None) -> dict[int, Judged]:
+    """Run the tracker over a sequence and judge it: k -> judged k-step pairs (k = 1 is AC).
+    ``missed`` (optional): a list to which each missed match is appended as (class, sequence,
+    frame, track, truth object)."""
     tracker = Tracker(config, classes)
     history: dict[int, list[tuple[int, float, int, str]]] = {}  # track -> [(frame, AC, truth object, class)]
     timestamps = sequence.timestamps
@@ -74,6 +120,11 @@ def judge_sequence(sequence, source: str, config: TrackerConfig | None = None, c
         truth = assign_to_truth(dets, frame.gt) if source != "gt" else dets.track_ids
         out = tracker.step(f, float(timestamps[f]), dets)
         for rec in out.records:
+            if missed is not None:
+                last = {tid: h[-1][2] for tid in map(int, rec.track_ids) if (h := history.get(tid))}
+                cols_truth = truth[rec.detection_indices] if len(rec.detection_indices) else np.zeros(0, np.int64)
+                for row, col in missed_matches(rec.track_ids, rec.matches[:, 0] if len(rec.matches) else [], last, cols_truth):
+                    missed.append((rec.class_name, sequence.name, f, int(rec.track_ids[row]), int(cols_truth[col])))
             for (row, col), ac in zip(rec.matches, rec.confidence):
                 j = rec.detection_indices[col]
                 history.setdefault(int(rec.track_ids[row]), []).append((f, float(ac), int(truth[j]), rec.class_name))
@@ -99,19 +150,20 @@ def judge_sequence(sequence, source: str, config: TrackerConfig | None = None, c
             cols["track"].append(np.full(len(i), tid))
             cols["object_before"].append(before)
             cols["object_after"].append(after)
+            cols["kind"].append(association_kinds(before, after))
         empty = {"confidence": np.zeros(0), "correct": np.zeros(0, bool), "class_name": np.zeros(0, str),
                  "sequence": np.zeros(0, str), "frame": np.zeros(0, np.int64), "track": np.zeros(0, np.int64),
-                 "object_before": np.zeros(0, np.int64), "object_after": np.zeros(0, np.int64)}
+                 "object_before": np.zeros(0, np.int64), "object_after": np.zeros(0, np.int64), "kind": np.zeros(0, "<U11")}
         out[k] = Judged(**{n: np.concatenate(v) if v else empty[n] for n, v in cols.items()})
     return out
 
 
 def judge_sequences(sequences, source: str, config: TrackerConfig | None = None, classes=CLASSES, steps=CAC_STEPS,
-                    on_sequence=None) -> dict[int, Judged]:
+                    on_sequence=None, missed: list | None = None) -> dict[int, Judged]:
     """:func:`judge_sequence` over many sequences, each k's pairs concatenated."""
     parts: dict[int, list[Judged]] = {}
     for seq in sequences:
-        for k, j in judge_sequence(seq, source, config, classes, steps).items():
+        for k, j in judge_sequence(seq, source, config, classes, steps, missed).items():
             parts.setdefault(k, []).append(j)
         if on_sequence is not None:
             on_sequence()
@@ -132,8 +184,21 @@ def auroc(scores: np.ndarray, positive: np.ndarray) -> float:
     return float((ranks[positive].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
 
 
+def separation(j: Judged, kinds: tuple[str, ...]) -> dict:
+    """How well the confidence tells correct associations from those of ``kinds``: the mean
+    confidence of each and the AUROC of confidence as a detector of correct ones among both."""
+    ok, bad = j.kind == "correct", np.isin(j.kind, kinds)
+    both = ok | bad
+    a = auroc(j.confidence[both], ok[both])
+    return {"mean_conf_correct": float(j.confidence[ok].mean()) if ok.any() else None,
+            "mean_conf_these": float(j.confidence[bad].mean()) if bad.any() else None,
+            "n": int(bad.sum()), "auroc": None if np.isnan(a) else a}
+
+
 def summarize(j: Judged, bins: int = 10) -> dict:
-    """Numbers of one group: means, AUROC, counts, the reliability curve."""
+    """Numbers of one group: means, AUROC, counts (per kind too), the separation of correct
+    associations from association errors and from carried false positives, the reliability
+    curve."""
     c, ok = j.confidence, j.correct
     edges = np.linspace(0, 1, bins + 1)
     which = np.clip(np.digitize(c, edges) - 1, 0, bins - 1)
@@ -148,15 +213,22 @@ def summarize(j: Judged, bins: int = 10) -> dict:
         "auroc": None if np.isnan(a := auroc(c, ok)) else a,
         "n_correct": int(ok.sum()),
         "n_incorrect": int((~ok).sum()),
+        "kinds": {k: int((j.kind == k).sum()) for k in KINDS},
+        "association_errors": separation(j, ERROR_KINDS),
+        "carried_false_positives": separation(j, ("fp_to_fp",)),
         "reliability": reliability,
     }
 
 
-def report_numbers(judged: dict[int, Judged], classes=CLASSES) -> dict:
-    """{"ac": {class|all: summary}, "cac": {k: {class|all: summary}}}."""
+def report_numbers(judged: dict[int, Judged], classes=CLASSES, missed: list | None = None) -> dict:
+    """{"ac": {class|all: summary}, "cac": {k: {class|all: summary}}, "missed": {class|all: count}}
+    (``missed`` as :func:`judge_sequences` collects it; counts 0 without it)."""
     def by_class(j: Judged) -> dict:
         out = {c: summarize(j.select(j.class_name == c)) for c in classes if (j.class_name == c).any()}
         out["all"] = summarize(j)
         return out
 
-    return {"ac": by_class(judged[1]), "cac": {str(k): by_class(v) for k, v in judged.items()}}
+    rows = missed or []
+    counts = {c: sum(1 for m in rows if m[0] == c) for c in classes}
+    counts["all"] = len(rows)
+    return {"ac": by_class(judged[1]), "cac": {str(k): by_class(v) for k, v in judged.items()}, "missed": counts}

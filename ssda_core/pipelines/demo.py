@@ -124,11 +124,12 @@ def run_demo_pipeline(out: str | Path, config: DemoConfig = DemoConfig(), device
     write_text_atomic(out / "mot.json", json.dumps({k: table[k] for k in ("motion", "motion + score", "motion + score + appearance")},
                                                    indent=2) + "\n")
     stage("judging every association of the test split against the truth")
-    judged = judge_sequences(ds.sequences("test"), "simulated")
+    missed: list = []
+    judged = judge_sequences(ds.sequences("test"), "simulated", missed=missed)
     return DemoResult(out, data, ds, model, compute, {k: 100.0 * float(v.mean()) for k, v in correct.items()},
                       len(trials), int(len(np.unique(groups))), sot_effect, table,
                       claims.get("appearance in tracking: AMOTA vs motion"), table["test_sequences"], judged,
-                      report_numbers(judged), time.perf_counter() - start)
+                      report_numbers(judged, missed=missed), time.perf_counter() - start)
 
 
 def effect_words(c: Claim | None, unit: str) -> str:

@@ -30,6 +30,7 @@ from ssda_core.embedding.sot import collect_trials, trial_choices
 from ssda_core.embedding.train import TrainConfig, TripletIndex, load_model, train
 from ssda_core.errors import ConfigError
 from ssda_core.evaluation.claims import Claim, claim, signed
+from ssda_core.evaluation.judgement import association_kinds
 from ssda_core.evaluation.kitti_mot import evaluate_results
 from ssda_core.io import output_folder, write_text_atomic
 from ssda_core.pipelines.track import track_dataset
@@ -271,26 +272,25 @@ class TrackingArms:
 
 def _pseudo_label_errors(shards: list[dict]) -> dict:
     """How the tracker's pseudo-labels go wrong, per association joining a track's consecutive
-    detections: ``wrong_associations`` the fraction that are not the same truth object, split
-    into ``switches`` (two different truth objects) and ``false_positive_links`` (a detection
-    that matches no truth object at either end: the detector's false positives, which the
-    tracker links into tracks of their own); the mean AC of wrong and right ones."""
-    ac_w, ac_r, switches = [], [], 0
+    detections, by the one judgement (:func:`ssda_core.evaluation.judgement.association_kinds`):
+    ``wrong_associations`` the fraction that are not correct, split into ``id_switch`` (two
+    different truth objects), ``truth_to_fp`` (an object and a false positive) and ``fp_to_fp``
+    (the detector's false positives, which the tracker links into tracks of their own); the
+    mean AC of wrong and right ones."""
+    kinds, acs = [], []
     for sh in shards:
         order = np.lexsort((sh["frame"], sh["track"]))
         t, truth, ac = sh["track"][order], sh["truth"][order], sh["ac"][order]
         same_track = t[1:] == t[:-1]
-        right = same_track & (truth[1:] == truth[:-1]) & (truth[1:] >= 0)
-        wrong = same_track & ~right
-        switches += int((wrong & (truth[1:] >= 0) & (truth[:-1] >= 0)).sum())
-        ac_w.extend(ac[1:][wrong].tolist())
-        ac_r.extend(ac[1:][right].tolist())
-    n = len(ac_w) + len(ac_r)
-    return {"wrong_associations": len(ac_w) / n if n else 0.0,
-            "switches": switches / n if n else 0.0,
-            "false_positive_links": (len(ac_w) - switches) / n if n else 0.0,
-            "mean_ac_wrong": float(np.mean(ac_w)) if ac_w else None,
-            "mean_ac_right": float(np.mean(ac_r)) if ac_r else None}
+        kinds.append(association_kinds(truth[:-1][same_track], truth[1:][same_track]))
+        acs.append(ac[1:][same_track])
+    kind = np.concatenate(kinds) if kinds else np.zeros(0, str)
+    ac = np.concatenate(acs) if acs else np.zeros(0)
+    n, right = len(kind), kind == "correct"
+    share = {k: float((kind == k).mean()) if n else 0.0 for k in ("id_switch", "truth_to_fp", "fp_to_fp")}
+    return {"wrong_associations": float((~right).mean()) if n else 0.0, **share,
+            "mean_ac_wrong": float(ac[~right].mean()) if (~right).any() else None,
+            "mean_ac_right": float(ac[right].mean()) if right.any() else None}
 
 
 def results_markdown(r: dict) -> str:
@@ -318,11 +318,12 @@ def results_markdown(r: dict) -> str:
         paper = "-" if c["paper_effect"] is None else signed(c["paper_effect"])
         lines.append(f"| {name} | {signed(c['effect'])} | [{signed(c['ci_low'])}, {signed(c['ci_high'])}] | {paper} | {c['verdict']} |")
     lines += ["", "## Pseudo-labels", "",
-              "| regime | detections | matching no truth | dropped crops | wrong associations | of which switches | of which false-positive links | mean AC wrong | mean AC right |",
-              "|---|---|---|---|---|---|---|---|---|"]
+              "| regime | detections | matching no truth | dropped crops | wrong associations | of which ID switches | object - false positive | false positive carried on | mean AC wrong | mean AC right |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for regime, a in r["pseudo_labels"].items():
         fmt = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731
         lines.append(f"| {regime} | {a['detections']} | {a['no_truth_detections']} | {a['dropped_crops']} | {100 * a['wrong_associations']:.2f} % | "
-                     f"{100 * a['switches']:.2f} % | {100 * a['false_positive_links']:.2f} % | {fmt(a['mean_ac_wrong'])} | {fmt(a['mean_ac_right'])} |")
+                     f"{100 * a['id_switch']:.2f} % | {100 * a['truth_to_fp']:.2f} % | {100 * a['fp_to_fp']:.2f} % | {fmt(a['mean_ac_wrong'])} | "
+                     f"{fmt(a['mean_ac_right'])} |")
     lines += ["", f"Embedding on {r['compute']}. Run time: {r['seconds']:.0f} s."]
     return "\n".join(lines) + "\n"

@@ -389,3 +389,28 @@ def test_an_empty_matrix_is_a_sentence():
     cells = draw_heatmap("Car", np.array([[0.0]]), np.array([[True]]), 11.0, ["track 1"], ["d0 .9"])
     # A distance of 0 is the colour map's dark end, outlined as a match.
     assert tuple(cells[44 + 19, 70 + 3]) == tuple(int(c) for c in (68, 1, 84))
+
+
+def test_debugger_and_report_judge_every_association_alike(tmp_path):
+    """One judgement: the debugger's counts per kind and of missed matches equal the library's
+    (which the report and report --json use) for the same sequence; every association that is
+    not correct is in the error log under its kind, carried false positives at INFO level."""
+    from ssda_core.evaluation.judgement import KINDS, judge_sequence
+    from ssda_viz.debugger import KIND_WORDS
+
+    seq = SimulatedSequence(SimConfig(frames=40, actors=25), seed=4)
+    summary = record_sequence(seq, "simulated", tmp_path / "j.rrd", point_stride=16)
+    missed: list = []
+    judged = judge_sequence(seq, "simulated", missed=missed)[1]
+    library = {k: int((judged.kind == k).sum()) for k in KINDS}
+    assert summary.judgement == {**library, "missed": len(missed)}
+    assert summary.judgement["fp_to_fp"] > 0 and summary.judgement["correct"] > 0
+    lines = _rows(RrdReader(tmp_path / "j.rrd").store(), R.PATH_ERROR_LOG, "TextLog:text")
+    levels = _rows(RrdReader(tmp_path / "j.rrd").store(), R.PATH_ERROR_LOG, "TextLog:level")
+    texts = [t for _, v in lines for t in v]
+    for kind in ("id_switch", "truth_to_fp", "fp_to_fp"):
+        assert sum(KIND_WORDS[kind] in t for t in texts) == library[kind], kind
+    carried = [lv for (_, t), (_, lv) in zip(lines, levels) if KIND_WORDS["fp_to_fp"] in t[0]]
+    assert carried and all(lv == ["INFO"] for lv in carried)
+    # The error count is the association errors and missed matches, not the carried false positives.
+    assert summary.errors == library["id_switch"] + library["truth_to_fp"] + len(missed)

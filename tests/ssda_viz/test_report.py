@@ -30,10 +30,18 @@ def test_report_numbers(kitti_report):
     _, numbers = kitti_report
     assert set(numbers) >= {"Car", "all"}
     a = numbers["all"]
-    assert set(a) == {"mean_conf_correct", "mean_conf_incorrect", "auroc", "n_correct", "n_incorrect"}
+    assert set(a) == {"mean_conf_correct", "mean_conf_incorrect", "auroc", "n_correct", "n_incorrect", "kinds",
+                      "association_errors", "carried_false_positives", "missed"}
     assert a["n_correct"] > 1000 and a["n_incorrect"] > 10
     # Confidence separates: correct associations are more confident on average.
     assert a["mean_conf_correct"] > a["mean_conf_incorrect"] and a["auroc"] > 0.5
+    # Every association judged into one kind: the incorrect ones are the three error kinds.
+    k = a["kinds"]
+    assert k["correct"] == a["n_correct"] and k["id_switch"] + k["truth_to_fp"] + k["fp_to_fp"] == a["n_incorrect"]
+    assert a["association_errors"]["n"] == k["id_switch"] + k["truth_to_fp"]
+    assert a["carried_false_positives"]["n"] == k["fp_to_fp"] and a["missed"] >= 0
+    # On PointRCNN most incorrect ones are false positives carried on (issue #20's finding).
+    assert k["fp_to_fp"] > k["id_switch"] + k["truth_to_fp"]
 
 
 def test_report_renders_in_headless_chromium(kitti_report, tmp_path):

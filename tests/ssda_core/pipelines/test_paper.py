@@ -6,9 +6,9 @@ from conftest import run_cli
 from ssda_core.pipelines.paper import _pseudo_label_errors
 
 
-def test_pseudo_label_errors_split_switches_from_false_positive_links():
-    """Track 1: truth 5, 5, 6 (a right link, a switch); track 2: truth -1, -1 (a false-positive
-    link); track 3: truth 7, -1 (a link to a false positive). Frames out of order on purpose."""
+def test_pseudo_label_errors_by_the_one_judgement():
+    """Track 1: truth 5, 5, 6 (correct, an ID switch); track 2: truth -1, -1 (a false positive
+    carried on); track 3: truth 7, -1 (object to false positive). Frames out of order on purpose."""
     shard = {
         "track": np.array([1, 2, 1, 3, 1, 2, 3]),
         "frame": np.array([2, 0, 0, 4, 1, 1, 5]),
@@ -17,7 +17,7 @@ def test_pseudo_label_errors_split_switches_from_false_positive_links():
     }
     got = _pseudo_label_errors([shard])
     assert got["wrong_associations"] == 0.75
-    assert got["switches"] == 0.25 and got["false_positive_links"] == 0.5
+    assert got["id_switch"] == 0.25 and got["truth_to_fp"] == 0.25 and got["fp_to_fp"] == 0.25
     assert np.isclose(got["mean_ac_wrong"], np.mean([0.4, 0.7, 0.6])) and got["mean_ac_right"] == 0.9
 
 
