@@ -224,7 +224,12 @@ def sequence(
     dataset: Path | None = typer.Argument(None, help="Dataset folder; none: a short simulated sequence (seed 0) made in memory.", show_default=False),
     seq: str | None = typer.Option(None, help="Sequence id; the dataset's first by default."),
     detections: str | None = typer.Option(None, help="Detection source, or 'gt'; the dataset's first source (else gt) by default."),
-    checkpoint: Path | None = typer.Option(None, help="Embedding checkpoint (from train): log anchor / positive / hardest-negative crops."),
+    checkpoint: Path | None = typer.Option(None, help="Embedding checkpoint (from train): log anchor / positive / hardest-negative "
+                                           "crops, and the appearance of an --association model that uses it."),
+    classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+    covariance: Path | None = typer.Option(None, help="Tracker config JSON from fit-covariance, as for track."),
+    matching: str | None = typer.Option(None, help="Override the matching of every class: greedy or hungarian."),
+    association: Path | None = typer.Option(None, help="Association model from fit-association: track on it, as track does."),
     frames: str | None = typer.Option(None, help="Frame range A:B (B exclusive), e.g. 0:50; all by default."),
     out: Path | None = typer.Option(None, help="Recording to write; default ssda_<dataset>_<seq>.rrd."),
     render: Path | None = typer.Option(None, help="Also write headless Open3D PNG renders (and a contact sheet) here."),
@@ -248,11 +253,18 @@ def sequence(
         fail("--render-every and --point-stride must be at least 1")
     if spawn and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         fail("--spawn: no display here (DISPLAY is not set); write the file and open it where there is one: rerun FILE.rrd")
+    class_names = parse_classes(classes)
+    config = _tracker_config(covariance, matching, class_names)
     model, compute = None, None
     if checkpoint is not None:
         from ssda_core.embedding.train import load_model
 
         model, compute = load_model(checkpoint), compute_plan(device)
+    learned = None
+    if association is not None:
+        from ssda_core.tracking.tracker import LearnedAssociation
+
+        learned = LearnedAssociation(*_association_options(association, checkpoint, device))
     if dataset is None:
         from ssda_core.sim.world import SimConfig, SimulatedSequence
 
@@ -273,8 +285,8 @@ def sequence(
     with _progress(stop - start, "recording") as advance:
         summary = record_sequence(
             s, source, path, (start, stop), {"dataset": str(dataset or "built-in simulation (seed 0)"), "ssda_version": _version()},
-            point_stride=point_stride, render=render_opts, on_frame=advance, embedding=model, viewer_url=viewer_url,
-            compute=compute,
+            config=config, classes=class_names, point_stride=point_stride, render=render_opts, on_frame=advance,
+            embedding=model, viewer_url=viewer_url, compute=compute, association=learned,
         )
     from ssda_viz.recording import rerun_command
 
@@ -342,20 +354,13 @@ def track(
     """Track detections with the probabilistic Kalman tracker; write KITTI results and association records."""
     from ssda_core.data.datasets import open_dataset
     from ssda_core.pipelines.track import SCORE_MODES, track_dataset
-    from ssda_core.tracking.tracker import TrackerConfig
 
     if scores not in SCORE_MODES:
         fail(f"--scores must be {' or '.join(SCORE_MODES)}, got {scores!r}")
     ds = open_dataset(dataset)
     require_source(ds, dataset, detections)
-    config = TrackerConfig.load(covariance) if covariance else TrackerConfig.default()
-    if matching is not None:
-        if matching not in ("greedy", "hungarian"):
-            fail(f"--matching must be greedy or hungarian, got {matching!r}")
-        config = config.with_overrides(matching=matching)
     class_names = parse_classes(classes)
-    for c in class_names:
-        config.for_class(c)
+    config = _tracker_config(covariance, matching, class_names)
     sequences = ds.sequences(split)
     total = sum(s.num_frames for s in sequences)
     model, embedder = _association_options(association, checkpoint, device)
@@ -540,6 +545,20 @@ def experiment_paper(
         return
     typer.echo((out / "results.md").read_text())
     typer.echo(f"wrote {out / 'results.md'} and {out / 'results.json'} ({results['seconds']:.0f} s)")
+
+
+def _tracker_config(covariance: Path | None, matching: str | None, class_names):
+    """The tracker's settings from ``--covariance`` and ``--matching`` (track and sequence)."""
+    from ssda_core.tracking.tracker import TrackerConfig
+
+    config = TrackerConfig.load(covariance) if covariance else TrackerConfig.default()
+    if matching is not None:
+        if matching not in ("greedy", "hungarian"):
+            fail(f"--matching must be greedy or hungarian, got {matching!r}")
+        config = config.with_overrides(matching=matching)
+    for c in class_names:
+        config.for_class(c)
+    return config
 
 
 def _association_options(association: Path | None, checkpoint: Path | None, device: str = "auto"):

@@ -71,6 +71,7 @@ def record_sequence(
     flush_every: int = 10,
     viewer_url: str | None = None,
     compute=None,
+    association=None,
 ) -> RecordSummary:
     """Track ``sequence`` with detections ``source`` ("gt" for truth boxes) and record it.
     With an ``embedding`` model (and point clouds), also log hard negatives for a few anchors
@@ -78,7 +79,8 @@ def record_sequence(
     :class:`ssda_core.embedding.model.FastEmbedding` on ``compute`` (a
     :class:`ssda_core.embedding.compute.ComputePlan`; default what this machine does natively). Per-frame data is sent ``flush_every`` frames
     at a time (see :class:`~ssda_viz.recording.FrameColumns`). With ``viewer_url`` the
-    recording also streams live to that viewer."""
+    recording also streams live to that viewer. ``config`` and ``association`` (a
+    :class:`ssda_core.tracking.tracker.LearnedAssociation`) track as ``track`` does."""
     start, stop = frames if frames is not None else (0, sequence.num_frames)
     if embedding is not None:
         from ssda_core.embedding.model import FastEmbedding
@@ -98,7 +100,12 @@ def record_sequence(
             frame = sequence[f]
             ts = float(timestamps[f])
             dets = frame_detections(frame, source, classes)
-            out = tracker.step(f, ts, dets)
+            # With a learned association (ssda_core.tracking.tracker.LearnedAssociation) the
+            # tracker matches on its costs, as `track --association` does.
+            costs = association.costs(frame, dets, classes) if association is not None else None
+            out = tracker.step(f, ts, dets, costs)
+            if association is not None:
+                association.update(out)
             points = frame.points
             logger.submit(f, ts, frame.gt, points, dets, out)
             R.set_time(rec, f, ts)  # for what this thread logs directly: renders, hard negatives

@@ -158,9 +158,13 @@ def greedy_match(cost: np.ndarray, gate: float) -> tuple[np.ndarray, np.ndarray]
 def hungarian_match(cost: np.ndarray, gate: float) -> tuple[np.ndarray, np.ndarray]:
     if cost.size == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    big = 1e6 + gate
-    r, c = linear_sum_assignment(np.where(cost < gate, cost, big))
-    keep = cost[r, c] < gate
+    # Pairs outside the gate (or at an infinite / NaN cost) get a finite cost above every
+    # allowed one, so the assignment is always feasible (an infinite gate with infinite costs,
+    # as a learned association gives, made scipy refuse the matrix), and are dropped after.
+    allowed = np.isfinite(cost) & (cost < gate)
+    big = 2.0 * float(np.abs(cost[allowed]).max()) + 1e6 if allowed.any() else 1e6
+    r, c = linear_sum_assignment(np.where(allowed, cost, big))
+    keep = allowed[r, c]
     return r[keep].astype(np.int64), c[keep].astype(np.int64)
 
 

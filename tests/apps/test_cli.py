@@ -305,3 +305,37 @@ def test_a_default_split_the_dataset_lacks_means_all_its_sequences(av2_root):
     assert json.loads(r.stdout)["choices"] > 0 and "no 'val' split; using all its sequences" in r.stderr
     r = run_cli(*args, "--split", "val")
     assert r.returncode == 2 and "unknown split 'val'" in r.stderr
+
+
+def test_sequence_tracks_with_the_options_of_track(tmp_path):
+    """`sequence` takes track's tracker options: with --association it records the matches
+    `track --association` makes on the same sequence; --classes leaves the others out."""
+    from rerun.chunk import RrdReader
+
+    from ssda_core.tracking.records import load_records
+
+    sim = tmp_path / "sim"
+    assert run_cli("simulate", "--out", sim, "--sequences", "4", "--frames", "15").returncode == 0
+    r = run_cli("fit-association", sim, "--detections", "simulated", "--split", "val", "--out", tmp_path / "a.json")
+    assert r.returncode == 0, r.stderr
+    r = run_cli("track", sim, "--detections", "simulated", "--split", "3", "--classes", "Car", "--association",
+                tmp_path / "a.json", "--matching", "hungarian", "--out", tmp_path / "trk")
+    assert r.returncode == 0, r.stderr
+    r = run_cli("sequence", sim, "--seq", "3", "--classes", "Car", "--association", tmp_path / "a.json", "--matching",
+                "hungarian", "--point-stride", "16", "--out", tmp_path / "s.rrd", "--json")
+    assert r.returncode == 0, r.stderr
+    store = RrdReader(tmp_path / "s.rrd").store()
+    paths = set(store.schema().entity_paths())
+    assert "/association/Car/matrices" in paths and not any("Pedestrian" in p for p in paths)
+    recorded = {}
+    for chunk in store.stream().filter(content="/association/Car/matrices", components="Tensor:data"):
+        batch = chunk.to_record_batch()
+        for f, v in zip(batch.column("frame").to_pylist(), batch.column("Tensor:data").to_pylist()):
+            _, t, d = (x["size"] if isinstance(x, dict) else x for x in v[0]["shape"])
+            layers = np.asarray(v[0]["buffer"], np.float32).reshape(4, t, d)
+            recorded[f] = sorted(map(tuple, np.argwhere(layers[2] > 0).tolist()))
+    tracked = {int(rec.frame): sorted(map(tuple, rec.matches.tolist())) for rec in load_records(tmp_path / "trk" / "records" / "0003.npz")
+               if rec.class_name == "Car"}
+    assert recorded == tracked and sum(len(v) for v in tracked.values()) > 10
+    r = run_cli("sequence", sim, "--seq", "3", "--matching", "best", "--out", tmp_path / "x.rrd")
+    assert r.returncode == 2 and "--matching must be greedy or hungarian" in r.stderr

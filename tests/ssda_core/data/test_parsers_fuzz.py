@@ -146,7 +146,7 @@ def _read_av2(root):
 
     seq = Av2Sequence(root)
     for f in seq:  # frames, poses and sweeps: everything a command reads
-        f.points
+        _ = f.points
 
 
 @FUZZ

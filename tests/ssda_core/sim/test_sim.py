@@ -8,7 +8,14 @@ from conftest import run_cli
 from ssda_core.data.geometry import fold_angle_half_pi, iou3d_matrix
 from ssda_core.errors import ConfigError
 from ssda_core.sim.detector_model import DetectorModel
-from ssda_core.sim.world import LidarConfig, SimConfig, SimulatedSequence, random_shape, twin_of, write_dataset
+from ssda_core.sim.world import (
+    LidarConfig,
+    SimConfig,
+    SimulatedSequence,
+    random_shape,
+    twin_of,
+    write_dataset,
+)
 from ssda_core.tracking.tracker import greedy_match
 
 

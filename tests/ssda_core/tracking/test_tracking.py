@@ -29,6 +29,13 @@ def test_greedy_order_and_gate_exact():
     # The Hungarian optimum differs: (0,1)+(1,0) = 3.5 < 1 + 10.
     r, c = hungarian_match(cost, gate=11)
     assert sorted(zip(r.tolist(), c.tolist())) == [(0, 1), (1, 0)]
+    # Infinite costs (a learned association outside the Mahalanobis gate) with an infinite
+    # gate: a row with no allowed pair stays unmatched instead of making scipy refuse the matrix.
+    inf = np.inf
+    r, c = hungarian_match(np.array([[inf, inf], [0.3, inf], [0.2, 0.9]]), gate=inf)
+    assert sorted(zip(r.tolist(), c.tolist())) == [(1, 0), (2, 1)]
+    r, c = hungarian_match(np.full((2, 2), inf), gate=inf)
+    assert len(r) == 0
 
 
 def _greedy_reference(cost, gate):
