@@ -108,13 +108,15 @@ def render_report(title: str, judged: dict[int, Judged], numbers: dict, worst: i
                "<th>object &harr; false positive</th><th>false positive carried on</th><th>missed match</th></tr>"
                f"<tr><td>{kinds.get('correct', 0)}</td><td>{kinds.get('id_switch', 0)}</td><td>{kinds.get('truth_to_fp', 0)}</td>"
                f"<td>{kinds.get('fp_to_fp', 0)}</td><td>{missed}</td></tr></table>")
-    out.append("<h2>Does confidence separate? Correct associations against each kind of error (AC)</h2><table><tr><th>class</th>"
-               "<th>against</th><th>n</th><th>mean AC correct</th><th>mean AC of these</th><th>AUROC</th></tr>")
-    for cls in [*classes, "all"]:
-        for key, name in (("association_errors", "association errors"), ("carried_false_positives", "false positives carried on")):
-            sep = numbers["ac"][cls].get(key)
+    out.append("<h2>Does confidence separate? Correct associations against each kind of error</h2><table><tr><th>confidence</th>"
+               "<th>class</th><th>against</th><th>n</th><th>mean correct</th><th>mean of these</th><th>AUROC</th></tr>")
+    rows = [("AC", cls, numbers["ac"][cls]) for cls in [*classes, "all"]]
+    rows += [(f"CAC k={k}", "all", groups["all"]) for k, groups in numbers["cac"].items() if k != "1"]
+    for name, cls, summary in rows:
+        for key, against in (("association_errors", "association errors"), ("carried_false_positives", "false positives carried on")):
+            sep = summary.get(key)
             if sep is not None:
-                out.append(f"<tr><td>{cls}</td><td>{name}</td><td>{sep['n']}</td><td>{_fmt(sep['mean_conf_correct'])}</td>"
+                out.append(f"<tr><td>{name}</td><td>{cls}</td><td>{against}</td><td>{sep['n']}</td><td>{_fmt(sep['mean_conf_correct'])}</td>"
                            f"<td>{_fmt(sep['mean_conf_these'])}</td><td>{_fmt(sep['auroc'])}</td></tr>")
     out.append("</table><p>The paper (Figure 3b) reports mean AC 0.80 against 0.39 with ground-truth boxes as detections "
                "and 0.40 against 0.16 with a detector.</p>")

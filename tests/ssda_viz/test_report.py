@@ -42,6 +42,11 @@ def test_report_numbers(kitti_report):
     assert a["carried_false_positives"]["n"] == k["fp_to_fp"] and a["missed"] >= 0
     # On PointRCNN most incorrect ones are false positives carried on (issue #20's finding).
     assert k["fp_to_fp"] > k["id_switch"] + k["truth_to_fp"]
+    # The page defines its terms and shows the judgement and both separations.
+    page = kitti_report[0].read_text()
+    for text in ("<b>AC</b>:", "<b>CAC</b>", "<b>AUROC</b>:", "object <b>-1</b>", "Every association judged",
+                 "false positives carried on", "association errors", "CAC k=10", "Most confident association errors"):
+        assert text in page, text
 
 
 def test_report_renders_in_headless_chromium(kitti_report, tmp_path):
