@@ -4,6 +4,7 @@ with optional headless renders."""
 
 from __future__ import annotations
 
+from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -162,6 +163,8 @@ class _FrameLogger:
         self._series_frames: list[int] = []
         self._series_times: list[float] = []
         self._series: dict[str, list[float]] = {"tracks": [], "matches": [], "mean_ac": [], "id_switches": []}
+        self._trails: dict[int, deque] = {}  # track id -> its last centres
+        self._recent_ac: dict[int, deque] = {}  # track id -> its last 5 ACs
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ssda-logger")
         self._pending = None
         self._points_static_logged = False
@@ -203,7 +206,12 @@ class _FrameLogger:
         if gt is not None:
             R.log_boxes(out_columns, R.PATH_GT, gt, np.full((len(gt), 3), 200, np.uint8), [f"{c} {i}" for c, i in zip(gt.class_names, gt.track_ids)])
         R.log_boxes(out_columns, R.PATH_DETECTIONS, dets, np.tile(np.uint8([255, 220, 60]), (len(dets), 1)), [f"{s:.2f}" for s in dets.scores])
-        R.log_boxes(out_columns, R.PATH_UPDATED, tracks, R.track_colors(tracks.track_ids), [f"track {i}" for i in tracks.track_ids])
+        colours = R.track_colors(tracks.track_ids)
+        R.log_boxes(out_columns, R.PATH_UPDATED, tracks, colours, [f"track {i}" for i in tracks.track_ids])
+        for k, tid in enumerate(map(int, tracks.track_ids)):
+            trail = self._trails.setdefault(tid, deque(maxlen=R.TRAIL_FRAMES))
+            trail.append(tracks.params[k, :3])
+            R.log_track(out_columns, tid, tracks.select([k]), colours[k], np.array(trail))
 
         # Per class: predicted boxes of every live track, the matrices, the judgement.
         predicted_parts, frame_ac, n_matches, n_tracks = [], [], 0, 0
@@ -229,8 +237,9 @@ class _FrameLogger:
             axes[c] = ([f"track {i}" for i in record.track_ids], [f"det {j} ({dets.scores[j]:.2f})" for j in record.detection_indices])
             R.log_heatmap(out_columns, f"{base}/heatmap", c, record.mahalanobis, matched > 0, self._gates[c],
                           [f"track {i}" for i in record.track_ids], [f"d{j} {dets.scores[j]:.2f}" for j in record.detection_indices])
+            kinds = None
             if det_truth is not None:
-                errs = _judge_record(judge, record, det_truth, f, summary.judgement)
+                errs, kinds = _judge_record(judge, record, det_truth, f, summary.judgement)
                 for kind, row, col, text in errs:
                     if kind == "fp_to_fp":  # a detection error carried on: logged, not drawn as an error
                         R.log_error(out_columns, text, "INFO")
@@ -241,6 +250,11 @@ class _FrameLogger:
                         error_boxes.append(Boxes(record.predicted[row][None], [c], track_ids=[record.track_ids[row]]))
                     if col is not None:
                         error_boxes.append(dets.select([record.detection_indices[col]]))
+            for m, ((row, _col), ac) in enumerate(zip(record.matches, record.confidence)):
+                tid = int(record.track_ids[row])
+                recent = self._recent_ac.setdefault(tid, deque(maxlen=5))
+                recent.append(float(ac))
+                R.log_track_association(out_columns, tid, float(ac), float(np.prod(recent)), None if kinds is None else str(kinds[m]))
         R.log_axis_labels(out_columns, f"{R.PATH_ASSOCIATION}/labels", axes)
         predicted = Boxes.concatenate(predicted_parts)
         R.log_boxes(out_columns, R.PATH_PREDICTED, predicted, R.track_colors(predicted.track_ids) // 2 + 60)
@@ -277,7 +291,7 @@ def _judge_record(judge: R.Judge, record, det_truth: np.ndarray, frame: int, cou
     """Judge one class's associations of a frame by the library's one judgement
     (:func:`ssda_core.evaluation.judgement.association_kinds`, :func:`missed_matches`); update
     the judge and ``counts``. Returns a line per association that is not correct and per missed
-    match: (kind, row or None, column or None, text)."""
+    match: (kind, row or None, column or None, text), and each match's kind."""
     errors = []
     truth_cols = det_truth[record.detection_indices] if len(record.detection_indices) else np.zeros(0, np.int64)
     rows = record.matches[:, 0] if len(record.matches) else np.zeros(0, np.int64)
@@ -302,7 +316,7 @@ def _judge_record(judge: R.Judge, record, det_truth: np.ndarray, frame: int, cou
                        f"{judge.track_object[tid]}) missed detection {int(record.detection_indices[col])} of the same object"))
     for tid, col in zip(record.born, record.born_detections):
         _assign(judge, int(tid), int(truth_cols[col]) if len(truth_cols) else -1)
-    return errors
+    return errors, kinds
 
 
 # How the error log names each kind.

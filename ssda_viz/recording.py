@@ -47,6 +47,9 @@ CORRECT_RGB = (46, 157, 87)
 INCORRECT_RGB = (217, 72, 59)
 NEUTRAL_RGB = (51, 103, 214)  # what is not judged: all of a frame's ACs
 HISTOGRAM_COLOURS = {PATH_AC_FRAME: NEUTRAL_RGB, PATH_AC_CORRECT: CORRECT_RGB, PATH_AC_INCORRECT: INCORRECT_RGB}
+PATH_TRACK = "world/track"  # + /<id>: one track's box over time, + /<id>/trail: its past centres
+PATH_TRACK_SERIES = "track"  # + /<id>/{ac,cac5,judgement}: one track's confidence and judgement over time
+TRAIL_FRAMES = 50  # past centres a trail shows
 PATH_ERROR_LOG = "log/errors"
 PATH_RENDER = "renders"  # + /<view>
 PATH_HARD_NEGATIVES = "hard_negatives"
@@ -127,7 +130,10 @@ def default_blueprint() -> rrb.Blueprint:
     return rrb.Blueprint(
         rrb.Vertical(
             rrb.Horizontal(
-                rrb.Spatial3DView(origin="world", name="3D: points, truth, detections, tracks"),
+                # The tracks as one entity each (world/track/<id>: select one to follow it); the
+                # batch of all tracks (world/tracks/updated) would draw them twice.
+                rrb.Spatial3DView(origin="world", name="3D: points, truth, detections, tracks",
+                                  contents=["+ /world/**", f"- /{PATH_UPDATED}"]),
                 rrb.Vertical(
                     *[rrb.Spatial2DView(origin=f"{PATH_ASSOCIATION}/{c}/heatmap", name=f"{c}: Mahalanobis (tracks x detections)") for c in CLASSES],
                     rrb.TextDocumentView(origin=f"{PATH_ASSOCIATION}/labels", name="matrix axes"),
@@ -276,6 +282,16 @@ def _tensor_columns(payloads):
     return rr.Tensor.columns(data=tensor_batch(payloads, ["layer", "track", "detection"]))
 
 
+def _strip_columns(payloads):
+    return rr.LineStrips3D.columns(strips=[np.asarray(p[0], np.float32) for p in payloads],
+                                   colors=pack_rgba(np.array([p[1] for p in payloads], np.uint8).reshape(-1, 3))).partition(
+        np.ones(len(payloads), np.int64))
+
+
+def _scalar_columns(payloads):
+    return rr.Scalars.columns(scalars=np.asarray(payloads, np.float64))
+
+
 def _png_columns(payloads):
     return rr.EncodedImage.columns(blob=payloads, media_type=["image/png"] * len(payloads))
 
@@ -292,7 +308,7 @@ def _text_log_columns(payloads):
     return rr.TextLog.columns(text=[t for t, _ in payloads], level=[level for _, level in payloads])
 
 
-_COLUMNS = {"boxes": _boxes_columns, "tensor": _tensor_columns, "png": _png_columns,
+_COLUMNS = {"boxes": _boxes_columns, "tensor": _tensor_columns, "png": _png_columns, "strip": _strip_columns, "scalar": _scalar_columns,
             "bars": _bars_columns, "markdown": _markdown_columns, "text_log": _text_log_columns}
 
 
@@ -325,6 +341,25 @@ def log_boxes(out: FrameColumns, path: str, boxes: Boxes, colors: np.ndarray, la
     class_ids = np.fromiter((class_id(c) for c in boxes.class_names), np.uint16, len(p))
     out.log_static_once(path, lambda: rr.Boxes3D.from_fields(fill_mode=rr.components.FillMode.MajorWireframe, show_labels=labels is not None))
     out.add(path, "boxes", (p[:, :3], p[:, 4:7] / 2, quats, colors, class_ids, labels))
+
+
+def log_track(out: FrameColumns, track_id: int, box: Boxes, color: np.ndarray, trail: np.ndarray) -> None:
+    """One track's own entities this frame: its box at ``world/track/<id>`` (so that selecting it
+    in the viewer selects the track over time) and its trail, the line through its last
+    :data:`TRAIL_FRAMES` centres (K, 3), at ``world/track/<id>/trail``."""
+    log_boxes(out, f"{PATH_TRACK}/{track_id}", box, np.asarray(color, np.uint8).reshape(1, 3), [f"track {track_id}"])
+    out.add(f"{PATH_TRACK}/{track_id}/trail", "strip", (trail, tuple(int(v) for v in np.asarray(color).ravel()[:3])))
+
+
+def log_track_association(out: FrameColumns, track_id: int, ac: float, cac5: float, judgement: str | None) -> None:
+    """A matched track's AC this frame, its CAC over its last 5 associations, and (with truth)
+    the judgement of the association (``track/<id>/{ac,cac5,judgement}``)."""
+    base = f"{PATH_TRACK_SERIES}/{track_id}"
+    out.add(f"{base}/ac", "scalar", float(ac))
+    out.add(f"{base}/cac5", "scalar", float(cac5))
+    if judgement is not None:
+        level = rr.TextLogLevel.INFO if judgement == "correct" else rr.TextLogLevel.WARN
+        out.add(f"{base}/judgement", "text_log", (judgement, level))
 
 
 MATRIX_LAYERS = ("mahalanobis", "score", "matched", "confidence")

@@ -414,3 +414,36 @@ def test_debugger_and_report_judge_every_association_alike(tmp_path):
     assert carried and all(lv == ["INFO"] for lv in carried)
     # The error count is the association errors and missed matches, not the carried false positives.
     assert summary.errors == library["id_switch"] + library["truth_to_fp"] + len(missed)
+
+
+def test_each_track_has_its_own_entities(recorded):
+    """world/track/<id>: the track's box in the frames it is reported, with a trail ending at
+    its centre; track/<id>/ac: one AC per association it made (as many as the matrices' matches),
+    its judgement beside it."""
+    path, summary = recorded
+    store = RrdReader(path).store()
+    updated = _rows(store, R.PATH_UPDATED, "Boxes3D:labels")
+    reported: dict[int, list[int]] = {}
+    for f, labels in updated:
+        for label in labels:
+            reported.setdefault(int(label.split()[1]), []).append(f)
+    assert reported
+    for tid, frames in reported.items():
+        boxes = _rows(store, f"{R.PATH_TRACK}/{tid}", "Boxes3D:centers")
+        assert [f for f, _ in boxes] == frames, tid
+        trail = _rows(store, f"{R.PATH_TRACK}/{tid}/trail", "LineStrips3D:strips")
+        assert [f for f, _ in trail] == frames
+        last = np.asarray(trail[-1][1][0], np.float32)[-1]
+        assert np.allclose(last, np.asarray(boxes[-1][1][0], np.float32), atol=1e-4)
+        assert len(trail[-1][1][0]) == min(len(frames), R.TRAIL_FRAMES)
+    matches = sum(int((np.asarray(v[0]["buffer"], np.float32).reshape(4, *[d["size"] if isinstance(d, dict) else d
+                                                                           for d in v[0]["shape"]][1:])[2] > 0).sum())
+                  for c in ("Car", "Pedestrian", "Cyclist")
+                  for _, v in _rows(store, f"{R.PATH_ASSOCIATION}/{c}/matrices", "Tensor:data"))
+    paths = set(store.schema().entity_paths())
+    acs = [p for p in paths if p.startswith(f"/{R.PATH_TRACK_SERIES}/") and p.endswith("/ac")]
+    n_ac = sum(len(_rows(store, p[1:], "Scalars:scalars")) for p in acs)
+    judged = sum(len(_rows(store, p[1:].replace("/ac", "/judgement"), "TextLog:text")) for p in acs)
+    assert n_ac == matches > 0 and judged == n_ac
+    kinds = [t for p in acs for _, v in _rows(store, p[1:].replace("/ac", "/judgement"), "TextLog:text") for t in v]
+    assert kinds.count("correct") == summary.judgement["correct"]
