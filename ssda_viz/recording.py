@@ -149,10 +149,15 @@ def default_blueprint() -> rrb.Blueprint:
                                    contents=[f"+ /{PATH_SERIES}/{n}" for n in ("tracks", "matches", "id_switches")]),
                 rrb.TimeSeriesView(origin=PATH_SERIES, name="mean AC of the frame's matches (0-1)",
                                    contents=[f"+ /{PATH_SERIES}/mean_ac"], axis_y=rrb.ScalarAxis(range=(0.0, 1.0))),
-                rrb.TextLogView(origin=PATH_ERROR_LOG, name="association errors"),
-                rrb.Spatial3DView(origin=PATH_HARD_NEGATIVES, name="hard negatives: anchor | positive | negative"),
             ),
-            row_shares=[3, 1],
+            # The error log wide enough to read its lines; the renders and hard negatives beside it.
+            rrb.Horizontal(
+                rrb.TextLogView(origin=PATH_ERROR_LOG, name="association errors (wrong and missed, frame by frame)"),
+                rrb.Spatial2DView(origin=PATH_RENDER, name="Open3D render (with --render)"),
+                rrb.Spatial3DView(origin=PATH_HARD_NEGATIVES, name="hard negatives: anchor | positive | negative"),
+                column_shares=[3, 1, 1],
+            ),
+            row_shares=[3, 1, 1],
         ),
         collapse_panels=True,
     )
