@@ -8,7 +8,9 @@ import json
 import time
 from pathlib import Path
 
+from ssda_core.embedding.association import AssociationModel, crop_embedder
 from ssda_core.io import output_folder, write_text_atomic
+from ssda_core.tracking.tracker import LearnedAssociation
 from ssda_core.pipelines.demo import (
     DemoConfig,
     Progress,
@@ -43,12 +45,17 @@ def _run_demo(out: Path, tmp: Path, config: DemoConfig, device: str, render_ever
     r = run_demo_pipeline(tmp, config, device, stage, progress)
     stage("writing the confidence-vs-correctness report")
     write_report(tmp / "report.html", render_report("Association confidence vs correctness: the demo's test split", r.judged, r.numbers))
-    stage("recording the last test sequence for the Rerun debugger, with renders")
+    stage("recording the last test sequence for the Rerun debugger, with renders, tracked with the appearance model it trained")
     seq = r.dataset.sequence(r.dataset.split_ids("test")[-1])
+    # The recording tracks as the demo's appearance arm does: on the association score fitted on
+    # val with the trained embedding's appearance term.
+    appearance = LearnedAssociation(AssociationModel.load(tmp / "association_appearance.json"),
+                                    crop_embedder(r.model, compute=r.compute))
     with progress(seq.num_frames, "recording") as advance:
-        rec = record_sequence(seq, "simulated", tmp / "demo.rrd", properties={"dataset": str(out / "data")}, point_stride=2,
+        rec = record_sequence(seq, "simulated", tmp / "demo.rrd", properties={"dataset": str(out / "data"),
+                              "association": "motion + score + appearance"}, classes=("Car",), point_stride=2,
                               render=RenderOptions(tmp / "renders", render_every, "bev"), on_frame=advance, embedding=r.model,
-                              compute=r.compute)
+                              compute=r.compute, association=appearance)
     a = r.numbers["ac"]["all"]
     lines = ["# ssda demo", "",
              f"SOT accuracy (Car, test split, {r.sot_choices} choices of {r.sot_tracks} tracks): trained "
@@ -64,7 +71,8 @@ def _run_demo(out: Path, tmp: Path, config: DemoConfig, device: str, render_ever
               f"(95 % interval over the {r.test_sequences} test sequences).", "",
               f"Confidence: mean AC {a['mean_conf_correct']:.3f} for correct vs "
               f"{(a['mean_conf_incorrect'] or float('nan')):.3f} for incorrect associations, AUROC {a['auroc'] or float('nan'):.3f}.", "",
-              f"Files: {out / 'demo.rrd'} (open with: {rerun_command(out / 'demo.rrd')}), {out / 'report.html'}, "
+              f"Files: {out / 'demo.rrd'} (Car, tracked with the appearance model; open with: "
+              f"{rerun_command(out / 'demo.rrd')}), {out / 'report.html'}, "
               f"{len(rec.renders)} renders and a contact sheet in {out / 'renders'}, dataset {out / 'data'}.",
               f"Embedding on {r.compute.describe()}. Run time: {time.perf_counter() - start:.0f} s."]
     text = "\n".join(lines) + "\n"

@@ -186,6 +186,23 @@ def test_demo_runs_the_pipeline_on_the_built_in_world(tmp_path):
     for name in ("summary.md", "mot.json", "demo.rrd", "report.html", "embedding.pt", "association_appearance.json",
                  "data/splits.json", "tracks_appearance/Car/0002.txt", "renders/0002_contact_sheet.png"):
         assert (tmp_path / "d" / name).is_file(), name
+    # The recording tracks Cars with the appearance model the demo trained.
+    from rerun.chunk import RrdReader
+
+    from ssda_core.tracking.records import load_records
+
+    store = RrdReader(tmp_path / "d" / "demo.rrd").store()
+    paths = set(store.schema().entity_paths())
+    assert "/association/Car/matrices" in paths and not any("Pedestrian" in p for p in paths)
+    recorded = {}
+    for chunk in store.stream().filter(content="/association/Car/matrices", components="Tensor:data"):
+        batch = chunk.to_record_batch()
+        for f, v in zip(batch.column("frame").to_pylist(), batch.column("Tensor:data").to_pylist()):
+            _, t, d = (x["size"] if isinstance(x, dict) else x for x in v[0]["shape"])
+            recorded[f] = sorted(map(tuple, np.argwhere(np.asarray(v[0]["buffer"], np.float32).reshape(4, t, d)[2] > 0).tolist()))
+    tracked = {int(rec.frame): sorted(map(tuple, rec.matches.tolist()))
+               for rec in load_records(tmp_path / "d" / "tracks_appearance" / "records" / "0002.npz")}
+    assert recorded == tracked  # the same matches as the demo's appearance arm
     # Built aside and renamed: what it names is where it is, nothing partial is left.
     assert numbers["recording"] == str(tmp_path / "d" / "demo.rrd") and sorted(p.name for p in tmp_path.iterdir()) == ["d"]
     # A folder that is not an earlier demo is refused without --overwrite, and left as it was.
