@@ -230,6 +230,8 @@ def sequence(
     covariance: Path | None = typer.Option(None, help="Tracker config JSON from fit-covariance, as for track."),
     matching: str | None = typer.Option(None, help="Override the matching of every class: greedy or hungarian."),
     association: Path | None = typer.Option(None, help="Association model from fit-association: track on it, as track does."),
+    results: Path | None = typer.Option(None, help="Record this KITTI-format results folder (ssda's or any tracker's: "
+                                        "<Class>/SSSS.txt or SSSS.txt) judged against the truth, instead of tracking."),
     frames: str | None = typer.Option(None, help="Frame range A:B (B exclusive), e.g. 0:50; all by default."),
     out: Path | None = typer.Option(None, help="Recording to write; default ssda_<dataset>_<seq>.rrd."),
     render: Path | None = typer.Option(None, help="Also write headless Open3D PNG renders (and a contact sheet) here."),
@@ -253,6 +255,8 @@ def sequence(
         fail("--render-every and --point-stride must be at least 1")
     if spawn and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         fail("--spawn: no display here (DISPLAY is not set); write the file and open it where there is one: rerun FILE.rrd")
+    if results is not None and (association is not None or covariance is not None or matching is not None):
+        fail("--results records a results folder: --association, --covariance and --matching do not apply")
     class_names = parse_classes(classes)
     config = _tracker_config(covariance, matching, class_names)
     model, compute = None, None
@@ -279,6 +283,11 @@ def sequence(
         source = detections or (ds.detection_sources[0] if ds.detection_sources else "gt")
         require_source(ds, dataset, source)
     start, stop = parse_frames(frames, s.num_frames)
+    tracks = None
+    if results is not None:
+        from ssda_core.evaluation.kitti_mot import results_boxes
+
+        tracks = results_boxes(results, s, class_names)
     path = out or Path(f"ssda_{name}_{s.name}.rrd")
     render_opts = RenderOptions(render, render_every, view) if render is not None else None
     viewer_url = _spawn_viewer() if spawn else None
@@ -286,7 +295,7 @@ def sequence(
         summary = record_sequence(
             s, source, path, (start, stop), {"dataset": str(dataset or "built-in simulation (seed 0)"), "ssda_version": _version()},
             config=config, classes=class_names, point_stride=point_stride, render=render_opts, on_frame=advance,
-            embedding=model, viewer_url=viewer_url, compute=compute, association=learned,
+            embedding=model, viewer_url=viewer_url, compute=compute, association=learned, results=tracks,
         )
     from ssda_viz.recording import rerun_command
 
@@ -295,7 +304,9 @@ def sequence(
     if as_json:
         emit(True, {"path": str(summary.path), "frames": summary.frames, "bytes": size, "judged": judged,
                     "points": bool(s.has_points), "errors": summary.errors if judged else None,
-                    "id_switches": summary.id_switches if judged else None, "renders": [str(r) for r in summary.renders],
+                    "id_switches": summary.id_switches if judged else None,
+                    "judgement": summary.judgement if judged else None, "results": str(results) if results else None,
+                    "renders": [str(r) for r in summary.renders],
                     "contact_sheet": summary.contact_sheet and str(summary.contact_sheet), "open": rerun_command(summary.path)}, "")
         return
     judgement = (f"{summary.errors} association errors, {summary.id_switches} ID switches" if judged

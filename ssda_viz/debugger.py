@@ -16,7 +16,7 @@ from ssda_core.data.base import frame_detections
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.geometry import point_box_labels
 from ssda_core.evaluation.judgement import KINDS, MISSED, association_kinds, missed_matches
-from ssda_core.tracking.tracker import Tracker, TrackerConfig
+from ssda_core.tracking.tracker import FrameOutput, Tracker, TrackerConfig
 
 from . import recording as R
 from .render import (
@@ -73,6 +73,7 @@ def record_sequence(
     viewer_url: str | None = None,
     compute=None,
     association=None,
+    results: Boxes | None = None,
 ) -> RecordSummary:
     """Track ``sequence`` with detections ``source`` ("gt" for truth boxes) and record it.
     With an ``embedding`` model (and point clouds), also log hard negatives for a few anchors
@@ -81,7 +82,13 @@ def record_sequence(
     :class:`ssda_core.embedding.compute.ComputePlan`; default what this machine does natively). Per-frame data is sent ``flush_every`` frames
     at a time (see :class:`~ssda_viz.recording.FrameColumns`). With ``viewer_url`` the
     recording also streams live to that viewer. ``config`` and ``association`` (a
-    :class:`ssda_core.tracking.tracker.LearnedAssociation`) track as ``track`` does."""
+    :class:`ssda_core.tracking.tracker.LearnedAssociation`) track as ``track`` does.
+
+    ``results`` (any tracker's boxes with track ids and frames, e.g.
+    :func:`ssda_core.evaluation.kitti_mot.results_boxes`) records those tracks instead of
+    running the tracker: no matrices then, and each track's step from its box in one frame to
+    its box in the next is judged against the truth like an association (the boxes assigned to
+    truth objects by 3D IoU >= 0.25)."""
     start, stop = frames if frames is not None else (0, sequence.num_frames)
     if embedding is not None:
         from ssda_core.embedding.model import FastEmbedding
@@ -94,7 +101,8 @@ def record_sequence(
     timestamps = sequence.timestamps
     gates = {c: tracker.config.for_class(c).gate for c in classes}
     # The logger stops before the recording closes (or is discarded, on an error).
-    with R.Recording(path, viewer_url=viewer_url) as rec_file, _FrameLogger(rec_file.stream, summary, gates, start, stop, point_stride, flush_every) as logger:
+    with R.Recording(path, viewer_url=viewer_url) as rec_file, _FrameLogger(rec_file.stream, summary, gates, start, stop, point_stride, flush_every,
+                                                                                   judge_tracks=results is not None) as logger:
         rec = rec_file.stream
         R.log_static(rec, {"source": source, "sequence": sequence.name, "classes": ",".join(classes), **(properties or {})})
         for f in range(start, stop):
@@ -103,10 +111,14 @@ def record_sequence(
             dets = frame_detections(frame, source, classes)
             # With a learned association (ssda_core.tracking.tracker.LearnedAssociation) the
             # tracker matches on its costs, as `track --association` does.
-            costs = association.costs(frame, dets, classes) if association is not None else None
-            out = tracker.step(f, ts, dets, costs)
-            if association is not None:
-                association.update(out)
+            if results is not None:
+                boxes = results.select(results.frames == f)
+                out = FrameOutput(boxes, np.full(len(boxes), -1, np.int64), [])
+            else:
+                costs = association.costs(frame, dets, classes) if association is not None else None
+                out = tracker.step(f, ts, dets, costs)
+                if association is not None:
+                    association.update(out)
             points = frame.points
             logger.submit(f, ts, frame.gt, points, dets, out)
             R.set_time(rec, f, ts)  # for what this thread logs directly: renders, hard negatives
@@ -152,8 +164,9 @@ class _FrameLogger:
     :meth:`submit` or when the block ends. The summary's per-frame fields are filled here."""
 
     def __init__(self, rec, summary: RecordSummary, gates: dict[str, float], start: int, stop: int,
-                 point_stride: int, flush_every: int):
+                 point_stride: int, flush_every: int, judge_tracks: bool = False):
         self._rec = rec
+        self._judge_tracks = judge_tracks  # judge track boxes frame to frame (a results folder: no records)
         self._summary = summary
         self._gates = gates
         self._start, self._stop = start, stop
@@ -255,6 +268,12 @@ class _FrameLogger:
                 recent = self._recent_ac.setdefault(tid, deque(maxlen=5))
                 recent.append(float(ac))
                 R.log_track_association(out_columns, tid, float(ac), float(np.prod(recent)), None if kinds is None else str(kinds[m]))
+        if self._judge_tracks and det_truth is not None:
+            for kind, k, text in _judge_tracks(judge, tracks, judge.assign(tracks, gt, judge.min_iou), f, summary.judgement):
+                R.log_error(out_columns, text, "INFO" if kind == "fp_to_fp" else "WARN")
+                if kind != "fp_to_fp":
+                    summary.errors += 1
+                    error_boxes.append(tracks.select([k]))
         R.log_axis_labels(out_columns, f"{R.PATH_ASSOCIATION}/labels", axes)
         predicted = Boxes.concatenate(predicted_parts)
         R.log_boxes(out_columns, R.PATH_PREDICTED, predicted, R.track_colors(predicted.track_ids) // 2 + 60)
@@ -322,6 +341,25 @@ def _judge_record(judge: R.Judge, record, det_truth: np.ndarray, frame: int, cou
 # How the error log names each kind.
 KIND_WORDS = {"id_switch": "ID switch", "truth_to_fp": "object <-> false positive",
               "fp_to_fp": "false positive carried on", MISSED: "missed match"}
+
+
+def _judge_tracks(judge: R.Judge, tracks: Boxes, truth: np.ndarray, frame: int, counts: dict[str, int]):
+    """Judge each track's step from its box in an earlier frame to its box now (a results folder
+    has no association records) by the library's :func:`association_kinds`; a track's first box
+    is its birth, not an association. Returns (kind, index, text) per step that is not correct."""
+    out = []
+    tids = [int(t) for t in tracks.track_ids]
+    before = np.array([judge.track_object.get(t, -2) for t in tids], np.int64)
+    stepped = before != -2
+    kinds = association_kinds(before[stepped], truth[stepped])
+    for (k, tid), kind in zip([(k, t) for k, t in enumerate(tids) if stepped[k]], kinds):
+        counts[kind] += 1
+        if kind != "correct":
+            out.append((kind, k, f"frame {frame} {tracks.class_names[k]} {KIND_WORDS[kind]}: track {tid} (object "
+                                 f"{judge.track_object[tid]}) now on object {int(truth[k])}"))
+    for k, tid in enumerate(tids):
+        _assign(judge, tid, int(truth[k]))
+    return out
 
 
 def _assign(judge: R.Judge, track_id: int, truth: int) -> None:

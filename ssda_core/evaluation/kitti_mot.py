@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from ssda_core.data.boxes import Boxes
 from ssda_core.data.geometry import iou3d_matrix
 from ssda_core.data.kitti import KittiObjects, camera_to_pseudo_lidar, read_objects
 from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
@@ -373,6 +374,33 @@ def evaluate_class(
         "recall": 100.0 * bm["recall"],
         "precision": 100.0 * bm["precision"],
     }
+
+
+RESULTS_ID_STRIDE = 1_000_000  # classes' track ids kept apart, as the tracker does
+
+
+def results_boxes(results_dir: str | Path, sequence, classes=("Car", "Pedestrian", "Cyclist")) -> Boxes:
+    """Any tracker's KITTI results of one sequence (``DIR/<Class>/SSSS.txt`` or ``DIR/SSSS.txt``)
+    as :class:`Boxes` in the LiDAR frame (through the sequence's calibration), with frames,
+    scores and track ids; class k's ids are offset by k x :data:`RESULTS_ID_STRIDE`, since a
+    tracker may number each class from 1. Only the rows of ``classes``."""
+    from ssda_core.data.kitti import camera_to_lidar
+
+    results_dir = Path(results_dir)
+    if not results_dir.is_dir():
+        raise MissingDataError(results_dir, "results folder not found")
+    parts = []
+    for k, cls in enumerate(classes):
+        path = results_path(results_dir, cls, sequence.name)
+        if not path.is_file():
+            raise MissingDataError(path, f"results folder is missing sequence {sequence.name} ({cls})")
+        rows = read_objects(path, with_score=True)
+        rows = rows.select(np.array([t.lower() == cls.lower() for t in rows.types], bool))
+        if len(rows) and rows.frames.max() >= sequence.num_frames:
+            raise DataFormatError(path, f"frame {int(rows.frames.max())} is past the sequence's {sequence.num_frames} frames")
+        parts.append(Boxes(camera_to_lidar(rows.cam_boxes, sequence.calibration), np.full(len(rows), cls),
+                           scores=rows.scores, track_ids=rows.track_ids + k * RESULTS_ID_STRIDE, frames=rows.frames))
+    return Boxes.concatenate(parts)
 
 
 def results_path(results_dir: Path, cls: str, sequence_name: str) -> Path:

@@ -356,3 +356,33 @@ def test_sequence_tracks_with_the_options_of_track(tmp_path):
     assert recorded == tracked and sum(len(v) for v in tracked.values()) > 10
     r = run_cli("sequence", sim, "--seq", "3", "--matching", "best", "--out", tmp_path / "x.rrd")
     assert r.returncode == 2 and "--matching must be greedy or hungarian" in r.stderr
+
+
+def test_sequence_records_any_trackers_results_judged(tmp_path, kitti_root):
+    """`sequence --results DIR` records a peer's results folder (AB3DMOT's, shared) against the
+    truth: every step of a track from one frame's box to the next is judged, so the kinds add up
+    to the results' boxes minus their tracks; the per-track entities hold its boxes."""
+    from rerun.chunk import RrdReader
+
+    from ssda_core.data.kitti import read_objects
+
+    ref = kitti_root / "reference-results" / "ab3dmot-2021"
+    if not ref.is_dir():
+        pytest.skip("the shared AB3DMOT reference results are absent")
+    r = run_cli("sequence", kitti_root, "--seq", "1", "--results", ref, "--classes", "Car", "--out", tmp_path / "ab.rrd",
+                "--frames", "0:120", "--json")
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout)
+    rows = read_objects(ref / "Car" / "0001.txt", with_score=True)
+    rows = rows.select(rows.frames < 120)
+    steps = len(rows) - len(np.unique(rows.track_ids))
+    assert got["judged"] and sum(v for k, v in got["judgement"].items() if k != "missed") == steps > 100
+    assert got["judgement"]["correct"] > got["judgement"]["truth_to_fp"]
+    store = RrdReader(tmp_path / "ab.rrd").store()
+    tid = int(rows.track_ids[0])
+    boxes = [c for c in store.stream().filter(content=f"/world/track/{tid}", components="Boxes3D:centers")]
+    assert sum(c.num_rows for c in boxes) == int((rows.track_ids == tid).sum())
+    r = run_cli("sequence", kitti_root, "--seq", "1", "--results", ref, "--association", tmp_path / "a.json")
+    assert r.returncode == 2 and "--results records a results folder" in r.stderr
+    r = run_cli("sequence", kitti_root, "--seq", "1", "--results", tmp_path / "none")
+    assert r.returncode == 2 and "results folder not found" in r.stderr
