@@ -236,6 +236,8 @@ def sequence(
     out: Path | None = typer.Option(None, help="Recording to write; default ssda_<dataset>_<seq>.rrd."),
     render: Path | None = typer.Option(None, help="Also write headless Open3D PNG renders (and a contact sheet) here."),
     render_every: int = typer.Option(10, help="Render every N-th frame."),
+    video: Path | None = typer.Option(None, help="With --render, also write the renders as an MP4 video (H.264), "
+                                      "at 10 / --render-every frames a second."),
     view: str = typer.Option("bev", help="Render view: bev or chase."),
     point_stride: int = typer.Option(1, help="Log every N-th LiDAR point (smaller recordings)."),
     sim_frames: int = typer.Option(60, help="Frames of the built-in simulated sequence (no DATASET)."),
@@ -289,7 +291,11 @@ def sequence(
 
         tracks = results_boxes(results, s, class_names)
     path = out or Path(f"ssda_{name}_{s.name}.rrd")
-    render_opts = RenderOptions(render, render_every, view) if render is not None else None
+    if video is not None and render is None:
+        fail("--video needs --render DIR (the PNGs the video is made of)")
+    if video is not None and video.suffix.lower() != ".mp4":
+        fail(f"--video {video}: write an .mp4 file")
+    render_opts = RenderOptions(render, render_every, view, video=video) if render is not None else None
     viewer_url = _spawn_viewer() if spawn else None
     with _progress(stop - start, "recording") as advance:
         summary = record_sequence(
@@ -307,7 +313,8 @@ def sequence(
                     "id_switches": summary.id_switches if judged else None,
                     "judgement": summary.judgement if judged else None, "results": str(results) if results else None,
                     "renders": [str(r) for r in summary.renders],
-                    "contact_sheet": summary.contact_sheet and str(summary.contact_sheet), "open": rerun_command(summary.path)}, "")
+                    "contact_sheet": summary.contact_sheet and str(summary.contact_sheet),
+                    "video": summary.video and str(summary.video), "open": rerun_command(summary.path)}, "")
         return
     judgement = (f"{summary.errors} association errors, {summary.id_switches} ID switches" if judged
                  else "no ground truth: associations not judged")
@@ -316,7 +323,8 @@ def sequence(
     if not s.has_points:
         typer.echo("no point clouds in this sequence: the recording holds boxes only (no points, crops or hard negatives)")
     if summary.contact_sheet is not None:
-        typer.echo(f"renders: {len(summary.renders)} PNGs in {render}, contact sheet {summary.contact_sheet}")
+        typer.echo(f"renders: {len(summary.renders)} PNGs in {render}, contact sheet {summary.contact_sheet}"
+                   + (f", video {summary.video}" if summary.video else ""))
     typer.echo(f"open it with: {rerun_command(summary.path)}")
 
 

@@ -6,16 +6,18 @@ from __future__ import annotations
 
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from ssda_core.data.base import frame_detections
+from ssda_core.data.base import FRAME_PERIOD_S, frame_detections
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.geometry import point_box_labels
 from ssda_core.evaluation.judgement import KINDS, MISSED, association_kinds, missed_matches
+from ssda_core.io import give_umask_permissions
 from ssda_core.tracking.tracker import FrameOutput, Tracker, TrackerConfig
 
 from . import recording as R
@@ -39,6 +41,51 @@ class RenderOptions:
     every: int = 1
     view: str = "bev"
     log_images: bool = True
+    video: Path | None = None  # also write the renders as an MP4 (H.264, through imageio's ffmpeg)
+
+
+SHEET_THUMBS = 48  # renders a contact sheet shows at most (every other one dropped beyond): memory stays bounded
+
+
+class _Renders:
+    """Where each render goes: a PNG, the contact sheet's thumbnails (at most
+    :data:`SHEET_THUMBS`, spread over the sequence) and, with ``video``, a frame of the MP4,
+    written under a partial name and renamed when the recording ends well."""
+
+    def __init__(self, options: RenderOptions, fps: float):
+        self.options = options
+        self.thumbs: list[np.ndarray] = []
+        self.keep_every, self.seen = 1, 0
+        self._writer = self._partial = None
+        if options.video is not None:
+            import imageio.v2 as imageio
+
+            options.video.parent.mkdir(parents=True, exist_ok=True)
+            self._partial = options.video.with_name(f".{options.video.name}.partial.mp4")
+            self._writer = imageio.get_writer(self._partial, format="FFMPEG", fps=fps, codec="libx264", quality=7,
+                                              macro_block_size=16, ffmpeg_log_level="error")
+
+    def add(self, image: np.ndarray) -> None:
+        from PIL import Image
+
+        if self.seen % self.keep_every == 0:
+            h, w = image.shape[:2]
+            self.thumbs.append(np.asarray(Image.fromarray(image).resize((320, int(h * 320 / w)))))
+            if len(self.thumbs) > SHEET_THUMBS:
+                self.thumbs, self.keep_every = self.thumbs[::2], 2 * self.keep_every
+        self.seen += 1
+        if self._writer is not None:
+            self._writer.append_data(image)
+
+    def close(self, ok: bool) -> None:
+        if self._writer is None:
+            return
+        self._writer.close()
+        if ok:
+            self._partial.replace(self.options.video)
+            give_umask_permissions(self.options.video)
+        else:
+            self._partial.unlink(missing_ok=True)
 
 
 @dataclass
@@ -54,6 +101,7 @@ class RecordSummary:
     judgement: dict[str, int] = field(default_factory=lambda: {k: 0 for k in (*KINDS, MISSED)})
     renders: list[Path] = field(default_factory=list)
     contact_sheet: Path | None = None
+    video: Path | None = None
 
 
 def record_sequence(
@@ -95,13 +143,14 @@ def record_sequence(
 
         embedding = FastEmbedding(embedding, compute)
     tracker = Tracker(config, classes)
-    previous_crops: dict[int, np.ndarray] = {}  # track id -> crop of its last detection
     summary = RecordSummary(Path(path))
-    sheet_images: list[np.ndarray] = []
     timestamps = sequence.timestamps
+    renders = _Renders(render, fps=1.0 / (FRAME_PERIOD_S * render.every)) if render is not None else None
+    previous_crops: dict[int, np.ndarray] = {}  # track id -> crop of its last detection
     gates = {c: tracker.config.for_class(c).gate for c in classes}
-    # The logger stops before the recording closes (or is discarded, on an error).
-    with R.Recording(path, viewer_url=viewer_url) as rec_file, _FrameLogger(rec_file.stream, summary, gates, start, stop, point_stride, flush_every,
+    # The logger stops before the recording closes (or is discarded, on an error); the video
+    # is renamed into place only if everything went well.
+    with _closing(renders), R.Recording(path, viewer_url=viewer_url) as rec_file, _FrameLogger(rec_file.stream, summary, gates, start, stop, point_stride, flush_every,
                                                                                    judge_tracks=results is not None) as logger:
         rec = rec_file.stream
         R.log_static(rec, {"source": source, "sequence": sequence.name, "classes": ",".join(classes), **(properties or {})})
@@ -128,7 +177,7 @@ def record_sequence(
                 png = render.directory / f"{sequence.name}_{f:06d}_{render.view}.png"
                 write_png(png, image)
                 summary.renders.append(png)
-                sheet_images.append(image)
+                renders.add(image)
                 if render.log_images:
                     R.log_image(rec, f"{R.PATH_RENDER}/{render.view}", image)
 
@@ -136,11 +185,25 @@ def record_sequence(
                 previous_crops = _log_hard_negatives(rec, embedding, out.records, dets, points, previous_crops, hard_negative_anchors)
             if on_frame is not None:
                 on_frame()
-    if render is not None and sheet_images:
-        sheet = render.directory / f"{sequence.name}_contact_sheet.png"
-        write_png(sheet, contact_sheet(sheet_images))
-        summary.contact_sheet = sheet
+    if renders is not None:
+        if renders.thumbs:
+            sheet = render.directory / f"{sequence.name}_contact_sheet.png"
+            write_png(sheet, contact_sheet(renders.thumbs, thumb_width=320))
+            summary.contact_sheet = sheet
+        summary.video = render.video
     return summary
+
+
+@contextmanager
+def _closing(renders: "_Renders | None"):
+    try:
+        yield
+    except BaseException:
+        if renders is not None:
+            renders.close(ok=False)
+        raise
+    if renders is not None:
+        renders.close(ok=True)
 
 
 def _render(points, gt: Boxes | None, dets: Boxes, tracks: Boxes, classes, view: View, title: str) -> np.ndarray:

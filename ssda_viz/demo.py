@@ -10,7 +10,6 @@ from pathlib import Path
 
 from ssda_core.embedding.association import AssociationModel, crop_embedder
 from ssda_core.io import output_folder, write_text_atomic
-from ssda_core.tracking.tracker import LearnedAssociation
 from ssda_core.pipelines.demo import (
     DemoConfig,
     Progress,
@@ -19,6 +18,7 @@ from ssda_core.pipelines.demo import (
     no_progress,
     run_demo_pipeline,
 )
+from ssda_core.tracking.tracker import LearnedAssociation
 from ssda_viz.debugger import RenderOptions, record_sequence
 from ssda_viz.recording import rerun_command
 from ssda_viz.report import render_report, write_report

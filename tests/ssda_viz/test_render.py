@@ -124,3 +124,26 @@ def test_layers_legend_title_and_ids():
     col, row = view.project_bev(tracks.params[:, :2])[0]
     near = img[int(row) - 8:int(row) + 10, int(col) + 6:int(col) + 20].reshape(-1, 3)
     assert ((near[:, 0] > 200) & (near[:, 1] < 60) & (near[:, 2] > 200)).sum() > 3
+
+
+def test_sequence_writes_the_renders_as_a_video(tmp_path):
+    """`sequence --render DIR --video FILE.mp4`: an H.264 file with one frame per render, each
+    frame the render it came from (up to the codec's loss); no partial file left."""
+    import json
+
+    import imageio.v2 as imageio
+    from conftest import run_cli
+
+    r = run_cli("sequence", "--sim-frames", "9", "--point-stride", "8", "--render", tmp_path / "renders", "--render-every", "3",
+                "--video", tmp_path / "v.mp4", "--out", tmp_path / "s.rrd", "--json")
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout)
+    assert got["video"] == str(tmp_path / "v.mp4") and len(got["renders"]) == 3
+    frames = [np.asarray(f) for f in imageio.get_reader(tmp_path / "v.mp4", format="FFMPEG")]
+    assert len(frames) == 3
+    for frame, png in zip(frames, got["renders"]):
+        image = np.asarray(Image.open(png).convert("RGB")).astype(int)
+        assert frame.shape == image.shape and np.abs(frame.astype(int) - image).mean() < 6
+    assert not list(tmp_path.glob(".*partial*"))
+    r = run_cli("sequence", "--sim-frames", "3", "--video", tmp_path / "w.mp4", "--out", tmp_path / "t.rrd")
+    assert r.returncode == 2 and "--video needs --render" in r.stderr
