@@ -276,6 +276,11 @@ class _FrameLogger:
         out_columns.begin_frame(f, ts)  # also sets this thread's time (Rerun's time is per thread)
         if f == self._start:
             R.log_error(out_columns, "wrong and missed associations are listed here, frame by frame", level="INFO")
+            # Say what the recording cannot hold, in the recording itself.
+            if gt is None:
+                R.log_error(out_columns, NO_TRUTH, level="WARN")
+            if points is None:
+                R.log_error(out_columns, NO_POINTS, level="WARN")
         tracks = out.tracks
         if points is not None:
             self._log_points(points[::self._point_stride], tracks)
@@ -400,6 +405,9 @@ def _judge_record(judge: R.Judge, record, det_truth: np.ndarray, frame: int, cou
         _assign(judge, int(tid), int(truth_cols[col]) if len(truth_cols) else -1)
     return errors, kinds
 
+
+NO_TRUTH = "no ground truth in this sequence: nothing is judged (no errors, no correct / incorrect histograms)"
+NO_POINTS = "no point cloud in this sequence: boxes only (no points, crops or hard negatives)"
 
 # How the error log names each kind.
 KIND_WORDS = {"id_switch": "ID switch", "truth_to_fp": "object <-> false positive",

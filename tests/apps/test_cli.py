@@ -308,6 +308,14 @@ def test_sequence_without_truth_says_nothing_was_judged(tmp_path):
     r = run_cli("sequence", data, "--detections", "simulated", "--out", tmp_path / "s.rrd", "--point-stride", "16")
     assert r.returncode == 0, r.stderr
     assert "no ground truth: associations not judged" in r.stdout and "association errors" not in r.stdout
+    # The recording says so itself, in its log.
+    from rerun.chunk import RrdReader
+
+    from ssda_viz.debugger import NO_TRUTH
+
+    texts = [t for c in RrdReader(tmp_path / "s.rrd").store().stream().filter(content="/log/errors", components="TextLog:text")
+             for v in c.to_record_batch().column("TextLog:text").to_pylist() for t in v]
+    assert NO_TRUTH in texts
     r = run_cli("sequence", data, "--detections", "simulated", "--out", tmp_path / "s.rrd", "--point-stride", "16", "--json")
     got = json.loads(r.stdout)
     assert got["judged"] is False and got["errors"] is None and got["points"] is True

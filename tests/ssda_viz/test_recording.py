@@ -86,6 +86,11 @@ def test_cli_writes_default_name_and_bad_input(tmp_path, kitti_root):
     paths = set(RrdReader(tmp_path / "k.rrd").store().schema().entity_paths())
     assert f"/{R.PATH_GT}" in paths and f"/{R.PATH_POINTS}" not in paths
     assert "no point clouds in this sequence: the recording holds boxes only" in r.stdout
+    # ... and the recording says so itself, in its log.
+    from ssda_viz.debugger import NO_POINTS
+
+    lines = [t for _, v in _rows(RrdReader(tmp_path / "k.rrd").store(), R.PATH_ERROR_LOG, "TextLog:text") for t in v]
+    assert NO_POINTS in lines
     for args, needle in [
         (["--seq", "77"], "no sequence '77'"),
         (["--frames", "0:5000"], "out of bounds"),
