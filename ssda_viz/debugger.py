@@ -173,7 +173,9 @@ def record_sequence(
             R.set_time(rec, f, ts)  # for what this thread logs directly: renders, hard negatives
 
             if render is not None and (f - start) % render.every == 0:
-                image = _render(points, frame.gt, dets, out.tracks, classes, View(kind=render.view), f"{sequence.name} frame {f}")
+                # The frame's judgement first (the logger's thread makes it): its errors in red.
+                image = _render(points, frame.gt, dets, out.tracks, logger.errors_of_last_frame(), classes, View(kind=render.view),
+                                f"{sequence.name} frame {f}")
                 png = render.directory / f"{sequence.name}_{f:06d}_{render.view}.png"
                 write_png(png, image)
                 summary.renders.append(png)
@@ -206,15 +208,20 @@ def _closing(renders: "_Renders | None"):
         renders.close(ok=True)
 
 
-def _render(points, gt: Boxes | None, dets: Boxes, tracks: Boxes, classes, view: View, title: str) -> np.ndarray:
-    """A headless render of a frame: truth (when the dataset has it), detections and the
-    reported tracks with their ids, each layer in the legend, the frame in the title."""
+def _render(points, gt: Boxes | None, dets: Boxes, tracks: Boxes, errors: Boxes, classes, view: View, title: str) -> np.ndarray:
+    """A headless render of a frame: truth (when the dataset has it), detections, the reported
+    tracks with their ids and, drawn last, the frame's association errors in red (the boxes of
+    the error log's lines: the track's prediction and the detection it took or missed), each
+    layer in the legend, the frame in the title."""
     layers = []
     if gt is not None:
         g = gt.select(np.isin(gt.class_names, classes))
-        layers.append(BoxLayer("truth", g, np.tile(np.uint8(TRUTH_RGB), (len(g), 1))))
-    layers.append(BoxLayer("detections", dets, np.tile(np.uint8(DETECTION_RGB), (len(dets), 1))))
+        layers.append(BoxLayer("truth", g, np.tile(np.uint8(TRUTH_RGB), (len(g), 1)), legend_rgb=TRUTH_RGB))
+    layers.append(BoxLayer("detections", dets, np.tile(np.uint8(DETECTION_RGB), (len(dets), 1)), legend_rgb=DETECTION_RGB))
     layers.append(BoxLayer("tracks (id)", tracks, R.track_colors(tracks.track_ids), [str(i) for i in tracks.track_ids]))
+    if gt is not None:
+        layers.append(BoxLayer("association errors", errors, np.tile(np.uint8(R.INCORRECT_RGB), (len(errors), 1)),
+                               legend_rgb=R.INCORRECT_RGB))
     return annotate(render_layers(points, layers, view), view, layers, title if gt is not None else f"{title} (no truth)")
 
 
@@ -244,6 +251,7 @@ class _FrameLogger:
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ssda-logger")
         self._pending = None
         self._points_static_logged = False
+        self.last_errors = Boxes(np.zeros((0, 7)), np.zeros(0, str))
 
     def submit(self, frame: int, timestamp_s: float, gt: Boxes | None, points: np.ndarray | None, dets: Boxes, out) -> None:
         self._wait()
@@ -259,6 +267,11 @@ class _FrameLogger:
                 self._pool.submit(self._finish).result()
         finally:
             self._pool.shutdown(wait=True, cancel_futures=True)
+
+    def errors_of_last_frame(self) -> Boxes:
+        """The error boxes of the frame submitted last, once it is logged (waits for it)."""
+        self._wait()
+        return self.last_errors
 
     def _wait(self) -> None:
         if self._pending is not None:
@@ -347,6 +360,7 @@ class _FrameLogger:
         R.log_boxes(out_columns, R.PATH_PREDICTED, predicted, R.track_colors(predicted.track_ids) // 2 + 60)
         errors = Boxes.concatenate(error_boxes)
         R.log_boxes(out_columns, R.PATH_ERRORS, errors, np.tile(np.uint8(R.INCORRECT_RGB), (len(errors), 1)))
+        self.last_errors = errors
 
         R.log_histogram(out_columns, R.PATH_AC_FRAME, np.array(frame_ac))
         # The running histograms change slowly: every 5th frame and the last.

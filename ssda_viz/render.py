@@ -172,6 +172,7 @@ class BoxLayer:
     boxes: Boxes
     colors: np.ndarray
     labels: list[str] | None = None
+    legend_rgb: tuple[int, int, int] | None = None  # the legend's swatch (default: the first box's colour)
 
 
 TRUTH_RGB = (235, 235, 235)
@@ -246,7 +247,7 @@ def annotate(image: np.ndarray, view: View, layers: list[BoxLayer], title: str) 
     draw.rectangle([0, 0, 150, 8 + 14 * len(layers)], fill=(0, 0, 0))
     for k, layer in enumerate(layers):
         y = 5 + 14 * k
-        rgb = tuple(int(v) for v in (np.asarray(layer.colors).reshape(-1, 3)[0] if len(layer.boxes) else (128, 128, 128)))
+        rgb = layer.legend_rgb or tuple(int(v) for v in (np.asarray(layer.colors).reshape(-1, 3)[0] if len(layer.boxes) else (128, 128, 128)))
         if layer.labels is not None and len(layer.boxes) > 1:  # per-box colours: a striped swatch
             for i, c in enumerate(np.asarray(layer.colors).reshape(-1, 3)[:4]):
                 draw.rectangle([6 + 4 * i, y, 9 + 4 * i, y + 9], fill=tuple(int(v) for v in c))

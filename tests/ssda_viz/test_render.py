@@ -141,9 +141,13 @@ def test_sequence_writes_the_renders_as_a_video(tmp_path):
     assert got["video"] == str(tmp_path / "v.mp4") and len(got["renders"]) == 3
     frames = [np.asarray(f) for f in imageio.get_reader(tmp_path / "v.mp4", format="FFMPEG")]
     assert len(frames) == 3
+    from ssda_viz.recording import INCORRECT_RGB
+
     for frame, png in zip(frames, got["renders"]):
         image = np.asarray(Image.open(png).convert("RGB")).astype(int)
         assert frame.shape == image.shape and np.abs(frame.astype(int) - image).mean() < 6
+        # The legend's fourth row: the association errors, in the judgement's red.
+        assert tuple(image[5 + 14 * 3 + 4, 10]) == INCORRECT_RGB
     assert not list(tmp_path.glob(".*partial*"))
     r = run_cli("sequence", "--sim-frames", "3", "--video", tmp_path / "w.mp4", "--out", tmp_path / "t.rrd")
     assert r.returncode == 2 and "--video needs --render" in r.stderr
