@@ -232,6 +232,9 @@ def sequence(
     association: Path | None = typer.Option(None, help="Association model from fit-association: track on it, as track does."),
     results: Path | None = typer.Option(None, help="Record this KITTI-format results folder (ssda's or any tracker's: "
                                         "<Class>/SSSS.txt or SSSS.txt) judged against the truth, instead of tracking."),
+    compare: Path | None = typer.Option(None, help="With --results: a second results folder, recorded beside the first "
+                                        "(world/compare) and judged the same way; the frames where their association "
+                                        "errors differ are listed (log/compare, and printed)."),
     frames: str | None = typer.Option(None, help="Frame range A:B (B exclusive), e.g. 0:50; all by default."),
     out: Path | None = typer.Option(None, help="Recording to write; default ssda_<dataset>_<seq>.rrd."),
     render: Path | None = typer.Option(None, help="Also write headless Open3D PNG renders (and a contact sheet) here."),
@@ -257,6 +260,8 @@ def sequence(
         fail("--render-every and --point-stride must be at least 1")
     if spawn and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         fail("--spawn: no display here (DISPLAY is not set); write the file and open it where there is one: rerun FILE.rrd")
+    if compare is not None and results is None:
+        fail("--compare DIR2 needs --results DIR (the first of the two results folders)")
     if results is not None and (association is not None or covariance is not None or matching is not None):
         fail("--results records a results folder: --association, --covariance and --matching do not apply")
     class_names = parse_classes(classes)
@@ -285,11 +290,12 @@ def sequence(
         source = detections or (ds.detection_sources[0] if ds.detection_sources else "gt")
         require_source(ds, dataset, source)
     start, stop = parse_frames(frames, s.num_frames)
-    tracks = None
+    tracks = others = None
     if results is not None:
         from ssda_core.evaluation.kitti_mot import results_boxes
 
         tracks = results_boxes(results, s, class_names)
+        others = results_boxes(compare, s, class_names) if compare is not None else None
     path = out or Path(f"ssda_{name}_{s.name}.rrd")
     if video is not None and render is None:
         fail("--video needs --render DIR (the PNGs the video is made of)")
@@ -301,7 +307,7 @@ def sequence(
         summary = record_sequence(
             s, source, path, (start, stop), {"dataset": str(dataset or "built-in simulation (seed 0)"), "ssda_version": _version()},
             config=config, classes=class_names, point_stride=point_stride, render=render_opts, on_frame=advance,
-            embedding=model, viewer_url=viewer_url, compute=compute, association=learned, results=tracks,
+            embedding=model, viewer_url=viewer_url, compute=compute, association=learned, results=tracks, compare=others,
         )
     from ssda_viz.recording import rerun_command
 
@@ -312,6 +318,8 @@ def sequence(
                     "points": bool(s.has_points), "errors": summary.errors if judged else None,
                     "id_switches": summary.id_switches if judged else None,
                     "judgement": summary.judgement if judged else None, "results": str(results) if results else None,
+                    "compare": None if compare is None else {"results": str(compare), "judgement": summary.compare_judgement,
+                                                              "differing_frames": summary.differing_frames},
                     "renders": [str(r) for r in summary.renders],
                     "contact_sheet": summary.contact_sheet and str(summary.contact_sheet),
                     "video": summary.video and str(summary.video), "open": rerun_command(summary.path)}, "")
@@ -320,6 +328,10 @@ def sequence(
                  else "no ground truth: associations not judged")
     typer.echo(f"wrote {summary.path} ({summary.frames} frames, {size / 1e6:.1f} MB, {size / max(summary.frames, 1) / 1e6:.2f} MB/frame; "
                f"{judgement})")
+    if compare is not None and judged:
+        frames_text = ", ".join(map(str, summary.differing_frames[:30])) + (" ..." if len(summary.differing_frames) > 30 else "")
+        typer.echo(f"A = {results}, B = {compare}: association errors differ in {len(summary.differing_frames)} frames"
+                   + (f": {frames_text} (log/compare)" if summary.differing_frames else ""))
     if not s.has_points:
         typer.echo("no point clouds in this sequence: the recording holds boxes only (no points, crops or hard negatives)")
     if summary.contact_sheet is not None:

@@ -16,7 +16,13 @@ import numpy as np
 from ssda_core.data.base import FRAME_PERIOD_S, frame_detections
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.geometry import point_box_labels
-from ssda_core.evaluation.judgement import KINDS, MISSED, association_kinds, missed_matches
+from ssda_core.evaluation.judgement import (
+    ERROR_KINDS,
+    KINDS,
+    MISSED,
+    association_kinds,
+    missed_matches,
+)
 from ssda_core.io import give_umask_permissions
 from ssda_core.tracking.tracker import FrameOutput, Tracker, TrackerConfig
 
@@ -99,6 +105,10 @@ class RecordSummary:
     # Associations per kind (ssda_core.evaluation.judgement.KINDS) and missed matches: the
     # report's counts for the same sequence (a test).
     judgement: dict[str, int] = field(default_factory=lambda: {k: 0 for k in (*KINDS, MISSED)})
+    # With a second results folder (compare): its counts, and the frames whose association
+    # errors differ between the two.
+    compare_judgement: dict[str, int] = field(default_factory=lambda: {k: 0 for k in (*KINDS, MISSED)})
+    differing_frames: list[int] = field(default_factory=list)
     renders: list[Path] = field(default_factory=list)
     contact_sheet: Path | None = None
     video: Path | None = None
@@ -122,6 +132,7 @@ def record_sequence(
     compute=None,
     association=None,
     results: Boxes | None = None,
+    compare: Boxes | None = None,
 ) -> RecordSummary:
     """Track ``sequence`` with detections ``source`` ("gt" for truth boxes) and record it.
     With an ``embedding`` model (and point clouds), also log hard negatives for a few anchors
@@ -136,7 +147,9 @@ def record_sequence(
     :func:`ssda_core.evaluation.kitti_mot.results_boxes`) records those tracks instead of
     running the tracker: no matrices then, and each track's step from its box in one frame to
     its box in the next is judged against the truth like an association (the boxes assigned to
-    truth objects by 3D IoU >= 0.25)."""
+    truth objects by 3D IoU >= 0.25). ``compare`` (with ``results``): a second tracker's
+    boxes, recorded beside them (``world/compare``) and judged the same way; the frames whose
+    association errors differ are listed (``log/compare``, ``summary.differing_frames``)."""
     start, stop = frames if frames is not None else (0, sequence.num_frames)
     if embedding is not None:
         from ssda_core.embedding.model import FastEmbedding
@@ -169,7 +182,7 @@ def record_sequence(
                 if association is not None:
                     association.update(out)
             points = frame.points
-            logger.submit(f, ts, frame.gt, points, dets, out)
+            logger.submit(f, ts, frame.gt, points, dets, out, None if compare is None else compare.select(compare.frames == f))
             R.set_time(rec, f, ts)  # for what this thread logs directly: renders, hard negatives
 
             if render is not None and (f - start) % render.every == 0:
@@ -243,6 +256,7 @@ class _FrameLogger:
         self._point_stride = point_stride
         self._columns = R.FrameColumns(rec, every=flush_every)
         self._judge = R.Judge()
+        self._judge_compare = R.Judge()  # the second results folder's (sequence --compare)
         self._series_frames: list[int] = []
         self._series_times: list[float] = []
         self._series: dict[str, list[float]] = {"tracks": [], "matches": [], "mean_ac": [], "id_switches": []}
@@ -253,9 +267,10 @@ class _FrameLogger:
         self._points_static_logged = False
         self.last_errors = Boxes(np.zeros((0, 7)), np.zeros(0, str))
 
-    def submit(self, frame: int, timestamp_s: float, gt: Boxes | None, points: np.ndarray | None, dets: Boxes, out) -> None:
+    def submit(self, frame: int, timestamp_s: float, gt: Boxes | None, points: np.ndarray | None, dets: Boxes, out,
+               compare: Boxes | None = None) -> None:
         self._wait()
-        self._pending = self._pool.submit(self._log_frame, frame, timestamp_s, gt, points, dets, out)
+        self._pending = self._pool.submit(self._log_frame, frame, timestamp_s, gt, points, dets, out, compare)
 
     def __enter__(self) -> "_FrameLogger":
         return self
@@ -284,7 +299,8 @@ class _FrameLogger:
         R.send_series(self._rec, self._series_frames, self._series_times, self._series)
         self._summary.id_switches = self._judge.id_switches
 
-    def _log_frame(self, f: int, ts: float, gt: Boxes | None, points: np.ndarray | None, dets: Boxes, out) -> None:
+    def _log_frame(self, f: int, ts: float, gt: Boxes | None, points: np.ndarray | None, dets: Boxes, out,
+                   compare: Boxes | None = None) -> None:
         out_columns, judge, summary = self._columns, self._judge, self._summary
         out_columns.begin_frame(f, ts)  # also sets this thread's time (Rerun's time is per thread)
         if f == self._start:
@@ -350,11 +366,24 @@ class _FrameLogger:
                 recent.append(float(ac))
                 R.log_track_association(out_columns, tid, float(ac), float(np.prod(recent)), None if kinds is None else str(kinds[m]))
         if self._judge_tracks and det_truth is not None:
-            for kind, k, text in _judge_tracks(judge, tracks, judge.assign(tracks, gt, judge.min_iou), f, summary.judgement):
+            mine = _judge_tracks(judge, tracks, judge.assign(tracks, gt, judge.min_iou), f, summary.judgement)
+            for kind, k, text in mine:
                 R.log_error(out_columns, text, "INFO" if kind == "fp_to_fp" else "WARN")
                 if kind != "fp_to_fp":
                     summary.errors += 1
                     error_boxes.append(tracks.select([k]))
+            if compare is not None:
+                R.log_boxes(out_columns, R.PATH_COMPARE, compare, np.tile(np.uint8(R.COMPARE_RGB), (len(compare), 1)),
+                            [f"B {i}" for i in compare.track_ids])
+                theirs = _judge_tracks(self._judge_compare, compare, judge.assign(compare, gt, judge.min_iou), f,
+                                       summary.compare_judgement)
+                a = sorted(kind for kind, _, _ in mine if kind in ERROR_KINDS)
+                b = sorted(kind for kind, _, _ in theirs if kind in ERROR_KINDS)
+                if a != b:  # the two trackers' association errors differ in this frame
+                    text = (f"frame {f}: A {len(a)} association errors ({', '.join(KIND_WORDS[k] for k in a) or 'none'}), "
+                            f"B {len(b)} ({', '.join(KIND_WORDS[k] for k in b) or 'none'})")
+                    summary.differing_frames.append(f)
+                    out_columns.add(R.PATH_COMPARE_LOG, "text_log", (text, "WARN"))
         R.log_axis_labels(out_columns, f"{R.PATH_ASSOCIATION}/labels", axes)
         predicted = Boxes.concatenate(predicted_parts)
         R.log_boxes(out_columns, R.PATH_PREDICTED, predicted, R.track_colors(predicted.track_ids) // 2 + 60)

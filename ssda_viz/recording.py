@@ -51,6 +51,9 @@ PATH_TRACK = "world/track"  # + /<id>: one track's box over time, + /<id>/trail:
 PATH_TRACK_SERIES = "track"  # + /<id>/{ac,cac5,judgement}: one track's confidence and judgement over time
 TRAIL_FRAMES = 50  # past centres a trail shows
 PATH_ERROR_LOG = "log/errors"
+PATH_COMPARE = "world/compare"  # sequence --compare: the second tracker's boxes, labelled "B <id>"
+PATH_COMPARE_LOG = "log/compare"  # the frames where the two trackers' association errors differ
+COMPARE_RGB = (255, 150, 40)
 PATH_RENDER = "renders"  # + /<view>
 PATH_HARD_NEGATIVES = "hard_negatives"
 

@@ -394,3 +394,31 @@ def test_sequence_records_any_trackers_results_judged(tmp_path, kitti_root):
     assert r.returncode == 2 and "--results records a results folder" in r.stderr
     r = run_cli("sequence", kitti_root, "--seq", "1", "--results", tmp_path / "none")
     assert r.returncode == 2 and "results folder not found" in r.stderr
+
+
+def test_sequence_compares_two_trackers(tmp_path, kitti_root):
+    """`--results A --compare B`: both recorded and judged; a folder against itself differs
+    nowhere, ssda against AB3DMOT (shared) in some frames, each listed once in log/compare."""
+    from rerun.chunk import RrdReader
+
+    ref = kitti_root / "reference-results" / "ab3dmot-2021"
+    if not ref.is_dir():
+        pytest.skip("the shared AB3DMOT reference results are absent")
+    r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--classes", "Car", "--out", tmp_path / "ssda")
+    assert r.returncode == 0, r.stderr
+    args = ("sequence", kitti_root, "--seq", "1", "--classes", "Car", "--frames", "0:150", "--json")
+    same = json.loads(run_cli(*args, "--results", ref, "--compare", ref, "--out", tmp_path / "s.rrd").stdout)
+    assert same["compare"]["differing_frames"] == [] and same["compare"]["judgement"] == same["judgement"]
+    r = run_cli(*args, "--results", tmp_path / "ssda", "--compare", ref, "--out", tmp_path / "c.rrd")
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout)
+    frames = got["compare"]["differing_frames"]
+    assert frames and frames == sorted(set(frames))
+    store = RrdReader(tmp_path / "c.rrd").store()
+    logged = [f for c in store.stream().filter(content="/log/compare", components="TextLog:text")
+              for f in c.to_record_batch().column("frame").to_pylist()]
+    assert sorted(logged) == frames
+    boxes = sum(c.num_rows for c in store.stream().filter(content="/world/compare", components="Boxes3D:centers"))
+    assert boxes > 0
+    r = run_cli("sequence", kitti_root, "--seq", "1", "--compare", ref)
+    assert r.returncode == 2 and "--compare DIR2 needs --results DIR" in r.stderr
