@@ -340,6 +340,63 @@ def sequence(
     typer.echo(f"open it with: {rerun_command(summary.path)}")
 
 
+@app.command()
+def view(
+    dataset: Path | None = typer.Argument(None, help="Dataset folder; none: a short simulated sequence (seed 0) made in memory.", show_default=False),
+    seq: str | None = typer.Option(None, help="Sequence id; the dataset's first by default."),
+    detections: str | None = typer.Option(None, help="Detection source, or 'gt'; the dataset's first source (else gt) by default."),
+    results: Path | None = typer.Option(None, help="Show this KITTI-format results folder (any tracker's) instead of tracking."),
+    classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+    frames: str | None = typer.Option(None, help="Frame range A:B (B exclusive); all by default."),
+    sim_frames: int = typer.Option(60, help="Frames of the built-in simulated sequence (no DATASET)."),
+    screenshot: Path | None = typer.Option(None, help="Render one frame of the window's 3D view (annotated) to this PNG and exit."),
+    frame: int = typer.Option(0, help="With --screenshot: which frame (an index into --frames, from 0)."),
+    width: int = typer.Option(1280, help="Window width in pixels (the 3D view is this minus the 330-pixel panel)."),
+    height: int = typer.Option(800, help="Window height in pixels."),
+) -> None:
+    """Open a native Open3D window on a sequence: frame slider, play / pause, layer toggles (points, truth,
+    detections, tracks, errors), and each track's id, AC history and judgement (pick it in the list). Needs a
+    display (DISPLAY); with --screenshot it runs on a virtual one too (xvfb-run)."""
+    import os
+
+    from ssda_core.data.datasets import open_dataset
+
+    if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        fail("view needs a display (DISPLAY is not set); on a server: xvfb-run -a ssda-viz view ... --screenshot FILE.png, "
+             "or record it: ssda-viz sequence ...")
+    if width <= 330 + 64 or height < 64:
+        fail(f"--width must be more than {330 + 64} and --height at least 64 pixels")
+    class_names = parse_classes(classes)
+    if dataset is None:
+        from ssda_core.sim.world import SimConfig, SimulatedSequence
+
+        s, source = SimulatedSequence(SimConfig(frames=sim_frames), seed=0), detections or "simulated"
+    else:
+        ds = open_dataset(dataset)
+        s = ds.sequence(seq if seq is not None else ds.sequence_ids[0])
+        source = detections or (ds.detection_sources[0] if ds.detection_sources else "gt")
+        require_source(ds, dataset, source)
+    start, stop = parse_frames(frames, s.num_frames)
+    if not 0 <= frame < stop - start:
+        fail(f"--frame {frame} is out of bounds: the window shows {stop - start} frames (0..{stop - start - 1})")
+    tracks = None
+    if results is not None:
+        from ssda_core.evaluation.kitti_mot import results_boxes
+
+        tracks = results_boxes(results, s, class_names)
+    from ssda_viz.window import SequenceWindow, collect
+
+    with _progress(stop - start, "tracking and judging") as advance:
+        views, history = collect(s, source, class_names, (start, stop), tracks, on_frame=advance)
+    window = SequenceWindow(s, views, history, class_names, f"ssda view: {s.name}", width, height)
+    if screenshot is not None:
+        window.screenshot(screenshot, frame)
+        window.close()
+        typer.echo(f"wrote {screenshot} (frame {views[frame].index})")
+        return
+    window.run()
+
+
 def _spawn_viewer(port: int = 9876) -> str:
     """Start the viewer that ships with rerun-sdk (the venv's, not whatever is on PATH) and
     return the URL to stream to."""

@@ -4,8 +4,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 need=()
-# chromium: the report test renders the HTML page in headless Chromium.
-for pkg in libusb-1.0-0 libvulkan1 mesa-vulkan-drivers chromium; do
+# chromium: the report test renders the HTML page in headless Chromium; xvfb (and xauth for
+# xvfb-run): the Open3D window's test runs it on a virtual display.
+for pkg in libusb-1.0-0 libvulkan1 mesa-vulkan-drivers chromium xvfb xauth; do
   dpkg-query -W -f='${Status}' "$pkg" 2>/dev/null | grep -q "install ok installed" || need+=("$pkg")
 done
 if [ ${#need[@]} -gt 0 ]; then

@@ -195,10 +195,26 @@ def render_layers(points: np.ndarray | None, layers: list[BoxLayer], view: View 
                   point_colors: np.ndarray | None = None, background=(0.05, 0.05, 0.08), _retry: bool = True) -> np.ndarray:
     """Render points and layers of boxes (later layers drawn over earlier ones) to an (H, W, 3)
     uint8 image, without annotations (:func:`annotate` adds them)."""
+    r = renderer(view.width, view.height)
+    fill_scene(r.scene, points, layers, point_colors, background)
+    fov, centre, eye, up = view.camera()
+    r.setup_camera(fov, list(centre), list(eye), list(up))
+    image = np.asarray(r.render_to_image()).copy()
+    drew = (points is not None and len(points)) or any(len(layer.boxes) for layer in layers)
+    if drew and _retry and int(image.max()) <= int(255 * max(background)) + 2:
+        # Filament hands back a blank first image of lines alone: a boxes-only first render of a
+        # process is empty, the whole scene set up again is not (measured; rendering the same
+        # scene twice is not enough).
+        return render_layers(points, layers, view, point_colors, background, _retry=False)
+    return image
+
+
+def fill_scene(scene, points: np.ndarray | None, layers: list[BoxLayer], point_colors: np.ndarray | None = None,
+               background=(0.05, 0.05, 0.08)) -> None:
+    """Put points and layers of boxes into an Open3D ``rendering.Open3DScene`` (an offscreen
+    renderer's or a window's), replacing what it held."""
     import open3d as o3d
 
-    r = renderer(view.width, view.height)
-    scene = r.scene
     scene.clear_geometry()
     scene.set_background([*background, 1.0])
     if points is not None and len(points):
@@ -223,16 +239,6 @@ def render_layers(points: np.ndarray | None, layers: list[BoxLayer], view: View 
         mat.shader = "unlitLine"
         mat.line_width = 3.0
         scene.add_geometry(f"boxes-{k}", ls, mat)
-    fov, centre, eye, up = view.camera()
-    r.setup_camera(fov, list(centre), list(eye), list(up))
-    image = np.asarray(r.render_to_image()).copy()
-    drew = (points is not None and len(points)) or any(len(layer.boxes) for layer in layers)
-    if drew and _retry and int(image.max()) <= int(255 * max(background)) + 2:
-        # Filament hands back a blank first image of lines alone: a boxes-only first render of a
-        # process is empty, the whole scene set up again is not (measured; rendering the same
-        # scene twice is not enough).
-        return render_layers(points, layers, view, point_colors, background, _retry=False)
-    return image
 
 
 def annotate(image: np.ndarray, view: View, layers: list[BoxLayer], title: str) -> np.ndarray:

@@ -1,0 +1,247 @@
+"""A native Open3D window on one sequence (``ssda-viz view``): a frame slider, play / pause,
+layer toggles (points, truth, detections, tracks, errors), and the tracks of the frame to pick
+one from, showing its id, its AC history and the judgement of each of its associations.
+
+The frames are tracked (or read from a results folder) and judged once, up front, by the same
+code as the recording (:mod:`ssda_viz.debugger`: the library's one judgement); points are
+loaded when a frame is shown. ``screenshot`` renders one frame of the window's 3D view,
+annotated as the headless renders are (legend, title, track ids), and returns without the event
+loop, so a test runs it under Xvfb.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ssda_core.data.base import frame_detections
+from ssda_core.data.boxes import CLASSES, Boxes
+from ssda_core.evaluation.judgement import KINDS, MISSED
+from ssda_core.tracking.tracker import Tracker, TrackerConfig
+
+from . import recording as R
+from .debugger import _judge_record, _judge_tracks
+from .render import DETECTION_RGB, TRUTH_RGB, BoxLayer, View, _stdout_to_stderr, annotate, fill_scene, write_png
+
+LAYERS = ("points", "truth", "detections", "tracks", "errors")
+PANEL_WIDTH = 330
+
+
+@dataclass
+class TrackHistory:
+    """One track's associations: the frame of each, its AC (NaN for a results folder's steps)
+    and its judgement (None without truth)."""
+
+    frames: list[int] = field(default_factory=list)
+    acs: list[float] = field(default_factory=list)
+    kinds: list[str | None] = field(default_factory=list)
+
+    def describe(self, track_id: int) -> str:
+        if not self.frames:
+            return f"track {track_id}: no association yet (born this frame)"
+        counts = {k: self.kinds.count(k) for k in KINDS if self.kinds.count(k)}
+        acs = [a for a in self.acs if np.isfinite(a)]
+        ac_text = (f"AC min {min(acs):.2f}, mean {np.mean(acs):.2f}; last: " + ", ".join(f"{a:.2f}" for a in acs[-6:])) if acs else "no AC"
+        judged = ", ".join(f"{k} {n}" for k, n in counts.items()) or "not judged (no truth)"
+        return f"track {track_id}: {len(self.frames)} associations (frames {self.frames[0]}-{self.frames[-1]})\n{ac_text}\n{judged}"
+
+
+@dataclass
+class FrameView:
+    index: int
+    gt: Boxes | None
+    detections: Boxes
+    tracks: Boxes
+    errors: Boxes
+
+
+def collect(sequence, source: str, classes=CLASSES, frames: tuple[int, int] | None = None, results: Boxes | None = None,
+            config: TrackerConfig | None = None, on_frame=None) -> tuple[list[FrameView], dict[int, TrackHistory]]:
+    """Track (or read ``results``) and judge the frames of ``sequence``: per frame its boxes and
+    association errors, per track its history."""
+    start, stop = frames if frames is not None else (0, sequence.num_frames)
+    tracker, judge = Tracker(config, classes), R.Judge()
+    counts = {k: 0 for k in (*KINDS, MISSED)}
+    views, history = [], {}
+    timestamps = sequence.timestamps
+    for f in range(start, stop):
+        frame = sequence[f]
+        dets = frame_detections(frame, source, classes)
+        errors = []
+        if results is not None:
+            tracks = results.select(results.frames == f)
+            if frame.gt is not None:
+                truth = judge.assign(tracks, frame.gt, judge.min_iou)
+                before = {int(t): judge.track_object.get(int(t)) for t in tracks.track_ids}
+                for kind, k, _ in _judge_tracks(judge, tracks, truth, f, counts):
+                    if kind != "fp_to_fp":
+                        errors.append(tracks.select([k]))
+                for k, tid in enumerate(map(int, tracks.track_ids)):
+                    if before[tid] is not None:
+                        h = history.setdefault(tid, TrackHistory())
+                        h.frames.append(f), h.acs.append(float("nan"))
+                        h.kinds.append(_kind(before[tid], int(truth[k])))
+        else:
+            out = tracker.step(f, float(timestamps[f]), dets)
+            tracks = out.tracks
+            det_truth = judge.assign(dets, frame.gt, judge.min_iou) if frame.gt is not None else None
+            for record in out.records:
+                kinds = None
+                if det_truth is not None:
+                    errs, kinds = _judge_record(judge, record, det_truth, f, counts)
+                    for kind, row, col, _ in errs:
+                        if kind == "fp_to_fp":
+                            continue
+                        if row is not None:
+                            errors.append(Boxes(record.predicted[row][None], [record.class_name], track_ids=[record.track_ids[row]]))
+                        if col is not None:
+                            errors.append(dets.select([record.detection_indices[col]]))
+                for m, ((row, _), ac) in enumerate(zip(record.matches, record.confidence)):
+                    h = history.setdefault(int(record.track_ids[row]), TrackHistory())
+                    h.frames.append(f), h.acs.append(float(ac)), h.kinds.append(None if kinds is None else str(kinds[m]))
+        views.append(FrameView(f, frame.gt, dets, tracks, Boxes.concatenate(errors)))
+        if on_frame is not None:
+            on_frame()
+    return views, history
+
+
+def _kind(before: int, after: int) -> str:
+    from ssda_core.evaluation.judgement import association_kinds
+
+    return str(association_kinds([before], [after])[0])
+
+
+def frame_layers(view: FrameView, classes, shown: dict[str, bool]) -> list[BoxLayer]:
+    """The box layers of a frame that ``shown`` switches on, in the renders' colours."""
+    layers = []
+    if shown.get("truth", True) and view.gt is not None:
+        g = view.gt.select(np.isin(view.gt.class_names, classes))
+        layers.append(BoxLayer("truth", g, np.tile(np.uint8(TRUTH_RGB), (len(g), 1)), legend_rgb=TRUTH_RGB))
+    if shown.get("detections", True):
+        d = view.detections
+        layers.append(BoxLayer("detections", d, np.tile(np.uint8(DETECTION_RGB), (len(d), 1)), legend_rgb=DETECTION_RGB))
+    if shown.get("tracks", True):
+        t = view.tracks
+        layers.append(BoxLayer("tracks (id)", t, R.track_colors(t.track_ids), [str(i) for i in t.track_ids]))
+    if shown.get("errors", True) and view.gt is not None:
+        e = view.errors
+        layers.append(BoxLayer("association errors", e, np.tile(np.uint8(R.INCORRECT_RGB), (len(e), 1)), legend_rgb=R.INCORRECT_RGB))
+    return layers
+
+
+class SequenceWindow:
+    """The window (needs a display: a real one, or Xvfb for ``screenshot``)."""
+
+    def __init__(self, sequence, views: list[FrameView], history: dict[int, TrackHistory], classes, title: str,
+                 width: int = 1280, height: int = 800):
+        import open3d as o3d
+
+        gui, rendering = o3d.visualization.gui, o3d.visualization.rendering
+        self._o3d, self.sequence, self.views, self.history, self.classes = o3d, sequence, views, history, tuple(classes)
+        self.app = gui.Application.instance
+        with _stdout_to_stderr():  # Filament prints its backend lines on stdout
+            self.app.initialize()
+            self.window = self.app.create_window(title, width, height)
+        self.view = View(kind="bev", width=width - PANEL_WIDTH, height=height)
+        self.scene = gui.SceneWidget()
+        self.scene.scene = rendering.Open3DScene(self.window.renderer)
+        em = self.window.theme.font_size
+        panel = gui.Vert(0.4 * em, gui.Margins(em, em, em, em))
+        self.frame_label = gui.Label("")
+        self.slider = gui.Slider(gui.Slider.INT)
+        self.slider.set_limits(0, max(len(views) - 1, 0))
+        self.slider.set_on_value_changed(lambda v: self.show(int(v)))
+        self.play_button = gui.Button("play")
+        self.play_button.set_on_clicked(self.toggle_play)
+        self.playing = False
+        self.toggles = {}
+        panel.add_child(self.frame_label)
+        panel.add_child(self.slider)
+        panel.add_child(self.play_button)
+        for name in LAYERS:
+            box = gui.Checkbox(name)
+            box.checked = True
+            box.set_on_checked(lambda _checked: self.show(self.current))
+            self.toggles[name] = box
+            panel.add_child(box)
+        panel.add_child(gui.Label("tracks of this frame (pick one):"))
+        self.track_list = gui.ListView()
+        self.track_list.set_max_visible_items(8)
+        self.track_list.set_on_selection_changed(lambda value, _double: self.pick(value))
+        panel.add_child(self.track_list)
+        self.info = gui.Label("")
+        panel.add_child(self.info)
+        self.panel = panel
+        self.window.add_child(self.scene)
+        self.window.add_child(panel)
+        self.window.set_on_layout(self._layout)
+        self.window.set_on_tick_event(self._tick)
+        self.current = 0
+        self._ticks = 0
+        self.show(0)
+
+    def _layout(self, ctx) -> None:
+        r = self.window.content_rect
+        self.scene.frame = self._o3d.visualization.gui.Rect(r.x, r.y, r.width - PANEL_WIDTH, r.height)
+        self.panel.frame = self._o3d.visualization.gui.Rect(r.get_right() - PANEL_WIDTH, r.y, PANEL_WIDTH, r.height)
+
+    def shown(self) -> dict[str, bool]:
+        return {name: box.checked for name, box in self.toggles.items()}
+
+    def show(self, k: int) -> None:
+        """Show the k-th collected frame."""
+        self.current = k = int(np.clip(k, 0, len(self.views) - 1))
+        v = self.views[k]
+        shown = self.shown()
+        points = self.sequence[v.index].points if shown["points"] else None
+        fill_scene(self.scene.scene, points, frame_layers(v, self.classes, shown))
+        fov, centre, eye, up = self.view.camera()
+        camera = self.scene.scene.camera
+        camera.set_projection(fov, self.view.width / self.view.height, 0.1, 1000.0,
+                              self._o3d.visualization.rendering.Camera.FovType.Vertical)
+        camera.look_at(list(centre), list(eye), list(up))
+        self.slider.int_value = k
+        self.frame_label.text = f"{self.sequence.name} frame {v.index} ({k + 1} / {len(self.views)})"
+        self.track_list.set_items([f"track {i}" for i in v.tracks.track_ids])
+        self.window.post_redraw()
+
+    def pick(self, value: str) -> str:
+        """Select a track (``"track <id>"``): its id, AC history and judgement in the panel."""
+        tid = int(value.split()[1])
+        self.info.text = self.history.get(tid, TrackHistory()).describe(tid)
+        return self.info.text
+
+    def toggle_play(self) -> None:
+        self.playing = not self.playing
+        self.play_button.text = "pause" if self.playing else "play"
+
+    def _tick(self) -> bool:
+        self._ticks += 1
+        if self.playing and self._ticks % 6 == 0:  # about 10 frames a second at 60 ticks
+            self.show((self.current + 1) % len(self.views))
+            return True
+        return False
+
+    def screenshot(self, path: str | Path, k: int) -> np.ndarray:
+        """Render the window's 3D view at the k-th frame, annotated (legend, title, ids), to a PNG."""
+        self.show(k)
+        with _stdout_to_stderr():
+            self.app.run_one_tick()
+            image = np.asarray(self.app.render_to_image(self.scene.scene, self.view.width, self.view.height)).copy()
+        v = self.views[self.current]
+        image = annotate(image, self.view, frame_layers(v, self.classes, self.shown()),
+                         f"{self.sequence.name} frame {v.index}" + ("" if v.gt is not None else " (no truth)"))
+        write_png(path, image)
+        return image
+
+    def run(self) -> None:
+        self.app.run()
+
+    def close(self) -> None:
+        """Close the window and let the application finish: the event loop returns once no window
+        is left (without it the process hangs or crashes at exit, measured under Xvfb)."""
+        self.window.close()
+        with _stdout_to_stderr():
+            self.app.run()
