@@ -28,8 +28,10 @@ def _histogram_svg(figure_id: str, title: str, correct: np.ndarray, incorrect: n
     hi = hi / hi.sum() if hi.sum() else hi
     top = max(hc.max(initial=0), hi.max(initial=0), 1e-9)
     bw = (w - 2 * pad) / bins
-    parts = [f'<svg class="figure" data-figure="{figure_id}" width="{w}" height="{h + 20}" viewBox="0 0 {w} {h + 20}" xmlns="http://www.w3.org/2000/svg">',
-             f'<text x="{w / 2}" y="14" text-anchor="middle" font-size="12">{html.escape(title)}</text>']
+    parts = [f'<svg class="figure" data-figure="{figure_id}" width="{w}" height="{h + 24}" viewBox="0 0 {w} {h + 24}" xmlns="http://www.w3.org/2000/svg">',
+             f'<text x="{w / 2}" y="14" text-anchor="middle" font-size="12">{html.escape(title)}</text>',
+             f'<text x="10" y="{(h - pad) / 2 + 10:.0f}" font-size="10" text-anchor="middle" '
+             f'transform="rotate(-90 10 {(h - pad) / 2 + 10:.0f})">share of its group</text>']
     for k in range(bins):
         for j, (vals, color) in enumerate(((hc, CORRECT), (hi, INCORRECT))):
             bh = (h - pad - 20) * vals[k] / top
@@ -38,8 +40,9 @@ def _histogram_svg(figure_id: str, title: str, correct: np.ndarray, incorrect: n
     parts.append(f'<line x1="{pad}" y1="{h - pad}" x2="{w - pad}" y2="{h - pad}" stroke="#333"/>')
     for t in (0, 0.5, 1):
         parts.append(f'<text x="{pad + t * (w - 2 * pad):.1f}" y="{h - pad + 14}" text-anchor="middle" font-size="10">{t:g}</text>')
-    parts.append(f'<text x="{w - pad}" y="{h + 8}" text-anchor="end" font-size="10" fill="{CORRECT}">correct n={len(correct)}</text>')
-    parts.append(f'<text x="{pad}" y="{h + 8}" font-size="10" fill="{INCORRECT}">incorrect n={len(incorrect)}</text>')
+    parts.append(f'<text x="{w / 2}" y="{h - pad + 26}" text-anchor="middle" font-size="10">confidence ({html.escape(title.split(",")[0])})</text>')
+    parts.append(f'<text x="{w - pad}" y="{h + 18}" text-anchor="end" font-size="10" fill="{CORRECT}">correct n={len(correct)}</text>')
+    parts.append(f'<text x="{pad}" y="{h + 18}" font-size="10" fill="{INCORRECT}">incorrect n={len(incorrect)}</text>')
     parts.append("</svg>")
     return "".join(parts)
 
@@ -60,7 +63,9 @@ def _reliability_svg(figure_id: str, title: str, reliability: list[dict]) -> str
         parts.append(f'<circle cx="{x:.1f}" cy="{y:.1f}" r="{2 + min(6, math.log1p(b["n"])):.1f}" fill="#3367d6"/>')
     if pts:
         parts.append(f'<polyline points="{" ".join(pts)}" fill="none" stroke="#3367d6"/>')
-    parts.append(f'<text x="{w / 2}" y="{h - 8}" text-anchor="middle" font-size="10">confidence bin (dot size: count)</text>')
+    parts.append(f'<text x="{w / 2}" y="{h - 8}" text-anchor="middle" font-size="10">AC bin, 0 to 1 (dot size: count)</text>')
+    parts.append(f'<text x="12" y="{h / 2:.0f}" font-size="10" text-anchor="middle" transform="rotate(-90 12 {h / 2:.0f})">'
+                 'fraction correct, 0 to 1</text>')
     parts.append("</svg>")
     return "".join(parts)
 

@@ -45,7 +45,8 @@ def test_report_numbers(kitti_report):
     # The page defines its terms and shows the judgement and both separations.
     page = kitti_report[0].read_text()
     for text in ("<b>AC</b>:", "<b>CAC</b>", "<b>AUROC</b>:", "object <b>-1</b>", "Every association judged",
-                 "false positives carried on", "association errors", "CAC k=10", "Most confident association errors"):
+                 "false positives carried on", "association errors", "CAC k=10", "Most confident association errors",
+                 "share of its group", "fraction correct, 0 to 1", "confidence (AC)"):
         assert text in page, text
 
 
