@@ -221,20 +221,30 @@ def _closing(renders: "_Renders | None"):
         renders.close(ok=True)
 
 
-def _render(points, gt: Boxes | None, dets: Boxes, tracks: Boxes, errors: Boxes, classes, view: View, title: str) -> np.ndarray:
-    """A headless render of a frame: truth (when the dataset has it), detections, the reported
-    tracks with their ids and, drawn last, the frame's association errors in red (the boxes of
-    the error log's lines: the track's prediction and the detection it took or missed), each
-    layer in the legend, the frame in the title."""
+def box_layers(gt: Boxes | None, dets: Boxes, tracks: Boxes, errors: Boxes, classes,
+               shown: dict[str, bool] | None = None) -> list[BoxLayer]:
+    """A frame's boxes as render layers, in the judgement's colours: truth (when the dataset has
+    it), detections, the reported tracks with their ids and, drawn last, the association errors
+    in red (the error log's boxes: a track's prediction and the detection it took or missed);
+    ``shown`` (layer name -> bool, e.g. the window's toggles) leaves layers out."""
+    shown = shown or {}
     layers = []
-    if gt is not None:
+    if gt is not None and shown.get("truth", True):
         g = gt.select(np.isin(gt.class_names, classes))
         layers.append(BoxLayer("truth", g, np.tile(np.uint8(TRUTH_RGB), (len(g), 1)), legend_rgb=TRUTH_RGB))
-    layers.append(BoxLayer("detections", dets, np.tile(np.uint8(DETECTION_RGB), (len(dets), 1)), legend_rgb=DETECTION_RGB))
-    layers.append(BoxLayer("tracks (id)", tracks, R.track_colors(tracks.track_ids), [str(i) for i in tracks.track_ids]))
-    if gt is not None:
+    if shown.get("detections", True):
+        layers.append(BoxLayer("detections", dets, np.tile(np.uint8(DETECTION_RGB), (len(dets), 1)), legend_rgb=DETECTION_RGB))
+    if shown.get("tracks", True):
+        layers.append(BoxLayer("tracks (id)", tracks, R.track_colors(tracks.track_ids), [str(i) for i in tracks.track_ids]))
+    if gt is not None and shown.get("errors", True):
         layers.append(BoxLayer("association errors", errors, np.tile(np.uint8(R.INCORRECT_RGB), (len(errors), 1)),
                                legend_rgb=R.INCORRECT_RGB))
+    return layers
+
+
+def _render(points, gt: Boxes | None, dets: Boxes, tracks: Boxes, errors: Boxes, classes, view: View, title: str) -> np.ndarray:
+    """A headless render of a frame (:func:`box_layers`), each layer in the legend, the frame in the title."""
+    layers = box_layers(gt, dets, tracks, errors, classes)
     return annotate(render_layers(points, layers, view), view, layers, title if gt is not None else f"{title} (no truth)")
 
 

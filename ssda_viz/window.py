@@ -22,8 +22,8 @@ from ssda_core.evaluation.judgement import KINDS, MISSED
 from ssda_core.tracking.tracker import Tracker, TrackerConfig
 
 from . import recording as R
-from .debugger import _judge_record, _judge_tracks
-from .render import DETECTION_RGB, TRUTH_RGB, BoxLayer, View, _stdout_to_stderr, annotate, fill_scene, write_png
+from .debugger import _judge_record, _judge_tracks, box_layers
+from .render import BoxLayer, View, _stdout_to_stderr, annotate, fill_scene, write_png
 
 LAYERS = ("points", "truth", "detections", "tracks", "errors")
 PANEL_WIDTH = 330
@@ -115,20 +115,7 @@ def _kind(before: int, after: int) -> str:
 
 def frame_layers(view: FrameView, classes, shown: dict[str, bool]) -> list[BoxLayer]:
     """The box layers of a frame that ``shown`` switches on, in the renders' colours."""
-    layers = []
-    if shown.get("truth", True) and view.gt is not None:
-        g = view.gt.select(np.isin(view.gt.class_names, classes))
-        layers.append(BoxLayer("truth", g, np.tile(np.uint8(TRUTH_RGB), (len(g), 1)), legend_rgb=TRUTH_RGB))
-    if shown.get("detections", True):
-        d = view.detections
-        layers.append(BoxLayer("detections", d, np.tile(np.uint8(DETECTION_RGB), (len(d), 1)), legend_rgb=DETECTION_RGB))
-    if shown.get("tracks", True):
-        t = view.tracks
-        layers.append(BoxLayer("tracks (id)", t, R.track_colors(t.track_ids), [str(i) for i in t.track_ids]))
-    if shown.get("errors", True) and view.gt is not None:
-        e = view.errors
-        layers.append(BoxLayer("association errors", e, np.tile(np.uint8(R.INCORRECT_RGB), (len(e), 1)), legend_rgb=R.INCORRECT_RGB))
-    return layers
+    return box_layers(view.gt, view.detections, view.tracks, view.errors, classes, shown)
 
 
 class SequenceWindow:
