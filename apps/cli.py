@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import sys
+from contextlib import nullcontext
 from pathlib import Path
 
 import click
@@ -239,6 +240,8 @@ def sequence(
     out: Path | None = typer.Option(None, help="Recording to write; default ssda_<dataset>_<seq>.rrd."),
     render: Path | None = typer.Option(None, help="Also write headless Open3D PNG renders (and a contact sheet) here."),
     render_every: int = typer.Option(10, help="Render every N-th frame."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the --render folder whole if it is not empty "
+                                   "(refused otherwise); it is built under DIR.partial-* and renamed at the end."),
     video: Path | None = typer.Option(None, help="With --render, also write the renders as an MP4 video (H.264), "
                                       "at 10 / --render-every frames a second."),
     view: str = typer.Option("bev", help="Render view: bev or chase."),
@@ -301,14 +304,26 @@ def sequence(
         fail("--video needs --render DIR (the PNGs the video is made of)")
     if video is not None and video.suffix.lower() != ".mp4":
         fail(f"--video {video}: write an .mp4 file")
-    render_opts = RenderOptions(render, render_every, view, video=video) if render is not None else None
     viewer_url = _spawn_viewer() if spawn else None
-    with _progress(stop - start, "recording") as advance:
-        summary = record_sequence(
-            s, source, path, (start, stop), {"dataset": str(dataset or "built-in simulation (seed 0)"), "ssda_version": _version()},
-            config=config, classes=class_names, point_stride=point_stride, render=render_opts, on_frame=advance,
-            embedding=model, viewer_url=viewer_url, compute=compute, association=learned, results=tracks, compare=others,
-        )
+    # The renders' folder follows the output policy: built aside, renamed at the end, a
+    # non-empty one refused unless --overwrite.
+    from ssda_core.io import output_folder
+
+    inside = video is not None and render is not None and video.resolve().is_relative_to(render.resolve())
+    with output_folder(render, overwrite) if render is not None else nullcontext() as render_tmp:
+        # A video inside the renders' folder is built there too, and moves with it.
+        video_at = render_tmp / video.resolve().relative_to(render.resolve()) if inside else video
+        render_opts = RenderOptions(render_tmp, render_every, view, video=video_at) if render is not None else None
+        with _progress(stop - start, "recording") as advance:
+            summary = record_sequence(
+                s, source, path, (start, stop), {"dataset": str(dataset or "built-in simulation (seed 0)"), "ssda_version": _version()},
+                config=config, classes=class_names, point_stride=point_stride, render=render_opts, on_frame=advance,
+                embedding=model, viewer_url=viewer_url, compute=compute, association=learned, results=tracks, compare=others,
+            )
+    if render is not None:  # the paths where the renders are now
+        summary.renders = [render / p.name for p in summary.renders]
+        summary.contact_sheet = summary.contact_sheet and render / summary.contact_sheet.name
+        summary.video = video
     from ssda_viz.recording import rerun_command
 
     size = os.path.getsize(summary.path)

@@ -151,3 +151,22 @@ def test_sequence_writes_the_renders_as_a_video(tmp_path):
     assert not list(tmp_path.glob(".*partial*"))
     r = run_cli("sequence", "--sim-frames", "3", "--video", tmp_path / "w.mp4", "--out", tmp_path / "t.rrd")
     assert r.returncode == 2 and "--video needs --render" in r.stderr
+
+
+def test_the_renders_folder_follows_the_output_policy(tmp_path):
+    """--render DIR: a non-empty folder refused unless --overwrite (then replaced whole); a video
+    inside it is built with it; nothing partial is left."""
+    from conftest import run_cli
+
+    renders = tmp_path / "renders"
+    renders.mkdir()
+    (renders / "old.png").write_bytes(b"x")
+    args = ("sequence", "--sim-frames", "4", "--point-stride", "16", "--render", renders, "--render-every", "2",
+            "--out", tmp_path / "s.rrd")
+    r = run_cli(*args)
+    assert r.returncode == 2 and "exists and is not empty (use --overwrite" in r.stderr and (renders / "old.png").is_file()
+    r = run_cli(*args, "--overwrite", "--video", renders / "v.mp4")
+    assert r.returncode == 0, r.stderr
+    names = sorted(p.name for p in renders.iterdir())
+    assert "old.png" not in names and "v.mp4" in names and "0000_contact_sheet.png" in names and len(names) == 4
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["renders", "s.rrd"]
