@@ -187,19 +187,10 @@ def test_demo_runs_the_pipeline_on_the_built_in_world(tmp_path):
                  "data/splits.json", "tracks_appearance/Car/0002.txt", "renders/0002_contact_sheet.png"):
         assert (tmp_path / "d" / name).is_file(), name
     # The recording tracks Cars with the appearance model the demo trained.
-    from rerun.chunk import RrdReader
 
     from ssda_core.tracking.records import load_records
 
-    store = RrdReader(tmp_path / "d" / "demo.rrd").store()
-    paths = set(store.schema().entity_paths())
-    assert "/association/Car/matrices" in paths and not any("Pedestrian" in p for p in paths)
-    recorded = {}
-    for chunk in store.stream().filter(content="/association/Car/matrices", components="Tensor:data"):
-        batch = chunk.to_record_batch()
-        for f, v in zip(batch.column("frame").to_pylist(), batch.column("Tensor:data").to_pylist()):
-            _, t, d = (x["size"] if isinstance(x, dict) else x for x in v[0]["shape"])
-            recorded[f] = sorted(map(tuple, np.argwhere(np.asarray(v[0]["buffer"], np.float32).reshape(4, t, d)[2] > 0).tolist()))
+    recorded = _recorded_car_matches(tmp_path / "d" / "demo.rrd")
     tracked = {int(rec.frame): sorted(map(tuple, rec.matches.tolist()))
                for rec in load_records(tmp_path / "d" / "tracks_appearance" / "records" / "0002.npz")}
     assert recorded == tracked  # the same matches as the demo's appearance arm
@@ -335,7 +326,6 @@ def test_a_default_split_the_dataset_lacks_means_all_its_sequences(av2_root):
 def test_sequence_tracks_with_the_options_of_track(tmp_path):
     """`sequence` takes track's tracker options: with --association it records the matches
     `track --association` makes on the same sequence; --classes leaves the others out."""
-    from rerun.chunk import RrdReader
 
     from ssda_core.tracking.records import load_records
 
@@ -349,16 +339,7 @@ def test_sequence_tracks_with_the_options_of_track(tmp_path):
     r = run_cli("sequence", sim, "--seq", "3", "--classes", "Car", "--association", tmp_path / "a.json", "--matching",
                 "hungarian", "--point-stride", "16", "--out", tmp_path / "s.rrd", "--json")
     assert r.returncode == 0, r.stderr
-    store = RrdReader(tmp_path / "s.rrd").store()
-    paths = set(store.schema().entity_paths())
-    assert "/association/Car/matrices" in paths and not any("Pedestrian" in p for p in paths)
-    recorded = {}
-    for chunk in store.stream().filter(content="/association/Car/matrices", components="Tensor:data"):
-        batch = chunk.to_record_batch()
-        for f, v in zip(batch.column("frame").to_pylist(), batch.column("Tensor:data").to_pylist()):
-            _, t, d = (x["size"] if isinstance(x, dict) else x for x in v[0]["shape"])
-            layers = np.asarray(v[0]["buffer"], np.float32).reshape(4, t, d)
-            recorded[f] = sorted(map(tuple, np.argwhere(layers[2] > 0).tolist()))
+    recorded = _recorded_car_matches(tmp_path / "s.rrd")
     tracked = {int(rec.frame): sorted(map(tuple, rec.matches.tolist())) for rec in load_records(tmp_path / "trk" / "records" / "0003.npz")
                if rec.class_name == "Car"}
     assert recorded == tracked and sum(len(v) for v in tracked.values()) > 10
@@ -422,3 +403,20 @@ def test_sequence_compares_two_trackers(tmp_path, kitti_root):
     assert boxes > 0
     r = run_cli("sequence", kitti_root, "--seq", "1", "--compare", ref)
     assert r.returncode == 2 and "--compare DIR2 needs --results DIR" in r.stderr
+
+
+def _recorded_car_matches(path) -> dict[int, list[tuple[int, int]]]:
+    """frame -> the (track row, detection column) pairs a recording's Car matrices mark as
+    matched; the recording holds Cars only."""
+    from rerun.chunk import RrdReader
+
+    store = RrdReader(path).store()
+    paths = set(store.schema().entity_paths())
+    assert "/association/Car/matrices" in paths and not any("Pedestrian" in p for p in paths)
+    out = {}
+    for chunk in store.stream().filter(content="/association/Car/matrices", components="Tensor:data"):
+        batch = chunk.to_record_batch()
+        for f, v in zip(batch.column("frame").to_pylist(), batch.column("Tensor:data").to_pylist()):
+            _, t, d = (x["size"] if isinstance(x, dict) else x for x in v[0]["shape"])
+            out[f] = sorted(map(tuple, np.argwhere(np.asarray(v[0]["buffer"], np.float32).reshape(4, t, d)[2] > 0).tolist()))
+    return out
