@@ -110,6 +110,8 @@ def info(
     typer.echo("detections  " + ("none" if not summary["detections"] else ""))
     for source, counts in summary["detections"].items():
         typer.echo(f"  {source}: " + ", ".join(f"{k} {v}" for k, v in counts.items()))
+    for source, folders in summary.get("other_class_folders", {}).items():
+        typer.echo(f"  {source}: also folders of classes ssda does not know (not read): {', '.join(folders)}")
     typer.echo("splits      " + "; ".join(f"{k}: {len(v)}" for k, v in summary["splits"].items()))
 
 

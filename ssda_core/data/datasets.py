@@ -142,7 +142,10 @@ class KittiSequence:
         return np.arange(self.num_frames) * FRAME_PERIOD_S
 
     def detections(self, source: str) -> Boxes:
-        """All detections of ``source`` in this sequence (every class folder), LiDAR frame."""
+        """All detections of ``source`` in this sequence, LiDAR frame: the folders of the classes
+        the library knows (:data:`ssda_core.data.boxes.CLASSES`); a folder of another class (a
+        nuScenes detector's Bus, Truck...) is not read (:meth:`KittiDataset.other_class_folders`
+        lists them)."""
         if source not in self._det_cache:
             if source not in self._sources:
                 raise ConfigError(
@@ -150,11 +153,11 @@ class KittiSequence:
                 )
             parts = []
             folder = self.root / "detections" / source
-            for class_dir in sorted(p for p in folder.iterdir() if p.is_dir()):
+            for class_dir in sorted(p for p in folder.iterdir() if p.is_dir() and p.name in CLASSES):
                 path = class_dir / f"{self.name}.txt"
                 if not path.is_file():
                     continue
-                det = read_detections(path, expected_class=class_dir.name if class_dir.name in CLASSES else None)
+                det = read_detections(path, expected_class=class_dir.name)
                 parts.append(
                     Boxes(
                         camera_to_lidar(det.cam_boxes, self.calibration),
@@ -248,6 +251,15 @@ class KittiTrackingDataset:
             tuple(sorted(p.name for p in det_root.iterdir() if p.is_dir())) if det_root.is_dir() else ()
         )
         self._sequences: dict[int, KittiSequence] = {}
+
+    def other_class_folders(self) -> dict[str, list[str]]:
+        """Per detection source, its class folders of classes the library does not know (not read)."""
+        out = {}
+        for source in self.detection_sources:
+            others = sorted(p.name for p in (self.root / "detections" / source).iterdir() if p.is_dir() and p.name not in CLASSES)
+            if others:
+                out[source] = others
+        return out
 
     @property
     def name(self) -> str:

@@ -13,7 +13,8 @@ def dataset_summary(dataset, split: str | None = None) -> dict:
     Keys: ``dataset``, ``kind``, ``sequences`` (count), ``sequence_ids``, ``frames``, ``track_ids``
     (distinct (sequence, track) pairs), ``classes`` (class -> {"boxes", "track_ids"}),
     ``detections`` (source -> class -> count), ``has_points`` (any sequence with point clouds),
-    ``splits`` (name -> sequence ids).
+    ``splits`` (name -> sequence ids), ``other_class_folders`` (source -> detection folders of
+    classes the library does not know, which are not read).
     """
     sequences = dataset.sequences(split)
     frames = 0
@@ -48,4 +49,6 @@ def dataset_summary(dataset, split: str | None = None) -> dict:
         "detections": {s: dict(sorted(c.items())) for s, c in detections.items()},
         "has_points": has_points,
         "splits": {k: list(v) for k, v in dataset.splits.items()},
+        # Detection folders of classes the library does not know: listed, not read.
+        "other_class_folders": dataset.other_class_folders() if hasattr(dataset, "other_class_folders") else {},
     }

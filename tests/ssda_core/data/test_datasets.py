@@ -1,3 +1,5 @@
+import json
+
 import numpy as np
 import pytest
 
@@ -112,3 +114,24 @@ def test_oxts_poses_round_trip(tmp_path):
     path.write_text("".join(pose_to_oxts_row(p) for p in poses))
     back = read_oxts_poses(path)
     assert np.allclose(back, np.array(poses), atol=1e-3)
+
+
+def test_detection_folders_of_other_classes_are_listed_not_read(tmp_path):
+    """A detector's output with more classes than KITTI's (a nuScenes detector's Bus, Truck)
+    written in the KITTI layout: `info` and `track` read the known classes' folders and list the
+    others, instead of stopping at the first unknown class code."""
+    from conftest import run_cli
+
+    from ssda_core.sim.world import SimConfig, write_dataset
+
+    data = write_dataset(tmp_path / "sim", 1, SimConfig(frames=3, actors=6))
+    for other in ("Bus", "Truck"):
+        (data / "detections" / "simulated" / other).mkdir()
+        (data / "detections" / "simulated" / other / "0000.txt").write_text("0,5,0,0,10,10,0.9,3,2.5,10,5,1,20,0,0\n")
+    r = run_cli("info", data, "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["other_class_folders"] == {"simulated": ["Bus", "Truck"]}
+    r = run_cli("info", data)
+    assert "also folders of classes ssda does not know (not read): Bus, Truck" in r.stdout
+    r = run_cli("track", data, "--detections", "simulated", "--classes", "Car", "--out", tmp_path / "trk")
+    assert r.returncode == 0, r.stderr
