@@ -1,6 +1,7 @@
 """A native Open3D window on one sequence (``ssda-viz view``): a frame slider, play / pause,
-layer toggles (points, truth, detections, tracks, errors), and the tracks of the frame to pick
-one from, showing its id, its AC history and the judgement of each of its associations.
+layer toggles (points, truth, detections, tracks, errors), and a track picked (Ctrl + click on
+it in the 3D view, or from the list of the frame's tracks) showing its id, its AC history and
+the judgement of each of its associations.
 
 The frames are tracked (or read from a results folder) and judged once, up front, by the same
 code as the recording (:mod:`ssda_viz.debugger`: the library's one judgement); points are
@@ -165,6 +166,7 @@ class SequenceWindow:
         self.window.add_child(panel)
         self.window.set_on_layout(self._layout)
         self.window.set_on_tick_event(self._tick)
+        self.scene.set_on_mouse(self._mouse)
         self.current = 0
         self._ticks = 0
         self.show(0)
@@ -193,6 +195,31 @@ class SequenceWindow:
         self.frame_label.text = f"{self.sequence.name} frame {v.index} ({k + 1} / {len(self.views)})"
         self.track_list.set_items([f"track {i}" for i in v.tracks.track_ids])
         self.window.post_redraw()
+
+    def track_at(self, x: float, y: float, radius: float = 20.0) -> int | None:
+        """The track of the shown frame whose centre is drawn nearest the 3D view's pixel (x, y)
+        (within ``radius`` pixels), through the view's camera as it is now (turned or not)."""
+        tracks = self.views[self.current].tracks
+        if not len(tracks):
+            return None
+        camera = self.scene.scene.camera
+        m = np.asarray(camera.get_projection_matrix()) @ np.asarray(camera.get_view_matrix())
+        p = np.c_[tracks.params[:, :3], np.ones(len(tracks))] @ m.T
+        w, h = self.view.width, self.view.height
+        px = np.c_[(p[:, 0] / p[:, 3] + 1) / 2 * w, (1 - p[:, 1] / p[:, 3]) / 2 * h]
+        d = np.hypot(px[:, 0] - x, px[:, 1] - y)
+        k = int(np.argmin(d))
+        return int(tracks.track_ids[k]) if d[k] <= radius and p[k, 3] > 0 else None
+
+    def _mouse(self, event):
+        """Ctrl + click on a track picks it (a plain drag still turns the view)."""
+        gui = self._o3d.visualization.gui
+        if event.type == gui.MouseEvent.Type.BUTTON_DOWN and event.is_modifier_down(gui.KeyModifier.CTRL):
+            tid = self.track_at(event.x - self.scene.frame.x, event.y - self.scene.frame.y)
+            if tid is not None:
+                self.pick(f"track {tid}")
+            return gui.Widget.EventCallbackResult.HANDLED
+        return gui.Widget.EventCallbackResult.IGNORED
 
     def pick(self, value: str) -> str:
         """Select a track (``"track <id>"``): its id, AC history and judgement in the panel."""

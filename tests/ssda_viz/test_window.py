@@ -59,12 +59,17 @@ def test_toggles_and_picking_a_track(tmp_path):
         nothing = w.screenshot(r"{tmp_path / 'off.png'}", 8)
         tid = int(views[8].tracks.track_ids[0])
         print("PICK", w.pick(f"track {{tid}}").replace("\\n", " | "))
+        # Clicking where a track is drawn finds it: its centre through the bird's-eye camera.
+        col, row = w.view.project_bev(views[8].tracks.params[:1, :2])[0]
+        print("CLICK", tid, w.track_at(col, row), w.track_at(-500, -500))
         print("LIT", int((only_tracks[60:].max(2) > 60).sum()), int((nothing[60:].max(2) > 60).sum()))
         w.close()
     """)
     r = _xvfb(sys.executable, "-c", script)
     assert r.returncode == 0, r.stderr[-3000:]
-    lines = dict(line.split(" ", 1) for line in r.stdout.splitlines() if line.startswith(("PICK", "LIT")))
+    lines = dict(line.split(" ", 1) for line in r.stdout.splitlines() if line.startswith(("PICK", "LIT", "CLICK")))
+    wanted, clicked, nowhere = lines["CLICK"].split()
+    assert clicked == wanted and nowhere == "None"
     lit_tracks, lit_none = map(int, lines["LIT"].split())
     assert lit_tracks > 200 and lit_none == 0
     assert lines["PICK"].startswith("track ") and "associations" in lines["PICK"] and "correct" in lines["PICK"]
