@@ -6,6 +6,7 @@ Every error on bad input is one line on stderr and exit code 2 (no traceback).
 from __future__ import annotations
 
 import json
+import math
 import sys
 from contextlib import nullcontext
 from pathlib import Path
@@ -125,6 +126,31 @@ def require_source(ds, dataset: Path, source: str, allow_gt: bool = True) -> Non
 
 
 CLASS_HELP = "Comma list of classes (Car, Pedestrian, Cyclist)."
+
+
+def parse_min_score(text: str, classes: tuple[str, ...]) -> dict[str, float]:
+    """``--min-score``: one number for every class, or ``Class=number`` pairs."""
+    try:
+        return dict.fromkeys(classes, _finite(float(text)))
+    except ValueError:
+        pass
+    out = {}
+    for part in text.split(","):
+        name, sep, value = part.partition("=")
+        match = [c for c in classes if c.lower() == name.strip().lower()]
+        if not sep or not match:
+            fail(f"--min-score: expected a number or Class=number pairs of {', '.join(classes)}, got {part.strip()!r}")
+        try:
+            out[match[0]] = _finite(float(value))
+        except ValueError:
+            fail(f"--min-score: {match[0]}'s threshold must be a finite number, got {value.strip()!r}")
+    return out
+
+
+def _finite(value: float) -> float:
+    if not math.isfinite(value):
+        raise ValueError(value)
+    return value
 
 
 def parse_classes(text: str) -> tuple[str, ...]:
@@ -452,6 +478,10 @@ def track(
         "evaluation ranks by, written so that the evaluation's re-averaging cannot change it) or 'detection' "
         "(each box's own detection score, as AB3DMOT writes).",
     ),
+    min_score: str | None = typer.Option(
+        None, help="Drop written boxes whose score is below this: one number for every class, or per class, e.g. "
+        "Car=3,Pedestrian=3 (with track-mean scores whole tracks go). For HOTA, which counts every box; the 3D MOT "
+        "metrics rank by score themselves and want every track. Choose it on train (docs/evaluation.md)."),
     overwrite: bool = OverwriteOpt(),
     device: str = DeviceOpt(),
     as_json: bool = JsonOpt(),
@@ -465,13 +495,15 @@ def track(
     ds = open_dataset(dataset)
     require_source(ds, dataset, detections)
     class_names = parse_classes(classes)
+    thresholds = parse_min_score(min_score, class_names) if min_score else None
     config = _tracker_config(covariance, matching, class_names)
     sequences = ds.sequences(split)
     total = sum(s.num_frames for s in sequences)
     model, embedder = _association_options(association, checkpoint, device)
     with _progress(total, "tracking") as advance:
         counts = track_dataset(ds, detections, out, split, class_names, config, on_frame=advance,
-                               association_model=model, embedder=embedder, scores=scores, overwrite=overwrite)
+                               association_model=model, embedder=embedder, scores=scores, overwrite=overwrite,
+                               min_score=thresholds)
     emit(as_json, {"out": str(out), "sequences": len(sequences), "track_boxes": counts},
          f"wrote {sum(counts.values())} track boxes ({', '.join(f'{k} {v}' for k, v in counts.items())}) "
          f"for {len(sequences)} sequences to {out}")
@@ -720,8 +752,13 @@ def eval_mot(
     dataset: Path = DatasetArg,
     results: Path = typer.Option(..., help="Results folder: <Class>/SSSS.txt (or SSSS.txt) in the 18-column KITTI format."),
     split: str | None = SplitOpt("val"),
-    classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
-    min_iou: float = typer.Option(0.25, help="3D IoU a match needs (0.25, 0.5, 0.7)."),
+    classes: str | None = typer.Option(None, help=CLASS_HELP + " Default: all three with --metrics clear; Car,Pedestrian "
+                                       "with --metrics hota."),
+    metrics: str = typer.Option(
+        "clear", help="clear: KITTI 3D MOT (3D IoU, 40 recall thresholds, as AB3DMOT scores it). hota: HOTA, DetA, AssA, "
+        "DetRe, DetPr, AssRe, AssPr, LocA (%) by TrackEval's own KITTI 2D box evaluation, as the KITTI benchmark ranks "
+        "trackers (Car and Pedestrian only; the results' 2D boxes)."),
+    min_iou: float = typer.Option(0.25, help="3D IoU a match needs (0.25, 0.5, 0.7); --metrics clear only."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object: class -> metric -> value."),
     exact_means: bool = typer.Option(
         False, "--exact-means",
@@ -730,19 +767,27 @@ def eval_mot(
         "use this to compare outputs written with per-detection scores like for like.",
     ),
 ) -> None:
-    """Evaluate KITTI 3D MOT results (sAMOTA, AMOTA, AMOTP, MOTA, MOTP, IDS, FRAG, FP, FN)."""
+    """Evaluate KITTI tracking results: 3D MOT (sAMOTA, AMOTA, AMOTP, MOTA, MOTP, IDS, FRAG, FP, FN) or HOTA."""
     from ssda_core.data.datasets import open_dataset
-    from ssda_core.evaluation.kitti_mot import EvalConfig, evaluate_results
 
+    if metrics not in ("clear", "hota"):
+        fail(f"--metrics must be clear or hota, got {metrics!r}")
     if not 0.0 < min_iou <= 1.0:
         fail(f"--min-iou must be in (0, 1], got {min_iou}")
-    ds = open_dataset(dataset)
-    table = evaluate_results(ds, results, pick_split(ds, split, "val"), parse_classes(classes),
-                             EvalConfig(min_iou=min_iou, reaverage=not exact_means))
-    if as_json:
-        typer.echo(json.dumps(table, indent=2))
+    if metrics == "hota":
+        from ssda_core.evaluation.hota import HOTA_CLASSES, check_hota_classes, evaluate_hota
+
+        chosen = check_hota_classes(parse_classes(classes) if classes else HOTA_CLASSES)
+        ds = open_dataset(dataset)
+        table = evaluate_hota(ds, results, pick_split(ds, split, "val"), chosen)
+        emit(as_json, table, format_hota_table(table))
         return
-    typer.echo(format_mot_table(table))
+    from ssda_core.evaluation.kitti_mot import EvalConfig, evaluate_results
+
+    ds = open_dataset(dataset)
+    table = evaluate_results(ds, results, pick_split(ds, split, "val"), parse_classes(classes or "Car,Pedestrian,Cyclist"),
+                             EvalConfig(min_iou=min_iou, reaverage=not exact_means))
+    emit(as_json, table, format_mot_table(table))
 
 
 @app.command()
@@ -825,6 +870,15 @@ def format_mot_table(table: dict[str, dict[str, float]]) -> str:
     for cls, m in table.items():
         cells = [f"{m[c]:.0f}" if c in ("IDS", "FRAG", "FP", "FN") else f"{m[c]:.2f}" for c in cols]
         lines.append(f"| {cls} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def format_hota_table(table: dict[str, dict[str, float]]) -> str:
+    from ssda_core.evaluation.hota import HOTA_METRICS
+
+    lines = ["| class | " + " | ".join(HOTA_METRICS) + " |", "|---" * (len(HOTA_METRICS) + 1) + "|"]
+    for cls, m in table.items():
+        lines.append(f"| {cls} | " + " | ".join(f"{100 * m[c]:.2f}" for c in HOTA_METRICS) + " |")
     return "\n".join(lines)
 
 

@@ -60,6 +60,7 @@ def track_dataset(
     embedder=None,
     scores: ScoreMode = "track-mean",
     overwrite: bool = False,
+    min_score: dict[str, float] | None = None,
 ) -> dict[str, int]:
     """Track every sequence of ``split``; write ``OUT/<Class>/SSSS.txt`` (18-column KITTI results)
     and ``OUT/records/SSSS.npz`` (association records), each file atomically.
@@ -69,6 +70,8 @@ def track_dataset(
     re-averaging); "detection" writes each box's matched detection score (as AB3DMOT does).
     The folder is built under ``OUT.partial-*`` and renamed at the end (:func:`ssda_core.io.output_folder`):
     a non-empty ``OUT`` is refused unless ``overwrite``, and an interrupted run leaves nothing.
+    ``min_score``: class -> the lowest written score kept in its results file (with track-mean
+    scores, whole tracks are dropped); the records keep every association.
     Returns the number of reported boxes per class."""
     if scores not in SCORE_MODES:
         raise ValueError(f"scores must be one of {', '.join(SCORE_MODES)}, got {scores!r}")
@@ -88,6 +91,8 @@ def track_dataset(
                     rows_c = rows.select(rows.types == c)
                     if scores == "track-mean":
                         rows_c.scores[:] = exact_track_mean_scores(rows_c.track_ids, rows_c.scores)
+                    if min_score and c in min_score:
+                        rows_c = rows_c.select(rows_c.scores >= min_score[c])
                     text = format_object_rows(rows_c, with_score=True)
                 totals[c] += text.count("\n")
                 write_text_atomic(out_dir / c / f"{seq.name}.txt", text)

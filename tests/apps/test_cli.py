@@ -135,6 +135,23 @@ def test_track_then_eval_on_one_sequence(kitti_root, tmp_path):
     _assert_one_line_error(run_cli("track", kitti_root, "--detections", "pointrcnn", "--out", tmp_path / "o", "--scores", "max"), "--scores")
 
 
+def test_track_min_score_drops_whole_low_score_tracks(kitti_root, tmp_path):
+    from ssda_core.data.kitti import read_objects
+
+    args = ("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--classes", "Car,Pedestrian")
+    assert run_cli(*args, "--out", tmp_path / "all").returncode == 0
+    r = run_cli(*args, "--out", tmp_path / "kept", "--min-score", "car=3")
+    assert r.returncode == 0, r.stderr
+    every = read_objects(tmp_path / "all" / "Car" / "0001.txt", with_score=True)
+    kept = read_objects(tmp_path / "kept" / "Car" / "0001.txt", with_score=True)
+    assert (every.scores < 3).any() and len(kept) == (every.scores >= 3).sum()
+    assert set(kept.track_ids) == set(every.track_ids[every.scores >= 3])  # whole tracks: one score each
+    # A class not named keeps every box.
+    assert (tmp_path / "kept" / "Pedestrian" / "0001.txt").read_text() == (tmp_path / "all" / "Pedestrian" / "0001.txt").read_text()
+    for bad, says in (("car=x", "Car's threshold must be a finite number"), ("truck=3", "Class=number pairs"), ("nan", "got 'nan'")):
+        _assert_one_line_error(run_cli(*args, "--out", tmp_path / "o", "--min-score", bad), says)
+
+
 def test_track_nan_detection_exits_2(kitti_root, tmp_path):
     root = _copy_seq(kitti_root, tmp_path)
     _corrupt_detection(root, row=6, column=10, value="nan")
