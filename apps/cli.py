@@ -108,6 +108,10 @@ def info(
     typer.echo("classes     " + ("none" if not summary["classes"] else ""))
     for name, c in summary["classes"].items():
         typer.echo(f"  {name:<16} {c['boxes']:>8} boxes {c['track_ids']:>6} tracks")
+    if summary["other_categories"]:
+        typer.echo("other       labelled, outside the class set (counted here; not tracked or scored)")
+        for name, c in summary["other_categories"].items():
+            typer.echo(f"  {name:<16} {c['boxes']:>8} boxes {c['track_ids']:>6} tracks")
     typer.echo("detections  " + ("none" if not summary["detections"] else ""))
     for source, counts in summary["detections"].items():
         typer.echo(f"  {source}: " + ", ".join(f"{k} {v}" for k, v in counts.items()))

@@ -226,6 +226,9 @@ class Av2Dataset:
     """The AV2 sample as a one-sequence dataset (sequence id 0)."""
 
     kind = "av2"
+    # The class set the categories map into (AV2_CLASS_MAP); a cuboid of any other category keeps
+    # its AV2 name, is neither tracked nor scored, and is counted apart by ``info``.
+    classes: tuple[str, ...] = tuple(dict.fromkeys(AV2_CLASS_MAP.values()))
 
     def __init__(self, root: str | Path):
         self.root = Path(root)

@@ -232,6 +232,10 @@ class KittiTrackingDataset:
     """
 
     kind = "kitti"
+    # The dataset's class set: what is tracked, trained on and scored. Other label types (Van,
+    # Truck, Tram, Misc, Person_sitting) stay in the labels as the evaluation's ignored or
+    # neighbouring classes and are counted apart by ``info``.
+    classes: tuple[str, ...] = CLASSES
 
     def __init__(self, root: str | Path):
         self.root = Path(root)

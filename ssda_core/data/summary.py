@@ -12,10 +12,15 @@ def dataset_summary(dataset, split: str | None = None) -> dict:
 
     Keys: ``dataset``, ``kind``, ``sequences`` (count), ``sequence_ids``, ``frames``, ``track_ids``
     (distinct (sequence, track) pairs), ``classes`` (class -> {"boxes", "track_ids"}),
+    ``other_categories`` (the same for label types outside the dataset's class set, e.g. KITTI's
+    Van or AV2's BOLLARD: kept as the evaluation's ignored classes, never tracked or scored),
     ``detections`` (source -> class -> count), ``has_points`` (any sequence with point clouds),
     ``splits`` (name -> sequence ids), ``other_class_folders`` (source -> detection folders of
     classes the library does not know, which are not read).
     """
+    from ssda_core.data.boxes import CLASSES
+
+    known = set(getattr(dataset, "classes", CLASSES))
     sequences = dataset.sequences(split)
     frames = 0
     track_total = 0
@@ -45,7 +50,9 @@ def dataset_summary(dataset, split: str | None = None) -> dict:
         "sequence_ids": [int(s.sequence_id) for s in sequences],
         "frames": frames,
         "track_ids": track_total,
-        "classes": {c: {"boxes": class_boxes[c], "track_ids": class_tracks[c]} for c in sorted(class_boxes)},
+        "classes": {c: {"boxes": class_boxes[c], "track_ids": class_tracks[c]} for c in sorted(class_boxes) if c in known},
+        "other_categories": {c: {"boxes": class_boxes[c], "track_ids": class_tracks[c]} for c in sorted(class_boxes)
+                             if c not in known and c != "DontCare"},
         "detections": {s: dict(sorted(c.items())) for s, c in detections.items()},
         "has_points": has_points,
         "splits": {k: list(v) for k, v in dataset.splits.items()},

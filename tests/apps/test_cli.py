@@ -20,6 +20,21 @@ def test_info_json_on_kitti(kitti_root):
     assert data["sequences"] == 21 and data["frames"] == 8008 and data["track_ids"] == 917
     assert data["detections"]["pointrcnn"] == {"Car": 48553, "Cyclist": 8456, "Pedestrian": 23462}
     assert data["has_points"] is False
+    # The class set apart from the other label types, which are counted, not dropped.
+    assert set(data["classes"]) == {"Car", "Pedestrian", "Cyclist"} and data["classes"]["Car"]["boxes"] == 27300
+    assert data["other_categories"]["Van"] == {"boxes": 3301, "track_ids": 57} and "DontCare" not in data["other_categories"]
+
+
+def test_info_counts_av2_categories_outside_the_class_set(av2_root):
+    r = run_cli("info", av2_root, "--json")
+    assert r.returncode == 0, r.stderr
+    data = json.loads(r.stdout)
+    assert set(data["classes"]) == {"Car", "Pedestrian"}  # the sample has no BICYCLIST / MOTORCYCLIST
+    assert data["other_categories"]["BOLLARD"] == {"boxes": 676, "track_ids": 7}
+    boxes = sum(c["boxes"] for c in data["classes"].values()) + sum(c["boxes"] for c in data["other_categories"].values())
+    assert boxes == 11364  # every cuboid of annotations.feather, in one list or the other
+    text = run_cli("info", av2_root).stdout
+    assert "outside the class set" in text and "BOLLARD" in text
 
 
 def _copy_seq(kitti_root, tmp_path, seq="0012"):
