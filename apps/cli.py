@@ -252,6 +252,21 @@ def parse_frames(text: str | None, n: int) -> tuple[int, int]:
     return a, b
 
 
+def sim_length(sim_frames: int | None, frames: str | None) -> int:
+    """Frames of the built-in simulated sequence: ``--sim-frames``, else the end of ``--frames A:B``, else 60."""
+    if sim_frames is not None:
+        if not 1 <= sim_frames <= MAX_SIM_FRAMES:
+            fail(f"--sim-frames must be 1..{MAX_SIM_FRAMES}, got {sim_frames}")
+        return sim_frames
+    end = frames.split(":")[-1].strip() if frames and ":" in frames else ""
+    if end.isdigit() and 1 <= int(end) <= MAX_SIM_FRAMES:
+        return int(end)
+    return 60
+
+
+MAX_SIM_FRAMES = 100_000  # about three hours of a 10 Hz sensor
+
+
 @app.command()
 def sequence(
     dataset: Path | None = typer.Argument(None, help="Dataset folder; none: a short simulated sequence (seed 0) made in memory.", show_default=False),
@@ -278,7 +293,7 @@ def sequence(
                                       "at 10 / --render-every frames a second."),
     view: str = typer.Option("bev", help="Render view: bev or chase."),
     point_stride: int = typer.Option(1, help="Log every N-th LiDAR point (smaller recordings)."),
-    sim_frames: int = typer.Option(60, help="Frames of the built-in simulated sequence (no DATASET)."),
+    sim_frames: int | None = typer.Option(None, help="Frames of the built-in simulated sequence (no DATASET); default: the end of --frames, else 60. It is simulated as it is recorded, never held whole.", show_default=False),
     spawn: bool = typer.Option(False, "--spawn", help="Start the Rerun viewer and stream the recording into it live, as the file is written (needs a display)."),
     device: str = DeviceOpt(),
     as_json: bool = JsonOpt(),
@@ -314,7 +329,7 @@ def sequence(
     if dataset is None:
         from ssda_core.sim.world import SimConfig, SimulatedSequence
 
-        s = SimulatedSequence(SimConfig(frames=sim_frames), seed=0)
+        s = SimulatedSequence(SimConfig(frames=sim_length(sim_frames, frames)), seed=0)
         name, source = "sim", detections or "simulated"
         if source not in ("simulated", "gt"):
             fail(f"the built-in sequence has detections 'simulated' (or gt), not {source!r}")
@@ -395,7 +410,7 @@ def view(
     results: Path | None = typer.Option(None, help="Show this KITTI-format results folder (any tracker's) instead of tracking."),
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
     frames: str | None = typer.Option(None, help="Frame range A:B (B exclusive); all by default."),
-    sim_frames: int = typer.Option(60, help="Frames of the built-in simulated sequence (no DATASET)."),
+    sim_frames: int | None = typer.Option(None, help="Frames of the built-in simulated sequence (no DATASET); default: the end of --frames, else 60. It is simulated as it is recorded, never held whole.", show_default=False),
     screenshot: Path | None = typer.Option(None, help="Render one frame of the window's 3D view (annotated) to this PNG and exit."),
     frame: int = typer.Option(0, help="With --screenshot: which frame (an index into --frames, from 0)."),
     width: int = typer.Option(1280, help="Window width in pixels (the 3D view is this minus the 330-pixel panel)."),
@@ -417,7 +432,7 @@ def view(
     if dataset is None:
         from ssda_core.sim.world import SimConfig, SimulatedSequence
 
-        s, source = SimulatedSequence(SimConfig(frames=sim_frames), seed=0), detections or "simulated"
+        s, source = SimulatedSequence(SimConfig(frames=sim_length(sim_frames, frames)), seed=0), detections or "simulated"
     else:
         ds = open_dataset(dataset)
         s = ds.sequence(seq if seq is not None else ds.sequence_ids[0])

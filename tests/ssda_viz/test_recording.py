@@ -1,6 +1,7 @@
 """Real recordings written and read back with rerun.chunk.RrdReader; the real viewer."""
 
 import contextlib
+import json
 import os
 import socket
 import subprocess
@@ -80,6 +81,10 @@ def test_cli_writes_default_name_and_bad_input(tmp_path, kitti_root):
     r = run_cli("sequence", "--sim-frames", "3", "--point-stride", "8", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "ssda_sim_0000.rrd").is_file() and "rerun ssda_sim_0000.rrd" in r.stdout
+    # No dataset: --frames A:B sizes the simulated sequence (simulated as it is recorded).
+    r = run_cli("sequence", "--frames", "61:64", "--point-stride", "16", "--out", tmp_path / "f.rrd", "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["frames"] == 3
     # Real KITTI labels and PointRCNN detections (no points).
     r = run_cli("sequence", kitti_root, "--seq", "19", "--detections", "pointrcnn", "--frames", "0:5", "--out", tmp_path / "k.rrd")
     assert r.returncode == 0, r.stderr
