@@ -64,11 +64,13 @@ PROFILES = {
     # 25 sequences x 100 frames (test: 5, 48 Car tracks), not 12 x 120 (test: 2, 17 tracks,
     # studies/split_evidence.py). Decided from the truth tracks alone.
     "quick": Profile(sequences=25, frames=100, epochs=6, batches_per_epoch=30, batch_size=32, lr=1e-3, widths=(64, 128, 256), seeds=3),
-    # The paper's design at a size that decides within 90 minutes on two CPU cores: 60
-    # sequences (test: 12, over 100 Car tracks), 8 seeds (the seeds' spread is what left the
-    # quick profile's small effects undecided), the quick network trained 3x longer. 57
-    # minutes measured here (a 2-core AMX CPU; docs/embedding.md); the quick profile 520 s.
-    "standard": Profile(sequences=60, frames=100, epochs=6, batches_per_epoch=90, batch_size=32, lr=1e-3, widths=(64, 128, 256), seeds=8),
+    # The paper's design at a size that decides within 90 minutes on two CPU cores, the slowest
+    # of them included (an AVX2-only CPU training in float32): 60 sequences (test: 12, over 100
+    # Car tracks), 6 seeds (the seeds' spread is what left the quick profile's small effects
+    # undecided), the quick network trained 2.7x longer. 8 seeds of 90 batches ran 57 minutes
+    # on a 2-core AMX CPU (bfloat16) but were on course for about 115 on the AVX2 EPYC
+    # (13.5 minutes a seed, measured 2026-12-17); docs/embedding.md has this size's run.
+    "standard": Profile(sequences=60, frames=100, epochs=6, batches_per_epoch=80, batch_size=32, lr=1e-3, widths=(64, 128, 256), seeds=6),
     # The paper's network and optimiser (input transform, 3-64-128-1024, Adam lr 2e-5, batch
     # 64), trained 100 epochs of 100 batches; meant for a GPU (--device cuda). FLOPs and time
     # estimates: docs/embedding.md.
