@@ -794,6 +794,8 @@ def eval_mot(
     if not 0.0 < min_iou <= 1.0:
         fail(f"--min-iou must be in (0, 1], got {min_iou}")
     if metrics == "hota":
+        if exact_means or min_iou != 0.25:
+            fail("--min-iou and --exact-means are options of --metrics clear (HOTA averages its own 19 thresholds)")
         from ssda_core.evaluation.hota import HOTA_CLASSES, check_hota_classes, evaluate_hota
 
         chosen = check_hota_classes(parse_classes(classes) if classes else HOTA_CLASSES)

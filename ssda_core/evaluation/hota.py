@@ -21,14 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ssda_core.data.kitti import KittiObjects, format_object_rows, read_objects
-from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
+from ssda_core.data.kitti import KittiObjects, format_object_rows
+from ssda_core.errors import ConfigError, MissingDataError
+from ssda_core.evaluation.kitti_mot import RESULTS_ID_STRIDE, results_rows
 
 HOTA_CLASSES = ("Car", "Pedestrian")  # what TrackEval's KITTI 2D box evaluation (and the benchmark) ranks
 # Summaries of the HOTA family: each is TrackEval's mean over the 19 localisation thresholds
 # alpha = 0.05 ... 0.95, as its summary tables print them.
 HOTA_METRICS = ("HOTA", "DetA", "AssA", "DetRe", "DetPr", "AssRe", "AssPr", "LocA")
-_ID_STRIDE = 1_000_000  # ids of class k offset by k x this: a tracker may number each class from 1
 
 
 def _trackeval():
@@ -52,18 +52,9 @@ def check_hota_classes(classes) -> tuple[str, ...]:
 
 
 def _results_rows(results_dir: Path, classes, sequence) -> KittiObjects:
-    from ssda_core.evaluation.kitti_mot import results_path
-
-    parts = []
-    for k, cls in enumerate(classes):
-        path = results_path(results_dir, cls, sequence.name)
-        if not path.is_file():
-            raise MissingDataError(path, f"results folder is missing sequence {sequence.name} ({cls})")
-        rows = read_objects(path, with_score=True)
-        rows = rows.select(np.array([t.lower() == cls.lower() for t in rows.types], bool))
-        if len(rows) and rows.frames.max() >= sequence.num_frames:
-            raise DataFormatError(path, f"frame {int(rows.frames.max())} is past the sequence's {sequence.num_frames} frames")
-        parts.append(dataclasses.replace(rows, track_ids=rows.track_ids + k * _ID_STRIDE))
+    # A tracker may number each class from 1: class k's ids are offset by k x the stride.
+    parts = [dataclasses.replace(rows, track_ids=rows.track_ids + k * RESULTS_ID_STRIDE)
+             for k, rows in enumerate(results_rows(results_dir, cls, sequence) for cls in classes)]
     return KittiObjects(**{f.name: np.concatenate([getattr(p, f.name) for p in parts])
                            for f in dataclasses.fields(KittiObjects)})
 

@@ -391,16 +391,23 @@ def results_boxes(results_dir: str | Path, sequence, classes=("Car", "Pedestrian
         raise MissingDataError(results_dir, "results folder not found")
     parts = []
     for k, cls in enumerate(classes):
-        path = results_path(results_dir, cls, sequence.name)
-        if not path.is_file():
-            raise MissingDataError(path, f"results folder is missing sequence {sequence.name} ({cls})")
-        rows = read_objects(path, with_score=True)
-        rows = rows.select(np.array([t.lower() == cls.lower() for t in rows.types], bool))
-        if len(rows) and rows.frames.max() >= sequence.num_frames:
-            raise DataFormatError(path, f"frame {int(rows.frames.max())} is past the sequence's {sequence.num_frames} frames")
+        rows = results_rows(results_dir, cls, sequence)
         parts.append(Boxes(camera_to_lidar(rows.cam_boxes, sequence.calibration), np.full(len(rows), cls),
                            scores=rows.scores, track_ids=rows.track_ids + k * RESULTS_ID_STRIDE, frames=rows.frames))
     return Boxes.concatenate(parts)
+
+
+def results_rows(results_dir: Path, cls: str, sequence) -> KittiObjects:
+    """One class's rows of a sequence's results file (a one-line error if the file is missing
+    or a frame is past the sequence's end)."""
+    path = results_path(results_dir, cls, sequence.name)
+    if not path.is_file():
+        raise MissingDataError(path, f"results folder is missing sequence {sequence.name} ({cls})")
+    rows = read_objects(path, with_score=True)
+    rows = rows.select(np.array([t.lower() == cls.lower() for t in rows.types], bool))
+    if len(rows) and rows.frames.max() >= sequence.num_frames:
+        raise DataFormatError(path, f"frame {int(rows.frames.max())} is past the sequence's {sequence.num_frames} frames")
+    return rows
 
 
 def results_path(results_dir: Path, cls: str, sequence_name: str) -> Path:

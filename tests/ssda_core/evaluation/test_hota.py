@@ -69,6 +69,12 @@ def test_cyclist_is_refused_with_one_line(kitti_dataset, kitti_root):
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Car and Pedestrian only" in r.stderr, r.stderr
 
 
+def test_clear_only_options_are_refused_with_hota(kitti_root):
+    r = run_cli("eval", "mot", kitti_root, "--results", kitti_root / "reference-results/ab3dmot-2021",
+                "--metrics", "hota", "--min-iou", "0.5")
+    assert r.returncode == 2 and "options of --metrics clear" in r.stderr and r.stderr.count("\n") == 1, r.stderr
+
+
 def test_cli_json(kitti_root):
     r = run_cli("eval", "mot", kitti_root, "--results", kitti_root / "reference-results/ab3dmot-2021",
                 "--metrics", "hota", "--classes", "car", "--json")
