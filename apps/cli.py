@@ -14,7 +14,7 @@ from pathlib import Path
 import click
 import typer
 
-from ssda_core.errors import SsdaError
+from ssda_core.errors import EngineError, SsdaError
 
 app = typer.Typer(
     name="ssda-viz",
@@ -41,6 +41,28 @@ def DeviceOpt():  # noqa: N802 - a fresh typer option per command
 def OverwriteOpt():  # noqa: N802
     return typer.Option(False, "--overwrite", help="Replace --out whole if it exists and is not empty (refused otherwise). "
                         "The folder is built under OUT.partial-* and renamed at the end: an interrupted run leaves nothing.")
+
+
+def EngineOpt():  # noqa: N802
+    return typer.Option("local", "--engine", help="local: every sequence in this process. ray: one Ray task per sequence, "
+                        "on a local Ray started for the run or the cluster at --address; the same files either way "
+                        "(needs the scale extra: pip install -e \".[scale]\").")
+
+
+def WorkersOpt():  # noqa: N802
+    return typer.Option(None, "--workers", help="With --engine ray: tasks in flight at once (and the CPUs of a local Ray). "
+                        "Default: every CPU.", show_default=False)
+
+
+def AddressOpt():  # noqa: N802
+    return typer.Option(None, "--address", help="With --engine ray: an existing Ray cluster (auto, or ray://HOST:10001); "
+                        "the dataset must be on storage every node sees.", show_default=False)
+
+
+def engine_of(kind: str, workers: int | None, address: str | None):
+    from ssda_core.engine import Engine
+
+    return Engine(kind, workers, address)
 
 
 def JsonOpt():  # noqa: N802
@@ -503,6 +525,9 @@ def track(
         "metrics rank by score themselves and want every track. Choose it on train (docs/evaluation.md)."),
     overwrite: bool = OverwriteOpt(),
     device: str = DeviceOpt(),
+    engine: str = EngineOpt(),
+    workers: int | None = WorkersOpt(),
+    address: str | None = AddressOpt(),
     as_json: bool = JsonOpt(),
 ) -> None:
     """Track detections with the probabilistic Kalman tracker; write KITTI results and association records."""
@@ -515,6 +540,7 @@ def track(
     require_source(ds, dataset, detections)
     class_names = parse_classes(classes)
     thresholds = parse_min_score(min_score, class_names) if min_score else None
+    where = engine_of(engine, workers, address)
     config = _tracker_config(covariance, matching, class_names)
     sequences = ds.sequences(split)
     total = sum(s.num_frames for s in sequences)
@@ -522,7 +548,7 @@ def track(
     with _progress(total, "tracking") as advance:
         counts = track_dataset(ds, detections, out, split, class_names, config, on_frame=advance,
                                association_model=model, embedder=embedder, scores=scores, overwrite=overwrite,
-                               min_score=thresholds)
+                               min_score=thresholds, engine=where)
     emit(as_json, {"out": str(out), "sequences": len(sequences), "track_boxes": counts},
          f"wrote {sum(counts.values())} track boxes ({', '.join(f'{k} {v}' for k, v in counts.items())}) "
          f"for {len(sequences)} sequences to {out}")
@@ -535,17 +561,22 @@ def fit_covariance(
     split: str | None = SplitOpt("train"),
     out: Path = typer.Option(..., help="Output JSON (tracker config with P0, Q, R per class)."),
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+    engine: str = EngineOpt(),
+    workers: int | None = WorkersOpt(),
+    address: str | None = AddressOpt(),
     as_json: bool = JsonOpt(),
 ) -> None:
     """Estimate the tracker's per-class P0, Q, R from ground truth and detections (Chiu et al.)."""
     from ssda_core.data.datasets import open_dataset
+    from ssda_core.engine import sequence_jobs
     from ssda_core.io import write_text_atomic
     from ssda_core.tracking.covariance import fit_covariances
 
+    where = engine_of(engine, workers, address)
     ds = open_dataset(dataset)
     require_source(ds, dataset, detections, allow_gt=False)
     split = pick_split(ds, split, "train")
-    config, counts = fit_covariances(ds.sequences(split), detections, parse_classes(classes))
+    config, counts = fit_covariances(sequence_jobs(ds, split, where), detections, parse_classes(classes), engine=where)
     payload = {"source": {"dataset": str(dataset), "detections": detections, "split": split, "counts": counts},
                "classes": config.to_json()}
     write_text_atomic(out, json.dumps(payload, indent=1) + "\n")
@@ -568,19 +599,23 @@ def pseudo_label(
                                  "(detection); a line fit over 3 frames either side (smoothed). auto: rts for a detector, detection for "
                                  "--detections gt (truth boxes are exact). With --associations gt all are the detection."),
     overwrite: bool = OverwriteOpt(),
+    engine: str = EngineOpt(),
+    workers: int | None = WorkersOpt(),
+    address: str | None = AddressOpt(),
     as_json: bool = JsonOpt(),
 ) -> None:
     """Make pseudo-labels: tracks, per-frame association confidences and aligned crops, one shard per sequence."""
     from ssda_core.data.datasets import open_dataset
     from ssda_core.embedding.pseudo_labels import check_options, write_pseudo_labels
 
+    where = engine_of(engine, workers, address)
     check_options(associations, crop_box)
     ds = open_dataset(dataset)
     require_source(ds, dataset, detections)
     split = pick_split(ds, split, "train")
     seqs = ds.sequences(split)
     with _progress(len(seqs), "pseudo-labelling sequences") as advance:
-        summary = write_pseudo_labels(ds, detections, associations, out, split, parse_classes(classes), min_points=min_points, on_sequence=advance, min_score=min_score, crop_box=crop_box, overwrite=overwrite)
+        summary = write_pseudo_labels(ds, detections, associations, out, split, parse_classes(classes), min_points=min_points, on_sequence=advance, min_score=min_score, crop_box=crop_box, overwrite=overwrite, engine=where)
     emit(as_json, {"out": str(out), "detections": summary["detections"], "tracks": sum(s["tracks"] for s in summary["shards"]),
                    "dropped": summary["dropped"]},
          f"wrote {summary['detections']} detections of {sum(s['tracks'] for s in summary['shards'])} tracks to {out}; "
@@ -684,7 +719,7 @@ def eval_sot(
 def experiment_paper(
     out: Path = typer.Option(..., help="Output folder: results.md, results.json, data, pseudo-labels, checkpoints."),
     profile: str = typer.Option("quick", help="smoke (seconds, for tests), quick (at most 20 minutes on two cores), "
-                                "standard (the paper's design with 8 seeds and 100+ test tracks, at most 90 minutes on two cores) "
+                                "standard (the paper's design with 6 seeds and 100+ test tracks, at most 90 minutes on two cores) "
                                 "or full (the paper's 1024-d network and training length; meant for a GPU)."),
     seeds: int | None = typer.Option(None, help="Seeds; the profile's default (quick 3, standard 8, full 3)."),
     device: str = DeviceOpt(),
@@ -924,6 +959,9 @@ def main() -> None:
     except SsdaError as e:
         typer.echo(f"error: {e}", err=True)
         sys.exit(2)
+    except EngineError as e:
+        typer.echo(f"error: {e}", err=True)
+        sys.exit(1)
     except KeyboardInterrupt:
         typer.echo("interrupted", err=True)
         sys.exit(130)

@@ -29,6 +29,6 @@ stamp=.venv/.ssda-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   # Pinned torch first: an unpinned one would pull a multi-GB CUDA build.
   .venv/bin/python -m pip install -q --disable-pip-version-check "torch==2.13.0"
-  .venv/bin/python -m pip install -q --disable-pip-version-check -e ".[dev,eval]"
+  .venv/bin/python -m pip install -q --disable-pip-version-check -e ".[dev,eval,scale]"
   touch "$stamp"
 fi

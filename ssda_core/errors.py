@@ -33,3 +33,8 @@ class MissingDataError(SsdaError):
 
 class ConfigError(SsdaError):
     """A parameter or option has an impossible or unknown value."""
+
+
+class EngineError(Exception):
+    """Work on another process or machine failed past its retries (a Ray worker killed, a
+    node lost). Not bad input: the CLI prints the one line and exits 1."""

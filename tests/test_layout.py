@@ -4,7 +4,8 @@ import ast
 from pathlib import Path
 
 CORE = Path(__file__).resolve().parents[1] / "ssda_core"
-ORDER = ["errors", "io", "data", "tracking", "sim", "evaluation", "embedding", "pipelines"]
+ORDER = ["errors", "io", "data", "engine", "tracking", "sim", "evaluation", "embedding", "pipelines"]
+PACKAGES = [p for p in ORDER if (CORE / p).is_dir()]  # errors, io and engine are single modules
 
 
 def _imports(path: Path):
@@ -34,7 +35,8 @@ def test_each_package_imports_only_the_packages_below_it():
 
 
 def test_every_package_says_what_it_is_and_what_it_exports():
-    for pkg in ORDER[2:]:
+    assert PACKAGES == ["data", "tracking", "sim", "evaluation", "embedding", "pipelines"]
+    for pkg in PACKAGES:
         init = CORE / pkg / "__init__.py"
         tree = ast.parse(init.read_text())
         assert ast.get_docstring(tree), f"{init} has no docstring"

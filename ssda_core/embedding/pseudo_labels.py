@@ -286,33 +286,45 @@ def _with_filled_gaps(rows: dict[str, np.ndarray], frames: dict, min_track_score
 def write_pseudo_labels(dataset, source: str, associations: str, out_dir: str | Path, split: str | None = None,
                         classes=CLASSES, config: TrackerConfig | None = None, min_points: int = 20, on_sequence=None,
                         min_score: float | None = None, crop_box: str = "auto", fill_gaps: bool = False,
-                        fill_min_track_score: float | None = None, overwrite: bool = False) -> dict:
+                        fill_min_track_score: float | None = None, overwrite: bool = False, engine=None) -> dict:
     """Write one shard per sequence and ``pseudo.json`` (counts, dropped crops), built under
     ``OUT.partial-*`` and renamed at the end (:func:`ssda_core.io.output_folder`: a non-empty
-    ``OUT`` is refused unless ``overwrite``; a failed or interrupted run leaves nothing)."""
+    ``OUT`` is refused unless ``overwrite``; a failed or interrupted run leaves nothing).
+    ``engine``: where the sequences are labelled (:mod:`ssda_core.engine`; this
+    process by default); the shards are byte-identical either way."""
     check_options(associations, crop_box)  # before anything is written
     with output_folder(out_dir, overwrite) as out_dir:
         return _write_shards(dataset, source, associations, out_dir, split, classes, config, min_points, on_sequence,
-                             min_score, crop_box, fill_gaps, fill_min_track_score)
+                             min_score, crop_box, fill_gaps, fill_min_track_score, engine)
+
+
+def _label_one(item, source, associations, classes, config, min_score, crop_box, fill_gaps, fill_min_track_score):
+    """One sequence's pseudo-labels (in this process or a Ray task)."""
+    from ssda_core.engine import resolve_sequence
+
+    seq = resolve_sequence(item)
+    return seq.name, pseudo_label_sequence(seq, source, associations, classes, config, min_score=min_score, crop_box=crop_box,
+                                           fill_gaps=fill_gaps, fill_min_track_score=fill_min_track_score)
 
 
 def _write_shards(dataset, source, associations, out_dir: Path, split, classes, config, min_points, on_sequence,
-                  min_score, crop_box, fill_gaps, fill_min_track_score) -> dict:
+                  min_score, crop_box, fill_gaps, fill_min_track_score, engine=None) -> dict:
+    from ssda_core.engine import LOCAL, map_sequences, sequence_jobs
+
+    engine = engine or LOCAL
     summary = {"source": source, "associations": associations, "min_points": min_points, "min_score": min_score,
                "crop_box": resolve_crop_box(crop_box, source), "fill_gaps": fill_gaps, "fill_min_track_score": fill_min_track_score, "classes": list(classes), "shards": []}
-    for seq in dataset.sequences(split) if hasattr(dataset, "sequences") else dataset:
-        rows = pseudo_label_sequence(seq, source, associations, classes, config, min_score=min_score, crop_box=crop_box,
-                                     fill_gaps=fill_gaps, fill_min_track_score=fill_min_track_score)
-        with atomic_path(out_dir / f"{seq.name}.crops.npy", suffix=".npy") as tmp:
+    jobs = [(item, source, associations, classes, config, min_score, crop_box, fill_gaps, fill_min_track_score)
+            for item in sequence_jobs(dataset, split, engine)]
+    for name, rows in map_sequences(_label_one, jobs, engine, (lambda i: on_sequence()) if on_sequence else None):
+        with atomic_path(out_dir / f"{name}.crops.npy", suffix=".npy") as tmp:
             np.save(tmp, rows.pop("crops"))
-        with atomic_path(out_dir / f"{seq.name}.meta.npz", suffix=".npz") as tmp:
+        with atomic_path(out_dir / f"{name}.meta.npz", suffix=".npz") as tmp:
             np.savez(tmp, **rows)
         usable = rows["n_raw"] >= min_points
-        summary["shards"].append({"sequence": seq.name, "detections": int(len(usable)), "usable": int(usable.sum()),
+        summary["shards"].append({"sequence": name, "detections": int(len(usable)), "usable": int(usable.sum()),
                                   "dropped": int((~usable).sum()), "tracks": int(len(np.unique(rows["track"]))),
                                   "interpolated": int(rows["interpolated"].sum())})
-        if on_sequence is not None:
-            on_sequence()
     summary["detections"] = sum(s["detections"] for s in summary["shards"])
     summary["dropped"] = sum(s["dropped"] for s in summary["shards"])
     write_text_atomic(out_dir / "pseudo.json", json.dumps(summary, indent=1) + "\n")

@@ -16,6 +16,7 @@ from ssda_core.data.kitti import (
     observation_angle,
     project_to_image,
 )
+from ssda_core.engine import LOCAL, Engine, map_sequences, resolve_sequence, sequence_jobs
 from ssda_core.evaluation.kitti_mot import exact_track_mean_scores
 from ssda_core.io import output_folder, write_text_atomic
 from ssda_core.tracking.records import save_records
@@ -47,6 +48,31 @@ def tracks_to_kitti(tracks: Boxes, sequence) -> KittiObjects:
     )
 
 
+def _track_one(item, source, config, classes, association_costs, association_model, embedder, scores, min_score,
+               on_frame) -> tuple[str, dict[str, str], list]:
+    """One sequence's work (in this process or a Ray task): its results text per class and
+    its association records."""
+    from ssda_core.tracking.tracker import LearnedAssociation
+
+    seq = resolve_sequence(item)
+    learned = LearnedAssociation(association_model, embedder) if association_model is not None else None
+    outputs = list(track_sequence(seq, source, config, classes, association_costs, on_frame, learned))
+    tracks = Boxes.concatenate([o.tracks for o in outputs])
+    rows = tracks_to_kitti(tracks, seq) if len(tracks) else None
+    texts = {}
+    for c in classes:
+        if rows is None:
+            texts[c] = ""
+            continue
+        rows_c = rows.select(rows.types == c)
+        if scores == "track-mean":
+            rows_c.scores[:] = exact_track_mean_scores(rows_c.track_ids, rows_c.scores)
+        if min_score and c in min_score:
+            rows_c = rows_c.select(rows_c.scores >= min_score[c])
+        texts[c] = format_object_rows(rows_c, with_score=True)
+    return seq.name, texts, [r for o in outputs for r in o.records]
+
+
 def track_dataset(
     dataset,
     source: str,
@@ -61,6 +87,7 @@ def track_dataset(
     scores: ScoreMode = "track-mean",
     overwrite: bool = False,
     min_score: dict[str, float] | None = None,
+    engine: Engine = LOCAL,
 ) -> dict[str, int]:
     """Track every sequence of ``split``; write ``OUT/<Class>/SSSS.txt`` (18-column KITTI results)
     and ``OUT/records/SSSS.npz`` (association records), each file atomically.
@@ -71,30 +98,25 @@ def track_dataset(
     The folder is built under ``OUT.partial-*`` and renamed at the end (:func:`ssda_core.io.output_folder`):
     a non-empty ``OUT`` is refused unless ``overwrite``, and an interrupted run leaves nothing.
     ``min_score``: class -> the lowest written score kept in its results file (with track-mean
-    scores, whole tracks are dropped); the records keep every association.
+    scores, whole tracks are dropped); the records keep every association. ``engine``: where
+    the sequences are tracked (:mod:`ssda_core.engine`); the files are the same.
     Returns the number of reported boxes per class."""
     if scores not in SCORE_MODES:
         raise ValueError(f"scores must be one of {', '.join(SCORE_MODES)}, got {scores!r}")
+    jobs = [(item, source, config, classes, association_costs, association_model, embedder, scores, min_score,
+             on_frame if engine.kind == "local" else None) for item in sequence_jobs(dataset, split, engine)]
+    frames = [item.num_frames for item in dataset.sequences(split)] if on_frame is not None and engine.kind != "local" else None
+
+    def advance(i: int) -> None:  # per frame in this process; a whole sequence's frames when a task ends
+        if frames is not None:
+            for _ in range(frames[i]):
+                on_frame()
+
     with output_folder(out_dir, overwrite) as out_dir:
         totals = dict.fromkeys(classes, 0)
-        for seq in dataset.sequences(split):
-            from ssda_core.tracking.tracker import LearnedAssociation
-
-            learned = LearnedAssociation(association_model, embedder) if association_model is not None else None
-            outputs = list(track_sequence(seq, source, config, classes, association_costs, on_frame, learned))
-            tracks = Boxes.concatenate([o.tracks for o in outputs])
-            rows = tracks_to_kitti(tracks, seq) if len(tracks) else None
+        for name, texts, records in map_sequences(_track_one, jobs, engine, advance):
             for c in classes:
-                if rows is None:
-                    text = ""
-                else:
-                    rows_c = rows.select(rows.types == c)
-                    if scores == "track-mean":
-                        rows_c.scores[:] = exact_track_mean_scores(rows_c.track_ids, rows_c.scores)
-                    if min_score and c in min_score:
-                        rows_c = rows_c.select(rows_c.scores >= min_score[c])
-                    text = format_object_rows(rows_c, with_score=True)
-                totals[c] += text.count("\n")
-                write_text_atomic(out_dir / c / f"{seq.name}.txt", text)
-            save_records(out_dir / "records" / f"{seq.name}.npz", [r for o in outputs for r in o.records])
+                totals[c] += texts[c].count("\n")
+                write_text_atomic(out_dir / c / f"{name}.txt", texts[c])
+            save_records(out_dir / "records" / f"{name}.npz", records)
     return totals

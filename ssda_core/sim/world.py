@@ -39,6 +39,7 @@ from ssda_core.data.geometry import (
     wrap_angle,
 )
 from ssda_core.data.kitti import Calibration, project_to_image
+from ssda_core.engine import SequenceSource
 from ssda_core.errors import ConfigError
 from ssda_core.io import output_folder
 from ssda_core.sim.detector_model import DetectorModel
@@ -910,6 +911,19 @@ def fold_error(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 # ---------------------------------------------------------------- sequences and datasets
 
 DETECTION_SOURCE = "simulated"
+
+
+@dataclass(frozen=True)
+class SimulatedSequenceSource(SequenceSource):
+    """A simulated sequence by its configuration and seed: a Ray task simulates it where it
+    runs, so a world of any size is pseudo-labelled without writing a point cloud."""
+
+    config: SimConfig
+    seed: int
+    sequence_id: int = 0
+
+    def open(self) -> SimulatedSequence:
+        return SimulatedSequence(self.config, self.seed, self.sequence_id)
 
 
 class SimulatedSequence:

@@ -17,6 +17,7 @@ import numpy as np
 
 from ssda_core.data.boxes import CLASSES
 from ssda_core.data.geometry import fold_angle_half_pi, iou3d_matrix
+from ssda_core.engine import LOCAL, Engine, map_sequences, resolve_sequence
 from ssda_core.tracking.tracker import ClassTrackerConfig, TrackerConfig, greedy_match
 
 FLOOR = 1e-4  # variances never below this (sizes of a rigid truth box never change)
@@ -30,36 +31,53 @@ def _matched_errors(gt, det, min_iou: float) -> np.ndarray:
     return err
 
 
-def fit_covariances(sequences, source: str, classes=CLASSES, min_iou: float = 0.25, base: TrackerConfig | None = None, dt: float = 0.1) -> tuple[TrackerConfig, dict]:
-    """Fit P0, Q, R per class over ``sequences``. Returns the config (other settings from
-    ``base``) and counts of what the fit used."""
+def _sequence_statistics(item, source: str, classes, min_iou: float) -> dict[str, tuple[list, list, list]]:
+    """One sequence's matched detection errors, truth second differences and truth steps per
+    class (in this process or a Ray task)."""
+    seq = resolve_sequence(item)
+    out = {}
+    gt_all, det_all = seq.gt, seq.detections(source)
+    for c in classes:
+        errors, second_diffs, velocities = [], [], []
+        g, d = gt_all.of_class(c), det_all.of_class(c)
+        g_order, d_order = np.argsort(g.frames, kind="stable"), np.argsort(d.frames, kind="stable")
+        g_b = np.searchsorted(g.frames[g_order], np.arange(seq.num_frames + 1))
+        d_b = np.searchsorted(d.frames[d_order], np.arange(seq.num_frames + 1))
+        for f in range(seq.num_frames):
+            gf, df = g.select(g_order[g_b[f]:g_b[f + 1]]), d.select(d_order[d_b[f]:d_b[f + 1]])
+            if len(gf) and len(df):
+                errors.append(_matched_errors(gf, df, min_iou))
+        for tid in np.unique(g.track_ids):
+            tr = g.select(g.track_ids == tid)
+            o = np.argsort(tr.frames)
+            frames, p = tr.frames[o], tr.params[o]
+            if len(p) < 3:
+                continue
+            consecutive = np.diff(frames) == 1
+            step = np.diff(p, axis=0)
+            step[:, 3] = fold_angle_half_pi(step[:, 3])
+            velocities.append(step[consecutive][:, :4])
+            both = consecutive[1:] & consecutive[:-1]
+            acc = step[1:] - step[:-1]
+            second_diffs.append(acc[both])
+        out[c] = (errors, second_diffs, velocities)
+    return out
+
+
+def fit_covariances(sequences, source: str, classes=CLASSES, min_iou: float = 0.25, base: TrackerConfig | None = None,
+                    dt: float = 0.1, engine: Engine = LOCAL) -> tuple[TrackerConfig, dict]:
+    """Fit P0, Q, R per class over ``sequences`` (sequence objects, or with ``engine`` ray
+    :class:`~ssda_core.engine.SequenceSource` items: :func:`~ssda_core.engine.sequence_jobs`).
+    Returns the config (other settings from ``base``) and counts of what the fit used; the same
+    numbers whatever the engine."""
     errors: dict[str, list] = defaultdict(list)
     second_diffs: dict[str, list] = defaultdict(list)
     velocities: dict[str, list] = defaultdict(list)
-    for seq in sequences:
-        gt_all, det_all = seq.gt, seq.detections(source)
-        for c in classes:
-            g, d = gt_all.of_class(c), det_all.of_class(c)
-            g_order, d_order = np.argsort(g.frames, kind="stable"), np.argsort(d.frames, kind="stable")
-            g_b = np.searchsorted(g.frames[g_order], np.arange(seq.num_frames + 1))
-            d_b = np.searchsorted(d.frames[d_order], np.arange(seq.num_frames + 1))
-            for f in range(seq.num_frames):
-                gf, df = g.select(g_order[g_b[f]:g_b[f + 1]]), d.select(d_order[d_b[f]:d_b[f + 1]])
-                if len(gf) and len(df):
-                    errors[c].append(_matched_errors(gf, df, min_iou))
-            for tid in np.unique(g.track_ids):
-                tr = g.select(g.track_ids == tid)
-                o = np.argsort(tr.frames)
-                frames, p = tr.frames[o], tr.params[o]
-                if len(p) < 3:
-                    continue
-                consecutive = np.diff(frames) == 1
-                step = np.diff(p, axis=0)
-                step[:, 3] = fold_angle_half_pi(step[:, 3])
-                velocities[c].append(step[consecutive][:, :4])
-                both = consecutive[1:] & consecutive[:-1]
-                acc = step[1:] - step[:-1]
-                second_diffs[c].append(acc[both])
+    for stats in map_sequences(_sequence_statistics, [(item, source, classes, min_iou) for item in sequences], engine):
+        for c, (e, a, v) in stats.items():
+            errors[c] += e
+            second_diffs[c] += a
+            velocities[c] += v
     base = base or TrackerConfig.default()
     fitted, counts = {}, {}
     for c in classes:

@@ -1,0 +1,120 @@
+"""The engine: per-sequence work on a real local Ray gives byte-identical outputs to this
+process, in the jobs' order whatever order the tasks finish in; a killed worker is retried and
+nothing half-written is left; bad options are one line."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from ssda_core.engine import Engine, map_sequences
+from ssda_core.errors import ConfigError
+from tests.conftest import ROOT, run_cli
+
+pytest.importorskip("ray")
+
+
+def _slow_square(i: int, delay: float) -> int:
+    time.sleep(delay)
+    return i * i
+
+
+def test_results_come_in_the_jobs_order_whatever_order_tasks_finish(ray_local):
+    # This module is not importable on Ray's workers (pytest imports it by path): send the
+    # task function by value.
+    ray_local.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    jobs = [(i, 0.4 - 0.1 * i) for i in range(4)]  # the last job finishes first
+    finished = []
+    out = list(map_sequences(_slow_square, jobs, Engine("ray", workers=4), finished.append))
+    assert out == [0, 1, 4, 9] and sorted(finished) == [0, 1, 2, 3]
+    assert finished != [0, 1, 2, 3]  # they did finish out of order
+    assert list(map_sequences(_slow_square, [(i, 0) for i in range(4)])) == [0, 1, 4, 9]  # local
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_track_on_ray_writes_the_same_bytes(ray_local, kitti_dataset, tmp_path):
+    from ssda_core.pipelines.track import track_dataset
+
+    track_dataset(kitti_dataset, "pointrcnn", tmp_path / "local", "1,6,8")
+    for workers in (1, 2):
+        track_dataset(kitti_dataset, "pointrcnn", tmp_path / f"ray{workers}", "1,6,8", engine=Engine("ray", workers=workers))
+        assert _files(tmp_path / f"ray{workers}") == _files(tmp_path / "local")
+    assert len(_files(tmp_path / "local")) == 3 * 4  # 3 classes and the records, 3 sequences
+
+
+def test_fit_covariance_on_ray_fits_the_same_numbers(ray_local, kitti_dataset):
+    from ssda_core.engine import sequence_jobs
+    from ssda_core.tracking.covariance import fit_covariances
+
+    local = fit_covariances(kitti_dataset.sequences("0,2,5"), "pointrcnn")
+    ray = Engine("ray", workers=2)
+    remote = fit_covariances(sequence_jobs(kitti_dataset, "0,2,5", ray), "pointrcnn", engine=ray)
+    assert remote[0].to_json() == local[0].to_json() and remote[1] == local[1]
+
+
+@pytest.fixture(scope="module")
+def sim_dataset(tmp_path_factory):
+    from ssda_core.sim.world import SimConfig, write_dataset
+
+    return write_dataset(tmp_path_factory.mktemp("sim") / "data", 4, SimConfig(frames=25), seed=3)  # tasks of about a second: the kill test sees one run
+
+
+@pytest.fixture(scope="module")
+def local_shards(sim_dataset, tmp_path_factory):
+    from ssda_core.data.datasets import open_dataset
+    from ssda_core.embedding.pseudo_labels import write_pseudo_labels
+
+    out = tmp_path_factory.mktemp("local") / "pseudo"
+    write_pseudo_labels(open_dataset(sim_dataset), "simulated", "tracker", out, None, ("Car",))
+    return _files(out)
+
+
+def test_pseudo_labels_on_ray_are_the_same_bytes(ray_local, sim_dataset, local_shards, tmp_path):
+    from ssda_core.data.datasets import open_dataset
+    from ssda_core.embedding.pseudo_labels import write_pseudo_labels
+
+    write_pseudo_labels(open_dataset(sim_dataset), "simulated", "tracker", tmp_path / "ray", None, ("Car",),
+                        engine=Engine("ray", workers=2))
+    assert _files(tmp_path / "ray") == local_shards and len(local_shards) == 2 * 4 + 1
+
+
+def test_a_killed_worker_is_retried_and_the_output_is_the_same(sim_dataset, local_shards, tmp_path):
+    """Kill -9 the process of a running pseudo-labelling task (the command's own local Ray):
+    Ray retries the task, the command succeeds, and its shards equal this process's."""
+    out = tmp_path / "ray"
+    cmd = [sys.executable, "-c", "from apps.cli import main; main()", "pseudo-label", str(sim_dataset), "--detections",
+           "simulated", "--split", "all", "--classes", "Car", "--out", str(out), "--engine", "ray", "--workers", "2"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    killed = None
+    deadline = time.time() + 120
+    while killed is None and proc.poll() is None and time.time() < deadline:
+        found = subprocess.run(["pgrep", "-f", "ray::_label_one"], capture_output=True, text=True).stdout.split()
+        if found:
+            killed = int(found[0])
+            os.kill(killed, signal.SIGKILL)
+        time.sleep(0.05)
+    stdout, stderr = proc.communicate(timeout=300)
+    assert killed is not None, "no task process was seen running"
+    if proc.returncode == 0:
+        assert _files(out) == local_shards, "the retried run differs"
+    else:  # Ray gave up: one line, exit 1, nothing at --out
+        assert proc.returncode == 1 and stderr.strip().count("\n") == 0 and not out.exists(), stderr
+    assert not list(tmp_path.glob("ray.partial-*"))
+
+
+def test_bad_engine_options_are_one_line(kitti_root, tmp_path):
+    for kwargs, says in (({"kind": "spark"}, "--engine must be local or ray"),
+                         ({"address": "auto"}, "use it with --engine ray"),
+                         ({"kind": "ray", "workers": 0}, "--workers must be at least 1")):
+        with pytest.raises(ConfigError, match=says):
+            Engine(**kwargs)
+    r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--out", tmp_path / "o", "--engine", "spark")
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "--engine must be local or ray" in r.stderr, r.stderr
+    assert not (tmp_path / "o").exists()
