@@ -965,6 +965,37 @@ def main() -> None:
     except KeyboardInterrupt:
         typer.echo("interrupted", err=True)
         sys.exit(130)
+    except Exception as e:
+        # Ctrl-C inside a C extension's import or call can surface as another exception
+        # caused by the KeyboardInterrupt (open3d raises "ImportError: initialization failed").
+        if _caused_by_interrupt(e):
+            typer.echo("interrupted", err=True)
+            _exit_now(130)
+        raise
+
+
+def _exit_now(code: int) -> None:
+    """Exit without the interpreter's finalisation: a C extension interrupted half-way through
+    its initialisation (open3d) fails there and turns the exit code into 1. Outputs are
+    already cleaned up by then (the partial folders' context managers have run)."""
+    import os
+
+    ray = sys.modules.get("ray")
+    if ray is not None and ray.is_initialized():
+        ray.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
+def _caused_by_interrupt(error: BaseException) -> bool:
+    seen = set()
+    while error is not None and id(error) not in seen:
+        if isinstance(error, KeyboardInterrupt):
+            return True
+        seen.add(id(error))
+        error = error.__cause__ or error.__context__
+    return False
 
 
 if __name__ == "__main__":
