@@ -271,8 +271,11 @@ def test_ctrl_c_exits_130_and_leaves_nothing_at_out(tmp_path):
     import time
 
     out = tmp_path / "sim"
+    # SIGINT as a terminal delivers it, even where this test runs with it ignored (a background
+    # job of a non-interactive shell passes SIG_IGN on, and Python then never raises Ctrl-C).
     p = subprocess.Popen([sys.executable, "-c", "from apps.cli import main; main()", "simulate", "--out", str(out),
-                          "--sequences", "5"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                          "--sequences", "5"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 60
     while not list(tmp_path.glob("sim.partial-*")) and time.time() < deadline and p.poll() is None:
         time.sleep(0.1)
