@@ -12,3 +12,17 @@ Each package imports only those listed before it (and the shared ``errors`` and 
 
 It never imports rerun, ``ssda_viz`` or ``apps``.
 """
+
+import importlib
+
+
+def lazy_exports(package: str, where: dict[str, str]):
+    """A package's module ``__getattr__`` that imports a submodule when one of its names is first
+    asked for: ``import ssda_core.pipelines.track`` then costs no torch import (about 3 s)."""
+
+    def __getattr__(name: str):
+        if name in where:
+            return getattr(importlib.import_module(f"{package}.{where[name]}"), name)
+        raise AttributeError(f"module {package!r} has no attribute {name!r}")
+
+    return __getattr__

@@ -249,6 +249,10 @@ def read_objects(path: str | Path, with_score: bool | None = None) -> KittiObjec
     if not path.is_file():
         raise MissingDataError(path, "file not found")
     labels = with_score is False
+    fast = _fast_objects(path, labels, {17, 18} if with_score is None else ({18} if with_score else {17}))
+    if fast is not None:
+        return fast
+    # Slow path: find and name the first bad line.
     seen: dict[tuple[int, int], int] = {}  # (frame, track id) -> first line
     frames, ids, types, numeric = [], [], [], []
     allowed = {17, 18} if with_score is None else ({18} if with_score else {17})
@@ -278,11 +282,15 @@ def read_objects(path: str | Path, with_score: bool | None = None) -> KittiObjec
         ids.append(track)
         types.append(fields[2])
         numeric.append(values if len(values) == 15 else np.r_[values, np.nan])
-    arr = np.array(numeric).reshape(-1, 15)
+    return _objects(np.array(frames, dtype=np.int64), np.array(ids, dtype=np.int64), np.array(types, dtype=str),
+                    np.array(numeric).reshape(-1, 15))
+
+
+def _objects(frames: np.ndarray, ids: np.ndarray, types: np.ndarray, arr: np.ndarray) -> KittiObjects:
     return KittiObjects(
-        frames=np.array(frames, dtype=np.int64),
-        track_ids=np.array(ids, dtype=np.int64),
-        types=np.array(types, dtype=str),
+        frames=frames,
+        track_ids=ids,
+        types=types,
         truncation=arr[:, 0],
         occlusion=arr[:, 1].astype(np.int64),
         alpha=arr[:, 2],
@@ -290,6 +298,40 @@ def read_objects(path: str | Path, with_score: bool | None = None) -> KittiObjec
         cam_boxes=np.c_[arr[:, 10:13], arr[:, 13], arr[:, 7:10]],
         scores=arr[:, 14].copy(),
     )
+
+
+def _fast_objects(path: Path, labels: bool, allowed: set[int]) -> KittiObjects | None:
+    """The whole file parsed in one go with every check of the slow path vectorised; None when
+    any check fails (the slow path then names the line)."""
+    rows = [line.split() for line in read_text(path).splitlines()]
+    rows = [r for r in rows if r]
+    if not rows:
+        return _objects(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, dtype=str), np.zeros((0, 15)))
+    width = len(rows[0])
+    if width not in allowed or any(len(r) != width for r in rows):
+        return None
+    table = np.array(rows, dtype=object)
+    try:
+        head = table[:, :2].astype(np.float64)
+        arr = table[:, 3:].astype(np.float64)
+    except ValueError:
+        return None
+    types = table[:, 2].astype(str)
+    frames, track = head[:, 0], head[:, 1]
+    if not (np.all(np.isfinite(arr)) and np.all(np.isfinite(head)) and np.all(frames >= 0) and np.all(frames < MAX_FRAMES)):
+        return None
+    objects = types != "DontCare"
+    if np.any(arr[objects, 7:10] <= 0):
+        return None
+    frames, track = np.trunc(frames).astype(np.int64), np.trunc(track).astype(np.int64)
+    if labels:
+        keyed = objects & (track >= 0)
+        pairs = frames[keyed] * (1 << 32) + track[keyed]
+        if len(np.unique(pairs)) != len(pairs):
+            return None
+    if width == 17:
+        arr = np.c_[arr, np.full(len(arr), np.nan)]
+    return _objects(frames, track, types, arr)
 
 
 @dataclass(frozen=True)

@@ -5,19 +5,27 @@ association accuracy (:mod:`.sot`), and the learned association score that bring
 into tracking (:mod:`.association`).
 """
 
-from ssda_core.embedding.association import AssociationModel, crop_embedder, fit_association
-from ssda_core.embedding.compute import ComputePlan, plan
-from ssda_core.embedding.model import (
-           EmbeddingConfig,
-           FastEmbedding,
-           PointNetEmbedding,
-           triplet_loss,
-)
-from ssda_core.embedding.pseudo_labels import load_pseudo_labels, write_pseudo_labels
-from ssda_core.embedding.sot import SotResult, collect_trials, evaluate_sot, score_trials
-from ssda_core.embedding.train import TrainConfig, TripletIndex, load_model, train
+from ssda_core import lazy_exports
 
-__all__ = ["AssociationModel", "crop_embedder", "fit_association", "ComputePlan", "plan", "EmbeddingConfig",
-           "FastEmbedding", "PointNetEmbedding", "triplet_loss", "load_pseudo_labels", "write_pseudo_labels",
-           "SotResult", "collect_trials", "evaluate_sot", "score_trials", "TrainConfig", "TripletIndex", "load_model",
-           "train"]
+_WHERE = {
+    "AssociationModel": "association",
+    "crop_embedder": "association",
+    "fit_association": "association",
+    "ComputePlan": "compute",
+    "plan": "compute",
+    "EmbeddingConfig": "model",
+    "FastEmbedding": "model",
+    "PointNetEmbedding": "model",
+    "triplet_loss": "model",
+    "load_pseudo_labels": "pseudo_labels",
+    "write_pseudo_labels": "pseudo_labels",
+    "SotResult": "sot",
+    "collect_trials": "sot",
+    "evaluate_sot": "sot",
+    "score_trials": "sot",
+    "TrainConfig": "train",
+    "TripletIndex": "train",
+    "load_model": "train",
+}
+__all__ = list(_WHERE)  # train() itself: ssda_core.embedding.train.train (the name is its module's)
+__getattr__ = lazy_exports(__name__, _WHERE)

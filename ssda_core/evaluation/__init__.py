@@ -4,23 +4,26 @@ intervals and verdicts for the paper's claims (:mod:`.claims`), and how hard a d
 association is (:mod:`.hardness`: the statistics the simulator is fitted to).
 """
 
-from ssda_core.evaluation.claims import Claim, claim, paired_bootstrap, signed, verdict
-from ssda_core.evaluation.hardness import AssociationHardness, association_hardness
-from ssda_core.evaluation.judgement import (
-    Judged,
-    assign_to_truth,
-    auroc,
-    judge_sequence,
-    judge_sequences,
-    report_numbers,
-)
-from ssda_core.evaluation.kitti_mot import (
-    EvalConfig,
-    evaluate_class,
-    evaluate_results,
-    track_mean_score,
-)
+from ssda_core import lazy_exports
 
-__all__ = ["Claim", "claim", "paired_bootstrap", "signed", "verdict", "AssociationHardness", "association_hardness", "Judged", "assign_to_truth", "auroc",
-           "judge_sequence", "judge_sequences", "report_numbers", "EvalConfig", "evaluate_class", "evaluate_results",
-           "track_mean_score"]
+_WHERE = {
+    "Claim": "claims",
+    "claim": "claims",
+    "paired_bootstrap": "claims",
+    "signed": "claims",
+    "verdict": "claims",
+    "AssociationHardness": "hardness",
+    "association_hardness": "hardness",
+    "Judged": "judgement",
+    "assign_to_truth": "judgement",
+    "auroc": "judgement",
+    "judge_sequence": "judgement",
+    "judge_sequences": "judgement",
+    "report_numbers": "judgement",
+    "EvalConfig": "kitti_mot",
+    "evaluate_class": "kitti_mot",
+    "evaluate_results": "kitti_mot",
+    "track_mean_score": "kitti_mot",
+}
+__all__ = list(_WHERE)
+__getattr__ = lazy_exports(__name__, _WHERE)
