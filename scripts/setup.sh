@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# One-time (and idempotent) set-up: Debian packages open3d needs, .venv, torch (pinned CPU build), the project.
+# One-time (and idempotent) set-up: Debian packages open3d needs, .venv, torch (pinned CPU build), the project,
+# and .venv-nuscenes: the nuScenes devkit's own environment (it pins numpy<2; ssda runs on numpy 2).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -31,4 +32,14 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   .venv/bin/python -m pip install -q --disable-pip-version-check "torch==2.13.0"
   .venv/bin/python -m pip install -q --disable-pip-version-check -e ".[dev,eval,scale]"
   touch "$stamp"
+fi
+
+# The devkit's environment: ssda runs its official tracking evaluation there as a subprocess
+# (ssda_core/evaluation/nuscenes_eval.py). SSDA_SKIP_NUSCENES=1 leaves it out.
+nstamp=.venv-nuscenes/.ssda-installed
+if [ "${SSDA_SKIP_NUSCENES:-0}" != 1 ] && { [ ! -f "$nstamp" ] || [ scripts/requirements-nuscenes.txt -nt "$nstamp" ]; }; then
+  echo "setup: creating .venv-nuscenes (nuscenes-devkit)"
+  [ -x .venv-nuscenes/bin/python ] || "$PY" -m venv .venv-nuscenes
+  .venv-nuscenes/bin/python -m pip install -q --disable-pip-version-check -r scripts/requirements-nuscenes.txt
+  touch "$nstamp"
 fi

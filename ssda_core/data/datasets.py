@@ -333,7 +333,7 @@ def _format_ids(ids: tuple[int, ...]) -> str:
 
 
 def open_dataset(path: str | Path):
-    """Open a dataset folder: the KITTI tracking layout or the Argoverse 2 sample layout."""
+    """Open a dataset folder: the KITTI tracking layout, the Argoverse 2 sample layout, or nuScenes."""
     path = Path(path)
     if not path.exists():
         raise MissingDataError(path, "dataset folder not found")
@@ -341,4 +341,8 @@ def open_dataset(path: str | Path):
         from ssda_core.data.av2 import Av2Dataset
 
         return Av2Dataset(path)
+    from ssda_core.data.nuscenes import NuScenesDataset, is_nuscenes
+
+    if is_nuscenes(path):
+        return NuScenesDataset(path)
     return KittiTrackingDataset(path)

@@ -1,0 +1,506 @@
+"""The nuScenes layout: its JSON tables, LIDAR_TOP sweeps, and detection / tracking results JSON.
+
+::
+
+    DATAROOT/v1.0-<version>/scene.json, sample.json, sample_data.json, sample_annotation.json,
+                            instance.json, category.json, ego_pose.json, calibrated_sensor.json,
+                            sensor.json, ...            the devkit's tables
+    DATAROOT/samples/LIDAR_TOP/*.pcd.bin                key-frame sweeps: float32 x, y, z, intensity, ring
+    DATAROOT/sweeps/LIDAR_TOP/*.pcd.bin                 the sweeps between key frames
+    DATAROOT/detections/<NAME>.json                     (optional) a detector's results JSON (MEGVII,
+                                                        CenterPoint...): detection source NAME
+
+A sequence is a scene; its frames are the scene's key-frame samples (2 Hz in nuScenes), stepped
+with the real time between them. Boxes and points are in the ego-vehicle frame of the key
+frame's LIDAR_TOP sweep (x forward, y left, z up: the library's LiDAR frame, as for AV2).
+
+ssda reads the tables itself rather than through the devkit's ``NuScenes`` class because the
+devkit pins ``numpy<2`` and ssda runs on numpy 2 (rerun needs it); the devkit lives in its own
+environment (:mod:`ssda_core.evaluation.nuscenes_eval`), and a test checks every box this reader
+gives against the devkit's own on the same files.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from ssda_core.data.base import Frame, resolve_split
+from ssda_core.data.boxes import Boxes
+from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
+from ssda_core.io import read_json
+
+# The nuScenes tracking classes (the tracking challenge's seven).
+NUSCENES_CLASSES = ("car", "truck", "bus", "trailer", "motorcycle", "bicycle", "pedestrian")
+
+# nuScenes category -> tracking class, as the devkit's ``category_to_tracking_name``; a category
+# not here (barriers, cones, construction vehicles, animals...) is not a tracking class.
+CATEGORY_TO_CLASS = {
+    "vehicle.bicycle": "bicycle",
+    "vehicle.bus.bendy": "bus",
+    "vehicle.bus.rigid": "bus",
+    "vehicle.car": "car",
+    "vehicle.motorcycle": "motorcycle",
+    "human.pedestrian.adult": "pedestrian",
+    "human.pedestrian.child": "pedestrian",
+    "human.pedestrian.construction_worker": "pedestrian",
+    "human.pedestrian.police_officer": "pedestrian",
+    "vehicle.trailer": "trailer",
+    "vehicle.truck": "truck",
+}
+
+TABLES = ("category", "attribute", "visibility", "instance", "sensor", "calibrated_sensor", "ego_pose",
+          "log", "scene", "sample", "sample_data", "sample_annotation", "map")
+# What this reader uses; the others are the devkit's and must exist for it to open the folder.
+_READ_TABLES = ("scene", "sample", "sample_data", "sample_annotation", "instance", "category",
+                "ego_pose", "calibrated_sensor", "sensor")
+
+LIDAR_CHANNEL = "LIDAR_TOP"
+QUATERNION_TOLERANCE = 1e-4  # |q| - 1 beyond this is not a rotation
+
+
+# ---------------------------------------------------------------- geometry of the records
+
+def quaternion_matrix(q, where: str) -> np.ndarray:
+    """(3, 3) rotation of a unit quaternion [w, x, y, z]; a non-unit one is an error naming ``where``."""
+    q = np.asarray(q, dtype=np.float64).reshape(-1)
+    if q.shape != (4,) or not np.all(np.isfinite(q)):
+        raise ValueError(f"{where}: rotation must be 4 finite numbers [w, x, y, z]")
+    norm = float(np.linalg.norm(q))
+    if abs(norm - 1.0) > QUATERNION_TOLERANCE:
+        raise ValueError(f"{where}: rotation quaternion is not unit (norm {norm:.6g})")
+    w, x, y, z = q / norm
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def yaw_quaternion(yaw: float) -> list[float]:
+    """[w, x, y, z] of a rotation about +z."""
+    return [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
+
+
+def transform(rotation, translation, where: str) -> np.ndarray:
+    """(4, 4) of a record's ``rotation`` (quaternion) and ``translation``."""
+    t = np.asarray(translation, dtype=np.float64).reshape(-1)
+    if t.shape != (3,) or not np.all(np.isfinite(t)):
+        raise ValueError(f"{where}: translation must be 3 finite numbers")
+    out = np.eye(4)
+    out[:3, :3] = quaternion_matrix(rotation, where)
+    out[:3, 3] = t
+    return out
+
+
+def records_to_boxes(records: list[dict], ego_from_world: np.ndarray, where: str) -> np.ndarray:
+    """nuScenes box records (global ``translation``, ``size`` [w, l, h], ``rotation``) -> (N, 7)
+    library boxes (x, y, z, yaw, l, w, h) in the frame ``ego_from_world`` maps to."""
+    out = np.zeros((len(records), 7))
+    for k, r in enumerate(records):
+        at = f"{where} {r.get('token') or r.get('sample_token', '')}".strip()
+        try:
+            pose = transform(r["rotation"], r["translation"], at)
+            size = np.asarray(r["size"], dtype=np.float64).reshape(-1)
+        except KeyError as e:
+            raise ValueError(f"{at}: missing field {e.args[0]!r}") from None
+        if size.shape != (3,) or not np.all(np.isfinite(size)) or np.any(size <= 0):
+            raise ValueError(f"{at}: size must be 3 positive numbers [w, l, h]")
+        local = ego_from_world @ pose
+        out[k, :3] = local[:3, 3]
+        out[k, 3] = math.atan2(local[1, 0], local[0, 0])
+        out[k, 4:] = size[1], size[0], size[2]
+    return out
+
+
+def boxes_to_records(params: np.ndarray, world_from_ego: np.ndarray) -> list[dict]:
+    """The inverse of :func:`records_to_boxes`: (N, 7) ego-frame boxes -> global ``translation``,
+    ``size`` [w, l, h] and ``rotation`` fields."""
+    out = []
+    yaw0 = math.atan2(world_from_ego[1, 0], world_from_ego[0, 0])
+    for x, y, z, yaw, length, width, height in np.asarray(params, dtype=np.float64).reshape(-1, 7):
+        c = world_from_ego @ np.array([x, y, z, 1.0])
+        out.append({"translation": [float(v) for v in c[:3]], "size": [float(width), float(length), float(height)],
+                    "rotation": yaw_quaternion(float(yaw) + yaw0)})
+    return out
+
+
+def read_lidar(path: str | Path) -> np.ndarray:
+    """A ``.pcd.bin`` sweep (float32 x, y, z, intensity, ring) -> (N, 5) float32, sensor frame."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingDataError(path, "sweep file not found")
+    data = np.fromfile(path, dtype=np.float32)
+    if data.size % 5:
+        raise DataFormatError(path, f"{data.size} floats is not a whole number of 5-float points (x, y, z, intensity, ring)")
+    pts = data.reshape(-1, 5)
+    if not np.all(np.isfinite(pts[:, :4])):
+        raise DataFormatError(path, "point cloud has NaN or infinite values")
+    return pts
+
+
+# ---------------------------------------------------------------- tables
+
+def find_version(root: Path, version: str | None = None) -> str:
+    """The table folder's name (``v1.0-mini``, ``v1.0-trainval``...): ``version`` or the only one there."""
+    if version is not None:
+        if not (root / version).is_dir():
+            raise MissingDataError(root / version, "nuScenes table folder not found")
+        return version
+    found = sorted(p.name for p in root.glob("v1.0-*") if p.is_dir())
+    if not found:
+        raise MissingDataError(root, "not a nuScenes dataset (no v1.0-* table folder)")
+    if len(found) > 1:
+        raise ConfigError(f"{root}: several nuScenes versions ({', '.join(found)}); name one")
+    return found[0]
+
+
+def is_nuscenes(root: Path) -> bool:
+    return any(p.is_dir() and (p / "scene.json").is_file() for p in Path(root).glob("v1.0-*"))
+
+
+class NuScenesTables:
+    """The JSON tables of one version, indexed by token."""
+
+    def __init__(self, root: Path, version: str):
+        self.root = root
+        self.version = version
+        folder = root / version
+        for name in TABLES:
+            if not (folder / f"{name}.json").is_file():
+                raise MissingDataError(folder / f"{name}.json", "nuScenes table not found")
+        self.tables: dict[str, list[dict]] = {}
+        self.by_token: dict[str, dict[str, dict]] = {}
+        for name in _READ_TABLES:
+            path = folder / f"{name}.json"
+            rows = read_json(path)
+            if not isinstance(rows, list) or not all(isinstance(r, dict) and "token" in r for r in rows):
+                raise DataFormatError(path, "expected a list of records, each with a 'token'")
+            self.tables[name] = rows
+            self.by_token[name] = {r["token"]: r for r in rows}
+        self.anns_of_sample: dict[str, list[dict]] = {}
+        for a in self.tables["sample_annotation"]:
+            self.anns_of_sample.setdefault(a.get("sample_token"), []).append(a)
+        self.lidar_of_sample: dict[str, dict] = {}
+        channel = {c["token"]: self._sensor_channel(c) for c in self.tables["calibrated_sensor"]}
+        for sd in self.tables["sample_data"]:
+            if sd.get("is_key_frame") and channel.get(sd.get("calibrated_sensor_token")) == LIDAR_CHANNEL:
+                self.lidar_of_sample[sd["sample_token"]] = sd
+
+    def _sensor_channel(self, calib: dict) -> str | None:
+        sensor = self.by_token["sensor"].get(calib.get("sensor_token"))
+        return None if sensor is None else sensor.get("channel")
+
+    def get(self, table: str, token: str, referrer: str) -> dict:
+        rec = self.by_token[table].get(token)
+        if rec is None:
+            raise DataFormatError(self.root / self.version / f"{table}.json", f"no record {token!r} (referred to by {referrer})")
+        return rec
+
+    def category_name(self, annotation: dict) -> str:
+        inst = self.get("instance", annotation.get("instance_token"), f"sample_annotation {annotation['token']}")
+        return self.get("category", inst.get("category_token"), f"instance {inst['token']}")["name"]
+
+
+# ---------------------------------------------------------------- sequences
+
+class NuScenesScene:
+    """One scene as a :class:`~ssda_core.data.base.Sequence` of its key frames."""
+
+    def __init__(self, dataset: NuScenesDataset, sequence_id: int, scene: dict):
+        self.dataset = dataset
+        self.tables = dataset.tables
+        self.sequence_id = sequence_id
+        self.scene = scene
+        self.name = scene["name"]
+        self._det_cache: dict[str, Boxes] = {}
+
+    @cached_property
+    def samples(self) -> list[dict]:
+        """The scene's samples in time order (following ``next`` from ``first_sample_token``)."""
+        t = self.tables
+        out, token, seen = [], self.scene.get("first_sample_token"), set()
+        while token:
+            if token in seen:
+                raise DataFormatError(t.root / t.version / "sample.json", f"sample {token!r}: 'next' links loop")
+            seen.add(token)
+            rec = t.get("sample", token, f"scene {self.scene['token']}")
+            out.append(rec)
+            token = rec.get("next")
+        return out
+
+    @property
+    def sample_tokens(self) -> list[str]:
+        return [s["token"] for s in self.samples]
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.samples)
+
+    def __len__(self) -> int:
+        return self.num_frames
+
+    @cached_property
+    def timestamps(self) -> np.ndarray:
+        """(F,) seconds from the scene's first key frame (sample timestamps are microseconds)."""
+        us = np.array([s["timestamp"] for s in self.samples], dtype=np.int64)
+        return (us - us[0]) * 1e-6 if len(us) else np.zeros(0)
+
+    def _lidar(self, i: int) -> dict | None:
+        return self.tables.lidar_of_sample.get(self.samples[i]["token"])
+
+    @cached_property
+    def _poses(self) -> list[tuple[np.ndarray, np.ndarray] | None]:
+        """Per key frame: (world-from-ego, ego-from-sensor) of its LIDAR_TOP sweep, or None."""
+        t, out = self.tables, []
+        for i in range(self.num_frames):
+            sd = self._lidar(i)
+            if sd is None:
+                out.append(None)
+                continue
+            ego = t.get("ego_pose", sd.get("ego_pose_token"), f"sample_data {sd['token']}")
+            cal = t.get("calibrated_sensor", sd.get("calibrated_sensor_token"), f"sample_data {sd['token']}")
+            try:
+                out.append((transform(ego["rotation"], ego["translation"], f"{t.version}/ego_pose.json {ego['token']}"),
+                            transform(cal["rotation"], cal["translation"], f"{t.version}/calibrated_sensor.json {cal['token']}")))
+            except (KeyError, ValueError) as e:
+                raise ConfigError(f"{t.root}: {e}") from None
+        return out
+
+    @property
+    def ego_poses(self) -> np.ndarray:
+        """(F, 4, 4) world-from-ego of each key frame; NaN where a frame has no LIDAR_TOP sweep."""
+        return np.stack([p[0] if p is not None else np.full((4, 4), np.nan) for p in self._poses]) if self._poses else np.zeros((0, 4, 4))
+
+    def _ego_from_world(self, i: int) -> np.ndarray:
+        pose = self._poses[i]
+        if pose is None:
+            raise MissingDataError(self.tables.root, f"sample {self.samples[i]['token']}: no {LIDAR_CHANNEL} key frame")
+        return np.linalg.inv(pose[0])
+
+    @cached_property
+    def gt(self) -> Boxes:
+        """Every annotation of the scene's key frames, ego frame; class: the tracking class, or
+        the nuScenes category where it has none (kept apart: neither tracked nor scored)."""
+        t = self.tables
+        params, names, tids, frames, npts = [], [], [], [], []
+        instance_ids: dict[str, int] = {}
+        for i, sample in enumerate(self.samples):
+            anns = t.anns_of_sample.get(sample["token"], [])
+            if not anns:
+                continue
+            try:
+                params.append(records_to_boxes(anns, self._ego_from_world(i), f"{t.version}/sample_annotation.json"))
+            except ValueError as e:
+                raise ConfigError(f"{t.root}: {e}") from None
+            for a in anns:
+                category = t.category_name(a)
+                names.append(CATEGORY_TO_CLASS.get(category, category))
+                tids.append(instance_ids.setdefault(a["instance_token"], len(instance_ids)))
+                frames.append(i)
+                npts.append(int(a.get("num_lidar_pts", -1)))
+        if not params:
+            return Boxes.empty()
+        return Boxes(np.concatenate(params), np.array(names), track_ids=np.array(tids), frames=np.array(frames),
+                     num_points=np.array(npts))
+
+    @property
+    def has_points(self) -> bool:
+        return any(self._lidar(i) is not None for i in range(self.num_frames))
+
+    @property
+    def detection_sources(self) -> tuple[str, ...]:
+        return self.dataset.detection_sources
+
+    def detections(self, source: str) -> Boxes:
+        """A detection results JSON's boxes of this scene's key frames, ego frame; only the
+        tracking classes (a detector's barriers and cones are not read)."""
+        if source not in self._det_cache:
+            results = self.dataset.detection_results(source)
+            path = self.dataset.detection_path(source)
+            params, names, scores, frames = [], [], [], []
+            for i, token in enumerate(self.sample_tokens):
+                if token not in results:
+                    raise DataFormatError(path, f"results has no entry for sample {token!r} (scene {self.name})")
+                recs = [r for r in results[token] if r.get("detection_name") in NUSCENES_CLASSES]
+                if not recs:
+                    continue
+                try:
+                    params.append(records_to_boxes(recs, self._ego_from_world(i), f"sample {token}"))
+                except ValueError as e:
+                    raise DataFormatError(path, str(e)) from None
+                names += [r["detection_name"] for r in recs]
+                scores += [_score(r, path, token) for r in recs]
+                frames += [i] * len(recs)
+            self._det_cache[source] = (
+                Boxes(np.concatenate(params), np.array(names), scores=np.array(scores), frames=np.array(frames))
+                if params else Boxes.empty()
+            )
+        return self._det_cache[source]
+
+    @cached_property
+    def _frame_rows(self) -> dict[str, list[np.ndarray]]:
+        out = {}
+        tables = {"__gt__": self.gt} | {s: self.detections(s) for s in self.detection_sources}
+        for key, boxes in tables.items():
+            order = np.argsort(boxes.frames, kind="stable")
+            starts = np.searchsorted(boxes.frames[order], np.arange(self.num_frames + 1))
+            out[key] = [order[starts[i]:starts[i + 1]] for i in range(self.num_frames)]
+        return out
+
+    def points(self, i: int) -> np.ndarray | None:
+        """(N, 4) float32 x, y, z, intensity of key frame ``i``'s LIDAR_TOP sweep, ego frame."""
+        sd = self._lidar(i)
+        if sd is None:
+            return None
+        raw = read_lidar(self.tables.root / sd["filename"])
+        ego_from_sensor = self._poses[i][1]
+        out = np.empty((len(raw), 4), np.float32)
+        out[:, :3] = raw[:, :3].astype(np.float64) @ ego_from_sensor[:3, :3].T + ego_from_sensor[:3, 3]
+        out[:, 3] = raw[:, 3]
+        return out
+
+    def __iter__(self) -> Iterator[Frame]:
+        for i in range(self.num_frames):
+            yield self[i]
+
+    def __getitem__(self, index: int) -> Frame:
+        if not 0 <= index < self.num_frames:
+            raise IndexError(f"scene {self.name} has frames 0..{self.num_frames - 1}, not {index}")
+        rows = self._frame_rows
+        pose = self._poses[index]
+        return Frame(
+            index=index,
+            timestamp=float(self.timestamps[index]),
+            load_points=lambda: self.points(index),
+            gt=self.gt.select(rows["__gt__"][index]),
+            detections={s: self.detections(s).select(rows[s][index]) for s in self.detection_sources},
+            ego_pose=None if pose is None else pose[0],
+        )
+
+
+def _score(record: dict, path: Path, token: str) -> float:
+    value = record.get("detection_score")
+    if not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise DataFormatError(path, f"sample {token!r}: detection_score must be a finite number, got {value!r}")
+    return float(value)
+
+
+class NuScenesDataset:
+    """A nuScenes dataset folder (any version: mini, trainval, test, or one that ``simulate
+    --format nuscenes`` wrote). Sequence ids are the scenes' places in ``scene.json``; a scene can
+    also be named (``scene-0103``)."""
+
+    kind = "nuscenes"
+    classes: tuple[str, ...] = NUSCENES_CLASSES
+
+    def __init__(self, root: str | Path, version: str | None = None):
+        self.root = Path(root)
+        self.version = find_version(self.root, version)
+        self.tables = NuScenesTables(self.root, self.version)
+        self.scenes = self.tables.tables["scene"]
+        self.sequence_ids: tuple[int, ...] = tuple(range(len(self.scenes)))
+        det_root = self.root / "detections"
+        self.detection_sources: tuple[str, ...] = (
+            tuple(sorted(p.stem for p in det_root.glob("*.json"))) if det_root.is_dir() else ()
+        )
+        self._sequences: dict[int, NuScenesScene] = {}
+        self._results: dict[str, dict[str, list[dict]]] = {}
+
+    @property
+    def name(self) -> str:
+        return self.root.resolve().name
+
+    def detection_path(self, source: str) -> Path:
+        return self.root / "detections" / f"{source}.json"
+
+    def detection_results(self, source: str) -> dict[str, list[dict]]:
+        if source not in self.detection_sources:
+            raise ConfigError(f"{self.root}: no detection source {source!r}; available: {', '.join(self.detection_sources) or 'none'}")
+        if source not in self._results:
+            self._results[source] = read_results(self.detection_path(source))
+        return self._results[source]
+
+    def sequence(self, sequence_id: int | str) -> NuScenesScene:
+        text = str(sequence_id).strip()
+        names = {s.get("name"): i for i, s in enumerate(self.scenes)}
+        if text in names:
+            sid = names[text]
+        elif text.isdigit() and int(text) in self.sequence_ids:
+            sid = int(text)
+        else:
+            known = ", ".join(s.get("name", "?") for s in self.scenes[:6]) + (" ..." if len(self.scenes) > 6 else "")
+            raise ConfigError(f"{self.root}: no scene {sequence_id!r}; it has {len(self.scenes)} scenes (0..{len(self.scenes) - 1}: {known})")
+        if sid not in self._sequences:
+            self._sequences[sid] = NuScenesScene(self, sid, self.scenes[sid])
+        return self._sequences[sid]
+
+    def sequences(self, split: str | None = None) -> list[NuScenesScene]:
+        return [self.sequence(i) for i in self.split_ids(split)]
+
+    @cached_property
+    def splits(self) -> dict[str, tuple[int, ...]]:
+        """``all``, and the splits of ``DATAROOT/splits.json`` ({name: [scene names]}), which
+        ``simulate --format nuscenes`` writes (train / val / test, and the devkit's mini_train /
+        mini_val that its scenes are named after)."""
+        splits: dict[str, tuple[int, ...]] = {}
+        path = self.root / "splits.json"
+        if path.is_file():
+            data = read_json(path)
+            names = {s.get("name"): i for i, s in enumerate(self.scenes)}
+            if not isinstance(data, dict):
+                raise DataFormatError(path, "expected an object of split name -> list of scene names")
+            for split, members in data.items():
+                if not isinstance(members, list) or not all(isinstance(m, str) for m in members):
+                    raise DataFormatError(path, f"split {split!r} must be a list of scene names")
+                unknown = [m for m in members if m not in names]
+                if unknown:
+                    raise DataFormatError(path, f"split {split!r} names scenes not in the dataset: {unknown[:3]}")
+                splits[split] = tuple(names[m] for m in members)
+        splits["all"] = self.sequence_ids
+        return splits
+
+    def split_ids(self, split: str | None) -> tuple[int, ...]:
+        return resolve_split(split, self.splits, self.sequence_ids, str(self.root))
+
+
+# ---------------------------------------------------------------- results JSON
+
+def read_results(path: str | Path) -> dict[str, list[dict]]:
+    """A nuScenes detection or tracking results JSON -> sample token -> its box records."""
+    path = Path(path)
+    data = read_json(path, "results file not found")
+    if not isinstance(data, dict) or not isinstance(data.get("results"), dict):
+        raise DataFormatError(path, "expected an object with 'results': {sample_token: [boxes]} (and 'meta')")
+    for token, boxes in data["results"].items():
+        if not isinstance(boxes, list) or not all(isinstance(b, dict) for b in boxes):
+            raise DataFormatError(path, f"results[{token!r}] must be a list of box objects")
+    return data["results"]
+
+
+RESULTS_META = {"use_camera": False, "use_lidar": True, "use_radar": False, "use_map": False, "use_external": False}
+
+
+def tracking_results(scenes: list[NuScenesScene], tracks: dict[str, Boxes]) -> dict:
+    """A nuScenes tracking results object of ``tracks`` (scene name -> tracked Boxes with
+    frames, track ids, scores, class names, ego frame) over every key frame of ``scenes``
+    (a key frame with no track gets an empty list, as the evaluator wants)."""
+    results: dict[str, list[dict]] = {}
+    for scene in scenes:
+        boxes = tracks.get(scene.name, Boxes.empty())
+        for i, token in enumerate(scene.sample_tokens):
+            b = boxes.select(boxes.frames == i)
+            b = b.select(np.isin(b.class_names, NUSCENES_CLASSES))
+            pose = scene._poses[i]
+            recs = boxes_to_records(b.params, pose[0]) if pose is not None and len(b) else []
+            for r, tid, name, score in zip(recs, b.track_ids, b.class_names, b.scores):
+                r.update({"sample_token": token, "velocity": [0.0, 0.0], "tracking_id": str(int(tid)),
+                          "tracking_name": str(name), "tracking_score": float(score) if np.isfinite(score) else 0.0})
+            results[token] = [{"sample_token": r["sample_token"], "translation": r["translation"], "size": r["size"],
+                               "rotation": r["rotation"], "velocity": r["velocity"], "tracking_id": r["tracking_id"],
+                               "tracking_name": r["tracking_name"], "tracking_score": r["tracking_score"]} for r in recs]
+    return {"meta": RESULTS_META, "results": results}

@@ -1,0 +1,180 @@
+"""The nuScenes layout: the simulated world written by simulate --format nuscenes, read back by
+ssda's reader and by the official devkit (in its own environment), which must agree."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+from ssda_core.data.datasets import open_dataset
+from ssda_core.data.nuscenes import NUSCENES_CLASSES, NuScenesDataset, tracking_results
+from ssda_core.errors import SsdaError
+from ssda_core.sim.nuscenes_format import LIDAR_AHEAD, write_nuscenes_dataset
+from ssda_core.sim.world import LidarConfig, SimConfig, SimulatedSequence
+
+CONFIG = SimConfig(frames=15, actors=14, lidar=LidarConfig(beams=16, azimuth_steps=512))
+SEED = 3
+
+
+@pytest.fixture(scope="session")
+def nuscenes_root(tmp_path_factory):
+    root = tmp_path_factory.mktemp("nuscenes") / "sim"
+    write_nuscenes_dataset(root, 3, CONFIG, SEED)
+    return root
+
+
+def devkit(script: str, *args) -> dict:
+    """Run ``script`` in the devkit's own environment; its stdout is JSON."""
+    from ssda_core.evaluation.nuscenes_eval import DEVKIT_ENV, run_devkit
+
+    try:
+        proc = run_devkit(["-c", script, *map(str, args)], timeout=300)
+    except SsdaError:
+        pytest.skip(f"the nuScenes devkit's environment is missing ({DEVKIT_ENV}): make setup creates it")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return json.loads(proc.stdout)
+
+
+def test_reads_back_what_the_simulator_wrote(nuscenes_root):
+    ds = open_dataset(nuscenes_root)
+    assert isinstance(ds, NuScenesDataset) and ds.version == "v1.0-mini" and ds.classes == NUSCENES_CLASSES
+    assert [s.name for s in ds.sequences()] == ["scene-0061", "scene-0553", "scene-0103"]  # the test scene: mini_val's
+    assert ds.splits["mini_val"] == ds.splits["test"] == (2,)
+    scene = ds.sequence("scene-0553")
+    assert scene.sequence_id == 1 and len(scene) == 3  # key frames 0, 5, 10 of 15 (2 Hz)
+    assert np.allclose(scene.timestamps, [0.0, 0.5, 1.0])
+    sim = SimulatedSequence(CONFIG, SEED, 1)
+    shift = np.array([LIDAR_AHEAD, 0.0, CONFIG.lidar.sensor_height, 0, 0, 0, 0])  # sensor frame -> ego frame
+    names = {"Car": "car", "Van": "car", "Truck": "truck", "Pedestrian": "pedestrian", "Cyclist": "bicycle"}
+    total = 0
+    for k, i in enumerate((0, 5, 10)):
+        want, frame = sim.simulate(i), scene[k]
+        got = frame.gt
+        assert list(got.class_names) == [names[c] for c in want.gt.class_names]
+        d = got.params - (want.gt.params + shift)
+        d[:, 3] = (d[:, 3] + math.pi) % (2 * math.pi) - math.pi
+        assert np.abs(d).max(initial=0) < 1e-6
+        assert np.array_equal(got.num_points, want.gt.num_points)
+        pts = frame.points
+        assert pts.shape == want.points.shape and np.abs(pts[:, :3] - (want.points[:, :3] + shift[:3])).max() < 1e-4
+        dets = frame.detections["simulated"]
+        assert len(dets) == len(want.detections)
+        assert np.all((dets.scores > 0) & (dets.scores < 1))  # the raw scores through a logistic
+        total += len(got)
+    assert total > 10
+    # Track ids follow instances across key frames.
+    assert len(np.unique(scene.gt.track_ids)) < len(scene.gt)
+
+
+def test_the_devkit_opens_it_and_agrees_on_every_box(nuscenes_root):
+    """Every annotation, in the ego frame of its key frame's LIDAR_TOP sweep, by the devkit's own
+    Box and transforms; and one sweep's points through its calibrated sensor."""
+    script = """
+import json, sys
+import numpy as np
+from nuscenes import NuScenes
+from nuscenes.utils.data_classes import LidarPointCloud
+from pyquaternion import Quaternion
+nusc = NuScenes(version="v1.0-mini", dataroot=sys.argv[1], verbose=False)
+boxes = {}
+for ann in nusc.sample_annotation:
+    sample = nusc.get("sample", ann["sample_token"])
+    sd = nusc.get("sample_data", sample["data"]["LIDAR_TOP"])
+    pose = nusc.get("ego_pose", sd["ego_pose_token"])
+    box = nusc.get_box(ann["token"])
+    box.translate(-np.array(pose["translation"]))
+    box.rotate(Quaternion(pose["rotation"]).inverse)
+    w, l, h = box.wlh
+    boxes.setdefault(ann["sample_token"], []).append([*box.center, box.orientation.yaw_pitch_roll[0], l, w, h])
+sample = nusc.sample[1]
+sd = nusc.get("sample_data", sample["data"]["LIDAR_TOP"])
+pc = LidarPointCloud.from_file(nusc.get_sample_data_path(sd["token"]))
+cs = nusc.get("calibrated_sensor", sd["calibrated_sensor_token"])
+pc.rotate(Quaternion(cs["rotation"]).rotation_matrix)
+pc.translate(np.array(cs["translation"]))
+print(json.dumps({"boxes": boxes, "sample": sample["token"], "points": pc.points[:3, :50].T.tolist(),
+                  "n_points": pc.points.shape[1], "samples": len(nusc.sample)}))
+"""
+    out = devkit(script, nuscenes_root)
+    ds = NuScenesDataset(nuscenes_root)
+    checked = 0
+    for scene in ds.sequences():
+        for k, token in enumerate(scene.sample_tokens):
+            ours = scene.gt.select(scene.gt.frames == k).params
+            theirs = np.array(out["boxes"].get(token, []), dtype=float).reshape(-1, 7)
+            assert ours.shape == theirs.shape
+            d = ours - theirs
+            d[:, 3] = (d[:, 3] + math.pi) % (2 * math.pi) - math.pi
+            assert np.abs(d).max(initial=0) < 1e-6
+            checked += len(ours)
+            if token == out["sample"]:
+                pts = scene[k].points
+                assert len(pts) == out["n_points"]
+                assert np.abs(pts[:50, :3] - np.array(out["points"])).max() < 1e-4
+    assert checked == sum(len(v) for v in out["boxes"].values()) > 10
+    assert out["samples"] == sum(len(s) for s in ds.sequences())
+
+
+def test_the_devkit_tracking_evaluation_scores_the_truth_one(nuscenes_root, tmp_path):
+    from ssda_core.data.boxes import Boxes
+    from ssda_core.evaluation.nuscenes_eval import evaluate_nuscenes_tracking, summary_table
+
+    ds = NuScenesDataset(nuscenes_root)
+    scenes = ds.sequences("mini_val")
+    tracks = {}
+    for s in scenes:
+        g = s.gt.select(s.gt.num_points > 0)  # the devkit drops truth with no LiDAR point (not the tracks)
+        tracks[s.name] = Boxes(g.params, g.class_names, scores=np.ones(len(g)), track_ids=g.track_ids, frames=g.frames)
+    path = tmp_path / "truth.json"
+    path.write_text(json.dumps(tracking_results(scenes, tracks)))
+    try:
+        table = summary_table(evaluate_nuscenes_tracking(nuscenes_root, ds.version, path, "mini_val"))
+    except SsdaError as e:
+        if "environment is missing" in str(e):
+            pytest.skip(str(e))
+        raise
+    assert table["overall"]["amota"] == pytest.approx(1.0) and table["overall"]["ids"] == 0
+    assert table["car"]["amota"] == pytest.approx(1.0) and table["car"]["fn"] == 0
+    # Dropping one scene's key frame is refused by the devkit, and said in one line.
+    data = json.loads(path.read_text())
+    data["results"].pop(scenes[0].sample_tokens[1])
+    path.write_text(json.dumps(data))
+    with pytest.raises(SsdaError, match="TrackingEval failed"):
+        evaluate_nuscenes_tracking(nuscenes_root, ds.version, path, "mini_val")
+
+
+def _broken(nuscenes_root, tmp_path):
+    root = tmp_path / "broken"
+    shutil.copytree(nuscenes_root / "v1.0-mini", root / "v1.0-mini")
+    (root / "detections").mkdir()
+    shutil.copy(nuscenes_root / "detections" / "simulated.json", root / "detections")
+    return root
+
+
+def test_bad_input_names_the_file_and_the_token(nuscenes_root, tmp_path):
+    root = _broken(nuscenes_root, tmp_path)
+    (root / "v1.0-mini" / "visibility.json").unlink()
+    with pytest.raises(SsdaError, match=r"visibility\.json: nuScenes table not found"):
+        NuScenesDataset(root)
+
+    root = _broken(nuscenes_root, tmp_path / "q")
+    path = root / "v1.0-mini" / "sample_annotation.json"
+    anns = json.loads(path.read_text())
+    anns[3]["rotation"] = [0.9, 0.0, 0.0, 0.1]
+    path.write_text(json.dumps(anns))
+    with pytest.raises(SsdaError, match=rf"sample_annotation\.json {anns[3]['token']}: rotation quaternion is not unit"):
+        [s.gt for s in NuScenesDataset(root).sequences()]
+
+    root = _broken(nuscenes_root, tmp_path / "r")
+    det = root / "detections" / "simulated.json"
+    data = json.loads(det.read_text())
+    ds = NuScenesDataset(root)
+    token = ds.sequence(1).sample_tokens[2]
+    data["results"].pop(token)
+    det.write_text(json.dumps(data))
+    with pytest.raises(SsdaError, match=rf"simulated\.json: results has no entry for sample '{token}'"):
+        NuScenesDataset(root).sequence(1).detections("simulated")
