@@ -151,7 +151,12 @@ def require_source(ds, dataset: Path, source: str, allow_gt: bool = True) -> Non
              + (" (or gt)" if allow_gt else ""))
 
 
-CLASS_HELP = "Comma list of classes (Car, Pedestrian, Cyclist)."
+CLASS_HELP = ("Comma list of classes of the dataset's class set (KITTI, AV2 and the built-in world: Car, Pedestrian, "
+              "Cyclist; nuScenes: car, truck, bus, trailer, motorcycle, bicycle, pedestrian). Default: all of them.")
+
+
+def ClassesOpt():  # noqa: N802
+    return typer.Option(None, help=CLASS_HELP, show_default=False)
 
 
 def parse_min_score(text: str, classes: tuple[str, ...]) -> dict[str, float]:
@@ -179,17 +184,23 @@ def _finite(value: float) -> float:
     return value
 
 
-def parse_classes(text: str) -> tuple[str, ...]:
+def parse_classes(text: str | None, dataset=None) -> tuple[str, ...]:
+    """``--classes`` against the dataset's class set (KITTI's and the simulator's: Car,
+    Pedestrian, Cyclist; nuScenes: car, truck, bus, trailer, motorcycle, bicycle, pedestrian);
+    None: all of the dataset's classes. Names match whatever their case."""
     from ssda_core.data.boxes import CLASSES
 
+    known = tuple(getattr(dataset, "classes", CLASSES))
+    if text is None:
+        return known
     out = []
     for part in text.split(","):
         name = part.strip()
         if not name:
             continue
-        match = [c for c in CLASSES if c.lower() == name.lower()]
+        match = [c for c in known if c.lower() == name.lower()]
         if not match:
-            fail(f"--classes: unknown class {name!r}; known: {', '.join(CLASSES)}")
+            fail(f"--classes: unknown class {name!r}; this dataset's classes: {', '.join(known)}")
         out.append(match[0])
     if not out:
         fail("--classes: no class given")
@@ -226,7 +237,10 @@ def _progress(total: int, description: str):
 @app.command()
 def simulate(
     legacy_out: Path | None = typer.Argument(None, help="Deprecated: give the folder with --out.", show_default=False, metavar="[OUT]"),
-    out: Path | None = typer.Option(None, help="Output dataset folder (KITTI tracking layout)."),
+    out: Path | None = typer.Option(None, help="Output dataset folder."),
+    fmt: str = typer.Option("kitti", "--format", help="kitti: the KITTI tracking layout (10 Hz). nuscenes: a v1.0-mini nuScenes "
+                            "dataset the official devkit opens (every frame a LIDAR_TOP sweep, every 5th a 2 Hz key frame with "
+                            "its annotations, detections/simulated.json; at most 10 scenes, named as the devkit's mini splits)."),
     sequences: int = typer.Option(4, help="Number of sequences."),
     frames: int = typer.Option(100, help="Frames per sequence (10 Hz)."),
     actors: int = typer.Option(20, help="Actors per sequence (moving and parked)."),
@@ -235,9 +249,11 @@ def simulate(
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists and is not empty."),
     as_json: bool = JsonOpt(),
 ) -> None:
-    """Simulate a LiDAR world with a simulated detector; write it in the KITTI tracking layout."""
+    """Simulate a LiDAR world with a simulated detector; write it in the KITTI tracking layout or as nuScenes."""
     from ssda_core.sim.world import SimConfig, write_dataset
 
+    if fmt not in ("kitti", "nuscenes"):
+        fail(f"--format must be kitti or nuscenes, got {fmt!r}")
     if legacy_out is not None:
         if out is not None:
             fail("give the output folder once: --out DIR")
@@ -249,10 +265,17 @@ def simulate(
     if sequences < 1:
         fail(f"--sequences must be at least 1, got {sequences}")
     config = SimConfig(frames=frames, actors=actors, classes=parse_classes(classes))
-    with _progress(sequences * frames, "simulating") as advance:
-        write_dataset(out, sequences, config, seed, overwrite, on_frame=advance)
-    emit(as_json, {"out": str(out), "sequences": sequences, "frames": frames, "detections": "simulated"},
-         f"wrote {sequences} sequences x {frames} frames to {out} (detections: simulated; splits.json: train/val/test)")
+    if fmt == "nuscenes":
+        from ssda_core.sim.nuscenes_format import scene_names, write_nuscenes_dataset
+
+        scene_names(sequences)  # the limit, before any work
+        with _progress(sequences * frames, "simulating") as advance:
+            write_nuscenes_dataset(out, sequences, config, seed, overwrite, on_frame=advance)
+    else:
+        with _progress(sequences * frames, "simulating") as advance:
+            write_dataset(out, sequences, config, seed, overwrite, on_frame=advance)
+    emit(as_json, {"out": str(out), "format": fmt, "sequences": sequences, "frames": frames, "detections": "simulated"},
+         f"wrote {sequences} sequences x {frames} frames to {out} ({fmt}; detections: simulated; splits.json: train/val/test)")
 
 
 def parse_frames(text: str | None, n: int) -> tuple[int, int]:
@@ -296,7 +319,7 @@ def sequence(
     detections: str | None = typer.Option(None, help="Detection source, or 'gt'; the dataset's first source (else gt) by default."),
     checkpoint: Path | None = typer.Option(None, help="Embedding checkpoint (from train): log anchor / positive / hardest-negative "
                                            "crops, and the appearance of an --association model that uses it."),
-    classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+    classes: str | None = ClassesOpt(),
     covariance: Path | None = typer.Option(None, help="Tracker config JSON from fit-covariance, as for track."),
     matching: str | None = typer.Option(None, help="Override the matching of every class: greedy or hungarian."),
     association: Path | None = typer.Option(None, help="Association model from fit-association: track on it, as track does."),
@@ -336,8 +359,6 @@ def sequence(
         fail("--compare DIR2 needs --results DIR (the first of the two results folders)")
     if results is not None and (association is not None or covariance is not None or matching is not None):
         fail("--results records a results folder: --association, --covariance and --matching do not apply")
-    class_names = parse_classes(classes)
-    config = _tracker_config(covariance, matching, class_names)
     model, compute = None, None
     if checkpoint is not None:
         from ssda_core.embedding.train import load_model
@@ -361,6 +382,8 @@ def sequence(
         name = ds.name
         source = detections or (ds.detection_sources[0] if ds.detection_sources else "gt")
         require_source(ds, dataset, source)
+    class_names = parse_classes(classes, None if dataset is None else ds)
+    config = _tracker_config(covariance, matching, class_names)
     start, stop = parse_frames(frames, s.num_frames)
     tracks = others = None
     if results is not None:
@@ -430,7 +453,7 @@ def view(
     seq: str | None = typer.Option(None, help="Sequence id; the dataset's first by default."),
     detections: str | None = typer.Option(None, help="Detection source, or 'gt'; the dataset's first source (else gt) by default."),
     results: Path | None = typer.Option(None, help="Show this KITTI-format results folder (any tracker's) instead of tracking."),
-    classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+    classes: str | None = ClassesOpt(),
     frames: str | None = typer.Option(None, help="Frame range A:B (B exclusive); all by default."),
     sim_frames: int | None = typer.Option(None, help="Frames of the built-in simulated sequence (no DATASET); default: the end of --frames, else 60. It is simulated as it is recorded, never held whole.", show_default=False),
     screenshot: Path | None = typer.Option(None, help="Render one frame of the window's 3D view (annotated) to this PNG and exit."),
@@ -450,7 +473,6 @@ def view(
              "or record it: ssda-viz sequence ...")
     if width <= 330 + 64 or height < 64:
         fail(f"--width must be more than {330 + 64} and --height at least 64 pixels")
-    class_names = parse_classes(classes)
     if dataset is None:
         from ssda_core.sim.world import SimConfig, SimulatedSequence
 
@@ -460,6 +482,7 @@ def view(
         s = ds.sequence(seq if seq is not None else ds.sequence_ids[0])
         source = detections or (ds.detection_sources[0] if ds.detection_sources else "gt")
         require_source(ds, dataset, source)
+    class_names = parse_classes(classes, None if dataset is None else ds)
     start, stop = parse_frames(frames, s.num_frames)
     if not 0 <= frame < stop - start:
         fail(f"--frame {frame} is out of bounds: the window shows {stop - start} frames (0..{stop - start - 1})")
@@ -506,9 +529,12 @@ def _version() -> str:
 def track(
     dataset: Path = DatasetArg,
     detections: str = typer.Option(..., help="Detection source under DATASET/detections/, or 'gt' for ground-truth boxes."),
-    out: Path = typer.Option(..., help="Output folder: <Class>/SSSS.txt results and records/SSSS.npz."),
+    out: Path = typer.Option(..., help="Output folder: <Class>/SSSS.txt results (nuScenes: tracking_results.json) and records/SSSS.npz."),
     split: str | None = SplitOpt(None),
-    classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+    fmt: str | None = typer.Option(None, "--format", help="Results format: kitti (18-column files per class and sequence) or "
+                                   "nuscenes (one tracking results JSON, as the devkit's evaluation reads). Default: the dataset's.",
+                                   show_default=False),
+    classes: str | None = ClassesOpt(),
     covariance: Path | None = typer.Option(None, help="Tracker config JSON from fit-covariance; the shipped KITTI/PointRCNN fit by default."),
     matching: str | None = typer.Option(None, help="Override the matching of every class: greedy or hungarian."),
     association: Path | None = typer.Option(None, help="Association model from fit-association: match on it (the Mahalanobis gate kept)."),
@@ -530,7 +556,7 @@ def track(
     address: str | None = AddressOpt(),
     as_json: bool = JsonOpt(),
 ) -> None:
-    """Track detections with the probabilistic Kalman tracker; write KITTI results and association records."""
+    """Track detections with the probabilistic Kalman tracker; write KITTI (or nuScenes) results and association records."""
     from ssda_core.data.datasets import open_dataset
     from ssda_core.pipelines.track import SCORE_MODES, track_dataset
 
@@ -538,7 +564,13 @@ def track(
         fail(f"--scores must be {' or '.join(SCORE_MODES)}, got {scores!r}")
     ds = open_dataset(dataset)
     require_source(ds, dataset, detections)
-    class_names = parse_classes(classes)
+    native = "nuscenes" if ds.kind == "nuscenes" else "kitti"
+    if fmt is not None and fmt not in ("kitti", "nuscenes"):
+        fail(f"--format must be kitti or nuscenes, got {fmt!r}")
+    if fmt is not None and fmt != native:
+        fail(f"--format {fmt}: a {ds.kind} dataset's results are written as {native} (the format needs the dataset's "
+             + ("calibration" if fmt == "kitti" else "sample tokens and ego poses") + ")")
+    class_names = parse_classes(classes, ds)
     thresholds = parse_min_score(min_score, class_names) if min_score else None
     where = engine_of(engine, workers, address)
     config = _tracker_config(covariance, matching, class_names)
@@ -548,10 +580,20 @@ def track(
     with _progress(total, "tracking") as advance:
         counts = track_dataset(ds, detections, out, split, class_names, config, on_frame=advance,
                                association_model=model, embedder=embedder, scores=scores, overwrite=overwrite,
-                               min_score=thresholds, engine=where)
+                               min_score=thresholds, engine=where, fmt=native)
     emit(as_json, {"out": str(out), "sequences": len(sequences), "track_boxes": counts},
          f"wrote {sum(counts.values())} track boxes ({', '.join(f'{k} {v}' for k, v in counts.items())}) "
          f"for {len(sequences)} sequences to {out}")
+
+
+def frame_period(sequences) -> float:
+    """The median time between frames (KITTI 0.1 s; nuScenes key frames 0.5 s): what the fitted
+    velocity variances are per."""
+    import numpy as np
+
+    steps = np.concatenate([np.diff(s.timestamps) for s in sequences] or [np.zeros(0)])
+    steps = steps[steps > 0]
+    return float(np.median(steps)) if len(steps) else 0.1
 
 
 @app.command("fit-covariance")
@@ -560,7 +602,7 @@ def fit_covariance(
     detections: str = typer.Option(..., help="Detection source under DATASET/detections/."),
     split: str | None = SplitOpt("train"),
     out: Path = typer.Option(..., help="Output JSON (tracker config with P0, Q, R per class)."),
-    classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+    classes: str | None = ClassesOpt(),
     engine: str = EngineOpt(),
     workers: int | None = WorkersOpt(),
     address: str | None = AddressOpt(),
@@ -576,8 +618,9 @@ def fit_covariance(
     ds = open_dataset(dataset)
     require_source(ds, dataset, detections, allow_gt=False)
     split = pick_split(ds, split, "train")
-    config, counts = fit_covariances(sequence_jobs(ds, split, where), detections, parse_classes(classes), engine=where)
-    payload = {"source": {"dataset": str(dataset), "detections": detections, "split": split, "counts": counts},
+    dt = frame_period(ds.sequences(split))
+    config, counts = fit_covariances(sequence_jobs(ds, split, where), detections, parse_classes(classes, ds), dt=dt, engine=where)
+    payload = {"source": {"dataset": str(dataset), "detections": detections, "split": split, "frame_period_s": dt, "counts": counts},
                "classes": config.to_json()}
     write_text_atomic(out, json.dumps(payload, indent=1) + "\n")
     emit(as_json, {"out": str(out), "counts": counts},
@@ -591,7 +634,7 @@ def pseudo_label(
     associations: str = typer.Option("tracker", help="tracker (self-/weakly supervised) or gt (the oracle)."),
     split: str | None = SplitOpt("train"),
     out: Path = typer.Option(..., help="Output folder for the shards."),
-    classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+    classes: str | None = ClassesOpt(),
     min_points: int = typer.Option(20, help="Crops with fewer raw points are not used for training."),
     min_score: float | None = typer.Option(None, help="Keep only detections scored at least this high (before tracking). Default: all."),
     crop_box: str = typer.Option("auto", help="Cut each crop from: the detections' boxes smoothed along the whole track by the tracker's "
@@ -615,7 +658,7 @@ def pseudo_label(
     split = pick_split(ds, split, "train")
     seqs = ds.sequences(split)
     with _progress(len(seqs), "pseudo-labelling sequences") as advance:
-        summary = write_pseudo_labels(ds, detections, associations, out, split, parse_classes(classes), min_points=min_points, on_sequence=advance, min_score=min_score, crop_box=crop_box, overwrite=overwrite, engine=where)
+        summary = write_pseudo_labels(ds, detections, associations, out, split, parse_classes(classes, ds), min_points=min_points, on_sequence=advance, min_score=min_score, crop_box=crop_box, overwrite=overwrite, engine=where)
     emit(as_json, {"out": str(out), "detections": summary["detections"], "tracks": sum(s["tracks"] for s in summary["shards"]),
                    "dropped": summary["dropped"]},
          f"wrote {summary['detections']} detections of {sum(s['tracks'] for s in summary['shards'])} tracks to {out}; "
@@ -680,7 +723,7 @@ def eval_sot(
     dataset: Path = DatasetArg,
     checkpoint: str = typer.Option(..., help="A checkpoint, or random-init (an untrained network, seeded) or random-choice."),
     split: str | None = SplitOpt("val"),
-    classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+    classes: str | None = ClassesOpt(),
     noise: bool = typer.Option(False, "--noise", help="Perturb the candidate boxes (+-10 % of size, +-5 degrees)."),
     frames: str | None = typer.Option(None, help="Frame range A:B of every sequence (B exclusive)."),
     seed: int = typer.Option(0, help="Random seed (crops, noise, random baselines)."),
@@ -708,7 +751,7 @@ def eval_sot(
     rng = None
     if frames is not None:
         rng = parse_frames(frames, min(s.num_frames for s in seqs))
-    result = evaluate_sot(seqs, scorer, parse_classes(classes), noise, seed, rng, compute=compute_plan(device))
+    result = evaluate_sot(seqs, scorer, parse_classes(classes, ds), noise, seed, rng, compute=compute_plan(device))
     if as_json:
         typer.echo(json.dumps(result.to_json()))
     else:
@@ -778,7 +821,7 @@ def fit_association_cmd(
     checkpoint: Path | None = typer.Option(None, help="Embedding checkpoint: adds the appearance terms (a, log a)."),
     split: str | None = SplitOpt("train"),
     out: Path = typer.Option(..., help="Output JSON."),
-    classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+    classes: str | None = ClassesOpt(),
     device: str = DeviceOpt(),
     as_json: bool = JsonOpt(),
 ) -> None:
@@ -794,7 +837,7 @@ def fit_association_cmd(
 
         embedder = crop_embedder(load_model(checkpoint), compute=compute_plan(device))
     split = pick_split(ds, split, "train")
-    model, info = fit_association(ds.sequences(split), detections, classes=parse_classes(classes), embedder=embedder)
+    model, info = fit_association(ds.sequences(split), detections, classes=parse_classes(classes, ds), embedder=embedder)
     save_model(out, model, info)
     emit(as_json, {"out": str(out), "features": list(model.names), **info},
          f"wrote {out}: features {', '.join(model.names)}; {info['pairs']} pairs ({info['positive']} positive), "
@@ -804,8 +847,13 @@ def fit_association_cmd(
 @eval_app.command("mot")
 def eval_mot(
     dataset: Path = DatasetArg,
-    results: Path = typer.Option(..., help="Results folder: <Class>/SSSS.txt (or SSSS.txt) in the 18-column KITTI format."),
+    results: Path = typer.Option(..., help="Results folder: <Class>/SSSS.txt (or SSSS.txt) in the 18-column KITTI format; "
+                                 "with --protocol nuscenes a tracking results JSON (or a track output folder holding one)."),
     split: str | None = SplitOpt("val"),
+    protocol: str | None = typer.Option(None, help="kitti: ssda's KITTI evaluation (--metrics). nuscenes: the nuScenes devkit's "
+                                        "own TrackingEval (AMOTA, AMOTP, MOTA, IDS, FRAG... per class; 40 recall thresholds, centre "
+                                        "distance 2 m), in its own environment, on the devkit split named by --split (default val; "
+                                        "mini_val for v1.0-mini). Default: the dataset's.", show_default=False),
     classes: str | None = typer.Option(None, help=CLASS_HELP + " Default: all three with --metrics clear; Car,Pedestrian "
                                        "with --metrics hota."),
     metrics: str = typer.Option(
@@ -821,9 +869,29 @@ def eval_mot(
         "use this to compare outputs written with per-detection scores like for like.",
     ),
 ) -> None:
-    """Evaluate KITTI tracking results: 3D MOT (sAMOTA, AMOTA, AMOTP, MOTA, MOTP, IDS, FRAG, FP, FN) or HOTA."""
+    """Evaluate tracking results: KITTI 3D MOT (sAMOTA, AMOTA, AMOTP, MOTA, MOTP, IDS, FRAG, FP, FN) or HOTA; nuScenes
+    tracking (AMOTA, AMOTP, ... by the official devkit)."""
     from ssda_core.data.datasets import open_dataset
 
+    ds = open_dataset(dataset)
+    native = "nuscenes" if ds.kind == "nuscenes" else "kitti"
+    protocol = protocol or native
+    if protocol not in ("kitti", "nuscenes"):
+        fail(f"--protocol must be kitti or nuscenes, got {protocol!r}")
+    if protocol != native:
+        fail(f"--protocol {protocol} needs a {protocol} dataset; {dataset} is {ds.kind}")
+    if protocol == "nuscenes":
+        if metrics != "clear" or exact_means or min_iou != 0.25 or classes is not None:
+            fail("--metrics, --min-iou, --exact-means and --classes are options of the KITTI protocol (the devkit scores every "
+                 "nuScenes tracking class by its own rules)")
+        from ssda_core.evaluation.nuscenes_eval import evaluate_nuscenes_tracking, summary_table
+        from ssda_core.pipelines.track import NUSCENES_RESULTS
+
+        path = results / NUSCENES_RESULTS if results.is_dir() else results
+        eval_set = split if split not in (None, "val") else ("mini_val" if ds.version.endswith("mini") else "val")
+        table = summary_table(evaluate_nuscenes_tracking(ds, path, eval_set))
+        emit(as_json, table, format_nuscenes_table(table, eval_set))
+        return
     if metrics not in ("clear", "hota"):
         fail(f"--metrics must be clear or hota, got {metrics!r}")
     if not 0.0 < min_iou <= 1.0:
@@ -834,14 +902,12 @@ def eval_mot(
         from ssda_core.evaluation.hota import HOTA_CLASSES, check_hota_classes, evaluate_hota
 
         chosen = check_hota_classes(parse_classes(classes) if classes else HOTA_CLASSES)
-        ds = open_dataset(dataset)
         table = evaluate_hota(ds, results, pick_split(ds, split, "val"), chosen)
         emit(as_json, table, format_hota_table(table))
         return
     from ssda_core.evaluation.kitti_mot import EvalConfig, evaluate_results
 
-    ds = open_dataset(dataset)
-    table = evaluate_results(ds, results, pick_split(ds, split, "val"), parse_classes(classes or "Car,Pedestrian,Cyclist"),
+    table = evaluate_results(ds, results, pick_split(ds, split, "val"), parse_classes(classes, ds),
                              EvalConfig(min_iou=min_iou, reaverage=not exact_means))
     emit(as_json, table, format_mot_table(table))
 
@@ -852,7 +918,7 @@ def report(
     detections: str = typer.Option(..., help="Detection source, or 'gt' for ground-truth boxes as detections."),
     split: str | None = SplitOpt("val"),
     out: Path = typer.Option(Path("report.html"), help="The HTML page to write (self-contained)."),
-    classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
+    classes: str | None = ClassesOpt(),
     as_json: bool = typer.Option(False, "--json", help="Print the numbers as JSON: class|all -> mean_conf_correct, ..., "
                                  "kinds (counts of correct, id_switch, truth_to_fp, fp_to_fp), association_errors and "
                                  "carried_false_positives (mean AC of each against the correct ones, AUROC), missed."),
@@ -865,7 +931,7 @@ def report(
 
     ds = open_dataset(dataset)
     require_source(ds, dataset, detections)
-    class_names = parse_classes(classes)
+    class_names = parse_classes(classes, ds)
     split = pick_split(ds, split, "val")
     seqs = ds.sequences(split)
     if any(s.gt is None for s in seqs):
@@ -926,6 +992,19 @@ def format_mot_table(table: dict[str, dict[str, float]]) -> str:
     for cls, m in table.items():
         cells = [f"{m[c]:.0f}" if c in ("IDS", "FRAG", "FP", "FN") else f"{m[c]:.2f}" for c in cols]
         lines.append(f"| {cls} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def format_nuscenes_table(table: dict[str, dict[str, float]], eval_set: str) -> str:
+    cols = ("amota", "amotp", "recall", "mota", "ids", "frag", "fp", "fn", "gt")
+    lines = [f"nuScenes tracking ({eval_set}; the devkit's TrackingEval; AMOTP in metres, '-' where the split has none)",
+             f"{'class':<12}" + "".join(f"{c.upper():>9}" for c in cols)]
+    for name, row in table.items():
+        cells = []
+        for c in cols:
+            v = row.get(c)
+            cells.append(f"{'-':>9}" if v is None else (f"{int(v):>9d}" if c in ("ids", "frag", "fp", "fn", "gt") else f"{v:>9.4f}"))
+        lines.append(f"{name:<12}" + "".join(cells))
     return "\n".join(lines)
 
 

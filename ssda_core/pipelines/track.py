@@ -1,4 +1,5 @@
-"""End-to-end jobs over datasets, used by the CLI: tracking to KITTI results files."""
+"""End-to-end jobs over datasets, used by the CLI: tracking to KITTI results files, or to a nuScenes
+tracking results JSON."""
 
 from __future__ import annotations
 
@@ -24,6 +25,9 @@ from ssda_core.tracking.tracker import TrackerConfig, track_sequence
 
 ScoreMode = Literal["track-mean", "detection"]
 SCORE_MODES: tuple[str, ...] = get_args(ScoreMode)
+ResultsFormat = Literal["kitti", "nuscenes"]
+RESULTS_FORMATS: tuple[str, ...] = get_args(ResultsFormat)
+NUSCENES_RESULTS = "tracking_results.json"  # the file a nuScenes-format track run writes under OUT
 
 
 def tracks_to_kitti(tracks: Boxes, sequence) -> KittiObjects:
@@ -49,15 +53,18 @@ def tracks_to_kitti(tracks: Boxes, sequence) -> KittiObjects:
 
 
 def _track_one(item, source, config, classes, association_costs, association_model, embedder, scores, min_score,
-               on_frame) -> tuple[str, dict[str, str], list]:
-    """One sequence's work (in this process or a Ray task): its results text per class and
-    its association records."""
+               on_frame, fmt="kitti") -> tuple[str, dict[str, str] | Boxes, list]:
+    """One sequence's work (in this process or a Ray task): its results text per class (KITTI)
+    or its reported boxes with their written scores (nuScenes), and its association records."""
     from ssda_core.tracking.tracker import LearnedAssociation
 
     seq = resolve_sequence(item)
     learned = LearnedAssociation(association_model, embedder) if association_model is not None else None
     outputs = list(track_sequence(seq, source, config, classes, association_costs, on_frame, learned))
     tracks = Boxes.concatenate([o.tracks for o in outputs])
+    records = [r for o in outputs for r in o.records]
+    if fmt == "nuscenes":
+        return seq.name, _scored_tracks(tracks, classes, scores, min_score), records
     rows = tracks_to_kitti(tracks, seq) if len(tracks) else None
     texts = {}
     for c in classes:
@@ -70,7 +77,22 @@ def _track_one(item, source, config, classes, association_costs, association_mod
         if min_score and c in min_score:
             rows_c = rows_c.select(rows_c.scores >= min_score[c])
         texts[c] = format_object_rows(rows_c, with_score=True)
-    return seq.name, texts, [r for o in outputs for r in o.records]
+    return seq.name, texts, records
+
+
+def _scored_tracks(tracks: Boxes, classes, scores: str, min_score: dict[str, float] | None) -> Boxes:
+    """The reported boxes of ``classes`` with the scores the results carry (as for KITTI files)."""
+    parts = []
+    for c in classes:
+        b = tracks.select(tracks.class_names == c)
+        s = np.nan_to_num(b.scores, nan=1.0)
+        if scores == "track-mean":
+            s = exact_track_mean_scores(b.track_ids, s)
+        b = Boxes(b.params, b.class_names, scores=s, track_ids=b.track_ids, frames=b.frames)
+        if min_score and c in min_score:
+            b = b.select(b.scores >= min_score[c])
+        parts.append(b)
+    return Boxes.concatenate(parts)
 
 
 def track_dataset(
@@ -88,6 +110,7 @@ def track_dataset(
     overwrite: bool = False,
     min_score: dict[str, float] | None = None,
     engine: Engine = LOCAL,
+    fmt: ResultsFormat = "kitti",
 ) -> dict[str, int]:
     """Track every sequence of ``split``; write ``OUT/<Class>/SSSS.txt`` (18-column KITTI results)
     and ``OUT/records/SSSS.npz`` (association records), each file atomically.
@@ -99,12 +122,16 @@ def track_dataset(
     a non-empty ``OUT`` is refused unless ``overwrite``, and an interrupted run leaves nothing.
     ``min_score``: class -> the lowest written score kept in its results file (with track-mean
     scores, whole tracks are dropped); the records keep every association. ``engine``: where
-    the sequences are tracked (:mod:`ssda_core.engine`); the files are the same.
+    the sequences are tracked (:mod:`ssda_core.engine`); the files are the same. ``fmt``
+    "nuscenes" (a nuScenes dataset): ``OUT/tracking_results.json`` in the nuScenes tracking results
+    format, every key frame of the split in it, instead of the per-class text files.
     Returns the number of reported boxes per class."""
     if scores not in SCORE_MODES:
         raise ValueError(f"scores must be one of {', '.join(SCORE_MODES)}, got {scores!r}")
+    if fmt not in RESULTS_FORMATS:
+        raise ValueError(f"fmt must be one of {', '.join(RESULTS_FORMATS)}, got {fmt!r}")
     jobs = [(item, source, config, classes, association_costs, association_model, embedder, scores, min_score,
-             on_frame if engine.kind == "local" else None) for item in sequence_jobs(dataset, split, engine)]
+             on_frame if engine.kind == "local" else None, fmt) for item in sequence_jobs(dataset, split, engine)]
     frames = [item.num_frames for item in dataset.sequences(split)] if on_frame is not None and engine.kind != "local" else None
 
     def advance(i: int) -> None:  # per frame in this process; a whole sequence's frames when a task ends
@@ -114,9 +141,22 @@ def track_dataset(
 
     with output_folder(out_dir, overwrite) as out_dir:
         totals = dict.fromkeys(classes, 0)
-        for name, texts, records in map_sequences(_track_one, jobs, engine, advance):
-            for c in classes:
-                totals[c] += texts[c].count("\n")
-                write_text_atomic(out_dir / c / f"{name}.txt", texts[c])
+        reported: dict[str, Boxes] = {}
+        for name, result, records in map_sequences(_track_one, jobs, engine, advance):
+            if fmt == "nuscenes":
+                reported[name] = result
+                for c in classes:
+                    totals[c] += int(np.sum(result.class_names == c))
+            else:
+                for c in classes:
+                    totals[c] += result[c].count("\n")
+                    write_text_atomic(out_dir / c / f"{name}.txt", result[c])
             save_records(out_dir / "records" / f"{name}.npz", records)
+        if fmt == "nuscenes":
+            import json
+
+            from ssda_core.data.nuscenes import tracking_results
+
+            results = tracking_results(dataset.sequences(split), reported)
+            write_text_atomic(out_dir / NUSCENES_RESULTS, json.dumps(results) + "\n")
     return totals

@@ -18,7 +18,7 @@ import numpy as np
 from ssda_core.data.boxes import CLASSES
 from ssda_core.data.geometry import fold_angle_half_pi, iou3d_matrix
 from ssda_core.engine import LOCAL, Engine, map_sequences, resolve_sequence
-from ssda_core.tracking.tracker import ClassTrackerConfig, TrackerConfig, greedy_match
+from ssda_core.tracking.tracker import STAND_IN, ClassTrackerConfig, TrackerConfig, greedy_match
 
 FLOOR = 1e-4  # variances never below this (sizes of a rigid truth box never change)
 
@@ -81,9 +81,10 @@ def fit_covariances(sequences, source: str, classes=CLASSES, min_iou: float = 0.
     base = base or TrackerConfig.default()
     fitted, counts = {}, {}
     for c in classes:
+        known = c in base.classes or STAND_IN.get(c) in base.classes
         if not errors[c] or not second_diffs[c]:
-            if c in base.classes:
-                fitted[c] = base.classes[c]
+            if known:  # kept as the base has it (a nuScenes class: its stand-in's settings)
+                fitted[c] = base.for_class(c)
             counts[c] = {"matched_detections": 0, "motion_steps": 0, "fitted": False}
             continue
         err = np.concatenate(errors[c])
@@ -94,7 +95,7 @@ def fit_covariances(sequences, source: str, classes=CLASSES, min_iou: float = 0.
         # Velocities are per second in the state: per-frame differences / dt.
         q = np.r_[q_obs, np.maximum(q_obs[:4] / dt**2, FLOOR)]
         p0 = np.r_[r, np.maximum(vel.var(0) / dt**2, FLOOR)]
-        template = base.classes.get(c) or ClassTrackerConfig(P0=tuple(p0), Q=tuple(q), R=tuple(r))
+        template = base.for_class(c) if known else ClassTrackerConfig(P0=tuple(p0), Q=tuple(q), R=tuple(r))
         # The template's settings (gate, life cycle, matching) are kept; only the covariances are fitted.
         fitted[c] = replace(template, P0=tuple(p0), Q=tuple(q), R=tuple(r))
         counts[c] = {"matched_detections": len(err), "motion_steps": len(acc), "fitted": True}

@@ -76,6 +76,12 @@ class ClassTrackerConfig:
             raise ConfigError(f"tracker config matching must be 'greedy' or 'hungarian', got {self.matching!r}")
 
 
+# The KITTI class whose settings a nuScenes class borrows when a config has none of its own
+# (the shipped default is fitted on KITTI): like size and motion. Fitted ones replace them.
+STAND_IN = {"car": "Car", "truck": "Car", "bus": "Car", "trailer": "Car", "motorcycle": "Cyclist",
+            "bicycle": "Cyclist", "pedestrian": "Pedestrian"}
+
+
 @dataclass(frozen=True)
 class TrackerConfig:
     """Per-class settings; ``classes`` maps a class name (e.g. "Car") to its config."""
@@ -83,9 +89,13 @@ class TrackerConfig:
     classes: dict[str, ClassTrackerConfig]
 
     def for_class(self, name: str) -> ClassTrackerConfig:
-        if name not in self.classes:
-            raise ConfigError(f"no tracker settings for class {name!r}; have {', '.join(self.classes)}")
-        return self.classes[name]
+        """The class's settings; a nuScenes class without its own takes those of its stand-in
+        (:data:`STAND_IN`) until ``fit-covariance`` fits it."""
+        if name in self.classes:
+            return self.classes[name]
+        if STAND_IN.get(name) in self.classes:
+            return self.classes[STAND_IN[name]]
+        raise ConfigError(f"no tracker settings for class {name!r}; have {', '.join(self.classes)}")
 
     def with_overrides(self, **kwargs) -> TrackerConfig:
         return TrackerConfig({k: replace(v, **kwargs) for k, v in self.classes.items()})
@@ -446,7 +456,7 @@ def track_sequence(sequence, source: str, config: TrackerConfig | None = None, c
     """Run the tracker over a whole sequence: yields one :class:`FrameOutput` per frame.
     ``association``: match on a learned association score instead of the Mahalanobis distance."""
     tracker = Tracker(config, classes)
-    dets = sequence.detections(source) if source != "gt" else _gt_as_detections(sequence)
+    dets = sequence.detections(source) if source != "gt" else _gt_as_detections(sequence, classes)
     order = np.argsort(dets.frames, kind="stable")
     bounds = np.searchsorted(dets.frames[order], np.arange(sequence.num_frames + 1))
     timestamps = sequence.timestamps
@@ -464,11 +474,11 @@ def track_sequence(sequence, source: str, config: TrackerConfig | None = None, c
         yield out
 
 
-def _gt_as_detections(sequence) -> Boxes:
+def _gt_as_detections(sequence, classes=CLASSES) -> Boxes:
     """Ground-truth boxes as detections of score 1 (the paper's ground-truth-detection regime)."""
     gt = sequence.gt
     if gt is None:
         raise ConfigError(f"sequence {sequence.name} has no ground truth to use as detections")
-    keep = np.isin(gt.class_names, CLASSES)
+    keep = np.isin(gt.class_names, classes)
     gt = gt.select(keep)
     return Boxes(gt.params, gt.class_names, scores=np.ones(len(gt)), frames=gt.frames, bbox2d=gt.bbox2d)

@@ -132,19 +132,19 @@ def test_the_devkit_tracking_evaluation_scores_the_truth_one(nuscenes_root, tmp_
     path = tmp_path / "truth.json"
     path.write_text(json.dumps(tracking_results(scenes, tracks)))
     try:
-        table = summary_table(evaluate_nuscenes_tracking(nuscenes_root, ds.version, path, "mini_val"))
+        table = summary_table(evaluate_nuscenes_tracking(ds, path, "mini_val"))
     except SsdaError as e:
         if "environment is missing" in str(e):
             pytest.skip(str(e))
         raise
     assert table["overall"]["amota"] == pytest.approx(1.0) and table["overall"]["ids"] == 0
     assert table["car"]["amota"] == pytest.approx(1.0) and table["car"]["fn"] == 0
-    # Dropping one scene's key frame is refused by the devkit, and said in one line.
+    # A key frame of the split with no entry is refused in one line naming it.
     data = json.loads(path.read_text())
     data["results"].pop(scenes[0].sample_tokens[1])
     path.write_text(json.dumps(data))
-    with pytest.raises(SsdaError, match="TrackingEval failed"):
-        evaluate_nuscenes_tracking(nuscenes_root, ds.version, path, "mini_val")
+    with pytest.raises(SsdaError, match=rf"no entry for sample '{scenes[0].sample_tokens[1]}' \(scene scene-0103, in mini_val\)"):
+        evaluate_nuscenes_tracking(ds, path, "mini_val")
 
 
 def _broken(nuscenes_root, tmp_path):

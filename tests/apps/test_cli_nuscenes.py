@@ -1,0 +1,69 @@
+"""The commands on a nuScenes-format dataset: the simulated world written by simulate --format
+nuscenes, tracked, scored by the devkit's own evaluation, recorded and pseudo-labelled."""
+
+import json
+
+import pytest
+from conftest import run_cli
+
+
+def _devkit_or_skip():
+    from ssda_core.errors import SsdaError
+    from ssda_core.evaluation.nuscenes_eval import devkit_python
+
+    try:
+        devkit_python()
+    except SsdaError as e:
+        pytest.skip(str(e))
+
+
+def test_simulate_track_and_score_with_the_devkit(tmp_path):
+    _devkit_or_skip()
+    sim = tmp_path / "sim"
+    r = run_cli("simulate", "--format", "nuscenes", "--out", sim, "--sequences", 3, "--frames", 30, "--actors", 12, "--json")
+    assert r.returncode == 0, r.stderr
+    info = json.loads(run_cli("info", sim, "--json").stdout)
+    assert info["kind"] == "nuscenes" and info["frames"] == 18  # 6 key frames (2 Hz) of 30 sweeps, 3 scenes
+    assert set(info["classes"]) <= {"car", "truck", "pedestrian", "bicycle"} and "car" in info["classes"]
+    assert info["splits"]["mini_val"] == [2]
+
+    r = run_cli("fit-covariance", sim, "--detections", "simulated", "--split", "mini_train", "--out", tmp_path / "cov.json")
+    assert r.returncode == 0, r.stderr
+    fitted = json.loads((tmp_path / "cov.json").read_text())
+    assert fitted["source"]["frame_period_s"] == pytest.approx(0.5)
+    assert set(fitted["classes"]) == {"car", "truck", "bus", "trailer", "motorcycle", "bicycle", "pedestrian"}
+
+    out = tmp_path / "tracks"
+    r = run_cli("track", sim, "--detections", "simulated", "--out", out, "--covariance", tmp_path / "cov.json", "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["track_boxes"]["car"] > 0
+    results = json.loads((out / "tracking_results.json").read_text())
+    assert len(results["results"]) == 18 and results["meta"]["use_lidar"] is True
+    box = next(b for boxes in results["results"].values() for b in boxes)
+    assert set(box) == {"sample_token", "translation", "size", "rotation", "velocity", "tracking_id", "tracking_name", "tracking_score"}
+
+    r = run_cli("eval", "mot", sim, "--results", out, "--split", "mini_val", "--json")
+    assert r.returncode == 0, r.stderr
+    table = json.loads(r.stdout)
+    assert 0.0 <= table["car"]["amota"] <= 1.0 and table["car"]["gt"] > 0
+    assert table["bus"]["amota"] is None  # no bus in the split: the devkit's NaN, said as null
+    assert "AMOTA" in run_cli("eval", "mot", sim, "--results", out / "tracking_results.json", "--split", "mini_val").stdout
+
+    # The debugger and the embedding pipeline take the same folder.
+    r = run_cli("sequence", sim, "--seq", "scene-0103", "--out", tmp_path / "s.rrd")
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "s.rrd").stat().st_size > 0
+    r = run_cli("pseudo-label", sim, "--detections", "simulated", "--split", "mini_train", "--out", tmp_path / "pl", "--json")
+    assert r.returncode == 0, r.stderr
+
+
+def test_formats_and_protocols_that_do_not_fit_are_one_line(tmp_path, kitti_root):
+    r = run_cli("simulate", "--format", "nuscenes", "--out", tmp_path / "x", "--sequences", 11)
+    assert r.returncode == 2 and "at most 10 scenes" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "x").exists()
+    r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--out", tmp_path / "t", "--format", "nuscenes", "--split", "1")
+    assert r.returncode == 2 and "written as kitti" in r.stderr
+    r = run_cli("eval", "mot", kitti_root, "--results", tmp_path, "--protocol", "nuscenes")
+    assert r.returncode == 2 and "needs a nuscenes dataset" in r.stderr
+    r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--out", tmp_path / "t", "--classes", "truck")
+    assert r.returncode == 2 and "this dataset's classes: Car, Pedestrian, Cyclist" in r.stderr
