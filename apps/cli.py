@@ -683,9 +683,13 @@ def train_cmd(
     update_batchnorm: bool = typer.Option(False, "--update-batchnorm",
                                           help="Update BatchNorm statistics from the training batches (default: keep them at their evaluation values)."),
     device: str = DeviceOpt(),
+    engine: str = EngineOpt(),
+    workers: int | None = typer.Option(None, help="With --engine ray: Ray Train workers (DistributedDataParallel; each reads "
+                                       "every N-th sequence's shard; the batch is split across them). Default 1."),
+    address: str | None = AddressOpt(),
     as_json: bool = JsonOpt(),
 ) -> None:
-    """Train the PointNet embedding with the CAC-weighted cosine triplet loss."""
+    """Train the PointNet embedding with the CAC-weighted cosine triplet loss (on several workers with --engine ray)."""
     from ssda_core.embedding.pseudo_labels import load_pseudo_labels
     from ssda_core.embedding.train import TrainConfig, TripletIndex, train
 
@@ -695,6 +699,16 @@ def train_cmd(
                       hard_negatives=not no_hard_negatives, seed=seed, min_points=summary.get("min_points", 20),
                       batches_per_epoch=batches_per_epoch, freeze_batchnorm=not update_batchnorm,
                       **({} if min_track_length is None else {"min_track_length": min_track_length}))
+    where = engine_of(engine, workers, address)
+    if where.kind == "ray":
+        from ssda_core.embedding.train_ray import train_on_ray
+
+        losses = train_on_ray(pseudo, out, cfg, where, resume=resume, device=device, shards=len(shards))
+        emit(as_json, {"out": str(out), "epochs": len(losses), "losses": losses, "compute": compute.describe(),
+                       "workers": where.workers or 1},
+             f"wrote {out}: {len(losses)} epochs on {where.workers or 1} Ray Train workers ({compute.describe()}), "
+             "loss per epoch " + ", ".join(f"{x:.4f}" for x in losses))
+        return
     index = TripletIndex(shards, cfg.min_points, cfg.max_gap, cfg.min_track_length)
     if len(index.anchors) == 0:
         fail(f"{pseudo}: no usable track (no track with two usable detections and a negative in the frame)")

@@ -57,3 +57,26 @@ def ray_local():
         ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
     yield ray
     ray.shutdown()
+
+
+def synthetic_shard(rng, n_tracks=4, frames=6) -> dict:
+    """A pseudo-label shard of ``n_tracks`` Car tracks of distinct shapes over ``frames`` frames
+    (the arrays of a ``SSSS.meta.npz`` and its ``crops``)."""
+    import numpy as np
+
+    rows = {k: [] for k in ("track", "frame", "class_name", "ac", "n_raw", "boxes", "truth")}
+    crops = []
+    for t in range(n_tracks):
+        shape = rng.normal(0, 1, (150, 3)) * [2, 0.8, 0.7] * (1 + 0.3 * t)
+        for f in range(frames):
+            rows["track"].append(t)
+            rows["frame"].append(f)
+            rows["class_name"].append("Car")
+            rows["ac"].append(1.0 if f == 0 else 0.5 + 0.1 * t)
+            rows["n_raw"].append(100)
+            rows["boxes"].append(np.zeros(7))
+            rows["truth"].append(t)
+            crops.append((shape + rng.normal(0, 0.05, shape.shape)).astype(np.float16))
+    out = {k: np.array(v) for k, v in rows.items()}
+    out["crops"] = np.stack(crops)
+    return out

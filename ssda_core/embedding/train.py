@@ -11,6 +11,7 @@ the model, the optimiser and the random state, so that a killed run resumes to t
 
 from __future__ import annotations
 
+import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable
@@ -143,7 +144,7 @@ def _pick(ptr: np.ndarray, rows: np.ndarray, a: np.ndarray, rng: np.random.Gener
 
 
 def _checkpoint_payload(model, optimizer, epoch, rng, config: TrainConfig, emb: EmbeddingConfig, losses,
-                        how: str = "") -> dict:
+                        how: str = "", seconds: list[float] | None = None) -> dict:
     return {
         "architecture": ARCHITECTURE,
         "embedding": emb.to_json(),
@@ -155,6 +156,7 @@ def _checkpoint_payload(model, optimizer, epoch, rng, config: TrainConfig, emb: 
         "numpy_rng": rng.bit_generator.state,
         "torch_rng": torch.get_rng_state(),
         "losses": list(losses),
+        "epoch_seconds": list(seconds or []),  # wall time of each epoch's batches (the checkpoint's writing apart)
     }
 
 
@@ -190,9 +192,51 @@ def load_model(path: str | Path) -> PointNetEmbedding:
 LOOPS = ("fused", "reference")
 
 
+class Worker:
+    """Where a training loop runs: worker ``rank`` of ``world`` (plain ``train``: the one worker,
+    and every method the identity). :class:`ssda_core.embedding.train_ray.RayWorker` is the
+    Ray Train one: its triplets come from its share of the shards, its gradients are averaged
+    with the others' (DistributedDataParallel) and worker 0 writes the checkpoint."""
+
+    rank = 0
+    world = 1
+
+    def wrap(self, step: torch.nn.Module) -> torch.nn.Module:
+        return step
+
+    def total(self, value: float) -> float:
+        """``value`` summed over the workers."""
+        return value
+
+    def end_epoch(self, epoch: int, losses: list[float]) -> None:
+        """After worker 0 has written the epoch's checkpoint."""
+
+
+SOLO = Worker()
+
+
+class TripletStep(torch.nn.Module):
+    """One fused batch's loss (:func:`fused_batch`) as a module, so that DistributedDataParallel
+    can wrap it and average the gradients of the folded forward across workers."""
+
+    def __init__(self, model: PointNetEmbedding):
+        super().__init__()
+        self.model = model
+
+    def forward(self, crops, index, a, p, n, weight, compute, stats=None):
+        return fused_batch(self.model, crops, index, a, p, n, weight, compute, stats)
+
+
+def batch_share(batch_size: int, worker: Worker) -> int:
+    """Worker ``rank``'s part of a batch: the batch is split across the workers, so that the
+    optimiser steps over the same number of triplets whatever their number."""
+    return batch_size // worker.world + (worker.rank < batch_size % worker.world)
+
+
 def train(index: TripletIndex, out: str | Path, config: TrainConfig = TrainConfig(), resume: bool = False,
           emb: EmbeddingConfig = EmbeddingConfig(), on_batch: Callable[[float], None] | None = None,
-          compute: ComputePlan | None = None, loop: str = "fused", stats: dict | None = None) -> list[float]:
+          compute: ComputePlan | None = None, loop: str = "fused", stats: dict | None = None,
+          worker: Worker = SOLO) -> list[float]:
     """Train and checkpoint to ``out`` after every epoch. Returns the mean loss per epoch.
 
     ``compute``: device and matmul precision (default :func:`ssda_core.embedding.compute.plan`, what the
@@ -201,11 +245,15 @@ def train(index: TripletIndex, out: str | Path, config: TrainConfig = TrainConfi
     matmuls (:func:`fused_batch`); ``"reference"`` is the loop of ssda 0.1 (module forward of
     anchor, positive and negative, one Python step per triplet; kept for the benchmark and the
     equivalence test). With frozen BatchNorm the two compute the same loss and gradients for
-    the same triplets (float32; a test)."""
+    the same triplets (float32; a test). ``worker``: one of several Ray Train workers, each with
+    ``index`` over its share of the shards (with one, the weights are plain ``train``'s)."""
     if loop not in LOOPS:
         raise ConfigError(f"loop must be one of {', '.join(LOOPS)}, got {loop!r}")
-    if len(index.anchors) == 0:
-        raise ConfigError("no usable triplet: no track has two usable detections with another detection of its class in the frame")
+    if worker.world > 1 and (loop != "fused" or not config.freeze_batchnorm):
+        raise ConfigError("training on several workers runs the fused loop, with BatchNorm frozen (not --update-batchnorm)")
+    if worker.total(float(len(index.anchors) == 0)) > 0:
+        raise ConfigError("no usable triplet: no track has two usable detections with another detection of its class in the frame"
+                          + (f" (in some worker's share of the shards: fewer --workers than {worker.world})" if worker.world > 1 else ""))
     made, asked = (index.min_points, index.max_gap, index.min_track_length), (config.min_points, config.max_gap, config.min_track_length)
     if made != asked:  # the checkpoint records the config: it must be what the triplets were drawn by
         raise ConfigError(f"the triplet index was made with min_points, max_gap, min_track_length {made}, the config says {asked}")
@@ -213,31 +261,40 @@ def train(index: TripletIndex, out: str | Path, config: TrainConfig = TrainConfi
     torch.manual_seed(config.seed)
     model = PointNetEmbedding(emb).to(compute.device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
-    rng = np.random.default_rng(config.seed)
+    # Each worker draws its own triplets; the one worker of plain train draws train's.
+    rng = np.random.default_rng(config.seed if worker.world == 1 else [config.seed, worker.rank])
     losses: list[float] = []
+    seconds: list[float] = []
     start_epoch = 0
     out = Path(out)
     if resume and out.is_file():
         payload = load_checkpoint(out)
         model.load_state_dict(payload["model"])
         optimizer.load_state_dict(payload["optimizer"])
-        rng.bit_generator.state = payload["numpy_rng"]
-        torch.set_rng_state(payload["torch_rng"])
         start_epoch = payload["epoch"]
+        if worker.rank == 0:
+            rng.bit_generator.state = payload["numpy_rng"]
+        else:  # the checkpoint holds worker 0's stream; the others restart theirs by epoch
+            rng = np.random.default_rng([config.seed, worker.rank, start_epoch])
+        torch.set_rng_state(payload["torch_rng"])
         losses = list(payload["losses"])
-    n_batches = config.batches_per_epoch or max(1, len(index.anchors) // config.batch_size)
+        seconds = list(payload.get("epoch_seconds", []))
+    n_batches = config.batches_per_epoch or max(1, int(worker.total(len(index.anchors))) // config.batch_size)
+    size = batch_share(config.batch_size, worker)
+    step = worker.wrap(TripletStep(model))
     # Without frozen BatchNorm an embedding depends on its batch: only the reference loop applies.
     fused = loop == "fused" and config.freeze_batchnorm
     crops = torch.from_numpy(index.crops).to(compute.device)
     for epoch in range(start_epoch, config.epochs):
         epoch_losses = []
+        started = time.perf_counter()
         for _ in range(n_batches):
             if fused:
-                a = rng.choice(index.anchors, size=config.batch_size, replace=len(index.anchors) < config.batch_size)
+                a = rng.choice(index.anchors, size=size, replace=len(index.anchors) < size)
                 p = _pick(index.positive_ptr, index.positive_rows, a, rng)
                 n = None if config.hard_negatives else _pick(index.negative_ptr, index.negative_rows, a, rng)
                 w = index.cac(a, p) if config.uncertainty else np.ones(len(a))
-                loss = fused_batch(model, crops, index, a, p, n, w, compute, stats)
+                loss = step(crops, index, a, p, n, w, compute, stats)
             else:
                 loss = reference_batch(model, crops, index, config, rng)
             optimizer.zero_grad()
@@ -246,9 +303,12 @@ def train(index: TripletIndex, out: str | Path, config: TrainConfig = TrainConfi
             epoch_losses.append(float(loss.detach()))
             if on_batch is not None:
                 on_batch(epoch_losses[-1])
-        losses.append(float(np.mean(epoch_losses)))
-        how = f"{'fused' if fused else 'reference'} loop, {compute.describe()}"
-        save_checkpoint(out, _checkpoint_payload(model, optimizer, epoch + 1, rng, config, emb, losses, how))
+        seconds.append(time.perf_counter() - started)
+        losses.append(float(worker.total(float(np.mean(epoch_losses))) / worker.world))
+        how = f"{'fused' if fused else 'reference'} loop, {compute.describe()}" + (f", {worker.world} workers" if worker.world > 1 else "")
+        if worker.rank == 0:
+            save_checkpoint(out, _checkpoint_payload(model, optimizer, epoch + 1, rng, config, emb, losses, how, seconds))
+        worker.end_epoch(epoch + 1, losses)
     return losses
 
 

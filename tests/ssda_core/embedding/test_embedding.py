@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 from conftest import run_cli
+from conftest import synthetic_shard as _shard
 
 from ssda_core.embedding.model import EmbeddingConfig, PointNetEmbedding, triplet_loss
 from ssda_core.embedding.train import (
@@ -37,25 +38,6 @@ def test_triplet_loss_exact():
     w = torch.tensor([1.0, 0.5])
     expected = (1.0 * max(0 - 1 + 0.2, 0) + 0.5 * max(0.70710678 - 0 + 0.2, 0)) / 2
     assert float(triplet_loss(a, p, n, w)) == pytest.approx(expected, rel=1e-6)
-
-
-def _shard(rng, n_tracks=4, frames=6):
-    rows = {k: [] for k in ("track", "frame", "class_name", "ac", "n_raw", "boxes", "truth")}
-    crops = []
-    for t in range(n_tracks):
-        shape = rng.normal(0, 1, (150, 3)) * [2, 0.8, 0.7] * (1 + 0.3 * t)
-        for f in range(frames):
-            rows["track"].append(t)
-            rows["frame"].append(f)
-            rows["class_name"].append("Car")
-            rows["ac"].append(1.0 if f == 0 else 0.5 + 0.1 * t)
-            rows["n_raw"].append(100)
-            rows["boxes"].append(np.zeros(7))
-            rows["truth"].append(t)
-            crops.append((shape + rng.normal(0, 0.05, shape.shape)).astype(np.float16))
-    out = {k: np.array(v) for k, v in rows.items()}
-    out["crops"] = np.stack(crops)
-    return out
 
 
 def test_index_weights_are_products_of_acs():
