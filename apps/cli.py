@@ -936,13 +936,18 @@ def report(
     as_json: bool = typer.Option(False, "--json", help="Print the numbers as JSON: class|all -> mean_conf_correct, ..., "
                                  "kinds (counts of correct, id_switch, truth_to_fp, fp_to_fp), association_errors and "
                                  "carried_false_positives (mean AC of each against the correct ones, AUROC), missed."),
+    engine: str = EngineOpt(),
+    workers: int | None = WorkersOpt(),
+    address: str | None = AddressOpt(),
 ) -> None:
     """Confidence vs correctness: judge every association against ground truth (correct, ID switch, object <-> false
     positive, false positive carried on, missed match); write an HTML report."""
     from ssda_core.data.datasets import open_dataset
+    from ssda_core.engine import sequence_jobs
     from ssda_core.evaluation.judgement import judge_sequences, report_numbers
     from ssda_viz.report import render_report, write_report
 
+    where = engine_of(engine, workers, address)
     ds = open_dataset(dataset)
     require_source(ds, dataset, detections)
     class_names = parse_classes(classes, ds)
@@ -952,7 +957,8 @@ def report(
         fail(f"{dataset}: the report needs ground truth, and a sequence of the split has none")
     with _progress(len(seqs), "judging sequences") as advance:
         missed: list = []
-        judged = judge_sequences(seqs, detections, classes=class_names, on_sequence=advance, missed=missed)
+        judged = judge_sequences(sequence_jobs(ds, split, where), detections, classes=class_names, on_sequence=advance,
+                                 missed=missed, engine=where)
     numbers = report_numbers(judged, class_names, missed)
     title = f"Association confidence vs correctness: {ds.name}, detections {detections}, split {split or 'all'}"
     write_report(out, render_report(title, judged, numbers))

@@ -77,11 +77,12 @@ def _worker_loop(cfg: dict) -> None:
 
 
 def train_on_ray(pseudo: str | Path, out: str | Path, config, engine: Engine, resume: bool = False, emb=None,
-                 device: str = "auto", shards: int | None = None) -> list[float]:
+                 device: str = "auto", shards: int | None = None, cpus_per_worker: int | None = None) -> list[float]:
     """Train with ``engine.workers`` Ray Train workers (default 1) on the shards of ``pseudo``;
     checkpoint to ``out`` after every epoch. Returns the mean loss per epoch (over the workers).
     ``pseudo`` and ``out`` must be on storage every node sees. ``shards``: how many the folder
-    holds (each worker needs at least one)."""
+    holds (each worker needs at least one). ``cpus_per_worker``: CPUs (and torch threads) each
+    worker takes; default the local Ray's CPUs shared out (one on a cluster given by address)."""
     from ssda_core.embedding.model import EmbeddingConfig
 
     workers = engine.workers or 1
@@ -94,7 +95,7 @@ def train_on_ray(pseudo: str | Path, out: str | Path, config, engine: Engine, re
     except ImportError:
         raise ConfigError('--engine ray for train needs Ray Train: pip install -e ".[scale]"') from None
     use_gpu = device == "cuda"
-    cpus = max(1, int(ray.cluster_resources().get("CPU", 1)) // workers) if engine.address is None else 1
+    cpus = cpus_per_worker or (max(1, int(ray.cluster_resources().get("CPU", 1)) // workers) if engine.address is None else 1)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     storage = Path(tempfile.mkdtemp(prefix=f"{out.name}.ray-", dir=out.parent))  # Ray Train's run state, removed after

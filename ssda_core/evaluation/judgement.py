@@ -30,6 +30,7 @@ import numpy as np
 from ssda_core.data.base import frame_detections
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.geometry import iou3d_matrix
+from ssda_core.engine import LOCAL, Engine, map_sequences, resolve_sequence
 from ssda_core.tracking.tracker import Tracker, TrackerConfig, greedy_match
 
 CAC_STEPS = (1, 2, 5, 10)
@@ -158,15 +159,25 @@ def judge_sequence(sequence, source: str, config: TrackerConfig | None = None, c
     return out
 
 
+def _judge_one(item, source, config, classes, steps, with_missed: bool) -> tuple[dict[int, Judged], list | None]:
+    """One sequence's judgement (in this process or a Ray task)."""
+    missed = [] if with_missed else None
+    return judge_sequence(resolve_sequence(item), source, config, classes, steps, missed), missed
+
+
 def judge_sequences(sequences, source: str, config: TrackerConfig | None = None, classes=CLASSES, steps=CAC_STEPS,
-                    on_sequence=None, missed: list | None = None) -> dict[int, Judged]:
-    """:func:`judge_sequence` over many sequences, each k's pairs concatenated."""
+                    on_sequence=None, missed: list | None = None, engine: Engine = LOCAL) -> dict[int, Judged]:
+    """:func:`judge_sequence` over many sequences, each k's pairs concatenated in the
+    sequences' order. ``engine`` ray (``sequences`` from :func:`~ssda_core.engine.sequence_jobs`):
+    one task per sequence, the same judgement."""
     parts: dict[int, list[Judged]] = {}
-    for seq in sequences:
-        for k, j in judge_sequence(seq, source, config, classes, steps, missed).items():
+    jobs = [(item, source, config, classes, steps, missed is not None) for item in sequences]
+    done = (lambda i: on_sequence()) if on_sequence is not None else None
+    for judged, seq_missed in map_sequences(_judge_one, jobs, engine, done):
+        for k, j in judged.items():
             parts.setdefault(k, []).append(j)
-        if on_sequence is not None:
-            on_sequence()
+        if missed is not None:
+            missed.extend(seq_missed)
     return {k: Judged.concatenate(v) for k, v in parts.items()}
 
 

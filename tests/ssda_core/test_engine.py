@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ssda_core.engine import Engine, map_sequences
@@ -57,6 +58,21 @@ def test_fit_covariance_on_ray_fits_the_same_numbers(ray_local, kitti_dataset):
     ray = Engine("ray", workers=2)
     remote = fit_covariances(sequence_jobs(kitti_dataset, "0,2,5", ray), "pointrcnn", engine=ray)
     assert remote[0].to_json() == local[0].to_json() and remote[1] == local[1]
+
+
+def test_report_judgement_on_ray_is_the_same(ray_local, kitti_dataset):
+    from ssda_core.engine import sequence_jobs
+    from ssda_core.evaluation.judgement import judge_sequences, report_numbers
+
+    missed_local, missed_ray = [], []
+    local = judge_sequences(kitti_dataset.sequences("1,6"), "pointrcnn", missed=missed_local)
+    ray = Engine("ray", workers=2)
+    remote = judge_sequences(sequence_jobs(kitti_dataset, "1,6", ray), "pointrcnn", missed=missed_ray, engine=ray)
+    assert missed_ray == missed_local and set(remote) == set(local)
+    for k in local:
+        for field in local[k].__dataclass_fields__:
+            assert np.array_equal(getattr(remote[k], field), getattr(local[k], field)), (k, field)
+    assert report_numbers(remote, missed=missed_ray) == report_numbers(local, missed=missed_local)
 
 
 @pytest.fixture(scope="module")
