@@ -743,6 +743,9 @@ def eval_sot(
     seed: int = typer.Option(0, help="Random seed (crops, noise, random baselines)."),
     as_json: bool = typer.Option(False, "--json", help="Print accuracy, choices and mean_candidates as JSON."),
     device: str = DeviceOpt(),
+    engine: str = EngineOpt(),
+    workers: int | None = WorkersOpt(),
+    address: str | None = AddressOpt(),
 ) -> None:
     """Single-object association accuracy of an embedding on ground-truth tracks."""
     import torch
@@ -751,6 +754,7 @@ def eval_sot(
     from ssda_core.embedding.model import PointNetEmbedding
     from ssda_core.embedding.sot import evaluate_sot
     from ssda_core.embedding.train import load_model
+    from ssda_core.engine import sequence_jobs
 
     if checkpoint == "random-choice":
         scorer = "random-choice"
@@ -765,7 +769,9 @@ def eval_sot(
     rng = None
     if frames is not None:
         rng = parse_frames(frames, min(s.num_frames for s in seqs))
-    result = evaluate_sot(seqs, scorer, parse_classes(classes, ds), noise, seed, rng, compute=compute_plan(device))
+    where = engine_of(engine, workers, address)
+    result = evaluate_sot(sequence_jobs(ds, split, where), scorer, parse_classes(classes, ds), noise, seed, rng,
+                          compute=compute_plan(device), engine=where)
     if as_json:
         typer.echo(json.dumps(result.to_json()))
     else:

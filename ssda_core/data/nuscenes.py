@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
+from contextlib import contextmanager
 from functools import cached_property
 from pathlib import Path
 
@@ -65,14 +66,26 @@ QUATERNION_TOLERANCE = 1e-4  # |q| - 1 beyond this is not a rotation
 
 # ---------------------------------------------------------------- geometry of the records
 
+@contextmanager
+def reading(path: Path, what: str):
+    """Any malformed field met while reading ``what`` (a record) of the file at ``path``: one
+    typed error naming both (a missing key, a string where numbers go, a non-unit rotation)."""
+    try:
+        yield
+    except KeyError as e:
+        raise DataFormatError(path, f"{what}: missing field {e.args[0]!r}") from None
+    except (TypeError, ValueError, AttributeError, IndexError) as e:
+        raise DataFormatError(path, f"{what}: {e}") from None
+
+
 def quaternion_matrix(q, where: str) -> np.ndarray:
     """(3, 3) rotation of a unit quaternion [w, x, y, z]; a non-unit one is an error naming ``where``."""
     q = np.asarray(q, dtype=np.float64).reshape(-1)
     if q.shape != (4,) or not np.all(np.isfinite(q)):
-        raise ValueError(f"{where}: rotation must be 4 finite numbers [w, x, y, z]")
+        raise ValueError(f"{where}{': ' if where else ''}rotation must be 4 finite numbers [w, x, y, z]")
     norm = float(np.linalg.norm(q))
     if abs(norm - 1.0) > QUATERNION_TOLERANCE:
-        raise ValueError(f"{where}: rotation quaternion is not unit (norm {norm:.6g})")
+        raise ValueError(f"{where}{': ' if where else ''}rotation quaternion is not unit (norm {norm:.6g})")
     w, x, y, z = q / norm
     return np.array([
         [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
@@ -90,26 +103,25 @@ def transform(rotation, translation, where: str) -> np.ndarray:
     """(4, 4) of a record's ``rotation`` (quaternion) and ``translation``."""
     t = np.asarray(translation, dtype=np.float64).reshape(-1)
     if t.shape != (3,) or not np.all(np.isfinite(t)):
-        raise ValueError(f"{where}: translation must be 3 finite numbers")
+        raise ValueError(f"{where}{': ' if where else ''}translation must be 3 finite numbers")
     out = np.eye(4)
     out[:3, :3] = quaternion_matrix(rotation, where)
     out[:3, 3] = t
     return out
 
 
-def records_to_boxes(records: list[dict], ego_from_world: np.ndarray, where: str) -> np.ndarray:
+def records_to_boxes(records: list[dict], ego_from_world: np.ndarray, path: Path, label: str = "") -> np.ndarray:
     """nuScenes box records (global ``translation``, ``size`` [w, l, h], ``rotation``) -> (N, 7)
-    library boxes (x, y, z, yaw, l, w, h) in the frame ``ego_from_world`` maps to."""
+    library boxes (x, y, z, yaw, l, w, h) in the frame ``ego_from_world`` maps to. A malformed
+    record is a :class:`DataFormatError` naming ``path`` and the record (its token, or ``label``)."""
     out = np.zeros((len(records), 7))
     for k, r in enumerate(records):
-        at = f"{where} {r.get('token') or r.get('sample_token', '')}".strip()
-        try:
-            pose = transform(r["rotation"], r["translation"], at)
+        at = str(r.get("token") or label) if isinstance(r, dict) else label
+        with reading(path, at):
+            pose = transform(r["rotation"], r["translation"], "")
             size = np.asarray(r["size"], dtype=np.float64).reshape(-1)
-        except KeyError as e:
-            raise ValueError(f"{at}: missing field {e.args[0]!r}") from None
-        if size.shape != (3,) or not np.all(np.isfinite(size)) or np.any(size <= 0):
-            raise ValueError(f"{at}: size must be 3 positive numbers [w, l, h]")
+            if size.shape != (3,) or not np.all(np.isfinite(size)) or np.any(size <= 0):
+                raise ValueError("size must be 3 positive numbers [w, l, h]")
         local = ego_from_world @ pose
         out[k, :3] = local[:3, 3]
         out[k, 3] = math.atan2(local[1, 0], local[0, 0])
@@ -178,32 +190,46 @@ class NuScenesTables:
         for name in _READ_TABLES:
             path = folder / f"{name}.json"
             rows = read_json(path)
-            if not isinstance(rows, list) or not all(isinstance(r, dict) and "token" in r for r in rows):
-                raise DataFormatError(path, "expected a list of records, each with a 'token'")
+            if not isinstance(rows, list) or not all(isinstance(r, dict) and isinstance(r.get("token"), str) for r in rows):
+                raise DataFormatError(path, "expected a list of records, each with a string 'token'")
             self.tables[name] = rows
             self.by_token[name] = {r["token"]: r for r in rows}
         self.anns_of_sample: dict[str, list[dict]] = {}
         for a in self.tables["sample_annotation"]:
-            self.anns_of_sample.setdefault(a.get("sample_token"), []).append(a)
+            if not isinstance(a.get("sample_token"), str):
+                raise DataFormatError(folder / "sample_annotation.json", f"{a['token']}: sample_token must be a string")
+            self.anns_of_sample.setdefault(a["sample_token"], []).append(a)
         self.lidar_of_sample: dict[str, dict] = {}
-        channel = {c["token"]: self._sensor_channel(c) for c in self.tables["calibrated_sensor"]}
+        channel = {}
+        for c in self.tables["calibrated_sensor"]:
+            with reading(folder / "calibrated_sensor.json", c["token"]):
+                channel[c["token"]] = self._sensor_channel(c)
         for sd in self.tables["sample_data"]:
-            if sd.get("is_key_frame") and channel.get(sd.get("calibrated_sensor_token")) == LIDAR_CHANNEL:
-                self.lidar_of_sample[sd["sample_token"]] = sd
+            with reading(folder / "sample_data.json", sd["token"]):
+                if sd.get("is_key_frame") and channel.get(sd.get("calibrated_sensor_token")) == LIDAR_CHANNEL:
+                    if not isinstance(sd.get("sample_token"), str) or not isinstance(sd.get("filename"), str):
+                        raise ValueError("sample_token and filename must be strings")
+                    self.lidar_of_sample[sd["sample_token"]] = sd
+
+    def path(self, table: str) -> Path:
+        return self.root / self.version / f"{table}.json"
 
     def _sensor_channel(self, calib: dict) -> str | None:
         sensor = self.by_token["sensor"].get(calib.get("sensor_token"))
         return None if sensor is None else sensor.get("channel")
 
-    def get(self, table: str, token: str, referrer: str) -> dict:
-        rec = self.by_token[table].get(token)
+    def get(self, table: str, token, referrer: str) -> dict:
+        rec = self.by_token[table].get(token) if isinstance(token, str) else None
         if rec is None:
-            raise DataFormatError(self.root / self.version / f"{table}.json", f"no record {token!r} (referred to by {referrer})")
+            raise DataFormatError(self.path(table), f"no record {token!r} (referred to by {referrer})")
         return rec
 
     def category_name(self, annotation: dict) -> str:
         inst = self.get("instance", annotation.get("instance_token"), f"sample_annotation {annotation['token']}")
-        return self.get("category", inst.get("category_token"), f"instance {inst['token']}")["name"]
+        name = self.get("category", inst.get("category_token"), f"instance {inst['token']}").get("name")
+        if not isinstance(name, str):
+            raise DataFormatError(self.path("category"), f"{inst.get('category_token')}: category name must be a string")
+        return name
 
 
 # ---------------------------------------------------------------- sequences
@@ -216,7 +242,7 @@ class NuScenesScene:
         self.tables = dataset.tables
         self.sequence_id = sequence_id
         self.scene = scene
-        self.name = scene["name"]
+        self.name = str(scene.get("name") or scene["token"])
         self._det_cache: dict[str, Boxes] = {}
 
     @cached_property
@@ -225,6 +251,8 @@ class NuScenesScene:
         t = self.tables
         out, token, seen = [], self.scene.get("first_sample_token"), set()
         while token:
+            if not isinstance(token, str):
+                raise DataFormatError(t.path("sample"), f"scene {self.name}: sample token {token!r} is not a string")
             if token in seen:
                 raise DataFormatError(t.root / t.version / "sample.json", f"sample {token!r}: 'next' links loop")
             seen.add(token)
@@ -247,7 +275,8 @@ class NuScenesScene:
     @cached_property
     def timestamps(self) -> np.ndarray:
         """(F,) seconds from the scene's first key frame (sample timestamps are microseconds)."""
-        us = np.array([s["timestamp"] for s in self.samples], dtype=np.int64)
+        with reading(self.tables.path("sample"), f"a sample of scene {self.name}"):
+            us = np.array([int(s["timestamp"]) for s in self.samples], dtype=np.int64)
         return (us - us[0]) * 1e-6 if len(us) else np.zeros(0)
 
     def _lidar(self, i: int) -> dict | None:
@@ -264,11 +293,11 @@ class NuScenesScene:
                 continue
             ego = t.get("ego_pose", sd.get("ego_pose_token"), f"sample_data {sd['token']}")
             cal = t.get("calibrated_sensor", sd.get("calibrated_sensor_token"), f"sample_data {sd['token']}")
-            try:
-                out.append((transform(ego["rotation"], ego["translation"], f"{t.version}/ego_pose.json {ego['token']}"),
-                            transform(cal["rotation"], cal["translation"], f"{t.version}/calibrated_sensor.json {cal['token']}")))
-            except (KeyError, ValueError) as e:
-                raise ConfigError(f"{t.root}: {e}") from None
+            with reading(t.path("ego_pose"), str(ego["token"])):
+                world_from_ego = transform(ego["rotation"], ego["translation"], "")
+            with reading(t.path("calibrated_sensor"), str(cal["token"])):
+                ego_from_sensor = transform(cal["rotation"], cal["translation"], "")
+            out.append((world_from_ego, ego_from_sensor))
         return out
 
     @property
@@ -293,16 +322,14 @@ class NuScenesScene:
             anns = t.anns_of_sample.get(sample["token"], [])
             if not anns:
                 continue
-            try:
-                params.append(records_to_boxes(anns, self._ego_from_world(i), f"{t.version}/sample_annotation.json"))
-            except ValueError as e:
-                raise ConfigError(f"{t.root}: {e}") from None
+            params.append(records_to_boxes(anns, self._ego_from_world(i), t.path("sample_annotation")))
             for a in anns:
                 category = t.category_name(a)
                 names.append(CATEGORY_TO_CLASS.get(category, category))
                 tids.append(instance_ids.setdefault(a["instance_token"], len(instance_ids)))
                 frames.append(i)
-                npts.append(int(a.get("num_lidar_pts", -1)))
+                with reading(t.path("sample_annotation"), str(a["token"])):
+                    npts.append(int(a.get("num_lidar_pts", -1)))
         if not params:
             return Boxes.empty()
         return Boxes(np.concatenate(params), np.array(names), track_ids=np.array(tids), frames=np.array(frames),
@@ -329,10 +356,7 @@ class NuScenesScene:
                 recs = [r for r in results[token] if r.get("detection_name") in NUSCENES_CLASSES]
                 if not recs:
                     continue
-                try:
-                    params.append(records_to_boxes(recs, self._ego_from_world(i), f"sample {token}"))
-                except ValueError as e:
-                    raise DataFormatError(path, str(e)) from None
+                params.append(records_to_boxes(recs, self._ego_from_world(i), path, f"a box of sample {token}"))
                 names += [r["detection_name"] for r in recs]
                 scores += [_score(r, path, token) for r in recs]
                 frames += [i] * len(recs)

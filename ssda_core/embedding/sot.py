@@ -18,6 +18,7 @@ from ssda_core.data.boxes import CLASSES
 from ssda_core.data.geometry import crop_and_align
 from ssda_core.embedding.compute import ComputePlan
 from ssda_core.embedding.model import FastEmbedding
+from ssda_core.engine import LOCAL, Engine, map_sequences, resolve_sequence
 from ssda_core.errors import ConfigError, MissingDataError
 
 
@@ -56,42 +57,69 @@ class SotTrial:
 
 
 def collect_trials(sequences, classes=CLASSES, noise: bool = False, seed: int = 0,
-                   frames: tuple[int, int] | None = None, on_sequence=None) -> list[SotTrial]:
-    """The choices of the protocol above, with their crops (made once, scored by any model)."""
-    rng = np.random.default_rng(seed)
+                   frames: tuple[int, int] | None = None, on_sequence=None, streams: str = "shared",
+                   engine: Engine = LOCAL) -> list[SotTrial]:
+    """The choices of the protocol above, with their crops (made once, scored by any model).
+
+    ``streams``: "shared" draws every sequence's crop points and noise from one random stream
+    (what the experiment and the demo use, and their published numbers); "sequence" gives
+    sequence i its own stream (``[seed, i]``), so that sequences can be collected apart:
+    ``engine`` ray then collects one sequence per task (``sequences`` from
+    :func:`~ssda_core.engine.sequence_jobs`), the same trials as local."""
+    if streams not in ("shared", "sequence"):
+        raise ConfigError(f"streams must be shared or sequence, got {streams!r}")
+    if streams == "shared":
+        if engine.kind != "local":
+            raise ConfigError("one random stream across sequences cannot be shared out: streams='sequence' with --engine ray")
+        rng = np.random.default_rng(seed)
+        trials: list[SotTrial] = []
+        for s_index, seq in enumerate(sequences):
+            trials += sequence_trials(seq, s_index, classes, noise, rng, frames)
+            if on_sequence is not None:
+                on_sequence()
+        return trials
+    jobs = [(item, i, classes, noise, seed, frames) for i, item in enumerate(sequences)]
+    done = (lambda i: on_sequence()) if on_sequence is not None else None
+    return [t for part in map_sequences(_sequence_trials_job, jobs, engine, done) for t in part]
+
+
+def _sequence_trials_job(item, s_index: int, classes, noise: bool, seed: int, frames) -> list[SotTrial]:
+    return sequence_trials(resolve_sequence(item), s_index, classes, noise, np.random.default_rng([seed, s_index]), frames)
+
+
+def sequence_trials(seq, s_index: int, classes, noise: bool, rng: np.random.Generator,
+                    frames: tuple[int, int] | None = None) -> list[SotTrial]:
+    """One sequence's choices (``s_index``: its place in the list, which keys its tracks)."""
+    if not seq.has_points:
+        raise MissingDataError(f"sequence {seq.name}", "no point clouds (SOT accuracy needs crops)")
+    if seq.gt is None:
+        raise MissingDataError(f"sequence {seq.name}", "no ground truth")
     trials: list[SotTrial] = []
-    for s_index, seq in enumerate(sequences):
-        if not seq.has_points:
-            raise MissingDataError(f"sequence {seq.name}", "no point clouds (SOT accuracy needs crops)")
-        if seq.gt is None:
-            raise MissingDataError(f"sequence {seq.name}", "no ground truth")
-        start, stop = frames if frames is not None else (0, seq.num_frames)
-        anchors: dict[int, np.ndarray] = {}
-        for f in range(start, stop):
-            frame = seq[f]
-            gt = frame.gt.select(np.isin(frame.gt.class_names, classes))
-            if len(gt) == 0:
+    start, stop = frames if frames is not None else (0, seq.num_frames)
+    anchors: dict[int, np.ndarray] = {}
+    for f in range(start, stop):
+        frame = seq[f]
+        gt = frame.gt.select(np.isin(frame.gt.class_names, classes))
+        if len(gt) == 0:
+            continue
+        points = frame.points
+        ids = gt.track_ids
+        new = [k for k in range(len(gt)) if int(ids[k]) not in anchors]
+        for k, crop in zip(new, _crops(points, gt.params[new], rng)):
+            anchors[int(ids[k])] = crop
+        fresh = {int(ids[k]) for k in new}
+        for c in classes:
+            sel = np.nonzero(gt.class_names == c)[0]
+            if len(sel) < 2:
                 continue
-            points = frame.points
-            ids = gt.track_ids
-            new = [k for k in range(len(gt)) if int(ids[k]) not in anchors]
-            for k, crop in zip(new, _crops(points, gt.params[new], rng)):
-                anchors[int(ids[k])] = crop
-            fresh = {int(ids[k]) for k in new}
-            for c in classes:
-                sel = np.nonzero(gt.class_names == c)[0]
-                if len(sel) < 2:
-                    continue
-                targets = [k for k in range(len(sel)) if int(ids[sel[k]]) not in fresh]
-                if not targets:
-                    continue
-                boxes = perturb(gt.params[sel], rng) if noise else gt.params[sel]
-                cand = _crops(points, boxes, rng)
-                for k in targets:
-                    tid = int(ids[sel[k]])
-                    trials.append(SotTrial(anchors[tid], cand, k, s_index * 1_000_000 + tid))
-        if on_sequence is not None:
-            on_sequence()
+            targets = [k for k in range(len(sel)) if int(ids[sel[k]]) not in fresh]
+            if not targets:
+                continue
+            boxes = perturb(gt.params[sel], rng) if noise else gt.params[sel]
+            cand = _crops(points, boxes, rng)
+            for k in targets:
+                tid = int(ids[sel[k]])
+                trials.append(SotTrial(anchors[tid], cand, k, s_index * 1_000_000 + tid))
     return trials
 
 
@@ -136,9 +164,13 @@ def score_trials(trials: list[SotTrial], scorer: str | torch.nn.Module, seed: in
 
 
 def evaluate_sot(sequences, scorer: str | torch.nn.Module, classes=CLASSES, noise: bool = False, seed: int = 0,
-                 frames: tuple[int, int] | None = None, on_sequence=None, compute: ComputePlan | None = None) -> SotResult:
-    """``scorer``: a model, or "random-choice" (a uniformly random candidate)."""
+                 frames: tuple[int, int] | None = None, on_sequence=None, compute: ComputePlan | None = None,
+                 engine: Engine = LOCAL) -> SotResult:
+    """``scorer``: a model, or "random-choice" (a uniformly random candidate). Each sequence
+    draws from its own random stream (``collect_trials(streams="sequence")``), so that
+    ``engine`` ray collects the same trials, one sequence per task; the scoring runs here."""
     if not isinstance(scorer, torch.nn.Module) and scorer != "random-choice":
         raise ConfigError(f"unknown SOT scorer {scorer!r}")
-    return score_trials(collect_trials(sequences, classes, noise, seed, frames, on_sequence), scorer, seed, compute=compute)
+    trials = collect_trials(sequences, classes, noise, seed, frames, on_sequence, streams="sequence", engine=engine)
+    return score_trials(trials, scorer, seed, compute=compute)
 

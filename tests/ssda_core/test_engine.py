@@ -82,6 +82,29 @@ def sim_dataset(tmp_path_factory):
     return write_dataset(tmp_path_factory.mktemp("sim") / "data", 4, SimConfig(frames=25), seed=3)  # tasks of about a second: the kill test sees one run
 
 
+def test_eval_sot_on_ray_collects_the_same_choices(ray_local, sim_dataset):
+    import torch
+
+    from ssda_core.data.datasets import open_dataset
+    from ssda_core.embedding.model import EmbeddingConfig, PointNetEmbedding
+    from ssda_core.embedding.sot import collect_trials, evaluate_sot
+    from ssda_core.engine import sequence_jobs
+
+    ds = open_dataset(sim_dataset)
+    ray = Engine("ray", workers=2)
+    local = collect_trials(ds.sequences(), ("Car",), True, seed=2, streams="sequence")
+    remote = collect_trials(sequence_jobs(ds, None, ray), ("Car",), True, seed=2, streams="sequence", engine=ray)
+    assert len(local) == len(remote) > 20
+    for a, b in zip(local, remote):
+        assert a.track == b.track and a.target == b.target
+        assert np.array_equal(a.anchor, b.anchor) and np.array_equal(a.candidates, b.candidates)
+    torch.manual_seed(0)
+    model = PointNetEmbedding(EmbeddingConfig(widths=(16, 32, 64)))
+    assert evaluate_sot(sequence_jobs(ds, None, ray), model, ("Car",), engine=ray) == evaluate_sot(ds.sequences(), model, ("Car",))
+    with pytest.raises(ConfigError, match="cannot be shared out"):
+        collect_trials(sequence_jobs(ds, None, ray), ("Car",), engine=ray)
+
+
 @pytest.fixture(scope="module")
 def local_shards(sim_dataset, tmp_path_factory):
     from ssda_core.data.datasets import open_dataset

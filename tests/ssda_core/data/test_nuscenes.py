@@ -166,7 +166,7 @@ def test_bad_input_names_the_file_and_the_token(nuscenes_root, tmp_path):
     anns = json.loads(path.read_text())
     anns[3]["rotation"] = [0.9, 0.0, 0.0, 0.1]
     path.write_text(json.dumps(anns))
-    with pytest.raises(SsdaError, match=rf"sample_annotation\.json {anns[3]['token']}: rotation quaternion is not unit"):
+    with pytest.raises(SsdaError, match=rf"sample_annotation\.json: {anns[3]['token']}: rotation quaternion is not unit"):
         [s.gt for s in NuScenesDataset(root).sequences()]
 
     root = _broken(nuscenes_root, tmp_path / "r")

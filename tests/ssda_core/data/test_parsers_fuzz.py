@@ -2,6 +2,7 @@
 exception (hypothesis); a valid file round-trips through the writer and the reader."""
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -168,3 +169,58 @@ def test_av2_feather_columns(tmp_path, annotations, poses, sweep):
         old.unlink()
     feather.write_feather(sweep, root / "sensors" / "lidar" / f"{stamp}.feather")
     _parses_or_typed_error(_read_av2, root)
+
+
+# A field of a nuScenes record replaced by any JSON value (or removed): the reader gives boxes or one typed error.
+JSON_VALUES = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
+                           lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=4), inner, max_size=3),
+                           max_leaves=6)
+NUSCENES_TABLES = ("sample_annotation", "sample", "sample_data", "ego_pose", "calibrated_sensor", "instance", "category", "scene")
+
+
+@pytest.fixture(scope="module")
+def tiny_nuscenes(tmp_path_factory):
+    from ssda_core.sim.nuscenes_format import write_nuscenes_dataset
+    from ssda_core.sim.world import LidarConfig, SimConfig
+
+    root = tmp_path_factory.mktemp("nus") / "sim"
+    write_nuscenes_dataset(root, 1, SimConfig(frames=6, actors=6, lidar=LidarConfig(beams=4, azimuth_steps=64)), seed=1)
+    return root
+
+
+@FUZZ
+@given(table=st.sampled_from(NUSCENES_TABLES), row=st.integers(0, 1000), field=st.integers(0, 20),
+       value=st.one_of(st.just("<removed>"), JSON_VALUES), results=st.booleans())
+def test_nuscenes_records(tiny_nuscenes, tmp_path_factory, table, row, field, value, results):
+    import json
+    import shutil
+
+    from ssda_core.data.nuscenes import NuScenesDataset
+
+    root = tmp_path_factory.mktemp("case")
+    shutil.copytree(tiny_nuscenes / "v1.0-mini", root / "v1.0-mini")
+    shutil.copytree(tiny_nuscenes / "detections", root / "detections")
+    if results:  # a box of the detector's results JSON instead of a table record
+        path = root / "detections" / "simulated.json"
+        data = json.loads(path.read_text())
+        boxes = [b for v in data["results"].values() for b in v]
+        records = boxes
+    else:
+        path = root / "v1.0-mini" / f"{table}.json"
+        data = records = json.loads(path.read_text())
+    if records:
+        rec = records[row % len(records)]
+        key = sorted(rec)[field % len(rec)]
+        if value == "<removed>":
+            del rec[key]
+        else:
+            rec[key] = value
+    path.write_text(json.dumps(data))
+
+    def read():
+        ds = NuScenesDataset(root)
+        for scene in ds.sequences():
+            scene.timestamps, scene.gt, scene.detections("simulated")
+            scene[0]
+
+    _parses_or_typed_error(lambda _: read(), root)
