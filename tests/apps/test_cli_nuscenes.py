@@ -1,5 +1,5 @@
 """The commands on a nuScenes-format dataset: the simulated world written by simulate --format
-nuscenes, tracked, scored by the devkit's own evaluation, recorded and pseudo-labelled."""
+nuscenes, tracked, scored by the devkit's own evaluation, recorded, reported and pseudo-labelled."""
 
 import json
 
@@ -55,6 +55,11 @@ def test_simulate_track_and_score_with_the_devkit(tmp_path):
     assert (tmp_path / "s.rrd").stat().st_size > 0
     r = run_cli("pseudo-label", sim, "--detections", "simulated", "--split", "mini_train", "--out", tmp_path / "pl", "--json")
     assert r.returncode == 0, r.stderr
+    r = run_cli("report", sim, "--detections", "simulated", "--split", "all", "--out", tmp_path / "r.html", "--json")
+    assert r.returncode == 0, r.stderr
+    judged = json.loads(r.stdout)
+    assert set(judged) <= {"car", "truck", "bus", "trailer", "motorcycle", "bicycle", "pedestrian", "all"}
+    assert judged["all"]["n_correct"] > 0 and (tmp_path / "r.html").stat().st_size > 0
 
 
 def test_formats_and_protocols_that_do_not_fit_are_one_line(tmp_path, kitti_root):
