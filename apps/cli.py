@@ -784,16 +784,21 @@ def experiment_paper(
     profile: str = typer.Option("quick", help="smoke (seconds, for tests), quick (at most 20 minutes on two cores), "
                                 "standard (the paper's design with 6 seeds and 100+ test tracks, at most 90 minutes on two cores) "
                                 "or full (the paper's 1024-d network and training length; meant for a GPU)."),
-    seeds: int | None = typer.Option(None, help="Seeds; the profile's default (quick 3, standard 8, full 3)."),
+    seeds: int | None = typer.Option(None, help="Seeds; the profile's default (quick 3, standard 6, full 3)."),
     device: str = DeviceOpt(),
     overwrite: bool = OverwriteOpt(),
+    engine: str = typer.Option("local", help="local, or ray: the per-sequence stages (pseudo-labels, tracking) as one Ray task "
+                               "per sequence, the same numbers; training and SOT scoring stay in this process."),
+    workers: int | None = WorkersOpt(),
+    address: str | None = AddressOpt(),
     as_json: bool = typer.Option(False, "--json", help="Print results.json instead of the tables."),
 ) -> None:
     """The paper's Tables 1-3 on the built-in world, and every claim as an effect with a 95 % interval and a verdict."""
     from ssda_core.pipelines.paper import run_paper_experiment
 
+    where = engine_of(engine, workers, address)
     results = run_paper_experiment(out, profile, seeds, log=lambda m: typer.echo(m, err=True), device=device,
-                                   overwrite=overwrite)
+                                   overwrite=overwrite, engine=where)
     if as_json:
         typer.echo(json.dumps(results, indent=1))
         return

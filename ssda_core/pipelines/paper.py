@@ -28,6 +28,7 @@ from ssda_core.embedding.model import EmbeddingConfig, PointNetEmbedding
 from ssda_core.embedding.pseudo_labels import load_pseudo_labels, write_pseudo_labels
 from ssda_core.embedding.sot import collect_trials, trial_choices
 from ssda_core.embedding.train import TrainConfig, TripletIndex, load_model, train
+from ssda_core.engine import LOCAL, Engine
 from ssda_core.errors import ConfigError
 from ssda_core.evaluation.claims import Claim, claim, signed
 from ssda_core.evaluation.judgement import association_kinds
@@ -87,11 +88,15 @@ PAPER_TABLE3_CAR = {"motion": 74.5, "motion + score": 74.3, "motion + score + ap
 
 
 def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int | None = None, classes=("Car",),
-                         log: Callable[[str], None] = print, device: str = "auto", overwrite: bool = False) -> dict:
+                         log: Callable[[str], None] = print, device: str = "auto", overwrite: bool = False,
+                         engine: Engine = LOCAL) -> dict:
     """Run a profile into ``out_dir`` (results.md, results.json, data, pseudo-labels,
     checkpoints, tracking results). Built under ``OUT.partial-*`` and renamed at the end
     (:func:`ssda_core.io.output_folder`): a non-empty ``out_dir`` is refused unless
-    ``overwrite``, and an interrupted run leaves nothing there."""
+    ``overwrite``, and an interrupted run leaves nothing there. ``engine`` ray: the per-sequence
+    stages (the three regimes' pseudo-labels, the tracking arms) run one Ray task per sequence,
+    with the same files and so the same numbers; training and the SOT choices (one random
+    stream across the test sequences) run in this process."""
     if profile not in PROFILES:
         raise ConfigError(f"--profile must be one of {', '.join(PROFILES)}, got {profile!r}")
     p = PROFILES[profile]
@@ -100,10 +105,10 @@ def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int
         raise ConfigError(f"--seeds must be at least 1, got {n_seeds}")
     compute = plan(device)
     with output_folder(out_dir, overwrite) as out:
-        return _run(out, p, profile, n_seeds, classes, log, compute)
+        return _run(out, p, profile, n_seeds, classes, log, compute, engine)
 
 
-def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, compute) -> dict:
+def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, compute, engine: Engine = LOCAL) -> dict:
     start = time.perf_counter()
     log(f"simulating {p.sequences} sequences x {p.frames} frames; the embedding runs on {compute.describe()}")
     data = write_dataset(out / "data", p.sequences, SimConfig(frames=p.frames), seed=0, overwrite=True)
@@ -111,7 +116,7 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
     shards = {}
     for regime, (source, assoc) in REGIMES.items():
         log(f"pseudo-labels: {regime} ({source} + {assoc})")
-        summary = write_pseudo_labels(ds, source, assoc, out / "pseudo" / regime, "train", classes, overwrite=True)
+        summary = write_pseudo_labels(ds, source, assoc, out / "pseudo" / regime, "train", classes, overwrite=True, engine=engine)
         shards[regime] = (summary, load_pseudo_labels(out / "pseudo" / regime)[1])
     log("collecting the SOT test choices (with and without noise)")
     tests = {False: collect_trials(ds.sequences("test"), classes, False, seed=0),
@@ -119,7 +124,7 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
     emb = EmbeddingConfig(widths=p.widths)
     # arm -> "clean" / "noise" -> one (choices,) bool array per seed: the paired data of the claims.
     choices: dict[str, dict[str, list[np.ndarray]]] = {}
-    tracking = TrackingArms(ds, out / "tracking", classes, log) if p.tracking else None
+    tracking = TrackingArms(ds, out / "tracking", classes, log, engine=engine) if p.tracking else None
 
     def record(key: str, model_or_name, seed: int) -> None:
         for noise, trials in tests.items():
@@ -224,8 +229,9 @@ class TrackingArms:
 
     METRICS = ("AMOTA", "sAMOTA", "IDS")
 
-    def __init__(self, ds, out: Path, classes, log, prefix: str = ""):
+    def __init__(self, ds, out: Path, classes, log, prefix: str = "", engine: Engine = LOCAL):
         self.ds, self.out, self.classes, self.log, self.prefix = ds, Path(out), tuple(classes), log, prefix
+        self.engine = engine
         self.test = [str(i) for i in ds.split_ids("test")]
         self.cls = self.classes[0]
         log("tracking the test split: motion only, motion + score, motion + score + appearance (scores fitted on val)")
@@ -239,7 +245,7 @@ class TrackingArms:
         """metric -> (test sequences,) values, and "pooled" -> the split's metrics."""
         folder = self.out / (self.prefix + name)
         track_dataset(self.ds, "simulated", folder, ",".join(self.test), self.classes, association_model=model, embedder=embedder,
-                      overwrite=True)
+                      overwrite=True, engine=self.engine)
         per = {m: [] for m in self.METRICS}
         for sid in self.test:
             metrics = evaluate_results(self.ds, folder, sid, self.classes).get(self.cls, {})

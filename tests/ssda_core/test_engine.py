@@ -157,3 +157,22 @@ def test_bad_engine_options_are_one_line(kitti_root, tmp_path):
     r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--out", tmp_path / "o", "--engine", "spark")
     assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "--engine must be local or ray" in r.stderr, r.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_the_experiment_on_ray_writes_what_its_stages_write_locally(ray_local, tmp_path):
+    """experiment paper --engine ray: its pseudo-labels and tracking results are the files the
+    local stages write from the same world (and so its numbers are the local engine's)."""
+    from ssda_core.data.datasets import open_dataset
+    from ssda_core.embedding.pseudo_labels import write_pseudo_labels
+    from ssda_core.pipelines.paper import REGIMES, run_paper_experiment
+    from ssda_core.pipelines.track import track_dataset
+
+    out = tmp_path / "exp"
+    results = run_paper_experiment(out, "smoke", log=lambda m: None, engine=Engine("ray", workers=2))
+    assert results["table3"] is not None
+    ds = open_dataset(out / "data")
+    for regime, (source, assoc) in REGIMES.items():
+        write_pseudo_labels(ds, source, assoc, tmp_path / regime, "train", ("Car",))
+        assert _files(tmp_path / regime) == _files(out / "pseudo" / regime), regime
+    track_dataset(ds, "simulated", tmp_path / "motion", ",".join(map(str, ds.split_ids("test"))), ("Car",))
+    assert _files(tmp_path / "motion") == _files(out / "tracking" / "motion")
