@@ -377,16 +377,43 @@ class NuScenesScene:
         return out
 
     def points(self, i: int) -> np.ndarray | None:
-        """(N, 4) float32 x, y, z, intensity of key frame ``i``'s LIDAR_TOP sweep, ego frame."""
-        sd = self._lidar(i)
-        if sd is None:
-            return None
-        raw = read_lidar(self.tables.root / sd["filename"])
-        ego_from_sensor = self._poses[i][1]
-        out = np.empty((len(raw), 4), np.float32)
-        out[:, :3] = raw[:, :3].astype(np.float64) @ ego_from_sensor[:3, :3].T + ego_from_sensor[:3, 3]
-        out[:, 3] = raw[:, 3]
-        return out
+        """(N, 4) float32 x, y, z, intensity of key frame ``i``, ego frame: its LIDAR_TOP sweep,
+        or with the dataset's ``sweeps`` > 1 that many sweeps back from it (the sweeps between
+        key frames included), each moved through its own ego pose into the key frame's ego frame,
+        points within ``min_distance`` of a sweep's sensor (in x and in y) dropped: the aggregation nuScenes
+        detectors are fed (the devkit's ``LidarPointCloud.from_file_multisweep``; a test)."""
+        return None if self._lidar(i) is None else self.sweep_points(i)[0]
+
+    def sweep_points(self, i: int, sweeps: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(points (N, 4) as :meth:`points`, time_lag (N,) seconds before the key frame)."""
+        t = self.tables
+        n = sweeps if sweeps is not None else self.dataset.sweeps
+        key = self._lidar(i)
+        if key is None:
+            raise MissingDataError(t.root, f"sample {self.samples[i]['token']}: no {LIDAR_CHANNEL} key frame")
+        ego_from_world = np.linalg.inv(self._poses[i][0])
+        sd, parts, lags = key, [], []
+        for _ in range(max(1, n)):
+            with reading(t.path("sample_data"), sd["token"]):
+                ego = t.get("ego_pose", sd.get("ego_pose_token"), f"sample_data {sd['token']}")
+                cal = t.get("calibrated_sensor", sd.get("calibrated_sensor_token"), f"sample_data {sd['token']}")
+                world_from_ego = transform(ego["rotation"], ego["translation"], f"ego_pose {ego['token']}")
+                ego_from_sensor = transform(cal["rotation"], cal["translation"], f"calibrated_sensor {cal['token']}")
+                lag = (int(key["timestamp"]) - int(sd["timestamp"])) * 1e-6
+            raw = read_lidar(t.root / sd["filename"])
+            r = self.dataset.min_distance  # the devkit's remove_close: a square about the sensor
+            raw = raw[~((np.abs(raw[:, 0]) < r) & (np.abs(raw[:, 1]) < r))]
+            m = ego_from_world @ world_from_ego @ ego_from_sensor
+            pts = np.empty((len(raw), 4), np.float32)
+            pts[:, :3] = raw[:, :3].astype(np.float64) @ m[:3, :3].T + m[:3, 3]
+            pts[:, 3] = raw[:, 3]
+            parts.append(pts)
+            lags.append(np.full(len(pts), lag))
+            prev = sd.get("prev")
+            if not prev:
+                break
+            sd = t.get("sample_data", prev, f"sample_data {sd['token']}")
+        return np.concatenate(parts), np.concatenate(lags)
 
     def __iter__(self) -> Iterator[Frame]:
         for i in range(self.num_frames):
@@ -422,8 +449,14 @@ class NuScenesDataset:
     kind = "nuscenes"
     classes: tuple[str, ...] = NUSCENES_CLASSES
 
-    def __init__(self, root: str | Path, version: str | None = None):
+    def __init__(self, root: str | Path, version: str | None = None, sweeps: int = 1, min_distance: float = 1.0):
+        """``sweeps``: LIDAR_TOP sweeps a frame's points aggregate (1: the key frame's alone;
+        nuScenes detectors take 10); ``min_distance``: points closer than this to a sweep's sensor
+        in both x and y (the ego car's own roof) are dropped, as the devkit does (1 m)."""
+        if sweeps < 1:
+            raise ConfigError(f"sweeps must be at least 1, got {sweeps}")
         self.root = Path(root)
+        self.sweeps, self.min_distance = sweeps, min_distance
         self.version = find_version(self.root, version)
         self.tables = NuScenesTables(self.root, self.version)
         self.scenes = self.tables.tables["scene"]

@@ -119,6 +119,36 @@ print(json.dumps({"boxes": boxes, "sample": sample["token"], "points": pc.points
     assert out["samples"] == sum(len(s) for s in ds.sequences())
 
 
+def test_sweeps_aggregate_as_the_devkits_multisweep(nuscenes_root):
+    """Seven sweeps asked back from a scene's second key frame (frame 5): the six there are, the
+    first key frame's among them, in its ego frame with their time lags, as the devkit's
+    LidarPointCloud.from_file_multisweep gives them from the same files."""
+    script = """
+import json, sys
+import numpy as np
+from nuscenes import NuScenes
+from nuscenes.utils.data_classes import LidarPointCloud
+from pyquaternion import Quaternion
+nusc = NuScenes(version="v1.0-mini", dataroot=sys.argv[1], verbose=False)
+scene = nusc.scene[1]
+sample = nusc.get("sample", nusc.get("sample", scene["first_sample_token"])["next"])
+pc, times = LidarPointCloud.from_file_multisweep(nusc, sample, "LIDAR_TOP", "LIDAR_TOP", nsweeps=7)
+cs = nusc.get("calibrated_sensor", nusc.get("sample_data", sample["data"]["LIDAR_TOP"])["calibrated_sensor_token"])
+pc.rotate(Quaternion(cs["rotation"]).rotation_matrix)
+pc.translate(np.array(cs["translation"]))
+pick = np.linspace(0, pc.points.shape[1] - 1, 200).astype(int)
+print(json.dumps({"n": pc.points.shape[1], "xyz": pc.points[:3, pick].T.tolist(), "lags": times[0, pick].tolist(),
+                  "pick": pick.tolist()}))
+"""
+    out = devkit(script, nuscenes_root)
+    scene = NuScenesDataset(nuscenes_root, sweeps=7).sequence(1)
+    pts, lags = scene.sweep_points(1)
+    assert len(pts) == out["n"] and np.allclose(np.unique(lags), [0.0, 0.1, 0.2, 0.3, 0.4, 0.5])
+    assert np.abs(pts[out["pick"], :3] - np.array(out["xyz"])).max() < 1e-3
+    assert np.allclose(lags[out["pick"]], out["lags"])
+    assert np.array_equal(scene[1].points, pts)  # a frame's points are the aggregate
+
+
 def test_the_devkit_tracking_evaluation_scores_the_truth_one(nuscenes_root, tmp_path):
     from ssda_core.data.boxes import Boxes
     from ssda_core.evaluation.nuscenes_eval import evaluate_nuscenes_tracking, summary_table
