@@ -545,19 +545,43 @@ RESULTS_META = {"use_camera": False, "use_lidar": True, "use_radar": False, "use
 def tracking_results(scenes: list[NuScenesScene], tracks: dict[str, Boxes]) -> dict:
     """A nuScenes tracking results object of ``tracks`` (scene name -> tracked Boxes with
     frames, track ids, scores, class names, ego frame) over every key frame of ``scenes``
-    (a key frame with no track gets an empty list, as the evaluator wants)."""
+    (a key frame with no track gets an empty list, as the evaluator wants). ``velocity``: each
+    track's global x, y velocity by differences of its centres over the key frames' timestamps
+    (central where it has both neighbours; 0 for a one-box track)."""
     results: dict[str, list[dict]] = {}
     for scene in scenes:
         boxes = tracks.get(scene.name, Boxes.empty())
+        boxes = boxes.select(np.isin(boxes.class_names, NUSCENES_CLASSES))
+        recs: list[dict | None] = [None] * len(boxes)
+        for i in np.unique(boxes.frames):
+            rows = np.nonzero(boxes.frames == i)[0]
+            pose = scene._poses[int(i)]
+            if pose is None:
+                continue
+            for k, r in zip(rows, boxes_to_records(boxes.params[rows], pose[0])):
+                recs[k] = r
+        velocity = _track_velocities(boxes, recs, scene.timestamps)
         for i, token in enumerate(scene.sample_tokens):
-            b = boxes.select(boxes.frames == i)
-            b = b.select(np.isin(b.class_names, NUSCENES_CLASSES))
-            pose = scene._poses[i]
-            recs = boxes_to_records(b.params, pose[0]) if pose is not None and len(b) else []
-            for r, tid, name, score in zip(recs, b.track_ids, b.class_names, b.scores):
-                r.update({"sample_token": token, "velocity": [0.0, 0.0], "tracking_id": str(int(tid)),
-                          "tracking_name": str(name), "tracking_score": float(score) if np.isfinite(score) else 0.0})
-            results[token] = [{"sample_token": r["sample_token"], "translation": r["translation"], "size": r["size"],
-                               "rotation": r["rotation"], "velocity": r["velocity"], "tracking_id": r["tracking_id"],
-                               "tracking_name": r["tracking_name"], "tracking_score": r["tracking_score"]} for r in recs]
+            results[token] = [
+                {"sample_token": token, "translation": recs[k]["translation"], "size": recs[k]["size"],
+                 "rotation": recs[k]["rotation"], "velocity": velocity[k], "tracking_id": str(int(boxes.track_ids[k])),
+                 "tracking_name": str(boxes.class_names[k]),
+                 "tracking_score": float(boxes.scores[k]) if np.isfinite(boxes.scores[k]) else 0.0}
+                for k in np.nonzero(boxes.frames == i)[0] if recs[k] is not None
+            ]
     return {"meta": RESULTS_META, "results": results}
+
+
+def _track_velocities(boxes: Boxes, recs: list[dict | None], timestamps: np.ndarray) -> list[list[float]]:
+    out = [[0.0, 0.0] for _ in range(len(boxes))]
+    for tid in np.unique(boxes.track_ids):
+        rows = [k for k in np.nonzero(boxes.track_ids == tid)[0] if recs[k] is not None]
+        rows.sort(key=lambda k: boxes.frames[k])
+        if len(rows) < 2:
+            continue
+        t = timestamps[boxes.frames[rows]]
+        xy = np.array([recs[k]["translation"][:2] for k in rows])
+        v = np.gradient(xy, t, axis=0)
+        for k, vk in zip(rows, v):
+            out[k] = [float(vk[0]), float(vk[1])]
+    return out

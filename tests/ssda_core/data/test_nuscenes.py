@@ -160,7 +160,11 @@ def test_the_devkit_tracking_evaluation_scores_the_truth_one(nuscenes_root, tmp_
         g = s.gt.select(s.gt.num_points > 0)  # the devkit drops truth with no LiDAR point (not the tracks)
         tracks[s.name] = Boxes(g.params, g.class_names, scores=np.ones(len(g)), track_ids=g.track_ids, frames=g.frames)
     path = tmp_path / "truth.json"
-    path.write_text(json.dumps(tracking_results(scenes, tracks)))
+    results = tracking_results(scenes, tracks)
+    path.write_text(json.dumps(results))
+    # Velocities by differences of a track's centres: a moving truth object's speed.
+    speeds = [np.hypot(*b["velocity"]) for boxes in results["results"].values() for b in boxes]
+    assert all(np.isfinite(speeds)) and max(speeds) > 1.0
     try:
         table = summary_table(evaluate_nuscenes_tracking(ds, path, "mini_val"))
     except SsdaError as e:
