@@ -250,6 +250,8 @@ class NuScenesScene:
         """The scene's samples in time order (following ``next`` from ``first_sample_token``)."""
         t = self.tables
         out, token, seen = [], self.scene.get("first_sample_token"), set()
+        if not token:
+            raise DataFormatError(t.path("scene"), f"{self.scene['token']}: scene {self.name} has no first_sample_token")
         while token:
             if not isinstance(token, str):
                 raise DataFormatError(t.path("sample"), f"scene {self.name}: sample token {token!r} is not a string")
@@ -460,6 +462,10 @@ class NuScenesDataset:
         self.version = find_version(self.root, version)
         self.tables = NuScenesTables(self.root, self.version)
         self.scenes = self.tables.tables["scene"]
+        for sc in self.scenes:
+            if not isinstance(sc.get("name"), str):
+                raise DataFormatError(self.tables.path("scene"), f"{sc['token']}: the scene's name must be a string")
+        self.scene_index = {sc["name"]: i for i, sc in enumerate(self.scenes)}
         self.sequence_ids: tuple[int, ...] = tuple(range(len(self.scenes)))
         det_root = self.root / "detections"
         self.detection_sources: tuple[str, ...] = (
@@ -484,7 +490,7 @@ class NuScenesDataset:
 
     def sequence(self, sequence_id: int | str) -> NuScenesScene:
         text = str(sequence_id).strip()
-        names = {s.get("name"): i for i, s in enumerate(self.scenes)}
+        names = self.scene_index
         if text in names:
             sid = names[text]
         elif text.isdigit() and int(text) in self.sequence_ids:
@@ -508,7 +514,7 @@ class NuScenesDataset:
         path = self.root / "splits.json"
         if path.is_file():
             data = read_json(path)
-            names = {s.get("name"): i for i, s in enumerate(self.scenes)}
+            names = self.scene_index
             if not isinstance(data, dict):
                 raise DataFormatError(path, "expected an object of split name -> list of scene names")
             for split, members in data.items():

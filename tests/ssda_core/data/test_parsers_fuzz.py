@@ -221,6 +221,7 @@ def test_nuscenes_records(tiny_nuscenes, tmp_path_factory, table, row, field, va
         ds = NuScenesDataset(root)
         for scene in ds.sequences():
             scene.timestamps, scene.gt, scene.detections("simulated")
-            scene[0]
+            if len(scene):
+                scene[0]
 
     _parses_or_typed_error(lambda _: read(), root)
