@@ -586,16 +586,6 @@ def track(
          f"for {len(sequences)} sequences to {out}")
 
 
-def frame_period(sequences) -> float:
-    """The median time between frames (KITTI 0.1 s; nuScenes key frames 0.5 s): what the fitted
-    velocity variances are per."""
-    import numpy as np
-
-    steps = np.concatenate([np.diff(s.timestamps) for s in sequences] or [np.zeros(0)])
-    steps = steps[steps > 0]
-    return float(np.median(steps)) if len(steps) else 0.1
-
-
 @app.command("fit-covariance")
 def fit_covariance(
     dataset: Path = DatasetArg,
@@ -609,6 +599,7 @@ def fit_covariance(
     as_json: bool = JsonOpt(),
 ) -> None:
     """Estimate the tracker's per-class P0, Q, R from ground truth and detections (Chiu et al.)."""
+    from ssda_core.data.base import frame_period
     from ssda_core.data.datasets import open_dataset
     from ssda_core.engine import sequence_jobs
     from ssda_core.io import write_text_atomic

@@ -35,6 +35,16 @@ class ConfigError(SsdaError):
     """A parameter or option has an impossible or unknown value."""
 
 
+def last_error_line(text: str) -> str:
+    """The line of another process's output (or a wrapped exception's text) that names its error:
+    the last one mentioning an error, else the last line."""
+    lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip()]
+    for ln in reversed(lines):
+        if "Error" in ln or "error" in ln:
+            return ln
+    return lines[-1] if lines else "no output"
+
+
 class EngineError(Exception):
     """Work on another process or machine failed past its retries (a Ray worker killed, a
     node lost). Not bad input: the CLI prints the one line and exits 1."""

@@ -17,8 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ssda_core.data.base import Frame, resolve_split
+from ssda_core.data.base import Frame, resolve_split, rows_by_frame
 from ssda_core.data.boxes import Boxes
+from ssda_core.data.geometry import quaternion_rotation
 from ssda_core.errors import DataFormatError, MissingDataError
 
 AV2_CLASS_MAP = {
@@ -125,8 +126,7 @@ class Av2Sequence:
             frames=frames,
             num_points=col["num_interior_pts"].astype(np.int64),
         )
-        self._order = np.argsort(frames, kind="stable")
-        self._starts = np.searchsorted(frames[self._order], np.arange(len(self.timestamps_ns) + 1))
+        self._rows = rows_by_frame(frames, len(self.timestamps_ns))
 
     @property
     def num_frames(self) -> int:
@@ -189,7 +189,7 @@ class Av2Sequence:
     def __getitem__(self, index: int) -> Frame:
         if not 0 <= index < self.num_frames:
             raise IndexError(f"sequence {self.name} has frames 0..{self.num_frames - 1}, not {index}")
-        rows = self._order[self._starts[index]:self._starts[index + 1]]
+        rows = self._rows[index]
         path = self.lidar_files.get(index)
         poses = self.ego_poses
         return Frame(
@@ -208,16 +208,8 @@ def _pose(q: np.ndarray, t: np.ndarray) -> np.ndarray:
     norm = float(np.linalg.norm(q))
     if not (np.isfinite(norm) and norm > 0 and np.all(np.isfinite(t))):
         return np.full((4, 4), np.nan)
-    w, x, y, z = q / norm
-    r = np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
     out = np.eye(4)
-    out[:3, :3] = r
+    out[:3, :3] = quaternion_rotation(q)
     out[:3, 3] = t
     return out
 

@@ -71,6 +71,22 @@ def resolve_split(split: str | None, splits: dict[str, tuple[int, ...]], ids: tu
     raise ConfigError(f"{where}: unknown split {split!r}; known: {', '.join(sorted(splits))}, or a comma list of sequence ids")
 
 
+def frame_period(sequences) -> float:
+    """The median time between frames of ``sequences`` (KITTI 0.1 s; nuScenes key frames 0.5 s):
+    what per-step motion variances are fitted per. FRAME_PERIOD_S without two frames."""
+    steps = np.concatenate([np.diff(s.timestamps) for s in sequences] or [np.zeros(0)])
+    steps = steps[steps > 0]
+    return float(np.median(steps)) if len(steps) else FRAME_PERIOD_S
+
+
+def rows_by_frame(frames: np.ndarray, num_frames: int) -> list[np.ndarray]:
+    """The row indices of each frame 0..num_frames-1 in a table's ``frames`` column (in table
+    order), from one sort: what a sequence selects a frame's boxes by."""
+    order = np.argsort(frames, kind="stable")
+    starts = np.searchsorted(frames[order], np.arange(num_frames + 1))
+    return [order[starts[i]:starts[i + 1]] for i in range(num_frames)]
+
+
 def frame_detections(frame, source: str, classes=CLASSES) -> Boxes:
     """A frame's detections of ``source`` (of ``classes``); "gt": its truth boxes, score 1."""
     if source == "gt":

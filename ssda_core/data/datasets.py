@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ssda_core.data.base import FRAME_PERIOD_S, Frame, Sequence, resolve_split  # noqa: F401 (Sequence: public here too)
+from ssda_core.data.base import FRAME_PERIOD_S, Frame, Sequence, resolve_split, rows_by_frame  # noqa: F401 (Sequence: public here too)
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.kitti import (
     Calibration,
@@ -178,27 +178,17 @@ class KittiSequence:
             yield self[i]
 
     @cached_property
-    def _frame_index(self) -> dict[str, dict[int, np.ndarray]]:
+    def _frame_index(self) -> dict[str, list[np.ndarray]]:
         """Row indices per frame of the GT and each detection table (computed once, O(N))."""
-        out: dict[str, dict[int, np.ndarray]] = {}
         tables = {"__gt__": self.gt} | {s: self.detections(s) for s in self._sources}
-        for key, boxes in tables.items():
-            if boxes is None:
-                continue
-            order = np.argsort(boxes.frames, kind="stable")
-            frames = boxes.frames[order]
-            uniq, starts = np.unique(frames, return_index=True)
-            ends = np.r_[starts[1:], len(frames)]
-            out[key] = {int(f): order[s:e] for f, s, e in zip(uniq, starts, ends)}
-        return out
+        return {key: rows_by_frame(boxes.frames, self.num_frames) for key, boxes in tables.items() if boxes is not None}
 
     def __getitem__(self, index: int) -> Frame:
         if not 0 <= index < self.num_frames:
             raise IndexError(f"sequence {self.name} has frames 0..{self.num_frames - 1}, not {index}")
-        empty = np.zeros(0, dtype=np.int64)
         idx = self._frame_index
-        gt = self.gt.select(idx["__gt__"].get(index, empty)) if self.gt is not None else None
-        dets = {s: self.detections(s).select(idx[s].get(index, empty)) for s in self._sources}
+        gt = self.gt.select(idx["__gt__"][index]) if self.gt is not None else None
+        dets = {s: self.detections(s).select(idx[s][index]) for s in self._sources}
         dc_frames, dc_boxes = self._dontcare
         files = self._velodyne_files
         path = self.velodyne_dir / f"{index:06d}.bin"

@@ -27,6 +27,16 @@ def fold_angle_half_pi(angle: np.ndarray | float) -> np.ndarray | float:
     return (np.asarray(angle) + np.pi / 2.0) % np.pi - np.pi / 2.0
 
 
+def quaternion_rotation(q) -> np.ndarray:
+    """(3, 3) rotation of a quaternion [w, x, y, z] (normalised first; it must have a direction)."""
+    w, x, y, z = np.asarray(q, dtype=np.float64).reshape(4) / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
 def rotation_z(yaw: np.ndarray) -> np.ndarray:
     """Rotation matrices about +z. yaw (...,) -> (..., 3, 3)."""
     yaw = np.asarray(yaw, dtype=np.float64)

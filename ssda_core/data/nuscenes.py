@@ -30,8 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ssda_core.data.base import Frame, resolve_split
+from ssda_core.data.base import Frame, resolve_split, rows_by_frame
 from ssda_core.data.boxes import Boxes
+from ssda_core.data.geometry import quaternion_rotation
 from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
 from ssda_core.io import read_json
 
@@ -78,20 +79,15 @@ def reading(path: Path, what: str):
         raise DataFormatError(path, f"{what}: {e}") from None
 
 
-def quaternion_matrix(q, where: str) -> np.ndarray:
-    """(3, 3) rotation of a unit quaternion [w, x, y, z]; a non-unit one is an error naming ``where``."""
+def quaternion_matrix(q) -> np.ndarray:
+    """(3, 3) rotation of a unit quaternion [w, x, y, z]; another is a ValueError (see :func:`reading`)."""
     q = np.asarray(q, dtype=np.float64).reshape(-1)
     if q.shape != (4,) or not np.all(np.isfinite(q)):
-        raise ValueError(f"{where}{': ' if where else ''}rotation must be 4 finite numbers [w, x, y, z]")
+        raise ValueError("rotation must be 4 finite numbers [w, x, y, z]")
     norm = float(np.linalg.norm(q))
     if abs(norm - 1.0) > QUATERNION_TOLERANCE:
-        raise ValueError(f"{where}{': ' if where else ''}rotation quaternion is not unit (norm {norm:.6g})")
-    w, x, y, z = q / norm
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+        raise ValueError(f"rotation quaternion is not unit (norm {norm:.6g})")
+    return quaternion_rotation(q)
 
 
 def yaw_quaternion(yaw: float) -> list[float]:
@@ -99,13 +95,13 @@ def yaw_quaternion(yaw: float) -> list[float]:
     return [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
 
 
-def transform(rotation, translation, where: str) -> np.ndarray:
+def transform(rotation, translation) -> np.ndarray:
     """(4, 4) of a record's ``rotation`` (quaternion) and ``translation``."""
     t = np.asarray(translation, dtype=np.float64).reshape(-1)
     if t.shape != (3,) or not np.all(np.isfinite(t)):
-        raise ValueError(f"{where}{': ' if where else ''}translation must be 3 finite numbers")
+        raise ValueError("translation must be 3 finite numbers")
     out = np.eye(4)
-    out[:3, :3] = quaternion_matrix(rotation, where)
+    out[:3, :3] = quaternion_matrix(rotation)
     out[:3, 3] = t
     return out
 
@@ -118,7 +114,7 @@ def records_to_boxes(records: list[dict], ego_from_world: np.ndarray, path: Path
     for k, r in enumerate(records):
         at = str(r.get("token") or label) if isinstance(r, dict) else label
         with reading(path, at):
-            pose = transform(r["rotation"], r["translation"], "")
+            pose = transform(r["rotation"], r["translation"])
             size = np.asarray(r["size"], dtype=np.float64).reshape(-1)
             if size.shape != (3,) or not np.all(np.isfinite(size)) or np.any(size <= 0):
                 raise ValueError("size must be 3 positive numbers [w, l, h]")
@@ -287,20 +283,18 @@ class NuScenesScene:
     @cached_property
     def _poses(self) -> list[tuple[np.ndarray, np.ndarray] | None]:
         """Per key frame: (world-from-ego, ego-from-sensor) of its LIDAR_TOP sweep, or None."""
-        t, out = self.tables, []
-        for i in range(self.num_frames):
-            sd = self._lidar(i)
-            if sd is None:
-                out.append(None)
-                continue
-            ego = t.get("ego_pose", sd.get("ego_pose_token"), f"sample_data {sd['token']}")
-            cal = t.get("calibrated_sensor", sd.get("calibrated_sensor_token"), f"sample_data {sd['token']}")
-            with reading(t.path("ego_pose"), str(ego["token"])):
-                world_from_ego = transform(ego["rotation"], ego["translation"], "")
-            with reading(t.path("calibrated_sensor"), str(cal["token"])):
-                ego_from_sensor = transform(cal["rotation"], cal["translation"], "")
-            out.append((world_from_ego, ego_from_sensor))
-        return out
+        return [None if (sd := self._lidar(i)) is None else self._sweep_pose(sd) for i in range(self.num_frames)]
+
+    def _sweep_pose(self, sd: dict) -> tuple[np.ndarray, np.ndarray]:
+        """(world-from-ego, ego-from-sensor) of the sample_data record ``sd``."""
+        t = self.tables
+        ego = t.get("ego_pose", sd.get("ego_pose_token"), f"sample_data {sd['token']}")
+        cal = t.get("calibrated_sensor", sd.get("calibrated_sensor_token"), f"sample_data {sd['token']}")
+        with reading(t.path("ego_pose"), str(ego["token"])):
+            world_from_ego = transform(ego["rotation"], ego["translation"])
+        with reading(t.path("calibrated_sensor"), str(cal["token"])):
+            ego_from_sensor = transform(cal["rotation"], cal["translation"])
+        return world_from_ego, ego_from_sensor
 
     @property
     def ego_poses(self) -> np.ndarray:
@@ -370,13 +364,8 @@ class NuScenesScene:
 
     @cached_property
     def _frame_rows(self) -> dict[str, list[np.ndarray]]:
-        out = {}
         tables = {"__gt__": self.gt} | {s: self.detections(s) for s in self.detection_sources}
-        for key, boxes in tables.items():
-            order = np.argsort(boxes.frames, kind="stable")
-            starts = np.searchsorted(boxes.frames[order], np.arange(self.num_frames + 1))
-            out[key] = [order[starts[i]:starts[i + 1]] for i in range(self.num_frames)]
-        return out
+        return {key: rows_by_frame(boxes.frames, self.num_frames) for key, boxes in tables.items()}
 
     def points(self, i: int) -> np.ndarray | None:
         """(N, 4) float32 x, y, z, intensity of key frame ``i``, ego frame: its LIDAR_TOP sweep,
@@ -396,11 +385,8 @@ class NuScenesScene:
         ego_from_world = np.linalg.inv(self._poses[i][0])
         sd, parts, lags = key, [], []
         for _ in range(max(1, n)):
+            world_from_ego, ego_from_sensor = self._sweep_pose(sd)
             with reading(t.path("sample_data"), sd["token"]):
-                ego = t.get("ego_pose", sd.get("ego_pose_token"), f"sample_data {sd['token']}")
-                cal = t.get("calibrated_sensor", sd.get("calibrated_sensor_token"), f"sample_data {sd['token']}")
-                world_from_ego = transform(ego["rotation"], ego["translation"], f"ego_pose {ego['token']}")
-                ego_from_sensor = transform(cal["rotation"], cal["translation"], f"calibrated_sensor {cal['token']}")
                 lag = (int(key["timestamp"]) - int(sd["timestamp"])) * 1e-6
             raw = read_lidar(t.root / sd["filename"])
             r = self.dataset.min_distance  # the devkit's remove_close: a square about the sensor
@@ -485,7 +471,7 @@ class NuScenesDataset:
         if source not in self.detection_sources:
             raise ConfigError(f"{self.root}: no detection source {source!r}; available: {', '.join(self.detection_sources) or 'none'}")
         if source not in self._results:
-            self._results[source] = read_results(self.detection_path(source))
+            self._results[source] = read_results(self.detection_path(source))["results"]
         return self._results[source]
 
     def sequence(self, sequence_id: int | str) -> NuScenesScene:
@@ -533,8 +519,9 @@ class NuScenesDataset:
 
 # ---------------------------------------------------------------- results JSON
 
-def read_results(path: str | Path) -> dict[str, list[dict]]:
-    """A nuScenes detection or tracking results JSON -> sample token -> its box records."""
+def read_results(path: str | Path) -> dict:
+    """A nuScenes detection or tracking results JSON, checked: ``{"meta": {...}, "results":
+    {sample token: [box records]}}``."""
     path = Path(path)
     data = read_json(path, "results file not found")
     if not isinstance(data, dict) or not isinstance(data.get("results"), dict):
@@ -542,7 +529,7 @@ def read_results(path: str | Path) -> dict[str, list[dict]]:
     for token, boxes in data["results"].items():
         if not isinstance(boxes, list) or not all(isinstance(b, dict) for b in boxes):
             raise DataFormatError(path, f"results[{token!r}] must be a list of box objects")
-    return data["results"]
+    return data
 
 
 RESULTS_META = {"use_camera": False, "use_lidar": True, "use_radar": False, "use_map": False, "use_external": False}

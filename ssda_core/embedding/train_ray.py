@@ -22,7 +22,7 @@ from pathlib import Path
 
 from ssda_core.embedding.train import Worker
 from ssda_core.engine import Engine, ensure_ray
-from ssda_core.errors import ConfigError, EngineError
+from ssda_core.errors import ConfigError, EngineError, last_error_line
 
 
 class RayWorker(Worker):
@@ -110,17 +110,9 @@ def train_on_ray(pseudo: str | Path, out: str | Path, config, engine: Engine, re
     try:
         trainer.fit()
     except Exception as e:  # a worker's error comes back wrapped; its last line says what it was
-        raise EngineError(f"train --engine ray failed: {_cause(e)}") from None
+        raise EngineError(f"train --engine ray failed: {last_error_line(str(e) or type(e).__name__)}") from None
     finally:
         shutil.rmtree(storage, ignore_errors=True)
     from ssda_core.embedding.train import load_checkpoint
 
     return list(load_checkpoint(out)["losses"])  # worker 0's checkpoint: Ray keeps no metrics without a Ray checkpoint
-
-
-def _cause(error: BaseException) -> str:
-    text = str(error).strip().splitlines()
-    for line in reversed(text):
-        if "Error" in line:
-            return line.strip()
-    return text[-1].strip() if text else type(error).__name__

@@ -18,7 +18,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from ssda_core.errors import ConfigError, SsdaError
+from ssda_core.errors import ConfigError, SsdaError, last_error_line
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 DEVKIT_ENV = PROJECT_ROOT / ".venv-nuscenes"
@@ -47,7 +47,7 @@ def devkit_split_scenes(eval_set: str) -> list[str]:
               "splits = create_splits_scenes()\nprint(json.dumps(splits.get(sys.argv[1])))")
     proc = run_devkit(["-c", script, eval_set])
     if proc.returncode != 0:
-        raise SsdaError(f"the nuScenes devkit failed to list its splits: {_last_error(proc.stderr)}")
+        raise SsdaError(f"the nuScenes devkit failed to list its splits: {last_error_line(proc.stderr)}")
     names = json.loads(proc.stdout)
     if names is None:
         raise ConfigError(f"--split {eval_set!r} is not a split the nuScenes devkit knows (val, train, test, mini_val, mini_train...)")
@@ -65,7 +65,8 @@ def evaluate_nuscenes_tracking(dataset, results: str | Path, eval_set: str, outp
     from ssda_core.data.nuscenes import read_results
 
     results = Path(results)
-    boxes = read_results(results)
+    data = read_results(results)
+    boxes = data["results"]
     wanted = set(devkit_split_scenes(eval_set))
     scenes = [s for s in dataset.sequences() if s.name in wanted]
     if not scenes:
@@ -80,23 +81,13 @@ def evaluate_nuscenes_tracking(dataset, results: str | Path, eval_set: str, outp
     with tempfile.TemporaryDirectory(prefix="ssda-nuscenes-eval-") as tmp:
         out = Path(output_dir) if output_dir is not None else Path(tmp) / "metrics"
         subset = Path(tmp) / "results.json"
-        meta = json.loads(results.read_text()).get("meta", {})
-        subset.write_text(json.dumps({"meta": meta, "results": keep}))
+        subset.write_text(json.dumps({"meta": data.get("meta", {}), "results": keep}))
         proc = run_devkit(["-m", "nuscenes.eval.tracking.evaluate", str(subset), "--output_dir", str(out),
                            "--eval_set", eval_set, "--dataroot", str(dataset.root), "--version", dataset.version,
                            "--render_curves", "0", "--verbose", "0"])
         if proc.returncode != 0:
-            raise SsdaError(f"{results}: the nuScenes devkit's TrackingEval failed: {_last_error(proc.stderr)}")
+            raise SsdaError(f"{results}: the nuScenes devkit's TrackingEval failed: {last_error_line(proc.stderr)}")
         return json.loads((out / "metrics_summary.json").read_text())
-
-
-def _last_error(stderr: str) -> str:
-    """The devkit's exception line (an AssertionError's message says what is wrong)."""
-    lines = [ln.strip() for ln in stderr.strip().splitlines() if ln.strip()]
-    for ln in reversed(lines):
-        if "Error" in ln or "error" in ln:
-            return ln
-    return lines[-1] if lines else "no output"
 
 
 def summary_table(summary: dict) -> dict[str, dict[str, float]]:

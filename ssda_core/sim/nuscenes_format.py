@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ssda_core.data.boxes import Boxes
-from ssda_core.data.nuscenes import TABLES, boxes_to_records, yaw_quaternion
+from ssda_core.data.nuscenes import RESULTS_META, TABLES, boxes_to_records, yaw_quaternion
 from ssda_core.errors import ConfigError
 from ssda_core.io import output_folder
 from ssda_core.sim.world import DETECTION_SOURCE, SimConfig, SimulatedSequence, split_ids
@@ -165,8 +165,7 @@ def write_nuscenes_dataset(out, sequences: int, config: SimConfig = SimConfig(),
                                "name": scene_name, "description": f"ssda simulate, seed {seed}, sequence {sid}"})
         for name in TABLES:
             (tmp / VERSION / f"{name}.json").write_text(json.dumps(t[name], indent=0) + "\n")
-        meta = {"use_camera": False, "use_lidar": True, "use_radar": False, "use_map": False, "use_external": False}
-        (tmp / "detections" / f"{DETECTION_SOURCE}.json").write_text(json.dumps({"meta": meta, "results": detections}) + "\n")
+        (tmp / "detections" / f"{DETECTION_SOURCE}.json").write_text(json.dumps({"meta": RESULTS_META, "results": detections}) + "\n")
         ours = split_ids(sequences)
         splits = {k: [names[i] for i in v] for k, v in ours.items()}
         splits["mini_train"] = [n for n in names if n in MINI_TRAIN]
