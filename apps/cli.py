@@ -65,6 +65,11 @@ def engine_of(kind: str, workers: int | None, address: str | None):
     return Engine(kind, workers, address)
 
 
+def SweepsOpt():  # noqa: N802
+    return typer.Option(1, "--sweeps", min=1, help="LiDAR sweeps a frame's points aggregate (nuScenes: the key frame's LIDAR_TOP sweep "
+                        "and the ones before it, motion-compensated, as nuScenes detectors take 10; KITTI and AV2 frames are one sweep).")
+
+
 def JsonOpt():  # noqa: N802
     return typer.Option(False, "--json", help="Print the result as one JSON object (for scripts) instead of a line.")
 
@@ -342,6 +347,7 @@ def sequence(
     spawn: bool = typer.Option(False, "--spawn", help="Start the Rerun viewer and stream the recording into it live, as the file is written (needs a display)."),
     device: str = DeviceOpt(),
     as_json: bool = JsonOpt(),
+    sweeps: int = SweepsOpt(),
 ) -> None:
     """Track a sequence and write a Rerun recording to debug it frame by frame."""
     import os
@@ -369,6 +375,8 @@ def sequence(
         from ssda_core.tracking.tracker import LearnedAssociation
 
         learned = LearnedAssociation(*_association_options(association, checkpoint, device))
+    if dataset is None and sweeps != 1:
+        fail(f"--sweeps {sweeps}: the built-in simulated sequence has one sweep a frame (--sweeps is for a nuScenes DATASET)")
     if dataset is None:
         from ssda_core.sim.world import SimConfig, SimulatedSequence
 
@@ -377,7 +385,7 @@ def sequence(
         if source not in ("simulated", "gt"):
             fail(f"the built-in sequence has detections 'simulated' (or gt), not {source!r}")
     else:
-        ds = open_dataset(dataset)
+        ds = open_dataset(dataset, sweeps=sweeps)
         s = ds.sequence(seq if seq is not None else ds.sequence_ids[0])
         name = ds.name
         source = detections or (ds.detection_sources[0] if ds.detection_sources else "gt")
@@ -460,6 +468,7 @@ def view(
     frame: int = typer.Option(0, help="With --screenshot: which frame (an index into --frames, from 0)."),
     width: int = typer.Option(1280, help="Window width in pixels (the 3D view is this minus the 330-pixel panel)."),
     height: int = typer.Option(800, help="Window height in pixels."),
+    sweeps: int = SweepsOpt(),
 ) -> None:
     """Open a native Open3D window on a sequence: frame slider, play / pause, layer toggles (points, truth,
     detections, tracks, errors), and each track's id, AC history and judgement (pick it in the list). Needs a
@@ -473,12 +482,14 @@ def view(
              "or record it: ssda-viz sequence ...")
     if width <= 330 + 64 or height < 64:
         fail(f"--width must be more than {330 + 64} and --height at least 64 pixels")
+    if dataset is None and sweeps != 1:
+        fail(f"--sweeps {sweeps}: the built-in simulated sequence has one sweep a frame (--sweeps is for a nuScenes DATASET)")
     if dataset is None:
         from ssda_core.sim.world import SimConfig, SimulatedSequence
 
         s, source = SimulatedSequence(SimConfig(frames=sim_length(sim_frames, frames)), seed=0), detections or "simulated"
     else:
-        ds = open_dataset(dataset)
+        ds = open_dataset(dataset, sweeps=sweeps)
         s = ds.sequence(seq if seq is not None else ds.sequence_ids[0])
         source = detections or (ds.detection_sources[0] if ds.detection_sources else "gt")
         require_source(ds, dataset, source)
@@ -555,6 +566,7 @@ def track(
     workers: int | None = WorkersOpt(),
     address: str | None = AddressOpt(),
     as_json: bool = JsonOpt(),
+    sweeps: int = SweepsOpt(),
 ) -> None:
     """Track detections with the probabilistic Kalman tracker; write KITTI (or nuScenes) results and association records."""
     from ssda_core.data.datasets import open_dataset
@@ -562,7 +574,7 @@ def track(
 
     if scores not in SCORE_MODES:
         fail(f"--scores must be {' or '.join(SCORE_MODES)}, got {scores!r}")
-    ds = open_dataset(dataset)
+    ds = open_dataset(dataset, sweeps=sweeps)
     require_source(ds, dataset, detections)
     native = "nuscenes" if ds.kind == "nuscenes" else "kitti"
     if fmt is not None and fmt not in ("kitti", "nuscenes"):
@@ -637,6 +649,7 @@ def pseudo_label(
     workers: int | None = WorkersOpt(),
     address: str | None = AddressOpt(),
     as_json: bool = JsonOpt(),
+    sweeps: int = SweepsOpt(),
 ) -> None:
     """Make pseudo-labels: tracks, per-frame association confidences and aligned crops, one shard per sequence."""
     from ssda_core.data.datasets import open_dataset
@@ -644,7 +657,7 @@ def pseudo_label(
 
     where = engine_of(engine, workers, address)
     check_options(associations, crop_box)
-    ds = open_dataset(dataset)
+    ds = open_dataset(dataset, sweeps=sweeps)
     require_source(ds, dataset, detections)
     split = pick_split(ds, split, "train")
     seqs = ds.sequences(split)
@@ -737,6 +750,7 @@ def eval_sot(
     engine: str = EngineOpt(),
     workers: int | None = WorkersOpt(),
     address: str | None = AddressOpt(),
+    sweeps: int = SweepsOpt(),
 ) -> None:
     """Single-object association accuracy of an embedding on ground-truth tracks."""
     import torch
@@ -754,7 +768,7 @@ def eval_sot(
         scorer = PointNetEmbedding()
     else:
         scorer = load_model(checkpoint)  # before the dataset: a bad checkpoint fails fast
-    ds = open_dataset(dataset)
+    ds = open_dataset(dataset, sweeps=sweeps)
     split = pick_split(ds, split, "val")
     seqs = ds.sequences(split)
     rng = None
@@ -840,12 +854,13 @@ def fit_association_cmd(
     classes: str | None = ClassesOpt(),
     device: str = DeviceOpt(),
     as_json: bool = JsonOpt(),
+    sweeps: int = SweepsOpt(),
 ) -> None:
     """Fit the logistic association score on (m, a, d, log m, log a, log d) from a labelled split."""
     from ssda_core.data.datasets import open_dataset
     from ssda_core.embedding.association import crop_embedder, fit_association, save_model
 
-    ds = open_dataset(dataset)
+    ds = open_dataset(dataset, sweeps=sweeps)
     require_source(ds, dataset, detections)
     embedder = None
     if checkpoint is not None:

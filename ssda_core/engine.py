@@ -61,15 +61,16 @@ class SequenceSource:
 
 @dataclass(frozen=True)
 class SequenceRef(SequenceSource):
-    """A sequence by its dataset folder and id."""
+    """A sequence by its dataset folder and id (and the sweeps a frame aggregates: nuScenes)."""
 
     root: str
     sequence_id: int
+    sweeps: int = 1
 
     def open(self):
         from ssda_core.data.datasets import open_dataset
 
-        return open_dataset(self.root).sequence(self.sequence_id)
+        return open_dataset(self.root, sweeps=self.sweeps).sequence(self.sequence_id)
 
 
 def sequence_jobs(dataset, split, engine: Engine) -> list:
@@ -85,7 +86,8 @@ def sequence_jobs(dataset, split, engine: Engine) -> list:
     sequences = dataset.sequences(split)
     if engine.kind == "local":
         return sequences
-    return [SequenceRef(str(dataset.root), int(s.sequence_id)) for s in sequences]
+    sweeps = getattr(dataset, "sweeps", 1)
+    return [SequenceRef(str(dataset.root), int(s.sequence_id), sweeps) for s in sequences]
 
 
 def resolve_sequence(item):

@@ -322,17 +322,21 @@ def _format_ids(ids: tuple[int, ...]) -> str:
     return ", ".join(str(i) for i in ids)
 
 
-def open_dataset(path: str | Path):
-    """Open a dataset folder: the KITTI tracking layout, the Argoverse 2 sample layout, or nuScenes."""
+def open_dataset(path: str | Path, sweeps: int = 1):
+    """Open a dataset folder: the KITTI tracking layout, the Argoverse 2 sample layout, or nuScenes.
+    ``sweeps``: LiDAR sweeps a frame's points aggregate (nuScenes only: its key frame's sweep and
+    the ones before it, as nuScenes detectors take 10; a KITTI or AV2 frame is one sweep)."""
     path = Path(path)
     if not path.exists():
         raise MissingDataError(path, "dataset folder not found")
+    from ssda_core.data.nuscenes import NuScenesDataset, is_nuscenes
+
+    if is_nuscenes(path):
+        return NuScenesDataset(path, sweeps=sweeps)
+    if sweeps != 1:
+        raise ConfigError(f"--sweeps {sweeps}: {path} is not a nuScenes dataset, and its frames are one sweep each")
     if (path / "annotations.feather").is_file():
         from ssda_core.data.av2 import Av2Dataset
 
         return Av2Dataset(path)
-    from ssda_core.data.nuscenes import NuScenesDataset, is_nuscenes
-
-    if is_nuscenes(path):
-        return NuScenesDataset(path)
     return KittiTrackingDataset(path)

@@ -312,7 +312,7 @@ def _write_shards(dataset, source, associations, out_dir: Path, split, classes, 
     from ssda_core.engine import LOCAL, map_sequences, sequence_jobs
 
     engine = engine or LOCAL
-    summary = {"source": source, "associations": associations, "min_points": min_points, "min_score": min_score,
+    summary = {"source": source, "associations": associations, "sweeps": getattr(dataset, "sweeps", 1), "min_points": min_points, "min_score": min_score,
                "crop_box": resolve_crop_box(crop_box, source), "fill_gaps": fill_gaps, "fill_min_track_score": fill_min_track_score, "classes": list(classes), "shards": []}
     jobs = [(item, source, associations, classes, config, min_score, crop_box, fill_gaps, fill_min_track_score)
             for item in sequence_jobs(dataset, split, engine)]

@@ -17,6 +17,7 @@ def _devkit_or_skip():
         pytest.skip(str(e))
 
 
+@pytest.mark.slow
 def test_simulate_track_and_score_with_the_devkit(tmp_path):
     _devkit_or_skip()
     sim = tmp_path / "sim"
@@ -55,6 +56,13 @@ def test_simulate_track_and_score_with_the_devkit(tmp_path):
     assert (tmp_path / "s.rrd").stat().st_size > 0
     r = run_cli("pseudo-label", sim, "--detections", "simulated", "--split", "mini_train", "--out", tmp_path / "pl", "--json")
     assert r.returncode == 0, r.stderr
+    r = run_cli("pseudo-label", sim, "--detections", "simulated", "--split", "mini_train", "--out", tmp_path / "pl3", "--sweeps", 3)
+    assert r.returncode == 0, r.stderr
+    from ssda_core.embedding.pseudo_labels import load_pseudo_labels
+
+    (one, one_shards), (three, three_shards) = load_pseudo_labels(tmp_path / "pl"), load_pseudo_labels(tmp_path / "pl3")
+    assert one["sweeps"] == 1 and three["sweeps"] == 3
+    assert sum(s["n_raw"].sum() for s in three_shards) > 1.5 * sum(s["n_raw"].sum() for s in one_shards)  # 3 sweeps' points in each box
     r = run_cli("report", sim, "--detections", "simulated", "--split", "all", "--out", tmp_path / "r.html", "--json")
     assert r.returncode == 0, r.stderr
     judged = json.loads(r.stdout)
@@ -70,5 +78,8 @@ def test_formats_and_protocols_that_do_not_fit_are_one_line(tmp_path, kitti_root
     assert r.returncode == 2 and "written as kitti" in r.stderr
     r = run_cli("eval", "mot", kitti_root, "--results", tmp_path, "--protocol", "nuscenes")
     assert r.returncode == 2 and "needs a nuscenes dataset" in r.stderr
+    r = run_cli("pseudo-label", kitti_root, "--detections", "pointrcnn", "--out", tmp_path / "p", "--sweeps", 2)
+    assert r.returncode == 2 and "--sweeps 2" in r.stderr and "one sweep each" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "p").exists()
     r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--out", tmp_path / "t", "--classes", "truck")
     assert r.returncode == 2 and "this dataset's classes: Car, Pedestrian, Cyclist" in r.stderr

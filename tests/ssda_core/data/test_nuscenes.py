@@ -149,6 +149,20 @@ print(json.dumps({"n": pc.points.shape[1], "xyz": pc.points[:3, pick].T.tolist()
     assert np.array_equal(scene[1].points, pts)  # a frame's points are the aggregate
 
 
+def test_sweeps_travel_with_the_dataset_to_a_task_and_fit_only_nuscenes(nuscenes_root, kitti_root):
+    from ssda_core.engine import Engine, sequence_jobs
+
+    ds = open_dataset(nuscenes_root, sweeps=3)
+    assert ds.sweeps == 3
+    refs = sequence_jobs(ds, None, Engine("ray", 2))  # what a Ray task gets: it opens the scene again
+    assert [r.sweeps for r in refs] == [3, 3, 3]
+    again = refs[1].open()
+    assert again.dataset.sweeps == 3 and np.array_equal(again[1].points, ds.sequence(1)[1].points)
+    assert len(ds.sequence(1)[1].points) > len(open_dataset(nuscenes_root).sequence(1)[1].points)
+    with pytest.raises(SsdaError, match="not a nuScenes dataset, and its frames are one sweep each"):
+        open_dataset(kitti_root, sweeps=2)
+
+
 def test_the_devkit_tracking_evaluation_scores_the_truth_one(nuscenes_root, tmp_path):
     from ssda_core.data.boxes import Boxes
     from ssda_core.evaluation.nuscenes_eval import evaluate_nuscenes_tracking, summary_table
