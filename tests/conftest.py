@@ -48,6 +48,18 @@ def run_cli(*args: str, cwd: Path | None = None, env: dict[str, str] | None = No
     )
 
 
+def pytest_collection_modifyitems(items):
+    """Every test on the local Ray is marked ``ray`` and runs on one pytest-xdist worker (with
+    ``--dist loadgroup``, as ``make test`` runs), so that a test run starts one Ray, not one per
+    worker. They run first, so that the other worker's tests fill the time they spend waiting
+    on Ray's processes to start."""
+    on_ray = [item for item in items if "ray_local" in getattr(item, "fixturenames", ())]
+    for item in on_ray:
+        item.add_marker(pytest.mark.ray)
+        item.add_marker(pytest.mark.xdist_group("ray"))
+    items[:] = on_ray + [item for item in items if item not in on_ray]
+
+
 @pytest.fixture(scope="session")
 def ray_local():
     """One local Ray (2 CPUs) for the whole test run, started by the first test that needs it

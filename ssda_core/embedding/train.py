@@ -215,6 +215,48 @@ class Worker:
 SOLO = Worker()
 
 
+class ProcessGroupWorker(Worker):
+    """This process's place in an initialised ``torch.distributed`` process group (gloo on CPU,
+    NCCL on GPU): gradients averaged by DistributedDataParallel, sums by ``all_reduce``. Ray
+    Train's workers are these (:class:`ssda_core.embedding.train_ray.RayWorker`); so is any
+    process group a launcher such as ``torchrun`` sets up."""
+
+    def __init__(self, device: torch.device | None = None):
+        import torch.distributed as dist
+
+        self.rank = dist.get_rank()
+        self.world = dist.get_world_size()
+        self.device = device
+
+    def wrap(self, step: torch.nn.Module) -> torch.nn.Module:
+        if self.world == 1:
+            return step
+        on_gpu = self.device is not None and self.device.type == "cuda"
+        return torch.nn.parallel.DistributedDataParallel(step, device_ids=[self.device] if on_gpu else None)
+
+    def total(self, value: float) -> float:
+        import torch.distributed as dist
+
+        if self.world == 1:
+            return value
+        t = torch.tensor([float(value)], dtype=torch.float64, device=self.device if self.device is not None else "cpu")
+        dist.all_reduce(t)
+        return float(t.item())
+
+
+def train_share(pseudo: str | Path, out: str | Path, config: TrainConfig, worker: Worker, resume: bool = False,
+                emb: EmbeddingConfig = EmbeddingConfig(), compute: ComputePlan | None = None) -> list[float]:
+    """``worker``'s part of training on the pseudo-label folder ``pseudo``: it reads every
+    ``world``-th sequence's shard from its ``rank`` on (crops memory-mapped, never the whole
+    set) and trains on them (:func:`train`). Worker 0 writes the checkpoint ``out``."""
+    from ssda_core.embedding.pseudo_labels import load_pseudo_labels
+
+    _, shards = load_pseudo_labels(pseudo)
+    mine = shards[worker.rank::worker.world]
+    index = TripletIndex(mine, config.min_points, config.max_gap, config.min_track_length)
+    return train(index, out, config, resume=resume, emb=emb, compute=compute, worker=worker)
+
+
 class TripletStep(torch.nn.Module):
     """One fused batch's loss (:func:`fused_batch`) as a module, so that DistributedDataParallel
     can wrap it and average the gradients of the folded forward across workers."""

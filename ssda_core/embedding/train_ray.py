@@ -20,36 +20,21 @@ import tempfile
 from dataclasses import asdict
 from pathlib import Path
 
-from ssda_core.embedding.train import Worker
+from ssda_core.embedding.train import ProcessGroupWorker
 from ssda_core.engine import Engine, ensure_ray
 from ssda_core.errors import ConfigError, EngineError, last_error_line
 
 
-class RayWorker(Worker):
-    """This Ray Train worker's place in the process group."""
+class RayWorker(ProcessGroupWorker):
+    """This Ray Train worker's place in the process group Ray Train set up; it reports each
+    epoch's end to Ray Train."""
 
-    def __init__(self):
+    def __init__(self, device=None):
         import ray.train
 
+        super().__init__(device)
         context = ray.train.get_context()
-        self.rank = context.get_world_rank()
-        self.world = context.get_world_size()
-
-    def wrap(self, step):
-        import ray.train.torch
-
-        # DistributedDataParallel where there is more than one worker (Ray leaves one alone).
-        return ray.train.torch.prepare_model(step, move_to_device=False)
-
-    def total(self, value: float) -> float:
-        import torch
-        import torch.distributed as dist
-
-        if self.world == 1:
-            return value
-        t = torch.tensor([float(value)], dtype=torch.float64)
-        dist.all_reduce(t)
-        return float(t.item())
+        assert (self.rank, self.world) == (context.get_world_rank(), context.get_world_size())
 
     def end_epoch(self, epoch: int, losses: list[float]) -> None:
         import ray.train
@@ -63,17 +48,12 @@ def _worker_loop(cfg: dict) -> None:
 
     from ssda_core.embedding.compute import plan
     from ssda_core.embedding.model import EmbeddingConfig
-    from ssda_core.embedding.pseudo_labels import load_pseudo_labels
-    from ssda_core.embedding.train import TrainConfig, TripletIndex, train
+    from ssda_core.embedding.train import TrainConfig, train_share
 
     torch.set_num_threads(cfg["threads"])
-    worker = RayWorker()
-    _, shards = load_pseudo_labels(cfg["pseudo"])
-    mine = shards[worker.rank::worker.world]
-    config = TrainConfig(**cfg["train"])
-    index = TripletIndex(mine, config.min_points, config.max_gap, config.min_track_length)
-    train(index, cfg["out"], config, resume=cfg["resume"], emb=EmbeddingConfig.from_json(cfg["embedding"]),
-          compute=plan(cfg["device"]), worker=worker)
+    compute = plan(cfg["device"])
+    train_share(cfg["pseudo"], cfg["out"], TrainConfig(**cfg["train"]), RayWorker(compute.device), resume=cfg["resume"],
+                emb=EmbeddingConfig.from_json(cfg["embedding"]), compute=compute)
 
 
 def train_on_ray(pseudo: str | Path, out: str | Path, config, engine: Engine, resume: bool = False, emb=None,

@@ -205,6 +205,7 @@ def test_fit_covariance_writes_a_loadable_config(kitti_root, tmp_path):
     assert data["source"]["counts"]["Car"]["matched_detections"] > 500
 
 
+@pytest.mark.slow
 def test_demo_runs_the_pipeline_on_the_built_in_world(tmp_path):
     r = run_cli("demo", "--out", tmp_path / "d", "--sequences", "3", "--frames", "10", "--render-every", "5")
     assert r.returncode == 0, r.stderr
@@ -236,6 +237,7 @@ def test_demo_runs_the_pipeline_on_the_built_in_world(tmp_path):
     assert (tmp_path / "mine" / "notes.txt").read_text() == "keep"
 
 
+@pytest.mark.slow
 def test_the_readme_tour_runs_and_every_step_speaks_json(tmp_path):
     """The README's one-command-at-a-time tour on a tiny world, each step with --json."""
     sim, pl, ckpt = tmp_path / "sim", tmp_path / "pl", tmp_path / "self.pt"

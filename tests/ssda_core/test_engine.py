@@ -19,21 +19,28 @@ from tests.conftest import ROOT, run_cli
 pytest.importorskip("ray")
 
 
-def _slow_square(i: int, delay: float) -> int:
-    time.sleep(delay)
+def _square_after(i: int, signal_dir: str, wait_for: int | None) -> int:
+    """i * i, once job ``wait_for`` has said it is done (a file), so that the finishing order is
+    fixed whatever the workers' start-up takes."""
+    if wait_for is not None:
+        deadline = time.time() + 120
+        while not (Path(signal_dir) / str(wait_for)).exists() and time.time() < deadline:
+            time.sleep(0.02)
+    (Path(signal_dir) / str(i)).touch()
     return i * i
 
 
-def test_results_come_in_the_jobs_order_whatever_order_tasks_finish(ray_local):
+def test_results_come_in_the_jobs_order_whatever_order_tasks_finish(ray_local, tmp_path):
     # This module is not importable on Ray's workers (pytest imports it by path): send the
     # task function by value.
     ray_local.cloudpickle.register_pickle_by_value(sys.modules[__name__])
-    jobs = [(i, 0.4 - 0.1 * i) for i in range(4)]  # the last job finishes first
+    jobs = [(0, str(tmp_path), 1), (1, str(tmp_path), None)]  # job 0 waits for job 1 to finish
     finished = []
-    out = list(map_sequences(_slow_square, jobs, Engine("ray", workers=4), finished.append))
-    assert out == [0, 1, 4, 9] and sorted(finished) == [0, 1, 2, 3]
-    assert finished != [0, 1, 2, 3]  # they did finish out of order
-    assert list(map_sequences(_slow_square, [(i, 0) for i in range(4)])) == [0, 1, 4, 9]  # local
+    out = list(map_sequences(_square_after, jobs, Engine("ray", workers=2), finished.append))
+    assert out == [0, 1] and finished == [1, 0]
+    local = tmp_path / "local"
+    local.mkdir()
+    assert list(map_sequences(_square_after, [(i, str(local), i - 1 if i else None) for i in range(4)])) == [0, 1, 4, 9]
 
 
 def _files(folder: Path) -> dict[str, bytes]:
@@ -44,9 +51,8 @@ def test_track_on_ray_writes_the_same_bytes(ray_local, kitti_dataset, tmp_path):
     from ssda_core.pipelines.track import track_dataset
 
     track_dataset(kitti_dataset, "pointrcnn", tmp_path / "local", "1,6,8")
-    for workers in (1, 2):
-        track_dataset(kitti_dataset, "pointrcnn", tmp_path / f"ray{workers}", "1,6,8", engine=Engine("ray", workers=workers))
-        assert _files(tmp_path / f"ray{workers}") == _files(tmp_path / "local")
+    track_dataset(kitti_dataset, "pointrcnn", tmp_path / "ray", "1,6,8", engine=Engine("ray", workers=2))
+    assert _files(tmp_path / "ray") == _files(tmp_path / "local")
     assert len(_files(tmp_path / "local")) == 3 * 4  # 3 classes and the records, 3 sequences
 
 
@@ -119,17 +125,22 @@ def test_pseudo_labels_on_ray_are_the_same_bytes(ray_local, sim_dataset, local_s
     from ssda_core.data.datasets import open_dataset
     from ssda_core.embedding.pseudo_labels import write_pseudo_labels
 
-    write_pseudo_labels(open_dataset(sim_dataset), "simulated", "tracker", tmp_path / "ray", None, ("Car",),
-                        engine=Engine("ray", workers=2))
-    assert _files(tmp_path / "ray") == local_shards and len(local_shards) == 2 * 4 + 1
+    for workers in (1, 2, 3):  # whatever the number of workers
+        write_pseudo_labels(open_dataset(sim_dataset), "simulated", "tracker", tmp_path / f"ray{workers}", None, ("Car",),
+                            engine=Engine("ray", workers=workers))
+        assert _files(tmp_path / f"ray{workers}") == local_shards
+    assert len(local_shards) == 2 * 4 + 1
 
 
-def test_a_killed_worker_is_retried_and_the_output_is_the_same(sim_dataset, local_shards, tmp_path):
-    """Kill -9 the process of a running pseudo-labelling task (the command's own local Ray):
-    Ray retries the task, the command succeeds, and its shards equal this process's."""
+def test_a_killed_worker_is_retried_and_the_output_is_the_same(ray_local, sim_dataset, local_shards, tmp_path):
+    """Kill -9 the process of a running pseudo-labelling task (the command joins the test run's
+    Ray with --address, as on a cluster): Ray retries the task, the command succeeds, and its
+    shards equal this process's."""
     out = tmp_path / "ray"
+    address = ray_local.get_runtime_context().gcs_address
     cmd = [sys.executable, "-c", "from apps.cli import main; main()", "pseudo-label", str(sim_dataset), "--detections",
-           "simulated", "--split", "all", "--classes", "Car", "--out", str(out), "--engine", "ray", "--workers", "2"]
+           "simulated", "--split", "all", "--classes", "Car", "--out", str(out), "--engine", "ray", "--workers", "2",
+           "--address", address]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     killed = None
     deadline = time.time() + 120

@@ -77,6 +77,7 @@ def test_rrd_verify_passes(recorded):
     assert r.returncode == 0, r.stderr[-2000:]
 
 
+@pytest.mark.slow
 def test_cli_writes_default_name_and_bad_input(tmp_path, kitti_root):
     r = run_cli("sequence", "--sim-frames", "3", "--point-stride", "8", cwd=tmp_path)
     assert r.returncode == 0, r.stderr

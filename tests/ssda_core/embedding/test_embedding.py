@@ -135,6 +135,7 @@ def test_bad_checkpoints_and_pseudo_folders(tmp_path):
     assert not (tmp_path / "pl").exists()
 
 
+@pytest.mark.slow
 def test_pseudo_label_train_and_sot_end_to_end(tmp_path):
     from ssda_core.embedding.pseudo_labels import load_pseudo_labels
     from ssda_core.embedding.sot import evaluate_sot

@@ -1,11 +1,14 @@
-"""train --engine ray: Ray Train workers (DistributedDataParallel) on real pseudo-label files."""
+"""train --engine ray: Ray Train workers (DistributedDataParallel) on real pseudo-label files; the
+same workers' code in a plain gloo process group of two."""
 
 import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 import torch
-from conftest import synthetic_shard
+from conftest import ROOT, synthetic_shard
 
 from ssda_core.embedding.model import EmbeddingConfig
 from ssda_core.embedding.pseudo_labels import load_pseudo_labels
@@ -27,7 +30,7 @@ def _pseudo_folder(root, shards=2):
     return root
 
 
-def test_one_worker_trains_plain_trains_weights_and_checkpoints_resume_across_engines(ray_local, tmp_path):
+def test_one_worker_trains_plain_trains_weights_and_plain_train_resumes_its_checkpoint(ray_local, tmp_path):
     from ssda_core.embedding.train_ray import train_on_ray
 
     pseudo = _pseudo_folder(tmp_path / "pl")
@@ -42,19 +45,51 @@ def test_one_worker_trains_plain_trains_weights_and_checkpoints_resume_across_en
         torch.set_num_threads(threads)
     on_ray = train_on_ray(pseudo, tmp_path / "ray.pt", cfg, Engine("ray", 1), emb=SMALL, device="cpu", shards=len(shards))
     assert on_ray == plain
+    a, b = load_checkpoint(tmp_path / "plain.pt"), load_checkpoint(tmp_path / "ray.pt")
+    assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+    assert not list(tmp_path.glob("*.ray-*"))  # Ray Train's run state is removed
+
+    # Plain train goes on from Ray Train's checkpoint exactly as from its own.
+    two = TrainConfig(**{**cfg.__dict__, "epochs": 2})
+    after_plain = train(index, tmp_path / "plain.pt", two, resume=True, emb=SMALL)
+    after_ray = train(index, tmp_path / "ray.pt", two, resume=True, emb=SMALL)
+    assert after_ray == after_plain and len(after_ray) == 2
     a, b = load_checkpoint(tmp_path / "plain.pt")["model"], load_checkpoint(tmp_path / "ray.pt")["model"]
     assert all(torch.equal(a[k], b[k]) for k in a)
 
-    # Two workers (each one shard, half of each batch) go on from plain train's checkpoint for
-    # a second epoch; plain train then resumes from theirs for a third.
-    two = TrainConfig(**{**cfg.__dict__, "epochs": 2})
-    losses = train_on_ray(pseudo, tmp_path / "plain.pt", two, Engine("ray", 2), resume=True, emb=SMALL, device="cpu", shards=2)
-    payload = load_checkpoint(tmp_path / "plain.pt")
-    assert losses[:1] == plain and len(losses) == 2 and payload["epoch"] == 2 and "2 workers" in payload["how"]
-    assert not any(torch.equal(payload["model"][k], a[k]) for k in a if k.endswith("weight"))
-    three = train(index, tmp_path / "plain.pt", TrainConfig(**{**cfg.__dict__, "epochs": 3}), resume=True, emb=SMALL)
-    assert three[:2] == losses and len(three) == 3
-    assert not list(tmp_path.glob("*.ray-*"))  # Ray Train's run state is removed
+
+# Two workers in a gloo process group, as Ray Train's are: the same train_share, without Ray's
+# start-up (which costs about 15 s a run on a 2-core machine).
+_WORKER = """
+import sys, torch, torch.distributed as dist
+from ssda_core.embedding.model import EmbeddingConfig
+from ssda_core.embedding.train import ProcessGroupWorker, TrainConfig, train_share
+rank, pseudo, out, init = int(sys.argv[1]), *sys.argv[2:]
+torch.set_num_threads(1)
+dist.init_process_group("gloo", init_method="file://" + init, rank=rank, world_size=2)
+cfg = TrainConfig(epochs=2, batch_size=8, lr=1e-3, batches_per_epoch=3, seed=5)
+train_share(pseudo, out, cfg, ProcessGroupWorker(), resume=True, emb=EmbeddingConfig(widths=(16, 32, 64)))
+dist.destroy_process_group()
+"""
+
+
+def test_two_workers_resume_plain_trains_checkpoint_and_plain_train_resumes_theirs(tmp_path):
+    pseudo = _pseudo_folder(tmp_path / "pl")
+    cfg = TrainConfig(epochs=1, batch_size=8, lr=1e-3, batches_per_epoch=3, seed=5)
+    _, shards = load_pseudo_labels(pseudo)
+    index = TripletIndex(shards, cfg.min_points, cfg.max_gap, cfg.min_track_length)
+    plain = train(index, tmp_path / "ckpt.pt", cfg, emb=SMALL)
+    first = load_checkpoint(tmp_path / "ckpt.pt")["model"]
+    workers = [subprocess.Popen([sys.executable, "-c", _WORKER, str(rank), str(pseudo), str(tmp_path / "ckpt.pt"),
+                                 str(tmp_path / "group")], cwd=ROOT, stderr=subprocess.PIPE, text=True) for rank in (0, 1)]
+    for w in workers:
+        assert w.wait(timeout=300) == 0, w.stderr.read()
+    payload = load_checkpoint(tmp_path / "ckpt.pt")
+    assert payload["losses"][:1] == plain and len(payload["losses"]) == 2 and payload["epoch"] == 2
+    assert "2 workers" in payload["how"]
+    assert not any(torch.equal(payload["model"][k], first[k]) for k in first if k.endswith("weight"))
+    three = train(index, tmp_path / "ckpt.pt", TrainConfig(**{**cfg.__dict__, "epochs": 3}), resume=True, emb=SMALL)
+    assert three[:2] == payload["losses"] and len(three) == 3
 
 
 def test_more_workers_than_shards_is_one_line(tmp_path):

@@ -31,6 +31,7 @@ PUBLISHED = {
 COLUMNS = ("sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG", "FP", "FN")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("output", sorted(PUBLISHED))
 def test_reference_results_give_the_published_table(kitti_dataset, kitti_root, output):
     table = evaluate_results(kitti_dataset, kitti_root / "reference-results" / output, "val")
@@ -230,6 +231,7 @@ def test_higher_iou_threshold_is_stricter(kitti_dataset, kitti_root):
     assert strict["MOTA"] < loose["MOTA"]
 
 
+@pytest.mark.slow
 def test_tracker_on_val_beats_published_ab3dmot(kitti_dataset, tmp_path):
     """The shipped tracker settings (chosen on train) on PointRCNN val: the issue's bars."""
     import time

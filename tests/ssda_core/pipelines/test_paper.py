@@ -1,6 +1,7 @@
 import json
 
 import numpy as np
+import pytest
 from conftest import run_cli
 
 from ssda_core.pipelines.paper import _pseudo_label_errors
@@ -21,6 +22,7 @@ def test_pseudo_label_errors_by_the_one_judgement():
     assert np.isclose(got["mean_ac_wrong"], np.mean([0.4, 0.7, 0.6])) and got["mean_ac_right"] == 0.9
 
 
+@pytest.mark.slow
 def test_experiment_paper_smoke_profile_writes_both_tables(tmp_path):
     r = run_cli("experiment", "paper", "--profile", "smoke", "--out", tmp_path / "exp")
     assert r.returncode == 0, r.stderr

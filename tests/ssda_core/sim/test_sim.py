@@ -127,6 +127,7 @@ def test_detector_statistics_match_its_model():
     assert abs(fps / seq.num_frames - lam) < 4 * np.sqrt(lam * spread / seq.num_frames)
 
 
+@pytest.mark.slow
 def test_association_is_as_hard_as_on_kitti():
     """The statistics the world and the detector are fitted to (scripts/fit_detector_model.py,
     on seed 0), measured on other sequences (seed 1) against KITTI train's with PointRCNN: the
