@@ -194,9 +194,10 @@ LOOPS = ("fused", "reference")
 
 class Worker:
     """Where a training loop runs: worker ``rank`` of ``world`` (plain ``train``: the one worker,
-    and every method the identity). :class:`ssda_core.embedding.train_ray.RayWorker` is the
-    Ray Train one: its triplets come from its share of the shards, its gradients are averaged
-    with the others' (DistributedDataParallel) and worker 0 writes the checkpoint."""
+    and every method the identity). :class:`ProcessGroupWorker` is one of several in a
+    torch.distributed process group (Ray Train's, :class:`ssda_core.embedding.train_ray.RayWorker`):
+    its triplets come from its share of the shards (:func:`train_share`), its gradients are
+    averaged with the others' (DistributedDataParallel) and worker 0 writes the checkpoint."""
 
     rank = 0
     world = 1

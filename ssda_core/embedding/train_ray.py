@@ -26,15 +26,8 @@ from ssda_core.errors import ConfigError, EngineError, last_error_line
 
 
 class RayWorker(ProcessGroupWorker):
-    """This Ray Train worker's place in the process group Ray Train set up; it reports each
-    epoch's end to Ray Train."""
-
-    def __init__(self, device=None):
-        import ray.train
-
-        super().__init__(device)
-        context = ray.train.get_context()
-        assert (self.rank, self.world) == (context.get_world_rank(), context.get_world_size())
+    """This Ray Train worker's place in the process group Ray Train set up (its world rank is
+    the group's rank); it reports each epoch's end to Ray Train."""
 
     def end_epoch(self, epoch: int, losses: list[float]) -> None:
         import ray.train

@@ -59,7 +59,7 @@ def test_one_worker_trains_plain_trains_weights_and_plain_train_resumes_its_chec
 
 
 # Two workers in a gloo process group, as Ray Train's are: the same train_share, without Ray's
-# start-up (which costs about 15 s a run on a 2-core machine).
+# start-up (about 20 s a fit on a 2-core machine: docs/scale.md).
 _WORKER = """
 import sys, torch, torch.distributed as dist
 from ssda_core.embedding.model import EmbeddingConfig
