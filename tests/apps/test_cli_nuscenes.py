@@ -1,5 +1,6 @@
 """The commands on a nuScenes-format dataset: the simulated world written by simulate --format
-nuscenes, tracked, scored by the devkit's own evaluation, recorded, reported and pseudo-labelled."""
+nuscenes, tracked, scored by the devkit's own evaluation, recorded, reported, pseudo-labelled, and
+an embedding trained on it and scored by single-object association."""
 
 import json
 
@@ -63,6 +64,12 @@ def test_simulate_track_and_score_with_the_devkit(tmp_path):
     (one, one_shards), (three, three_shards) = load_pseudo_labels(tmp_path / "pl"), load_pseudo_labels(tmp_path / "pl3")
     assert one["sweeps"] == 1 and three["sweeps"] == 3
     assert sum(s["n_raw"].sum() for s in three_shards) > 1.5 * sum(s["n_raw"].sum() for s in one_shards)  # 3 sweeps' points in each box
+    r = run_cli("train", tmp_path / "pl", "--out", tmp_path / "m.pt", "--epochs", 1, "--batch-size", 8, "--batches-per-epoch", 2)
+    assert r.returncode == 0, r.stderr
+    r = run_cli("eval", "sot", sim, "--checkpoint", tmp_path / "m.pt", "--split", "mini_val", "--json")
+    assert r.returncode == 0, r.stderr
+    sot = json.loads(r.stdout)
+    assert sot["choices"] > 10 and 0.0 <= sot["accuracy"] <= 100.0
     r = run_cli("report", sim, "--detections", "simulated", "--split", "all", "--out", tmp_path / "r.html", "--json")
     assert r.returncode == 0, r.stderr
     judged = json.loads(r.stdout)
