@@ -317,6 +317,26 @@ def sim_length(sim_frames: int | None, frames: str | None) -> int:
 MAX_SIM_FRAMES = 100_000  # about three hours of a 10 Hz sensor
 
 
+def shown_sequence(dataset: Path | None, seq: str | None, detections: str | None, sim_frames: int | None,
+                   frames: str | None, sweeps: int):
+    """(dataset or None, sequence, detection source) that ``sequence`` and ``view`` show: DATASET's
+    sequence SEQ (its first by default) and source (its first, else gt); with no DATASET the
+    built-in simulated sequence (seed 0, detections 'simulated' by default)."""
+    if dataset is None:
+        if sweeps != 1:
+            fail(f"--sweeps {sweeps}: the built-in simulated sequence has one sweep a frame (--sweeps is for a nuScenes DATASET)")
+        from ssda_core.sim.world import SimConfig, SimulatedSequence
+
+        return None, SimulatedSequence(SimConfig(frames=sim_length(sim_frames, frames)), seed=0), detections or "simulated"
+    from ssda_core.data.datasets import open_dataset
+
+    ds = open_dataset(dataset, sweeps=sweeps)
+    s = ds.sequence(seq if seq is not None else ds.sequence_ids[0])
+    source = detections or (ds.detection_sources[0] if ds.detection_sources else "gt")
+    require_source(ds, dataset, source)
+    return ds, s, source
+
+
 @app.command()
 def sequence(
     dataset: Path | None = typer.Argument(None, help="Dataset folder; none: a short simulated sequence (seed 0) made in memory.", show_default=False),
@@ -352,7 +372,6 @@ def sequence(
     """Track a sequence and write a Rerun recording to debug it frame by frame."""
     import os
 
-    from ssda_core.data.datasets import open_dataset
     from ssda_viz.debugger import RenderOptions, record_sequence
 
     if view not in ("bev", "chase"):
@@ -375,22 +394,11 @@ def sequence(
         from ssda_core.tracking.tracker import LearnedAssociation
 
         learned = LearnedAssociation(*_association_options(association, checkpoint, device))
-    if dataset is None and sweeps != 1:
-        fail(f"--sweeps {sweeps}: the built-in simulated sequence has one sweep a frame (--sweeps is for a nuScenes DATASET)")
-    if dataset is None:
-        from ssda_core.sim.world import SimConfig, SimulatedSequence
-
-        s = SimulatedSequence(SimConfig(frames=sim_length(sim_frames, frames)), seed=0)
-        name, source = "sim", detections or "simulated"
-        if source not in ("simulated", "gt"):
-            fail(f"the built-in sequence has detections 'simulated' (or gt), not {source!r}")
-    else:
-        ds = open_dataset(dataset, sweeps=sweeps)
-        s = ds.sequence(seq if seq is not None else ds.sequence_ids[0])
-        name = ds.name
-        source = detections or (ds.detection_sources[0] if ds.detection_sources else "gt")
-        require_source(ds, dataset, source)
-    class_names = parse_classes(classes, None if dataset is None else ds)
+    ds, s, source = shown_sequence(dataset, seq, detections, sim_frames, frames, sweeps)
+    if ds is None and source not in ("simulated", "gt"):
+        fail(f"the built-in sequence has detections 'simulated' (or gt), not {source!r}")
+    name = "sim" if ds is None else ds.name
+    class_names = parse_classes(classes, ds)
     config = _tracker_config(covariance, matching, class_names)
     start, stop = parse_frames(frames, s.num_frames)
     tracks = others = None
@@ -475,25 +483,14 @@ def view(
     display (DISPLAY); with --screenshot it runs on a virtual one too (xvfb-run)."""
     import os
 
-    from ssda_core.data.datasets import open_dataset
 
     if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         fail("view needs a display (DISPLAY is not set); on a server: xvfb-run -a ssda-viz view ... --screenshot FILE.png, "
              "or record it: ssda-viz sequence ...")
     if width <= 330 + 64 or height < 64:
         fail(f"--width must be more than {330 + 64} and --height at least 64 pixels")
-    if dataset is None and sweeps != 1:
-        fail(f"--sweeps {sweeps}: the built-in simulated sequence has one sweep a frame (--sweeps is for a nuScenes DATASET)")
-    if dataset is None:
-        from ssda_core.sim.world import SimConfig, SimulatedSequence
-
-        s, source = SimulatedSequence(SimConfig(frames=sim_length(sim_frames, frames)), seed=0), detections or "simulated"
-    else:
-        ds = open_dataset(dataset, sweeps=sweeps)
-        s = ds.sequence(seq if seq is not None else ds.sequence_ids[0])
-        source = detections or (ds.detection_sources[0] if ds.detection_sources else "gt")
-        require_source(ds, dataset, source)
-    class_names = parse_classes(classes, None if dataset is None else ds)
+    ds, s, source = shown_sequence(dataset, seq, detections, sim_frames, frames, sweeps)
+    class_names = parse_classes(classes, ds)
     start, stop = parse_frames(frames, s.num_frames)
     if not 0 <= frame < stop - start:
         fail(f"--frame {frame} is out of bounds: the window shows {stop - start} frames (0..{stop - start - 1})")

@@ -240,7 +240,7 @@ class ProcessGroupWorker(Worker):
 
         if self.world == 1:
             return value
-        t = torch.tensor([float(value)], dtype=torch.float64, device=self.device if self.device is not None else "cpu")
+        t = torch.tensor([float(value)], dtype=torch.float64, device=self.device)  # None: the CPU
         dist.all_reduce(t)
         return float(t.item())
 
