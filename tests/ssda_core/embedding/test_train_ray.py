@@ -30,30 +30,38 @@ def _pseudo_folder(root, shards=2):
     return root
 
 
-def test_one_worker_trains_plain_trains_weights_and_plain_train_resumes_its_checkpoint(ray_local, tmp_path):
+def test_one_worker_trains_plain_trains_weights_and_checkpoints_resume_across_engines(ray_local, tmp_path):
+    """One Ray Train fit (each costs about 20 s of Ray Train start-up here): it resumes plain
+    train's first epoch and must reach the weights of plain train's uninterrupted two epochs
+    (plain train's own resume is bit-exact); plain train then resumes its checkpoint."""
     from ssda_core.embedding.train_ray import train_on_ray
 
     pseudo = _pseudo_folder(tmp_path / "pl")
     cfg = TrainConfig(epochs=1, batch_size=8, lr=1e-3, batches_per_epoch=3, seed=5)
+    two = TrainConfig(**{**cfg.__dict__, "epochs": 2})
     _, shards = load_pseudo_labels(pseudo)
     index = TripletIndex(shards, cfg.min_points, cfg.max_gap, cfg.min_track_length)
     threads = torch.get_num_threads()
     torch.set_num_threads(2)  # as the one worker, which gets the local Ray's 2 CPUs: the same sums in the same order
     try:
-        plain = train(index, tmp_path / "plain.pt", cfg, emb=SMALL)
+        plain = train(index, tmp_path / "plain.pt", two, emb=SMALL)
+        train(index, tmp_path / "ray.pt", cfg, emb=SMALL)
     finally:
         torch.set_num_threads(threads)
-    on_ray = train_on_ray(pseudo, tmp_path / "ray.pt", cfg, Engine("ray", 1), emb=SMALL, device="cpu", shards=len(shards))
-    assert on_ray == plain
+    first_epoch_seconds = load_checkpoint(tmp_path / "ray.pt")["epoch_seconds"]
+    on_ray = train_on_ray(pseudo, tmp_path / "ray.pt", two, Engine("ray", 1), resume=True, emb=SMALL, device="cpu",
+                          shards=len(shards))
+    assert on_ray == plain and len(on_ray) == 2
     a, b = load_checkpoint(tmp_path / "plain.pt"), load_checkpoint(tmp_path / "ray.pt")
-    assert all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+    assert b["epoch"] == 2 and all(torch.equal(a["model"][k], b["model"][k]) for k in a["model"])
+    assert b["epoch_seconds"][:1] == first_epoch_seconds  # it resumed: a fresh run would have timed its own first epoch
     assert not list(tmp_path.glob("*.ray-*"))  # Ray Train's run state is removed
 
     # Plain train goes on from Ray Train's checkpoint exactly as from its own.
-    two = TrainConfig(**{**cfg.__dict__, "epochs": 2})
-    after_plain = train(index, tmp_path / "plain.pt", two, resume=True, emb=SMALL)
-    after_ray = train(index, tmp_path / "ray.pt", two, resume=True, emb=SMALL)
-    assert after_ray == after_plain and len(after_ray) == 2
+    three = TrainConfig(**{**cfg.__dict__, "epochs": 3})
+    after_plain = train(index, tmp_path / "plain.pt", three, resume=True, emb=SMALL)
+    after_ray = train(index, tmp_path / "ray.pt", three, resume=True, emb=SMALL)
+    assert after_ray == after_plain and len(after_ray) == 3
     a, b = load_checkpoint(tmp_path / "plain.pt")["model"], load_checkpoint(tmp_path / "ray.pt")["model"]
     assert all(torch.equal(a[k], b[k]) for k in a)
 
