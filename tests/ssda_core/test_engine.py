@@ -20,13 +20,13 @@ pytest.importorskip("ray")
 
 
 def _square_after(i: int, signal_dir: str, wait_for: int | None) -> int:
-    """i * i, once job ``wait_for`` has said it is done (a file), so that the finishing order is
-    fixed whatever the workers' start-up takes."""
+    """i * i, once the driver has seen job ``wait_for`` finish (its ``on_done`` writes a file), so
+    that the order the driver sees them finish in is fixed whatever the workers' start-up and
+    the driver's polling take."""
     if wait_for is not None:
-        deadline = time.time() + 120
-        while not (Path(signal_dir) / str(wait_for)).exists() and time.time() < deadline:
+        deadline = time.time() + 60
+        while not (Path(signal_dir) / f"seen{wait_for}").exists() and time.time() < deadline:
             time.sleep(0.02)
-    (Path(signal_dir) / str(i)).touch()
     return i * i
 
 
@@ -34,13 +34,20 @@ def test_results_come_in_the_jobs_order_whatever_order_tasks_finish(ray_local, t
     # This module is not importable on Ray's workers (pytest imports it by path): send the
     # task function by value.
     ray_local.cloudpickle.register_pickle_by_value(sys.modules[__name__])
-    jobs = [(0, str(tmp_path), 1), (1, str(tmp_path), None)]  # job 0 waits for job 1 to finish
     finished = []
-    out = list(map_sequences(_square_after, jobs, Engine("ray", workers=2), finished.append))
+
+    def seen(index: int) -> None:
+        finished.append(index)
+        (tmp_path / f"seen{index}").touch()
+
+    jobs = [(0, str(tmp_path), 1), (1, str(tmp_path), None)]  # job 0 waits until job 1 is seen done
+    out = list(map_sequences(_square_after, jobs, Engine("ray", workers=2), seen))
     assert out == [0, 1] and finished == [1, 0]
     local = tmp_path / "local"
     local.mkdir()
-    assert list(map_sequences(_square_after, [(i, str(local), i - 1 if i else None) for i in range(4)])) == [0, 1, 4, 9]
+    finished.clear()
+    assert list(map_sequences(_square_after, [(i, str(local), None) for i in range(4)], on_done=finished.append)) == [0, 1, 4, 9]
+    assert finished == [0, 1, 2, 3]
 
 
 def _files(folder: Path) -> dict[str, bytes]:
