@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One-time (and idempotent) set-up: Debian packages open3d needs, .venv, torch (pinned CPU build), the project,
-# and .venv-nuscenes: the nuScenes devkit's own environment (it pins numpy<2; ssda runs on numpy 2).
+# the nuScenes devkit beside numpy 2 without its pins, and .venv-nuscenes: the devkit's own pinned environment.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -30,12 +30,16 @@ stamp=.venv/.ssda-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   # Pinned torch first: an unpinned one would pull a multi-GB CUDA build.
   .venv/bin/python -m pip install -q --disable-pip-version-check "torch==2.13.0"
-  .venv/bin/python -m pip install -q --disable-pip-version-check -e ".[dev,eval,scale]"
+  .venv/bin/python -m pip install -q --disable-pip-version-check -e ".[dev,eval,scale,nuscenes]"
+  # The nuScenes devkit that ssda reads nuScenes through, without its numpy<2 pin (its other
+  # dependencies are the nuscenes extra's; pyproject.toml says why).
+  .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps "nuscenes-devkit==1.2.0"
   touch "$stamp"
 fi
 
-# The devkit's environment: ssda runs its official tracking evaluation there as a subprocess
-# (ssda_core/evaluation/nuscenes_eval.py). SSDA_SKIP_NUSCENES=1 leaves it out.
+# The devkit's own environment, with its pins (numpy<2, motmetrics 1.4.0, pandas<3): ssda runs its
+# official tracking evaluation there as a subprocess (ssda_core/evaluation/nuscenes_eval.py), and
+# tests check the reader against it. SSDA_SKIP_NUSCENES=1 leaves it out.
 nstamp=.venv-nuscenes/.ssda-installed
 if [ "${SSDA_SKIP_NUSCENES:-0}" != 1 ] && { [ ! -f "$nstamp" ] || [ scripts/requirements-nuscenes.txt -nt "$nstamp" ]; }; then
   echo "setup: creating .venv-nuscenes (nuscenes-devkit)"

@@ -14,10 +14,13 @@ A sequence is a scene; its frames are the scene's key-frame samples (2 Hz in nuS
 with the real time between them. Boxes and points are in the ego-vehicle frame of the key
 frame's LIDAR_TOP sweep (x forward, y left, z up: the library's LiDAR frame, as for AV2).
 
-ssda reads the tables itself rather than through the devkit's ``NuScenes`` class because the
-devkit pins ``numpy<2`` and ssda runs on numpy 2 (rerun needs it); the devkit lives in its own
-environment (:mod:`ssda_core.evaluation.nuscenes_eval`), and a test checks every box this reader
-gives against the devkit's own on the same files.
+The tables are read and indexed by the official devkit's ``NuScenes(version, dataroot)``, boxes
+are the devkit's ``Box`` moved by its quaternions, and aggregated sweeps are its
+``LidarPointCloud.from_file_multisweep``. The devkit pins ``numpy<2`` and ssda runs on numpy 2
+(rerun needs it): set-up installs the devkit without its pins (``pip install --no-deps``) and a
+test runs the devkit's own tests of these parts under ssda's interpreter. The devkit checks no
+field, so ssda checks the fields it uses (a one-line error naming the table and the record), and
+where the devkit cannot index the tables at all, finds the record that stops it.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from functools import cached_property
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -63,6 +67,21 @@ _READ_TABLES = ("scene", "sample", "sample_data", "sample_annotation", "instance
 
 LIDAR_CHANNEL = "LIDAR_TOP"
 QUATERNION_TOLERANCE = 1e-4  # |q| - 1 beyond this is not a rotation
+
+
+# ---------------------------------------------------------------- the devkit
+
+def devkit():
+    """The parts of the nuScenes devkit that the reader uses (``NuScenes``, ``Box``,
+    ``LidarPointCloud``, pyquaternion's ``Quaternion``); a one-line error where it is missing."""
+    try:
+        from nuscenes.nuscenes import NuScenes
+        from nuscenes.utils.data_classes import Box, LidarPointCloud
+        from pyquaternion import Quaternion
+    except ImportError as e:
+        raise ConfigError(f"reading nuScenes data needs the nuScenes devkit ({e}): `make setup` installs it, or "
+                          'pip install -e ".[nuscenes]" && pip install --no-deps nuscenes-devkit==1.2.0') from None
+    return SimpleNamespace(NuScenes=NuScenes, Box=Box, LidarPointCloud=LidarPointCloud, Quaternion=Quaternion)
 
 
 # ---------------------------------------------------------------- geometry of the records
@@ -106,22 +125,27 @@ def transform(rotation, translation) -> np.ndarray:
     return out
 
 
-def records_to_boxes(records: list[dict], ego_from_world: np.ndarray, path: Path, label: str = "") -> np.ndarray:
+def records_to_boxes(records: list[dict], ego_pose: dict, path: Path, label: str = "") -> np.ndarray:
     """nuScenes box records (global ``translation``, ``size`` [w, l, h], ``rotation``) -> (N, 7)
-    library boxes (x, y, z, yaw, l, w, h) in the frame ``ego_from_world`` maps to. A malformed
-    record is a :class:`DataFormatError` naming ``path`` and the record (its token, or ``label``)."""
+    library boxes (x, y, z, yaw, l, w, h) in the ego frame of ``ego_pose`` (an ``ego_pose``
+    record, checked): each the devkit's ``Box``, moved into the ego frame as the devkit's
+    ``get_sample_data`` moves it. A malformed record is a :class:`DataFormatError` naming
+    ``path`` and the record (its token, or ``label``)."""
+    kit = devkit()
+    shift, turn = -np.asarray(ego_pose["translation"], dtype=np.float64), kit.Quaternion(ego_pose["rotation"]).inverse
     out = np.zeros((len(records), 7))
     for k, r in enumerate(records):
         at = str(r.get("token") or label) if isinstance(r, dict) else label
         with reading(path, at):
-            pose = transform(r["rotation"], r["translation"])
+            transform(r["rotation"], r["translation"])  # the checks: finite numbers, a unit quaternion
             size = np.asarray(r["size"], dtype=np.float64).reshape(-1)
             if size.shape != (3,) or not np.all(np.isfinite(size)) or np.any(size <= 0):
                 raise ValueError("size must be 3 positive numbers [w, l, h]")
-        local = ego_from_world @ pose
-        out[k, :3] = local[:3, 3]
-        out[k, 3] = math.atan2(local[1, 0], local[0, 0])
-        out[k, 4:] = size[1], size[0], size[2]
+            box = kit.Box(np.asarray(r["translation"], dtype=np.float64), size, kit.Quaternion(np.asarray(r["rotation"], dtype=np.float64)))
+        box.translate(shift)
+        box.rotate(turn)
+        width, length, height = box.wlh
+        out[k] = (*box.center, box.orientation.yaw_pitch_roll[0], length, width, height)
     return out
 
 
@@ -172,7 +196,8 @@ def is_nuscenes(root: Path) -> bool:
 
 
 class NuScenesTables:
-    """The JSON tables of one version, indexed by token."""
+    """The devkit's ``NuScenes`` of one version (``.nusc``: its tables, indexed by token), and
+    what the reader takes from it, checked."""
 
     def __init__(self, root: Path, version: str):
         self.root = root
@@ -181,51 +206,91 @@ class NuScenesTables:
         for name in TABLES:
             if not (folder / f"{name}.json").is_file():
                 raise MissingDataError(folder / f"{name}.json", "nuScenes table not found")
-        self.tables: dict[str, list[dict]] = {}
-        self.by_token: dict[str, dict[str, dict]] = {}
+        kit = devkit()
+        try:
+            self.nusc = kit.NuScenes(version=version, dataroot=str(root), verbose=False)
+        except Exception as e:  # the devkit indexes the tables without checking them: say where
+            check_tables(root, version)
+            raise DataFormatError(folder, f"the nuScenes devkit cannot index the tables: {type(e).__name__}: {e}") from None
         for name in _READ_TABLES:
-            path = folder / f"{name}.json"
-            rows = read_json(path)
-            if not isinstance(rows, list) or not all(isinstance(r, dict) and isinstance(r.get("token"), str) for r in rows):
-                raise DataFormatError(path, "expected a list of records, each with a string 'token'")
-            self.tables[name] = rows
-            self.by_token[name] = {r["token"]: r for r in rows}
-        self.anns_of_sample: dict[str, list[dict]] = {}
-        for a in self.tables["sample_annotation"]:
-            if not isinstance(a.get("sample_token"), str):
-                raise DataFormatError(folder / "sample_annotation.json", f"{a['token']}: sample_token must be a string")
-            self.anns_of_sample.setdefault(a["sample_token"], []).append(a)
+            for k, r in enumerate(getattr(self.nusc, name)):
+                if not isinstance(r.get("token"), str):
+                    raise DataFormatError(self.path(name), f"record {k}: 'token' must be a string, got {r.get('token')!r}")
+        self.tables: dict[str, list[dict]] = {name: getattr(self.nusc, name) for name in _READ_TABLES}
+        self.anns_of_sample: dict[str, list[dict]] = {
+            s["token"]: [self.nusc.get("sample_annotation", t) for t in s["anns"]] for s in self.nusc.sample
+        }
+        # The devkit's index of each sample's key-frame sweeps by channel.
         self.lidar_of_sample: dict[str, dict] = {}
-        channel = {}
-        for c in self.tables["calibrated_sensor"]:
-            with reading(folder / "calibrated_sensor.json", c["token"]):
-                channel[c["token"]] = self._sensor_channel(c)
-        for sd in self.tables["sample_data"]:
-            with reading(folder / "sample_data.json", sd["token"]):
-                if sd.get("is_key_frame") and channel.get(sd.get("calibrated_sensor_token")) == LIDAR_CHANNEL:
-                    if not isinstance(sd.get("sample_token"), str) or not isinstance(sd.get("filename"), str):
-                        raise ValueError("sample_token and filename must be strings")
-                    self.lidar_of_sample[sd["sample_token"]] = sd
+        for sample in self.nusc.sample:
+            token = sample["data"].get(LIDAR_CHANNEL)
+            if token is not None:
+                sd = self.nusc.get("sample_data", token)
+                if not isinstance(sd.get("filename"), str):
+                    raise DataFormatError(self.path("sample_data"), f"{token}: filename must be a string")
+                self.lidar_of_sample[sample["token"]] = sd
 
     def path(self, table: str) -> Path:
         return self.root / self.version / f"{table}.json"
 
-    def _sensor_channel(self, calib: dict) -> str | None:
-        sensor = self.by_token["sensor"].get(calib.get("sensor_token"))
-        return None if sensor is None else sensor.get("channel")
-
     def get(self, table: str, token, referrer: str) -> dict:
-        rec = self.by_token[table].get(token) if isinstance(token, str) else None
-        if rec is None:
-            raise DataFormatError(self.path(table), f"no record {token!r} (referred to by {referrer})")
-        return rec
+        try:
+            return self.nusc.get(table, token)
+        except (KeyError, TypeError):
+            raise DataFormatError(self.path(table), f"no record {token!r} (referred to by {referrer})") from None
 
     def category_name(self, annotation: dict) -> str:
-        inst = self.get("instance", annotation.get("instance_token"), f"sample_annotation {annotation['token']}")
-        name = self.get("category", inst.get("category_token"), f"instance {inst['token']}").get("name")
+        name = annotation.get("category_name")  # the devkit's, from the annotation's instance
         if not isinstance(name, str):
-            raise DataFormatError(self.path("category"), f"{inst.get('category_token')}: category name must be a string")
+            raise DataFormatError(self.path("category"), f"the category of sample_annotation {annotation['token']}: name must be a string")
         return name
+
+
+def check_tables(root: Path, version: str) -> None:
+    """Find the record that stopped the devkit indexing the tables (it reads the fields below
+    without checking them): a :class:`DataFormatError` naming its table and token."""
+    folder = root / version
+    rows: dict[str, list[dict]] = {}
+    index: dict[str, dict[str, dict]] = {}
+    for name in TABLES:
+        path = folder / f"{name}.json"
+        rows[name] = read_json(path)
+        if not isinstance(rows[name], list) or not all(isinstance(r, dict) and isinstance(r.get("token"), str) for r in rows[name]):
+            raise DataFormatError(path, "expected a list of records, each with a string 'token'")
+        index[name] = {r["token"]: r for r in rows[name]}
+
+    def follow(table: str, rec: dict, field: str, target: str) -> dict:
+        value = rec.get(field)
+        if not isinstance(value, str) or value not in index[target]:
+            raise DataFormatError(folder / f"{table}.json", f"{rec['token']}: {field} {value!r} names no {target} record")
+        return index[target][value]
+
+    for ann in rows["sample_annotation"]:
+        inst = follow("sample_annotation", ann, "instance_token", "instance")
+        category = follow("instance", inst, "category_token", "category")
+        if "name" not in category:
+            raise DataFormatError(folder / "category.json", f"{category['token']}: missing field 'name'")
+        follow("sample_annotation", ann, "sample_token", "sample")
+    for sd in rows["sample_data"]:
+        sensor = follow("calibrated_sensor", follow("sample_data", sd, "calibrated_sensor_token", "calibrated_sensor"),
+                        "sensor_token", "sensor")
+        for field in ("modality", "channel"):
+            if not isinstance(sensor.get(field), str):
+                raise DataFormatError(folder / "sensor.json", f"{sensor['token']}: {field} must be a string")
+        if "is_key_frame" not in sd:
+            raise DataFormatError(folder / "sample_data.json", f"{sd['token']}: missing field 'is_key_frame'")
+        if sd["is_key_frame"]:
+            follow("sample_data", sd, "sample_token", "sample")
+    maps = rows["map"]
+    if not maps or not all(isinstance(m.get("log_tokens"), list) for m in maps):
+        raise DataFormatError(folder / "map.json", "every map record needs its 'log_tokens' (a list)")
+    for m in maps:
+        if not isinstance(m.get("filename"), str) or not (root / m["filename"]).exists():  # the devkit asserts it exists
+            raise DataFormatError(folder / "map.json", f"{m['token']}: filename {m.get('filename')!r} is not a map mask under {root}")
+    logged = {t for m in maps for t in m["log_tokens"] if isinstance(t, str)}
+    for log in rows["log"]:
+        if log["token"] not in logged:
+            raise DataFormatError(folder / "log.json", f"{log['token']}: no map record lists this log")
 
 
 # ---------------------------------------------------------------- sequences
@@ -301,11 +366,12 @@ class NuScenesScene:
         """(F, 4, 4) world-from-ego of each key frame; NaN where a frame has no LIDAR_TOP sweep."""
         return np.stack([p[0] if p is not None else np.full((4, 4), np.nan) for p in self._poses]) if self._poses else np.zeros((0, 4, 4))
 
-    def _ego_from_world(self, i: int) -> np.ndarray:
-        pose = self._poses[i]
-        if pose is None:
+    def _ego_pose(self, i: int) -> dict:
+        """The ``ego_pose`` record of key frame ``i``'s LIDAR_TOP sweep (checked)."""
+        if self._poses[i] is None:
             raise MissingDataError(self.tables.root, f"sample {self.samples[i]['token']}: no {LIDAR_CHANNEL} key frame")
-        return np.linalg.inv(pose[0])
+        sd = self._lidar(i)
+        return self.tables.get("ego_pose", sd["ego_pose_token"], f"sample_data {sd['token']}")
 
     @cached_property
     def gt(self) -> Boxes:
@@ -318,7 +384,7 @@ class NuScenesScene:
             anns = t.anns_of_sample.get(sample["token"], [])
             if not anns:
                 continue
-            params.append(records_to_boxes(anns, self._ego_from_world(i), t.path("sample_annotation")))
+            params.append(records_to_boxes(anns, self._ego_pose(i), t.path("sample_annotation")))
             for a in anns:
                 category = t.category_name(a)
                 names.append(CATEGORY_TO_CLASS.get(category, category))
@@ -352,7 +418,7 @@ class NuScenesScene:
                 recs = [r for r in results[token] if r.get("detection_name") in NUSCENES_CLASSES]
                 if not recs:
                     continue
-                params.append(records_to_boxes(recs, self._ego_from_world(i), path, f"a box of sample {token}"))
+                params.append(records_to_boxes(recs, self._ego_pose(i), path, f"a box of sample {token}"))
                 names += [r["detection_name"] for r in recs]
                 scores += [_score(r, path, token) for r in recs]
                 frames += [i] * len(recs)
@@ -376,32 +442,54 @@ class NuScenesScene:
         return None if self._lidar(i) is None else self.sweep_points(i)[0]
 
     def sweep_points(self, i: int, sweeps: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(points (N, 4) as :meth:`points`, time_lag (N,) seconds before the key frame)."""
+        """(points (N, 4) as :meth:`points`, time_lag (N,) seconds before the key frame): the
+        devkit's ``from_file_multisweep`` into the key frame's sensor frame, then through the
+        sensor's calibration into its ego frame. The sweeps' records and files are checked first."""
         t = self.tables
-        n = sweeps if sweeps is not None else self.dataset.sweeps
+        n = max(1, sweeps if sweeps is not None else self.dataset.sweeps)
         key = self._lidar(i)
         if key is None:
             raise MissingDataError(t.root, f"sample {self.samples[i]['token']}: no {LIDAR_CHANNEL} key frame")
-        ego_from_world = np.linalg.inv(self._poses[i][0])
-        sd, parts, lags = key, [], []
-        for _ in range(max(1, n)):
-            world_from_ego, ego_from_sensor = self._sweep_pose(sd)
+        files = self._check_sweeps(key, n)
+        kit = devkit()
+        with reading(t.path("sample_data"), key["token"]):
+            cloud, lags = kit.LidarPointCloud.from_file_multisweep(
+                t.nusc, self.samples[i], LIDAR_CHANNEL, LIDAR_CHANNEL, nsweeps=n, min_distance=self.dataset.min_distance)
+        ego_from_sensor = self._poses[i][1]
+        pts = np.empty((cloud.nbr_points(), 4), np.float32)
+        pts[:, :3] = cloud.points[:3].T.astype(np.float64) @ ego_from_sensor[:3, :3].T + ego_from_sensor[:3, 3]
+        pts[:, 3] = cloud.points[3]
+        if not np.all(np.isfinite(pts)):
+            for path in files:  # the devkit does not look: find the file
+                read_lidar(path)
+            raise DataFormatError(t.path("sample_data"), f"{key['token']}: the aggregated sweeps have NaN or infinite points")
+        return pts, lags[0]
+
+    def _check_sweeps(self, key: dict, n: int) -> list[Path]:
+        """The files of the ``n`` sweeps back from the key frame's (fewer where the scene starts),
+        their records' poses and the files' sizes checked: what the devkit reads unchecked."""
+        t = self.tables
+        sd, files = key, []
+        for _ in range(n):
+            self._sweep_pose(sd)
             with reading(t.path("sample_data"), sd["token"]):
-                lag = (int(key["timestamp"]) - int(sd["timestamp"])) * 1e-6
-            raw = read_lidar(t.root / sd["filename"])
-            r = self.dataset.min_distance  # the devkit's remove_close: a square about the sensor
-            raw = raw[~((np.abs(raw[:, 0]) < r) & (np.abs(raw[:, 1]) < r))]
-            m = ego_from_world @ world_from_ego @ ego_from_sensor
-            pts = np.empty((len(raw), 4), np.float32)
-            pts[:, :3] = raw[:, :3].astype(np.float64) @ m[:3, :3].T + m[:3, 3]
-            pts[:, 3] = raw[:, 3]
-            parts.append(pts)
-            lags.append(np.full(len(pts), lag))
+                if not isinstance(sd.get("timestamp"), int) or isinstance(sd["timestamp"], bool):
+                    raise ValueError("timestamp must be an integer (microseconds)")
+                if not isinstance(sd.get("filename"), str) or not sd["filename"].endswith(".bin"):
+                    raise ValueError("filename must be the path of a .bin sweep")
+            path = t.root / sd["filename"]
+            if not path.is_file():
+                raise MissingDataError(path, "sweep file not found")
+            if path.stat().st_size % 20:
+                raise DataFormatError(path, "not a whole number of 5-float points (x, y, z, intensity, ring)")
+            files.append(path)
             prev = sd.get("prev")
+            if not isinstance(prev, str):
+                raise DataFormatError(t.path("sample_data"), f"{sd['token']}: prev must be a token ('' for a scene's first sweep)")
             if not prev:
                 break
             sd = t.get("sample_data", prev, f"sample_data {sd['token']}")
-        return np.concatenate(parts), np.concatenate(lags)
+        return files
 
     def __iter__(self) -> Iterator[Frame]:
         for i in range(self.num_frames):

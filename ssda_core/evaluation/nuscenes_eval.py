@@ -2,12 +2,12 @@
 MOTA, IDS, FRAG... per class; 40 recall thresholds; centre distance 2 m), run as a subprocess
 in the devkit's environment.
 
-Why a second environment: ``nuscenes-devkit`` pins ``numpy<2`` and ssda runs on numpy 2
-(rerun-sdk requires it), so the two cannot share one. ``scripts/setup.sh`` creates
-``.venv-nuscenes`` from ``scripts/requirements-nuscenes.txt`` (the devkit 1.2.0 with the
-motmetrics 1.4.0 it is written against); ``SSDA_NUSCENES_PYTHON`` points at another
-interpreter that has the devkit. The devkit's evaluation runs unchanged, from its own
-command line (``python -m nuscenes.eval.tracking.evaluate``).
+Why a second environment: the reader uses the devkit installed beside numpy 2 without its pins
+(:mod:`ssda_core.data.nuscenes`), but the official numbers should come from the devkit as its
+authors pinned it (numpy<2, the motmetrics 1.4.0 it is written against, pandas<3).
+``scripts/setup.sh`` creates ``.venv-nuscenes`` from ``scripts/requirements-nuscenes.txt``;
+``SSDA_NUSCENES_PYTHON`` points at another interpreter that has the devkit. The devkit's
+evaluation runs unchanged, from its own command line (``python -m nuscenes.eval.tracking.evaluate``).
 """
 
 from __future__ import annotations

@@ -1,11 +1,16 @@
 """The nuScenes layout: the simulated world written by simulate --format nuscenes, read back by
-ssda's reader and by the official devkit (in its own environment), which must agree."""
+ssda's reader (on the devkit, installed beside numpy 2 without its pins) and by the devkit in its
+own pinned environment (numpy 1), which must agree; the devkit's own tests of the parts the reader
+uses pass under ssda's interpreter."""
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -70,9 +75,27 @@ def test_reads_back_what_the_simulator_wrote(nuscenes_root):
     assert len(np.unique(scene.gt.track_ids)) < len(scene.gt)
 
 
+def test_the_devkits_own_tests_pass_beside_numpy_2(nuscenes_root, tmp_path):
+    """The devkit's tests of what the reader uses (``NuScenes`` opening a folder, here this one;
+    boxes, quaternions, geometry, map masks) under ssda's interpreter and numpy 2. One,
+    test_load_pointclouds, needs the real v1.0-mini's sample tokens and is left out."""
+    import nuscenes
+
+    assert int(np.__version__.split(".")[0]) >= 2 and nuscenes.__file__.startswith(sys.prefix)
+    proc = subprocess.run(
+        [sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-rA", "--pyargs", "nuscenes.tests.test_nuscenes",
+         "nuscenes.utils.tests", "-k", "not test_load_pointclouds"],
+        cwd=tmp_path, env={**os.environ, "NUSCENES": str(nuscenes_root), "PYTEST_ADDOPTS": ""},
+        capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-3000:]
+    passed = [ln for ln in proc.stdout.splitlines() if ln.startswith("PASSED")]
+    assert len(passed) >= 7 and any("TestNuScenes::test_load" in ln for ln in passed), proc.stdout[-3000:]
+
+
 def test_the_devkit_opens_it_and_agrees_on_every_box(nuscenes_root):
     """Every annotation, in the ego frame of its key frame's LIDAR_TOP sweep, by the devkit's own
-    Box and transforms; and one sweep's points through its calibrated sensor."""
+    Box and transforms in its pinned environment (numpy 1); and one sweep's points through its
+    calibrated sensor: the devkit beside numpy 2, which the reader runs on, gives the same."""
     script = """
 import json, sys
 import numpy as np
@@ -216,6 +239,24 @@ def test_bad_input_names_the_file_and_the_token(nuscenes_root, tmp_path):
     path.write_text(json.dumps(anns))
     with pytest.raises(SsdaError, match=rf"sample_annotation\.json: {anns[3]['token']}: rotation quaternion is not unit"):
         [s.gt for s in NuScenesDataset(root).sequences()]
+
+    # A record the devkit's NuScenes cannot index (it checks nothing): ssda finds and names it.
+    root = _broken(nuscenes_root, tmp_path / "i")
+    path = root / "v1.0-mini" / "sample_annotation.json"
+    anns = json.loads(path.read_text())
+    anns[5]["instance_token"] = "nowhere"
+    path.write_text(json.dumps(anns))
+    with pytest.raises(SsdaError, match=rf"sample_annotation\.json: {anns[5]['token']}: instance_token 'nowhere' names no instance record"):
+        NuScenesDataset(root)
+
+    # A sweep cut short, read by the devkit's multisweep: the file is named.
+    root = tmp_path / "s"
+    shutil.copytree(nuscenes_root, root)
+    scene = NuScenesDataset(root, sweeps=3).sequence(0)
+    sweep = root / scene.tables.lidar_of_sample[scene.sample_tokens[1]]["filename"]
+    sweep.write_bytes(sweep.read_bytes()[:-8])
+    with pytest.raises(SsdaError, match=rf"{sweep.name}: not a whole number of 5-float points"):
+        scene.sweep_points(1)
 
     root = _broken(nuscenes_root, tmp_path / "r")
     det = root / "detections" / "simulated.json"
