@@ -90,3 +90,19 @@ def test_formats_and_protocols_that_do_not_fit_are_one_line(tmp_path, kitti_root
     assert not (tmp_path / "p").exists()
     r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--out", tmp_path / "t", "--classes", "truck")
     assert r.returncode == 2 and "this dataset's classes: Car, Pedestrian, Cyclist" in r.stderr
+
+
+def test_without_the_devkit_a_nuscenes_folder_is_one_line_saying_how_to_get_it(tmp_path):
+    """The devkit absent (its import blocked in the child process, the only way to have it
+    absent beside an installed one): reading nuScenes says what to install, exit 2."""
+    import subprocess
+    import sys
+
+    from conftest import ROOT
+
+    sim = tmp_path / "nus"
+    assert run_cli("simulate", "--format", "nuscenes", "--out", sim, "--sequences", 1, "--frames", 10).returncode == 0
+    code = "import sys; sys.modules['nuscenes'] = None\nfrom apps.cli import main; main()"
+    r = subprocess.run([sys.executable, "-c", code, "info", str(sim)], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "needs the nuScenes devkit" in r.stderr and "--no-deps nuscenes-devkit==1.2.0" in r.stderr
