@@ -114,14 +114,19 @@ def yaw_quaternion(yaw: float) -> list[float]:
     return [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
 
 
-def transform(rotation, translation) -> np.ndarray:
-    """(4, 4) of a record's ``rotation`` (quaternion) and ``translation``."""
+def check_translation(translation) -> np.ndarray:
+    """(3,) of a record's ``translation``; anything else is a ValueError (see :func:`reading`)."""
     t = np.asarray(translation, dtype=np.float64).reshape(-1)
     if t.shape != (3,) or not np.all(np.isfinite(t)):
         raise ValueError("translation must be 3 finite numbers")
+    return t
+
+
+def transform(rotation, translation) -> np.ndarray:
+    """(4, 4) of a record's ``rotation`` (quaternion) and ``translation``."""
     out = np.eye(4)
+    out[:3, 3] = check_translation(translation)
     out[:3, :3] = quaternion_matrix(rotation)
-    out[:3, 3] = t
     return out
 
 
@@ -137,11 +142,12 @@ def records_to_boxes(records: list[dict], ego_pose: dict, path: Path, label: str
     for k, r in enumerate(records):
         at = str(r.get("token") or label) if isinstance(r, dict) else label
         with reading(path, at):
-            transform(r["rotation"], r["translation"])  # the checks: finite numbers, a unit quaternion
+            center = check_translation(r["translation"])
+            quaternion_matrix(r["rotation"])  # the check: 4 finite numbers of a unit quaternion
             size = np.asarray(r["size"], dtype=np.float64).reshape(-1)
             if size.shape != (3,) or not np.all(np.isfinite(size)) or np.any(size <= 0):
                 raise ValueError("size must be 3 positive numbers [w, l, h]")
-            box = kit.Box(np.asarray(r["translation"], dtype=np.float64), size, kit.Quaternion(np.asarray(r["rotation"], dtype=np.float64)))
+            box = kit.Box(center, size, kit.Quaternion(np.asarray(r["rotation"], dtype=np.float64)))
         box.translate(shift)
         box.rotate(turn)
         width, length, height = box.wlh
@@ -168,7 +174,7 @@ def read_lidar(path: str | Path) -> np.ndarray:
         raise MissingDataError(path, "sweep file not found")
     data = np.fromfile(path, dtype=np.float32)
     if data.size % 5:
-        raise DataFormatError(path, f"{data.size} floats is not a whole number of 5-float points (x, y, z, intensity, ring)")
+        raise DataFormatError(path, f"not a whole number of 5-float points (x, y, z, intensity, ring): {data.size} floats")
     pts = data.reshape(-1, 5)
     if not np.all(np.isfinite(pts[:, :4])):
         raise DataFormatError(path, "point cloud has NaN or infinite values")
@@ -213,10 +219,7 @@ class NuScenesTables:
             check_tables(root, version)
             raise DataFormatError(folder, f"the nuScenes devkit cannot index the tables: {type(e).__name__}: {e}") from None
         for name in _READ_TABLES:
-            for k, r in enumerate(getattr(self.nusc, name)):
-                if not isinstance(r.get("token"), str):
-                    raise DataFormatError(self.path(name), f"record {k}: 'token' must be a string, got {r.get('token')!r}")
-        self.tables: dict[str, list[dict]] = {name: getattr(self.nusc, name) for name in _READ_TABLES}
+            _check_records(self.path(name), getattr(self.nusc, name))
         self.anns_of_sample: dict[str, list[dict]] = {
             s["token"]: [self.nusc.get("sample_annotation", t) for t in s["anns"]] for s in self.nusc.sample
         }
@@ -246,6 +249,16 @@ class NuScenesTables:
         return name
 
 
+def _check_records(path: Path, rows) -> list[dict]:
+    """``rows`` if it is a table: a list of records, each with a string ``token``."""
+    if not isinstance(rows, list):
+        raise DataFormatError(path, "expected a list of records, each with a string 'token'")
+    for k, r in enumerate(rows):
+        if not isinstance(r, dict) or not isinstance(r.get("token"), str):
+            raise DataFormatError(path, f"record {k}: expected an object with a string 'token'")
+    return rows
+
+
 def check_tables(root: Path, version: str) -> None:
     """Find the record that stopped the devkit indexing the tables (it reads the fields below
     without checking them): a :class:`DataFormatError` naming its table and token."""
@@ -254,9 +267,7 @@ def check_tables(root: Path, version: str) -> None:
     index: dict[str, dict[str, dict]] = {}
     for name in TABLES:
         path = folder / f"{name}.json"
-        rows[name] = read_json(path)
-        if not isinstance(rows[name], list) or not all(isinstance(r, dict) and isinstance(r.get("token"), str) for r in rows[name]):
-            raise DataFormatError(path, "expected a list of records, each with a string 'token'")
+        rows[name] = _check_records(path, read_json(path))
         index[name] = {r["token"]: r for r in rows[name]}
 
     def follow(table: str, rec: dict, field: str, target: str) -> dict:
@@ -444,7 +455,8 @@ class NuScenesScene:
     def sweep_points(self, i: int, sweeps: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(points (N, 4) as :meth:`points`, time_lag (N,) seconds before the key frame): the
         devkit's ``from_file_multisweep`` into the key frame's sensor frame, then through the
-        sensor's calibration into its ego frame. The sweeps' records and files are checked first."""
+        sensor's calibration into its ego frame. The sweeps' records are checked first; where the
+        devkit cannot read a file, or reads NaN, the file is named."""
         t = self.tables
         n = max(1, sweeps if sweeps is not None else self.dataset.sweeps)
         key = self._lidar(i)
@@ -452,22 +464,24 @@ class NuScenesScene:
             raise MissingDataError(t.root, f"sample {self.samples[i]['token']}: no {LIDAR_CHANNEL} key frame")
         files = self._check_sweeps(key, n)
         kit = devkit()
-        with reading(t.path("sample_data"), key["token"]):
+        try:
             cloud, lags = kit.LidarPointCloud.from_file_multisweep(
                 t.nusc, self.samples[i], LIDAR_CHANNEL, LIDAR_CHANNEL, nsweeps=n, min_distance=self.dataset.min_distance)
+        except (OSError, ValueError):  # a file missing or cut short: found below
+            cloud = None
+        if cloud is None or not np.all(np.isfinite(cloud.points)):
+            for path in files:  # the devkit checks no file: name the one at fault
+                read_lidar(path)
+            raise DataFormatError(t.path("sample_data"), f"{key['token']}: the devkit could not aggregate its sweeps")
         ego_from_sensor = self._poses[i][1]
         pts = np.empty((cloud.nbr_points(), 4), np.float32)
         pts[:, :3] = cloud.points[:3].T.astype(np.float64) @ ego_from_sensor[:3, :3].T + ego_from_sensor[:3, 3]
         pts[:, 3] = cloud.points[3]
-        if not np.all(np.isfinite(pts)):
-            for path in files:  # the devkit does not look: find the file
-                read_lidar(path)
-            raise DataFormatError(t.path("sample_data"), f"{key['token']}: the aggregated sweeps have NaN or infinite points")
         return pts, lags[0]
 
     def _check_sweeps(self, key: dict, n: int) -> list[Path]:
         """The files of the ``n`` sweeps back from the key frame's (fewer where the scene starts),
-        their records' poses and the files' sizes checked: what the devkit reads unchecked."""
+        their records checked (poses, timestamps, file names, links): what the devkit reads unchecked."""
         t = self.tables
         sd, files = key, []
         for _ in range(n):
@@ -477,12 +491,7 @@ class NuScenesScene:
                     raise ValueError("timestamp must be an integer (microseconds)")
                 if not isinstance(sd.get("filename"), str) or not sd["filename"].endswith(".bin"):
                     raise ValueError("filename must be the path of a .bin sweep")
-            path = t.root / sd["filename"]
-            if not path.is_file():
-                raise MissingDataError(path, "sweep file not found")
-            if path.stat().st_size % 20:
-                raise DataFormatError(path, "not a whole number of 5-float points (x, y, z, intensity, ring)")
-            files.append(path)
+            files.append(t.root / sd["filename"])
             prev = sd.get("prev")
             if not isinstance(prev, str):
                 raise DataFormatError(t.path("sample_data"), f"{sd['token']}: prev must be a token ('' for a scene's first sweep)")
@@ -535,7 +544,7 @@ class NuScenesDataset:
         self.sweeps, self.min_distance = sweeps, min_distance
         self.version = find_version(self.root, version)
         self.tables = NuScenesTables(self.root, self.version)
-        self.scenes = self.tables.tables["scene"]
+        self.scenes = self.tables.nusc.scene
         for sc in self.scenes:
             if not isinstance(sc.get("name"), str):
                 raise DataFormatError(self.tables.path("scene"), f"{sc['token']}: the scene's name must be a string")
