@@ -327,7 +327,10 @@ def shown_sequence(dataset: Path | None, seq: str | None, detections: str | None
             fail(f"--sweeps {sweeps}: the built-in simulated sequence has one sweep a frame (--sweeps is for a nuScenes DATASET)")
         from ssda_core.sim.world import SimConfig, SimulatedSequence
 
-        return None, SimulatedSequence(SimConfig(frames=sim_length(sim_frames, frames)), seed=0), detections or "simulated"
+        source = detections or "simulated"
+        if source not in ("simulated", "gt"):
+            fail(f"the built-in sequence has detections 'simulated' (or gt), not {source!r}")
+        return None, SimulatedSequence(SimConfig(frames=sim_length(sim_frames, frames)), seed=0), source
     from ssda_core.data.datasets import open_dataset
 
     ds = open_dataset(dataset, sweeps=sweeps)
@@ -395,8 +398,6 @@ def sequence(
 
         learned = LearnedAssociation(*_association_options(association, checkpoint, device))
     ds, s, source = shown_sequence(dataset, seq, detections, sim_frames, frames, sweeps)
-    if ds is None and source not in ("simulated", "gt"):
-        fail(f"the built-in sequence has detections 'simulated' (or gt), not {source!r}")
     name = "sim" if ds is None else ds.name
     class_names = parse_classes(classes, ds)
     config = _tracker_config(covariance, matching, class_names)
@@ -482,7 +483,6 @@ def view(
     detections, tracks, errors), and each track's id, AC history and judgement (pick it in the list). Needs a
     display (DISPLAY); with --screenshot it runs on a virtual one too (xvfb-run)."""
     import os
-
 
     if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         fail("view needs a display (DISPLAY is not set); on a server: xvfb-run -a ssda-viz view ... --screenshot FILE.png, "
