@@ -1,4 +1,4 @@
-.PHONY: setup demo test bench
+.PHONY: setup demo test bench lock
 
 setup:
 	@bash scripts/setup.sh
@@ -10,6 +10,11 @@ demo: setup
 # loadgroup: the tests on Ray share one worker and so one local Ray (tests/conftest.py).
 test: setup
 	.venv/bin/python -m pytest -n 2 --dist loadgroup tests
+
+# Re-resolve what set-up asks for (pyproject.toml, scripts/requirements-nuscenes.txt) and write
+# requirements.lock and scripts/requirements-nuscenes.lock with every version and hash.
+lock: setup
+	.venv/bin/python scripts/lock.py
 
 bench: setup
 	.venv/bin/python bench/run_all.py

@@ -27,13 +27,14 @@ if [ ! -x .venv/bin/python ]; then
   "$PY" -m venv .venv
 fi
 stamp=.venv/.ssda-installed
-if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
-  # Pinned torch first: an unpinned one would pull a multi-GB CUDA build.
-  .venv/bin/python -m pip install -q --disable-pip-version-check "torch==2.13.0"
-  .venv/bin/python -m pip install -q --disable-pip-version-check -e ".[dev,eval,scale,nuscenes]"
-  # The nuScenes devkit that ssda reads nuScenes through, without its numpy<2 pin (its other
-  # dependencies are the nuscenes extra's; pyproject.toml says why).
-  .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps "nuscenes-devkit==1.2.0"
+if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ requirements.lock -nt "$stamp" ]; then
+  # Exactly the files in requirements.lock (`make lock` writes it from what pyproject.toml asks
+  # for): every version and hash the suite passed with, so a fresh machine next month gets the
+  # same. It holds the CPU torch (an unpinned one would pull a multi-GB CUDA build) and the
+  # nuScenes devkit without its numpy<2 pin (pyproject.toml says why).
+  .venv/bin/python -m pip install -q --disable-pip-version-check --require-hashes --no-deps -r requirements.lock
+  # The project itself, editable, built by the locked setuptools.
+  .venv/bin/python -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e .
   touch "$stamp"
 fi
 
@@ -41,9 +42,10 @@ fi
 # official tracking evaluation there as a subprocess (ssda_core/evaluation/nuscenes_eval.py), and
 # tests check the reader against it. SSDA_SKIP_NUSCENES=1 leaves it out.
 nstamp=.venv-nuscenes/.ssda-installed
-if [ "${SSDA_SKIP_NUSCENES:-0}" != 1 ] && { [ ! -f "$nstamp" ] || [ scripts/requirements-nuscenes.txt -nt "$nstamp" ]; }; then
+if [ "${SSDA_SKIP_NUSCENES:-0}" != 1 ] && { [ ! -f "$nstamp" ] || [ scripts/requirements-nuscenes.lock -nt "$nstamp" ]; }; then
   echo "setup: creating .venv-nuscenes (nuscenes-devkit)"
   [ -x .venv-nuscenes/bin/python ] || "$PY" -m venv .venv-nuscenes
-  .venv-nuscenes/bin/python -m pip install -q --disable-pip-version-check -r scripts/requirements-nuscenes.txt
+  .venv-nuscenes/bin/python -m pip install -q --disable-pip-version-check --require-hashes --no-deps \
+    -r scripts/requirements-nuscenes.lock
   touch "$nstamp"
 fi
