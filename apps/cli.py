@@ -11,10 +11,11 @@ import sys
 from contextlib import nullcontext
 from pathlib import Path
 
-import click
 import typer
+from typer._click.exceptions import NoArgsIsHelpError, UsageError
 
 from ssda_core.errors import EngineError, SsdaError
+from ssda_core.io import MACHINE_ERRNOS, OutputChangedError
 
 app = typer.Typer(
     name="ssda-viz",
@@ -39,8 +40,10 @@ def DeviceOpt():  # noqa: N802 - a fresh typer option per command
 
 
 def OverwriteOpt():  # noqa: N802
-    return typer.Option(False, "--overwrite", help="Replace --out whole if it exists and is not empty (refused otherwise). "
-                        "The folder is built under OUT.partial-* and renamed at the end: an interrupted run leaves nothing.")
+    return typer.Option(False, "--overwrite", help="Replace --out whole if it is not empty and this same command made it "
+                        "(its .ssda-output.json says so); any other folder, an input of the command, the working or home "
+                        "folder and anything above them are refused whatever the flags. The folder is built under "
+                        "OUT.partial-* and renamed at the end: an interrupted run leaves nothing.")
 
 
 def EngineOpt():  # noqa: N802
@@ -251,7 +254,7 @@ def simulate(
     actors: int = typer.Option(20, help="Actors per sequence (moving and parked)."),
     seed: int = typer.Option(0, help="Random seed: the same seed gives byte-identical files."),
     classes: str = typer.Option("Car,Pedestrian,Cyclist", help=CLASS_HELP),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace OUT if it exists and is not empty."),
+    overwrite: bool = OverwriteOpt(),
     as_json: bool = JsonOpt(),
 ) -> None:
     """Simulate a LiDAR world with a simulated detector; write it in the KITTI tracking layout or as nuScenes."""
@@ -267,8 +270,6 @@ def simulate(
     if out is None:
         fail("missing --out: the dataset folder to write")
 
-    if sequences < 1:
-        fail(f"--sequences must be at least 1, got {sequences}")
     config = SimConfig(frames=frames, actors=actors, classes=parse_classes(classes))
     if fmt == "nuscenes":
         from ssda_core.sim.nuscenes_format import scene_names, write_nuscenes_dataset
@@ -360,8 +361,9 @@ def sequence(
     out: Path | None = typer.Option(None, help="Recording to write; default ssda_<dataset>_<seq>.rrd."),
     render: Path | None = typer.Option(None, help="Also write headless Open3D PNG renders (and a contact sheet) here."),
     render_every: int = typer.Option(10, help="Render every N-th frame."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the --render folder whole if it is not empty "
-                                   "(refused otherwise); it is built under DIR.partial-* and renamed at the end."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the --render folder whole if it is not empty and an "
+                                   "earlier sequence --render made it (refused otherwise, and always for an input or a "
+                                   "folder above one); it is built under DIR.partial-* and renamed at the end."),
     video: Path | None = typer.Option(None, help="With --render, also write the renders as an MP4 video (H.264), "
                                       "at 10 / --render-every frames a second."),
     view: str = typer.Option("bev", help="Render view: bev or chase."),
@@ -409,17 +411,21 @@ def sequence(
         tracks = results_boxes(results, s, class_names)
         others = results_boxes(compare, s, class_names) if compare is not None else None
     path = out or Path(f"ssda_{name}_{s.name}.rrd")
+    from ssda_core.io import check_output_file, output_folder
+
+    inputs = [dataset, checkpoint, covariance, association, results, compare]
+    check_output_file(path, inputs)
     if video is not None and render is None:
         fail("--video needs --render DIR (the PNGs the video is made of)")
     if video is not None and video.suffix.lower() != ".mp4":
         fail(f"--video {video}: write an .mp4 file")
+    inside = video is not None and render is not None and video.resolve().is_relative_to(render.resolve())
+    if video is not None and not inside:
+        check_output_file(video, [*inputs, path])
     viewer_url = _spawn_viewer() if spawn else None
     # The renders' folder follows the output policy: built aside, renamed at the end, a
-    # non-empty one refused unless --overwrite.
-    from ssda_core.io import output_folder
-
-    inside = video is not None and render is not None and video.resolve().is_relative_to(render.resolve())
-    with output_folder(render, overwrite) if render is not None else nullcontext() as render_tmp:
+    # non-empty one refused unless --overwrite and made by sequence, never an input.
+    with output_folder(render, overwrite, "sequence", [*inputs, path]) if render is not None else nullcontext() as render_tmp:
         # A video inside the renders' folder is built there too, and moves with it.
         video_at = render_tmp / video.resolve().relative_to(render.resolve()) if inside else video
         render_opts = RenderOptions(render_tmp, render_every, view, video=video_at) if render is not None else None
@@ -489,6 +495,10 @@ def view(
              "or record it: ssda-viz sequence ...")
     if width <= 330 + 64 or height < 64:
         fail(f"--width must be more than {330 + 64} and --height at least 64 pixels")
+    if screenshot is not None:
+        from ssda_core.io import check_output_file
+
+        check_output_file(screenshot, [dataset, results])
     ds, s, source = shown_sequence(dataset, seq, detections, sim_frames, frames, sweeps)
     class_names = parse_classes(classes, ds)
     start, stop = parse_frames(frames, s.num_frames)
@@ -589,7 +599,7 @@ def track(
     with _progress(total, "tracking") as advance:
         counts = track_dataset(ds, detections, out, split, class_names, config, on_frame=advance,
                                association_model=model, embedder=embedder, scores=scores, overwrite=overwrite,
-                               min_score=thresholds, engine=where, fmt=native)
+                               min_score=thresholds, engine=where, fmt=native, inputs=(covariance, association, checkpoint))
     emit(as_json, {"out": str(out), "sequences": len(sequences), "track_boxes": counts},
          f"wrote {sum(counts.values())} track boxes ({', '.join(f'{k} {v}' for k, v in counts.items())}) "
          f"for {len(sequences)} sequences to {out}")
@@ -611,9 +621,10 @@ def fit_covariance(
     from ssda_core.data.base import frame_period
     from ssda_core.data.datasets import open_dataset
     from ssda_core.engine import sequence_jobs
-    from ssda_core.io import write_text_atomic
+    from ssda_core.io import check_output_file, write_text_atomic
     from ssda_core.tracking.covariance import fit_covariances
 
+    check_output_file(out, [dataset])
     where = engine_of(engine, workers, address)
     ds = open_dataset(dataset)
     require_source(ds, dataset, detections, allow_gt=False)
@@ -693,7 +704,9 @@ def train_cmd(
     """Train the PointNet embedding with the CAC-weighted cosine triplet loss (on several workers with --engine ray)."""
     from ssda_core.embedding.pseudo_labels import load_pseudo_labels
     from ssda_core.embedding.train import TrainConfig, TripletIndex, train
+    from ssda_core.io import check_output_file
 
+    check_output_file(out, [pseudo])
     compute = compute_plan(device)
     summary, shards = load_pseudo_labels(pseudo)
     cfg = TrainConfig(epochs=epochs, batch_size=batch_size, lr=lr, uncertainty=not no_uncertainty,
@@ -856,7 +869,9 @@ def fit_association_cmd(
     """Fit the logistic association score on (m, a, d, log m, log a, log d) from a labelled split."""
     from ssda_core.data.datasets import open_dataset
     from ssda_core.embedding.association import crop_embedder, fit_association, save_model
+    from ssda_core.io import check_output_file
 
+    check_output_file(out, [dataset, checkpoint])
     ds = open_dataset(dataset, sweeps=sweeps)
     require_source(ds, dataset, detections)
     embedder = None
@@ -959,8 +974,10 @@ def report(
     from ssda_core.data.datasets import open_dataset
     from ssda_core.engine import sequence_jobs
     from ssda_core.evaluation.judgement import judge_sequences, report_numbers
+    from ssda_core.io import check_output_file
     from ssda_viz.report import render_report, write_report
 
+    check_output_file(out, [dataset])
     where = engine_of(engine, workers, address)
     ds = open_dataset(dataset)
     require_source(ds, dataset, detections)
@@ -992,8 +1009,8 @@ def report(
 
 @app.command()
 def demo(
-    out: Path = typer.Option(Path("demo-out"), help="Output folder; an earlier demo there is replaced, any other "
-                             "non-empty folder refused unless --overwrite."),
+    out: Path = typer.Option(Path("demo-out"), help="Output folder; an earlier demo there (its .ssda-output.json names "
+                             "demo) is replaced, any other non-empty folder refused."),
     sequences: int = typer.Option(10, help="Simulated sequences (train / val / test by splits.json: 6 / 2 / 2 of 10)."),
     frames: int = typer.Option(60, help="Frames per simulated sequence."),
     seed: int = typer.Option(0, help="Random seed."),
@@ -1051,8 +1068,39 @@ def format_hota_table(table: dict[str, dict[str, float]]) -> str:
     return "\n".join(lines)
 
 
+_signalled: list[int] = []  # SIGTERM / SIGHUP received: they unwind as Ctrl-C does, then exit 128 + N
+
+
+def _on_terminate(signum, _frame) -> None:
+    """SIGTERM (kill, timeout, batch schedulers) and SIGHUP (a closed terminal): unwind exactly as
+    Ctrl-C does, so every partial output is removed, and exit 143 / 129 at the end. A second
+    such signal during the clean-up is ignored."""
+    import signal
+
+    _signalled.append(signum)
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_IGN)
+    raise KeyboardInterrupt
+
+
+def _interrupted(hard: bool = False) -> None:
+    """The one line and exit code of an interrupt: 130 for Ctrl-C, 128 + N for signal N
+    (``hard``: without the interpreter's finalisation, :func:`_exit_now`)."""
+    import signal
+
+    code = 128 + _signalled[0] if _signalled else 130
+    typer.echo(f"terminated ({signal.Signals(_signalled[0]).name})" if _signalled else "interrupted", err=True)
+    if hard:
+        _exit_now(code)
+    sys.exit(code)
+
+
 def main() -> None:
     """Console-script entry point: runs the app and turns bad input into one line + exit 2."""
+    import signal
+
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _on_terminate)
     try:
         # Outside standalone mode typer returns, instead of raising, the exit code of a
         # typer.Exit -- and turns Ctrl-C into Exit(130): honour it, or Ctrl-C would exit 0.
@@ -1061,29 +1109,44 @@ def main() -> None:
             raise KeyboardInterrupt
         if isinstance(code, int) and code:
             sys.exit(code)
-    except click.exceptions.Exit as e:
+    except typer.Exit as e:
         sys.exit(e.exit_code)
-    except click.ClickException as e:
+    except NoArgsIsHelpError as e:  # a bare command: its help, and the usage error's code
         e.show()
         sys.exit(e.exit_code)
-    except click.exceptions.Abort:
-        typer.echo("aborted", err=True)
-        sys.exit(130)
+    except UsageError as e:  # an unknown command or option, a missing argument, a bad number
+        where = e.ctx.command_path if e.ctx is not None else "ssda-viz"
+        typer.echo(f"error: {e.format_message()} (see: {where} --help)", err=True)
+        sys.exit(2)
+    except typer.TyperException as e:
+        typer.echo(f"error: {e.format_message()}", err=True)
+        sys.exit(2)
+    except typer.Abort:
+        _interrupted()
     except SsdaError as e:
         typer.echo(f"error: {e}", err=True)
         sys.exit(2)
-    except EngineError as e:
+    except (EngineError, OutputChangedError) as e:
         typer.echo(f"error: {e}", err=True)
         sys.exit(1)
+    except OSError as e:
+        if e.errno not in MACHINE_ERRNOS:
+            raise
+        # The machine, not the input: a full disk, a quota, a read-only or failing drive.
+        # Every partial output was removed on the way here.
+        typer.echo(f"error: {e.filename or 'writing'}: {e.strerror} (nothing half-written was kept)", err=True)
+        sys.exit(1)
+    except MemoryError:
+        typer.echo("error: out of memory (nothing half-written was kept); try fewer sequences, frames or a smaller batch",
+                   err=True)
+        sys.exit(1)
     except KeyboardInterrupt:
-        typer.echo("interrupted", err=True)
-        sys.exit(130)
+        _interrupted()
     except Exception as e:
         # Ctrl-C inside a C extension's import or call can surface as another exception
         # caused by the KeyboardInterrupt (open3d raises "ImportError: initialization failed").
         if _caused_by_interrupt(e):
-            typer.echo("interrupted", err=True)
-            _exit_now(130)
+            _interrupted(hard=True)
         raise
 
 

@@ -110,6 +110,7 @@ def ensure_ray(engine: Engine):
     if not ray.is_initialized():
         kwargs: dict[str, Any] = {"include_dashboard": False, "logging_level": "ERROR", "log_to_driver": False}
         if engine.address is not None:
+            check_reachable(engine.address)
             kwargs["address"] = engine.address
         else:  # "local": a new instance even where RAY_ADDRESS or a `ray start` cluster exists
             kwargs["address"] = "local"
@@ -119,7 +120,35 @@ def ensure_ray(engine: Engine):
             ray.init(**kwargs)
         except ConnectionError as e:
             raise ConfigError(f"--address {engine.address}: no Ray cluster there ({e})") from None
+        except ValueError as e:
+            if "ray[client]" not in str(e):
+                raise
+            raise ConfigError(f"--address {engine.address}: a ray:// address needs Ray's client: pip install "
+                              f"'ray[client]=={ray.__version__}' (or give the cluster's HOST:6379 from a node of it)") from None
     return ray
+
+
+ADDRESS_TIMEOUT_S = 30.0
+
+
+def check_reachable(address: str, timeout: float = ADDRESS_TIMEOUT_S) -> None:
+    """A one-line :class:`ConfigError` unless something answers at ``address``'s host and port
+    within ``timeout`` seconds (Ray itself retries a dead address for minutes). ``auto`` (the
+    cluster this node belongs to) is left to Ray."""
+    import socket
+
+    host_port = address.split("://", 1)[-1]
+    if address == "auto" or ":" not in host_port:
+        return
+    host, _, port = host_port.rpartition(":")
+    if not port.isdigit() or not 0 < int(port) < 65536:
+        raise ConfigError(f"--address {address}: expected HOST:PORT, ray://HOST:PORT or auto")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except TimeoutError:
+        raise ConfigError(f"--address {address}: nothing answered within {timeout:.0f} s") from None
+    except OSError as e:
+        raise ConfigError(f"--address {address}: no Ray cluster there ({e.strerror or e})") from None
 
 
 def map_sequences(task: Callable[..., Any], jobs: Sequence[tuple], engine: Engine = LOCAL,

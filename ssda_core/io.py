@@ -2,13 +2,19 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import shutil
+import stat
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
 from ssda_core.errors import ConfigError, DataFormatError, MissingDataError, SsdaError
+
+MACHINE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EIO, errno.EFBIG})
+"""Write errors of the machine, not of the input (a full disk, a quota, a read-only or failing
+drive): the CLI says them in one line with exit code 1."""
 
 
 def give_umask_permissions(path: str | Path, directory: bool = False) -> None:
@@ -28,6 +34,8 @@ def atomic_path(path: str | Path, suffix: str = ""):
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or ".tmp", dir=path.parent)
     except OSError as e:
+        if e.errno in MACHINE_ERRNOS:
+            raise
         raise SsdaError(f"{path}: cannot write ({e.strerror})") from None
     os.close(fd)
     try:
@@ -39,37 +47,247 @@ def atomic_path(path: str | Path, suffix: str = ""):
         raise
 
 
-@contextmanager
-def output_folder(out: str | Path, overwrite: bool = False):
-    """The one output policy of every command that writes a folder: refuse a non-empty ``out``
-    unless ``overwrite``; yield a fresh ``OUT.partial-*`` folder beside it to build in; on
-    success replace ``out`` with it whole, on any error or interrupt remove it, so that nothing
-    half-written or stale is ever left under ``out``."""
+MARKER = ".ssda-output.json"
+"""The file every folder ssda writes carries: it names the command that made the folder, and
+only a folder with it (or an empty one) is ever replaced."""
+
+
+class OutputChangedError(Exception):
+    """``--out`` appeared or changed while the run was writing: the run's output is kept in its
+    partial folder, nothing at ``--out`` is touched. Not bad input: the CLI exits 1."""
+
+
+def _resolved(path: Path) -> Path:
+    return Path(os.path.realpath(path))
+
+
+def _inside(child: Path, parent: Path) -> bool:
+    """Whether resolved ``child`` is ``parent`` or below it."""
+    return child == parent or parent in child.parents
+
+
+def check_output_path(out: str | Path, inputs=(), what: str = "output") -> Path:
+    """Refuse an output path that could only destroy what is not ssda's: one that resolves
+    (symbolic links followed) to ``/``, the home folder, the working folder or a folder above
+    either, or to an input of the command, anything inside one or above one; or that is itself
+    a symbolic link. Returns ``out`` resolved. Raises :class:`ConfigError` (one line).
+
+    Example:
+        >>> check_output_path("/")
+        Traceback (most recent call last):
+        ...
+        ssda_core.errors.ConfigError: /: is the file system's root; refusing to write there
+    """
     out = Path(out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())) and not overwrite:
-        raise ConfigError(f"{out}: exists and is not empty (use --overwrite to replace it)")
+    if out.is_symlink():
+        raise ConfigError(f"{out}: is a symbolic link; give the path it points to, or a new one")
+    real = _resolved(out)
+    if real == Path("/"):
+        raise ConfigError(f"{out}: is the file system's root; refusing to write there")
+    for name, place in (("your home folder", os.path.expanduser("~")), ("the working folder", os.getcwd())):
+        place = _resolved(Path(place))
+        if _inside(place, real):
+            where = "is" if place == real else "holds"
+            raise ConfigError(f"{out}: {where} {name} ({place}); refusing to write there")
+    for given in inputs:
+        if given is None:
+            continue
+        source = _resolved(Path(given))
+        if _inside(real, source) or _inside(source, real):
+            where = "is" if real == source else ("is inside" if _inside(real, source) else "holds")
+            raise ConfigError(f"{out}: {where} an input of this command ({given}); choose an {what} elsewhere")
+    return real
+
+
+def check_output_file(path: str | Path, inputs=()) -> Path:
+    """The rule for a single-file output: never an input or inside one, never a folder, never a
+    protected place (:func:`check_output_path`). An existing file of its own is replaced
+    atomically. Returns ``path`` (not resolved)."""
+    path = Path(path)
+    check_output_path(path, inputs, "output file")
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a folder; give a file name")
+    if path.exists() and not path.is_file():
+        raise ConfigError(f"{path}: is not a regular file (a device, FIFO or socket); give a file name")
+    return path
+
+
+def made_by(folder: str | Path) -> str | None:
+    """The command named by ``folder``'s ssda marker, or None where it has none (or a damaged one)."""
+    import json
+
+    marker = Path(folder) / MARKER
+    try:
+        if marker.is_symlink() or not marker.is_file() or marker.stat().st_size > 4096:
+            return None
+        command = json.loads(marker.read_text()).get("command")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return command if isinstance(command, str) else None
+
+
+def _fingerprint(path: Path):
+    """What a folder holds, as far as a change during a run would show: every entry's relative
+    path, inode, size and modification time (None where ``path`` does not exist)."""
+    try:
+        top = path.lstat()
+    except FileNotFoundError:
+        return None
+    entries = [("", top.st_ino, top.st_mode, top.st_size, top.st_mtime_ns)]
+    if path.is_dir() and not path.is_symlink():
+        for root, dirs, files in os.walk(path):
+            for name in sorted(dirs + files):
+                p = os.path.join(root, name)
+                try:
+                    st = os.lstat(p)
+                except FileNotFoundError:
+                    continue
+                entries.append((os.path.relpath(p, path), st.st_ino, st.st_mode, st.st_size, st.st_mtime_ns))
+            dirs.sort()
+    return entries
+
+
+@contextmanager
+def output_folder(out: str | Path, overwrite: bool = False, command: str = "ssda", inputs=(),
+                  replace_own: bool = False):
+    """The one output policy of every command that writes a folder.
+
+    Refuses (one line, :class:`ConfigError`) an ``out`` that :func:`check_output_path` refuses,
+    a file, or a non-empty folder unless ``overwrite`` -- and even then a folder that holds no
+    marker (:data:`MARKER`) of the same ``command``: ssda replaces only what it made.
+    ``replace_own`` replaces such a folder without ``overwrite`` (the demo's rerun). Yields a
+    fresh ``OUT.partial-*`` folder beside ``out``, marked, to build in. On success that folder
+    takes ``out``'s place; on any error or interrupt it is removed. If ``out`` appeared or
+    changed while the run was writing, nothing at ``out`` is touched: the partial folder is
+    kept and :class:`OutputChangedError` says where it is.
+    """
+    import json
+
+    out = Path(out)
+    check_output_path(out, inputs)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out}: exists and is not a folder; give a folder")
+    if out.is_dir() and any(out.iterdir()):
+        owner = made_by(out)
+        if owner != command:
+            said = (f"was made by ssda-viz {owner}, not {command}" if owner is not None
+                    else f"was not made by ssda (it has no {MARKER})")
+            raise ConfigError(f"{out}: is not empty and {said}; refusing to replace it: remove it yourself or give another --out")
+        if not (overwrite or replace_own):
+            raise ConfigError(f"{out}: exists and is not empty (use --overwrite to replace it)")
+    before = _fingerprint(out)
+    tmp = None
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.partial-", dir=out.parent))
         give_umask_permissions(tmp, directory=True)
+        # No time in it: the same command and seed still give byte-identical folders.
+        (tmp / MARKER).write_text(json.dumps({"command": command, "made_by": f"ssda-viz {command}"}) + "\n")
     except OSError as e:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        if e.errno in MACHINE_ERRNOS:
+            raise
         raise SsdaError(f"{out}: cannot write ({e.strerror})") from None
     try:
         yield tmp
-        if out.is_dir():
-            shutil.rmtree(out)
-        elif out.exists():
-            out.unlink()
-        tmp.rename(out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    import signal
+
+    # The swap is a few renames: a signal half-way would leave the old output moved aside and
+    # the new one not yet in place, so the signals that stop a run wait until it is done.
+    stops = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, stops)
+    try:
+        aside = _replace(out, tmp, before)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
+    if aside is not None:
+        shutil.rmtree(aside, ignore_errors=True)
 
 
-def read_text(path: str | Path) -> str:
-    """A text file's contents; bytes that are not UTF-8 are a typed error naming the file and
-    line, not a UnicodeDecodeError traceback."""
+def _replace(out: Path, tmp: Path, before) -> Path | None:
+    """Put the finished ``tmp`` in ``out``'s place, unless ``out`` changed since ``before``;
+    returns where the earlier ``out`` was moved aside (None where there was none), to remove."""
+    kept = OutputChangedError(f"{out}: appeared or changed while this run was writing; nothing there was touched, "
+                              f"and this run's output is kept in {tmp}")
+    if _fingerprint(out) != before:
+        raise kept
+    aside = None
+    if before is not None:
+        # Moved aside first and removed only once the new folder is in place: what was at
+        # ``out`` (checked above: empty, or this command's own) is never lost half-way.
+        aside = Path(tempfile.mkdtemp(prefix=f".{out.name}.old-", dir=out.parent))
+        os.rename(out, aside)
+    try:
+        # rename onto a missing or empty folder succeeds; onto one that a run beside this one
+        # filled meanwhile it fails, and that folder stays as it is.
+        os.rename(tmp, out)
+    except OSError:
+        if aside is not None:
+            try:
+                os.rename(aside, out)
+            except OSError:
+                raise OutputChangedError(f"{out}: appeared while this run was replacing it; the earlier output is "
+                                         f"kept in {aside}, this run's in {tmp}") from None
+        raise kept from None
+    return aside
+
+
+MAX_TEXT_BYTES = 256 * 2**20
+"""The largest text file ssda reads (labels, detections, results, calibration): a KITTI results
+file of 1,000 frames of 200 boxes is about 30 MB."""
+MAX_JSON_BYTES = 2**30
+"""The largest JSON file ssda reads (nuScenes tables and results: a real detector's val results
+are a few hundred MB)."""
+
+
+def check_input_file(path: str | Path, what: str = "file", max_bytes: int | None = None) -> Path:
+    """``path`` if it is a regular file of at most ``max_bytes``; checked by ``stat`` before it is
+    opened, so a FIFO or device never blocks a read and a huge file never fills memory.
+
+    Raises:
+        MissingDataError: it does not exist.
+        DataFormatError: a folder, FIFO, device or socket, or over ``max_bytes``.
+    """
     path = Path(path)
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        raise MissingDataError(path, f"{what} not found") from None
+    except OSError as e:
+        raise MissingDataError(path, f"cannot read the {what} ({e.strerror})") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise DataFormatError(path, f"is a folder, expected a {what}")
+    if not stat.S_ISREG(st.st_mode):
+        raise DataFormatError(path, "is not a regular file (a FIFO, device or socket); refused unread")
+    if max_bytes is not None and st.st_size > max_bytes:
+        raise DataFormatError(path, f"{st.st_size / 2**20:.0f} MiB, over the {max_bytes / 2**20:.0f} MiB a {what} may have; "
+                              "refused unread")
+    return path
+
+
+def file_in_root(root: str | Path, relative, where: str | Path, record: str) -> Path:
+    """``root / relative`` for a path that a dataset's own table names, refused (a one-line
+    :class:`DataFormatError` naming the table ``where`` and ``record``) unless it is a relative
+    path that stays inside ``root`` once resolved: a table never makes ssda read elsewhere."""
+    if not isinstance(relative, str) or not relative:
+        raise DataFormatError(where, f"{record}: filename must be a non-empty string, got {relative!r}")
+    if os.path.isabs(relative):
+        raise DataFormatError(where, f"{record}: filename {relative!r} is absolute; it must be relative to the dataset root")
+    path = Path(root) / relative
+    if not _inside(_resolved(path), _resolved(Path(root))):
+        raise DataFormatError(where, f"{record}: filename {relative!r} leads outside the dataset root {root}")
+    return path
+
+
+def read_text(path: str | Path, max_bytes: int = MAX_TEXT_BYTES) -> str:
+    """A text file's contents; bytes that are not UTF-8 are a typed error naming the file and
+    line, not a UnicodeDecodeError traceback. The file is checked by :func:`check_input_file`
+    first (a regular file of at most ``max_bytes``)."""
+    path = check_input_file(path, "text file", max_bytes)
     data = path.read_bytes()
     try:
         return data.decode("utf-8")
@@ -82,12 +300,27 @@ def read_json(path: str | Path, missing: str = "file not found"):
     import json
 
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise MissingDataError(path, missing)
     try:
-        return json.loads(read_text(path))
+        return json.loads(read_text(path, MAX_JSON_BYTES))
     except json.JSONDecodeError as e:
         raise DataFormatError(path, f"invalid JSON: {e.msg}", e.lineno) from None
+    except RecursionError:
+        raise DataFormatError(path, "JSON nested deeper than the parser's limit (about 1,000 levels)") from None
+
+
+def save_array(path: str | Path, array) -> None:
+    """``np.save`` through Python's file write: numpy's own writes a real file with ``fwrite``,
+    whose short write on a full disk is an OSError without an errno (a traceback, not the
+    one-line ENOSPC)."""
+    import io
+
+    import numpy as np
+
+    buf = io.BytesIO()
+    np.save(buf, array)
+    Path(path).write_bytes(buf.getbuffer())
 
 
 def write_text_atomic(path: str | Path, text: str) -> None:

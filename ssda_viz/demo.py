@@ -30,11 +30,10 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), device: str = "
              stage: Stage = lambda _t: None, progress: Progress = no_progress, overwrite: bool = False) -> tuple[str, dict]:
     """Run the demo into ``out``; returns the summary (also written to ``out``/summary.md) and
     its numbers (also ``out``/summary.json). Built under ``OUT.partial-*`` and renamed at the
-    end (:func:`ssda_core.io.output_folder`); an earlier demo at ``out`` (its summary.json or
-    demo.rrd) is replaced, any other non-empty folder refused unless ``overwrite``."""
+    end (:func:`ssda_core.io.output_folder`); an earlier demo at ``out`` (its marker names
+    ``demo``) is replaced, any other non-empty folder refused, ``overwrite`` or not."""
     out = Path(out)
-    earlier_demo = (out / "summary.json").is_file() or (out / "demo.rrd").is_file()
-    with output_folder(out, overwrite or earlier_demo) as tmp:
+    with output_folder(out, overwrite, "demo", replace_own=True) as tmp:
         return _run_demo(out, tmp, config, device, render_every, stage, progress)
 
 

@@ -48,6 +48,66 @@ def run_cli(*args: str, cwd: Path | None = None, env: dict[str, str] | None = No
     )
 
 
+def cli_in_process(*args: str, cwd: Path | None = None, home: Path | None = None) -> tuple[int, str, str]:
+    """Run the real ``ssda-viz`` entry point (``apps.cli.main``) in this process, from ``cwd``
+    with HOME at ``home``: (exit code, stdout, stderr). An exception that ``main`` lets out (a
+    traceback for a user) propagates. The signal handlers ``main`` installs are put back."""
+    import contextlib
+    import io
+    import signal
+
+    from apps.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGHUP)}
+    old_cwd, old_argv, old_home = os.getcwd(), sys.argv, os.environ.get("HOME")
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        if home is not None:
+            os.environ["HOME"] = str(home)
+        sys.argv = ["ssda-viz", *map(str, args)]
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                main()
+                code = 0
+            except SystemExit as e:
+                code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+    finally:
+        os.chdir(old_cwd)
+        sys.argv = old_argv
+        if old_home is None:
+            os.environ.pop("HOME", None)
+        else:
+            os.environ["HOME"] = old_home
+        for s, h in handlers.items():
+            signal.signal(s, h)
+    return code, out.getvalue(), err.getvalue()
+
+
+def tree_digest(root: Path, skip=()) -> dict[str, str]:
+    """Every file, folder and link below ``root`` (links not followed) -> its content's sha256 (a
+    link: its target; a folder: "dir"), paths relative to ``root``; ``skip``: resolved paths left
+    out with everything below them."""
+    import hashlib
+
+    skip = [Path(p) for p in skip]
+    out = {}
+    for dirpath, dirs, files in os.walk(root):
+        for name in dirs + files:
+            p = Path(dirpath) / name
+            if any(p == s or s in p.parents for s in skip):
+                continue
+            key = str(p.relative_to(root))
+            if p.is_symlink():
+                out[key] = "link:" + os.readlink(p)
+            elif p.is_dir():
+                out[key] = "dir"
+            else:
+                out[key] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return out
+
+
 def pytest_collection_modifyitems(items):
     """Every test on the local Ray is marked ``ray`` and runs on one pytest-xdist worker (with
     ``--dist loadgroup``, as ``make test`` runs), so that a test run starts one Ray, not one per

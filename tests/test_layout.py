@@ -3,9 +3,10 @@
 import ast
 from pathlib import Path
 
-CORE = Path(__file__).resolve().parents[1] / "ssda_core"
-ORDER = ["errors", "io", "data", "engine", "tracking", "sim", "evaluation", "embedding", "pipelines"]
-PACKAGES = [p for p in ORDER if (CORE / p).is_dir()]  # errors, io and engine are single modules
+ROOT = Path(__file__).resolve().parents[1]
+CORE = ROOT / "ssda_core"
+ORDER = ["errors", "check", "io", "data", "engine", "tracking", "sim", "evaluation", "embedding", "pipelines"]
+PACKAGES = [p for p in ORDER if (CORE / p).is_dir()]  # errors, check, io and engine are single modules
 
 
 def _imports(path: Path):
@@ -42,3 +43,29 @@ def test_every_package_says_what_it_is_and_what_it_exports():
         assert ast.get_docstring(tree), f"{init} has no docstring"
         names = [n for n in tree.body if isinstance(n, ast.Assign) and any(getattr(t, "id", "") == "__all__" for t in n.targets)]
         assert names, f"{init} has no __all__"
+
+
+def test_the_environment_is_the_locked_one():
+    """What set-up installed is requirements.lock, version for version, and `pip check` names
+    only the nuScenes devkit's three pins that ssda leaves unmet on purpose."""
+    import re
+    import subprocess
+    import sys
+    from importlib.metadata import distributions
+
+    lock = {}
+    for line in (ROOT / "requirements.lock").read_text().splitlines():
+        if line and not line.startswith("#"):
+            name, version = line.split(" ", 1)[0].split("==")
+            lock[name] = version
+    assert re.search(r"--hash=sha256:[0-9a-f]{64}", (ROOT / "requirements.lock").read_text())
+    installed = {re.sub(r"[-_.]+", "-", d.metadata["Name"]).lower(): d.version for d in distributions()}
+    differ = {n: (v, installed.get(n)) for n, v in lock.items() if installed.get(n) != v and n != "wheel"}
+    assert not differ, f"installed versions differ from requirements.lock (run make setup): {differ}"
+    for pinned in ("typer", "torch", "numpy", "rerun-sdk", "open3d", "ray"):
+        assert pinned in lock
+    r = subprocess.run([sys.executable, "-m", "pip", "check"], capture_output=True, text=True)
+    problems = [ln for ln in r.stdout.splitlines() if ln.strip()]
+    assert problems and all(ln.startswith("nuscenes-devkit 1.2.0 ") for ln in problems), problems
+    assert {re.search(r"(opencv-python-headless|numpy<2|Shapely~=2\.0\.3)", ln).group(1) for ln in problems} == {
+        "opencv-python-headless", "numpy<2", "Shapely~=2.0.3"}

@@ -237,7 +237,10 @@ class KittiTrackingDataset:
             folder = training / sub
             if folder.is_dir():
                 for p in folder.iterdir():
-                    if p.stem.isdigit():
+                    # A sequence is a file SSSS.txt (a folder SSSS of sweeps under velodyne/):
+                    # a folder named 0099.txt, or a file named 0099, is no sequence.
+                    kind_fits = p.is_dir() if sub == "velodyne" else (p.is_file() and p.suffix == ".txt")
+                    if p.stem.isdigit() and kind_fits:
                         ids.add(int(p.stem))
         self.sequence_ids: tuple[int, ...] = tuple(sorted(ids))
         det_root = self.root / "detections"

@@ -15,7 +15,7 @@ import numpy as np
 
 from ssda_core.data.geometry import wrap_angle
 from ssda_core.errors import DataFormatError, MissingDataError
-from ssda_core.io import read_text
+from ssda_core.io import MAX_TEXT_BYTES, check_input_file, read_text
 
 # Type codes of the 15-column detection files.
 DETECTION_TYPE_CODES = {1: "Pedestrian", 2: "Car", 3: "Cyclist"}
@@ -84,6 +84,7 @@ ROTATION_TOLERANCE = 1e-3
 # number from sizing memory (a frame 1e9 made `track` grow past 23 GB). 100,000 frames is
 # nearly three hours at 10 Hz; KITTI's longest sequence has 1,059.
 MAX_FRAMES = 100_000
+MAX_TRACK_ID = 2**53  # every id below is an exact float64 and far inside int64
 
 
 def read_calibration(path: str | Path) -> Calibration:
@@ -249,7 +250,8 @@ def read_objects(path: str | Path, with_score: bool | None = None) -> KittiObjec
     if not path.is_file():
         raise MissingDataError(path, "file not found")
     labels = with_score is False
-    fast = _fast_objects(path, labels, {17, 18} if with_score is None else ({18} if with_score else {17}))
+    fast = _fast_objects(path, labels, {17, 18} if with_score is None else ({18} if with_score else {17}),
+                         results=with_score is True)
     if fast is not None:
         return fast
     # Slow path: find and name the first bad line.
@@ -264,9 +266,16 @@ def read_objects(path: str | Path, with_score: bool | None = None) -> KittiObjec
             want = " or ".join(str(n) for n in sorted(allowed))
             raise DataFormatError(path, f"{len(fields)} columns, expected {want}", lineno)
         try:
-            frame, track = int(float(fields[0])), int(float(fields[1]))
+            frame_value, track_value = float(fields[0]), float(fields[1])
         except ValueError:
             raise DataFormatError(path, "frame and track id must be integers", lineno) from None
+        if not all(math.isfinite(v) and v == int(v) for v in (frame_value, track_value)):
+            raise DataFormatError(path, f"frame and track id must be integers, got {fields[0]!r} and {fields[1]!r}", lineno)
+        if abs(track_value) >= MAX_TRACK_ID:
+            raise DataFormatError(path, f"track id {fields[1]} is past the limit of 2^53", lineno)
+        frame, track = int(frame_value), int(track_value)
+        if with_score is True and track < 0:
+            raise DataFormatError(path, f"negative track id {track} (a results row names its track)", lineno)
         if frame < 0:
             raise DataFormatError(path, f"negative frame {frame}", lineno)
         if frame >= MAX_FRAMES:
@@ -300,7 +309,7 @@ def _objects(frames: np.ndarray, ids: np.ndarray, types: np.ndarray, arr: np.nda
     )
 
 
-def _fast_objects(path: Path, labels: bool, allowed: set[int]) -> KittiObjects | None:
+def _fast_objects(path: Path, labels: bool, allowed: set[int], results: bool = False) -> KittiObjects | None:
     """The whole file parsed in one go with every check of the slow path vectorised; None when
     any check fails (the slow path then names the line)."""
     rows = [line.split() for line in read_text(path).splitlines()]
@@ -319,6 +328,8 @@ def _fast_objects(path: Path, labels: bool, allowed: set[int]) -> KittiObjects |
     types = table[:, 2].astype(str)
     frames, track = head[:, 0], head[:, 1]
     if not (np.all(np.isfinite(arr)) and np.all(np.isfinite(head)) and np.all(frames >= 0) and np.all(frames < MAX_FRAMES)):
+        return None
+    if not (np.all(head == np.trunc(head)) and np.all(np.abs(track) < MAX_TRACK_ID) and (not results or np.all(track >= 0))):
         return None
     objects = types != "DontCare"
     if np.any(arr[objects, 7:10] <= 0):
@@ -353,9 +364,7 @@ class KittiDetections:
 
 def read_detections(path: str | Path, expected_class: str | None = None) -> KittiDetections:
     """Read a detection file. ``expected_class`` (the folder name) must match every row's type code."""
-    path = Path(path)
-    if not path.is_file():
-        raise MissingDataError(path, "detection file not found")
+    path = check_input_file(path, "detection file", MAX_TEXT_BYTES)
     arr = _fast_table(path, ",", 15)
     if arr is not None and _detections_valid(arr, expected_class):
         return _detections_from_array(arr)
@@ -465,9 +474,7 @@ def format_object_rows(objects: KittiObjects, with_score: bool) -> str:
 
 def read_velodyne(path: str | Path) -> np.ndarray:
     """A KITTI ``.bin`` point cloud: float32 (x, y, z, reflectance) rows -> (N, 4) float32."""
-    path = Path(path)
-    if not path.is_file():
-        raise MissingDataError(path, "point cloud not found")
+    path = check_input_file(path, "point cloud")
     size = path.stat().st_size
     if size % 16:
         raise DataFormatError(path, f"truncated point cloud: {size} bytes is not a multiple of 16 (4 float32 per point)")

@@ -38,7 +38,7 @@ from ssda_core.data.base import Frame, resolve_split, rows_by_frame
 from ssda_core.data.boxes import Boxes
 from ssda_core.data.geometry import quaternion_rotation
 from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
-from ssda_core.io import read_json
+from ssda_core.io import check_input_file, file_in_root, read_json
 
 # The nuScenes tracking classes (the tracking challenge's seven).
 NUSCENES_CLASSES = ("car", "truck", "bus", "trailer", "motorcycle", "bicycle", "pedestrian")
@@ -169,9 +169,7 @@ def boxes_to_records(params: np.ndarray, world_from_ego: np.ndarray) -> list[dic
 
 def read_lidar(path: str | Path) -> np.ndarray:
     """A ``.pcd.bin`` sweep (float32 x, y, z, intensity, ring) -> (N, 5) float32, sensor frame."""
-    path = Path(path)
-    if not path.is_file():
-        raise MissingDataError(path, "sweep file not found")
+    path = check_input_file(path, "sweep file")
     data = np.fromfile(path, dtype=np.float32)
     if data.size % 5:
         raise DataFormatError(path, f"not a whole number of 5-float points (x, y, z, intensity, ring): {data.size} floats")
@@ -250,12 +248,17 @@ class NuScenesTables:
 
 
 def _check_records(path: Path, rows) -> list[dict]:
-    """``rows`` if it is a table: a list of records, each with a string ``token``."""
+    """``rows`` if it is a table: a list of records, each with a string ``token`` of its own (the
+    devkit's index would keep only the last of two records with one token)."""
     if not isinstance(rows, list):
         raise DataFormatError(path, "expected a list of records, each with a string 'token'")
+    seen: dict[str, int] = {}
     for k, r in enumerate(rows):
         if not isinstance(r, dict) or not isinstance(r.get("token"), str):
             raise DataFormatError(path, f"record {k}: expected an object with a string 'token'")
+        first = seen.setdefault(r["token"], k)
+        if first != k:
+            raise DataFormatError(path, f"record {k}: token {r['token']} is also record {first}'s (tokens must be unique)")
     return rows
 
 
@@ -296,7 +299,7 @@ def check_tables(root: Path, version: str) -> None:
     if not maps or not all(isinstance(m.get("log_tokens"), list) for m in maps):
         raise DataFormatError(folder / "map.json", "every map record needs its 'log_tokens' (a list)")
     for m in maps:
-        if not isinstance(m.get("filename"), str) or not (root / m["filename"]).exists():  # the devkit asserts it exists
+        if not file_in_root(root, m.get("filename"), folder / "map.json", m["token"]).exists():  # the devkit asserts it exists
             raise DataFormatError(folder / "map.json", f"{m['token']}: filename {m.get('filename')!r} is not a map mask under {root}")
     logged = {t for m in maps for t in m["log_tokens"] if isinstance(t, str)}
     for log in rows["log"]:
@@ -491,7 +494,10 @@ class NuScenesScene:
                     raise ValueError("timestamp must be an integer (microseconds)")
                 if not isinstance(sd.get("filename"), str) or not sd["filename"].endswith(".bin"):
                     raise ValueError("filename must be the path of a .bin sweep")
-            files.append(t.root / sd["filename"])
+            # Resolved inside the dataset root and stat-checked before the devkit opens it: a
+            # table never makes ssda read elsewhere, and a FIFO never blocks the read.
+            files.append(check_input_file(file_in_root(t.root, sd["filename"], t.path("sample_data"), sd["token"]),
+                                          "sweep file"))
             prev = sd.get("prev")
             if not isinstance(prev, str):
                 raise DataFormatError(t.path("sample_data"), f"{sd['token']}: prev must be a token ('' for a scene's first sweep)")

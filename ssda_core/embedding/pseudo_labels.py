@@ -47,7 +47,14 @@ from ssda_core.data.geometry import crop_and_align, fold_angle_half_pi, wrap_ang
 from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
 from ssda_core.evaluation.judgement import assign_to_truth
 from ssda_core.evaluation.kitti_mot import track_mean_score
-from ssda_core.io import atomic_path, output_folder, read_json, write_text_atomic
+from ssda_core.io import (
+    atomic_path,
+    check_input_file,
+    output_folder,
+    read_json,
+    save_array,
+    write_text_atomic,
+)
 from ssda_core.tracking.tracker import (
     OBS_DIM,
     STATE_DIM,
@@ -289,11 +296,12 @@ def write_pseudo_labels(dataset, source: str, associations: str, out_dir: str | 
                         fill_min_track_score: float | None = None, overwrite: bool = False, engine=None) -> dict:
     """Write one shard per sequence and ``pseudo.json`` (counts, dropped crops), built under
     ``OUT.partial-*`` and renamed at the end (:func:`ssda_core.io.output_folder`: a non-empty
-    ``OUT`` is refused unless ``overwrite``; a failed or interrupted run leaves nothing).
+    ``OUT`` is refused unless ``overwrite`` and replaced only if ``pseudo-label`` made it; one at,
+    inside or above the dataset is refused; a failed or interrupted run leaves nothing).
     ``engine``: where the sequences are labelled (:mod:`ssda_core.engine`; this
     process by default); the shards are byte-identical either way."""
     check_options(associations, crop_box)  # before anything is written
-    with output_folder(out_dir, overwrite) as out_dir:
+    with output_folder(out_dir, overwrite, "pseudo-label", [getattr(dataset, "root", None)]) as out_dir:
         return _write_shards(dataset, source, associations, out_dir, split, classes, config, min_points, on_sequence,
                              min_score, crop_box, fill_gaps, fill_min_track_score, engine)
 
@@ -318,7 +326,7 @@ def _write_shards(dataset, source, associations, out_dir: Path, split, classes, 
             for item in sequence_jobs(dataset, split, engine)]
     for name, rows in map_sequences(_label_one, jobs, engine, (lambda i: on_sequence()) if on_sequence else None):
         with atomic_path(out_dir / f"{name}.crops.npy", suffix=".npy") as tmp:
-            np.save(tmp, rows.pop("crops"))
+            save_array(tmp, rows.pop("crops"))
         with atomic_path(out_dir / f"{name}.meta.npz", suffix=".npz") as tmp:
             np.savez(tmp, **rows)
         usable = rows["n_raw"] >= min_points
@@ -331,20 +339,47 @@ def _write_shards(dataset, source, associations, out_dir: Path, split, classes, 
     return summary
 
 
+SHARD_ROWS = ("track", "frame", "class_name", "ac", "n_raw")  # what training reads of every row
+
+
+def _read_shard(folder: Path, name: str) -> dict:
+    """One shard's rows and memory-mapped crops, each file checked on its own (no pickles: numpy
+    refuses them) and the two checked against each other: one row per crop, crops (N, P, 3)."""
+    meta_path, crops_path = folder / f"{name}.meta.npz", folder / f"{name}.crops.npy"
+    try:
+        with np.load(check_input_file(meta_path, "shard")) as z:
+            meta = dict(z)
+    except (OSError, ValueError, EOFError) as e:
+        raise DataFormatError(meta_path, f"unreadable shard ({type(e).__name__})") from None
+    try:
+        crops = np.load(check_input_file(crops_path, "shard's crops"), mmap_mode="r")
+    except (OSError, ValueError, EOFError) as e:
+        raise DataFormatError(crops_path, f"unreadable crops ({type(e).__name__})") from None
+    missing = [k for k in SHARD_ROWS if k not in meta]
+    if missing:
+        raise DataFormatError(meta_path, f"missing arrays: {', '.join(missing)}")
+    if crops.ndim != 3 or crops.shape[2] != 3 or crops.shape[1] < 1:
+        raise DataFormatError(crops_path, f"crops of shape {crops.shape}, expected (rows, points, 3)")
+    for k in SHARD_ROWS:
+        if meta[k].ndim != 1 or len(meta[k]) != len(crops):
+            raise DataFormatError(meta_path, f"array {k!r} of shape {meta[k].shape}, expected ({len(crops)},): one row per "
+                                  f"crop of {crops_path.name}")
+    return {**meta, "crops": crops, "sequence": name}
+
+
 def load_pseudo_labels(folder: str | Path) -> tuple[dict, list[dict]]:
     """(summary, shards); each shard's ``crops`` is memory-mapped."""
     folder = Path(folder)
     summary = read_json(folder / "pseudo.json", "no pseudo-labels here (pseudo.json missing; run ssda-viz pseudo-label)")
+    entries = summary.get("shards") if isinstance(summary, dict) else None
+    if not isinstance(entries, list):
+        raise DataFormatError(folder / "pseudo.json", "expected an object with a list 'shards'")
     shards = []
-    for entry in summary.get("shards", []):
-        name = entry["sequence"]
-        try:
-            meta = dict(np.load(folder / f"{name}.meta.npz"))
-            meta["crops"] = np.load(folder / f"{name}.crops.npy", mmap_mode="r")
-        except (OSError, ValueError) as e:
-            raise DataFormatError(folder / f"{name}.meta.npz", f"unreadable shard ({type(e).__name__})") from None
-        meta["sequence"] = name
-        shards.append(meta)
+    for k, entry in enumerate(entries):
+        name = entry.get("sequence") if isinstance(entry, dict) else None
+        if not isinstance(name, str) or not name or "/" in name or "\\" in name or name in (".", ".."):
+            raise DataFormatError(folder / "pseudo.json", f"shards[{k}]: 'sequence' must be a sequence name, got {name!r}")
+        shards.append(_read_shard(folder, name))
     if not shards or sum(len(s["track"]) for s in shards) == 0:
         raise DataFormatError(folder, "the pseudo-label folder holds no detections")
     return summary, shards

@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from torch.nn import functional as F
 
+from ssda_core.check import check_positive_finite, check_range, check_seed
 from ssda_core.embedding.compute import ComputePlan, plan
 from ssda_core.embedding.model import (
     EmbeddingConfig,
@@ -29,10 +30,13 @@ from ssda_core.embedding.model import (
     folded_forward,
     triplet_loss,
 )
-from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
-from ssda_core.io import atomic_path
+from ssda_core.errors import ConfigError, DataFormatError
+from ssda_core.io import atomic_path, check_input_file
 
 ARCHITECTURE = "ssda-pointnet-v1"
+MAX_EPOCHS = 100_000
+MAX_BATCH_SIZE = 65_536  # triplets a batch: far above what fits in memory, so a typo fails here, not in an allocation
+MAX_BATCHES_PER_EPOCH = 10_000_000
 
 
 @dataclass(frozen=True)
@@ -58,8 +62,14 @@ class TrainConfig:
     freeze_batchnorm: bool = True
 
     def __post_init__(self) -> None:
-        if self.epochs < 1 or self.batch_size < 1 or self.lr <= 0 or self.max_gap < 1:
-            raise ConfigError("--epochs and --batch-size must be >= 1 and --lr > 0")
+        check_range("--epochs", self.epochs, 1, MAX_EPOCHS)
+        check_range("--batch-size", self.batch_size, 1, MAX_BATCH_SIZE)
+        check_positive_finite("--lr", self.lr, 1.0)
+        check_seed(self.seed)
+        if self.max_gap < 1:
+            raise ConfigError(f"max_gap must be >= 1, got {self.max_gap}")
+        if self.batches_per_epoch is not None:
+            check_range("--batches-per-epoch", self.batches_per_epoch, 1, MAX_BATCHES_PER_EPOCH)
         if self.min_track_length < 1:
             raise ConfigError(f"--min-track-length must be >= 1, got {self.min_track_length}")
 
@@ -166,11 +176,22 @@ def save_checkpoint(path: str | Path, payload: dict) -> None:
 
 
 def load_checkpoint(path: str | Path) -> dict:
-    path = Path(path)
-    if not path.is_file():
-        raise MissingDataError(path, "checkpoint not found")
+    """A checkpoint's payload (:func:`_checkpoint_payload`), read without running any code from
+    the file: torch's ``weights_only`` unpickler admits tensors, numbers, strings and containers
+    only, which is all a checkpoint holds; anything else (a pickled object or callable) is
+    refused as one line, and nothing of it is run."""
+    import pickle
+
+    path = check_input_file(path, "checkpoint")
     try:
-        payload = torch.load(path, map_location="cpu", weights_only=False)
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        # torch's weights-only unpickler names the global it refused ("unsupported GLOBAL ...");
+        # any other unpickling error is a damaged or foreign file.
+        if "GLOBAL" not in str(e):
+            raise DataFormatError(path, "not a loadable checkpoint (UnpicklingError)") from None
+        raise DataFormatError(path, "holds pickled objects a checkpoint never has (refused, and nothing of it run: "
+                              "loading them could run code)") from None
     except Exception as e:  # torch raises many types for a damaged file
         raise DataFormatError(path, f"not a loadable checkpoint ({type(e).__name__})") from None
     if not isinstance(payload, dict) or payload.get("architecture") != ARCHITECTURE:

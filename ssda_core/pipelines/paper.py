@@ -104,7 +104,7 @@ def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int
     if n_seeds < 1:
         raise ConfigError(f"--seeds must be at least 1, got {n_seeds}")
     compute = plan(device)
-    with output_folder(out_dir, overwrite) as out:
+    with output_folder(out_dir, overwrite, "experiment paper") as out:
         return _run(out, p, profile, n_seeds, classes, log, compute, engine)
 
 

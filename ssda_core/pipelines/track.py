@@ -111,6 +111,7 @@ def track_dataset(
     min_score: dict[str, float] | None = None,
     engine: Engine = LOCAL,
     fmt: ResultsFormat = "kitti",
+    inputs=(),
 ) -> dict[str, int]:
     """Track every sequence of ``split``; write ``OUT/<Class>/SSSS.txt`` (18-column KITTI results)
     and ``OUT/records/SSSS.npz`` (association records), each file atomically.
@@ -119,7 +120,9 @@ def track_dataset(
     sequence (``mot_eval.exact_track_mean_scores``: what the evaluation uses, made immune to its
     re-averaging); "detection" writes each box's matched detection score (as AB3DMOT does).
     The folder is built under ``OUT.partial-*`` and renamed at the end (:func:`ssda_core.io.output_folder`):
-    a non-empty ``OUT`` is refused unless ``overwrite``, and an interrupted run leaves nothing.
+    a non-empty ``OUT`` is refused unless ``overwrite`` (and then replaced only if ``track`` made it),
+    as is an ``OUT`` at, inside or above the dataset or any other of ``inputs``; an interrupted run
+    leaves nothing.
     ``min_score``: class -> the lowest written score kept in its results file (with track-mean
     scores, whole tracks are dropped); the records keep every association. ``engine``: where
     the sequences are tracked (:mod:`ssda_core.engine`); the files are the same. ``fmt``
@@ -139,7 +142,7 @@ def track_dataset(
             for _ in range(frames[i]):
                 on_frame()
 
-    with output_folder(out_dir, overwrite) as out_dir:
+    with output_folder(out_dir, overwrite, "track", (getattr(dataset, "root", None), *inputs)) as out_dir:
         totals = dict.fromkeys(classes, 0)
         reported: dict[str, Boxes] = {}
         for name, result, records in map_sequences(_track_one, jobs, engine, advance):

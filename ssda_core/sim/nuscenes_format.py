@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ssda_core.check import check_seed
 from ssda_core.data.boxes import Boxes
 from ssda_core.data.nuscenes import RESULTS_META, TABLES, boxes_to_records, yaw_quaternion
 from ssda_core.errors import ConfigError
@@ -75,6 +76,7 @@ def write_nuscenes_dataset(out, sequences: int, config: SimConfig = SimConfig(),
     if key_every < 1:
         raise ConfigError(f"key_every must be at least 1, got {key_every}")
     names = scene_names(sequences)
+    check_seed(seed)
     out = Path(out)
     h = config.lidar.sensor_height
     ego_from_sim = np.eye(4)  # the simulator's sensor frame (x forward) -> the ego frame
@@ -100,7 +102,7 @@ def write_nuscenes_dataset(out, sequences: int, config: SimConfig = SimConfig(),
     t["map"].append({"token": map_token, "log_tokens": [], "category": "semantic_prior", "filename": ""})
     detections: dict[str, list[dict]] = {}
 
-    with output_folder(out, overwrite) as tmp:
+    with output_folder(out, overwrite, "simulate") as tmp:
         for folder in ("samples/LIDAR_TOP", "sweeps/LIDAR_TOP", VERSION, "detections"):
             (tmp / folder).mkdir(parents=True)
         for sid, scene_name in enumerate(names):
@@ -136,7 +138,7 @@ def write_nuscenes_dataset(out, sequences: int, config: SimConfig = SimConfig(),
                 pts = np.zeros((len(f.points), 5), np.float32)
                 pts[:, :3] = f.points[:, :3] @ sensor_from_sim.T.astype(np.float32)
                 pts[:, 3] = f.points[:, 3]
-                pts.tofile(tmp / filename)
+                (tmp / filename).write_bytes(pts.tobytes())  # not tofile: a full disk is then ENOSPC
                 sd_token = _token("sample_data", seed, sid, i)
                 sd_rows.append({"token": sd_token, "sample_token": sample, "ego_pose_token": pose_token,
                                 "calibrated_sensor_token": calib, "timestamp": stamp, "fileformat": "pcd",

@@ -31,6 +31,7 @@ from functools import cached_property
 
 import numpy as np
 
+from ssda_core.check import check_range, check_seed
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.geometry import (
     fold_angle_half_pi,
@@ -38,11 +39,14 @@ from ssda_core.data.geometry import (
     points_in_boxes_index,
     wrap_angle,
 )
-from ssda_core.data.kitti import Calibration, project_to_image
+from ssda_core.data.kitti import MAX_FRAMES, Calibration, project_to_image
 from ssda_core.engine import SequenceSource
 from ssda_core.errors import ConfigError
 from ssda_core.io import output_folder
 from ssda_core.sim.detector_model import DetectorModel
+
+MAX_SEQUENCES = 9_999  # KITTI names a sequence by four digits
+MAX_ACTORS = 10_000
 
 SIM_CLASSES = CLASSES
 IMAGE_SIZE = (1242, 375)
@@ -85,12 +89,10 @@ class SimConfig:
     pedestrian_group_mean: float = 0.65
 
     def __post_init__(self) -> None:
-        if self.frames < 1:
-            raise ConfigError(f"--frames must be at least 1, got {self.frames}")
+        check_range("--frames", self.frames, 1, MAX_FRAMES)
         if self.pedestrian_group_mean < 0:
             raise ConfigError(f"pedestrian_group_mean must not be negative, got {self.pedestrian_group_mean}")
-        if self.actors < 0:
-            raise ConfigError(f"--actors must not be negative, got {self.actors}")
+        check_range("--actors", self.actors, 0, MAX_ACTORS)
         unknown = [c for c in self.classes if c not in SIM_CLASSES]
         if unknown or not self.classes:
             raise ConfigError(f"unknown class {unknown[0] if unknown else ''!r}; the simulator knows {', '.join(SIM_CLASSES)}")
@@ -933,7 +935,7 @@ class SimulatedSequence:
 
     def __init__(self, config: SimConfig = SimConfig(), seed: int = 0, sequence_id: int = 0, detector: DetectorModel | None = None):
         self.config = config
-        self.seed = seed
+        self.seed = check_seed(seed)
         self.sequence_id = sequence_id
         self.name = f"{sequence_id:04d}"
         self.world = World(config, seed, sequence_id)
@@ -1026,9 +1028,9 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
     )
 
     out = Path(out)
-    if sequences < 1:
-        raise ConfigError(f"--sequences must be at least 1, got {sequences}")
-    with output_folder(out, overwrite) as tmp:
+    check_range("--sequences", sequences, 1, MAX_SEQUENCES)
+    check_seed(seed)
+    with output_folder(out, overwrite, "simulate") as tmp:
         calib_text = Calibration.identity().to_text()
         for sid in range(sequences):
             seq = SimulatedSequence(config, seed, sid)
@@ -1038,7 +1040,9 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
             label_rows, det_parts, oxts = [], [], []
             for i in range(config.frames):
                 f = seq.simulate(i)
-                f.points.tofile(velo / f"{i:06d}.bin")
+                # Through Python's file write, not ndarray.tofile: a full disk is then ENOSPC
+                # (one line), where numpy's fwrite raises an OSError without an errno.
+                (velo / f"{i:06d}.bin").write_bytes(f.points.tobytes())
                 label_rows.append(f.gt)
                 det_parts.append(f.detections)
                 oxts.append(pose_to_oxts_row(f.ego_pose))

@@ -229,11 +229,13 @@ def test_demo_runs_the_pipeline_on_the_built_in_world(tmp_path):
     assert recorded == tracked  # the same matches as the demo's appearance arm
     # Built aside and renamed: what it names is where it is, nothing partial is left.
     assert numbers["recording"] == str(tmp_path / "d" / "demo.rrd") and sorted(p.name for p in tmp_path.iterdir()) == ["d"]
-    # A folder that is not an earlier demo is refused without --overwrite, and left as it was.
+    assert json.loads((tmp_path / "d" / ".ssda-output.json").read_text())["command"] == "demo"
+    # A folder that is not an earlier demo is refused, --overwrite or not, and left as it was.
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "notes.txt").write_text("keep")
-    r = run_cli("demo", "--out", tmp_path / "mine", "--sequences", "3", "--frames", "10")
-    assert r.returncode == 2 and "exists and is not empty (use --overwrite" in r.stderr
+    for flags in ((), ("--overwrite",)):
+        r = run_cli("demo", "--out", tmp_path / "mine", "--sequences", "3", "--frames", "10", *flags)
+        assert r.returncode == 2 and "was not made by ssda" in r.stderr
     assert (tmp_path / "mine" / "notes.txt").read_text() == "keep"
 
 
@@ -300,15 +302,23 @@ def test_bad_sequence_and_frame_range_are_one_line(kitti_root, tmp_path, args, n
     assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
-def test_track_refuses_a_non_empty_out_and_overwrite_replaces_it_whole(kitti_root, tmp_path):
-    """`track --out` an existing folder used to merge into it, keeping stale files."""
+def test_track_refuses_a_non_empty_out_and_overwrite_replaces_only_its_own_whole(kitti_root, tmp_path):
+    """`track --out` an existing folder used to merge into it, keeping stale files; then
+    --overwrite deleted whatever it named. It replaces only a folder track made."""
     out = tmp_path / "trk"
     out.mkdir()
     (out / "stale.txt").write_text("from an earlier run\n")
     args = ("track", kitti_root, "--detections", "pointrcnn", "--split", "0", "--classes", "Car", "--out", out)
     r = run_cli(*args)
-    assert r.returncode == 2 and "exists and is not empty (use --overwrite" in r.stderr
+    assert r.returncode == 2 and "not made by ssda" in r.stderr
+    r = run_cli(*args, "--overwrite")
+    assert r.returncode == 2 and "not made by ssda" in r.stderr
     assert (out / "stale.txt").is_file()
+    (out / "stale.txt").unlink()
+    assert run_cli(*args).returncode == 0  # an empty folder is taken
+    (out / "stale.txt").write_text("from an earlier run\n")
+    r = run_cli(*args)
+    assert r.returncode == 2 and "exists and is not empty (use --overwrite" in r.stderr
     r = run_cli(*args, "--overwrite")
     assert r.returncode == 0, r.stderr
     assert not (out / "stale.txt").exists() and (out / "Car" / "0000.txt").is_file()

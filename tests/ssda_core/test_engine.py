@@ -60,7 +60,7 @@ def test_track_on_ray_writes_the_same_bytes(ray_local, kitti_dataset, tmp_path):
     track_dataset(kitti_dataset, "pointrcnn", tmp_path / "local", "1,6,8")
     track_dataset(kitti_dataset, "pointrcnn", tmp_path / "ray", "1,6,8", engine=Engine("ray", workers=2))
     assert _files(tmp_path / "ray") == _files(tmp_path / "local")
-    assert len(_files(tmp_path / "local")) == 3 * 4  # 3 classes and the records, 3 sequences
+    assert len(_files(tmp_path / "local")) == 3 * 4 + 1  # 3 classes and the records, 3 sequences; the marker
 
 
 def test_fit_covariance_on_ray_fits_the_same_numbers(ray_local, kitti_dataset):
@@ -136,7 +136,7 @@ def test_pseudo_labels_on_ray_are_the_same_bytes(ray_local, sim_dataset, local_s
         write_pseudo_labels(open_dataset(sim_dataset), "simulated", "tracker", tmp_path / f"ray{workers}", None, ("Car",),
                             engine=Engine("ray", workers=workers))
         assert _files(tmp_path / f"ray{workers}") == local_shards
-    assert len(local_shards) == 2 * 4 + 1
+    assert len(local_shards) == 2 * 4 + 2  # 4 sequences' two files, pseudo.json, the marker
 
 
 def test_a_killed_worker_is_retried_and_the_output_is_the_same(ray_local, sim_dataset, local_shards, tmp_path):

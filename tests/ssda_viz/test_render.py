@@ -154,19 +154,27 @@ def test_sequence_writes_the_renders_as_a_video(tmp_path):
 
 
 def test_the_renders_folder_follows_the_output_policy(tmp_path):
-    """--render DIR: a non-empty folder refused unless --overwrite (then replaced whole); a video
-    inside it is built with it; nothing partial is left."""
+    """--render DIR: a folder sequence did not make refused, --overwrite or not; one it made refused
+    unless --overwrite (then replaced whole); a video inside it is built with it; nothing partial
+    is left."""
     from conftest import run_cli
 
     renders = tmp_path / "renders"
     renders.mkdir()
-    (renders / "old.png").write_bytes(b"x")
+    (renders / "mine.png").write_bytes(b"x")
     args = ("sequence", "--sim-frames", "4", "--point-stride", "16", "--render", renders, "--render-every", "2",
             "--out", tmp_path / "s.rrd")
+    for flags in ((), ("--overwrite",)):
+        r = run_cli(*args, *flags)
+        assert r.returncode == 2 and "was not made by ssda" in r.stderr and (renders / "mine.png").is_file()
+    (renders / "mine.png").unlink()
+    assert run_cli(*args).returncode == 0
+    (renders / "old.png").write_bytes(b"x")
     r = run_cli(*args)
     assert r.returncode == 2 and "exists and is not empty (use --overwrite" in r.stderr and (renders / "old.png").is_file()
     r = run_cli(*args, "--overwrite", "--video", renders / "v.mp4")
     assert r.returncode == 0, r.stderr
     names = sorted(p.name for p in renders.iterdir())
-    assert "old.png" not in names and "v.mp4" in names and "0000_contact_sheet.png" in names and len(names) == 4
+    assert "old.png" not in names and "v.mp4" in names and "0000_contact_sheet.png" in names and ".ssda-output.json" in names
+    assert len(names) == 5
     assert sorted(p.name for p in tmp_path.iterdir()) == ["renders", "s.rrd"]

@@ -174,9 +174,9 @@ def test_interrupted_run_leaves_nothing_under_the_final_name(tmp_path):
 
 
 def test_impossible_parameters():
-    with pytest.raises(ConfigError, match="--frames must be at least 1"):
+    with pytest.raises(ConfigError, match="--frames must be 1..100,000, got 0"):
         SimConfig(frames=0)
-    with pytest.raises(ConfigError, match="--actors must not be negative"):
+    with pytest.raises(ConfigError, match="--actors must be 0..10,000, got -1"):
         SimConfig(actors=-1)
     with pytest.raises(ConfigError, match="unknown class 'Tram'"):
         SimConfig(classes=("Car", "Tram"))
@@ -185,9 +185,9 @@ def test_impossible_parameters():
 @pytest.mark.parametrize(
     "args, needle",
     [
-        (["--frames", "0"], "--frames must be at least 1"),
-        (["--sequences", "-2"], "--sequences must be at least 1"),
-        (["--actors", "-1"], "--actors must not be negative"),
+        (["--frames", "0"], "--frames must be 1..100,000, got 0"),
+        (["--sequences", "-2"], "--sequences must be 1..9,999, got -2"),
+        (["--actors", "-1"], "--actors must be 0..10,000, got -1"),
         (["--classes", "car,tram"], "unknown class 'tram'"),
     ],
 )
@@ -197,13 +197,20 @@ def test_simulate_bad_parameters_exit_2(tmp_path, args, needle):
     assert not (tmp_path / "out").exists()
 
 
-def test_simulate_refuses_non_empty_out_without_overwrite(tmp_path):
+def test_simulate_refuses_non_empty_out_and_overwrites_only_its_own(tmp_path):
     out = tmp_path / "out"
     out.mkdir()
     (out / "keep.txt").write_text("mine")
-    r = run_cli("simulate", "--out", out, "--sequences", "1", "--frames", "2", "--actors", "3")
-    assert r.returncode == 2 and "exists and is not empty" in r.stderr
+    args = ("simulate", "--out", out, "--sequences", "1", "--frames", "2", "--actors", "3")
+    for flags in ((), ("--overwrite",)):
+        r = run_cli(*args, *flags)
+        assert r.returncode == 2 and "is not empty and was not made by ssda" in r.stderr
     assert (out / "keep.txt").read_text() == "mine"
+    out = tmp_path / "sim"
+    assert run_cli("simulate", "--out", out, "--sequences", "1", "--frames", "2", "--actors", "3").returncode == 0
+    (out / "stale.txt").write_text("left there")
+    r = run_cli("simulate", "--out", out, "--sequences", "1", "--frames", "2", "--actors", "3")
+    assert r.returncode == 2 and "exists and is not empty (use --overwrite" in r.stderr
     r = run_cli("simulate", "--out", out, "--sequences", "1", "--frames", "2", "--actors", "3", "--overwrite")
     assert r.returncode == 0, r.stderr
-    assert not (out / "keep.txt").exists() and (out / "training" / "velodyne" / "0000" / "000001.bin").is_file()
+    assert not (out / "stale.txt").exists() and (out / "training" / "velodyne" / "0000" / "000001.bin").is_file()
