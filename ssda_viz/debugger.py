@@ -174,7 +174,7 @@ def record_sequence(
             # With a learned association (ssda_core.tracking.tracker.LearnedAssociation) the
             # tracker matches on its costs, as `track --association` does.
             if results is not None:
-                boxes = results.select(results.frames == f)
+                boxes = results.in_frame(f)
                 out = FrameOutput(boxes, np.full(len(boxes), -1, np.int64), [])
             else:
                 costs = association.costs(frame, dets, classes) if association is not None else None
@@ -182,7 +182,7 @@ def record_sequence(
                 if association is not None:
                     association.update(out)
             points = frame.points
-            logger.submit(f, ts, frame.gt, points, dets, out, None if compare is None else compare.select(compare.frames == f))
+            logger.submit(f, ts, frame.gt, points, dets, out, None if compare is None else compare.in_frame(f))
             R.set_time(rec, f, ts)  # for what this thread logs directly: renders, hard negatives
 
             if render is not None and (f - start) % render.every == 0:

@@ -72,7 +72,7 @@ def collect(sequence, source: str, classes=CLASSES, frames: tuple[int, int] | No
         dets = frame_detections(frame, source, classes)
         errors = []
         if results is not None:
-            tracks = results.select(results.frames == f)
+            tracks = results.in_frame(f)
             if frame.gt is not None:
                 truth = judge.assign(tracks, frame.gt, judge.min_iou)
                 before = {int(t): judge.track_object.get(int(t)) for t in tracks.track_ids}

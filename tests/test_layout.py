@@ -69,3 +69,36 @@ def test_the_environment_is_the_locked_one():
     assert problems and all(ln.startswith("nuscenes-devkit 1.2.0 ") for ln in problems), problems
     assert {re.search(r"(opencv-python-headless|numpy<2|Shapely~=2\.0\.3)", ln).group(1) for ln in problems} == {
         "opencv-python-headless", "numpy<2", "Shapely~=2.0.3"}
+
+
+def test_every_module_and_path_the_docs_and_code_name_exists():
+    """A dotted ``ssda_core.…`` name or a repository path in the docs, pyproject.toml, docstrings or
+    comments resolves: to a module and its attributes, or to a file. (They drifted when the
+    packages moved: the old mot_eval module and tracking_kernels file were still named.)"""
+    import importlib
+    import re
+
+    texts = [ROOT / "README.md", ROOT / "CONTRIBUTING.md", ROOT / "pyproject.toml", *sorted((ROOT / "docs").glob("*.md"))]
+    for folder in ("ssda_core", "ssda_viz", "apps", "tests", "bench", "scripts", "studies"):
+        texts += sorted((ROOT / folder).rglob("*.py"))
+    dotted = re.compile(r"\bssda_core(?:\.[A-Za-z_][A-Za-z0-9_]*)+")
+    path = re.compile(r"(?<![\w/.])(?:ssda_core|ssda_viz|apps|tests|bench|scripts|studies|docs)/[\w/.-]*\w\.(?:py|md|sh|json|txt|lock)\b")
+    wrong = []
+    for text_path in texts:
+        text = text_path.read_text()
+        for name in sorted(set(dotted.findall(text))):
+            parts = name.split(".")
+            for i in range(len(parts), 0, -1):  # the longest importable prefix, then attributes
+                try:
+                    obj = importlib.import_module(".".join(parts[:i]))
+                except ImportError:
+                    continue
+                for attr in parts[i:]:
+                    obj = getattr(obj, attr, None)
+                break
+            if obj is None:
+                wrong.append(f"{text_path.relative_to(ROOT)}: {name}")
+        for p in sorted(set(path.findall(text))):
+            if not (ROOT / p).exists():
+                wrong.append(f"{text_path.relative_to(ROOT)}: {p}")
+    assert not wrong, "\n".join(wrong)

@@ -2,13 +2,18 @@
 
 Boxes are (x, y, z, yaw, l, w, h) in the LiDAR frame, z at the bottom face (:mod:`.boxes`,
 :mod:`.geometry`). A dataset opens sequences of :class:`Frame` (:mod:`.base`); KITTI tracking
-(:mod:`.datasets`, :mod:`.kitti`) and the Argoverse 2 sample (:mod:`.av2`) are the sources.
+(:mod:`.datasets`, :mod:`.kitti`), the Argoverse 2 sample (:mod:`.av2`) and nuScenes, read
+through its official devkit (:mod:`.nuscenes`), are the sources; :func:`open_dataset` tells
+them apart.
 """
 
+from ssda_core.data.av2 import Av2Dataset
 from ssda_core.data.base import FRAME_PERIOD_S, Frame, Sequence, frame_detections, resolve_split
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.datasets import KittiSequence, KittiTrackingDataset, open_dataset
 from ssda_core.data.geometry import crop_and_align, iou3d_matrix
+from ssda_core.data.nuscenes import NuScenesDataset
 
 __all__ = ["FRAME_PERIOD_S", "Frame", "Sequence", "frame_detections", "resolve_split", "CLASSES", "Boxes",
-           "KittiSequence", "KittiTrackingDataset", "open_dataset", "crop_and_align", "iou3d_matrix"]
+           "KittiSequence", "KittiTrackingDataset", "Av2Dataset", "NuScenesDataset", "open_dataset", "crop_and_align",
+           "iou3d_matrix"]

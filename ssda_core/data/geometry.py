@@ -285,7 +285,7 @@ def iou3d_matrix(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
 
     boxes_a (N, 7), boxes_b (M, 7) -> (N, M) in [0, 1]. Pairs whose bounding circles do
     not touch, or whose heights do not overlap, are 0 without clipping. Compiled (the same
-    areas as shapely's polygon intersection to rounding: tests/ssda_core/test_geometry.py), without the GIL.
+    areas as shapely's polygon intersection to rounding: tests/ssda_core/data/test_geometry.py), without the GIL.
     """
     a = np.ascontiguousarray(boxes_a, dtype=np.float64).reshape(-1, BOX_DIM)
     b = np.ascontiguousarray(boxes_b, dtype=np.float64).reshape(-1, BOX_DIM)

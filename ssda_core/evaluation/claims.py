@@ -55,7 +55,7 @@ def paired_bootstrap(diff: np.ndarray, groups: np.ndarray, n_boot: int = 2000, s
     The mean varies with the seeds (a training run shifts every choice), the tracks (a track's
     choices go together) and the choices' own noise. Resampling seeds and tracks at once (the
     "pigeonhole" bootstrap) counts that noise about three times over (Owen 2007) and made the
-    interval too wide to ever miss on simulated SOT data (tests/ssda_core/test_claims.py). So
+    interval too wide to ever miss on simulated SOT data (tests/ssda_core/evaluation/test_claims.py). So
     the variance has two parts: the tracks', bootstrapped by resampling tracks with every seed
     kept (which also covers the noise), and the seeds' own, the variance of the per-seed means
     less what the noise explains (a random-effects moment estimate). The interval is the effect

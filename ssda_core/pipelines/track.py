@@ -117,7 +117,7 @@ def track_dataset(
     and ``OUT/records/SSSS.npz`` (association records), each file atomically.
 
     ``scores``: "track-mean" writes every box with its track's mean detection score in the
-    sequence (``mot_eval.exact_track_mean_scores``: what the evaluation uses, made immune to its
+    sequence (``ssda_core.evaluation.kitti_mot.exact_track_mean_scores``: what the evaluation uses, made immune to its
     re-averaging); "detection" writes each box's matched detection score (as AB3DMOT does).
     The folder is built under ``OUT.partial-*`` and renamed at the end (:func:`ssda_core.io.output_folder`):
     a non-empty ``OUT`` is refused unless ``overwrite`` (and then replaced only if ``track`` made it),

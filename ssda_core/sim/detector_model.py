@@ -101,8 +101,8 @@ def fit_detector_model(sequences, source: str, classes=CLASSES, min_iou: float =
             gt_all, det_all = seq.gt.of_class(c), seq.detections(source).of_class(c)
             for f in range(seq.num_frames):
                 n_frames += 1
-                g = gt_all.select(gt_all.frames == f)
-                d = det_all.select(det_all.frames == f)
+                g = gt_all.in_frame(f)
+                d = det_all.in_frame(f)
                 rows, cols = _greedy_iou(g.params, d.params, min_iou) if len(g) and len(d) else (np.zeros(0, int), np.zeros(0, int))
                 n_fp += len(d) - len(cols)
                 matched_det = np.zeros(len(d), bool)

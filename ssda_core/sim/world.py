@@ -34,7 +34,6 @@ import numpy as np
 from ssda_core.check import check_range, check_seed
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.geometry import (
-    fold_angle_half_pi,
     points_in_boxes,
     points_in_boxes_index,
     wrap_angle,
@@ -901,13 +900,6 @@ class Simulator:
             params, np.array(names, dtype=str), scores=np.array(scores), frames=np.full(len(rows), -1),
             bbox2d=project_to_image(params, self.calibration, IMAGE_SIZE),
         )
-
-
-def fold_error(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Detection-minus-truth with the yaw difference folded to [-pi/2, pi/2)."""
-    e = a - b
-    e[..., 3] = fold_angle_half_pi(e[..., 3])
-    return e
 
 
 # ---------------------------------------------------------------- sequences and datasets

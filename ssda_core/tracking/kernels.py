@@ -2,7 +2,7 @@
 of dozens of small numpy operations. With a few tracks and detections a frame, numpy's
 per-call overhead, not arithmetic, was the cost.
 
-State layout: the (T, 30) array of :class:`ssda_core.tracking._Tracks` (columns 0-10 the
+State layout: the (T, 30) array of :class:`ssda_core.tracking.tracker._Tracks` (columns 0-10 the
 state, 11-17 the observed variances, 18-21 the position-velocity covariances, 22-25 the
 velocity variances, 26 id, 27 hits, 28 frames since the last update, 29 score). The equations
 are those of the numpy version they replace, term by term (filterpy's predict and Joseph-form

@@ -240,10 +240,6 @@ class _Tracks:
         return self.data[:, self.HITS]
 
     @property
-    def age_since_update(self) -> np.ndarray:
-        return self.data[:, self.AGE]
-
-    @property
     def P(self) -> np.ndarray:
         """The full (T, 11, 11) covariances."""
         c = self.cov
