@@ -87,12 +87,22 @@ def rows_by_frame(frames: np.ndarray, num_frames: int) -> list[np.ndarray]:
     return [order[starts[i]:starts[i + 1]] for i in range(num_frames)]
 
 
+def truth_as_detections(gt: Boxes | None, classes=CLASSES) -> Boxes:
+    """Truth boxes of ``classes`` as detections of score 1 (the paper's ground-truth-detection
+    regime), keeping their track ids (the oracle's associations) and image boxes.
+
+    Raises:
+        ConfigError: ``gt`` is None (a dataset without labels).
+    """
+    if gt is None:
+        raise ConfigError("--detections gt needs ground truth, and this dataset has none")
+    g = gt.select(np.isin(gt.class_names, classes))
+    return Boxes(g.params, g.class_names, scores=np.ones(len(g)), track_ids=g.track_ids, frames=g.frames, bbox2d=g.bbox2d)
+
+
 def frame_detections(frame, source: str, classes=CLASSES) -> Boxes:
     """A frame's detections of ``source`` (of ``classes``); "gt": its truth boxes, score 1."""
     if source == "gt":
-        if frame.gt is None:
-            raise ConfigError("--detections gt needs ground truth, and this dataset has none")
-        g = frame.gt.select(np.isin(frame.gt.class_names, classes))
-        return Boxes(g.params, g.class_names, scores=np.ones(len(g)), track_ids=g.track_ids, frames=g.frames)
+        return truth_as_detections(frame.gt, classes)
     d = frame.detections[source]
     return d.select(np.isin(d.class_names, classes))

@@ -18,12 +18,12 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import minimize
 
-from ssda_core.data.base import frame_detections
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.errors import ConfigError, DataFormatError
 from ssda_core.evaluation.judgement import assign_to_truth
 from ssda_core.io import read_json, write_text_atomic
-from ssda_core.tracking.tracker import Tracker, TrackerConfig
+from ssda_core.tracking.stream import track_frames
+from ssda_core.tracking.tracker import TrackerConfig
 
 EPS = 1e-6
 
@@ -97,19 +97,17 @@ def collect_pairs(sequences, source: str, config: TrackerConfig | None = None, c
     Mahalanobis score. ``embedder(frame, boxes) -> (n, D) normalised embeddings`` adds the
     appearance cosine."""
     xs, ys = [], []
+    config = config or TrackerConfig.default()
     for seq in sequences:
-        tracker = Tracker(config, classes)
         track_truth: dict[int, int] = {}
         track_emb: dict[int, np.ndarray] = {}
-        for f in range(seq.num_frames):
-            frame = seq[f]
-            dets = frame_detections(frame, source, classes)
+        for step in track_frames(seq, source, config, classes):
+            frame, dets = step.frame, step.detections
             truth = assign_to_truth(dets, frame.gt) if source != "gt" else dets.track_ids
             emb = embedder(frame, dets) if embedder is not None and len(dets) else None
-            out = tracker.step(f, float(seq.timestamps[f]), dets)
-            for rec in out.records:
+            for rec in step.output.records:
                 T, D = rec.mahalanobis.shape
-                gate = tracker.config.for_class(rec.class_name).gate
+                gate = config.for_class(rec.class_name).gate
                 if T and D:
                     cos = None
                     if emb is not None:

@@ -55,10 +55,10 @@ from ssda_core.io import (
     save_array,
     write_text_atomic,
 )
+from ssda_core.tracking.stream import track_frames
 from ssda_core.tracking.tracker import (
     OBS_DIM,
     STATE_DIM,
-    Tracker,
     TrackerConfig,
     transition_matrix,
 )
@@ -197,6 +197,11 @@ def interpolate_track_gaps(track: np.ndarray, frame: np.ndarray, boxes: np.ndarr
             "source": np.array(new["source"], np.int64)}
 
 
+def _frame_detections(frame, source: str, classes, min_score: float | None) -> Boxes:
+    dets = frame_detections(frame, source, classes)
+    return dets if min_score is None else dets.select(dets.scores >= min_score)
+
+
 def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLASSES, config: TrackerConfig | None = None,
                           n_points: int = 150, margin: float = 1.1, seed: int = 0, min_score: float | None = None,
                           crop_box: str = "auto", fill_gaps: bool = False,
@@ -206,24 +211,26 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
     check_options(associations, crop_box)
     crop_box = resolve_crop_box(crop_box, source)
     rng = np.random.default_rng([seed, getattr(sequence, "sequence_id", 0)])
-    tracker = Tracker(config, classes) if associations == "tracker" else None
+    tracked = associations == "tracker"
+    config = config or TrackerConfig.default()
     cols = {k: [] for k in ("track", "frame", "class_name", "ac", "boxes", "truth", "score")}
     timestamps = sequence.timestamps
+    if tracked:
+        steps = ((s.frame, s.detections, s.output) for s in track_frames(sequence, source, config, classes, min_score))
+    else:  # the oracle: no tracker, the truth's ids
+        steps = ((frame, _frame_detections(frame, source, classes, min_score), None)
+                 for frame in map(sequence.__getitem__, range(sequence.num_frames)))
     # Pass 1, the tracks; pass 2, the crops (smoothing and gap filling need each track whole
     # first). The frames are kept between the passes: a dataset on disk loads a frame's points
     # only when it is cropped (an in-memory simulated sequence already holds them).
     frames = {}
-    for f in range(sequence.num_frames):
-        frame = frames[f] = sequence[f]
-        dets = frame_detections(frame, source, classes)
-        if min_score is not None:
-            dets = dets.select(dets.scores >= min_score)
+    for f, (frame, dets, out) in enumerate(steps):
+        frames[f] = frame
         truth = assign_to_truth(dets, frame.gt) if source != "gt" else dets.track_ids.copy()
         track = np.full(len(dets), -1, np.int64)
         ac = np.ones(len(dets))
         boxes = dets.params.copy()
-        if tracker is not None:
-            out = tracker.step(f, float(timestamps[f]), dets)
+        if tracked:
             for rec in out.records:
                 for (row, col), conf in zip(rec.matches, rec.confidence):
                     j = rec.detection_indices[col]
@@ -249,12 +256,12 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
         "score": np.array(cols["score"], np.float64),
     }
     rows["interpolated"] = np.zeros(len(rows["track"]), bool)
-    if crop_box == "smoothed" and tracker is not None:
+    if crop_box == "smoothed" and tracked:
         rows["boxes"] = smooth_track_boxes(rows["track"], rows["frame"], rows["boxes"])
-    if crop_box == "rts" and tracker is not None:
+    if crop_box == "rts" and tracked:
         rows["boxes"] = rts_smooth_track_boxes(rows["track"], rows["frame"], rows["class_name"], rows["boxes"],
-                                               np.asarray(timestamps, np.float64), tracker.config)
-    if fill_gaps and tracker is not None:
+                                               np.asarray(timestamps, np.float64), config)
+    if fill_gaps and tracked:
         rows = _with_filled_gaps(rows, frames, fill_min_track_score)
     # Filled rows draw their crops' points from their own stream, so the detections' crops
     # are the same with and without them.

@@ -22,9 +22,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ssda_core.data.base import frame_detections
 from ssda_core.evaluation.judgement import assign_to_truth
-from ssda_core.tracking.tracker import Tracker, TrackerConfig
+from ssda_core.tracking.stream import track_frames
+from ssda_core.tracking.tracker import TrackerConfig
 
 
 @dataclass
@@ -69,18 +69,14 @@ def association_hardness(sequences, source: str, classes: tuple[str, ...],
 
 
 def _sequence(seq, source: str, classes: tuple[str, ...], config: TrackerConfig, out: AssociationHardness) -> None:
-    tracker = Tracker(config, classes)
-    gates = {c: tracker.config.for_class(c).gate for c in classes}
+    gates = {c: config.for_class(c).gate for c in classes}
     track_dets: dict[int, list[bool]] = {}  # track id -> is each of its detections a false positive
     last_fp: dict[int, bool] = {}  # track id -> was its last detection a false positive
     seen: dict[tuple[str, int], list[int]] = {}  # truth object -> its frames
-    timestamps = seq.timestamps
-    for f in range(seq.num_frames):
-        frame = seq[f]
-        dets = frame_detections(frame, source, classes)
-        fp = assign_to_truth(dets, frame.gt) < 0
-        step = tracker.step(f, float(timestamps[f]), dets)
-        for r in step.records:
+    for step in track_frames(seq, source, config, classes):
+        f, frame = step.index, step.frame
+        fp = assign_to_truth(step.detections, frame.gt) < 0
+        for r in step.output.records:
             cls = r.class_name
             cols_fp = fp[r.detection_indices] if len(r.detection_indices) else np.zeros(0, bool)
             for row, tid in enumerate(r.track_ids):

@@ -27,11 +27,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ssda_core.data.base import frame_detections
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.geometry import iou3d_matrix
 from ssda_core.engine import LOCAL, Engine, map_sequences, resolve_sequence
-from ssda_core.tracking.tracker import Tracker, TrackerConfig, greedy_match
+from ssda_core.tracking.stream import track_frames
+from ssda_core.tracking.tracker import TrackerConfig, greedy_match
 
 CAC_STEPS = (1, 2, 5, 10)
 KINDS = ("correct", "id_switch", "truth_to_fp", "fp_to_fp")
@@ -112,15 +112,11 @@ def judge_sequence(sequence, source: str, config: TrackerConfig | None = None, c
     """Run the tracker over a sequence and judge it: k -> judged k-step pairs (k = 1 is AC).
     ``missed`` (optional): a list to which each missed match is appended as (class, sequence,
     frame, track, truth object)."""
-    tracker = Tracker(config, classes)
     history: dict[int, list[tuple[int, float, int, str]]] = {}  # track -> [(frame, AC, truth object, class)]
-    timestamps = sequence.timestamps
-    for f in range(sequence.num_frames):
-        frame = sequence[f]
-        dets = frame_detections(frame, source, classes)
-        truth = assign_to_truth(dets, frame.gt) if source != "gt" else dets.track_ids
-        out = tracker.step(f, float(timestamps[f]), dets)
-        for rec in out.records:
+    for step in track_frames(sequence, source, config, classes):
+        f, dets = step.index, step.detections
+        truth = assign_to_truth(dets, step.frame.gt) if source != "gt" else dets.track_ids
+        for rec in step.output.records:
             if missed is not None:
                 last = {tid: h[-1][2] for tid in map(int, rec.track_ids) if (h := history.get(tid))}
                 cols_truth = truth[rec.detection_indices] if len(rec.detection_indices) else np.zeros(0, np.int64)

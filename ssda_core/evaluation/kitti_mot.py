@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from ssda_core.data.base import rows_by_frame
 from ssda_core.data.boxes import Boxes
 from ssda_core.data.geometry import iou3d_matrix
 from ssda_core.data.kitti import KittiObjects, camera_to_pseudo_lidar, read_objects
@@ -145,9 +146,9 @@ def _prepare_sequence(labels: KittiObjects, results: KittiObjects, cls: str, num
     n = max(num_frames, int(gt.frames.max()) + 1 if len(gt) else 0, int(trk.frames.max()) + 1 if len(trk) else 0)
     gt_boxes = camera_to_pseudo_lidar(gt.cam_boxes)
     trk_boxes = camera_to_pseudo_lidar(trk.cam_boxes)
-    gt_by_frame = _group(gt.frames, n)
-    trk_by_frame = _group(trk.frames, n)
-    dc_by_frame = _group(dc.frames, n)
+    gt_by_frame = rows_by_frame(gt.frames, n)
+    trk_by_frame = rows_by_frame(trk.frames, n)
+    dc_by_frame = rows_by_frame(dc.frames, n)
     frames = []
     for f in range(n):
         gi, ti, di = gt_by_frame[f], trk_by_frame[f], dc_by_frame[f]
@@ -190,12 +191,6 @@ def exact_track_mean_scores(track_ids: np.ndarray, scores: np.ndarray) -> np.nda
     if np.any(np.abs(means) >= 2.0 ** 20) or not np.all(np.isfinite(means)):
         raise ValueError("track scores must be finite and below 2^20 in magnitude")
     return np.round(means / TRACK_SCORE_GRID) * TRACK_SCORE_GRID
-
-
-def _group(frames: np.ndarray, n: int) -> list[np.ndarray]:
-    order = np.argsort(frames, kind="stable")
-    bounds = np.searchsorted(frames[order], np.arange(n + 1))
-    return [order[bounds[f]:bounds[f + 1]] for f in range(n)]
 
 
 @dataclass

@@ -15,6 +15,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from ssda_core.data.base import rows_by_frame
 from ssda_core.data.boxes import CLASSES
 from ssda_core.data.geometry import fold_angle_half_pi, iou3d_matrix
 from ssda_core.engine import LOCAL, Engine, map_sequences, resolve_sequence
@@ -40,11 +41,9 @@ def _sequence_statistics(item, source: str, classes, min_iou: float) -> dict[str
     for c in classes:
         errors, second_diffs, velocities = [], [], []
         g, d = gt_all.of_class(c), det_all.of_class(c)
-        g_order, d_order = np.argsort(g.frames, kind="stable"), np.argsort(d.frames, kind="stable")
-        g_b = np.searchsorted(g.frames[g_order], np.arange(seq.num_frames + 1))
-        d_b = np.searchsorted(d.frames[d_order], np.arange(seq.num_frames + 1))
+        g_rows, d_rows = rows_by_frame(g.frames, seq.num_frames), rows_by_frame(d.frames, seq.num_frames)
         for f in range(seq.num_frames):
-            gf, df = g.select(g_order[g_b[f]:g_b[f + 1]]), d.select(d_order[d_b[f]:d_b[f + 1]])
+            gf, df = g.select(g_rows[f]), d.select(d_rows[f])
             if len(gf) and len(df):
                 errors.append(_matched_errors(gf, df, min_iou))
         for tid in np.unique(g.track_ids):

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from ssda_core.data.base import rows_by_frame, truth_as_detections
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.geometry import fold_angle_half_pi
 from ssda_core.errors import ConfigError, DataFormatError
@@ -452,12 +453,11 @@ def track_sequence(sequence, source: str, config: TrackerConfig | None = None, c
     """Run the tracker over a whole sequence: yields one :class:`FrameOutput` per frame.
     ``association``: match on a learned association score instead of the Mahalanobis distance."""
     tracker = Tracker(config, classes)
-    dets = sequence.detections(source) if source != "gt" else _gt_as_detections(sequence, classes)
-    order = np.argsort(dets.frames, kind="stable")
-    bounds = np.searchsorted(dets.frames[order], np.arange(sequence.num_frames + 1))
+    dets = sequence.detections(source) if source != "gt" else truth_as_detections(sequence.gt, classes)
+    rows = rows_by_frame(dets.frames, sequence.num_frames)
     timestamps = sequence.timestamps
     for f in range(sequence.num_frames):
-        frame_dets = dets.select(order[bounds[f]:bounds[f + 1]])
+        frame_dets = dets.select(rows[f])
         costs = association_costs
         if association is not None:
             frame = sequence[f] if association.embedder is not None else None
@@ -468,13 +468,3 @@ def track_sequence(sequence, source: str, config: TrackerConfig | None = None, c
         if progress is not None:
             progress()
         yield out
-
-
-def _gt_as_detections(sequence, classes=CLASSES) -> Boxes:
-    """Ground-truth boxes as detections of score 1 (the paper's ground-truth-detection regime)."""
-    gt = sequence.gt
-    if gt is None:
-        raise ConfigError(f"sequence {sequence.name} has no ground truth to use as detections")
-    keep = np.isin(gt.class_names, classes)
-    gt = gt.select(keep)
-    return Boxes(gt.params, gt.class_names, scores=np.ones(len(gt)), frames=gt.frames, bbox2d=gt.bbox2d)

@@ -1,0 +1,68 @@
+"""The one frame stream: a sequence tracked frame by frame, as every command that tracks reads it.
+
+A consumer iterates :func:`track_frames` and reads each :class:`FrameStep`; it never makes or
+steps a tracker itself, so the same sequence, detections and settings give every consumer the
+same associations (norfair's shape: one ``update`` per frame, the loop the caller's).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+from ssda_core.data.base import Frame, frame_detections
+from ssda_core.data.boxes import CLASSES, Boxes
+from ssda_core.tracking.tracker import FrameOutput, LearnedAssociation, Tracker, TrackerConfig
+
+
+@dataclass(frozen=True)
+class FrameStep:
+    """One frame of a tracking run.
+
+    ``index``: the frame's index in its sequence; ``timestamp``: seconds; ``frame``: the
+    sequence's frame (truth boxes, points loaded on demand); ``detections``: the (N,) boxes the
+    tracker was given; ``output``: what it made of them (reported tracks, and one
+    :class:`~ssda_core.tracking.tracker.AssociationRecord` per class: the tracks before, the
+    Mahalanobis matrix, the matches with their AC, births and deaths)."""
+
+    index: int
+    timestamp: float
+    frame: Frame
+    detections: Boxes
+    output: FrameOutput
+
+
+def track_frames(sequence, source: str, config: TrackerConfig | None = None, classes=CLASSES,
+                 min_score: float | None = None, association: LearnedAssociation | None = None) -> Iterator[FrameStep]:
+    """Track ``sequence`` from its first frame with detections ``source`` ("gt": its truth
+    boxes, score 1) of ``classes``: one :class:`FrameStep` per frame, in order.
+
+    Args:
+        sequence: a :class:`~ssda_core.data.base.Sequence`.
+        source: a detection source of the sequence, or "gt".
+        config: the tracker's settings (the shipped defaults when None).
+        classes: the classes tracked; other detections are not given to the tracker.
+        min_score: detections scored below it are dropped before tracking.
+        association: match on a learned association score instead of the Mahalanobis distance.
+
+    Returns:
+        An iterator of :class:`FrameStep`.
+
+    Example:
+        >>> from ssda_core.sim.world import SimConfig, SimulatedSequence
+        >>> steps = list(track_frames(SimulatedSequence(SimConfig(frames=3, actors=4)), "simulated"))
+        >>> [s.index for s in steps], len(steps[-1].output.records)
+        ([0, 1, 2], 3)
+    """
+    tracker = Tracker(config, classes)
+    timestamps = sequence.timestamps
+    for f in range(sequence.num_frames):
+        frame = sequence[f]
+        dets = frame_detections(frame, source, classes)
+        if min_score is not None:
+            dets = dets.select(dets.scores >= min_score)
+        costs = association.costs(frame, dets, classes) if association is not None else None
+        out = tracker.step(f, float(timestamps[f]), dets, costs)
+        if association is not None:
+            association.update(out)
+        yield FrameStep(f, float(timestamps[f]), frame, dets, out)
