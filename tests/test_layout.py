@@ -102,3 +102,17 @@ def test_every_module_and_path_the_docs_and_code_name_exists():
             if not (ROOT / p).exists():
                 wrong.append(f"{text_path.relative_to(ROOT)}: {p}")
     assert not wrong, "\n".join(wrong)
+
+
+def test_the_docstring_examples_run():
+    """Every ``>>>`` example in the library's docstrings runs and prints what it says (kornia's
+    practice: the examples are tests)."""
+    import doctest
+    import importlib
+
+    modules = sorted(p for p in CORE.rglob("*.py") if ">>>" in p.read_text())
+    assert modules, "no docstring examples found"
+    for path in modules:
+        name = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+        result = doctest.testmod(importlib.import_module(name), optionflags=doctest.ELLIPSIS)
+        assert result.failed == 0 and result.attempted > 0, (name, result)

@@ -1,11 +1,13 @@
 """Associating boxes over time: the probabilistic Kalman tracker (Chiu et al.; 11-variable
 state, Mahalanobis distance, greedy or Hungarian matching under a gate), the association
 confidence AC of every match and its product CAC over frames, the covariances fitted from
-labels, and the per-frame association records on disk.
+labels, and the per-frame association records on disk. :func:`track_frames` is the one frame
+stream the commands read (:class:`FrameStep` per frame).
 """
 
 from ssda_core.tracking.covariance import fit_covariances
 from ssda_core.tracking.records import load_records, save_records
+from ssda_core.tracking.stream import FrameStep, track_frames
 from ssda_core.tracking.tracker import (
     AssociationRecord,
     ClassTrackerConfig,
@@ -19,6 +21,7 @@ from ssda_core.tracking.tracker import (
     track_sequence,
 )
 
-__all__ = ["fit_covariances", "load_records", "save_records", "AssociationRecord", "ClassTrackerConfig", "FrameOutput",
+__all__ = ["fit_covariances", "load_records", "save_records", "FrameStep", "track_frames", "AssociationRecord",
+           "ClassTrackerConfig", "FrameOutput",
            "LearnedAssociation", "Tracker", "TrackerConfig", "association_confidence", "cumulative_confidence",
            "greedy_match", "track_sequence"]
