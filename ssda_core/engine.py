@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from ssda_core.errors import ConfigError, EngineError
@@ -87,7 +88,9 @@ def sequence_jobs(dataset, split, engine: Engine) -> list:
     if engine.kind == "local":
         return sequences
     sweeps = getattr(dataset, "sweeps", 1)
-    return [SequenceRef(str(dataset.root), int(s.sequence_id), sweeps) for s in sequences]
+    # Absolute: a task runs in its worker's folder, not this process's.
+    root = str(Path(dataset.root).resolve())
+    return [SequenceRef(root, int(s.sequence_id), sweeps) for s in sequences]
 
 
 def resolve_sequence(item):

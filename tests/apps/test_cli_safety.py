@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, cli_in_process, tree_digest
+from conftest import ROOT, cli_in_process, run_cli, tree_digest
 
 from ssda_core.sim.world import SimConfig, write_dataset
 
@@ -298,12 +298,34 @@ def test_a_real_checkpoint_still_loads_and_resumes(tree):
 
 # ---------------------------------------------------------------- Ray addresses
 
+# In a subprocess: this test process may already be connected to the test run's Ray.
+
 def test_a_ray_address_where_nothing_listens_is_one_line(tree):
     t0 = time.monotonic()
-    one_line(*run(tree, "track", DATA, "--detections", "simulated", "--out", "t", "--engine", "ray",
-                  "--address", "127.0.0.1:1")[::2], "--address 127.0.0.1:1", "no Ray cluster there")
+    r = run_cli("track", DATA, "--detections", "simulated", "--out", "t", "--engine", "ray", "--address", "127.0.0.1:1",
+                cwd=tree / "work")
+    one_line(r.returncode, r.stderr, "--address 127.0.0.1:1", "no Ray cluster there")
     assert time.monotonic() - t0 < 60
     assert not (tree / "work/t").exists()
+
+
+def test_a_relative_dataset_path_reaches_the_ray_tasks(tree, ray_local):
+    """A task runs in its worker's folder: the dataset is passed to it by its absolute path."""
+    from ssda_core.data.datasets import open_dataset
+    from ssda_core.engine import Engine, SequenceRef, sequence_jobs
+    from ssda_core.tracking.covariance import fit_covariances
+
+    ray = Engine("ray", workers=2)
+    old = os.getcwd()
+    os.chdir(tree / "work")
+    try:
+        refs = sequence_jobs(open_dataset(DATA), None, ray)
+        assert all(isinstance(r, SequenceRef) and Path(r.root) == (tree / "parent/data").resolve() for r in refs)
+        remote = fit_covariances(refs, "simulated", ("Car",), engine=ray)  # the tasks open the dataset
+    finally:
+        os.chdir(old)
+    assert remote[0].to_json() == fit_covariances(open_dataset(tree / "parent/data").sequences(None), "simulated",
+                                                  ("Car",))[0].to_json()
 
 
 def test_a_ray_client_address_without_the_client_extra_is_one_line(tree):
@@ -317,8 +339,9 @@ def test_a_ray_client_address_without_the_client_extra_is_one_line(tree):
         pass
     with socket.create_server(("127.0.0.1", 0)) as server:  # something answers; it is no Ray client server
         port = server.getsockname()[1]
-        one_line(*run(tree, "track", DATA, "--detections", "simulated", "--out", "t", "--engine", "ray",
-                      "--address", f"ray://127.0.0.1:{port}")[::2], "needs Ray's client")
+        r = run_cli("track", DATA, "--detections", "simulated", "--out", "t", "--engine", "ray", "--address",
+                    f"ray://127.0.0.1:{port}", cwd=tree / "work")
+        one_line(r.returncode, r.stderr, "needs Ray's client")
 
 
 # ---------------------------------------------------------------- signals and a full disk
