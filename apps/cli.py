@@ -357,7 +357,9 @@ def sequence(
     compare: Path | None = typer.Option(None, help="With --results: a second results folder, recorded beside the first "
                                         "(world/compare) and judged the same way; the frames where their association "
                                         "errors differ are listed (log/compare, and printed)."),
-    frames: str | None = typer.Option(None, help="Frame range A:B (B exclusive), e.g. 0:50; all by default."),
+    frames: str | None = typer.Option(None, help="Record frames A:B (B exclusive), e.g. 20:30; all by default. The "
+                                      "sequence is still tracked and judged from frame 0, so the window shows what the "
+                                      "full run does in it."),
     out: Path | None = typer.Option(None, help="Recording to write; default ssda_<dataset>_<seq>.rrd."),
     render: Path | None = typer.Option(None, help="Also write headless Open3D PNG renders (and a contact sheet) here."),
     render_every: int = typer.Option(10, help="Render every N-th frame."),
@@ -377,6 +379,7 @@ def sequence(
     """Track a sequence and write a Rerun recording to debug it frame by frame."""
     import os
 
+    from ssda_core.evaluation.judgement import describe_counts
     from ssda_viz.debugger import RenderOptions, record_sequence
 
     if view not in ("bev", "chase"):
@@ -429,7 +432,8 @@ def sequence(
         # A video inside the renders' folder is built there too, and moves with it.
         video_at = render_tmp / video.resolve().relative_to(render.resolve()) if inside else video
         render_opts = RenderOptions(render_tmp, render_every, view, video=video_at) if render is not None else None
-        with _progress(stop - start, "recording") as advance:
+        # Tracked (and judged) from frame 0 whatever A is, so a window shows what the full run does there.
+        with _progress(stop, "recording" if start == 0 else f"tracking from frame 0, recording {start}:{stop}") as advance:
             summary = record_sequence(
                 s, source, path, (start, stop), {"dataset": str(dataset or "built-in simulation (seed 0)"), "ssda_version": _version()},
                 config=config, classes=class_names, point_stride=point_stride, render=render_opts, on_frame=advance,
@@ -445,8 +449,7 @@ def sequence(
     judged = s.gt is not None  # without truth there is nothing to judge: no error counts, not zero
     if as_json:
         emit(True, {"path": str(summary.path), "frames": summary.frames, "bytes": size, "judged": judged,
-                    "points": bool(s.has_points), "errors": summary.errors if judged else None,
-                    "id_switches": summary.id_switches if judged else None,
+                    "points": bool(s.has_points), "association_errors": summary.errors if judged else None,
                     "judgement": summary.judgement if judged else None, "results": str(results) if results else None,
                     "compare": None if compare is None else {"results": str(compare), "judgement": summary.compare_judgement,
                                                               "differing_frames": summary.differing_frames},
@@ -454,8 +457,7 @@ def sequence(
                     "contact_sheet": summary.contact_sheet and str(summary.contact_sheet),
                     "video": summary.video and str(summary.video), "open": rerun_command(summary.path)}, "")
         return
-    judgement = (f"{summary.errors} association errors, {summary.id_switches} ID switches" if judged
-                 else "no ground truth: associations not judged")
+    judgement = describe_counts(summary.judgement) if judged else "no ground truth: associations not judged"
     typer.echo(f"wrote {summary.path} ({summary.frames} frames, {size / 1e6:.1f} MB, {size / max(summary.frames, 1) / 1e6:.2f} MB/frame; "
                f"{judgement})")
     if compare is not None and judged:
@@ -477,7 +479,8 @@ def view(
     detections: str | None = typer.Option(None, help="Detection source, or 'gt'; the dataset's first source (else gt) by default."),
     results: Path | None = typer.Option(None, help="Show this KITTI-format results folder (any tracker's) instead of tracking."),
     classes: str | None = ClassesOpt(),
-    frames: str | None = typer.Option(None, help="Frame range A:B (B exclusive); all by default."),
+    frames: str | None = typer.Option(None, help="Show frames A:B (B exclusive); all by default. Tracked and judged "
+                                      "from frame 0 whatever A is, as the recording."),
     sim_frames: int | None = typer.Option(None, help="Frames of the built-in simulated sequence (no DATASET); default: the end of --frames, else 60. It is simulated as it is recorded, never held whole.", show_default=False),
     screenshot: Path | None = typer.Option(None, help="Render one frame of the window's 3D view (annotated) to this PNG and exit."),
     frame: int = typer.Option(0, help="With --screenshot: which frame (an index into --frames, from 0)."),
@@ -511,7 +514,7 @@ def view(
         tracks = results_boxes(results, s, class_names)
     from ssda_viz.window import SequenceWindow, collect
 
-    with _progress(stop - start, "tracking and judging") as advance:
+    with _progress(stop, "tracking and judging") as advance:
         views, history = collect(s, source, class_names, (start, stop), tracks, on_frame=advance)
     window = SequenceWindow(s, views, history, class_names, f"ssda view: {s.name}", width, height)
     if screenshot is not None:

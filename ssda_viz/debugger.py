@@ -13,18 +13,13 @@ from typing import Callable
 
 import numpy as np
 
-from ssda_core.data.base import FRAME_PERIOD_S, frame_detections
+from ssda_core.data.base import FRAME_PERIOD_S
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.geometry import point_box_labels
-from ssda_core.evaluation.judgement import (
-    ERROR_KINDS,
-    KINDS,
-    MISSED,
-    association_kinds,
-    missed_matches,
-)
+from ssda_core.evaluation.judgement import COUNTED, KIND_NAMES, FrameJudge, FrameJudgement
 from ssda_core.io import give_umask_permissions
-from ssda_core.tracking.tracker import FrameOutput, Tracker, TrackerConfig
+from ssda_core.tracking.stream import replay_frames, track_frames
+from ssda_core.tracking.tracker import TrackerConfig
 
 from . import recording as R
 from .render import (
@@ -96,18 +91,20 @@ class _Renders:
 
 @dataclass
 class RecordSummary:
+    """What :func:`record_sequence` recorded. ``judgement``: the recorded frames' associations
+    per kind and their missed matches (:data:`~ssda_core.evaluation.judgement.COUNTED`; the
+    report's counts for the same frames); ``errors``: the association errors among them
+    (:data:`~ssda_core.evaluation.judgement.ERROR_KINDS`)."""
+
     path: Path
     frames: int = 0
     boxes_per_frame: list[int] = field(default_factory=list)  # reported tracks
     matrix_shapes: list[dict[str, tuple[int, int]]] = field(default_factory=list)
-    errors: int = 0  # error-log lines of association errors and missed matches
-    id_switches: int = 0
-    # Associations per kind (ssda_core.evaluation.judgement.KINDS) and missed matches: the
-    # report's counts for the same sequence (a test).
-    judgement: dict[str, int] = field(default_factory=lambda: {k: 0 for k in (*KINDS, MISSED)})
+    errors: int = 0
+    judgement: dict[str, int] = field(default_factory=lambda: dict.fromkeys(COUNTED, 0))
     # With a second results folder (compare): its counts, and the frames whose association
     # errors differ between the two.
-    compare_judgement: dict[str, int] = field(default_factory=lambda: {k: 0 for k in (*KINDS, MISSED)})
+    compare_judgement: dict[str, int] = field(default_factory=lambda: dict.fromkeys(COUNTED, 0))
     differing_frames: list[int] = field(default_factory=list)
     renders: list[Path] = field(default_factory=list)
     contact_sheet: Path | None = None
@@ -135,6 +132,11 @@ def record_sequence(
     compare: Boxes | None = None,
 ) -> RecordSummary:
     """Track ``sequence`` with detections ``source`` ("gt" for truth boxes) and record it.
+
+    ``frames`` (A, B): record frames A..B-1. The sequence is still tracked and judged from its
+    first frame (the frames before A are not recorded), so any window shows what the full run
+    shows in it. ``on_frame`` is called once per frame tracked (B of them).
+
     With an ``embedding`` model (and point clouds), also log hard negatives for a few anchors
     per frame (see :func:`_log_hard_negatives`), embedded through
     :class:`ssda_core.embedding.model.FastEmbedding` on ``compute`` (a
@@ -146,49 +148,47 @@ def record_sequence(
     ``results`` (any tracker's boxes with track ids and frames, e.g.
     :func:`ssda_core.evaluation.kitti_mot.results_boxes`) records those tracks instead of
     running the tracker: no matrices then, and each track's step from its box in one frame to
-    its box in the next is judged against the truth like an association (the boxes assigned to
-    truth objects by 3D IoU >= 0.25). ``compare`` (with ``results``): a second tracker's
-    boxes, recorded beside them (``world/compare``) and judged the same way; the frames whose
-    association errors differ are listed (``log/compare``, ``summary.differing_frames``)."""
+    its box in the next is judged against the truth like an association
+    (:meth:`~ssda_core.evaluation.judgement.FrameJudge.judge_tracks`). ``compare`` (with
+    ``results``): a second tracker's boxes, recorded beside them (``world/compare``) and judged
+    the same way; the frames whose association errors differ are listed (``log/compare``,
+    ``summary.differing_frames``)."""
     start, stop = frames if frames is not None else (0, sequence.num_frames)
     if embedding is not None:
         from ssda_core.embedding.model import FastEmbedding
 
         embedding = FastEmbedding(embedding, compute)
-    tracker = Tracker(config, classes)
     summary = RecordSummary(Path(path))
-    timestamps = sequence.timestamps
     renders = _Renders(render, fps=1.0 / (FRAME_PERIOD_S * render.every)) if render is not None else None
     previous_crops: dict[int, np.ndarray] = {}  # track id -> crop of its last detection
-    gates = {c: tracker.config.for_class(c).gate for c in classes}
+    config = config if config is not None else TrackerConfig.default()
+    gates = {c: config.for_class(c).gate for c in classes}
+    steps = (replay_frames(sequence, source, results, classes) if results is not None
+             else track_frames(sequence, source, config, classes, association=association))
+    judge, judge_compare = FrameJudge(), FrameJudge()
     # The logger stops before the recording closes (or is discarded, on an error); the video
     # is renamed into place only if everything went well.
-    with _closing(renders), R.Recording(path, viewer_url=viewer_url) as rec_file, _FrameLogger(rec_file.stream, summary, gates, start, stop, point_stride, flush_every,
-                                                                                   judge_tracks=results is not None) as logger:
+    with _closing(renders), R.Recording(path, viewer_url=viewer_url) as rec_file, _FrameLogger(rec_file.stream, summary, gates, start, stop, point_stride, flush_every) as logger:
         rec = rec_file.stream
         R.log_static(rec, {"source": source, "sequence": sequence.name, "classes": ",".join(classes), **(properties or {})})
-        for f in range(start, stop):
-            frame = sequence[f]
-            ts = float(timestamps[f])
-            dets = frame_detections(frame, source, classes)
-            # With a learned association (ssda_core.tracking.tracker.LearnedAssociation) the
-            # tracker matches on its costs, as `track --association` does.
-            if results is not None:
-                boxes = results.in_frame(f)
-                out = FrameOutput(boxes, np.full(len(boxes), -1, np.int64), [])
-            else:
-                costs = association.costs(frame, dets, classes) if association is not None else None
-                out = tracker.step(f, ts, dets, costs)
-                if association is not None:
-                    association.update(out)
+        for step in steps:
+            f, frame = step.index, step.frame
+            if f >= stop:
+                break
+            judged = judge.judge(step) if frame.gt is not None else None
+            other = compare.in_frame(f) if compare is not None else None
+            judged_other = judge_compare.judge_tracks(f, other, frame.gt) if other is not None and frame.gt is not None else None
+            if f < start:
+                if on_frame is not None:
+                    on_frame()
+                continue
             points = frame.points
-            logger.submit(f, ts, frame.gt, points, dets, out, None if compare is None else compare.in_frame(f))
-            R.set_time(rec, f, ts)  # for what this thread logs directly: renders, hard negatives
+            logger.submit(step, points, judged, other, judged_other)
+            R.set_time(rec, f, step.timestamp)  # for what this thread logs directly: renders, hard negatives
 
             if render is not None and (f - start) % render.every == 0:
-                # The frame's judgement first (the logger's thread makes it): its errors in red.
-                image = _render(points, frame.gt, dets, out.tracks, logger.errors_of_last_frame(), classes, View(kind=render.view),
-                                f"{sequence.name} frame {f}")
+                image = _render(points, frame.gt, step.detections, step.output.tracks, error_boxes(step, judged), classes,
+                                View(kind=render.view), f"{sequence.name} frame {f}")
                 png = render.directory / f"{sequence.name}_{f:06d}_{render.view}.png"
                 write_png(png, image)
                 summary.renders.append(png)
@@ -197,7 +197,8 @@ def record_sequence(
                     R.log_image(rec, f"{R.PATH_RENDER}/{render.view}", image)
 
             if embedding is not None and points is not None:
-                previous_crops = _log_hard_negatives(rec, embedding, out.records, dets, points, previous_crops, hard_negative_anchors)
+                previous_crops = _log_hard_negatives(rec, embedding, step.output.records, step.detections, points,
+                                                     previous_crops, hard_negative_anchors)
             if on_frame is not None:
                 on_frame()
     if renders is not None:
@@ -207,6 +208,18 @@ def record_sequence(
             summary.contact_sheet = sheet
         summary.video = render.video
     return summary
+
+
+def error_boxes(step, judged: FrameJudgement | None) -> Boxes:
+    """The boxes of a frame's association errors, drawn red on every surface: each wrong
+    association's track (its prediction; a results folder's track: its box) and the detection
+    it took."""
+    if judged is None or not judged.errors.any():
+        return Boxes(np.zeros((0, 7)), np.zeros(0, str))
+    i = np.nonzero(judged.errors)[0]
+    tracks = Boxes(judged.track_box[i], judged.class_name[i], track_ids=judged.track[i])
+    taken = judged.detection[i][judged.detection[i] >= 0]
+    return Boxes.concatenate([tracks, step.detections.select(taken)])
 
 
 @contextmanager
@@ -257,30 +270,28 @@ class _FrameLogger:
     :meth:`submit` or when the block ends. The summary's per-frame fields are filled here."""
 
     def __init__(self, rec, summary: RecordSummary, gates: dict[str, float], start: int, stop: int,
-                 point_stride: int, flush_every: int, judge_tracks: bool = False):
+                 point_stride: int, flush_every: int):
         self._rec = rec
-        self._judge_tracks = judge_tracks  # judge track boxes frame to frame (a results folder: no records)
         self._summary = summary
         self._gates = gates
         self._start, self._stop = start, stop
         self._point_stride = point_stride
         self._columns = R.FrameColumns(rec, every=flush_every)
-        self._judge = R.Judge()
-        self._judge_compare = R.Judge()  # the second results folder's (sequence --compare)
+        self._correct_ac: list[float] = []
+        self._incorrect_ac: list[float] = []
         self._series_frames: list[int] = []
         self._series_times: list[float] = []
-        self._series: dict[str, list[float]] = {"tracks": [], "matches": [], "mean_ac": [], "id_switches": []}
+        self._series: dict[str, list[float]] = {"tracks": [], "matches": [], "mean_ac": [], "association_errors": []}
         self._trails: dict[int, deque] = {}  # track id -> its last centres
         self._recent_ac: dict[int, deque] = {}  # track id -> its last 5 ACs
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ssda-logger")
         self._pending = None
         self._points_static_logged = False
-        self.last_errors = Boxes(np.zeros((0, 7)), np.zeros(0, str))
 
-    def submit(self, frame: int, timestamp_s: float, gt: Boxes | None, points: np.ndarray | None, dets: Boxes, out,
-               compare: Boxes | None = None) -> None:
+    def submit(self, step, points: np.ndarray | None, judged: FrameJudgement | None, compare: Boxes | None = None,
+               judged_compare: FrameJudgement | None = None) -> None:
         self._wait()
-        self._pending = self._pool.submit(self._log_frame, frame, timestamp_s, gt, points, dets, out, compare)
+        self._pending = self._pool.submit(self._log_frame, step, points, judged, compare, judged_compare)
 
     def __enter__(self) -> "_FrameLogger":
         return self
@@ -293,11 +304,6 @@ class _FrameLogger:
         finally:
             self._pool.shutdown(wait=True, cancel_futures=True)
 
-    def errors_of_last_frame(self) -> Boxes:
-        """The error boxes of the frame submitted last, once it is logged (waits for it)."""
-        self._wait()
-        return self.last_errors
-
     def _wait(self) -> None:
         if self._pending is not None:
             pending, self._pending = self._pending, None
@@ -307,11 +313,11 @@ class _FrameLogger:
         self._columns.flush()
         # The scalar series go in one call each at the end.
         R.send_series(self._rec, self._series_frames, self._series_times, self._series)
-        self._summary.id_switches = self._judge.id_switches
 
-    def _log_frame(self, f: int, ts: float, gt: Boxes | None, points: np.ndarray | None, dets: Boxes, out,
-                   compare: Boxes | None = None) -> None:
-        out_columns, judge, summary = self._columns, self._judge, self._summary
+    def _log_frame(self, step, points: np.ndarray | None, judged: FrameJudgement | None, compare: Boxes | None,
+                   judged_compare: FrameJudgement | None) -> None:
+        out_columns, summary = self._columns, self._summary
+        f, ts, gt, dets, out = step.index, step.timestamp, step.frame.gt, step.detections, step.output
         out_columns.begin_frame(f, ts)  # also sets this thread's time (Rerun's time is per thread)
         if f == self._start:
             R.log_error(out_columns, "wrong and missed associations are listed here, frame by frame", level="INFO")
@@ -333,12 +339,27 @@ class _FrameLogger:
             trail.append(tracks.params[k, :3])
             R.log_track(out_columns, tid, tracks.select([k]), colours[k], np.array(trail))
 
-        # Per class: predicted boxes of every live track, the matrices, the judgement.
+        # The judgement: one log line per association that is not correct and per missed match.
+        kind_of_track = {}
+        if judged is not None:
+            for i, kind in enumerate(judged.kind):
+                kind_of_track[int(judged.track[i])] = str(kind)
+                if kind == "correct":
+                    continue
+                # A false positive carried on is a detection error, not an association error: logged, not counted.
+                R.log_error(out_columns, judged.describe(i), "INFO" if kind == "fp_to_fp" else "WARN")
+                if np.isfinite(judged.confidence[i]):
+                    self._incorrect_ac.append(float(judged.confidence[i]))
+            ok = (judged.kind == "correct") & np.isfinite(judged.confidence)
+            self._correct_ac.extend(judged.confidence[ok].tolist())
+            for kind, n in judged.counts().items():
+                summary.judgement[kind] += n
+            summary.errors += int(judged.errors.sum())
+
+        # Per class: predicted boxes of every live track, the matrices, each match's AC.
         predicted_parts, frame_ac, n_matches, n_tracks = [], [], 0, 0
         axes: dict[str, tuple[list[str], list[str]]] = {}
         shapes = {}
-        det_truth = judge.assign(dets, gt, judge.min_iou) if gt is not None else None
-        error_boxes = []
         for record in out.records:
             c = record.class_name
             T, D = record.mahalanobis.shape
@@ -357,61 +378,40 @@ class _FrameLogger:
             axes[c] = ([f"track {i}" for i in record.track_ids], [f"det {j} ({dets.scores[j]:.2f})" for j in record.detection_indices])
             R.log_heatmap(out_columns, f"{base}/heatmap", c, record.mahalanobis, matched > 0, self._gates[c],
                           [f"track {i}" for i in record.track_ids], [f"d{j} {dets.scores[j]:.2f}" for j in record.detection_indices])
-            kinds = None
-            if det_truth is not None:
-                errs, kinds = _judge_record(judge, record, det_truth, f, summary.judgement)
-                for kind, row, col, text in errs:
-                    if kind == "fp_to_fp":  # a detection error carried on: logged, not drawn as an error
-                        R.log_error(out_columns, text, "INFO")
-                        continue
-                    R.log_error(out_columns, text)
-                    summary.errors += 1
-                    if row is not None:
-                        error_boxes.append(Boxes(record.predicted[row][None], [c], track_ids=[record.track_ids[row]]))
-                    if col is not None:
-                        error_boxes.append(dets.select([record.detection_indices[col]]))
-            for m, ((row, _col), ac) in enumerate(zip(record.matches, record.confidence)):
+            for (row, _col), ac in zip(record.matches, record.confidence):
                 tid = int(record.track_ids[row])
                 recent = self._recent_ac.setdefault(tid, deque(maxlen=5))
                 recent.append(float(ac))
-                R.log_track_association(out_columns, tid, float(ac), float(np.prod(recent)), None if kinds is None else str(kinds[m]))
-        if self._judge_tracks and det_truth is not None:
-            mine = _judge_tracks(judge, tracks, judge.assign(tracks, gt, judge.min_iou), f, summary.judgement)
-            for kind, k, text in mine:
-                R.log_error(out_columns, text, "INFO" if kind == "fp_to_fp" else "WARN")
-                if kind != "fp_to_fp":
-                    summary.errors += 1
-                    error_boxes.append(tracks.select([k]))
-            if compare is not None:
-                R.log_boxes(out_columns, R.PATH_COMPARE, compare, np.tile(np.uint8(R.COMPARE_RGB), (len(compare), 1)),
-                            [f"B {i}" for i in compare.track_ids])
-                theirs = _judge_tracks(self._judge_compare, compare, judge.assign(compare, gt, judge.min_iou), f,
-                                       summary.compare_judgement)
-                a = sorted(kind for kind, _, _ in mine if kind in ERROR_KINDS)
-                b = sorted(kind for kind, _, _ in theirs if kind in ERROR_KINDS)
+                R.log_track_association(out_columns, tid, float(ac), float(np.prod(recent)), kind_of_track.get(tid))
+        if compare is not None:
+            R.log_boxes(out_columns, R.PATH_COMPARE, compare, np.tile(np.uint8(R.COMPARE_RGB), (len(compare), 1)),
+                        [f"B {i}" for i in compare.track_ids])
+            if judged_compare is not None:
+                for kind, n in judged_compare.counts().items():
+                    summary.compare_judgement[kind] += n
+                a, b = sorted(judged.kind[judged.errors].tolist()), sorted(judged_compare.kind[judged_compare.errors].tolist())
                 if a != b:  # the two trackers' association errors differ in this frame
-                    text = (f"frame {f}: A {len(a)} association errors ({', '.join(KIND_WORDS[k] for k in a) or 'none'}), "
-                            f"B {len(b)} ({', '.join(KIND_WORDS[k] for k in b) or 'none'})")
+                    text = (f"frame {f}: A {len(a)} association errors ({', '.join(KIND_NAMES[k] for k in a) or 'none'}), "
+                            f"B {len(b)} ({', '.join(KIND_NAMES[k] for k in b) or 'none'})")
                     summary.differing_frames.append(f)
                     out_columns.add(R.PATH_COMPARE_LOG, "text_log", (text, "WARN"))
         R.log_axis_labels(out_columns, f"{R.PATH_ASSOCIATION}/labels", axes)
         predicted = Boxes.concatenate(predicted_parts)
         R.log_boxes(out_columns, R.PATH_PREDICTED, predicted, R.track_colors(predicted.track_ids) // 2 + 60)
-        errors = Boxes.concatenate(error_boxes)
+        errors = error_boxes(step, judged)
         R.log_boxes(out_columns, R.PATH_ERRORS, errors, np.tile(np.uint8(R.INCORRECT_RGB), (len(errors), 1)))
-        self.last_errors = errors
 
         R.log_histogram(out_columns, R.PATH_AC_FRAME, np.array(frame_ac))
         # The running histograms change slowly: every 5th frame and the last.
-        if det_truth is not None and ((f - self._start) % 5 == 0 or f == self._stop - 1):
-            R.log_histogram(out_columns, R.PATH_AC_CORRECT, np.array(judge.correct_ac))
-            R.log_histogram(out_columns, R.PATH_AC_INCORRECT, np.array(judge.incorrect_ac))
+        if judged is not None and ((f - self._start) % 5 == 0 or f == self._stop - 1):
+            R.log_histogram(out_columns, R.PATH_AC_CORRECT, np.array(self._correct_ac))
+            R.log_histogram(out_columns, R.PATH_AC_INCORRECT, np.array(self._incorrect_ac))
         self._series_frames.append(f)
         self._series_times.append(ts)
-        self._series["tracks"].append(n_tracks)
-        self._series["matches"].append(n_matches)
-        self._series["mean_ac"].append(float(np.mean(frame_ac)) if frame_ac else 0.0)
-        self._series["id_switches"].append(judge.id_switches)
+        self._series["tracks"].append(len(tracks) if step.replayed else n_tracks)
+        self._series["matches"].append(n_matches if not step.replayed else np.nan)  # a results folder has no matches
+        self._series["mean_ac"].append(float(np.mean(frame_ac)) if frame_ac else np.nan)  # no match, no mean
+        self._series["association_errors"].append(summary.errors if judged is not None else np.nan)
         summary.frames += 1
         summary.boxes_per_frame.append(len(tracks))
         summary.matrix_shapes.append(shapes)
@@ -427,73 +427,8 @@ class _FrameLogger:
         R.log_points(self._rec, xyz, colors)
 
 
-def _judge_record(judge: R.Judge, record, det_truth: np.ndarray, frame: int, counts: dict[str, int]):
-    """Judge one class's associations of a frame by the library's one judgement
-    (:func:`ssda_core.evaluation.judgement.association_kinds`, :func:`missed_matches`); update
-    the judge and ``counts``. Returns a line per association that is not correct and per missed
-    match: (kind, row or None, column or None, text), and each match's kind."""
-    errors = []
-    truth_cols = det_truth[record.detection_indices] if len(record.detection_indices) else np.zeros(0, np.int64)
-    rows = record.matches[:, 0] if len(record.matches) else np.zeros(0, np.int64)
-    cols = record.matches[:, 1] if len(record.matches) else np.zeros(0, np.int64)
-    before = np.array([judge.track_object.get(int(record.track_ids[r]), -1) for r in rows], np.int64)
-    after = truth_cols[cols] if len(cols) else np.zeros(0, np.int64)
-    kinds = association_kinds(before, after)
-    missed = missed_matches(record.track_ids, rows, judge.track_object, truth_cols)
-    for row, col, ac, prev, now, kind in zip(rows, cols, record.confidence, before, after, kinds):
-        tid = int(record.track_ids[row])
-        counts[kind] += 1
-        (judge.correct_ac if kind == "correct" else judge.incorrect_ac).append(float(ac))
-        if kind != "correct":
-            errors.append((kind, int(row), int(col),
-                           f"frame {frame} {record.class_name} {KIND_WORDS[kind]}: track {tid} (object {prev}) matched detection "
-                           f"{int(record.detection_indices[col])} (object {now}) with AC {ac:.2f}"))
-        _assign(judge, tid, int(now))
-    for row, col in missed:
-        counts[MISSED] += 1
-        tid = int(record.track_ids[row])
-        errors.append((MISSED, row, col, f"frame {frame} {record.class_name} {KIND_WORDS[MISSED]}: track {tid} (object "
-                       f"{judge.track_object[tid]}) missed detection {int(record.detection_indices[col])} of the same object"))
-    for tid, col in zip(record.born, record.born_detections):
-        _assign(judge, int(tid), int(truth_cols[col]) if len(truth_cols) else -1)
-    return errors, kinds
-
-
 NO_TRUTH = "no ground truth in this sequence: nothing is judged (no errors, no correct / incorrect histograms)"
 NO_POINTS = "no point cloud in this sequence: boxes only (no points, crops or hard negatives)"
-
-# How the error log names each kind.
-KIND_WORDS = {"id_switch": "ID switch", "truth_to_fp": "object <-> false positive",
-              "fp_to_fp": "false positive carried on", MISSED: "missed match"}
-
-
-def _judge_tracks(judge: R.Judge, tracks: Boxes, truth: np.ndarray, frame: int, counts: dict[str, int]):
-    """Judge each track's step from its box in an earlier frame to its box now (a results folder
-    has no association records) by the library's :func:`association_kinds`; a track's first box
-    is its birth, not an association. Returns (kind, index, text) per step that is not correct."""
-    out = []
-    tids = [int(t) for t in tracks.track_ids]
-    before = np.array([judge.track_object.get(t, -2) for t in tids], np.int64)
-    stepped = before != -2
-    kinds = association_kinds(before[stepped], truth[stepped])
-    for (k, tid), kind in zip([(k, t) for k, t in enumerate(tids) if stepped[k]], kinds):
-        counts[kind] += 1
-        if kind != "correct":
-            out.append((kind, k, f"frame {frame} {tracks.class_names[k]} {KIND_WORDS[kind]}: track {tid} (object "
-                                 f"{judge.track_object[tid]}) now on object {int(truth[k])}"))
-    for k, tid in enumerate(tids):
-        _assign(judge, tid, int(truth[k]))
-    return out
-
-
-def _assign(judge: R.Judge, track_id: int, truth: int) -> None:
-    judge.track_object[track_id] = truth
-    if truth < 0:
-        return
-    last = judge.object_track.get(truth)
-    if last is not None and last != track_id:
-        judge.id_switches += 1
-    judge.object_track[truth] = track_id
 
 
 def _log_hard_negatives(rec, embedder, records, dets: Boxes, points: np.ndarray, previous: dict, n_anchors: int) -> dict:

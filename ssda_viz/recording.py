@@ -12,7 +12,6 @@ import os
 import sys
 import tempfile
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +39,7 @@ PATH_ASSOCIATION = "association"  # + /<Class>/{mahalanobis,score,matches,confid
 PATH_AC_FRAME = "confidence/frame"
 PATH_AC_CORRECT = "confidence/running_correct"
 PATH_AC_INCORRECT = "confidence/running_incorrect"
-PATH_SERIES = "series"  # + /{tracks,matches,mean_ac,id_switches}
+PATH_SERIES = "series"  # + /{tracks,matches,mean_ac,association_errors}
 
 # The colours of a judgement, the same in the recording (histograms, error boxes) and the report.
 CORRECT_RGB = (46, 157, 87)
@@ -148,8 +147,8 @@ def default_blueprint() -> rrb.Blueprint:
                 rrb.BarChartView(origin=PATH_AC_CORRECT, name="AC of correct associations (running)"),
                 rrb.BarChartView(origin=PATH_AC_INCORRECT, name="AC of incorrect associations (running)"),
                 # Counts and the mean AC (0-1) on axes of their own.
-                rrb.TimeSeriesView(origin=PATH_SERIES, name="tracks, matches, ID switches (counts)",
-                                   contents=[f"+ /{PATH_SERIES}/{n}" for n in ("tracks", "matches", "id_switches")]),
+                rrb.TimeSeriesView(origin=PATH_SERIES, name="tracks, matches, association errors so far (counts)",
+                                   contents=[f"+ /{PATH_SERIES}/{n}" for n in ("tracks", "matches", "association_errors")]),
                 rrb.TimeSeriesView(origin=PATH_SERIES, name="mean AC of the frame's matches (0-1)",
                                    contents=[f"+ /{PATH_SERIES}/mean_ac"], axis_y=rrb.ScalarAxis(range=(0.0, 1.0))),
             ),
@@ -176,7 +175,7 @@ def log_static(rec: rr.RecordingStream, properties: dict[str, str]) -> None:
         static=True,
     )
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    for name, color in (("tracks", (80, 160, 255)), ("matches", (120, 220, 120)), ("mean_ac", (250, 200, 60)), ("id_switches", (240, 80, 80))):
+    for name, color in (("tracks", (80, 160, 255)), ("matches", (120, 220, 120)), ("mean_ac", (250, 200, 60)), ("association_errors", (240, 80, 80))):
         rec.log(f"{PATH_SERIES}/{name}", rr.SeriesLines(colors=[color], names=[name]), static=True)
     rec.send_property("ssda", rr.AnyValues(**{k: str(v) for k, v in properties.items()}))
 
@@ -417,37 +416,21 @@ def log_error(out: FrameColumns, text: str, level: str = rr.TextLogLevel.WARN) -
 
 
 def send_series(rec: rr.RecordingStream, frames: list[int], times: list[float], series: dict[str, list[float]]) -> None:
-    """Whole scalar series in one call each (cheaper than a log call per frame)."""
-    if not frames:
-        return
-    indexes = [rr.TimeColumn("frame", sequence=np.asarray(frames)), rr.TimeColumn("sensor_time", duration=np.asarray(times))]
+    """Whole scalar series in one call each (cheaper than a log call per frame); a NaN is a
+    frame without a value (no match, no judgement, a results folder's matches): nothing is
+    logged there, so a series that has no value anywhere is not in the recording."""
+    frames, times = np.asarray(frames), np.asarray(times)
     for name, values in series.items():
-        rec.send_columns(f"{PATH_SERIES}/{name}", indexes=indexes, columns=rr.Scalars.columns(scalars=np.asarray(values, np.float64)))
+        values = np.asarray(values, np.float64)
+        has = np.isfinite(values)
+        if not has.any():
+            continue
+        indexes = [rr.TimeColumn("frame", sequence=frames[has]), rr.TimeColumn("sensor_time", duration=times[has])]
+        rec.send_columns(f"{PATH_SERIES}/{name}", indexes=indexes, columns=rr.Scalars.columns(scalars=values[has]))
 
 
 def log_image(rec: rr.RecordingStream, path: str, image: np.ndarray) -> None:
     rec.log(path, rr.Image(image))
-
-
-@dataclass
-class Judge:
-    """Correctness of associations against ground truth: a match is correct when the matched
-    detection and the track's previous detection belong to the same ground-truth object
-    (detections are assigned to truth by 3D IoU, greedily, IoU >= ``min_iou``)."""
-
-    min_iou: float = 0.25
-    track_object: dict[int, int] = field(default_factory=dict)  # track id -> truth id of its last detection
-    object_track: dict[int, int] = field(default_factory=dict)  # truth id -> last track id
-    id_switches: int = 0
-    correct_ac: list[float] = field(default_factory=list)
-    incorrect_ac: list[float] = field(default_factory=list)
-
-    @staticmethod
-    def assign(detections: Boxes, gt: Boxes, min_iou: float) -> np.ndarray:
-        """Truth id of each detection (-1: none)."""
-        from ssda_core.evaluation.judgement import assign_to_truth
-
-        return assign_to_truth(detections, gt, min_iou)
 
 
 def rerun_command(path: str | Path) -> str:

@@ -8,11 +8,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ssda_core.evaluation.judgement import ERROR_KINDS, Judged
+from ssda_core.evaluation.judgement import COUNTED, ERROR_KINDS, KIND_NAMES, Judged
 from ssda_viz.recording import CORRECT_RGB, INCORRECT_RGB
 
-KIND_NAMES = {"correct": "correct", "id_switch": "ID switch", "truth_to_fp": "object / false positive",
-              "fp_to_fp": "false positive carried on"}
+
+def _name(kind: str) -> str:
+    """A kind's one name (:data:`ssda_core.evaluation.judgement.KIND_NAMES`), escaped for HTML."""
+    return html.escape(KIND_NAMES[str(kind)])
+
 
 # The judgement's colours, the same as the recording's.
 CORRECT, INCORRECT = ("#{:02x}{:02x}{:02x}".format(*c) for c in (CORRECT_RGB, INCORRECT_RGB))
@@ -88,13 +91,13 @@ def render_report(title: str, judged: dict[int, Judged], numbers: dict, worst: i
            "<p>Each association links a track's previous detection to the detection it is matched to now. Detections "
            "are assigned to ground-truth objects by 3D IoU &ge; 0.25 within a class; a detection with no object is a "
            "<b>false positive</b>, written object <b>-1</b>. Track ids are the tracker's (a track keeps its id while it "
-           "lives). The judgement (one for the report, the debugger and <code>report --json</code>): <b>correct</b> "
-           "(the same object at both ends); <b>ID switch</b> (two different objects); <b>object &harr; false positive</b> "
-           "(an object at one end, a false positive at the other); <b>false positive carried on</b> (false positives at "
-           "both ends: a detection error carried on, not an association between objects); and, without an AC, "
-           "<b>missed match</b> (a live track whose object is detected but not matched to it). <i>Incorrect</i> is every "
-           "association that is not correct; the <i>association errors</i> are ID switches and object &harr; false "
-           "positive.</p><p><b>AC</b>: the association confidence, from the ratio of the matched distance to its nearest "
+           "lives). The judgement (one for the report, the recording, the window and every <code>--json</code>): "
+           f"<b>{_name('correct')}</b> (the same object at both ends); <b>{_name('id_switch')}</b> (two different objects); "
+           f"<b>{_name('truth_to_fp')}</b> (an object at one end, a false positive at the other); <b>{_name('fp_to_fp')}</b> "
+           "(false positives at both ends: a detection error carried on, not an association between objects); and, without "
+           f"an AC, <b>{_name('missed')}</b> (a live track whose object is detected but not matched to it). <i>Incorrect</i> "
+           f"is every association that is not correct; the <i>association errors</i> are {_name('id_switch')} and "
+           f"{_name('truth_to_fp')}.</p><p><b>AC</b>: the association confidence, from the ratio of the matched distance to its nearest "
            "competitors (1: unambiguous). <b>CAC</b> at k: the product of the k ACs between two detections of a track "
            "k associations apart, judged on those two. <b>AUROC</b>: the probability that a random correct association "
            "has a higher confidence than a random incorrect one (0.5: no separation, 1: perfect).</p>",
@@ -109,10 +112,9 @@ def render_report(title: str, judged: dict[int, Judged], numbers: dict, worst: i
     all_ac = numbers["ac"]["all"]
     kinds = all_ac.get("kinds", {})
     missed = numbers.get("missed", {}).get("all", 0)
-    out.append("<h2>Every association judged (AC, all classes)</h2><table><tr><th>correct</th><th>ID switch</th>"
-               "<th>object &harr; false positive</th><th>false positive carried on</th><th>missed match</th></tr>"
-               f"<tr><td>{kinds.get('correct', 0)}</td><td>{kinds.get('id_switch', 0)}</td><td>{kinds.get('truth_to_fp', 0)}</td>"
-               f"<td>{kinds.get('fp_to_fp', 0)}</td><td>{missed}</td></tr></table>")
+    counts = {**kinds, "missed": missed}
+    out.append("<h2>Every association judged (AC, all classes)</h2><table><tr>" + "".join(f"<th>{_name(k)}</th>" for k in COUNTED)
+               + "</tr><tr>" + "".join(f"<td>{counts.get(k, 0)}</td>" for k in COUNTED) + "</tr></table>")
     out.append("<h2>Does confidence separate? Correct associations against each kind of error</h2><table><tr><th>confidence</th>"
                "<th>class</th><th>against</th><th>n</th><th>mean correct</th><th>mean of these</th><th>AUROC</th></tr>")
     rows = [("AC", cls, numbers["ac"][cls]) for cls in [*classes, "all"]]
@@ -138,11 +140,11 @@ def render_report(title: str, judged: dict[int, Judged], numbers: dict, worst: i
     out.append("</div>")
     wrong = ac.select(np.isin(ac.kind, ERROR_KINDS))
     order = np.argsort(-wrong.confidence, kind="stable")[:worst]
-    out.append("<h2>Most confident association errors (ID switches, object &harr; false positive)</h2><table><tr><th>AC</th>"
+    out.append(f"<h2>Most confident association errors ({_name('id_switch')}, {_name('truth_to_fp')})</h2><table><tr><th>AC</th>"
                "<th>kind</th><th>class</th><th>sequence</th><th>frame</th>"
                "<th>track</th><th>object before</th><th>object after</th><th>where to look</th></tr>")
     for i in order:
-        out.append(f"<tr><td>{wrong.confidence[i]:.3f}</td><td>{KIND_NAMES[wrong.kind[i]]}</td><td>{wrong.class_name[i]}</td>"
+        out.append(f"<tr><td>{wrong.confidence[i]:.3f}</td><td>{_name(wrong.kind[i])}</td><td>{wrong.class_name[i]}</td>"
                    f"<td>{wrong.sequence[i]}</td><td>{wrong.frame[i]}</td>"
                    f"<td>{wrong.track[i]}</td><td>{wrong.object_before[i]}</td><td>{wrong.object_after[i]}</td>"
                    f"<td>ssda-viz sequence ... --seq {wrong.sequence[i]}: /world/errors, /log/errors at frame {wrong.frame[i]}</td></tr>")

@@ -17,13 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ssda_core.data.base import frame_detections
 from ssda_core.data.boxes import CLASSES, Boxes
-from ssda_core.evaluation.judgement import KINDS, MISSED
-from ssda_core.tracking.tracker import Tracker, TrackerConfig
+from ssda_core.evaluation.judgement import KINDS, MISSED, FrameJudge, FrameJudgement
+from ssda_core.tracking.stream import replay_frames, track_frames
+from ssda_core.tracking.tracker import TrackerConfig
 
-from . import recording as R
-from .debugger import _judge_record, _judge_tracks, box_layers
+from .debugger import box_layers, error_boxes
 from .render import BoxLayer, View, _stdout_to_stderr, annotate, fill_scene, write_png
 
 LAYERS = ("points", "truth", "detections", "tracks", "errors")
@@ -51,67 +50,45 @@ class TrackHistory:
 
 @dataclass
 class FrameView:
+    """One frame as the window shows it; ``judged``: its associations judged (None without truth)."""
+
     index: int
     gt: Boxes | None
     detections: Boxes
     tracks: Boxes
     errors: Boxes
+    judged: FrameJudgement | None = None
 
 
 def collect(sequence, source: str, classes=CLASSES, frames: tuple[int, int] | None = None, results: Boxes | None = None,
             config: TrackerConfig | None = None, on_frame=None) -> tuple[list[FrameView], dict[int, TrackHistory]]:
-    """Track (or read ``results``) and judge the frames of ``sequence``: per frame its boxes and
-    association errors, per track its history."""
+    """Track (or read ``results``) and judge the frames of ``sequence``: per frame A..B-1 of
+    ``frames`` its boxes and association errors, per track its history in them. As the
+    recording, the sequence is tracked and judged from its first frame whatever A is;
+    ``on_frame`` is called per frame tracked."""
     start, stop = frames if frames is not None else (0, sequence.num_frames)
-    tracker, judge = Tracker(config, classes), R.Judge()
-    counts = {k: 0 for k in (*KINDS, MISSED)}
+    steps = replay_frames(sequence, source, results, classes) if results is not None else track_frames(sequence, source, config, classes)
+    judge = FrameJudge()
     views, history = [], {}
-    timestamps = sequence.timestamps
-    for f in range(start, stop):
-        frame = sequence[f]
-        dets = frame_detections(frame, source, classes)
-        errors = []
-        if results is not None:
-            tracks = results.in_frame(f)
-            if frame.gt is not None:
-                truth = judge.assign(tracks, frame.gt, judge.min_iou)
-                before = {int(t): judge.track_object.get(int(t)) for t in tracks.track_ids}
-                for kind, k, _ in _judge_tracks(judge, tracks, truth, f, counts):
-                    if kind != "fp_to_fp":
-                        errors.append(tracks.select([k]))
-                for k, tid in enumerate(map(int, tracks.track_ids)):
-                    if before[tid] is not None:
-                        h = history.setdefault(tid, TrackHistory())
-                        h.frames.append(f), h.acs.append(float("nan"))
-                        h.kinds.append(_kind(before[tid], int(truth[k])))
-        else:
-            out = tracker.step(f, float(timestamps[f]), dets)
-            tracks = out.tracks
-            det_truth = judge.assign(dets, frame.gt, judge.min_iou) if frame.gt is not None else None
-            for record in out.records:
-                kinds = None
-                if det_truth is not None:
-                    errs, kinds = _judge_record(judge, record, det_truth, f, counts)
-                    for kind, row, col, _ in errs:
-                        if kind == "fp_to_fp":
-                            continue
-                        if row is not None:
-                            errors.append(Boxes(record.predicted[row][None], [record.class_name], track_ids=[record.track_ids[row]]))
-                        if col is not None:
-                            errors.append(dets.select([record.detection_indices[col]]))
-                for m, ((row, _), ac) in enumerate(zip(record.matches, record.confidence)):
-                    h = history.setdefault(int(record.track_ids[row]), TrackHistory())
-                    h.frames.append(f), h.acs.append(float(ac)), h.kinds.append(None if kinds is None else str(kinds[m]))
-        views.append(FrameView(f, frame.gt, dets, tracks, Boxes.concatenate(errors)))
+    for step in steps:
+        if step.index >= stop:
+            break
+        judged = judge.judge(step) if step.frame.gt is not None else None
+        if step.index >= start:
+            kind_of_track = {int(t): str(k) for t, k in zip(judged.track, judged.kind)} if judged is not None else {}
+            if step.replayed:  # a results folder's steps: no AC
+                for tid in (judged.track[judged.kind != MISSED] if judged is not None else ()):
+                    h = history.setdefault(int(tid), TrackHistory())
+                    h.frames.append(step.index), h.acs.append(float("nan")), h.kinds.append(kind_of_track[int(tid)])
+            for record in step.output.records:
+                for (row, _), ac in zip(record.matches, record.confidence):
+                    tid = int(record.track_ids[row])
+                    h = history.setdefault(tid, TrackHistory())
+                    h.frames.append(step.index), h.acs.append(float(ac)), h.kinds.append(kind_of_track.get(tid))
+            views.append(FrameView(step.index, step.frame.gt, step.detections, step.output.tracks, error_boxes(step, judged), judged))
         if on_frame is not None:
             on_frame()
     return views, history
-
-
-def _kind(before: int, after: int) -> str:
-    from ssda_core.evaluation.judgement import association_kinds
-
-    return str(association_kinds([before], [after])[0])
 
 
 def frame_layers(view: FrameView, classes, shown: dict[str, bool]) -> list[BoxLayer]:

@@ -202,19 +202,14 @@ def _frame_detections(frame, source: str, classes, min_score: float | None) -> B
     return dets if min_score is None else dets.select(dets.scores >= min_score)
 
 
-def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLASSES, config: TrackerConfig | None = None,
-                          n_points: int = 150, margin: float = 1.1, seed: int = 0, min_score: float | None = None,
-                          crop_box: str = "auto", fill_gaps: bool = False,
-                          fill_min_track_score: float | None = None) -> dict[str, np.ndarray]:
-    """Rows of one sequence's shard (see the module doc). ``fill_gaps``: add rows for the frames
-    a track coasted through (:func:`interpolate_track_gaps`; tracker associations only)."""
-    check_options(associations, crop_box)
-    crop_box = resolve_crop_box(crop_box, source)
-    rng = np.random.default_rng([seed, getattr(sequence, "sequence_id", 0)])
+def track_rows(sequence, source: str, associations: str, classes=CLASSES, config: TrackerConfig | None = None,
+               min_score: float | None = None, updated_boxes: bool = False) -> tuple[dict[str, np.ndarray], dict]:
+    """The first pass of :func:`pseudo_label_sequence`: a row per detection joined to a track
+    (``track``, ``frame``, ``class_name``, ``ac``, ``boxes``, ``truth``, ``score``,
+    ``interpolated``; no crops), and the sequence's frames by index. ``updated_boxes``: each
+    matched row's box is the tracker's after the update."""
     tracked = associations == "tracker"
-    config = config or TrackerConfig.default()
     cols = {k: [] for k in ("track", "frame", "class_name", "ac", "boxes", "truth", "score")}
-    timestamps = sequence.timestamps
     if tracked:
         steps = ((s.frame, s.detections, s.output) for s in track_frames(sequence, source, config, classes, min_score))
     else:  # the oracle: no tracker, the truth's ids
@@ -235,7 +230,7 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
                 for (row, col), conf in zip(rec.matches, rec.confidence):
                     j = rec.detection_indices[col]
                     track[j], ac[j] = rec.track_ids[row], conf
-                    if crop_box == "track":
+                    if updated_boxes:
                         boxes[j] = rec.updated[row]
                 for tid, col in zip(rec.born, rec.born_detections):
                     track[rec.detection_indices[col]] = tid
@@ -256,11 +251,26 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
         "score": np.array(cols["score"], np.float64),
     }
     rows["interpolated"] = np.zeros(len(rows["track"]), bool)
+    return rows, frames
+
+
+def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLASSES, config: TrackerConfig | None = None,
+                          n_points: int = 150, margin: float = 1.1, seed: int = 0, min_score: float | None = None,
+                          crop_box: str = "auto", fill_gaps: bool = False,
+                          fill_min_track_score: float | None = None) -> dict[str, np.ndarray]:
+    """Rows of one sequence's shard (see the module doc). ``fill_gaps``: add rows for the frames
+    a track coasted through (:func:`interpolate_track_gaps`; tracker associations only)."""
+    check_options(associations, crop_box)
+    crop_box = resolve_crop_box(crop_box, source)
+    rng = np.random.default_rng([seed, getattr(sequence, "sequence_id", 0)])
+    tracked = associations == "tracker"
+    config = config or TrackerConfig.default()
+    rows, frames = track_rows(sequence, source, associations, classes, config, min_score, crop_box == "track")
     if crop_box == "smoothed" and tracked:
         rows["boxes"] = smooth_track_boxes(rows["track"], rows["frame"], rows["boxes"])
     if crop_box == "rts" and tracked:
         rows["boxes"] = rts_smooth_track_boxes(rows["track"], rows["frame"], rows["class_name"], rows["boxes"],
-                                               np.asarray(timestamps, np.float64), config)
+                                               np.asarray(sequence.timestamps, np.float64), config)
     if fill_gaps and tracked:
         rows = _with_filled_gaps(rows, frames, fill_min_track_score)
     # Filled rows draw their crops' points from their own stream, so the detections' crops

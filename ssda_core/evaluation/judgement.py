@@ -37,6 +37,23 @@ CAC_STEPS = (1, 2, 5, 10)
 KINDS = ("correct", "id_switch", "truth_to_fp", "fp_to_fp")
 ERROR_KINDS = ("id_switch", "truth_to_fp")  # association errors between objects
 MISSED = "missed"
+COUNTED = (*KINDS, MISSED)  # what every surface counts, in this order
+# The one name of each kind, as every surface writes it (docs/report.md defines them).
+KIND_NAMES = {"correct": "correct", "id_switch": "ID switch", "truth_to_fp": "object <-> false positive",
+              "fp_to_fp": "false positive carried on", MISSED: "missed match"}
+
+
+def describe_counts(counts: dict[str, int]) -> str:
+    """The one sentence of a judgement's counts (:data:`COUNTED`), as summary lines print it.
+
+    Example:
+        >>> describe_counts({"correct": 90, "id_switch": 2, "truth_to_fp": 3, "fp_to_fp": 40, "missed": 7})
+        '5 association errors (ID switch 2, object <-> false positive 3); missed match 7, false positive carried on 40, correct 90'
+    """
+    errors = sum(counts[k] for k in ERROR_KINDS)
+    parts = ", ".join(f"{KIND_NAMES[k]} {counts[k]}" for k in ERROR_KINDS)
+    rest = ", ".join(f"{KIND_NAMES[k]} {counts[k]}" for k in (MISSED, "fp_to_fp", "correct"))
+    return f"{errors} association errors ({parts}); {rest}"
 
 
 def association_kinds(before: np.ndarray, after: np.ndarray) -> np.ndarray:
@@ -107,26 +124,168 @@ class Judged:
         return Judged(*(np.concatenate([getattr(p, f) for p in parts]) for f in Judged.__dataclass_fields__))
 
 
+@dataclass(frozen=True)
+class FrameJudgement:
+    """One frame's associations judged, as columns (N,), in the tracker's order (class by class:
+    its matches, then its missed matches).
+
+    kind (:data:`KINDS`, or :data:`MISSED`), class_name, track (id), object_before (truth object
+    of the track's previous detection), object_after (of the detection it takes now; for a
+    missed match the one it left), confidence (the AC; NaN for a missed match and for a results
+    folder's steps), detection (index in the frame's detections; -1 for a results folder's
+    steps), track_box (N, 7) the track's predicted box (a results folder: its box now).
+    born (B,) the tracks started this frame and born_object (B,) their truth objects;
+    detection_truth (D,) the truth object of each of the frame's detections (-1: none).
+    """
+
+    frame: int
+    kind: np.ndarray
+    class_name: np.ndarray
+    track: np.ndarray
+    object_before: np.ndarray
+    object_after: np.ndarray
+    confidence: np.ndarray
+    detection: np.ndarray
+    track_box: np.ndarray
+    born: np.ndarray
+    born_object: np.ndarray
+    born_class: np.ndarray
+    detection_truth: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.kind)
+
+    def counts(self) -> dict[str, int]:
+        """Associations per kind, and missed matches (every key of :data:`COUNTED`)."""
+        return {k: int(np.sum(self.kind == k)) for k in COUNTED}
+
+    @property
+    def errors(self) -> np.ndarray:
+        """(N,) bool: the association errors (:data:`ERROR_KINDS`)."""
+        return np.isin(self.kind, ERROR_KINDS)
+
+    def describe(self, i: int) -> str:
+        """The one line that names association ``i`` wherever it is listed (the recording's
+        error log, the window)."""
+        kind, tid, c = str(self.kind[i]), int(self.track[i]), self.class_name[i]
+        head = f"frame {self.frame} {c} {KIND_NAMES[kind]}: track {tid} (object {int(self.object_before[i])})"
+        if kind == MISSED:
+            return f"{head} missed detection {int(self.detection[i])} of the same object"
+        if self.detection[i] < 0:  # a results folder's step: no detection, no AC
+            return f"{head} now on object {int(self.object_after[i])}"
+        return (f"{head} matched detection {int(self.detection[i])} (object {int(self.object_after[i])}) "
+                f"with AC {float(self.confidence[i]):.2f}")
+
+
+class FrameJudge:
+    """The one judgement of a tracking run, frame by frame: feed it each
+    :class:`~ssda_core.tracking.stream.FrameStep` in order (:meth:`judge`), or each frame's boxes
+    of a results folder (:meth:`judge_tracks`), and read each association's kind.
+
+    It remembers the truth object of each track's last detection (``track_object``): an
+    association is judged from it to the object of the detection matched now. Every command
+    that judges (report, sequence, view, experiment) reads this class, so they count alike.
+
+    Example:
+        >>> from ssda_core.sim.world import SimConfig, SimulatedSequence
+        >>> from ssda_core.tracking.stream import track_frames
+        >>> judge = FrameJudge()
+        >>> judged = [judge.judge(s) for s in track_frames(SimulatedSequence(SimConfig(frames=5, actors=3)), "gt")]
+        >>> sum(j.counts()["correct"] for j in judged) > 0, sum(j.counts()["id_switch"] for j in judged)
+        (True, 0)
+    """
+
+    def __init__(self, min_iou: float = 0.25):
+        self.min_iou = min_iou
+        self.track_object: dict[int, int] = {}  # track id -> truth object of its last detection
+
+    def judge(self, step) -> FrameJudgement:
+        """Judge a frame's associations (``step.frame.gt`` must hold its truth); a replayed
+        results folder's frame by :meth:`judge_tracks`."""
+        if step.replayed:
+            return self.judge_tracks(step.index, step.output.tracks, step.frame.gt)
+        dets = step.detections
+        truth = dets.track_ids if step.source == "gt" else assign_to_truth(dets, step.frame.gt, self.min_iou)
+        cols: dict[str, list] = {n: [] for n in _COLUMNS}
+        born, born_object, born_class = [], [], []
+        for rec in step.output.records:
+            truth_cols = truth[rec.detection_indices] if len(rec.detection_indices) else np.zeros(0, np.int64)
+            rows = rec.matches[:, 0] if len(rec.matches) else np.zeros(0, np.int64)
+            det_cols = rec.matches[:, 1] if len(rec.matches) else np.zeros(0, np.int64)
+            before = np.array([self.track_object.get(int(rec.track_ids[r]), -1) for r in rows], np.int64)
+            after = truth_cols[det_cols]
+            missed = missed_matches(rec.track_ids, rows, self.track_object, truth_cols)
+            m_rows = np.array([r for r, _ in missed], np.int64)
+            m_cols = np.array([c for _, c in missed], np.int64)
+            m_tracks = rec.track_ids[m_rows]
+            cols["kind"] += [association_kinds(before, after), np.full(len(missed), MISSED)]
+            cols["class_name"].append(np.full(len(rows) + len(missed), rec.class_name))
+            cols["track"] += [rec.track_ids[rows], m_tracks]
+            cols["object_before"] += [before, np.array([self.track_object[int(t)] for t in m_tracks], np.int64)]
+            cols["object_after"] += [after, truth_cols[m_cols]]
+            cols["confidence"] += [np.asarray(rec.confidence, np.float64), np.full(len(missed), np.nan)]
+            cols["detection"] += [rec.detection_indices[det_cols], rec.detection_indices[m_cols]]
+            cols["track_box"] += [rec.predicted[rows].reshape(-1, 7), rec.predicted[m_rows].reshape(-1, 7)]
+            for tid, now in zip(rec.track_ids[rows], after):
+                self.track_object[int(tid)] = int(now)
+            for tid, col in zip(rec.born, rec.born_detections):
+                self.track_object[int(tid)] = obj = int(truth_cols[col])
+                born.append(int(tid)), born_object.append(obj), born_class.append(rec.class_name)
+        return _frame_judgement(step.index, cols, born, born_object, born_class, truth)
+
+    def judge_tracks(self, frame: int, tracks: Boxes, gt: Boxes | None) -> FrameJudgement:
+        """Judge a results folder's frame (no association records): each track's step from its
+        box in its previous frame to its box now (both assigned to truth by 3D IoU); a track's
+        first box is its birth, not an association."""
+        truth = assign_to_truth(tracks, gt, self.min_iou)
+        tids = tracks.track_ids.astype(np.int64)
+        stepped = np.array([int(t) in self.track_object for t in tids], bool)
+        before = np.array([self.track_object.get(int(t), -1) for t in tids[stepped]], np.int64)
+        idx = np.nonzero(stepped)[0]
+        cols = {"kind": [association_kinds(before, truth[idx])], "class_name": [tracks.class_names[idx]],
+                "track": [tids[idx]], "object_before": [before], "object_after": [truth[idx]],
+                "confidence": [np.full(len(idx), np.nan)], "detection": [np.full(len(idx), -1, np.int64)],
+                "track_box": [tracks.params[idx].reshape(-1, 7)]}
+        new = np.nonzero(~stepped)[0]
+        for k, tid in enumerate(map(int, tids)):
+            self.track_object[tid] = int(truth[k])
+        return _frame_judgement(frame, cols, tids[new].tolist(), truth[new].tolist(), tracks.class_names[new].tolist(),
+                                np.zeros(0, np.int64))
+
+
+_COLUMNS = ("kind", "class_name", "track", "object_before", "object_after", "confidence", "detection", "track_box")
+_EMPTY = {"kind": np.zeros(0, "<U11"), "class_name": np.zeros(0, "<U1"), "track": np.zeros(0, np.int64),
+          "object_before": np.zeros(0, np.int64), "object_after": np.zeros(0, np.int64), "confidence": np.zeros(0),
+          "detection": np.zeros(0, np.int64), "track_box": np.zeros((0, 7))}
+
+
+def _frame_judgement(frame, cols, born, born_object, born_class, truth) -> FrameJudgement:
+    arrays = {n: np.concatenate([np.asarray(p) for p in v]) if v else _EMPTY[n] for n, v in cols.items()}
+    arrays["kind"] = arrays["kind"].astype("<U11")
+    arrays["track_box"] = arrays["track_box"].reshape(-1, 7)
+    return FrameJudgement(frame, **arrays, born=np.array(born, np.int64), born_object=np.array(born_object, np.int64),
+                          born_class=np.array(born_class, dtype=str), detection_truth=np.asarray(truth, np.int64))
+
+
 def judge_sequence(sequence, source: str, config: TrackerConfig | None = None, classes=CLASSES, steps=CAC_STEPS,
                    missed: list | None = None) -> dict[int, Judged]:
-    """Run the tracker over a sequence and judge it: k -> judged k-step pairs (k = 1 is AC).
-    ``missed`` (optional): a list to which each missed match is appended as (class, sequence,
-    frame, track, truth object)."""
+    """Run the tracker over a sequence and judge it (:class:`FrameJudge`): k -> judged k-step
+    pairs (k = 1 is AC). ``missed`` (optional): a list to which each missed match is appended
+    as (class, sequence, frame, track, truth object)."""
     history: dict[int, list[tuple[int, float, int, str]]] = {}  # track -> [(frame, AC, truth object, class)]
+    judge = FrameJudge()
     for step in track_frames(sequence, source, config, classes):
-        f, dets = step.index, step.detections
-        truth = assign_to_truth(dets, step.frame.gt) if source != "gt" else dets.track_ids
-        for rec in step.output.records:
-            if missed is not None:
-                last = {tid: h[-1][2] for tid in map(int, rec.track_ids) if (h := history.get(tid))}
-                cols_truth = truth[rec.detection_indices] if len(rec.detection_indices) else np.zeros(0, np.int64)
-                for row, col in missed_matches(rec.track_ids, rec.matches[:, 0] if len(rec.matches) else [], last, cols_truth):
-                    missed.append((rec.class_name, sequence.name, f, int(rec.track_ids[row]), int(cols_truth[col])))
-            for (row, col), ac in zip(rec.matches, rec.confidence):
-                j = rec.detection_indices[col]
-                history.setdefault(int(rec.track_ids[row]), []).append((f, float(ac), int(truth[j]), rec.class_name))
-            for tid, col in zip(rec.born, rec.born_detections):
-                history[int(tid)] = [(f, 1.0, int(truth[rec.detection_indices[col]]), rec.class_name)]
+        f, j = step.index, judge.judge(step)
+        # Class by class, as the tracker reports them: its associations, then its births.
+        for c in (r.class_name for r in step.output.records):
+            for i in np.nonzero(j.class_name == c)[0]:
+                if j.kind[i] == MISSED:
+                    if missed is not None:
+                        missed.append((c, sequence.name, f, int(j.track[i]), int(j.object_after[i])))
+                    continue
+                history.setdefault(int(j.track[i]), []).append((f, float(j.confidence[i]), int(j.object_after[i]), c))
+            for tid, obj in zip(j.born[j.born_class == c], j.born_object[j.born_class == c]):
+                history[int(tid)] = [(f, 1.0, int(obj), c)]
     out: dict[int, Judged] = {}
     for k in steps:
         cols = {name: [] for name in Judged.__dataclass_fields__}

@@ -31,7 +31,7 @@ from ssda_core.embedding.train import TrainConfig, TripletIndex, load_model, tra
 from ssda_core.engine import LOCAL, Engine
 from ssda_core.errors import ConfigError
 from ssda_core.evaluation.claims import Claim, claim, signed
-from ssda_core.evaluation.judgement import association_kinds
+from ssda_core.evaluation.judgement import KINDS, association_kinds
 from ssda_core.evaluation.kitti_mot import evaluate_results
 from ssda_core.io import output_folder, write_text_atomic
 from ssda_core.pipelines.track import track_dataset
@@ -174,7 +174,7 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
     analysis = {}
     for regime in ("weakly", "self"):
         sh = shards[regime][1]
-        analysis[regime] = {**_pseudo_label_errors(sh), "detections": int(sum(len(s["track"]) for s in sh)),
+        analysis[regime] = {**pseudo_label_errors(sh), "detections": int(sum(len(s["track"]) for s in sh)),
                             "no_truth_detections": int(sum(int((s["truth"] < 0).sum()) for s in sh)),
                             "dropped_crops": shards[regime][0]["dropped"]}
     results = {"table1": table1, "table2": table2, "table3": table3, "claims": {k: c.to_json() for k, c in claims.items()},
@@ -278,13 +278,14 @@ class TrackingArms:
         return table, claims
 
 
-def _pseudo_label_errors(shards: list[dict]) -> dict:
+def pseudo_label_errors(shards: list[dict]) -> dict:
     """How the tracker's pseudo-labels go wrong, per association joining a track's consecutive
     detections, by the one judgement (:func:`ssda_core.evaluation.judgement.association_kinds`):
     ``wrong_associations`` the fraction that are not correct, split into ``id_switch`` (two
     different truth objects), ``truth_to_fp`` (an object and a false positive) and ``fp_to_fp``
     (the detector's false positives, which the tracker links into tracks of their own); the
-    mean AC of wrong and right ones."""
+    mean AC of wrong and right ones; ``counts`` the associations of each kind (what ``report``
+    and ``sequence`` count for the same tracks, a test)."""
     kinds, acs = [], []
     for sh in shards:
         order = np.lexsort((sh["frame"], sh["track"]))
@@ -297,6 +298,7 @@ def _pseudo_label_errors(shards: list[dict]) -> dict:
     n, right = len(kind), kind == "correct"
     share = {k: float((kind == k).mean()) if n else 0.0 for k in ("id_switch", "truth_to_fp", "fp_to_fp")}
     return {"wrong_associations": float((~right).mean()) if n else 0.0, **share,
+            "counts": {k: int((kind == k).sum()) for k in KINDS},
             "mean_ac_wrong": float(ac[~right].mean()) if (~right).any() else None,
             "mean_ac_right": float(ac[right].mean()) if right.any() else None}
 
@@ -316,7 +318,7 @@ def results_markdown(r: dict) -> str:
     if r.get("table3"):
         t3 = r["table3"]
         lines += ["", f"## Table 3 (tracking the test split's {t3['test_sequences']} sequences, Car, KITTI 3D MOT)", "",
-                  "| association | AMOTA | sAMOTA | ID switches | paper AMOTA (nuScenes Car) |", "|---|---|---|---|---|"]
+                  "| association | AMOTA | sAMOTA | IDS (CLEAR MOT) | paper AMOTA (nuScenes Car) |", "|---|---|---|---|---|"]
         for row in ("motion", "motion + score", "motion + score + appearance"):
             v = t3[row]
             lines.append(f"| {row} | {v['AMOTA']:.2f} | {v['sAMOTA']:.2f} | {v['IDS']:.1f} | {t3['paper_car_amota'][row]} |")
@@ -326,7 +328,7 @@ def results_markdown(r: dict) -> str:
         paper = "-" if c["paper_effect"] is None else signed(c["paper_effect"])
         lines.append(f"| {name} | {signed(c['effect'])} | [{signed(c['ci_low'])}, {signed(c['ci_high'])}] | {paper} | {c['verdict']} |")
     lines += ["", "## Pseudo-labels", "",
-              "| regime | detections | matching no truth | dropped crops | wrong associations | of which ID switches | object - false positive | false positive carried on | mean AC wrong | mean AC right |",
+              "| regime | detections | matching no truth | dropped crops | wrong associations | of which ID switch | object <-> false positive | false positive carried on | mean AC wrong | mean AC right |",
               "|---|---|---|---|---|---|---|---|---|---|"]
     for regime, a in r["pseudo_labels"].items():
         fmt = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731

@@ -21,7 +21,8 @@ from ssda_core.engine import LOCAL, Engine, map_sequences, resolve_sequence, seq
 from ssda_core.evaluation.kitti_mot import exact_track_mean_scores
 from ssda_core.io import output_folder, write_text_atomic
 from ssda_core.tracking.records import save_records
-from ssda_core.tracking.tracker import TrackerConfig, track_sequence
+from ssda_core.tracking.stream import track_frames
+from ssda_core.tracking.tracker import TrackerConfig
 
 ScoreMode = Literal["track-mean", "detection"]
 SCORE_MODES: tuple[str, ...] = get_args(ScoreMode)
@@ -52,15 +53,19 @@ def tracks_to_kitti(tracks: Boxes, sequence) -> KittiObjects:
     )
 
 
-def _track_one(item, source, config, classes, association_costs, association_model, embedder, scores, min_score,
-               on_frame, fmt="kitti") -> tuple[str, dict[str, str] | Boxes, list]:
+def _track_one(item, source, config, classes, association_model, embedder, scores, min_score, on_frame,
+               fmt="kitti") -> tuple[str, dict[str, str] | Boxes, list]:
     """One sequence's work (in this process or a Ray task): its results text per class (KITTI)
     or its reported boxes with their written scores (nuScenes), and its association records."""
     from ssda_core.tracking.tracker import LearnedAssociation
 
     seq = resolve_sequence(item)
     learned = LearnedAssociation(association_model, embedder) if association_model is not None else None
-    outputs = list(track_sequence(seq, source, config, classes, association_costs, on_frame, learned))
+    outputs = []
+    for step in track_frames(seq, source, config, classes, association=learned):
+        outputs.append(step.output)
+        if on_frame is not None:
+            on_frame()
     tracks = Boxes.concatenate([o.tracks for o in outputs])
     records = [r for o in outputs for r in o.records]
     if fmt == "nuscenes":
@@ -102,7 +107,6 @@ def track_dataset(
     split: str | None = None,
     classes=CLASSES,
     config: TrackerConfig | None = None,
-    association_costs=None,
     on_frame: Callable[[], None] | None = None,
     association_model=None,
     embedder=None,
@@ -133,7 +137,7 @@ def track_dataset(
         raise ValueError(f"scores must be one of {', '.join(SCORE_MODES)}, got {scores!r}")
     if fmt not in RESULTS_FORMATS:
         raise ValueError(f"fmt must be one of {', '.join(RESULTS_FORMATS)}, got {fmt!r}")
-    jobs = [(item, source, config, classes, association_costs, association_model, embedder, scores, min_score,
+    jobs = [(item, source, config, classes, association_model, embedder, scores, min_score,
              on_frame if engine.kind == "local" else None, fmt) for item in sequence_jobs(dataset, split, engine)]
     frames = [item.num_frames for item in dataset.sequences(split)] if on_frame is not None and engine.kind != "local" else None
 

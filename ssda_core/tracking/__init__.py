@@ -7,7 +7,7 @@ stream the commands read (:class:`FrameStep` per frame).
 
 from ssda_core.tracking.covariance import fit_covariances
 from ssda_core.tracking.records import load_records, save_records
-from ssda_core.tracking.stream import FrameStep, track_frames
+from ssda_core.tracking.stream import FrameStep, replay_frames, track_frames
 from ssda_core.tracking.tracker import (
     AssociationRecord,
     ClassTrackerConfig,
@@ -18,10 +18,9 @@ from ssda_core.tracking.tracker import (
     association_confidence,
     cumulative_confidence,
     greedy_match,
-    track_sequence,
 )
 
-__all__ = ["fit_covariances", "load_records", "save_records", "FrameStep", "track_frames", "AssociationRecord",
+__all__ = ["fit_covariances", "load_records", "save_records", "FrameStep", "replay_frames", "track_frames", "AssociationRecord",
            "ClassTrackerConfig", "FrameOutput",
            "LearnedAssociation", "Tracker", "TrackerConfig", "association_confidence", "cumulative_confidence",
-           "greedy_match", "track_sequence"]
+           "greedy_match"]

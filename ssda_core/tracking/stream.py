@@ -10,6 +10,8 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+import numpy as np
+
 from ssda_core.data.base import Frame, frame_detections
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.tracking.tracker import FrameOutput, LearnedAssociation, Tracker, TrackerConfig
@@ -23,13 +25,17 @@ class FrameStep:
     sequence's frame (truth boxes, points loaded on demand); ``detections``: the (N,) boxes the
     tracker was given; ``output``: what it made of them (reported tracks, and one
     :class:`~ssda_core.tracking.tracker.AssociationRecord` per class: the tracks before, the
-    Mahalanobis matrix, the matches with their AC, births and deaths)."""
+    Mahalanobis matrix, the matches with their AC, births and deaths); ``source``: the
+    detection source; ``replayed``: the tracks were read from a results folder
+    (:func:`replay_frames`), not tracked, so there are no association records."""
 
     index: int
     timestamp: float
     frame: Frame
     detections: Boxes
     output: FrameOutput
+    source: str
+    replayed: bool = False
 
 
 def track_frames(sequence, source: str, config: TrackerConfig | None = None, classes=CLASSES,
@@ -65,4 +71,23 @@ def track_frames(sequence, source: str, config: TrackerConfig | None = None, cla
         out = tracker.step(f, float(timestamps[f]), dets, costs)
         if association is not None:
             association.update(out)
-        yield FrameStep(f, float(timestamps[f]), frame, dets, out)
+        yield FrameStep(f, float(timestamps[f]), frame, dets, out, source)
+
+
+def replay_frames(sequence, source: str, results: Boxes, classes=CLASSES) -> Iterator[FrameStep]:
+    """A results folder's tracks (any tracker's boxes with track ids and frames, e.g.
+    :func:`ssda_core.evaluation.kitti_mot.results_boxes`) as a stream: one :class:`FrameStep`
+    per frame of ``sequence``, its reported tracks those of the frame, no association records.
+
+    Example:
+        >>> from ssda_core.sim.world import SimConfig, SimulatedSequence
+        >>> seq = SimulatedSequence(SimConfig(frames=3, actors=2))
+        >>> [len(s.output.tracks) for s in replay_frames(seq, "gt", seq.gt)] == [len(seq[f].gt) for f in range(3)]
+        True
+    """
+    timestamps = sequence.timestamps
+    for f in range(sequence.num_frames):
+        frame = sequence[f]
+        boxes = results.in_frame(f)
+        out = FrameOutput(boxes, np.full(len(boxes), -1, np.int64), [])
+        yield FrameStep(f, float(timestamps[f]), frame, frame_detections(frame, source, classes), out, source, True)

@@ -31,7 +31,6 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from ssda_core.data.base import rows_by_frame, truth_as_detections
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.geometry import fold_angle_half_pi
 from ssda_core.errors import ConfigError, DataFormatError
@@ -446,25 +445,3 @@ class LearnedAssociation:
                 self.track_emb[int(rec.track_ids[row])] = self.det_emb[rec.detection_indices[col]]
             for tid, col in zip(rec.born, rec.born_detections):
                 self.track_emb[int(tid)] = self.det_emb[rec.detection_indices[col]]
-
-
-def track_sequence(sequence, source: str, config: TrackerConfig | None = None, classes=CLASSES, association_costs=None,
-                   progress=None, association: LearnedAssociation | None = None):
-    """Run the tracker over a whole sequence: yields one :class:`FrameOutput` per frame.
-    ``association``: match on a learned association score instead of the Mahalanobis distance."""
-    tracker = Tracker(config, classes)
-    dets = sequence.detections(source) if source != "gt" else truth_as_detections(sequence.gt, classes)
-    rows = rows_by_frame(dets.frames, sequence.num_frames)
-    timestamps = sequence.timestamps
-    for f in range(sequence.num_frames):
-        frame_dets = dets.select(rows[f])
-        costs = association_costs
-        if association is not None:
-            frame = sequence[f] if association.embedder is not None else None
-            costs = association.costs(frame, frame_dets, classes)
-        out = tracker.step(f, float(timestamps[f]), frame_dets, costs)
-        if association is not None:
-            association.update(out)
-        if progress is not None:
-            progress()
-        yield out

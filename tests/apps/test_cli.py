@@ -356,7 +356,7 @@ def test_sequence_without_truth_says_nothing_was_judged(tmp_path):
     assert NO_TRUTH in texts
     r = run_cli("sequence", data, "--detections", "simulated", "--out", tmp_path / "s.rrd", "--point-stride", "16", "--json")
     got = json.loads(r.stdout)
-    assert got["judged"] is False and got["errors"] is None and got["points"] is True
+    assert got["judged"] is False and got["association_errors"] is None and got["points"] is True
 
 
 def test_a_default_split_the_dataset_lacks_means_all_its_sequences(av2_root):

@@ -21,7 +21,7 @@ from ssda_viz.debugger import record_sequence
 DOCUMENTED = [
     R.PATH_POINTS, R.PATH_GT, R.PATH_DETECTIONS, R.PATH_PREDICTED, R.PATH_UPDATED, R.PATH_ERRORS,
     R.PATH_AC_FRAME, R.PATH_AC_CORRECT, R.PATH_AC_INCORRECT, R.PATH_ERROR_LOG,
-    f"{R.PATH_SERIES}/tracks", f"{R.PATH_SERIES}/matches", f"{R.PATH_SERIES}/mean_ac", f"{R.PATH_SERIES}/id_switches",
+    f"{R.PATH_SERIES}/tracks", f"{R.PATH_SERIES}/matches", f"{R.PATH_SERIES}/mean_ac", f"{R.PATH_SERIES}/association_errors",
 ] + [f"{R.PATH_ASSOCIATION}/Car/{k}" for k in ("matrices", "heatmap")] + [f"{R.PATH_ASSOCIATION}/labels"]
 
 
@@ -406,8 +406,7 @@ def test_debugger_and_report_judge_every_association_alike(tmp_path):
     """One judgement: the debugger's counts per kind and of missed matches equal the library's
     (which the report and report --json use) for the same sequence; every association that is
     not correct is in the error log under its kind, carried false positives at INFO level."""
-    from ssda_core.evaluation.judgement import KINDS, judge_sequence
-    from ssda_viz.debugger import KIND_WORDS
+    from ssda_core.evaluation.judgement import KIND_NAMES, KINDS, judge_sequence
 
     seq = SimulatedSequence(SimConfig(frames=40, actors=25), seed=4)
     summary = record_sequence(seq, "simulated", tmp_path / "j.rrd", point_stride=16)
@@ -420,11 +419,11 @@ def test_debugger_and_report_judge_every_association_alike(tmp_path):
     levels = _rows(RrdReader(tmp_path / "j.rrd").store(), R.PATH_ERROR_LOG, "TextLog:level")
     texts = [t for _, v in lines for t in v]
     for kind in ("id_switch", "truth_to_fp", "fp_to_fp"):
-        assert sum(KIND_WORDS[kind] in t for t in texts) == library[kind], kind
-    carried = [lv for (_, t), (_, lv) in zip(lines, levels) if KIND_WORDS["fp_to_fp"] in t[0]]
+        assert sum(KIND_NAMES[kind] in t for t in texts) == library[kind], kind
+    carried = [lv for (_, t), (_, lv) in zip(lines, levels) if KIND_NAMES["fp_to_fp"] in t[0]]
     assert carried and all(lv == ["INFO"] for lv in carried)
-    # The error count is the association errors and missed matches, not the carried false positives.
-    assert summary.errors == library["id_switch"] + library["truth_to_fp"] + len(missed)
+    # The error count is the association errors: not the missed matches, nor the carried false positives.
+    assert summary.errors == library["id_switch"] + library["truth_to_fp"]
 
 
 def test_each_track_has_its_own_entities(recorded):

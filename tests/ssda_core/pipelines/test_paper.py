@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 from conftest import run_cli
 
-from ssda_core.pipelines.paper import _pseudo_label_errors
+from ssda_core.pipelines.paper import pseudo_label_errors
 
 
-def test_pseudo_label_errors_by_the_one_judgement():
+def testpseudo_label_errors_by_the_one_judgement():
     """Track 1: truth 5, 5, 6 (correct, an ID switch); track 2: truth -1, -1 (a false positive
     carried on); track 3: truth 7, -1 (object to false positive). Frames out of order on purpose."""
     shard = {
@@ -16,7 +16,7 @@ def test_pseudo_label_errors_by_the_one_judgement():
         "truth": np.array([6, -1, 5, 7, 5, -1, -1]),
         "ac": np.array([0.4, 1.0, 1.0, 1.0, 0.9, 0.7, 0.6]),
     }
-    got = _pseudo_label_errors([shard])
+    got = pseudo_label_errors([shard])
     assert got["wrong_associations"] == 0.75
     assert got["id_switch"] == 0.25 and got["truth_to_fp"] == 0.25 and got["fp_to_fp"] == 0.25
     assert np.isclose(got["mean_ac_wrong"], np.mean([0.4, 0.7, 0.6])) and got["mean_ac_right"] == 0.9
