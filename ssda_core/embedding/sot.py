@@ -163,6 +163,21 @@ def score_trials(trials: list[SotTrial], scorer: str | torch.nn.Module, seed: in
     return SotResult(100.0 * float(correct.mean()), len(trials), float(np.mean([len(t.candidates) for t in trials])))
 
 
+def scorer_from(checkpoint: str, seed: int = 0) -> str | torch.nn.Module:
+    """What ``eval sot --checkpoint`` names: "random-choice", "random-init" (an untrained
+    network, seeded by ``seed``) or a checkpoint's model (loaded safely, before any dataset work)."""
+    if checkpoint == "random-choice":
+        return checkpoint
+    if checkpoint == "random-init":
+        from ssda_core.embedding.model import PointNetEmbedding
+
+        torch.manual_seed(seed)
+        return PointNetEmbedding()
+    from ssda_core.embedding.train import load_model
+
+    return load_model(checkpoint)
+
+
 def evaluate_sot(sequences, scorer: str | torch.nn.Module, classes=CLASSES, noise: bool = False, seed: int = 0,
                  frames: tuple[int, int] | None = None, on_sequence=None, compute: ComputePlan | None = None,
                  engine: Engine = LOCAL) -> SotResult:

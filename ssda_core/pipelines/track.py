@@ -18,6 +18,7 @@ from ssda_core.data.kitti import (
     project_to_image,
 )
 from ssda_core.engine import LOCAL, Engine, map_sequences, resolve_sequence, sequence_jobs
+from ssda_core.errors import ConfigError
 from ssda_core.evaluation.kitti_mot import exact_track_mean_scores
 from ssda_core.io import output_folder, write_text_atomic
 from ssda_core.tracking.records import save_records
@@ -114,7 +115,7 @@ def track_dataset(
     overwrite: bool = False,
     min_score: dict[str, float] | None = None,
     engine: Engine = LOCAL,
-    fmt: ResultsFormat = "kitti",
+    fmt: ResultsFormat | None = None,
     inputs=(),
 ) -> dict[str, int]:
     """Track every sequence of ``split``; write ``OUT/<Class>/SSSS.txt`` (18-column KITTI results)
@@ -130,13 +131,18 @@ def track_dataset(
     ``min_score``: class -> the lowest written score kept in its results file (with track-mean
     scores, whole tracks are dropped); the records keep every association. ``engine``: where
     the sequences are tracked (:mod:`ssda_core.engine`); the files are the same. ``fmt``
-    "nuscenes" (a nuScenes dataset): ``OUT/tracking_results.json`` in the nuScenes tracking results
+    (the dataset's by default) "nuscenes" (a nuScenes dataset): ``OUT/tracking_results.json`` in the nuScenes tracking results
     format, every key frame of the split in it, instead of the per-class text files.
     Returns the number of reported boxes per class."""
     if scores not in SCORE_MODES:
         raise ValueError(f"scores must be one of {', '.join(SCORE_MODES)}, got {scores!r}")
+    native = "nuscenes" if getattr(dataset, "kind", "kitti") == "nuscenes" else "kitti"
+    fmt = fmt or native
     if fmt not in RESULTS_FORMATS:
         raise ValueError(f"fmt must be one of {', '.join(RESULTS_FORMATS)}, got {fmt!r}")
+    if fmt != native:
+        raise ConfigError(f"--format {fmt}: a {dataset.kind} dataset's results are written as {native} (the format needs "
+                          "the dataset's " + ("calibration" if fmt == "kitti" else "sample tokens and ego poses") + ")")
     jobs = [(item, source, config, classes, association_model, embedder, scores, min_score,
              on_frame if engine.kind == "local" else None, fmt) for item in sequence_jobs(dataset, split, engine)]
     frames = [item.num_frames for item in dataset.sequences(split)] if on_frame is not None and engine.kind != "local" else None

@@ -99,3 +99,22 @@ def fit_covariances(sequences, source: str, classes=CLASSES, min_iou: float = 0.
         fitted[c] = replace(template, P0=tuple(p0), Q=tuple(q), R=tuple(r))
         counts[c] = {"matched_detections": len(err), "motion_steps": len(acc), "fitted": True}
     return TrackerConfig(fitted), counts
+
+
+def write_covariances(dataset, source: str, split: str | None, classes, out, engine: Engine = LOCAL) -> dict:
+    """``fit-covariance``: :func:`fit_covariances` on ``split`` of ``dataset`` (per-step variances
+    at the dataset's frame period), written to the tracker config JSON ``out`` (atomically) with
+    where it came from. Returns the per-class counts."""
+    import json
+
+    from ssda_core.data.base import frame_period
+    from ssda_core.engine import sequence_jobs
+    from ssda_core.io import check_output_file, write_text_atomic
+
+    check_output_file(out, [dataset.root])
+    dt = frame_period(dataset.sequences(split))
+    config, counts = fit_covariances(sequence_jobs(dataset, split, engine), source, classes, dt=dt, engine=engine)
+    payload = {"source": {"dataset": str(dataset.root), "detections": source, "split": split, "frame_period_s": dt,
+                          "counts": counts}, "classes": config.to_json()}
+    write_text_atomic(out, json.dumps(payload, indent=1) + "\n")
+    return counts

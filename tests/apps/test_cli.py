@@ -391,7 +391,7 @@ def test_sequence_tracks_with_the_options_of_track(tmp_path):
                if rec.class_name == "Car"}
     assert recorded == tracked and sum(len(v) for v in tracked.values()) > 10
     r = run_cli("sequence", sim, "--seq", "3", "--matching", "best", "--out", tmp_path / "x.rrd")
-    assert r.returncode == 2 and "--matching must be greedy or hungarian" in r.stderr
+    assert r.returncode == 2 and "Invalid value for '--matching': 'best' is not one of 'greedy', 'hungarian'" in r.stderr
 
 
 def test_sequence_records_any_trackers_results_judged(tmp_path, kitti_root):
@@ -467,3 +467,31 @@ def _recorded_car_matches(path) -> dict[int, list[tuple[int, int]]]:
             _, t, d = (x["size"] if isinstance(x, dict) else x for x in v[0]["shape"])
             out[f] = sorted(map(tuple, np.argwhere(np.asarray(v[0]["buffer"], np.float32).reshape(4, t, d)[2] > 0).tolist()))
     return out
+
+
+def test_the_cli_choices_are_the_librarys():
+    """The flags' choices (typer checks them) name exactly what the library takes."""
+    from typing import get_args
+
+    from apps import options
+    from ssda_core.embedding.compute import DEVICES
+    from ssda_core.embedding.pseudo_labels import CROP_BOXES
+    from ssda_core.engine import ENGINES
+    from ssda_core.pipelines.paper import PROFILES
+    from ssda_core.pipelines.track import RESULTS_FORMATS, SCORE_MODES
+
+    assert get_args(options.CropBox) == CROP_BOXES and get_args(options.Device) == DEVICES
+    assert get_args(options.EngineKind) == ENGINES and get_args(options.Profile) == tuple(PROFILES)
+    assert get_args(options.ScoreMode) == SCORE_MODES and get_args(options.ResultsFormat) == RESULTS_FORMATS
+
+
+def test_the_cli_is_thin():
+    """apps/cli.py parses, calls one library function per command and prints (issue 29: at most
+    500 lines); the tracker is made and stepped only in the one frame stream."""
+    import re
+
+    root = Path(__file__).resolve().parents[2]
+    assert len((root / "apps" / "cli.py").read_text().splitlines()) <= 500
+    makers = [p.relative_to(root).as_posix() for pkg in ("ssda_core", "ssda_viz", "apps") for p in (root / pkg).rglob("*.py")
+              if re.search(r"\bTracker\(|\.step\(\s*f\b", p.read_text())]
+    assert makers == ["ssda_core/tracking/stream.py"], makers

@@ -125,9 +125,9 @@ def test_bad_checkpoints_and_pseudo_folders(tmp_path):
         (["eval", "sot", str(tmp_path), "--checkpoint", str(bad)], "not a loadable checkpoint"),
         (["train", str(tmp_path / "empty"), "--out", str(tmp_path / "o.pt")], "no pseudo-labels here"),
         (["pseudo-label", str(tmp_path), "--detections", "gt", "--crop-box", "truth", "--out", str(tmp_path / "pl")],
-         "--crop-box must be one of auto, rts, track, detection, smoothed"),
+         "Invalid value for '--crop-box': 'truth' is not one of 'auto', 'rts', 'track', 'detection', 'smoothed'"),
         (["pseudo-label", str(tmp_path), "--detections", "gt", "--associations", "truth", "--out", str(tmp_path / "pl")],
-         "--associations must be tracker or gt"),
+         "Invalid value for '--associations': 'truth' is not one of 'tracker', 'gt'"),
     ]:
         (tmp_path / "empty").mkdir(exist_ok=True)
         r = run_cli(*args)

@@ -48,7 +48,7 @@ def test_experiment_paper_smoke_profile_writes_both_tables(tmp_path):
     md = (tmp_path / "exp" / "results.md").read_text()
     assert "Table 1" in md and "Table 2" in md and "42.9" in md and "Table 3" in md and "| verdict |" in md
     r = run_cli("experiment", "paper", "--profile", "huge", "--out", tmp_path / "x")
-    assert r.returncode == 2 and "--profile must be one of" in r.stderr
+    assert r.returncode == 2 and "Invalid value for '--profile': 'huge' is not one of 'smoke', 'quick'" in r.stderr
     # One output policy: built aside and renamed (nothing partial left), a non-empty folder
     # refused without --overwrite and left as it was.
     assert sorted(p.name for p in tmp_path.iterdir()) == ["exp"]

@@ -1,0 +1,47 @@
+"""``eval mot`` as one job: a results folder scored by the protocol of its dataset."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ssda_core.errors import ConfigError
+
+
+def evaluate_tracking(dataset, results: Path, split: str | None, protocol: str | None = None, metrics: str = "clear",
+                      classes: tuple[str, ...] | None = None, min_iou: float = 0.25,
+                      exact_means: bool = False) -> tuple[str, dict[str, dict[str, float]], str | None]:
+    """Score ``results`` on ``split`` of ``dataset``: ("kitti", its 3D MOT table) with
+    ``metrics`` "clear" (3D IoU >= ``min_iou``; ``exact_means``: each track's scores averaged
+    once), ("hota", TrackEval's HOTA table) with "hota", or ("nuscenes", the devkit's table, its
+    eval set) on a nuScenes dataset. ``protocol``: "kitti" or "nuscenes"; the dataset's by default.
+
+    Raises:
+        ConfigError: a protocol the dataset cannot be scored by, or options it does not take.
+    """
+    native = "nuscenes" if dataset.kind == "nuscenes" else "kitti"
+    protocol = protocol or native
+    if protocol != native:
+        raise ConfigError(f"--protocol {protocol} needs a {protocol} dataset; {dataset.root} is {dataset.kind}")
+    if protocol == "nuscenes":
+        if metrics != "clear" or exact_means or min_iou != 0.25 or classes is not None:
+            raise ConfigError("--metrics, --min-iou, --exact-means and --classes are options of the KITTI protocol (the "
+                              "devkit scores every nuScenes tracking class by its own rules)")
+        from ssda_core.evaluation.nuscenes_eval import evaluate_nuscenes_tracking, summary_table
+        from ssda_core.pipelines.track import NUSCENES_RESULTS
+
+        path = results / NUSCENES_RESULTS if results.is_dir() else results
+        eval_set = split if split not in (None, "val") else ("mini_val" if dataset.version.endswith("mini") else "val")
+        return "nuscenes", summary_table(evaluate_nuscenes_tracking(dataset, path, eval_set)), eval_set
+    if not 0.0 < min_iou <= 1.0:
+        raise ConfigError(f"--min-iou must be in (0, 1], got {min_iou}")
+    if metrics == "hota":
+        if exact_means or min_iou != 0.25:
+            raise ConfigError("--min-iou and --exact-means are options of --metrics clear (HOTA averages its own 19 thresholds)")
+        from ssda_core.evaluation.hota import HOTA_CLASSES, check_hota_classes, evaluate_hota
+
+        return "hota", evaluate_hota(dataset, results, split, check_hota_classes(classes or HOTA_CLASSES)), None
+    from ssda_core.evaluation.kitti_mot import EvalConfig, evaluate_results
+
+    table = evaluate_results(dataset, results, split, classes or tuple(dataset.classes),
+                             EvalConfig(min_iou=min_iou, reaverage=not exact_means))
+    return "kitti", table, None
