@@ -36,8 +36,7 @@ def info(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of a table."),
 ) -> None:
     """Show what a dataset holds: sequences, frames, classes, track ids, detection sources."""
-    from ssda_core.data.datasets import open_dataset
-    from ssda_core.data.summary import dataset_summary
+    from ssda_core.data import dataset_summary, open_dataset
 
     summary = dataset_summary(open_dataset(dataset), split)
     emit(as_json, summary, format_summary(summary))
@@ -59,8 +58,8 @@ def simulate(
     as_json: bool = JsonOpt(),
 ) -> None:
     """Simulate a LiDAR world with a simulated detector; write it in the KITTI tracking layout or as nuScenes."""
-    from ssda_core.pipelines.simulate import simulate_dataset
-    from ssda_core.sim.world import SimConfig
+    from ssda_core.pipelines import simulate_dataset
+    from ssda_core.sim import SimConfig
 
     if legacy_out is not None:
         if out is not None:
@@ -113,8 +112,8 @@ def sequence(
     sweeps: int = SweepsOpt(),
 ) -> None:
     """Track a sequence and write a Rerun recording to debug it frame by frame."""
-    from ssda_core.evaluation.kitti_mot import results_boxes
-    from ssda_core.tracking.tracker import LearnedAssociation
+    from ssda_core.evaluation import results_boxes
+    from ssda_core.tracking import LearnedAssociation
     from ssda_viz.jobs import check_record_options, record_job, recording_result
 
     check_record_options(spawn, results, compare, association, covariance, matching)
@@ -159,7 +158,7 @@ def view(
     """Open a native Open3D window on a sequence: frame slider, play / pause, layer toggles (points, truth,
     detections, tracks, errors), and each track's id, AC history and judgement (pick it in the list). Needs a
     display (DISPLAY); with --screenshot it runs on a virtual one too (xvfb-run)."""
-    from ssda_core.evaluation.kitti_mot import results_boxes
+    from ssda_core.evaluation import results_boxes
     from ssda_viz.jobs import view_job
 
     ds, s, source = shown_sequence(dataset, seq, detections, sim_frames, frames, sweeps)
@@ -202,8 +201,8 @@ def track(
     sweeps: int = SweepsOpt(),
 ) -> None:
     """Track detections with the probabilistic Kalman tracker; write KITTI (or nuScenes) results and association records."""
-    from ssda_core.data.datasets import open_dataset
-    from ssda_core.pipelines.track import track_dataset
+    from ssda_core.data import open_dataset
+    from ssda_core.pipelines import track_dataset
 
     ds = open_dataset(dataset, sweeps=sweeps)
     require_source(ds, dataset, detections)
@@ -236,8 +235,8 @@ def fit_covariance(
     as_json: bool = JsonOpt(),
 ) -> None:
     """Estimate the tracker's per-class P0, Q, R from ground truth and detections (Chiu et al.)."""
-    from ssda_core.data.datasets import open_dataset
-    from ssda_core.tracking.covariance import write_covariances
+    from ssda_core.data import open_dataset
+    from ssda_core.tracking import write_covariances
 
     ds = open_dataset(dataset)
     require_source(ds, dataset, detections, allow_gt=False)
@@ -269,8 +268,8 @@ def pseudo_label(
     sweeps: int = SweepsOpt(),
 ) -> None:
     """Make pseudo-labels: tracks, per-frame association confidences and aligned crops, one shard per sequence."""
-    from ssda_core.data.datasets import open_dataset
-    from ssda_core.embedding.pseudo_labels import write_pseudo_labels
+    from ssda_core.data import open_dataset
+    from ssda_core.embedding import write_pseudo_labels
 
     where = engine_of(engine, workers, address)
     ds = open_dataset(dataset, sweeps=sweeps)
@@ -309,13 +308,13 @@ def train_cmd(
     as_json: bool = JsonOpt(),
 ) -> None:
     """Train the PointNet embedding with the CAC-weighted cosine triplet loss (on several workers with --engine ray)."""
-    from ssda_core.pipelines.train import train_embedding
+    from ssda_core.pipelines import train_embedding
 
     settings = dict(epochs=epochs, batch_size=batch_size, lr=lr, uncertainty=not no_uncertainty, seed=seed,
                     hard_negatives=not no_hard_negatives, batches_per_epoch=batches_per_epoch,
                     freeze_batchnorm=not update_batchnorm,
                     **({} if min_track_length is None else {"min_track_length": min_track_length}))
-    result = train_embedding(pseudo, out, settings, device, engine_of(engine, workers, address), resume, progress_bar)
+    result = train_embedding(pseudo, out, settings, compute_plan(device), engine_of(engine, workers, address), resume, progress_bar)
     emit(as_json, result.to_json(), result.describe())
 
 
@@ -336,8 +335,8 @@ def eval_sot(
     sweeps: int = SweepsOpt(),
 ) -> None:
     """Single-object association accuracy of an embedding on ground-truth tracks."""
-    from ssda_core.data.datasets import open_dataset
-    from ssda_core.embedding.sot import evaluate_sot, scorer_from
+    from ssda_core.data import open_dataset
+    from ssda_core.embedding import evaluate_sot, scorer_from
     from ssda_core.engine import sequence_jobs
 
     scorer = scorer_from(checkpoint, seed)  # before the dataset: a bad checkpoint fails fast
@@ -367,10 +366,10 @@ def experiment_paper(
     as_json: bool = typer.Option(False, "--json", help="Print results.json instead of the tables."),
 ) -> None:
     """The paper's Tables 1-3 on the built-in world, and every claim as an effect with a 95 % interval and a verdict."""
-    from ssda_core.pipelines.paper import run_paper_experiment
+    from ssda_core.pipelines import run_paper_experiment
 
     where = engine_of(engine, workers, address)
-    results = run_paper_experiment(out, profile, seeds, log=lambda m: typer.echo(m, err=True), device=device,
+    results = run_paper_experiment(out, profile, seeds, log=lambda m: typer.echo(m, err=True), compute=compute_plan(device),
                                    overwrite=overwrite, engine=where)
     emit(as_json, results, (out / "results.md").read_text()
          + f"\nwrote {out / 'results.md'} and {out / 'results.json'} ({results['seconds']:.0f} s)")
@@ -389,8 +388,8 @@ def fit_association_cmd(
     sweeps: int = SweepsOpt(),
 ) -> None:
     """Fit the logistic association score on (m, a, d, log m, log a, log d) from a labelled split."""
-    from ssda_core.data.datasets import open_dataset
-    from ssda_core.embedding.association import crop_embedder, fit_association, save_model
+    from ssda_core.data import open_dataset
+    from ssda_core.embedding import crop_embedder, fit_association, save_model
     from ssda_core.io import check_output_file
 
     check_output_file(out, [dataset, checkpoint])
@@ -428,8 +427,8 @@ def eval_mot(
 ) -> None:
     """Evaluate tracking results: KITTI 3D MOT (sAMOTA, AMOTA, AMOTP, MOTA, MOTP, IDS, FRAG, FP, FN) or HOTA; nuScenes
     tracking (AMOTA, AMOTP, ... by the official devkit)."""
-    from ssda_core.data.datasets import open_dataset
-    from ssda_core.pipelines.evaluate import evaluate_tracking
+    from ssda_core.data import open_dataset
+    from ssda_core.pipelines import evaluate_tracking
 
     ds = open_dataset(dataset)
     if ds.kind != "nuscenes":  # the devkit names its own splits
@@ -458,7 +457,7 @@ def report(
 ) -> None:
     """Confidence vs correctness: judge every association against ground truth (correct, ID switch, object <-> false
     positive, false positive carried on, missed match); write an HTML report."""
-    from ssda_core.data.datasets import open_dataset
+    from ssda_core.data import open_dataset
     from ssda_viz.jobs import report_job, report_result
 
     ds = open_dataset(dataset)
@@ -484,11 +483,11 @@ def demo(
 ) -> None:
     """The whole method on the built-in world: simulate, pseudo-label, train, fit the association,
     track with appearance, evaluate, report and record; says what it found, with intervals."""
-    from ssda_core.pipelines.demo import DemoConfig
+    from ssda_core.pipelines import DemoConfig
     from ssda_viz.demo import run_demo
 
     config = DemoConfig(sequences=sequences, frames=frames, seed=seed)
-    text, numbers = run_demo(out, config, device, render_every, stage_printer(), progress_bar, overwrite=overwrite)
+    text, numbers = run_demo(out, config, compute_plan(device), render_every, stage_printer(), progress_bar, overwrite=overwrite)
     emit(as_json, numbers, text)
 
 

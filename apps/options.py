@@ -116,14 +116,14 @@ def stage_printer():
 
 def load_checkpoint(path: Path):
     """An embedding checkpoint (torch is imported only here: the other commands start fast)."""
-    from ssda_core.embedding.train import load_model
+    from ssda_core.embedding import load_model
 
     return load_model(path)
 
 
 def compute_plan(device: str):
     """The device and precision for ``--device`` (a one-line error for cuda without a GPU)."""
-    from ssda_core.embedding.compute import plan
+    from ssda_core.embedding import plan
 
     return plan(device)
 
@@ -179,7 +179,7 @@ def parse_classes(text: str | None, dataset=None) -> tuple[str, ...]:
     """``--classes`` against the dataset's class set (KITTI's and the simulator's: Car,
     Pedestrian, Cyclist; nuScenes: car, truck, bus, trailer, motorcycle, bicycle, pedestrian);
     None: all of the dataset's classes. Names match whatever their case."""
-    from ssda_core.data.boxes import CLASSES
+    from ssda_core.data import CLASSES
 
     known = tuple(getattr(dataset, "classes", CLASSES))
     if text is None:
@@ -272,13 +272,13 @@ def shown_sequence(dataset: Path | None, seq: str | None, detections: str | None
     if dataset is None:
         if sweeps != 1:
             fail(f"--sweeps {sweeps}: the built-in simulated sequence has one sweep a frame (--sweeps is for a nuScenes DATASET)")
-        from ssda_core.sim.world import SimConfig, SimulatedSequence
+        from ssda_core.sim import SimConfig, SimulatedSequence
 
         source = detections or "simulated"
         if source not in ("simulated", "gt"):
             fail(f"the built-in sequence has detections 'simulated' (or gt), not {source!r}")
         return None, SimulatedSequence(SimConfig(frames=sim_length(sim_frames, frames)), seed=0), source
-    from ssda_core.data.datasets import open_dataset
+    from ssda_core.data import open_dataset
 
     ds = open_dataset(dataset, sweeps=sweeps)
     s = ds.sequence(seq if seq is not None else ds.sequence_ids[0])
@@ -310,7 +310,7 @@ def ssda_version() -> str:
 
 def tracker_config(covariance: Path | None, matching: str | None, class_names):
     """The tracker's settings from ``--covariance`` and ``--matching`` (track and sequence)."""
-    from ssda_core.tracking.tracker import TrackerConfig
+    from ssda_core.tracking import TrackerConfig
 
     config = TrackerConfig.load(covariance) if covariance else TrackerConfig.default()
     if matching is not None:
@@ -326,14 +326,14 @@ def association_options(association: Path | None, checkpoint: Path | None, devic
         if checkpoint is not None:
             fail("--checkpoint needs --association (an association model that uses appearance)")
         return None, None
-    from ssda_core.embedding.association import AssociationModel, crop_embedder
+    from ssda_core.embedding import AssociationModel, crop_embedder
 
     model = AssociationModel.load(association)
     embedder = None
     if model.uses_appearance:
         if checkpoint is None:
             fail(f"{association}: this association model uses appearance; pass --checkpoint")
-        from ssda_core.embedding.train import load_model
+        from ssda_core.embedding import load_model
 
         embedder = crop_embedder(load_model(checkpoint), compute=compute_plan(device))
     return model, embedder

@@ -26,7 +26,7 @@ def format_nuscenes_table(table: dict[str, dict[str, float]], eval_set: str) -> 
 
 
 def format_hota_table(table: dict[str, dict[str, float]]) -> str:
-    from ssda_core.evaluation.hota import HOTA_METRICS
+    from ssda_core.evaluation import HOTA_METRICS
 
     lines = ["| class | " + " | ".join(HOTA_METRICS) + " |", "|---" * (len(HOTA_METRICS) + 1) + "|"]
     for cls, m in table.items():

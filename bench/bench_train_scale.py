@@ -59,7 +59,7 @@ def main() -> None:
         rates = {}
         for workers, cpus in ((1, 2), (1, 1), (2, 1)):
             path = tmp / f"ray{workers}-{cpus}.pt"
-            train_on_ray(pseudo, path, cfg, Engine("ray", workers), device="cpu", shards=len(shards), cpus_per_worker=cpus)
+            train_on_ray(pseudo, path, cfg, Engine("ray", workers), compute=compute, shards=len(shards), cpus_per_worker=cpus)
             rates[workers, cpus] = rate(path)
             print(f"Ray Train, {workers} worker{'s' if workers > 1 else ' '} x {cpus} CPU{'s' if cpus > 1 else ' '}: "
                   f"{rates[workers, cpus]:7.1f} triplets/s ({rates[workers, cpus] / plain:.2f}x plain)")

@@ -13,13 +13,10 @@ from typing import Callable
 
 import numpy as np
 
-from ssda_core.data.base import FRAME_PERIOD_S
-from ssda_core.data.boxes import CLASSES, Boxes
-from ssda_core.data.geometry import point_box_labels
-from ssda_core.evaluation.judgement import COUNTED, KIND_NAMES, FrameJudge, FrameJudgement
+from ssda_core.data import CLASSES, FRAME_PERIOD_S, Boxes, point_box_labels
+from ssda_core.evaluation import COUNTED, KIND_NAMES, FrameJudge, FrameJudgement
 from ssda_core.io import give_umask_permissions
-from ssda_core.tracking.stream import replay_frames, track_frames
-from ssda_core.tracking.tracker import TrackerConfig
+from ssda_core.tracking import TrackerConfig, replay_frames, track_frames
 
 from . import recording as R
 from .render import (
@@ -143,7 +140,7 @@ def record_sequence(
     :class:`ssda_core.embedding.compute.ComputePlan`; default what this machine does natively). Per-frame data is sent ``flush_every`` frames
     at a time (see :class:`~ssda_viz.recording.FrameColumns`). With ``viewer_url`` the
     recording also streams live to that viewer. ``config`` and ``association`` (a
-    :class:`ssda_core.tracking.tracker.LearnedAssociation`) track as ``track`` does.
+    :class:`ssda_core.tracking.costs.AssociationCost`, e.g. a learned association) track as ``track`` does.
 
     ``results`` (any tracker's boxes with track ids and frames, e.g.
     :func:`ssda_core.evaluation.kitti_mot.results_boxes`) records those tracks instead of
@@ -155,7 +152,7 @@ def record_sequence(
     ``summary.differing_frames``)."""
     start, stop = frames if frames is not None else (0, sequence.num_frames)
     if embedding is not None:
-        from ssda_core.embedding.model import FastEmbedding
+        from ssda_core.embedding import FastEmbedding
 
         embedding = FastEmbedding(embedding, compute)
     summary = RecordSummary(Path(path))
@@ -437,7 +434,7 @@ def _log_hard_negatives(rec, embedder, records, dets: Boxes, points: np.ndarray,
     detection of the class now most similar to the anchor), as aligned crops side by side
     under ``/hard_negatives/<k>``, with their cosines and the positive pair's CAC (one step:
     the match's AC). Returns the crops of this frame's matched and new tracks."""
-    from ssda_core.data.geometry import crop_and_align
+    from ssda_core.data import crop_and_align
 
     rng = np.random.default_rng(0)
     crops = {}  # detection index -> crop

@@ -8,9 +8,9 @@ import json
 import time
 from pathlib import Path
 
-from ssda_core.embedding.association import AssociationModel, crop_embedder
+from ssda_core.embedding import AssociationModel, crop_embedder
 from ssda_core.io import output_folder, write_text_atomic
-from ssda_core.pipelines.demo import (
+from ssda_core.pipelines import (
     DemoConfig,
     Progress,
     Stage,
@@ -18,7 +18,7 @@ from ssda_core.pipelines.demo import (
     no_progress,
     run_demo_pipeline,
 )
-from ssda_core.tracking.tracker import LearnedAssociation
+from ssda_core.tracking import LearnedAssociation
 from ssda_viz.debugger import RenderOptions, record_sequence
 from ssda_viz.recording import rerun_command
 from ssda_viz.report import render_report, write_report
@@ -26,7 +26,7 @@ from ssda_viz.report import render_report, write_report
 ASSOCIATIONS = ("motion", "motion + score", "motion + score + appearance")
 
 
-def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), device: str = "auto", render_every: int = 20,
+def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), compute=None, render_every: int = 20,
              stage: Stage = lambda _t: None, progress: Progress = no_progress, overwrite: bool = False) -> tuple[str, dict]:
     """Run the demo into ``out``; returns the summary (also written to ``out``/summary.md) and
     its numbers (also ``out``/summary.json). Built under ``OUT.partial-*`` and renamed at the
@@ -34,14 +34,14 @@ def run_demo(out: str | Path, config: DemoConfig = DemoConfig(), device: str = "
     ``demo``) is replaced, any other non-empty folder refused, ``overwrite`` or not."""
     out = Path(out)
     with output_folder(out, overwrite, "demo", replace_own=True) as tmp:
-        return _run_demo(out, tmp, config, device, render_every, stage, progress)
+        return _run_demo(out, tmp, config, compute, render_every, stage, progress)
 
 
-def _run_demo(out: Path, tmp: Path, config: DemoConfig, device: str, render_every: int, stage: Stage,
+def _run_demo(out: Path, tmp: Path, config: DemoConfig, compute, render_every: int, stage: Stage,
               progress: Progress) -> tuple[str, dict]:
     """The demo built in ``tmp``; what it prints and records names ``out``, where it will be."""
     start = time.perf_counter()
-    r = run_demo_pipeline(tmp, config, device, stage, progress)
+    r = run_demo_pipeline(tmp, config, compute, stage, progress)
     stage("writing the confidence-vs-correctness report")
     write_report(tmp / "report.html", render_report("Association confidence vs correctness: the demo's test split", r.judged, r.numbers))
     stage("recording the last test sequence for the Rerun debugger, with renders, tracked with the appearance model it trained")

@@ -8,7 +8,7 @@ from contextlib import nullcontext
 from pathlib import Path
 
 from ssda_core.errors import ConfigError
-from ssda_core.evaluation.judgement import describe_counts
+from ssda_core.evaluation import describe_counts
 from ssda_core.io import check_output_file, output_folder
 
 from .debugger import RecordSummary, RenderOptions, record_sequence
@@ -90,7 +90,7 @@ def report_job(dataset, detections: str, split: str | None, classes, out: Path, 
     """``report``: judge every association of ``split`` (:func:`~ssda_core.evaluation.judgement.judge_sequences`)
     and write the HTML page to ``out``; returns the numbers (:func:`~ssda_core.evaluation.judgement.report_numbers`)."""
     from ssda_core.engine import sequence_jobs
-    from ssda_core.evaluation.judgement import judge_sequences, report_numbers
+    from ssda_core.evaluation import judge_sequences, report_numbers
 
     from .report import render_report, write_report
 

@@ -19,7 +19,7 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
-from ssda_core.data.boxes import CLASSES, Boxes
+from ssda_core.data import CLASSES, Boxes
 from ssda_core.errors import SsdaError
 from ssda_core.io import give_umask_permissions
 

@@ -18,8 +18,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from ssda_core.data.boxes import Boxes
-from ssda_core.data.geometry import box_corners
+from ssda_core.data import Boxes, box_corners
 
 _RENDERER = None
 _SIZE = None

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ssda_core.evaluation.judgement import COUNTED, ERROR_KINDS, KIND_NAMES, Judged
+from ssda_core.evaluation import COUNTED, ERROR_KINDS, KIND_NAMES, Judged
 from ssda_viz.recording import CORRECT_RGB, INCORRECT_RGB
 
 

@@ -17,10 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ssda_core.data.boxes import CLASSES, Boxes
-from ssda_core.evaluation.judgement import KINDS, MISSED, FrameJudge, FrameJudgement
-from ssda_core.tracking.stream import replay_frames, track_frames
-from ssda_core.tracking.tracker import TrackerConfig
+from ssda_core.data import CLASSES, Boxes
+from ssda_core.evaluation import KINDS, MISSED, FrameJudge, FrameJudgement
+from ssda_core.tracking import TrackerConfig, replay_frames, track_frames
 
 from .debugger import box_layers, error_boxes
 from .render import BoxLayer, View, _stdout_to_stderr, annotate, fill_scene, write_png

@@ -63,7 +63,7 @@ def main() -> None:
         cfg = TrainConfig(epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, seed=seed, batches_per_epoch=p.batches_per_epoch)
         one, two = out / f"one-seed{seed}.pt", out / f"two-seed{seed}.pt"
         train(index, one, cfg, emb=emb, compute=compute)
-        train_on_ray(pseudo, two, cfg, Engine("ray", 2), emb=emb, device="cpu", shards=len(shards))
+        train_on_ray(pseudo, two, cfg, Engine("ray", 2), emb=emb, compute=compute, shards=len(shards))
         for name, path in (("1 worker", one), ("2 workers", two)):
             choices[name].append(trial_choices(trials, load_model(path), seed=seed, compute=compute))
         print(f"seed {seed}: 1 worker {100 * choices['1 worker'][-1].mean():.2f} %, "

@@ -116,3 +116,37 @@ def test_the_docstring_examples_run():
         name = ".".join(path.relative_to(ROOT).with_suffix("").parts)
         result = doctest.testmod(importlib.import_module(name), optionflags=doctest.ELLIPSIS)
         assert result.failed == 0 and result.attempted > 0, (name, result)
+
+
+# The public face of each package, listed on purpose: a name added or dropped is a decision
+# (kornia's guard). The CLI and ssda_viz import ssda_core only through these.
+PUBLIC = {
+    'data': ['Av2Dataset', 'Boxes', 'CLASSES', 'Dataset', 'DatasetReader', 'FRAME_PERIOD_S', 'Frame', 'KittiSequence', 'KittiTrackingDataset', 'NuScenesDataset', 'READERS', 'Sequence', 'box_corners', 'crop_and_align', 'dataset_summary', 'frame_detections', 'iou3d_matrix', 'open_dataset', 'point_box_labels', 'register_reader', 'resolve_split'] ,
+    'tracking': ['AssociationCost', 'AssociationRecord', 'COSTS', 'ClassTrackerConfig', 'FrameOutput', 'FrameStep', 'LearnedAssociation', 'MahalanobisCost', 'Tracker', 'TrackerConfig', 'association_confidence', 'cost_by_name', 'cumulative_confidence', 'fit_covariances', 'greedy_match', 'load_records', 'register_cost', 'replay_frames', 'save_records', 'track_frames', 'write_covariances'] ,
+    'sim': ['DETECTION_SOURCE', 'DetectorModel', 'SIM_CLASSES', 'SimConfig', 'SimulatedSequence', 'SimulatedSequenceSource', 'fit_detector_model', 'split_ids', 'write_dataset'] ,
+    'evaluation': ['AssociationHardness', 'COUNTED', 'Claim', 'ERROR_KINDS', 'EvalConfig', 'FrameJudge', 'FrameJudgement', 'HOTA_METRICS', 'Judged', 'KINDS', 'KIND_NAMES', 'MISSED', 'assign_to_truth', 'association_hardness', 'auroc', 'claim', 'describe_counts', 'evaluate_class', 'evaluate_results', 'judge_sequence', 'judge_sequences', 'paired_bootstrap', 'report_numbers', 'results_boxes', 'signed', 'track_mean_score', 'verdict'] ,
+    'embedding': ['AssociationModel', 'ComputePlan', 'EmbeddingConfig', 'FastEmbedding', 'PointNetEmbedding', 'SotResult', 'TrainConfig', 'TripletIndex', 'collect_trials', 'crop_embedder', 'evaluate_sot', 'fit_association', 'load_model', 'load_pseudo_labels', 'plan', 'save_model', 'score_trials', 'scorer_from', 'triplet_loss', 'write_pseudo_labels'] ,
+    'pipelines': ['DemoConfig', 'PROFILES', 'Progress', 'Stage', 'effect_words', 'evaluate_tracking', 'no_progress', 'run_demo_pipeline', 'run_paper_experiment', 'simulate_dataset', 'track_dataset', 'train_embedding'] ,
+}
+
+
+def test_each_package_exports_exactly_its_listed_public_face():
+    import importlib
+
+    for pkg, names in PUBLIC.items():
+        module = importlib.import_module(f"ssda_core.{pkg}")
+        assert sorted(module.__all__) == names, pkg
+        for name in names:
+            assert getattr(module, name) is not None, f"ssda_core.{pkg}.{name}"
+
+
+def test_the_cli_and_the_debugger_import_ssda_core_through_its_packages():
+    """apps/ and ssda_viz/ name ssda_core.<package> (or its top-level modules: errors, io, check,
+    engine), never a module inside a package."""
+    inside = []
+    for folder in ("apps", "ssda_viz"):
+        for path in sorted((ROOT / folder).rglob("*.py")):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.ImportFrom) and (node.module or "").count(".") >= 2 and node.module.startswith("ssda_core."):
+                    inside.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.module}")
+    assert not inside, "\n".join(inside)

@@ -8,12 +8,27 @@ them apart.
 """
 
 from ssda_core.data.av2 import Av2Dataset
-from ssda_core.data.base import FRAME_PERIOD_S, Frame, Sequence, frame_detections, resolve_split
+from ssda_core.data.base import (
+           FRAME_PERIOD_S,
+           Dataset,
+           Frame,
+           Sequence,
+           frame_detections,
+           resolve_split,
+)
 from ssda_core.data.boxes import CLASSES, Boxes
-from ssda_core.data.datasets import KittiSequence, KittiTrackingDataset, open_dataset
-from ssda_core.data.geometry import crop_and_align, iou3d_matrix
+from ssda_core.data.datasets import (
+           READERS,
+           DatasetReader,
+           KittiSequence,
+           KittiTrackingDataset,
+           open_dataset,
+           register_reader,
+)
+from ssda_core.data.geometry import box_corners, crop_and_align, iou3d_matrix, point_box_labels
 from ssda_core.data.nuscenes import NuScenesDataset
+from ssda_core.data.summary import dataset_summary
 
-__all__ = ["FRAME_PERIOD_S", "Frame", "Sequence", "frame_detections", "resolve_split", "CLASSES", "Boxes",
+__all__ = ["FRAME_PERIOD_S", "Dataset", "DatasetReader", "READERS", "register_reader", "Frame", "Sequence", "frame_detections", "resolve_split", "CLASSES", "Boxes",
            "KittiSequence", "KittiTrackingDataset", "Av2Dataset", "NuScenesDataset", "open_dataset", "crop_and_align",
-           "iou3d_matrix"]
+           "iou3d_matrix", "box_corners", "point_box_labels", "dataset_summary"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -54,6 +55,27 @@ class Sequence(Protocol):
     @property
     def gt(self) -> Boxes | None: ...
     def detections(self, source: str) -> Boxes: ...
+
+
+class Dataset(Protocol):
+    """What every reader opens (KITTI tracking, AV2, nuScenes; what ``simulate`` writes is the
+    KITTI layout) and every command codes against: a root folder, its kind (the reader's name),
+    class set, sequences with their ids, named splits and detection sources."""
+
+    root: Path
+    kind: str
+    classes: tuple[str, ...]
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def sequence_ids(self) -> tuple[int, ...]: ...
+    @property
+    def splits(self) -> dict[str, tuple[int, ...]]: ...
+    @property
+    def detection_sources(self) -> list[str]: ...
+    def sequences(self, split: str | None = None) -> list[Sequence]: ...
+    def sequence(self, sequence_id) -> Sequence: ...
 
 
 def resolve_split(split: str | None, splits: dict[str, tuple[int, ...]], ids: tuple[int, ...], where: str) -> tuple[int, ...]:

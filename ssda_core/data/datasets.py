@@ -6,13 +6,21 @@ reads a frame's point cloud only when that frame's ``points`` is asked for.
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 
-from ssda_core.data.base import FRAME_PERIOD_S, Frame, Sequence, resolve_split, rows_by_frame  # noqa: F401 (Sequence: public here too)
+from ssda_core.data.base import (  # noqa: F401 (Sequence: public here too)
+    FRAME_PERIOD_S,
+    Dataset,
+    Frame,
+    Sequence,
+    resolve_split,
+    rows_by_frame,
+)
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.kitti import (
     Calibration,
@@ -325,21 +333,67 @@ def _format_ids(ids: tuple[int, ...]) -> str:
     return ", ".join(str(i) for i in ids)
 
 
+@dataclass(frozen=True)
+class DatasetReader:
+    """One dataset layout ssda reads: ``name`` (the dataset's ``kind``), ``recognises(root)``
+    says whether a folder is in it, ``open(root, sweeps)`` opens one (a :class:`Dataset`);
+    ``multi_sweep``: whether its frames can aggregate several LiDAR sweeps."""
+
+    name: str
+    recognises: Callable[[Path], bool]
+    open: Callable[[Path, int], Dataset]
+    multi_sweep: bool = False
+
+
+READERS: list[DatasetReader] = []  # tried in order; the first that recognises a folder opens it
+
+
+def register_reader(reader: DatasetReader, first: bool = False) -> DatasetReader:
+    """Add a dataset layout to :func:`open_dataset` (``first``: tried before the built-in ones)."""
+    if any(r.name == reader.name for r in READERS):
+        raise ValueError(f"a dataset reader named {reader.name!r} is registered already")
+    READERS.insert(0 if first else len(READERS), reader)
+    return reader
+
+
+def _open_nuscenes(root: Path, sweeps: int):
+    from ssda_core.data.nuscenes import NuScenesDataset
+
+    return NuScenesDataset(root, sweeps=sweeps)
+
+
+def _is_nuscenes(root: Path) -> bool:
+    from ssda_core.data.nuscenes import is_nuscenes
+
+    return is_nuscenes(root)
+
+
+def _open_av2(root: Path, sweeps: int):
+    from ssda_core.data.av2 import Av2Dataset
+
+    return Av2Dataset(root)
+
+
+register_reader(DatasetReader("nuscenes", _is_nuscenes, _open_nuscenes, multi_sweep=True))
+register_reader(DatasetReader("av2", lambda root: (root / "annotations.feather").is_file(), _open_av2))
+# The KITTI tracking layout, also what `simulate` writes: the fallback, which says what it misses.
+register_reader(DatasetReader("kitti", lambda root: True, lambda root, sweeps: KittiTrackingDataset(root)))
+
+
 def open_dataset(path: str | Path, sweeps: int = 1):
-    """Open a dataset folder: the KITTI tracking layout, the Argoverse 2 sample layout, or nuScenes.
+    """Open a dataset folder by the first of :data:`READERS` that recognises it: nuScenes, the
+    Argoverse 2 sample layout, else the KITTI tracking layout (what ``simulate`` writes).
     ``sweeps``: LiDAR sweeps a frame's points aggregate (nuScenes only: its key frame's sweep and
-    the ones before it, as nuScenes detectors take 10; a KITTI or AV2 frame is one sweep)."""
+    the ones before it, as nuScenes detectors take 10; a KITTI or AV2 frame is one sweep).
+
+    Example:
+        >>> [r.name for r in READERS]
+        ['nuscenes', 'av2', 'kitti']
+    """
     path = Path(path)
     if not path.exists():
         raise MissingDataError(path, "dataset folder not found")
-    from ssda_core.data.nuscenes import NuScenesDataset, is_nuscenes
-
-    if is_nuscenes(path):
-        return NuScenesDataset(path, sweeps=sweeps)
-    if sweeps != 1:
+    reader = next(r for r in READERS if r.recognises(path))
+    if sweeps != 1 and not reader.multi_sweep:
         raise ConfigError(f"--sweeps {sweeps}: {path} is not a nuScenes dataset, and its frames are one sweep each")
-    if (path / "annotations.feather").is_file():
-        from ssda_core.data.av2 import Av2Dataset
-
-        return Av2Dataset(path)
-    return KittiTrackingDataset(path)
+    return reader.open(path, sweeps)

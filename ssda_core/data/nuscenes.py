@@ -94,7 +94,7 @@ def reading(path: Path, what: str):
         yield
     except KeyError as e:
         raise DataFormatError(path, f"{what}: missing field {e.args[0]!r}") from None
-    except (TypeError, ValueError, AttributeError, IndexError) as e:
+    except (TypeError, ValueError, AttributeError, IndexError, OverflowError) as e:  # Overflow: an integer past 64 bits
         raise DataFormatError(path, f"{what}: {e}") from None
 
 
@@ -405,7 +405,7 @@ class NuScenesScene:
                 tids.append(instance_ids.setdefault(a["instance_token"], len(instance_ids)))
                 frames.append(i)
                 with reading(t.path("sample_annotation"), str(a["token"])):
-                    npts.append(int(a.get("num_lidar_pts", -1)))
+                    npts.append(int(np.int64(a.get("num_lidar_pts", -1))))  # past 64 bits: one line, not a crash
         if not params:
             return Boxes.empty()
         return Boxes(np.concatenate(params), np.array(names), track_ids=np.array(tids), frames=np.array(frames),

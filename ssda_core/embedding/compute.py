@@ -33,6 +33,7 @@ class ComputePlan:
     device: torch.device
     dtype: torch.dtype
     reason: str
+    asked: str = "auto"  # the device asked for: what a Ray worker plans from on its own machine
 
     @property
     def precision(self) -> str:
@@ -94,12 +95,12 @@ def plan(device: str = "auto", precision: str = "auto") -> ComputePlan:
         raise ConfigError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
     dev = resolve_device(device)
     if precision == "fp32":
-        return ComputePlan(dev, torch.float32, "forced")
+        return ComputePlan(dev, torch.float32, "forced", device)
     if precision == "bf16":
-        return ComputePlan(dev, torch.bfloat16, "forced")
+        return ComputePlan(dev, torch.bfloat16, "forced", device)
     if dev.type == "cuda":
         if torch.cuda.is_bf16_supported():
-            return ComputePlan(dev, torch.bfloat16, "CUDA with bfloat16")
-        return ComputePlan(dev, torch.float32, "CUDA without bfloat16")
+            return ComputePlan(dev, torch.bfloat16, "CUDA with bfloat16", device)
+        return ComputePlan(dev, torch.float32, "CUDA without bfloat16", device)
     dtype, reason = _auto_cpu_dtype()
-    return ComputePlan(dev, dtype, reason)
+    return ComputePlan(dev, dtype, reason, device)

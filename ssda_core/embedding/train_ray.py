@@ -50,12 +50,15 @@ def _worker_loop(cfg: dict) -> None:
 
 
 def train_on_ray(pseudo: str | Path, out: str | Path, config, engine: Engine, resume: bool = False, emb=None,
-                 device: str = "auto", shards: int | None = None, cpus_per_worker: int | None = None) -> list[float]:
+                 compute=None, shards: int | None = None, cpus_per_worker: int | None = None) -> list[float]:
     """Train with ``engine.workers`` Ray Train workers (default 1) on the shards of ``pseudo``;
     checkpoint to ``out`` after every epoch. Returns the mean loss per epoch (over the workers).
     ``pseudo`` and ``out`` must be on storage every node sees. ``shards``: how many the folder
     holds (each worker needs at least one). ``cpus_per_worker``: CPUs (and torch threads) each
-    worker takes; default the local Ray's CPUs shared out (one on a cluster given by address)."""
+    worker takes; default the local Ray's CPUs shared out (one on a cluster given by address).
+    ``compute``: a :class:`~ssda_core.embedding.compute.ComputePlan` (default ``plan()``); each
+    worker plans again from the device it asked for, on its own machine (its GPU, its CPU's
+    bfloat16), since a plan measured here does not hold there."""
     from ssda_core.embedding.model import EmbeddingConfig
 
     workers = engine.workers or 1
@@ -67,6 +70,7 @@ def train_on_ray(pseudo: str | Path, out: str | Path, config, engine: Engine, re
         from ray.train.torch import TorchTrainer
     except ImportError:
         raise ConfigError('--engine ray for train needs Ray Train: pip install -e ".[scale]"') from None
+    device = compute.asked if compute is not None else "auto"
     use_gpu = device == "cuda"
     cpus = cpus_per_worker or (max(1, int(ray.cluster_resources().get("CPU", 1)) // workers) if engine.address is None else 1)
     out = Path(out)

@@ -1,9 +1,25 @@
-"""Whole jobs, one function each: track a dataset into KITTI results (:mod:`.track`), the
-paper's experiment on the built-in world (:mod:`.paper`), the demo's pipeline (:mod:`.demo`).
+"""Whole jobs, one function each, one module per command: simulate (:mod:`.simulate`), track a
+dataset into KITTI or nuScenes results (:mod:`.track`), train the embedding (:mod:`.train`),
+score tracking results (:mod:`.evaluate`), the paper's experiment on the built-in world
+(:mod:`.paper`), the demo's pipeline (:mod:`.demo`).
 Names load on first use (importing one job does not import the others' torch).
 """
 
 from ssda_core import lazy_exports
 
-__all__ = ["PROFILES", "run_paper_experiment", "track_dataset"]
-__getattr__ = lazy_exports(__name__, {"PROFILES": "paper", "run_paper_experiment": "paper", "track_dataset": "track"})
+_WHERE = {
+    "DemoConfig": "demo",
+    "Progress": "demo",
+    "Stage": "demo",
+    "effect_words": "demo",
+    "no_progress": "demo",
+    "run_demo_pipeline": "demo",
+    "evaluate_tracking": "evaluate",
+    "PROFILES": "paper",
+    "run_paper_experiment": "paper",
+    "simulate_dataset": "simulate",
+    "track_dataset": "track",
+    "train_embedding": "train",
+}
+__all__ = list(_WHERE)
+__getattr__ = lazy_exports(__name__, _WHERE)

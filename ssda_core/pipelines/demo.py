@@ -85,12 +85,12 @@ def no_progress(total: int, what: str) -> AbstractContextManager[Callable[[], No
     return nullcontext(lambda *_: None)
 
 
-def run_demo_pipeline(out: str | Path, config: DemoConfig = DemoConfig(), device: str = "auto",
+def run_demo_pipeline(out: str | Path, config: DemoConfig = DemoConfig(), compute=None,
                       stage: Stage = lambda _t: None, progress: Progress = no_progress) -> DemoResult:
     """Everything of the demo but the drawing; writes ``out``/data, pseudo, embedding.pt, the
     association models, tracks_{motion,score,appearance}/ and mot.json."""
     out = Path(out)
-    compute = plan(device)
+    compute = compute or plan()  # a ComputePlan; default what this machine does natively
     start = time.perf_counter()
     stage(f"simulating {config.sequences} sequences x {config.frames} frames (64-beam LiDAR, simulated detector); "
           f"the embedding runs on {compute.describe()}")

@@ -88,7 +88,7 @@ PAPER_TABLE3_CAR = {"motion": 74.5, "motion + score": 74.3, "motion + score + ap
 
 
 def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int | None = None, classes=("Car",),
-                         log: Callable[[str], None] = print, device: str = "auto", overwrite: bool = False,
+                         log: Callable[[str], None] = print, compute=None, overwrite: bool = False,
                          engine: Engine = LOCAL) -> dict:
     """Run a profile into ``out_dir`` (results.md, results.json, data, pseudo-labels,
     checkpoints, tracking results). Built under ``OUT.partial-*`` and renamed at the end
@@ -103,7 +103,7 @@ def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int
     n_seeds = seeds if seeds is not None else p.seeds
     if n_seeds < 1:
         raise ConfigError(f"--seeds must be at least 1, got {n_seeds}")
-    compute = plan(device)
+    compute = compute or plan()  # a ComputePlan; default what this machine does natively
     with output_folder(out_dir, overwrite, "experiment paper") as out:
         return _run(out, p, profile, n_seeds, classes, log, compute, engine)
 

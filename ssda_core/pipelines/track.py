@@ -58,7 +58,7 @@ def _track_one(item, source, config, classes, association_model, embedder, score
                fmt="kitti") -> tuple[str, dict[str, str] | Boxes, list]:
     """One sequence's work (in this process or a Ray task): its results text per class (KITTI)
     or its reported boxes with their written scores (nuScenes), and its association records."""
-    from ssda_core.tracking.tracker import LearnedAssociation
+    from ssda_core.tracking.costs import LearnedAssociation
 
     seq = resolve_sequence(item)
     learned = LearnedAssociation(association_model, embedder) if association_model is not None else None

@@ -29,11 +29,13 @@ class TrainResult:
                 + ", ".join(f"{x:.4f}" for x in self.losses))
 
 
-def train_embedding(pseudo: str | Path, out: str | Path, settings: dict, device: str = "auto", engine: Engine = LOCAL,
+def train_embedding(pseudo: str | Path, out: str | Path, settings: dict, compute=None, engine: Engine = LOCAL,
                     resume: bool = False, progress=None) -> TrainResult:
     """Train the embedding on the pseudo-label folder ``pseudo``; checkpoint to ``out`` after
     every epoch. ``settings``: :class:`~ssda_core.embedding.train.TrainConfig` fields (its
-    ``min_points`` is the pseudo-labels'). ``progress(total, what)``: a context manager yielding
+    ``min_points`` is the pseudo-labels'). ``compute``: a
+    :class:`~ssda_core.embedding.compute.ComputePlan` (default what this machine does natively).
+    ``progress(total, what)``: a context manager yielding
     ``advance(loss)``, called per batch (in this process; Ray Train reports per epoch).
 
     Raises:
@@ -44,13 +46,13 @@ def train_embedding(pseudo: str | Path, out: str | Path, settings: dict, device:
     from ssda_core.embedding.train import TrainConfig, TripletIndex, train
 
     check_output_file(out, [pseudo])
-    compute = plan(device)
+    compute = compute or plan()
     summary, shards = load_pseudo_labels(pseudo)
     cfg = TrainConfig(**{"min_points": summary.get("min_points", 20), **settings})
     if engine.kind == "ray":
         from ssda_core.embedding.train_ray import train_on_ray
 
-        losses = train_on_ray(pseudo, out, cfg, engine, resume=resume, device=device, shards=len(shards))
+        losses = train_on_ray(pseudo, out, cfg, engine, resume=resume, compute=compute, shards=len(shards))
         return TrainResult(Path(out), losses, compute.describe(), engine.workers or 1)
     index = TripletIndex(shards, cfg.min_points, cfg.max_gap, cfg.min_track_length)
     if len(index.anchors) == 0:

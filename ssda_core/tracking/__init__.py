@@ -5,14 +5,21 @@ labels, and the per-frame association records on disk. :func:`track_frames` is t
 stream the commands read (:class:`FrameStep` per frame).
 """
 
-from ssda_core.tracking.covariance import fit_covariances
+from ssda_core.tracking.costs import (
+    COSTS,
+    AssociationCost,
+    LearnedAssociation,
+    MahalanobisCost,
+    cost_by_name,
+    register_cost,
+)
+from ssda_core.tracking.covariance import fit_covariances, write_covariances
 from ssda_core.tracking.records import load_records, save_records
 from ssda_core.tracking.stream import FrameStep, replay_frames, track_frames
 from ssda_core.tracking.tracker import (
     AssociationRecord,
     ClassTrackerConfig,
     FrameOutput,
-    LearnedAssociation,
     Tracker,
     TrackerConfig,
     association_confidence,
@@ -20,7 +27,7 @@ from ssda_core.tracking.tracker import (
     greedy_match,
 )
 
-__all__ = ["fit_covariances", "load_records", "save_records", "FrameStep", "replay_frames", "track_frames", "AssociationRecord",
+__all__ = ["COSTS", "AssociationCost", "MahalanobisCost", "cost_by_name", "register_cost", "fit_covariances", "write_covariances", "load_records", "save_records", "FrameStep", "replay_frames", "track_frames", "AssociationRecord",
            "ClassTrackerConfig", "FrameOutput",
            "LearnedAssociation", "Tracker", "TrackerConfig", "association_confidence", "cumulative_confidence",
            "greedy_match"]

@@ -14,7 +14,8 @@ import numpy as np
 
 from ssda_core.data.base import Frame, frame_detections
 from ssda_core.data.boxes import CLASSES, Boxes
-from ssda_core.tracking.tracker import FrameOutput, LearnedAssociation, Tracker, TrackerConfig
+from ssda_core.tracking.costs import AssociationCost
+from ssda_core.tracking.tracker import FrameOutput, Tracker, TrackerConfig
 
 
 @dataclass(frozen=True)
@@ -39,7 +40,7 @@ class FrameStep:
 
 
 def track_frames(sequence, source: str, config: TrackerConfig | None = None, classes=CLASSES,
-                 min_score: float | None = None, association: LearnedAssociation | None = None) -> Iterator[FrameStep]:
+                 min_score: float | None = None, association: AssociationCost | None = None) -> Iterator[FrameStep]:
     """Track ``sequence`` from its first frame with detections ``source`` ("gt": its truth
     boxes, score 1) of ``classes``: one :class:`FrameStep` per frame, in order.
 
@@ -49,7 +50,8 @@ def track_frames(sequence, source: str, config: TrackerConfig | None = None, cla
         config: the tracker's settings (the shipped defaults when None).
         classes: the classes tracked; other detections are not given to the tracker.
         min_score: detections scored below it are dropped before tracking.
-        association: match on a learned association score instead of the Mahalanobis distance.
+        association: the cost to match on (:mod:`ssda_core.tracking.costs`, e.g. a learned
+            association score); None: the Mahalanobis distance.
 
     Returns:
         An iterator of :class:`FrameStep`.
@@ -67,8 +69,9 @@ def track_frames(sequence, source: str, config: TrackerConfig | None = None, cla
         dets = frame_detections(frame, source, classes)
         if min_score is not None:
             dets = dets.select(dets.scores >= min_score)
-        costs = association.costs(frame, dets, classes) if association is not None else None
-        out = tracker.step(f, float(timestamps[f]), dets, costs)
+        if association is not None:
+            association.prepare(frame, dets)
+        out = tracker.step(f, float(timestamps[f]), dets, association)
         if association is not None:
             association.update(out)
         yield FrameStep(f, float(timestamps[f]), frame, dets, out, source)

@@ -369,14 +369,16 @@ class Tracker:
         self.classes = tuple(classes)
         self.trackers = {c: ClassTracker(c, self.config.for_class(c), i * id_stride) for i, c in enumerate(self.classes)}
 
-    def step(self, frame: int, timestamp: float, detections: Boxes, association_costs: dict | None = None) -> FrameOutput:
-        """Track one frame's detections (all classes mixed; other classes are ignored)."""
+    def step(self, frame: int, timestamp: float, detections: Boxes, cost=None) -> FrameOutput:
+        """Track one frame's detections (all classes mixed; other classes are ignored).
+        ``cost``: an :class:`~ssda_core.tracking.costs.AssociationCost` to match on (None: the
+        Mahalanobis distance); its ``prepare`` and ``update`` are the caller's to call."""
         records, parts, det_index = [], [], []
         for c, tracker in self.trackers.items():
             idx = np.nonzero(detections.class_names == c)[0]
-            cost_fn = association_costs.get(c) if association_costs else None
-            if cost_fn is not None:
-                cost_fn = _bind(cost_fn, detections, idx)
+            cost_fn = None
+            if cost is not None and cost.name != "mahalanobis":
+                cost_fn = _class_cost(cost, detections.select(idx), idx)
             record, (ids, cols, boxes, scores) = tracker.step(
                 frame, timestamp, detections.params[idx], cost_fn, np.nan_to_num(detections.scores[idx], nan=1.0)
             )
@@ -401,47 +403,6 @@ def _empty_record(frame: int, class_name: str) -> AssociationRecord:
                              np.zeros((0, OBS_DIM)), np.zeros((0, OBS_DIM)), e_i, e_i)
 
 
-def _bind(cost_fn, detections: Boxes, idx: np.ndarray):
-    def bound(maha, predicted, track_ids):
-        return cost_fn(maha, predicted, track_ids, detections.select(idx), idx)
-
-    return bound
-
-
-class LearnedAssociation:
-    """Per-frame association costs from an :class:`~ssda_core.embedding.association.AssociationModel`
-    (1 - P(same object)), with each track's last detection embedding for the appearance term."""
-
-    def __init__(self, model, embedder=None):
-        if model.uses_appearance and embedder is None:
-            raise ConfigError("this association model uses appearance: pass --checkpoint")
-        self.model = model
-        self.embedder = embedder if model.uses_appearance else None
-        self.track_emb: dict[int, np.ndarray] = {}
-        self.det_emb: np.ndarray | None = None
-
-    def costs(self, frame, detections: Boxes, classes) -> dict:
-        self.det_emb = self.embedder(frame, detections) if self.embedder is not None and len(detections) else None
-
-        def cost(maha, predicted, track_ids, dets_c, idx):
-            cos = None
-            if self.det_emb is not None:
-                dim = self.det_emb.shape[1]
-                te = np.stack([self.track_emb.get(int(t), np.zeros(dim)) for t in track_ids]) if len(track_ids) else np.zeros((0, dim))
-                cos = te @ self.det_emb[idx].T
-            elif self.embedder is not None:  # a frame without detections: an empty (tracks, 0) matrix
-                cos = np.zeros((len(track_ids), len(idx)))
-            # No threshold on the probability beyond the Mahalanobis gate: on KITTI train, also
-            # requiring P > 0.5 broke tracks (Car IDS 4 -> 929).
-            return self.model.cost(maha, dets_c.scores, cos)
-
-        return dict.fromkeys(classes, cost)
-
-    def update(self, out) -> None:
-        if self.det_emb is None:
-            return
-        for rec in out.records:
-            for row, col in rec.matches:
-                self.track_emb[int(rec.track_ids[row])] = self.det_emb[rec.detection_indices[col]]
-            for tid, col in zip(rec.born, rec.born_detections):
-                self.track_emb[int(tid)] = self.det_emb[rec.detection_indices[col]]
+def _class_cost(cost, detections: Boxes, columns: np.ndarray):
+    """``cost`` for one class's detections, as :meth:`ClassTracker.step` calls it."""
+    return lambda maha, predicted, track_ids: cost.cost(maha, predicted, track_ids, detections, columns)

@@ -173,7 +173,7 @@ def test_bad_engine_options_are_one_line(kitti_root, tmp_path):
         with pytest.raises(ConfigError, match=says):
             Engine(**kwargs)
     r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--out", tmp_path / "o", "--engine", "spark")
-    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "--engine must be local or ray" in r.stderr, r.stderr
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "Invalid value for '--engine': 'spark' is not one of 'local', 'ray'" in r.stderr, r.stderr
     assert not (tmp_path / "o").exists()
 
 

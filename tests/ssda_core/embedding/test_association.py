@@ -50,10 +50,10 @@ def test_an_appearance_model_costs_a_frame_without_detections():
     """A frame with no detection gives the appearance model an empty (tracks, 0) cost matrix
     (it used to build 4 features for a 6-feature model and stop the run)."""
     from ssda_core.data.boxes import Boxes
-    from ssda_core.tracking.tracker import LearnedAssociation
+    from ssda_core.tracking.costs import LearnedAssociation
 
     model = AssociationModel(("m", "a", "d", "log m", "log a", "log d"), np.zeros(6), np.ones(6), np.ones(6), 0.0, True)
     learned = LearnedAssociation(model, embedder=lambda frame, boxes: np.ones((len(boxes), 8)))
     empty = Boxes(np.zeros((0, 7)), np.array([], dtype=str), scores=np.zeros(0))
-    cost = learned.costs(None, empty, ("Car",))["Car"]
-    assert cost(np.zeros((3, 0)), None, np.array([1, 2, 3]), empty, np.zeros(0, np.int64)).shape == (3, 0)
+    learned.prepare(None, empty)
+    assert learned.cost(np.zeros((3, 0)), None, np.array([1, 2, 3]), empty, np.zeros(0, np.int64)).shape == (3, 0)

@@ -10,6 +10,7 @@ import pytest
 import torch
 from conftest import ROOT, synthetic_shard
 
+from ssda_core.embedding.compute import plan
 from ssda_core.embedding.model import EmbeddingConfig
 from ssda_core.embedding.pseudo_labels import load_pseudo_labels
 from ssda_core.embedding.train import TrainConfig, TripletIndex, load_checkpoint, train
@@ -49,7 +50,7 @@ def test_one_worker_trains_plain_trains_weights_and_checkpoints_resume_across_en
     finally:
         torch.set_num_threads(threads)
     first_epoch_seconds = load_checkpoint(tmp_path / "ray.pt")["epoch_seconds"]
-    on_ray = train_on_ray(pseudo, tmp_path / "ray.pt", two, Engine("ray", 1), resume=True, emb=SMALL, device="cpu",
+    on_ray = train_on_ray(pseudo, tmp_path / "ray.pt", two, Engine("ray", 1), resume=True, emb=SMALL, compute=plan("cpu"),
                           shards=len(shards))
     assert on_ray == plain and len(on_ray) == 2
     a, b = load_checkpoint(tmp_path / "plain.pt"), load_checkpoint(tmp_path / "ray.pt")
