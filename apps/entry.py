@@ -39,6 +39,25 @@ def _interrupted(hard: bool = False) -> None:
     sys.exit(code)
 
 
+# Settings whose flag is not their name with dashes.
+FLAG_OF = {"fmt": "--format"}
+
+
+def in_flags(error: SsdaError) -> str:
+    """An error's line as the CLI says it: a :class:`~ssda_core.errors.ConfigError` about a
+    setting (its ``field``, e.g. ``batch_size``) names the flag instead (``--batch-size``).
+
+    Example:
+        >>> from ssda_core.errors import ConfigError
+        >>> in_flags(ConfigError("batch_size must be 1..65,536, got 0", field="batch_size"))
+        '--batch-size must be 1..65,536, got 0'
+    """
+    text, field = str(error), getattr(error, "field", None)
+    if field and text.startswith(field):
+        return FLAG_OF.get(field, "--" + field.replace("_", "-")) + text[len(field):]
+    return text
+
+
 def run(app: typer.Typer) -> None:
     """Run ``app`` and turn bad input into one line + exit 2 (see the module doc)."""
     import signal
@@ -70,7 +89,7 @@ def run(app: typer.Typer) -> None:
     except typer.Abort:
         _interrupted()
     except SsdaError as e:
-        typer.echo(f"error: {e}", err=True)
+        typer.echo(f"error: {in_flags(e)}", err=True)
         sys.exit(2)
     except (EngineError, OutputChangedError) as e:
         typer.echo(f"error: {e}", err=True)

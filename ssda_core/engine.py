@@ -35,11 +35,11 @@ class Engine:
 
     def __post_init__(self):
         if self.kind not in ENGINES:
-            raise ConfigError(f"--engine must be {' or '.join(ENGINES)}, got {self.kind!r}")
+            raise ConfigError(f"engine must be {' or '.join(ENGINES)}, got {self.kind!r}", field="engine")
         if self.workers is not None and self.workers < 1:
-            raise ConfigError(f"--workers must be at least 1, got {self.workers}")
+            raise ConfigError(f"workers must be at least 1, got {self.workers}", field="workers")
         if self.kind == "local" and self.address is not None:
-            raise ConfigError("--address names a Ray cluster: use it with --engine ray")
+            raise ConfigError("address names a Ray cluster: use it with --engine ray", field="address")
 
     def describe(self) -> str:
         if self.kind == "local":
@@ -81,8 +81,8 @@ def sequence_jobs(dataset, split, engine: Engine) -> list:
     if not hasattr(dataset, "sequences"):
         items = list(dataset)
         if engine.kind == "ray" and not all(isinstance(i, SequenceSource) for i in items):
-            raise ConfigError("--engine ray works on a dataset folder or sequence sources (each task opens its own), "
-                              "not on sequences in memory")
+            raise ConfigError("engine ray works on a dataset folder or sequence sources (each task opens its own), "
+                              "not on sequences in memory", field="engine")
         return items
     sequences = dataset.sequences(split)
     if engine.kind == "local":
@@ -102,7 +102,7 @@ def _ray():
     try:
         import ray
     except ImportError:
-        raise ConfigError('--engine ray needs Ray: pip install -e ".[scale]" (make setup installs it)') from None
+        raise ConfigError('engine ray needs Ray: pip install -e ".[scale]" (make setup installs it)', field="engine") from None
     return ray
 
 
@@ -122,12 +122,12 @@ def ensure_ray(engine: Engine):
         try:
             ray.init(**kwargs)
         except ConnectionError as e:
-            raise ConfigError(f"--address {engine.address}: no Ray cluster there ({e})") from None
+            raise ConfigError(f"address {engine.address}: no Ray cluster there ({e})", field="address") from None
         except ValueError as e:
             if "ray[client]" not in str(e):
                 raise
-            raise ConfigError(f"--address {engine.address}: a ray:// address needs Ray's client: pip install "
-                              f"'ray[client]=={ray.__version__}' (or give the cluster's HOST:6379 from a node of it)") from None
+            raise ConfigError(f"address {engine.address}: a ray:// address needs Ray's client: pip install "
+                              f"'ray[client]=={ray.__version__}' (or give the cluster's HOST:6379 from a node of it)", field="address") from None
     return ray
 
 
@@ -145,13 +145,13 @@ def check_reachable(address: str, timeout: float = ADDRESS_TIMEOUT_S) -> None:
         return
     host, _, port = host_port.rpartition(":")
     if not port.isdigit() or not 0 < int(port) < 65536:
-        raise ConfigError(f"--address {address}: expected HOST:PORT, ray://HOST:PORT or auto")
+        raise ConfigError(f"address {address}: expected HOST:PORT, ray://HOST:PORT or auto", field="address")
     try:
         socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
     except TimeoutError:
-        raise ConfigError(f"--address {address}: nothing answered within {timeout:.0f} s") from None
+        raise ConfigError(f"address {address}: nothing answered within {timeout:.0f} s", field="address") from None
     except OSError as e:
-        raise ConfigError(f"--address {address}: no Ray cluster there ({e.strerror or e})") from None
+        raise ConfigError(f"address {address}: no Ray cluster there ({e.strerror or e})", field="address") from None
 
 
 def map_sequences(task: Callable[..., Any], jobs: Sequence[tuple], engine: Engine = LOCAL,

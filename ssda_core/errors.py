@@ -32,7 +32,13 @@ class MissingDataError(SsdaError):
 
 
 class ConfigError(SsdaError):
-    """A parameter or option has an impossible or unknown value."""
+    """A parameter or option has an impossible or unknown value. ``field``: the setting it is
+    about, by its Python name (``batch_size``), when the message starts with it; the library
+    speaks of settings, and the CLI writes the flag there instead (``--batch-size``)."""
+
+    def __init__(self, message: str, field: str | None = None):
+        super().__init__(message)
+        self.field = field
 
 
 def last_error_line(text: str) -> str:

@@ -104,13 +104,24 @@ def test_every_module_and_path_the_docs_and_code_name_exists():
     assert not wrong, "\n".join(wrong)
 
 
+def test_the_library_names_settings_and_the_cli_names_flags():
+    """No ssda_core error message starts with a command-line flag: it names the setting
+    (ConfigError.field) and the CLI writes the flag (apps.entry.in_flags)."""
+    import re
+
+    flagged = [f"{p.relative_to(ROOT)}:{n}" for p in sorted(CORE.rglob("*.py"))
+               for n, line in enumerate(p.read_text().splitlines(), 1)
+               if re.search(r"""(ConfigError|check_range|check_positive_finite|check_seed)\(f?["']--""", line)]
+    assert not flagged, flagged
+
+
 def test_the_docstring_examples_run():
     """Every ``>>>`` example in the library's docstrings runs and prints what it says (kornia's
     practice: the examples are tests)."""
     import doctest
     import importlib
 
-    modules = sorted(p for p in CORE.rglob("*.py") if ">>>" in p.read_text())
+    modules = sorted(p for folder in (CORE, ROOT / "apps") for p in folder.rglob("*.py") if ">>>" in p.read_text())
     assert modules, "no docstring examples found"
     for path in modules:
         name = ".".join(path.relative_to(ROOT).with_suffix("").parts)

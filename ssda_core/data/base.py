@@ -117,7 +117,7 @@ def truth_as_detections(gt: Boxes | None, classes=CLASSES) -> Boxes:
         ConfigError: ``gt`` is None (a dataset without labels).
     """
     if gt is None:
-        raise ConfigError("--detections gt needs ground truth, and this dataset has none")
+        raise ConfigError("detections gt needs ground truth, and this dataset has none", field="detections")
     g = gt.select(np.isin(gt.class_names, classes))
     return Boxes(g.params, g.class_names, scores=np.ones(len(g)), track_ids=g.track_ids, frames=g.frames, bbox2d=g.bbox2d)
 

@@ -395,5 +395,5 @@ def open_dataset(path: str | Path, sweeps: int = 1):
         raise MissingDataError(path, "dataset folder not found")
     reader = next(r for r in READERS if r.recognises(path))
     if sweeps != 1 and not reader.multi_sweep:
-        raise ConfigError(f"--sweeps {sweeps}: {path} is not a nuScenes dataset, and its frames are one sweep each")
+        raise ConfigError(f"sweeps {sweeps}: {path} is not a nuScenes dataset, and its frames are one sweep each", field="sweeps")
     return reader.open(path, sweeps)

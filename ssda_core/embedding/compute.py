@@ -45,9 +45,9 @@ class ComputePlan:
 
 def resolve_device(name: str = "auto") -> torch.device:
     if name not in DEVICES:
-        raise ConfigError(f"--device must be one of {', '.join(DEVICES)}, got {name!r}")
+        raise ConfigError(f"device must be one of {', '.join(DEVICES)}, got {name!r}", field="device")
     if name == "cuda" and not torch.cuda.is_available():
-        raise ConfigError("--device cuda: torch sees no CUDA GPU on this machine (use --device auto or cpu)")
+        raise ConfigError("device cuda: torch sees no CUDA GPU on this machine (use --device auto or cpu)", field="device")
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(name)

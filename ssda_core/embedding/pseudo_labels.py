@@ -70,9 +70,9 @@ SMOOTH_HALF_WINDOW = 3  # frames either side
 def check_options(associations: str, crop_box: str) -> None:
     """Raise ConfigError for an unknown ``associations`` or ``crop_box``."""
     if associations not in ("tracker", "gt"):
-        raise ConfigError(f"--associations must be tracker or gt, got {associations!r}")
+        raise ConfigError(f"associations must be tracker or gt, got {associations!r}", field="associations")
     if crop_box not in CROP_BOXES:
-        raise ConfigError(f"--crop-box must be one of {', '.join(CROP_BOXES)}, got {crop_box!r}")
+        raise ConfigError(f"crop_box must be one of {', '.join(CROP_BOXES)}, got {crop_box!r}", field="crop_box")
 
 
 def resolve_crop_box(crop_box: str, source: str) -> str:

@@ -62,16 +62,16 @@ class TrainConfig:
     freeze_batchnorm: bool = True
 
     def __post_init__(self) -> None:
-        check_range("--epochs", self.epochs, 1, MAX_EPOCHS)
-        check_range("--batch-size", self.batch_size, 1, MAX_BATCH_SIZE)
-        check_positive_finite("--lr", self.lr, 1.0)
+        check_range("epochs", self.epochs, 1, MAX_EPOCHS)
+        check_range("batch_size", self.batch_size, 1, MAX_BATCH_SIZE)
+        check_positive_finite("lr", self.lr, 1.0)
         check_seed(self.seed)
         if self.max_gap < 1:
             raise ConfigError(f"max_gap must be >= 1, got {self.max_gap}")
         if self.batches_per_epoch is not None:
-            check_range("--batches-per-epoch", self.batches_per_epoch, 1, MAX_BATCHES_PER_EPOCH)
+            check_range("batches_per_epoch", self.batches_per_epoch, 1, MAX_BATCHES_PER_EPOCH)
         if self.min_track_length < 1:
-            raise ConfigError(f"--min-track-length must be >= 1, got {self.min_track_length}")
+            raise ConfigError(f"min_track_length must be >= 1, got {self.min_track_length}", field="min_track_length")
 
 
 class TripletIndex:

@@ -63,13 +63,13 @@ def train_on_ray(pseudo: str | Path, out: str | Path, config, engine: Engine, re
 
     workers = engine.workers or 1
     if shards is not None and shards < workers:
-        raise ConfigError(f"--workers {workers}: the pseudo-labels hold {shards} sequence shards, and each worker needs one")
+        raise ConfigError(f"workers {workers}: the pseudo-labels hold {shards} sequence shards, and each worker needs one", field="workers")
     ray = ensure_ray(Engine("ray", None, engine.address))  # a local Ray with every core: a worker may want several
     try:
         from ray.train import FailureConfig, RunConfig, ScalingConfig
         from ray.train.torch import TorchTrainer
     except ImportError:
-        raise ConfigError('--engine ray for train needs Ray Train: pip install -e ".[scale]"') from None
+        raise ConfigError('engine ray for train needs Ray Train: pip install -e ".[scale]"', field="engine") from None
     device = compute.asked if compute is not None else "auto"
     use_gpu = device == "cuda"
     cpus = cpus_per_worker or (max(1, int(ray.cluster_resources().get("CPU", 1)) // workers) if engine.address is None else 1)

@@ -45,8 +45,8 @@ def check_hota_classes(classes) -> tuple[str, ...]:
     for cls in classes:
         match = [c for c in HOTA_CLASSES if c.lower() == cls.lower()]
         if not match:
-            raise ConfigError(f"--metrics hota evaluates {' and '.join(HOTA_CLASSES)} only (as the KITTI benchmark "
-                              f"and TrackEval's KITTI 2D box evaluation do), not {cls}")
+            raise ConfigError(f"metrics hota evaluates {' and '.join(HOTA_CLASSES)} only (as the KITTI benchmark "
+                              f"and TrackEval's KITTI 2D box evaluation do), not {cls}", field="metrics")
         out.append(match[0])
     return tuple(out)
 

@@ -50,7 +50,7 @@ def devkit_split_scenes(eval_set: str) -> list[str]:
         raise SsdaError(f"the nuScenes devkit failed to list its splits: {last_error_line(proc.stderr)}")
     names = json.loads(proc.stdout)
     if names is None:
-        raise ConfigError(f"--split {eval_set!r} is not a split the nuScenes devkit knows (val, train, test, mini_val, mini_train...)")
+        raise ConfigError(f"split {eval_set!r} is not a split the nuScenes devkit knows (val, train, test, mini_val, mini_train...)", field="split")
     return names
 
 

@@ -53,9 +53,9 @@ class DemoConfig:
 
     def __post_init__(self) -> None:
         if self.sequences < 3:
-            raise ConfigError("--sequences must be at least 3 (train, val and test)")
+            raise ConfigError("sequences must be at least 3 (train, val and test)", field="sequences")
         if self.frames < 2:
-            raise ConfigError(f"--frames must be at least 2, got {self.frames}")
+            raise ConfigError(f"frames must be at least 2, got {self.frames}", field="frames")
 
 
 @dataclass

@@ -21,11 +21,11 @@ def evaluate_tracking(dataset, results: Path, split: str | None, protocol: str |
     native = "nuscenes" if dataset.kind == "nuscenes" else "kitti"
     protocol = protocol or native
     if protocol != native:
-        raise ConfigError(f"--protocol {protocol} needs a {protocol} dataset; {dataset.root} is {dataset.kind}")
+        raise ConfigError(f"protocol {protocol} needs a {protocol} dataset; {dataset.root} is {dataset.kind}", field="protocol")
     if protocol == "nuscenes":
         if metrics != "clear" or exact_means or min_iou != 0.25 or classes is not None:
-            raise ConfigError("--metrics, --min-iou, --exact-means and --classes are options of the KITTI protocol (the "
-                              "devkit scores every nuScenes tracking class by its own rules)")
+            raise ConfigError("metrics, --min-iou, --exact-means and --classes are options of the KITTI protocol (the "
+                              "devkit scores every nuScenes tracking class by its own rules)", field="metrics")
         from ssda_core.evaluation.nuscenes_eval import evaluate_nuscenes_tracking, summary_table
         from ssda_core.pipelines.track import NUSCENES_RESULTS
 
@@ -33,10 +33,10 @@ def evaluate_tracking(dataset, results: Path, split: str | None, protocol: str |
         eval_set = split if split not in (None, "val") else ("mini_val" if dataset.version.endswith("mini") else "val")
         return "nuscenes", summary_table(evaluate_nuscenes_tracking(dataset, path, eval_set)), eval_set
     if not 0.0 < min_iou <= 1.0:
-        raise ConfigError(f"--min-iou must be in (0, 1], got {min_iou}")
+        raise ConfigError(f"min_iou must be in (0, 1], got {min_iou}", field="min_iou")
     if metrics == "hota":
         if exact_means or min_iou != 0.25:
-            raise ConfigError("--min-iou and --exact-means are options of --metrics clear (HOTA averages its own 19 thresholds)")
+            raise ConfigError("min_iou and --exact-means are options of --metrics clear (HOTA averages its own 19 thresholds)", field="min_iou")
         from ssda_core.evaluation.hota import HOTA_CLASSES, check_hota_classes, evaluate_hota
 
         return "hota", evaluate_hota(dataset, results, split, check_hota_classes(classes or HOTA_CLASSES)), None

@@ -98,11 +98,11 @@ def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int
     with the same files and so the same numbers; training and the SOT choices (one random
     stream across the test sequences) run in this process."""
     if profile not in PROFILES:
-        raise ConfigError(f"--profile must be one of {', '.join(PROFILES)}, got {profile!r}")
+        raise ConfigError(f"profile must be one of {', '.join(PROFILES)}, got {profile!r}", field="profile")
     p = PROFILES[profile]
     n_seeds = seeds if seeds is not None else p.seeds
     if n_seeds < 1:
-        raise ConfigError(f"--seeds must be at least 1, got {n_seeds}")
+        raise ConfigError(f"seeds must be at least 1, got {n_seeds}", field="seeds")
     compute = compute or plan()  # a ComputePlan; default what this machine does natively
     with output_folder(out_dir, overwrite, "experiment paper") as out:
         return _run(out, p, profile, n_seeds, classes, log, compute, engine)

@@ -141,8 +141,8 @@ def track_dataset(
     if fmt not in RESULTS_FORMATS:
         raise ValueError(f"fmt must be one of {', '.join(RESULTS_FORMATS)}, got {fmt!r}")
     if fmt != native:
-        raise ConfigError(f"--format {fmt}: a {dataset.kind} dataset's results are written as {native} (the format needs "
-                          "the dataset's " + ("calibration" if fmt == "kitti" else "sample tokens and ego poses") + ")")
+        raise ConfigError(f"format {fmt}: a {dataset.kind} dataset's results are written as {native} (the format needs "
+                          "the dataset's " + ("calibration" if fmt == "kitti" else "sample tokens and ego poses") + ")", field="format")
     jobs = [(item, source, config, classes, association_model, embedder, scores, min_score,
              on_frame if engine.kind == "local" else None, fmt) for item in sequence_jobs(dataset, split, engine)]
     frames = [item.num_frames for item in dataset.sequences(split)] if on_frame is not None and engine.kind != "local" else None

@@ -88,10 +88,10 @@ class SimConfig:
     pedestrian_group_mean: float = 0.65
 
     def __post_init__(self) -> None:
-        check_range("--frames", self.frames, 1, MAX_FRAMES)
+        check_range("frames", self.frames, 1, MAX_FRAMES)
         if self.pedestrian_group_mean < 0:
             raise ConfigError(f"pedestrian_group_mean must not be negative, got {self.pedestrian_group_mean}")
-        check_range("--actors", self.actors, 0, MAX_ACTORS)
+        check_range("actors", self.actors, 0, MAX_ACTORS)
         unknown = [c for c in self.classes if c not in SIM_CLASSES]
         if unknown or not self.classes:
             raise ConfigError(f"unknown class {unknown[0] if unknown else ''!r}; the simulator knows {', '.join(SIM_CLASSES)}")
@@ -1020,7 +1020,7 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
     )
 
     out = Path(out)
-    check_range("--sequences", sequences, 1, MAX_SEQUENCES)
+    check_range("sequences", sequences, 1, MAX_SEQUENCES)
     check_seed(seed)
     with output_folder(out, overwrite, "simulate") as tmp:
         calib_text = Calibration.identity().to_text()

@@ -167,11 +167,15 @@ def test_a_killed_worker_is_retried_and_the_output_is_the_same(ray_local, sim_da
 
 
 def test_bad_engine_options_are_one_line(kitti_root, tmp_path):
-    for kwargs, says in (({"kind": "spark"}, "--engine must be local or ray"),
-                         ({"address": "auto"}, "use it with --engine ray"),
-                         ({"kind": "ray", "workers": 0}, "--workers must be at least 1")):
-        with pytest.raises(ConfigError, match=says):
+    # The library names the setting; the CLI shows its flag (apps.entry.in_flags).
+    from apps.entry import in_flags
+
+    for kwargs, says, field in (({"kind": "spark"}, "^engine must be local or ray", "engine"),
+                                ({"address": "auto"}, "use it with --engine ray", "address"),
+                                ({"kind": "ray", "workers": 0}, "^workers must be at least 1", "workers")):
+        with pytest.raises(ConfigError, match=says) as e:
             Engine(**kwargs)
+        assert e.value.field == field and in_flags(e.value).startswith(f"--{field} ")
     r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--out", tmp_path / "o", "--engine", "spark")
     assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "Invalid value for '--engine': 'spark' is not one of 'local', 'ray'" in r.stderr, r.stderr
     assert not (tmp_path / "o").exists()

@@ -9,7 +9,7 @@ def test_forced_paths_and_bad_names():
     assert plan("cpu", "fp32").dtype == torch.float32
     assert plan("cpu", "bf16").dtype == torch.bfloat16
     assert plan("cpu", "fp32").device.type == "cpu"
-    with pytest.raises(ConfigError, match="--device must be one of"):
+    with pytest.raises(ConfigError, match="^device must be one of"):
         plan("tpu")
     with pytest.raises(ConfigError, match="precision must be one of"):
         plan("cpu", "fp8")

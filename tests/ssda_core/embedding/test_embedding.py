@@ -67,7 +67,7 @@ def test_index_min_track_length_limits_anchors_not_negatives(tmp_path):
         assert set(idx.track[idx.anchors]) == tracks
         # The short track's detections are still negatives of the others' anchors.
         assert all((idx.track[idx.negatives[i]] == 3).sum() == (idx.frame[i] < 2) for i in idx.anchors)
-    with pytest.raises(ConfigError, match="min-track-length"):
+    with pytest.raises(ConfigError, match="^min_track_length"):
         TrainConfig(min_track_length=0)
 
 

@@ -51,7 +51,7 @@ def test_track_crop_boxes_are_the_trackers_updated_boxes():
     np.testing.assert_array_equal(pseudo_label_sequence(seq, "simulated", "tracker", ("Car",))["boxes"], rts["boxes"])
     truth_rows = pseudo_label_sequence(seq, "gt", "tracker", ("Car",))
     np.testing.assert_array_equal(truth_rows["boxes"], pseudo_label_sequence(seq, "gt", "tracker", ("Car",), crop_box="detection")["boxes"])
-    with pytest.raises(ConfigError, match="--crop-box"):
+    with pytest.raises(ConfigError, match="^crop_box"):
         pseudo_label_sequence(seq, "simulated", "tracker", ("Car",), crop_box="truth")
 
 

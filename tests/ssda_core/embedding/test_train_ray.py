@@ -105,5 +105,5 @@ def test_more_workers_than_shards_is_one_line(tmp_path):
     from ssda_core.embedding.train_ray import train_on_ray
 
     pseudo = _pseudo_folder(tmp_path / "pl", shards=1)
-    with pytest.raises(ConfigError, match="--workers 2: the pseudo-labels hold 1 sequence shards"):
+    with pytest.raises(ConfigError, match="^workers 2: the pseudo-labels hold 1 sequence shards"):
         train_on_ray(pseudo, tmp_path / "x.pt", TrainConfig(), Engine("ray", 2), shards=1)

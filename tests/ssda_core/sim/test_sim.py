@@ -174,9 +174,9 @@ def test_interrupted_run_leaves_nothing_under_the_final_name(tmp_path):
 
 
 def test_impossible_parameters():
-    with pytest.raises(ConfigError, match="--frames must be 1..100,000, got 0"):
+    with pytest.raises(ConfigError, match="^frames must be 1..100,000, got 0"):
         SimConfig(frames=0)
-    with pytest.raises(ConfigError, match="--actors must be 0..10,000, got -1"):
+    with pytest.raises(ConfigError, match="^actors must be 0..10,000, got -1"):
         SimConfig(actors=-1)
     with pytest.raises(ConfigError, match="unknown class 'Tram'"):
         SimConfig(classes=("Car", "Tram"))
