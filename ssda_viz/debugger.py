@@ -14,7 +14,7 @@ from typing import Callable
 import numpy as np
 
 from ssda_core.data import CLASSES, FRAME_PERIOD_S, Boxes, point_box_labels
-from ssda_core.evaluation import COUNTED, KIND_NAMES, FrameJudge, FrameJudgement
+from ssda_core.evaluation import COUNTED, KIND_NAMES, MISSED, FrameJudge, FrameJudgement
 from ssda_core.io import give_umask_permissions
 from ssda_core.tracking import TrackerConfig, replay_frames, track_frames
 
@@ -280,6 +280,7 @@ class _FrameLogger:
         self._series_times: list[float] = []
         self._series: dict[str, list[float]] = {"tracks": [], "matches": [], "mean_ac": [], "association_errors": []}
         self._trails: dict[int, deque] = {}  # track id -> its last centres
+        self._shown: set[int] = set()  # the tracks whose entities hold a box now
         self._recent_ac: dict[int, deque] = {}  # track id -> its last 5 ACs
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ssda-logger")
         self._pending = None
@@ -317,7 +318,8 @@ class _FrameLogger:
         f, ts, gt, dets, out = step.index, step.timestamp, step.frame.gt, step.detections, step.output
         out_columns.begin_frame(f, ts)  # also sets this thread's time (Rerun's time is per thread)
         if f == self._start:
-            R.log_error(out_columns, "wrong and missed associations are listed here, frame by frame", level="INFO")
+            R.log_error(out_columns, "association errors (ID switch, object <-> false positive) are listed here, frame by "
+                        "frame; missed matches and false positives carried on have panels of their own", level="INFO")
             # Say what the recording cannot hold, in the recording itself.
             if gt is None:
                 R.log_error(out_columns, NO_TRUTH, level="WARN")
@@ -335,6 +337,11 @@ class _FrameLogger:
             trail = self._trails.setdefault(tid, deque(maxlen=R.TRAIL_FRAMES))
             trail.append(tracks.params[k, :3])
             R.log_track(out_columns, tid, tracks.select([k]), colours[k], np.array(trail))
+        shown = set(map(int, tracks.track_ids))
+        for tid in sorted(self._shown - shown):  # ended (or not reported this frame): off the screen
+            R.log_track_ended(out_columns, tid)
+            self._trails.pop(tid, None)
+        self._shown = shown
 
         # The judgement: one log line per association that is not correct and per missed match.
         kind_of_track = {}
@@ -343,8 +350,14 @@ class _FrameLogger:
                 kind_of_track[int(judged.track[i])] = str(kind)
                 if kind == "correct":
                     continue
-                # A false positive carried on is a detection error, not an association error: logged, not counted.
-                R.log_error(out_columns, judged.describe(i), "INFO" if kind == "fp_to_fp" else "WARN")
+                # Each kind in its own stream: only association errors in the errors panel (a false
+                # positive carried on is the detector's error; a missed match has no wrong link).
+                if kind == "fp_to_fp":
+                    R.log_error(out_columns, judged.describe(i), "INFO", R.PATH_CARRIED_LOG)
+                elif kind == MISSED:
+                    R.log_error(out_columns, judged.describe(i), "WARN", R.PATH_MISSED_LOG)
+                else:
+                    R.log_error(out_columns, judged.describe(i), "WARN")
                 if np.isfinite(judged.confidence[i]):
                     self._incorrect_ac.append(float(judged.confidence[i]))
             ok = (judged.kind == "correct") & np.isfinite(judged.confidence)

@@ -49,7 +49,9 @@ HISTOGRAM_COLOURS = {PATH_AC_FRAME: NEUTRAL_RGB, PATH_AC_CORRECT: CORRECT_RGB, P
 PATH_TRACK = "world/track"  # + /<id>: one track's box over time, + /<id>/trail: its past centres
 PATH_TRACK_SERIES = "track"  # + /<id>/{ac,cac5,judgement}: one track's confidence and judgement over time
 TRAIL_FRAMES = 50  # past centres a trail shows
-PATH_ERROR_LOG = "log/errors"
+PATH_ERROR_LOG = "log/errors"  # association errors only (ID switch, object <-> false positive)
+PATH_MISSED_LOG = "log/missed_matches"  # live tracks left unmatched though their object was detected
+PATH_CARRIED_LOG = "log/carried_false_positives"  # false positives carried on: the detector's errors, not association errors
 PATH_COMPARE = "world/compare"  # sequence --compare: the second tracker's boxes, labelled "B <id>"
 PATH_COMPARE_LOG = "log/compare"  # the frames where the two trackers' association errors differ
 COMPARE_RGB = (255, 150, 40)
@@ -154,10 +156,13 @@ def default_blueprint() -> rrb.Blueprint:
             ),
             # The error log wide enough to read its lines; the renders and hard negatives beside it.
             rrb.Horizontal(
-                rrb.TextLogView(origin=PATH_ERROR_LOG, name="association errors (wrong and missed, frame by frame)"),
+                rrb.TextLogView(origin=PATH_ERROR_LOG, name="association errors (ID switch, object <-> false positive)"),
+                # Not association errors: in their own panels, hidden until asked for.
+                rrb.TextLogView(origin=PATH_MISSED_LOG, name="missed matches", visible=False),
+                rrb.TextLogView(origin=PATH_CARRIED_LOG, name="false positives carried on", visible=False),
                 rrb.Spatial2DView(origin=PATH_RENDER, name="Open3D render (with --render)"),
                 rrb.Spatial3DView(origin=PATH_HARD_NEGATIVES, name="hard negatives: anchor | positive | negative"),
-                column_shares=[3, 1, 1],
+                column_shares=[3, 1, 1, 1, 1],
             ),
             row_shares=[3, 1, 1],
         ),
@@ -358,6 +363,13 @@ def log_track(out: FrameColumns, track_id: int, box: Boxes, color: np.ndarray, t
     out.add(f"{PATH_TRACK}/{track_id}/trail", "strip", (trail, tuple(int(v) for v in np.asarray(color).ravel()[:3])))
 
 
+def log_track_ended(out: FrameColumns, track_id: int) -> None:
+    """A track no longer reported: its box and trail are emptied this frame, so the viewer
+    draws at each frame only the tracks reported in it (issue 30: ended tracks stayed)."""
+    log_boxes(out, f"{PATH_TRACK}/{track_id}", Boxes(np.zeros((0, 7)), np.zeros(0, str)), np.zeros((0, 3), np.uint8), [])
+    out.add(f"{PATH_TRACK}/{track_id}/trail", "strip", (np.zeros((0, 3), np.float32), (0, 0, 0)))
+
+
 def log_track_association(out: FrameColumns, track_id: int, ac: float, cac5: float, judgement: str | None) -> None:
     """A matched track's AC this frame, its CAC over its last 5 associations, and (with truth)
     the judgement of the association (``track/<id>/{ac,cac5,judgement}``)."""
@@ -410,9 +422,9 @@ def log_histogram(out: FrameColumns, path: str, values: np.ndarray, bins: np.nda
     out.add(path, "bars", counts.astype(np.float32))
 
 
-def log_error(out: FrameColumns, text: str, level: str = rr.TextLogLevel.WARN) -> None:
+def log_error(out: FrameColumns, text: str, level: str = rr.TextLogLevel.WARN, path: str = PATH_ERROR_LOG) -> None:
     """A line of the association-error log (``level`` INFO for the opening line)."""
-    out.add(PATH_ERROR_LOG, "text_log", (text, level))
+    out.add(path, "text_log", (text, level))
 
 
 def send_series(rec: rr.RecordingStream, frames: list[int], times: list[float], series: dict[str, list[float]]) -> None:

@@ -33,7 +33,7 @@ def _recorded_counts(path) -> Counter:
     for p in store.schema().entity_paths():
         if p.startswith(f"/{R.PATH_TRACK_SERIES}/") and p.endswith("/judgement"):
             counts.update(t for _, t in _texts(store, p[1:]))
-    counts[MISSED] = sum(KIND_NAMES[MISSED] in t for _, t in _texts(store, R.PATH_ERROR_LOG))
+    counts[MISSED] = sum(KIND_NAMES[MISSED] in t for _, t in _texts(store, R.PATH_MISSED_LOG))
     return counts
 
 
@@ -106,5 +106,7 @@ def test_a_window_of_frames_is_judged_as_the_full_run(tmp_path, kitti_root, kitt
     got = json.loads(out)
     assert got["frames"] == 10
     assert got["judgement"] == {k: counts[k] for k in COUNTED}
-    logged = [(f, t) for f, t in _texts(RrdReader(rrd).store(), R.PATH_ERROR_LOG) if t.startswith("frame ")]
+    store = RrdReader(rrd).store()
+    logged = [(f, t) for path in (R.PATH_ERROR_LOG, R.PATH_MISSED_LOG, R.PATH_CARRIED_LOG)
+              for f, t in _texts(store, path) if t.startswith("frame ")]
     assert sorted(logged) == sorted(lines)

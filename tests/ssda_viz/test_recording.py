@@ -415,13 +415,17 @@ def test_debugger_and_report_judge_every_association_alike(tmp_path):
     library = {k: int((judged.kind == k).sum()) for k in KINDS}
     assert summary.judgement == {**library, "missed": len(missed)}
     assert summary.judgement["fp_to_fp"] > 0 and summary.judgement["correct"] > 0
-    lines = _rows(RrdReader(tmp_path / "j.rrd").store(), R.PATH_ERROR_LOG, "TextLog:text")
-    levels = _rows(RrdReader(tmp_path / "j.rrd").store(), R.PATH_ERROR_LOG, "TextLog:level")
-    texts = [t for _, v in lines for t in v]
-    for kind in ("id_switch", "truth_to_fp", "fp_to_fp"):
+    store = RrdReader(tmp_path / "j.rrd").store()
+    texts = [t for _, v in _rows(store, R.PATH_ERROR_LOG, "TextLog:text") for t in v if t.startswith("frame ")]
+    # The errors panel holds the association errors and nothing else of the judgement.
+    for kind in ("id_switch", "truth_to_fp"):
         assert sum(KIND_NAMES[kind] in t for t in texts) == library[kind], kind
-    carried = [lv for (_, t), (_, lv) in zip(lines, levels) if KIND_NAMES["fp_to_fp"] in t[0]]
-    assert carried and all(lv == ["INFO"] for lv in carried)
+    assert len(texts) == library["id_switch"] + library["truth_to_fp"]
+    carried = [t for _, v in _rows(store, R.PATH_CARRIED_LOG, "TextLog:text") for t in v]
+    assert len(carried) == library["fp_to_fp"] > 0 and all(KIND_NAMES["fp_to_fp"] in t for t in carried)
+    assert all(lv == ["INFO"] for _, lv in _rows(store, R.PATH_CARRIED_LOG, "TextLog:level"))
+    missed_lines = [t for _, v in _rows(store, R.PATH_MISSED_LOG, "TextLog:text") for t in v]
+    assert len(missed_lines) == len(missed)
     # The error count is the association errors: not the missed matches, nor the carried false positives.
     assert summary.errors == library["id_switch"] + library["truth_to_fp"]
 
@@ -439,13 +443,16 @@ def test_each_track_has_its_own_entities(recorded):
             reported.setdefault(int(label.split()[1]), []).append(f)
     assert reported
     for tid, frames in reported.items():
-        boxes = _rows(store, f"{R.PATH_TRACK}/{tid}", "Boxes3D:centers")
+        rows = _rows(store, f"{R.PATH_TRACK}/{tid}", "Boxes3D:centers")
+        boxes = [(f, v) for f, v in rows if v]
         assert [f for f, _ in boxes] == frames, tid
-        trail = _rows(store, f"{R.PATH_TRACK}/{tid}/trail", "LineStrips3D:strips")
+        # Emptied the first frame after each run of frames it is reported in (not drawn while it is not).
+        assert [f for f, v in rows if not v] == [f + 1 for f in frames if f + 1 not in frames and f + 1 < summary.frames], tid
+        trail = [(f, v) for f, v in _rows(store, f"{R.PATH_TRACK}/{tid}/trail", "LineStrips3D:strips") if len(v[0])]
         assert [f for f, _ in trail] == frames
         last = np.asarray(trail[-1][1][0], np.float32)[-1]
         assert np.allclose(last, np.asarray(boxes[-1][1][0], np.float32), atol=1e-4)
-        assert len(trail[-1][1][0]) == min(len(frames), R.TRAIL_FRAMES)
+        assert len(trail[-1][1][0]) <= min(len(frames), R.TRAIL_FRAMES)
     matches = sum(int((np.asarray(v[0]["buffer"], np.float32).reshape(4, *[d["size"] if isinstance(d, dict) else d
                                                                            for d in v[0]["shape"]][1:])[2] > 0).sum())
                   for c in ("Car", "Pedestrian", "Cyclist")
@@ -457,3 +464,34 @@ def test_each_track_has_its_own_entities(recorded):
     assert n_ac == matches > 0 and judged == n_ac
     kinds = [t for p in acs for _, v in _rows(store, p[1:].replace("/ac", "/judgement"), "TextLog:text") for t in v]
     assert kinds.count("correct") == summary.judgement["correct"]
+
+
+def test_the_last_frame_shows_exactly_the_live_tracks(tmp_path, kitti_dataset):
+    """Issue 30: on KITTI val sequence 19, frames 0:200, a track's entity holds a box at frame 199
+    only if the tracker reports it there (ended tracks were drawn to the end: track 33, reported
+    at frame 18 only, was still drawn at 199)."""
+    from ssda_core.tracking import track_frames
+
+    seq = kitti_dataset.sequence("0019")
+    record_sequence(seq, "pointrcnn", tmp_path / "s.rrd", (0, 200))
+    live = next(s for s in track_frames(seq, "pointrcnn") if s.index == 199).output.tracks.track_ids
+    store = RrdReader(tmp_path / "s.rrd").store()
+    paths = [p[1:] for p in store.schema().entity_paths() if p.count("/") == 3 and p.startswith(f"/{R.PATH_TRACK}/")]
+    drawn = set()
+    for path in paths:
+        latest = [v for f, v in _rows(store, path, "Boxes3D:centers") if f <= 199]
+        if latest and latest[-1]:
+            drawn.add(int(path.rsplit("/", 1)[1]))
+    assert len(paths) > 3 * len(live) > 0
+    assert drawn == set(map(int, live))
+
+
+def test_a_results_recording_logs_no_value_where_there_is_none(tmp_path):
+    """Issue 30: with --results there are no matches and no ACs; the series of them are absent
+    (they were 0.0 on every frame), the track counts and association errors are there."""
+    seq = SimulatedSequence(SimConfig(frames=6, actors=6), seed=1)
+    record_sequence(seq, "simulated", tmp_path / "r.rrd", point_stride=16, results=seq.gt)
+    store = RrdReader(tmp_path / "r.rrd").store()
+    values = {n: _rows(store, f"{R.PATH_SERIES}/{n}", "Scalars:scalars") for n in ("tracks", "association_errors", "matches", "mean_ac")}
+    assert len(values["tracks"]) == len(values["association_errors"]) == 6
+    assert values["matches"] == [] and values["mean_ac"] == []
