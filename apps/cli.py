@@ -97,7 +97,7 @@ def sequence(
                                       "full run does in it."),
     out: Path | None = typer.Option(None, help="Recording to write; default ssda_<dataset>_<seq>.rrd."),
     render: Path | None = typer.Option(None, help="Also write headless Open3D PNG renders (and a contact sheet) here."),
-    render_every: int = typer.Option(10, help="Render every N-th frame."),
+    render_every: int = typer.Option(10, help="Render every N-th frame, and every frame with an association error."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace the --render folder whole if it is not empty and an "
                                    "earlier sequence --render made it (refused otherwise, and always for an input or a "
                                    "folder above one); it is built under DIR.partial-* and renamed at the end."),

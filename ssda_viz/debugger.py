@@ -183,13 +183,18 @@ def record_sequence(
             logger.submit(step, points, judged, other, judged_other)
             R.set_time(rec, f, step.timestamp)  # for what this thread logs directly: renders, hard negatives
 
-            if render is not None and (f - start) % render.every == 0:
+            # Every render-every-th frame, and every frame with an association error whatever
+            # render-every says (those go to the PNGs only: the video and the contact sheet keep
+            # their even pace).
+            regular = render is not None and (f - start) % render.every == 0
+            if render is not None and (regular or (judged is not None and judged.errors.any())):
                 image = _render(points, frame.gt, step.detections, step.output.tracks, error_boxes(step, judged), classes,
                                 View(kind=render.view), f"{sequence.name} frame {f}")
                 png = render.directory / f"{sequence.name}_{f:06d}_{render.view}.png"
                 write_png(png, image)
                 summary.renders.append(png)
-                renders.add(image)
+                if regular:
+                    renders.add(image)
                 if render.log_images:
                     R.log_image(rec, f"{R.PATH_RENDER}/{render.view}", image)
 

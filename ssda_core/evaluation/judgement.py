@@ -134,7 +134,8 @@ class FrameJudgement:
     missed match the one it left), confidence (the AC; NaN for a missed match and for a results
     folder's steps), detection (index in the frame's detections; -1 for a results folder's
     steps), track_box (N, 7) the track's predicted box (a results folder: its box now).
-    born (B,) the tracks started this frame and born_object (B,) their truth objects;
+    born (B,) the tracks started this frame, born_object (B,) their truth objects and born_class
+    (B,) their classes;
     detection_truth (D,) the truth object of each of the frame's detections (-1: none).
     """
 

@@ -1,5 +1,7 @@
 """Real headless Open3D renders: PNG size and box-coloured pixels where the boxes are."""
 
+import itertools
+
 import numpy as np
 import pytest
 from PIL import Image
@@ -178,3 +180,20 @@ def test_the_renders_folder_follows_the_output_policy(tmp_path):
     assert "old.png" not in names and "v.mp4" in names and "0000_contact_sheet.png" in names and ".ssda-output.json" in names
     assert len(names) == 5
     assert sorted(p.name for p in tmp_path.iterdir()) == ["renders", "s.rrd"]
+
+
+def test_every_error_frame_is_rendered_whatever_render_every_says(tmp_path, kitti_dataset):
+    """Issue 30: with --render-every 20 on KITTI seq 19 frames 0:60 the renders are frames 0, 20,
+    40 and every frame the judgement finds an association error in (none of them was rendered)."""
+    from ssda_core.evaluation import FrameJudge
+    from ssda_core.tracking import track_frames
+    from ssda_viz.debugger import RenderOptions, record_sequence
+
+    seq = kitti_dataset.sequence("0019")
+    judge = FrameJudge()
+    steps = itertools.takewhile(lambda s: s.index < 60, track_frames(seq, "pointrcnn"))
+    errors = {s.index for s in steps if judge.judge(s).errors.any()}
+    assert errors - {0, 20, 40}
+    summary = record_sequence(seq, "pointrcnn", tmp_path / "r.rrd", (0, 60), render=RenderOptions(tmp_path / "png", 20))
+    rendered = {int(p.name.split("_")[1]) for p in summary.renders}
+    assert rendered == {0, 20, 40} | errors and all(p.is_file() for p in summary.renders)
