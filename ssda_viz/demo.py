@@ -43,7 +43,8 @@ def _run_demo(out: Path, tmp: Path, config: DemoConfig, compute, render_every: i
     start = time.perf_counter()
     r = run_demo_pipeline(tmp, config, compute, stage, progress)
     stage("writing the confidence-vs-correctness report")
-    write_report(tmp / "report.html", render_report("Association confidence vs correctness: the demo's test split", r.judged, r.numbers))
+    write_report(tmp / "report.html", render_report("Association confidence vs correctness: the demo's test split", r.judged, r.numbers,
+                                                    sequence_command=f"ssda-viz sequence {out / 'data'} --detections simulated"))
     stage("recording the last test sequence for the Rerun debugger, with renders, tracked with the appearance model it trained")
     seq = r.dataset.sequence(r.dataset.split_ids("test")[-1])
     # The recording tracks as the demo's appearance arm does: on the association score fitted on

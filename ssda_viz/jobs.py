@@ -4,6 +4,7 @@ options as values, after parsing them; the results as a JSON object and the line
 from __future__ import annotations
 
 import os
+import shlex
 from contextlib import nullcontext
 from pathlib import Path
 
@@ -102,7 +103,8 @@ def report_job(dataset, detections: str, split: str | None, classes, out: Path, 
                              missed=missed, engine=engine)
     numbers = report_numbers(judged, classes, missed)
     title = f"Association confidence vs correctness: {dataset.name}, detections {detections}, split {split or 'all'}"
-    write_report(out, render_report(title, judged, numbers))
+    command = f"ssda-viz sequence {shlex.quote(str(dataset.root))} --detections {shlex.quote(detections)}"
+    write_report(out, render_report(title, judged, numbers, sequence_command=command))
     return numbers
 
 

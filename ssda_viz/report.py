@@ -79,7 +79,28 @@ def _fmt(v) -> str:
     return f"{v:.3f}" if isinstance(v, float) else str(v)
 
 
-def render_report(title: str, judged: dict[int, Judged], numbers: dict, worst: int = 15) -> str:
+def confident_errors(wrong: Judged, worst: int = 15, per_sequence: int = 3) -> np.ndarray:
+    """Rows of ``wrong`` to show as the most confident association errors: by descending
+    confidence, at most one per track and ``per_sequence`` per sequence, so that the table shows
+    different cases rather than one sequence's ties at AC 1.000."""
+    shown, tracks, per_seq = [], set(), {}
+    for i in np.argsort(-wrong.confidence, kind="stable"):
+        key, seq = (str(wrong.sequence[i]), int(wrong.track[i])), str(wrong.sequence[i])
+        if key in tracks or per_seq.get(seq, 0) >= per_sequence:
+            continue
+        shown.append(int(i))
+        tracks.add(key)
+        per_seq[seq] = per_seq.get(seq, 0) + 1
+        if len(shown) == worst:
+            break
+    return np.array(shown, np.int64)
+
+
+def render_report(title: str, judged: dict[int, Judged], numbers: dict, worst: int = 15,
+                  sequence_command: str = "ssda-viz sequence DATASET --detections SOURCE") -> str:
+    """The page. ``sequence_command``: the start of the command that opens a row's frames in
+    the debugger (e.g. ``ssda-viz sequence ../data --detections pointrcnn``); each row adds its
+    ``--seq`` and ``--frames``."""
     """The HTML page (a string)."""
     ac = judged[1]
     classes = [c for c in numbers["ac"] if c != "all"]
@@ -139,7 +160,7 @@ def render_report(title: str, judged: dict[int, Judged], numbers: dict, worst: i
         out.append(_reliability_svg(f"reliability-{cls}", f"AC reliability, {cls}", numbers["ac"][cls]["reliability"]))
     out.append("</div>")
     wrong = ac.select(np.isin(ac.kind, ERROR_KINDS))
-    order = np.argsort(-wrong.confidence, kind="stable")[:worst]
+    order = confident_errors(wrong, worst)
     out.append(f"<h2>Most confident association errors ({_name('id_switch')}, {_name('truth_to_fp')})</h2><table><tr><th>AC</th>"
                "<th>kind</th><th>class</th><th>sequence</th><th>frame</th>"
                "<th>track</th><th>object before</th><th>object after</th><th>where to look</th></tr>")
@@ -147,7 +168,9 @@ def render_report(title: str, judged: dict[int, Judged], numbers: dict, worst: i
         out.append(f"<tr><td>{wrong.confidence[i]:.3f}</td><td>{_name(wrong.kind[i])}</td><td>{wrong.class_name[i]}</td>"
                    f"<td>{wrong.sequence[i]}</td><td>{wrong.frame[i]}</td>"
                    f"<td>{wrong.track[i]}</td><td>{wrong.object_before[i]}</td><td>{wrong.object_after[i]}</td>"
-                   f"<td>ssda-viz sequence ... --seq {wrong.sequence[i]}: /world/errors, /log/errors at frame {wrong.frame[i]}</td></tr>")
+                   f"<td><code>{html.escape(sequence_command)} --seq {html.escape(str(wrong.sequence[i]))} --frames "
+                   f"{max(0, int(wrong.frame[i]) - 10)}:{int(wrong.frame[i]) + 1}</code> (frame {wrong.frame[i]}: "
+                   "/world/errors, /log/errors)</td></tr>")
     out.append("</table></body></html>")
     return "\n".join(out)
 

@@ -72,3 +72,35 @@ def test_report_renders_in_headless_chromium(kitti_report, tmp_path):
     green = (img[..., 1] > 120) & (img[..., 0] < 90) & (img[..., 2] < 120)
     red = (img[..., 0] > 170) & (img[..., 1] < 110) & (img[..., 2] < 100)
     assert green.sum() > 200 and red.sum() > 200  # correct / incorrect bars drawn
+
+
+def test_the_confident_errors_are_different_cases_whose_commands_run(kitti_report, tmp_path):
+    """Issue 30: the table's rows are distinct tracks, at most 3 per sequence (it showed 15 ties
+    at AC 1.000), and each row's command pastes and runs: the first one's recording logs the
+    row's frame in its errors panel."""
+    import html
+    import re
+    import shlex
+
+    from conftest import cli_in_process
+    from rerun.chunk import RrdReader
+
+    from ssda_viz import recording as R
+
+    page = kitti_report[0].read_text()
+    table = page.split("Most confident association errors")[1]
+    rows = re.findall(r"<tr><td>([0-9.]+)</td><td>[^<]*</td><td>\w+</td><td>(\d+)</td><td>(\d+)</td><td>(\d+)</td>", table)
+    commands = [html.unescape(c) for c in re.findall(r"<code>(ssda-viz sequence [^<]*)</code>", table)]
+    assert len(rows) == len(commands) >= 3
+    assert len({(s, t) for _, s, _, t in rows}) == len(rows)
+    assert max(sum(1 for _, s, _, _ in rows if s == seq) for seq in {s for _, s, _, _ in rows}) <= 3
+    args = shlex.split(commands[0])[1:]
+    code, out, err = cli_in_process(*args, "--out", tmp_path / "e.rrd", "--json")
+    assert code == 0, err
+    frame = int(rows[0][2])
+    store = RrdReader(tmp_path / "e.rrd").store()
+    logged = [f for chunk in store.stream().filter(content=f"/{R.PATH_ERROR_LOG}", components="TextLog:text")
+              for f, texts in zip(chunk.to_record_batch().column("frame").to_pylist(),
+                                  chunk.to_record_batch().column("TextLog:text").to_pylist())
+              if any(t.startswith(f"frame {frame} ") for t in texts)]
+    assert logged == [frame]
