@@ -324,7 +324,9 @@ class _FrameLogger:
         out_columns.begin_frame(f, ts)  # also sets this thread's time (Rerun's time is per thread)
         if f == self._start:
             R.log_error(out_columns, "association errors (ID switch, object <-> false positive) are listed here, frame by "
-                        "frame; missed matches and false positives carried on have panels of their own", level="INFO")
+                        "frame; missed matches and false positives carried on have panels of their own. Track ids: each "
+                        "class counts from its own million (the first class 0.., the second 1000000.., the third "
+                        "2000000..)", level="INFO")
             # Say what the recording cannot hold, in the recording itself.
             if gt is None:
                 R.log_error(out_columns, NO_TRUTH, level="WARN")
