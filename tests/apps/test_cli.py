@@ -417,7 +417,8 @@ def test_sequence_records_any_trackers_results_judged(tmp_path, kitti_root):
     store = RrdReader(tmp_path / "ab.rrd").store()
     tid = int(rows.track_ids[0])
     boxes = [c for c in store.stream().filter(content=f"/world/track/{tid}", components="Boxes3D:centers")]
-    assert sum(c.num_rows for c in boxes) == int((rows.track_ids == tid).sum())
+    drawn = sum(1 for c in boxes for v in c.to_record_batch().column("Boxes3D:centers").to_pylist() if v)
+    assert drawn == int((rows.track_ids == tid).sum())  # (and emptied the frame after it ends)
     r = run_cli("sequence", kitti_root, "--seq", "1", "--results", ref, "--association", tmp_path / "a.json")
     assert r.returncode == 2 and "--results records a results folder" in r.stderr
     r = run_cli("sequence", kitti_root, "--seq", "1", "--results", tmp_path / "none")

@@ -1,6 +1,7 @@
 """Real headless Open3D renders: PNG size and box-coloured pixels where the boxes are."""
 
 import itertools
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -140,12 +141,22 @@ def test_sequence_writes_the_renders_as_a_video(tmp_path):
                 "--video", tmp_path / "v.mp4", "--out", tmp_path / "s.rrd", "--json")
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout)
-    assert got["video"] == str(tmp_path / "v.mp4") and len(got["renders"]) == 3
+    # The video holds every 3rd frame's render; a frame with an association error gets a PNG too.
+    regular = [p for p in got["renders"] if int(Path(p).name.split("_")[1]) % 3 == 0]
+    assert got["video"] == str(tmp_path / "v.mp4") and len(regular) == 3
+    from rerun.chunk import RrdReader
+
+    from ssda_viz.recording import PATH_ERROR_LOG
+
+    errors = {f for c in RrdReader(tmp_path / "s.rrd").store().stream().filter(content=f"/{PATH_ERROR_LOG}", components="TextLog:text")
+              for f, texts in zip(c.to_record_batch().column("frame").to_pylist(), c.to_record_batch().column("TextLog:text").to_pylist())
+              if any(t.startswith("frame ") for t in texts)}
+    assert {int(Path(p).name.split("_")[1]) for p in got["renders"]} == {0, 3, 6} | errors
     frames = [np.asarray(f) for f in imageio.get_reader(tmp_path / "v.mp4", format="FFMPEG")]
     assert len(frames) == 3
     from ssda_viz.recording import INCORRECT_RGB
 
-    for frame, png in zip(frames, got["renders"]):
+    for frame, png in zip(frames, regular):
         image = np.asarray(Image.open(png).convert("RGB")).astype(int)
         assert frame.shape == image.shape and np.abs(frame.astype(int) - image).mean() < 6
         # The legend's fourth row: the association errors, in the judgement's red.
@@ -178,7 +189,9 @@ def test_the_renders_folder_follows_the_output_policy(tmp_path):
     assert r.returncode == 0, r.stderr
     names = sorted(p.name for p in renders.iterdir())
     assert "old.png" not in names and "v.mp4" in names and "0000_contact_sheet.png" in names and ".ssda-output.json" in names
-    assert len(names) == 5
+    # Frames 0 and 2 (every 2nd), and any frame with an association error.
+    pngs = [n for n in names if n.endswith("_bev.png")]
+    assert {"0000_000000_bev.png", "0000_000002_bev.png"} <= set(pngs) and len(names) == 3 + len(pngs)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["renders", "s.rrd"]
 
 
