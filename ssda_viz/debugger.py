@@ -180,7 +180,8 @@ def record_sequence(
                     on_frame()
                 continue
             points = frame.points
-            logger.submit(step, points, judged, other, judged_other)
+            errors = error_boxes(step, judged)  # the same red boxes in the recording and the render
+            logger.submit(step, points, judged, errors, other, judged_other)
             R.set_time(rec, f, step.timestamp)  # for what this thread logs directly: renders, hard negatives
 
             # Every render-every-th frame, and every frame with an association error whatever
@@ -188,7 +189,7 @@ def record_sequence(
             # their even pace).
             regular = render is not None and (f - start) % render.every == 0
             if render is not None and (regular or (judged is not None and judged.errors.any())):
-                image = _render(points, frame.gt, step.detections, step.output.tracks, error_boxes(step, judged), classes,
+                image = _render(points, frame.gt, step.detections, step.output.tracks, errors, classes,
                                 View(kind=render.view), f"{sequence.name} frame {f}")
                 png = render.directory / f"{sequence.name}_{f:06d}_{render.view}.png"
                 write_png(png, image)
@@ -291,10 +292,10 @@ class _FrameLogger:
         self._pending = None
         self._points_static_logged = False
 
-    def submit(self, step, points: np.ndarray | None, judged: FrameJudgement | None, compare: Boxes | None = None,
-               judged_compare: FrameJudgement | None = None) -> None:
+    def submit(self, step, points: np.ndarray | None, judged: FrameJudgement | None, errors: Boxes,
+               compare: Boxes | None = None, judged_compare: FrameJudgement | None = None) -> None:
         self._wait()
-        self._pending = self._pool.submit(self._log_frame, step, points, judged, compare, judged_compare)
+        self._pending = self._pool.submit(self._log_frame, step, points, judged, errors, compare, judged_compare)
 
     def __enter__(self) -> "_FrameLogger":
         return self
@@ -317,8 +318,8 @@ class _FrameLogger:
         # The scalar series go in one call each at the end.
         R.send_series(self._rec, self._series_frames, self._series_times, self._series)
 
-    def _log_frame(self, step, points: np.ndarray | None, judged: FrameJudgement | None, compare: Boxes | None,
-                   judged_compare: FrameJudgement | None) -> None:
+    def _log_frame(self, step, points: np.ndarray | None, judged: FrameJudgement | None, errors: Boxes,
+                   compare: Boxes | None, judged_compare: FrameJudgement | None) -> None:
         out_columns, summary = self._columns, self._summary
         f, ts, gt, dets, out = step.index, step.timestamp, step.frame.gt, step.detections, step.output
         out_columns.begin_frame(f, ts)  # also sets this thread's time (Rerun's time is per thread)
@@ -415,7 +416,6 @@ class _FrameLogger:
         R.log_axis_labels(out_columns, f"{R.PATH_ASSOCIATION}/labels", axes)
         predicted = Boxes.concatenate(predicted_parts)
         R.log_boxes(out_columns, R.PATH_PREDICTED, predicted, R.track_colors(predicted.track_ids) // 2 + 60)
-        errors = error_boxes(step, judged)
         R.log_boxes(out_columns, R.PATH_ERRORS, errors, np.tile(np.uint8(R.INCORRECT_RGB), (len(errors), 1)))
 
         R.log_histogram(out_columns, R.PATH_AC_FRAME, np.array(frame_ac))

@@ -16,9 +16,14 @@ from .debugger import RecordSummary, RenderOptions, record_sequence
 from .recording import rerun_command
 
 
+def has_display() -> bool:
+    """Whether a window can open here (X11 or Wayland)."""
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
 def check_record_options(spawn: bool, results, compare, association, covariance, matching) -> None:
     """The combinations of ``sequence``'s options that cannot work, refused before any work."""
-    if spawn and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+    if spawn and not has_display():
         raise ConfigError("--spawn: no display here (DISPLAY is not set); write the file and open it where there is one: "
                           "rerun FILE.rrd")
     if compare is not None and results is None:
@@ -132,7 +137,7 @@ def view_job(sequence, source: str, classes, frames: tuple[int, int], results=No
     from 0) to that PNG and return the line to print instead."""
     from .window import PANEL_WIDTH, SequenceWindow, collect
 
-    if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+    if not has_display():
         raise ConfigError("view needs a display (DISPLAY is not set); on a server: xvfb-run -a ssda-viz view ... "
                           "--screenshot FILE.png, or record it: ssda-viz sequence ...")
     if width <= PANEL_WIDTH + 64 or height < 64:

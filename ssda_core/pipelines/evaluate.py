@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ssda_core.errors import ConfigError
+from ssda_core.pipelines.track import NUSCENES_RESULTS, native_format
 
 
 def evaluate_tracking(dataset, results: Path, split: str | None, protocol: str | None = None, metrics: str = "clear",
@@ -18,7 +19,7 @@ def evaluate_tracking(dataset, results: Path, split: str | None, protocol: str |
     Raises:
         ConfigError: a protocol the dataset cannot be scored by, or options it does not take.
     """
-    native = "nuscenes" if dataset.kind == "nuscenes" else "kitti"
+    native = native_format(dataset)
     protocol = protocol or native
     if protocol != native:
         raise ConfigError(f"protocol {protocol} needs a {protocol} dataset; {dataset.root} is {dataset.kind}", field="protocol")
@@ -27,7 +28,6 @@ def evaluate_tracking(dataset, results: Path, split: str | None, protocol: str |
             raise ConfigError("metrics, --min-iou, --exact-means and --classes are options of the KITTI protocol (the "
                               "devkit scores every nuScenes tracking class by its own rules)", field="metrics")
         from ssda_core.evaluation.nuscenes_eval import evaluate_nuscenes_tracking, summary_table
-        from ssda_core.pipelines.track import NUSCENES_RESULTS
 
         path = results / NUSCENES_RESULTS if results.is_dir() else results
         eval_set = split if split not in (None, "val") else ("mini_val" if dataset.version.endswith("mini") else "val")

@@ -32,6 +32,12 @@ RESULTS_FORMATS: tuple[str, ...] = get_args(ResultsFormat)
 NUSCENES_RESULTS = "tracking_results.json"  # the file a nuScenes-format track run writes under OUT
 
 
+def native_format(dataset) -> ResultsFormat:
+    """The results format a dataset's tracks are written and scored in: nuScenes for a nuScenes
+    dataset (it needs the sample tokens and ego poses), KITTI for the others."""
+    return "nuscenes" if getattr(dataset, "kind", "kitti") == "nuscenes" else "kitti"
+
+
 def tracks_to_kitti(tracks: Boxes, sequence) -> KittiObjects:
     """Reported tracks -> KITTI results rows (camera frame, bottom centre). The 2D box is the
     matched detection's (as AB3DMOT writes it); where a detection has none, the projection of
@@ -136,7 +142,7 @@ def track_dataset(
     Returns the number of reported boxes per class."""
     if scores not in SCORE_MODES:
         raise ValueError(f"scores must be one of {', '.join(SCORE_MODES)}, got {scores!r}")
-    native = "nuscenes" if getattr(dataset, "kind", "kitti") == "nuscenes" else "kitti"
+    native = native_format(dataset)
     fmt = fmt or native
     if fmt not in RESULTS_FORMATS:
         raise ValueError(f"fmt must be one of {', '.join(RESULTS_FORMATS)}, got {fmt!r}")
