@@ -35,6 +35,7 @@ from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.geometry import fold_angle_half_pi
 from ssda_core.errors import ConfigError, DataFormatError
 from ssda_core.tracking import kernels
+from ssda_core.tracking.costs import MahalanobisCost
 
 STATE_DIM = 11
 OBS_DIM = 7
@@ -377,7 +378,8 @@ class Tracker:
         for c, tracker in self.trackers.items():
             idx = np.nonzero(detections.class_names == c)[0]
             cost_fn = None
-            if cost is not None and cost.name != "mahalanobis":
+            # The Mahalanobis distance itself is the default path (no cost callable to call).
+            if cost is not None and not isinstance(cost, MahalanobisCost):
                 cost_fn = _class_cost(cost, detections.select(idx), idx)
             record, (ids, cols, boxes, scores) = tracker.step(
                 frame, timestamp, detections.params[idx], cost_fn, np.nan_to_num(detections.scores[idx], nan=1.0)

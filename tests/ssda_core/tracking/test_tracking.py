@@ -192,3 +192,32 @@ def test_default_config_has_three_classes_and_round_trips(tmp_path):
     path = tmp_path / "c.json"
     path.write_text(json.dumps({"classes": cfg.to_json()}))
     assert TrackerConfig.load(path) == cfg
+
+
+def test_an_association_cost_is_what_the_tracker_matches_on():
+    """The extension point: the registered Mahalanobis cost tracks exactly as the default; a
+    user's cost that puts every pair past the gate leaves no match at all."""
+    from ssda_core.sim.world import SimConfig, SimulatedSequence
+    from ssda_core.tracking import AssociationCost, cost_by_name, track_frames
+
+    class Apart(AssociationCost):
+        name = "apart"  # not registered: a cost need not be to be used
+
+        def cost(self, mahalanobis, predicted, track_ids, detections, columns):
+            return np.full_like(mahalanobis, np.inf)
+
+    class Shifted(AssociationCost):
+        name = "shifted"
+
+        def cost(self, mahalanobis, predicted, track_ids, detections, columns):
+            return mahalanobis + 1e6  # past the gate's value, but the gate is on the distance
+
+    seq = SimulatedSequence(SimConfig(frames=8, actors=6), seed=3)
+    plain = [s.output for s in track_frames(seq, "gt")]
+    named = [s.output for s in track_frames(seq, "gt", association=cost_by_name("mahalanobis"))]
+    apart = [s.output for s in track_frames(seq, "gt", association=Apart())]
+    shifted = [s.output for s in track_frames(seq, "gt", association=Shifted())]
+    matches = lambda outs: sum(len(r.matches) for o in outs for r in o.records)  # noqa: E731
+    assert matches(plain) > 10 and matches(named) == matches(plain) and matches(apart) == 0
+    assert matches(shifted) == matches(plain)
+    assert all(np.array_equal(a.tracks.params, b.tracks.params) for a, b in zip(plain, named))
