@@ -45,17 +45,29 @@ FLAG_OF = {"fmt": "--format"}
 
 def in_flags(error: SsdaError) -> str:
     """An error's line as the CLI says it: a :class:`~ssda_core.errors.ConfigError` about a
-    setting (its ``field``, e.g. ``batch_size``) names the flag instead (``--batch-size``).
+    setting (its ``field``, e.g. ``batch_size``) names the flag instead (``--batch-size``), and
+    so do the other settings it names (``also``: the first whole-word mention of each).
 
     Example:
         >>> from ssda_core.errors import ConfigError
         >>> in_flags(ConfigError("batch_size must be 1..65,536, got 0", field="batch_size"))
         '--batch-size must be 1..65,536, got 0'
+        >>> in_flags(ConfigError("address names a Ray cluster: use it with engine ray", field="address", also=("engine",)))
+        '--address names a Ray cluster: use it with --engine ray'
     """
+    import re
+
     text, field = str(error), getattr(error, "field", None)
     if field and text.startswith(field):
-        return FLAG_OF.get(field, "--" + field.replace("_", "-")) + text[len(field):]
+        text = flag_of(field) + text[len(field):]
+    for name in getattr(error, "also", ()):
+        text = re.sub(rf"(?<![\w-]){re.escape(name)}(?![\w-])", flag_of(name), text, count=1)
     return text
+
+
+def flag_of(setting: str) -> str:
+    """The command-line flag of a library setting: ``min_iou`` -> ``--min-iou``."""
+    return FLAG_OF.get(setting, "--" + setting.replace("_", "-"))
 
 
 def run(app: typer.Typer) -> None:

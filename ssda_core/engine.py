@@ -39,7 +39,7 @@ class Engine:
         if self.workers is not None and self.workers < 1:
             raise ConfigError(f"workers must be at least 1, got {self.workers}", field="workers")
         if self.kind == "local" and self.address is not None:
-            raise ConfigError("address names a Ray cluster: use it with --engine ray", field="address")
+            raise ConfigError("address names a Ray cluster: use it with engine ray", field="address", also=("engine",))
 
     def describe(self) -> str:
         if self.kind == "local":

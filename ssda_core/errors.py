@@ -33,12 +33,14 @@ class MissingDataError(SsdaError):
 
 class ConfigError(SsdaError):
     """A parameter or option has an impossible or unknown value. ``field``: the setting it is
-    about, by its Python name (``batch_size``), when the message starts with it; the library
-    speaks of settings, and the CLI writes the flag there instead (``--batch-size``)."""
+    about, by its Python name (``batch_size``), when the message starts with it; ``also``: other
+    settings the message names (each as a whole word, its first mention). The library speaks of
+    settings, and the CLI writes the flags there instead (``--batch-size``)."""
 
-    def __init__(self, message: str, field: str | None = None):
+    def __init__(self, message: str, field: str | None = None, also: tuple[str, ...] = ()):
         super().__init__(message)
         self.field = field
+        self.also = tuple(also)
 
 
 def last_error_line(text: str) -> str:

@@ -172,9 +172,9 @@ def output_folder(out: str | Path, overwrite: bool = False, command: str = "ssda
         if owner != command:
             said = (f"was made by ssda-viz {owner}, not {command}" if owner is not None
                     else f"was not made by ssda (it has no {MARKER})")
-            raise ConfigError(f"{out}: is not empty and {said}; refusing to replace it: remove it yourself or give another --out")
+            raise ConfigError(f"{out}: is not empty and {said}; refusing to replace it: remove it yourself or give another folder")
         if not (overwrite or replace_own):
-            raise ConfigError(f"{out}: exists and is not empty (use --overwrite to replace it)")
+            raise ConfigError(f"{out}: exists and is not empty (use overwrite to replace it)", also=("overwrite",))
     before = _fingerprint(out)
     tmp = None
     try:

@@ -5,8 +5,8 @@ The simulated detector misses views that the truth boxes of the weakly supervise
 keep: on the quick world's train split the self-supervised pseudo-labels hold 86.6 % of the
 truth views with at least 20 points that the weakly supervised ones hold. Where a track
 misses a frame and then goes on, the object was there: ``pseudo_label_sequence(...,
-fill_gaps=True)`` (library only) adds a row for each such frame, its box interpolated between the detections either side
-(``ssda_core.embedding.pseudo_labels.interpolate_track_gaps``; no labels needed). Most tracks with gaps are
+fill_gaps=True)`` added a row for each such frame, its box interpolated between the detections
+either side (``interpolate_track_gaps``; no labels needed). Most tracks with gaps are
 chains of false positives, so a second variant fills only the tracks whose mean detection
 score is at least 4 (the threshold of studies/investigate_crop_box.py, from the detector
 model, not from val). This prints how many truth views each variant holds and how many filled
@@ -17,6 +17,12 @@ of 32 triplets, lr 1e-3, widths 64-128-256, CAC weighting and hard negatives, Ba
 frozen, anchors from tracks of at least 3), six seeds.
 
     .venv/bin/python studies/investigate_gap_filling.py [--out runs/cropbox-val]   (about 10 minutes)
+
+Not kept, and the gap filling has since left the library (``fill_gaps`` was its only user). The
+study runs on the last commit that has it, c8f5f0e:
+
+    git worktree add ../ssda-c8f5f0e c8f5f0e
+    cd ../ssda-c8f5f0e && "$OLDPWD/.venv/bin/python" studies/investigate_gap_filling.py
 """
 
 from __future__ import annotations

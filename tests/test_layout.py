@@ -3,6 +3,8 @@
 import ast
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 CORE = ROOT / "ssda_core"
 ORDER = ["errors", "check", "io", "data", "engine", "tracking", "sim", "evaluation", "embedding", "pipelines"]
@@ -105,28 +107,70 @@ def test_every_module_and_path_the_docs_and_code_name_exists():
 
 
 def test_the_library_names_settings_and_the_cli_names_flags():
-    """No ssda_core error message starts with a command-line flag: it names the setting
-    (ConfigError.field) and the CLI writes the flag (apps.entry.in_flags)."""
+    """No ssda_core error message names a command-line flag, at its start or anywhere in it: it
+    names the setting (ConfigError.field, .also) and the CLI writes the flag (apps.entry.in_flags)."""
     import re
 
-    flagged = [f"{p.relative_to(ROOT)}:{n}" for p in sorted(CORE.rglob("*.py"))
-               for n, line in enumerate(p.read_text().splitlines(), 1)
-               if re.search(r"""(ConfigError|check_range|check_positive_finite|check_seed)\(f?["']--""", line)]
-    assert not flagged, flagged
+    errors = ("ConfigError", "DataFormatError", "MissingDataError", "EngineError", "check_range",
+              "check_positive_finite", "check_seed")
+    flagged = []
+    for path in sorted(CORE.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Call) and getattr(node.func, "id", getattr(node.func, "attr", None)) in errors:
+                text = "".join(c.value for a in node.args for c in ast.walk(a)
+                               if isinstance(c, ast.Constant) and isinstance(c.value, str))
+                text = re.sub(r"`[^`]*`", "", text)  # a shell command quoted whole, e.g. pip's flags
+                if re.search(r"(^|[\s(\[])--[a-z]", text):
+                    flagged.append(f"{path.relative_to(ROOT)}:{node.lineno}: {text[:80]}")
+    assert not flagged, "\n".join(flagged)
 
 
-def test_the_docstring_examples_run():
+def test_every_public_function_has_args_returns_and_an_example():
+    """kornia's docstring form on each package's public face: a function documents its
+    arguments (Args:), what it returns (Returns: / Yields:, unless it returns None) and shows
+    itself in an Example with ``>>>`` (run by the next test); a class says what it is in its
+    own words (not the dataclass's generated signature, nor an inherited docstring)."""
+    import importlib
+    import inspect
+
+    missing = []
+    for pkg in PUBLIC:
+        module = importlib.import_module(f"ssda_core.{pkg}")
+        for name in module.__all__:
+            obj = getattr(module, name)
+            if inspect.isclass(obj):
+                own = obj.__dict__.get("__doc__") or ""
+                if not own.strip() or own.startswith(f"{name}("):
+                    missing.append(f"{pkg}.{name}: no docstring of its own")
+            elif inspect.isfunction(obj):
+                doc = inspect.getdoc(obj) or ""
+                signature = inspect.signature(obj)
+                needs = ["Example:", ">>>"]
+                if signature.parameters:
+                    needs.append("Args:")
+                if signature.return_annotation not in (None, "None"):
+                    needs.append("Yields:" if "Yields:" in doc else "Returns:")
+                missing += [f"{pkg}.{name}: no {n}" for n in needs if n not in doc]
+    assert not missing, "\n".join(missing)
+
+
+EXAMPLE_MODULES = sorted(".".join(p.relative_to(ROOT).with_suffix("").parts)
+                         for folder in (CORE, ROOT / "apps") for p in folder.rglob("*.py") if ">>>" in p.read_text())
+
+
+def test_there_are_docstring_examples():
+    assert len(EXAMPLE_MODULES) > 20, EXAMPLE_MODULES
+
+
+@pytest.mark.parametrize("name", EXAMPLE_MODULES)
+def test_the_docstring_examples_run(name):
     """Every ``>>>`` example in the library's docstrings runs and prints what it says (kornia's
-    practice: the examples are tests)."""
+    practice: the examples are tests), one module per test so that the workers share them."""
     import doctest
     import importlib
 
-    modules = sorted(p for folder in (CORE, ROOT / "apps") for p in folder.rglob("*.py") if ">>>" in p.read_text())
-    assert modules, "no docstring examples found"
-    for path in modules:
-        name = ".".join(path.relative_to(ROOT).with_suffix("").parts)
-        result = doctest.testmod(importlib.import_module(name), optionflags=doctest.ELLIPSIS)
-        assert result.failed == 0 and result.attempted > 0, (name, result)
+    result = doctest.testmod(importlib.import_module(name), optionflags=doctest.ELLIPSIS)
+    assert result.failed == 0 and result.attempted > 0, (name, result)
 
 
 # The public face of each package, listed on purpose: a name added or dropped is a decision

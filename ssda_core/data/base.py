@@ -42,6 +42,11 @@ class Frame:
 
 
 class Sequence(Protocol):
+    """One sequence of a dataset, as every command reads it: ``name`` ("0019"), ``num_frames``,
+    frames by index (:class:`Frame`, points loaded on demand), ``timestamps`` (F,) in seconds,
+    ``has_points``, the whole sequence's truth boxes ``gt`` (None without labels) and
+    ``detections(source)``, each with a ``frames`` column.
+    """
     name: str
     num_frames: int
 
@@ -79,6 +84,27 @@ class Dataset(Protocol):
 
 
 def resolve_split(split: str | None, splits: dict[str, tuple[int, ...]], ids: tuple[int, ...], where: str) -> tuple[int, ...]:
+    """The sequence ids a split names.
+
+    Args:
+        split: a split's name (one of ``splits``), a comma list of sequence ids ("0,3"), or
+            None / "" for every sequence.
+        splits: the dataset's named splits, name -> sequence ids.
+        ids: every sequence id of the dataset.
+        where: the dataset, for the error message.
+
+    Returns:
+        The ids, in the split's order.
+
+    Raises:
+        ConfigError: an unknown split name, or ids not in the dataset.
+
+    Example:
+        >>> resolve_split("val", {"val": (2,)}, (0, 1, 2), "world")
+        (2,)
+        >>> resolve_split("1,0", {}, (0, 1, 2), "world")
+        (1, 0)
+    """
     if split is None or split == "":
         return ids
     if split in splits:
@@ -123,7 +149,27 @@ def truth_as_detections(gt: Boxes | None, classes=CLASSES) -> Boxes:
 
 
 def frame_detections(frame, source: str, classes=CLASSES) -> Boxes:
-    """A frame's detections of ``source`` (of ``classes``); "gt": its truth boxes, score 1."""
+    """A frame's detections of ``source``, of ``classes`` only.
+
+    Args:
+        frame: a :class:`Frame`.
+        source: one of the dataset's detection sources, or "gt" (the frame's truth boxes as
+            detections of score 1, keeping their track ids).
+        classes: the class names kept.
+
+    Returns:
+        The detections (N boxes).
+
+    Raises:
+        ConfigError: "gt" on a frame without labels.
+
+    Example:
+        >>> from ssda_core.sim import SimConfig, SimulatedSequence
+        >>> frame = SimulatedSequence(SimConfig(frames=2, actors=3))[0]
+        >>> boxes = frame_detections(frame, "gt", classes=("Car",))
+        >>> set(boxes.class_names) <= {"Car"}, bool((boxes.scores == 1).all())
+        (True, True)
+    """
     if source == "gt":
         return truth_as_detections(frame.gt, classes)
     d = frame.detections[source]

@@ -349,7 +349,25 @@ READERS: list[DatasetReader] = []  # tried in order; the first that recognises a
 
 
 def register_reader(reader: DatasetReader, first: bool = False) -> DatasetReader:
-    """Add a dataset layout to :func:`open_dataset` (``first``: tried before the built-in ones)."""
+    """Add a dataset layout that :func:`open_dataset` tries.
+
+    Args:
+        reader: the layout (its ``name`` must be new).
+        first: tried before the built-in layouts (the KITTI fallback recognises every folder, so a
+            reader added last is never reached unless ``first``).
+
+    Returns:
+        ``reader``, so that it can be kept at module level.
+
+    Raises:
+        ValueError: a reader of that name is registered already.
+
+    Example:
+        >>> register_reader(READERS[0])
+        Traceback (most recent call last):
+        ...
+        ValueError: a dataset reader named 'nuscenes' is registered already
+    """
     if any(r.name == reader.name for r in READERS):
         raise ValueError(f"a dataset reader named {reader.name!r} is registered already")
     READERS.insert(0 if first else len(READERS), reader)
@@ -381,12 +399,28 @@ register_reader(DatasetReader("kitti", lambda root: True, lambda root, sweeps: K
 
 
 def open_dataset(path: str | Path, sweeps: int = 1):
-    """Open a dataset folder by the first of :data:`READERS` that recognises it: nuScenes, the
+    """Open a dataset folder with the first of :data:`READERS` that recognises it: nuScenes, the
     Argoverse 2 sample layout, else the KITTI tracking layout (what ``simulate`` writes).
-    ``sweeps``: LiDAR sweeps a frame's points aggregate (nuScenes only: its key frame's sweep and
-    the ones before it, as nuScenes detectors take 10; a KITTI or AV2 frame is one sweep).
+
+    Args:
+        path: the dataset's folder.
+        sweeps: LiDAR sweeps a frame's points aggregate (nuScenes only: its key frame's sweep and
+            the ones before it, as nuScenes detectors take 10; a KITTI or AV2 frame is one sweep).
+
+    Returns:
+        A :class:`~ssda_core.data.base.Dataset`.
+
+    Raises:
+        MissingDataError: the folder does not exist.
+        ConfigError: ``sweeps`` other than 1 for a one-sweep layout.
 
     Example:
+        >>> import tempfile
+        >>> from ssda_core.sim import SimConfig, write_dataset
+        >>> root = write_dataset(tempfile.mkdtemp() + "/world", 2, SimConfig(frames=3, actors=2))
+        >>> dataset = open_dataset(root)
+        >>> dataset.kind, dataset.sequence_ids, dataset.detection_sources
+        ('kitti', (0, 1), ('simulated',))
         >>> [r.name for r in READERS]
         ['nuscenes', 'av2', 'kitti']
     """

@@ -49,11 +49,20 @@ def rotation_z(yaw: np.ndarray) -> np.ndarray:
 
 
 def box_corners(boxes: np.ndarray) -> np.ndarray:
-    """Corners of boxes. (N, 7) -> (N, 8, 3).
+    """The eight corners of each box.
 
-    Order: the four bottom corners counter-clockwise seen from above starting at
-    front-left... precisely (+l/2, +w/2), (-l/2, +w/2), (-l/2, -w/2), (+l/2, -w/2) at z - h/2,
-    then the same four at z + h/2.
+    Args:
+        boxes: (N, 7) boxes (x, y, z, yaw, l, w, h), z at the box's centre.
+
+    Returns:
+        (N, 8, 3) corners: the four bottom ones counter-clockwise seen from above, starting at
+        front-left, (+l/2, +w/2), (-l/2, +w/2), (-l/2, -w/2), (+l/2, -w/2) at z - h/2; then the
+        same four at z + h/2.
+
+    Example:
+        >>> box_corners(np.array([[0, 0, 1, 0, 4, 2, 2]]))[0, [0, 6]]
+        array([[ 2.,  1.,  0.],
+               [-2., -1.,  2.]])
     """
     boxes = np.asarray(boxes, dtype=np.float64).reshape(-1, BOX_DIM)
     sx = np.array([1, -1, -1, 1, 1, -1, -1, 1]) * 0.5
@@ -168,11 +177,25 @@ def _near_boxes(points: np.ndarray, boxes: np.ndarray, radius: np.ndarray, max_c
 
 
 def point_box_labels(points: np.ndarray, boxes: np.ndarray, margin: float = 1.0) -> np.ndarray:
-    """Per point (N, 3+), the index of the last box (M, 7) that contains it, -1 for none: the
-    same membership as :func:`points_in_boxes_index` (boundary included, float64 test) in one
-    compiled pass over the points, each tested only against the boxes registered in its
-    bird's-eye grid cell. For colouring a whole sweep by box, where the lists would be merged
-    anyway."""
+    """The box each point lies in, for colouring a whole sweep by box.
+
+    The same membership as :func:`points_in_boxes_index` (boundary included, float64 test) in
+    one compiled pass over the points, each tested only against the boxes registered in its
+    bird's-eye grid cell.
+
+    Args:
+        points: (N, 3+) points; only x, y, z are read.
+        boxes: (M, 7) boxes.
+        margin: each box's size is scaled by it.
+
+    Returns:
+        (N,) int64: the index of the last box that contains the point, -1 for none.
+
+    Example:
+        >>> boxes = np.array([[0, 0, 0, 0, 2, 2, 2], [0.5, 0, 0, 0, 2, 2, 2]])
+        >>> point_box_labels(np.array([[-0.8, 0, 0], [0.2, 0, 0], [5, 0, 0]]), boxes)
+        array([ 0,  1, -1])
+    """
     points = np.ascontiguousarray(points)
     if points.dtype not in (np.float32, np.float64):
         points = points.astype(np.float64)
@@ -257,11 +280,25 @@ def crop_and_align(
     margin: float = 1.1,
     rng: np.random.Generator | None = None,
 ) -> Crop:
-    """Crop the points inside ``box`` (size scaled by ``margin``), align them to its frame and
-    resample to ``n_points``: without replacement when enough points, otherwise all points tiled
-    plus a random remainder. An empty crop returns ``n_raw == 0`` (check :attr:`Crop.empty`).
+    """The points of one box in the box's own frame, resampled to a fixed count: an embedding's input.
 
-    points (N, 3+), box (7,) -> Crop with points (n_points, C).
+    Args:
+        points: (N, 3+) points (x, y, z, extra channels).
+        box: (7,) the box; its size is scaled by ``margin`` for the crop.
+        n_points: the crop's point count: drawn without replacement when the box holds enough,
+            otherwise all points tiled plus a random remainder.
+        margin: the box's size scale.
+        rng: the resampling's generator (a fixed seed when None).
+
+    Returns:
+        A :class:`Crop` with ``points`` (n_points, C) float32; an empty box gives ``n_raw == 0``
+        (check :attr:`Crop.empty`).
+
+    Example:
+        >>> points = np.array([[10.5, 0, 0], [9.5, 0.2, 0], [30, 0, 0]])
+        >>> crop = crop_and_align(points, np.array([10, 0, 0, np.pi / 2, 4, 2, 2]), n_points=4)
+        >>> crop.n_raw, crop.points.shape, bool(np.abs(crop.points[:, 0]).max() < 0.3)
+        (2, (4, 3), True)
     """
     rng = rng if rng is not None else np.random.default_rng(0)
     points = np.asarray(points)
@@ -281,11 +318,23 @@ def crop_and_align(
 
 
 def iou3d_matrix(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
-    """Exact 3D IoU of rotated boxes: BEV rectangle intersection times height overlap.
+    """Exact 3D IoU of rotated boxes: bird's-eye rectangle intersection times height overlap.
 
-    boxes_a (N, 7), boxes_b (M, 7) -> (N, M) in [0, 1]. Pairs whose bounding circles do
-    not touch, or whose heights do not overlap, are 0 without clipping. Compiled (the same
-    areas as shapely's polygon intersection to rounding: tests/ssda_core/data/test_geometry.py), without the GIL.
+    Pairs whose bounding circles do not touch, or whose heights do not overlap, are 0 without
+    clipping. Compiled (the same areas as shapely's polygon intersection to rounding:
+    tests/ssda_core/data/test_geometry.py), without the GIL.
+
+    Args:
+        boxes_a: (N, 7) boxes.
+        boxes_b: (M, 7) boxes.
+
+    Returns:
+        (N, M) IoU in [0, 1].
+
+    Example:
+        >>> a = np.array([[0, 0, 0, 0, 4, 2, 2]])
+        >>> iou3d_matrix(a, np.array([[0, 0, 0, np.pi, 4, 2, 2], [2, 0, 0, 0, 4, 2, 2]])).round(3)
+        array([[1.   , 0.333]])
     """
     a = np.ascontiguousarray(boxes_a, dtype=np.float64).reshape(-1, BOX_DIM)
     b = np.ascontiguousarray(boxes_b, dtype=np.float64).reshape(-1, BOX_DIM)

@@ -80,7 +80,7 @@ def devkit():
         from pyquaternion import Quaternion
     except ImportError as e:
         raise ConfigError(f"reading nuScenes data needs the nuScenes devkit ({e}): `make setup` installs it, or "
-                          'pip install -e ".[nuscenes]" && pip install --no-deps nuscenes-devkit==1.2.0') from None
+                          '`pip install -e ".[nuscenes]" && pip install --no-deps nuscenes-devkit==1.2.0`') from None
     return SimpleNamespace(NuScenes=NuScenes, Box=Box, LidarPointCloud=LidarPointCloud, Quaternion=Quaternion)
 
 

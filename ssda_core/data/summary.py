@@ -8,15 +8,30 @@ import numpy as np
 
 
 def dataset_summary(dataset, split: str | None = None) -> dict:
-    """Counts over the sequences of ``split`` (all by default).
+    """What a dataset holds (``ssda-viz info``), counted over the sequences of ``split``.
 
-    Keys: ``dataset``, ``kind``, ``sequences`` (count), ``sequence_ids``, ``frames``, ``track_ids``
-    (distinct (sequence, track) pairs), ``classes`` (class -> {"boxes", "track_ids"}),
-    ``other_categories`` (the same for label types outside the dataset's class set, e.g. KITTI's
-    Van or AV2's BOLLARD: kept as the evaluation's ignored classes, never tracked or scored),
-    ``detections`` (source -> class -> count), ``has_points`` (any sequence with point clouds),
-    ``splits`` (name -> sequence ids), ``other_class_folders`` (source -> detection folders of
-    classes the library does not know, which are not read).
+    Args:
+        dataset: a :class:`~ssda_core.data.base.Dataset`.
+        split: a split name or comma list of ids; None for every sequence.
+
+    Returns:
+        A JSON-ready dict with the keys ``dataset``, ``kind``, ``sequences`` (count),
+        ``sequence_ids``, ``frames``, ``track_ids`` (distinct (sequence, track) pairs), ``classes``
+        (class -> {"boxes", "track_ids"}), ``other_categories`` (the same for label types outside
+        the dataset's class set, e.g. KITTI's Van or AV2's BOLLARD: kept as the evaluation's
+        ignored classes, never tracked or scored), ``detections`` (source -> class -> count),
+        ``has_points`` (any sequence with point clouds), ``splits`` (name -> sequence ids),
+        ``other_class_folders`` (source -> detection folders of classes the library does not
+        know, which are not read).
+
+    Example:
+        >>> import tempfile
+        >>> from ssda_core.data import open_dataset
+        >>> from ssda_core.sim import SimConfig, write_dataset
+        >>> root = write_dataset(tempfile.mkdtemp() + "/world", 2, SimConfig(frames=3, actors=2))
+        >>> s = dataset_summary(open_dataset(root), split="val")
+        >>> s["sequences"], s["frames"], s["has_points"], list(s["detections"])
+        (1, 3, True, ['simulated'])
     """
     from ssda_core.data.boxes import CLASSES
 

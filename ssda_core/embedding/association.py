@@ -45,6 +45,10 @@ def features(maha: np.ndarray, det_scores: np.ndarray, cosine: np.ndarray | None
 
 @dataclass(frozen=True)
 class AssociationModel:
+    """The logistic association score :func:`fit_association` fits: feature ``names``, their
+    standardisation (``mean``, ``std``), ``weights``, ``bias``, and whether it uses the
+    embeddings' cosine (``uses_appearance``).
+    """
     names: tuple[str, ...]
     mean: np.ndarray
     std: np.ndarray
@@ -136,6 +140,35 @@ def collect_pairs(sequences, source: str, config: TrackerConfig | None = None, c
 
 
 def fit_association(sequences, source: str, config=None, classes=CLASSES, embedder=None) -> tuple[AssociationModel, dict]:
+    """Fit the logistic association score (the paper's use of the embedding in tracking): the
+    probability that a track and a detection are the same object, from their Mahalanobis
+    distance, the detection's score and, with an ``embedder``, the cosine of their embeddings.
+
+    Pairs are every (live track, detection) of the tracker's frames, labelled by whether both
+    are the same truth object.
+
+    Args:
+        sequences: labelled sequences (the fit's split: train).
+        source: the detection source tracked.
+        config: the tracker's settings (the shipped defaults when None).
+        classes: the classes whose pairs are fitted.
+        embedder: ``embedder(frame, boxes) -> (N, E)`` normalised embeddings
+            (:func:`crop_embedder`); None fits on motion and score alone.
+
+    Returns:
+        The :class:`AssociationModel`, and what it was fitted on (``pairs``, ``positive``,
+        ``train_accuracy``).
+
+    Raises:
+        ConfigError: the pairs are all of one kind.
+
+    Example:
+        >>> from ssda_core.sim import SimConfig, SimulatedSequence
+        >>> seq = SimulatedSequence(SimConfig(frames=8, actors=6, classes=("Car",)))
+        >>> model, info = fit_association([seq], "simulated", classes=("Car",))
+        >>> model.names, model.uses_appearance, info["positive"] > 0
+        (('m', 'd', 'log m', 'log d'), False, True)
+    """
     x, y = collect_pairs(sequences, source, config, classes, embedder)
     if y.min() == y.max():
         raise ConfigError("the labelled pairs are all of one kind; a logistic regression needs both")
@@ -147,13 +180,51 @@ def fit_association(sequences, source: str, config=None, classes=CLASSES, embedd
 
 
 def save_model(path: str | Path, model: AssociationModel, info: dict) -> None:
+    """Write a fitted association model as JSON (atomically), with what it was fitted on; what
+    ``track --association`` reads.
+
+    Args:
+        path: the JSON file.
+        model: the fitted model.
+        info: what :func:`fit_association` returned beside it (and anything else worth keeping).
+
+    Example:
+        >>> import json, tempfile
+        >>> from ssda_core.sim import SimConfig, SimulatedSequence
+        >>> model, info = fit_association([SimulatedSequence(SimConfig(frames=8, actors=6))], "simulated")
+        >>> path = tempfile.mkdtemp() + "/association.json"
+        >>> save_model(path, model, info)
+        >>> sorted(json.load(open(path))["fit"])
+        ['pairs', 'positive', 'train_accuracy']
+    """
     write_text_atomic(path, json.dumps({**model.to_json(), "fit": info}, indent=1) + "\n")
 
 
 def crop_embedder(model, n_points: int = 150, compute=None):
-    """embedder(frame, boxes) for :func:`collect_pairs` and tracking: normalised embeddings of
-    the boxes' aligned crops, through :class:`FastEmbedding` on ``compute`` (a
-    :class:`ssda_core.embedding.compute.ComputePlan`; default what this machine does natively)."""
+    """An embedder for :func:`fit_association` and tracking with appearance: the normalised
+    embeddings of boxes' aligned crops.
+
+    Args:
+        model: a :class:`~ssda_core.embedding.model.PointNetEmbedding`.
+        n_points: points per crop.
+        compute: a :class:`~ssda_core.embedding.compute.ComputePlan` (default what this
+            machine does natively).
+
+    Returns:
+        ``embed(frame, boxes) -> (N, E)`` float64 unit vectors, through
+        :class:`~ssda_core.embedding.model.FastEmbedding`.
+
+    Example:
+        >>> import torch
+        >>> from ssda_core.embedding import PointNetEmbedding, plan
+        >>> from ssda_core.sim import SimConfig, SimulatedSequence
+        >>> frame = SimulatedSequence(SimConfig(frames=1, actors=3))[0]
+        >>> _ = torch.manual_seed(0)
+        >>> embed = crop_embedder(PointNetEmbedding().eval(), compute=plan("cpu", "fp32"))
+        >>> e = embed(frame, frame.gt)
+        >>> e.shape == (len(frame.gt), 1024), bool(np.allclose(np.linalg.norm(e, axis=1), 1))
+        (True, True)
+    """
     from ssda_core.data.geometry import crop_and_align
     from ssda_core.embedding.model import FastEmbedding
 

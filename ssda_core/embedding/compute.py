@@ -47,7 +47,7 @@ def resolve_device(name: str = "auto") -> torch.device:
     if name not in DEVICES:
         raise ConfigError(f"device must be one of {', '.join(DEVICES)}, got {name!r}", field="device")
     if name == "cuda" and not torch.cuda.is_available():
-        raise ConfigError("device cuda: torch sees no CUDA GPU on this machine (use --device auto or cpu)", field="device")
+        raise ConfigError("device cuda: torch sees no CUDA GPU on this machine (device auto or cpu runs without one)", field="device")
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     return torch.device(name)
@@ -89,8 +89,25 @@ def _auto_cpu_dtype() -> tuple[torch.dtype, str]:
 
 
 def plan(device: str = "auto", precision: str = "auto") -> ComputePlan:
-    """The device and matmul dtype to run the embedding with. ``precision`` forces a path
-    (tests force each one); ``auto`` picks what is native and measured faster."""
+    """The device and matmul precision to run the embedding with, and why.
+
+    Args:
+        device: "auto" (CUDA when present, else the CPU), "cpu" or "cuda".
+        precision: "auto" picks bfloat16 only where it is native and measured faster than
+            float32 on this machine (a short probe); "fp32" / "bf16" force a path (tests force
+            each one).
+
+    Returns:
+        A :class:`ComputePlan`.
+
+    Raises:
+        ConfigError: an unknown precision, or a device this machine lacks.
+
+    Example:
+        >>> p = plan("cpu", "fp32")
+        >>> p.device.type, p.dtype, p.reason
+        ('cpu', torch.float32, 'forced')
+    """
     if precision not in PRECISIONS:
         raise ConfigError(f"precision must be one of {', '.join(PRECISIONS)}, got {precision!r}")
     dev = resolve_device(device)

@@ -23,6 +23,10 @@ from ssda_core.embedding.compute import ComputePlan, plan
 
 @dataclass(frozen=True)
 class EmbeddingConfig:
+    """The PointNet's shape: ``in_channels`` per point (3: x, y, z), the shared MLP's ``widths``
+    (the last is the embedding's size; the paper's 1024), and whether a learned 3 x 3 input
+    transform aligns the crop first.
+    """
     in_channels: int = 3
     widths: tuple[int, ...] = (64, 128, 1024)
     input_transform: bool = True
@@ -61,6 +65,16 @@ class InputTransform(nn.Module):
 
 
 class PointNetEmbedding(nn.Module):
+    """The PointNet embedding of a box's aligned crop (the paper's network): an optional input
+    transform, a shared per-point MLP, max pooling. ``forward`` (B, N, C) -> (B, D); normalise
+    for cosines.
+
+    Example:
+        >>> _ = torch.manual_seed(0)
+        >>> net = PointNetEmbedding(EmbeddingConfig(widths=(16, 32))).eval()
+        >>> net(torch.zeros(2, 150, 3)).shape, net.dim
+        (torch.Size([2, 32]), 32)
+    """
     def __init__(self, config: EmbeddingConfig = EmbeddingConfig()):
         super().__init__()
         self.config = config
@@ -81,7 +95,26 @@ class PointNetEmbedding(nn.Module):
 
 
 def triplet_loss(anchor: torch.Tensor, positive: torch.Tensor, negative: torch.Tensor, weight: torch.Tensor, margin: float = 0.2) -> torch.Tensor:
-    """Mean over the batch of ``weight * max(cos(a, n) - cos(a, p) + margin, 0)``."""
+    """The paper's weighted cosine triplet loss: the batch mean of
+    ``weight * max(cos(a, n) - cos(a, p) + margin, 0)``.
+
+    Args:
+        anchor: (B, E) anchor embeddings.
+        positive: (B, E) embeddings of the same track.
+        negative: (B, E) embeddings of other objects (hard negatives: the same frame's).
+        weight: (B,) each triplet's weight (its CAC with uncertainty weighting, else 1).
+        margin: the cosine margin.
+
+    Returns:
+        The scalar loss.
+
+    Example:
+        >>> a = torch.tensor([[1.0, 0.0], [1.0, 0.0]])
+        >>> p = torch.tensor([[1.0, 0.0], [0.0, 1.0]])
+        >>> n = torch.tensor([[0.0, 1.0], [1.0, 0.0]])
+        >>> triplet_loss(a, p, n, torch.tensor([1.0, 0.5]))  # (0 + 0.5 * 1.2) / 2
+        tensor(0.3000)
+    """
     pos = F.cosine_similarity(anchor, positive, dim=1)
     neg = F.cosine_similarity(anchor, negative, dim=1)
     return (weight * torch.clamp(neg - pos + margin, min=0.0)).mean()

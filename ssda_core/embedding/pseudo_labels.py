@@ -6,8 +6,7 @@ training) and ``SSSS.meta.npz``: ``track`` (N,) track ids, ``frame`` (N,), ``cla
 ``ac`` (N,) the AC of the association that joined this detection to its track (1 for the
 track's first detection), ``n_raw`` (N,) raw points inside the enlarged box, ``boxes`` (N, 7)
 the box each crop is aligned to, ``truth`` (N,) the truth object of each detection where labels exist (-1 otherwise; for
-analysis only, never for training), ``score`` (N,) the detector's score (1 for truth boxes),
-``interpolated`` (N,) whether the row fills a track's gap (see ``fill_gaps`` below).
+analysis only, never for training), ``score`` (N,) the detector's score (1 for truth boxes).
 
 ``min_score`` keeps only the detections the detector scores at least that high, before
 tracking: the operating point of the detector, known without labels.
@@ -20,7 +19,7 @@ its detection; a detection flipped by 180 degrees stays flipped, as the tracker 
 track to the measurement's heading before the update), ``"detection"`` the detector's box,
 ``"smoothed"`` the detections' boxes fitted by a line over 3 frames either side
 (:func:`smooth_track_boxes`), and ``"auto"`` (the default) ``"rts"`` for a detector's boxes
-and ``"detection"`` for truth boxes, which are exact. With ``--associations gt`` there is no
+and ``"detection"`` for truth boxes, which are exact. With ``associations="gt"`` there is no
 tracker and every kind is the detection. On the simulated val split, for the self-supervised
 embedding: "track" beat "detection" on each of three seeds, by 0.3-1.2 points
 (``studies/investigate_crop_box.py``); "smoothed" did not beat "track" over six seeds
@@ -28,10 +27,9 @@ embedding: "track" beat "detection" on each of three seeds, by 0.3-1.2 points
 ``studies/investigate_rts.py``). Smoothing the truth boxes of the weakly supervised regime
 only moved them off the truth (1.1 points lower, within the spread).
 
-``fill_gaps`` (library only) adds a row for each frame a track coasted through, its box
-interpolated (:func:`interpolate_track_gaps`; ``interpolated`` (N,) marks these rows, whose
-``score`` is NaN). On the simulated val split it lowered the self-supervised accuracy
-(``studies/investigate_gap_filling.py``), so it is off by default.
+Rows for the frames a track coasted through, their boxes interpolated, were tried and
+removed: on the simulated val split they lowered the self-supervised accuracy
+(``studies/investigate_gap_filling.py``, docs/investigations.md).
 """
 
 from __future__ import annotations
@@ -46,7 +44,6 @@ from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.geometry import crop_and_align, fold_angle_half_pi, wrap_angle
 from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
 from ssda_core.evaluation.judgement import assign_to_truth
-from ssda_core.evaluation.kitti_mot import track_mean_score
 from ssda_core.io import (
     atomic_path,
     check_input_file,
@@ -158,45 +155,6 @@ def rts_smooth_track_boxes(track: np.ndarray, frame: np.ndarray, class_name: np.
     return out
 
 
-def interpolate_track_gaps(track: np.ndarray, frame: np.ndarray, boxes: np.ndarray, ac: np.ndarray,
-                           tracks: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """Rows for the frames a track coasted through (no detection between two of its
-    detections): each box interpolated linearly in time between the detections either side
-    (the heading turned by the shorter way, a 180-degree twin being the same box).
-
-    The gap exists only because the detection after it joined the track, so the first filled
-    row of a gap carries that association's AC and the detection after the gap then carries 1:
-    the CAC of any pair reaching into or across the gap counts that AC once.
-
-    track (N,), frame (N,), boxes (N, 7), ac (N,) -> {"track" (M,), "frame" (M,), "boxes" (M, 7),
-    "ac" (M,), "source" (M,) the row of the detection after each gap}; ``ac`` is updated in place.
-    ``tracks``: fill only these track ids (all when None).
-    """
-    new = {"track": [], "frame": [], "boxes": [], "ac": [], "source": []}
-    for t in np.unique(track) if tracks is None else np.intersect1d(np.unique(track), tracks):
-        rows = np.nonzero(track == t)[0]
-        rows = rows[np.argsort(frame[rows], kind="stable")]
-        for before, after in zip(rows[:-1], rows[1:]):
-            span = int(frame[after] - frame[before])
-            if span < 2:
-                continue
-            start, end = boxes[before].astype(np.float64), boxes[after].astype(np.float64)
-            turn = fold_angle_half_pi(end[3] - start[3])
-            for step in range(1, span):
-                w = step / span
-                box = start + w * (end - start)
-                box[3] = wrap_angle(start[3] + w * turn)
-                new["track"].append(t)
-                new["frame"].append(frame[before] + step)
-                new["boxes"].append(box)
-                new["ac"].append(ac[after] if step == 1 else 1.0)
-                new["source"].append(after)
-            ac[after] = 1.0
-    return {"track": np.array(new["track"], np.int64), "frame": np.array(new["frame"], np.int64),
-            "boxes": np.array(new["boxes"], np.float64).reshape(-1, 7), "ac": np.array(new["ac"], np.float64),
-            "source": np.array(new["source"], np.int64)}
-
-
 def _frame_detections(frame, source: str, classes, min_score: float | None) -> Boxes:
     dets = frame_detections(frame, source, classes)
     return dets if min_score is None else dets.select(dets.scores >= min_score)
@@ -205,8 +163,7 @@ def _frame_detections(frame, source: str, classes, min_score: float | None) -> B
 def track_rows(sequence, source: str, associations: str, classes=CLASSES, config: TrackerConfig | None = None,
                min_score: float | None = None, updated_boxes: bool = False) -> tuple[dict[str, np.ndarray], dict]:
     """The first pass of :func:`pseudo_label_sequence`: a row per detection joined to a track
-    (``track``, ``frame``, ``class_name``, ``ac``, ``boxes``, ``truth``, ``score``,
-    ``interpolated``; no crops), and the sequence's frames by index. ``updated_boxes``: each
+    (``track``, ``frame``, ``class_name``, ``ac``, ``boxes``, ``truth``, ``score``; no crops), and the sequence's frames by index. ``updated_boxes``: each
     matched row's box is the tracker's after the update."""
     tracked = associations == "tracker"
     cols = {k: [] for k in ("track", "frame", "class_name", "ac", "boxes", "truth", "score")}
@@ -215,8 +172,7 @@ def track_rows(sequence, source: str, associations: str, classes=CLASSES, config
     else:  # the oracle: no tracker, the truth's ids
         steps = ((frame, _frame_detections(frame, source, classes, min_score), None)
                  for frame in map(sequence.__getitem__, range(sequence.num_frames)))
-    # Pass 1, the tracks; pass 2, the crops (smoothing and gap filling need each track whole
-    # first). The frames are kept between the passes: a dataset on disk loads a frame's points
+    # Pass 1, the tracks; pass 2, the crops (smoothing needs each track whole first). The frames are kept between the passes: a dataset on disk loads a frame's points
     # only when it is cropped (an in-memory simulated sequence already holds them).
     frames = {}
     for f, (frame, dets, out) in enumerate(steps):
@@ -250,16 +206,13 @@ def track_rows(sequence, source: str, associations: str, classes=CLASSES, config
         "truth": np.array(cols["truth"], np.int64),
         "score": np.array(cols["score"], np.float64),
     }
-    rows["interpolated"] = np.zeros(len(rows["track"]), bool)
     return rows, frames
 
 
 def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLASSES, config: TrackerConfig | None = None,
                           n_points: int = 150, margin: float = 1.1, seed: int = 0, min_score: float | None = None,
-                          crop_box: str = "auto", fill_gaps: bool = False,
-                          fill_min_track_score: float | None = None) -> dict[str, np.ndarray]:
-    """Rows of one sequence's shard (see the module doc). ``fill_gaps``: add rows for the frames
-    a track coasted through (:func:`interpolate_track_gaps`; tracker associations only)."""
+                          crop_box: str = "auto") -> dict[str, np.ndarray]:
+    """Rows of one sequence's shard (see the module doc)."""
     check_options(associations, crop_box)
     crop_box = resolve_crop_box(crop_box, source)
     rng = np.random.default_rng([seed, getattr(sequence, "sequence_id", 0)])
@@ -271,75 +224,84 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
     if crop_box == "rts" and tracked:
         rows["boxes"] = rts_smooth_track_boxes(rows["track"], rows["frame"], rows["class_name"], rows["boxes"],
                                                np.asarray(sequence.timestamps, np.float64), config)
-    if fill_gaps and tracked:
-        rows = _with_filled_gaps(rows, frames, fill_min_track_score)
-    # Filled rows draw their crops' points from their own stream, so the detections' crops
-    # are the same with and without them.
-    fill_rng = np.random.default_rng([seed, getattr(sequence, "sequence_id", 0), 1])
     crops, n_raw = np.zeros((len(rows["track"]), n_points, 3), np.float16), np.zeros(len(rows["track"]), np.int64)
     for f in np.unique(rows["frame"]):
         points = frames.pop(int(f)).points  # let each frame's points go once cropped
         if points is None:
             raise MissingDataError(f"sequence {sequence.name} frame {f}", "no point cloud (pseudo-labels need crops)")
         for i in np.nonzero(rows["frame"] == f)[0]:
-            crop = crop_and_align(points[:, :3], rows["boxes"][i], n_points=n_points, margin=margin,
-                                  rng=fill_rng if rows["interpolated"][i] else rng)
+            crop = crop_and_align(points[:, :3], rows["boxes"][i], n_points=n_points, margin=margin, rng=rng)
             crops[i], n_raw[i] = crop.points, crop.n_raw
     return {"crops": crops, "n_raw": n_raw, **rows}
 
 
-def _with_filled_gaps(rows: dict[str, np.ndarray], frames: dict, min_track_score: float | None) -> dict[str, np.ndarray]:
-    """``rows`` with the rows of :func:`interpolate_track_gaps` appended (only for tracks whose
-    mean detection score is at least ``min_track_score``, when given): no detector score (NaN),
-    the class of the detection after the gap, truth assigned as for detections."""
-    tracks = None
-    if min_track_score is not None:
-        tracks = np.unique(rows["track"][track_mean_score(rows["track"], rows["score"]) >= min_track_score])
-    filled = interpolate_track_gaps(rows["track"], rows["frame"], rows["boxes"], rows["ac"], tracks)
-    names = rows["class_name"][filled["source"]]
-    truth = np.full(len(names), -1, np.int64)
-    for f in np.unique(filled["frame"]):
-        sel = np.nonzero(filled["frame"] == f)[0]
-        truth[sel] = assign_to_truth(Boxes(filled["boxes"][sel], names[sel]), frames[int(f)].gt)
-    extra = {"track": filled["track"], "frame": filled["frame"], "class_name": names, "ac": filled["ac"],
-             "boxes": filled["boxes"], "truth": truth, "score": np.full(len(names), np.nan),
-             "interpolated": np.ones(len(names), bool)}
-    return {k: np.concatenate([rows[k], extra[k]]) for k in rows}
-
-
 def write_pseudo_labels(dataset, source: str, associations: str, out_dir: str | Path, split: str | None = None,
                         classes=CLASSES, config: TrackerConfig | None = None, min_points: int = 20, on_sequence=None,
-                        min_score: float | None = None, crop_box: str = "auto", fill_gaps: bool = False,
-                        fill_min_track_score: float | None = None, overwrite: bool = False, engine=None) -> dict:
-    """Write one shard per sequence and ``pseudo.json`` (counts, dropped crops), built under
-    ``OUT.partial-*`` and renamed at the end (:func:`ssda_core.io.output_folder`: a non-empty
-    ``OUT`` is refused unless ``overwrite`` and replaced only if ``pseudo-label`` made it; one at,
-    inside or above the dataset is refused; a failed or interrupted run leaves nothing).
-    ``engine``: where the sequences are labelled (:mod:`ssda_core.engine`; this
-    process by default); the shards are byte-identical either way."""
+                        min_score: float | None = None, crop_box: str = "auto", overwrite: bool = False,
+                        engine=None) -> dict:
+    """``ssda-viz pseudo-label``: track each sequence of a split and write its pseudo-labels, one
+    shard per sequence (rows and aligned crops: the module doc) and ``pseudo.json`` (counts,
+    dropped crops).
+
+    Built under ``OUT.partial-*`` and renamed at the end (:func:`ssda_core.io.output_folder`: a
+    non-empty ``OUT`` is refused unless ``overwrite`` and replaced only if ``pseudo-label`` made
+    it; one at, inside or above the dataset is refused; a failed or interrupted run leaves
+    nothing). The shards are byte-identical whatever the engine.
+
+    Args:
+        dataset: a :class:`~ssda_core.data.base.Dataset` with points.
+        source: the detection source, or "gt" (the oracle regime's detections).
+        associations: "tracker" (the self regime) or "gt" (truth associations: weakly supervised).
+        out_dir: the folder written.
+        split: the split labelled (train); None for all.
+        classes: the classes labelled.
+        config: the tracker's settings (the shipped defaults when None).
+        min_points: a crop with fewer raw points is kept in the shard but not used in training.
+        on_sequence: called once per sequence done (a progress bar).
+        min_score: detections scored below it are dropped before tracking.
+        crop_box: which box a crop is cut from (:data:`CROP_BOXES`; "auto": the RTS-smoothed
+            track box for a detector's boxes, the detection for truth boxes).
+        overwrite: replace ``out_dir`` if ``pseudo-label`` wrote it.
+        engine: where the sequences are labelled (:mod:`ssda_core.engine`; this process by default).
+
+    Returns:
+        The summary written to ``pseudo.json``.
+
+    Example:
+        >>> import tempfile
+        >>> from ssda_core.data import open_dataset
+        >>> from ssda_core.sim import SimConfig, write_dataset
+        >>> folder = tempfile.mkdtemp()
+        >>> dataset = open_dataset(write_dataset(folder + "/world", 1, SimConfig(frames=4, actors=4)))
+        >>> summary = write_pseudo_labels(dataset, "simulated", "tracker", folder + "/pseudo")
+        >>> summary["associations"], summary["detections"] == summary["shards"][0]["detections"]
+        ('tracker', True)
+        >>> summary, shards = load_pseudo_labels(folder + "/pseudo")
+        >>> shards[0]["crops"].shape[1:], len(shards[0]["track"]) == summary["detections"]
+        ((150, 3), True)
+    """
     check_options(associations, crop_box)  # before anything is written
     with output_folder(out_dir, overwrite, "pseudo-label", [getattr(dataset, "root", None)]) as out_dir:
         return _write_shards(dataset, source, associations, out_dir, split, classes, config, min_points, on_sequence,
-                             min_score, crop_box, fill_gaps, fill_min_track_score, engine)
+                             min_score, crop_box, engine)
 
 
-def _label_one(item, source, associations, classes, config, min_score, crop_box, fill_gaps, fill_min_track_score):
+def _label_one(item, source, associations, classes, config, min_score, crop_box):
     """One sequence's pseudo-labels (in this process or a Ray task)."""
     from ssda_core.engine import resolve_sequence
 
     seq = resolve_sequence(item)
-    return seq.name, pseudo_label_sequence(seq, source, associations, classes, config, min_score=min_score, crop_box=crop_box,
-                                           fill_gaps=fill_gaps, fill_min_track_score=fill_min_track_score)
+    return seq.name, pseudo_label_sequence(seq, source, associations, classes, config, min_score=min_score, crop_box=crop_box)
 
 
 def _write_shards(dataset, source, associations, out_dir: Path, split, classes, config, min_points, on_sequence,
-                  min_score, crop_box, fill_gaps, fill_min_track_score, engine=None) -> dict:
+                  min_score, crop_box, engine=None) -> dict:
     from ssda_core.engine import LOCAL, map_sequences, sequence_jobs
 
     engine = engine or LOCAL
     summary = {"source": source, "associations": associations, "sweeps": getattr(dataset, "sweeps", 1), "min_points": min_points, "min_score": min_score,
-               "crop_box": resolve_crop_box(crop_box, source), "fill_gaps": fill_gaps, "fill_min_track_score": fill_min_track_score, "classes": list(classes), "shards": []}
-    jobs = [(item, source, associations, classes, config, min_score, crop_box, fill_gaps, fill_min_track_score)
+               "crop_box": resolve_crop_box(crop_box, source), "classes": list(classes), "shards": []}
+    jobs = [(item, source, associations, classes, config, min_score, crop_box)
             for item in sequence_jobs(dataset, split, engine)]
     for name, rows in map_sequences(_label_one, jobs, engine, (lambda i: on_sequence()) if on_sequence else None):
         with atomic_path(out_dir / f"{name}.crops.npy", suffix=".npy") as tmp:
@@ -348,8 +310,7 @@ def _write_shards(dataset, source, associations, out_dir: Path, split, classes, 
             np.savez(tmp, **rows)
         usable = rows["n_raw"] >= min_points
         summary["shards"].append({"sequence": name, "detections": int(len(usable)), "usable": int(usable.sum()),
-                                  "dropped": int((~usable).sum()), "tracks": int(len(np.unique(rows["track"]))),
-                                  "interpolated": int(rows["interpolated"].sum())})
+                                  "dropped": int((~usable).sum()), "tracks": int(len(np.unique(rows["track"])))})
     summary["detections"] = sum(s["detections"] for s in summary["shards"])
     summary["dropped"] = sum(s["dropped"] for s in summary["shards"])
     write_text_atomic(out_dir / "pseudo.json", json.dumps(summary, indent=1) + "\n")
@@ -385,7 +346,27 @@ def _read_shard(folder: Path, name: str) -> dict:
 
 
 def load_pseudo_labels(folder: str | Path) -> tuple[dict, list[dict]]:
-    """(summary, shards); each shard's ``crops`` is memory-mapped."""
+    """Read a pseudo-label folder, each file checked (no pickles: loading never runs code from it).
+
+    Args:
+        folder: what :func:`write_pseudo_labels` wrote.
+
+    Returns:
+        The summary (``pseudo.json``) and one dict per shard: its rows (the module doc), ``crops``
+        (N, P, 3) memory-mapped, and ``sequence``.
+
+    Raises:
+        MissingDataError: no ``pseudo.json``.
+        DataFormatError: a file unreadable, malformed or inconsistent with its partner, or no
+            detections at all.
+
+    Example:
+        >>> import tempfile
+        >>> load_pseudo_labels(tempfile.mkdtemp())
+        Traceback (most recent call last):
+        ...
+        ssda_core.errors.MissingDataError: ...pseudo.json: no pseudo-labels here (pseudo.json missing; run ssda-viz pseudo-label)
+    """
     folder = Path(folder)
     summary = read_json(folder / "pseudo.json", "no pseudo-labels here (pseudo.json missing; run ssda-viz pseudo-label)")
     entries = summary.get("shards") if isinstance(summary, dict) else None

@@ -24,6 +24,9 @@ from ssda_core.errors import ConfigError, MissingDataError
 
 @dataclass(frozen=True)
 class SotResult:
+    """Single-object association accuracy: ``accuracy`` in percent, the number of ``choices``, and
+    the ``mean_candidates`` per choice (1 / it is random choice's expected accuracy).
+    """
     accuracy: float  # percent
     choices: int
     mean_candidates: float
@@ -59,18 +62,39 @@ class SotTrial:
 def collect_trials(sequences, classes=CLASSES, noise: bool = False, seed: int = 0,
                    frames: tuple[int, int] | None = None, on_sequence=None, streams: str = "shared",
                    engine: Engine = LOCAL) -> list[SotTrial]:
-    """The choices of the protocol above, with their crops (made once, scored by any model).
+    """The choices of the single-object association protocol (the module doc), with their crops:
+    made once, scored by any model (:func:`score_trials`).
 
-    ``streams``: "shared" draws every sequence's crop points and noise from one random stream
-    (what the experiment and the demo use, and their published numbers); "sequence" gives
-    sequence i its own stream (``[seed, i]``), so that sequences can be collected apart:
-    ``engine`` ray then collects one sequence per task (``sequences`` from
-    :func:`~ssda_core.engine.sequence_jobs`), the same trials as local."""
+    Args:
+        sequences: labelled sequences with points (the evaluation's split), or with a Ray
+            ``engine`` the items of :func:`~ssda_core.engine.sequence_jobs`.
+        classes: the classes whose tracks are anchors.
+        noise: perturb the candidate boxes (the paper's "with noise" setting).
+        seed: the crops' and noise's random seed.
+        frames: only frames ``[start, end)`` of each sequence; all when None.
+        on_sequence: called once per sequence done.
+        streams: "shared" draws every sequence's crop points and noise from one random stream
+            (what the experiment and the demo use, and their published numbers); "sequence" gives
+            sequence i its own stream (``[seed, i]``), so that a Ray ``engine`` collects one
+            sequence per task, the same trials as local.
+        engine: local, or Ray with ``streams="sequence"``.
+
+    Returns:
+        The :class:`SotTrial` list.
+
+    Example:
+        >>> from ssda_core.sim import SimConfig, SimulatedSequence
+        >>> trials = collect_trials([SimulatedSequence(SimConfig(frames=3, actors=12))])
+        >>> t = trials[0]
+        >>> t.anchor.shape, t.candidates.shape[1:], 0 <= t.target < len(t.candidates)
+        ((150, 3), (150, 3), True)
+    """
     if streams not in ("shared", "sequence"):
         raise ConfigError(f"streams must be shared or sequence, got {streams!r}")
     if streams == "shared":
         if engine.kind != "local":
-            raise ConfigError("one random stream across sequences cannot be shared out: streams='sequence' with --engine ray")
+            raise ConfigError("streams 'shared' (one random stream across sequences) cannot be shared out: "
+                              "streams 'sequence' with a Ray engine", field="streams")
         rng = np.random.default_rng(seed)
         trials: list[SotTrial] = []
         for s_index, seq in enumerate(sequences):
@@ -158,14 +182,47 @@ def trial_choices(trials: list[SotTrial], scorer: str | torch.nn.Module, seed: i
 
 def score_trials(trials: list[SotTrial], scorer: str | torch.nn.Module, seed: int = 0, batch: int = 512,
                  compute: ComputePlan | None = None) -> SotResult:
-    """Accuracy of ``scorer`` (see :func:`trial_choices`) on collected trials."""
+    """Single-object association accuracy of a scorer on collected trials.
+
+    Args:
+        trials: from :func:`collect_trials`.
+        scorer: an embedding model, or "random-choice" (a uniformly random candidate).
+        seed: the random choice's seed.
+        batch: crops embedded at a time.
+        compute: where and in what precision the model runs (default what this machine does natively).
+
+    Returns:
+        A :class:`SotResult`: accuracy in percent, the number of choices, the mean candidates per choice.
+
+    Example:
+        >>> from ssda_core.sim import SimConfig, SimulatedSequence
+        >>> trials = collect_trials([SimulatedSequence(SimConfig(frames=3, actors=12))])
+        >>> result = score_trials(trials, "random-choice")
+        >>> result.choices == len(trials), 0 <= result.accuracy <= 100, result.mean_candidates >= 2
+        (True, True, True)
+    """
     correct = trial_choices(trials, scorer, seed, batch, compute)
     return SotResult(100.0 * float(correct.mean()), len(trials), float(np.mean([len(t.candidates) for t in trials])))
 
 
 def scorer_from(checkpoint: str, seed: int = 0) -> str | torch.nn.Module:
-    """What ``eval sot --checkpoint`` names: "random-choice", "random-init" (an untrained
-    network, seeded by ``seed``) or a checkpoint's model (loaded safely, before any dataset work)."""
+    """The scorer ``eval sot --checkpoint`` names, loaded before any dataset work (a bad
+    checkpoint fails first).
+
+    Args:
+        checkpoint: "random-choice", "random-init" (an untrained network) or a checkpoint path
+            (loaded safely: weights only, no code runs).
+        seed: the untrained network's seed.
+
+    Returns:
+        "random-choice", or a :class:`~ssda_core.embedding.model.PointNetEmbedding`.
+
+    Example:
+        >>> scorer_from("random-choice")
+        'random-choice'
+        >>> type(scorer_from("random-init")).__name__
+        'PointNetEmbedding'
+    """
     if checkpoint == "random-choice":
         return checkpoint
     if checkpoint == "random-init":
@@ -181,9 +238,34 @@ def scorer_from(checkpoint: str, seed: int = 0) -> str | torch.nn.Module:
 def evaluate_sot(sequences, scorer: str | torch.nn.Module, classes=CLASSES, noise: bool = False, seed: int = 0,
                  frames: tuple[int, int] | None = None, on_sequence=None, compute: ComputePlan | None = None,
                  engine: Engine = LOCAL) -> SotResult:
-    """``scorer``: a model, or "random-choice" (a uniformly random candidate). Each sequence
-    draws from its own random stream (``collect_trials(streams="sequence")``), so that
-    ``engine`` ray collects the same trials, one sequence per task; the scoring runs here."""
+    """Single-object association accuracy (the paper's evaluation) of a scorer on sequences.
+
+    Each sequence draws from its own random stream (``collect_trials(streams="sequence")``), so
+    that a Ray ``engine`` collects the same trials, one sequence per task; the scoring runs here.
+
+    Args:
+        sequences: labelled sequences with points (score ``test`` once), or with a Ray ``engine``
+            the items of :func:`~ssda_core.engine.sequence_jobs`.
+        scorer: an embedding model, or "random-choice".
+        classes: the classes whose tracks are anchors.
+        noise: perturb the candidate boxes.
+        seed: the crops', noise's and random choice's seed.
+        frames: only frames ``[start, end)``; all when None.
+        on_sequence: called once per sequence collected.
+        compute: where and in what precision the model runs.
+        engine: local or Ray.
+
+    Returns:
+        A :class:`SotResult`.
+
+    Raises:
+        ConfigError: an unknown scorer name.
+
+    Example:
+        >>> from ssda_core.sim import SimConfig, SimulatedSequence
+        >>> evaluate_sot([SimulatedSequence(SimConfig(frames=3, actors=12))], "random-choice").choices > 0
+        True
+    """
     if not isinstance(scorer, torch.nn.Module) and scorer != "random-choice":
         raise ConfigError(f"unknown SOT scorer {scorer!r}")
     trials = collect_trials(sequences, classes, noise, seed, frames, on_sequence, streams="sequence", engine=engine)

@@ -41,6 +41,13 @@ MAX_BATCHES_PER_EPOCH = 10_000_000
 
 @dataclass(frozen=True)
 class TrainConfig:
+    """The training's settings: ``epochs``, ``batch_size`` triplets, Adam's ``lr``; ``uncertainty``
+    (weight each triplet by its CAC) and ``hard_negatives`` (the negative from the anchor's frame
+    most similar under the current network, else a random one) as the paper's ablations; ``seed``; positives at most ``max_gap``
+    frames apart; crops with at least ``min_points`` raw points; anchors from tracks of at least
+    ``min_track_length`` detections; ``batches_per_epoch`` (default usable anchors / batch size);
+    ``freeze_batchnorm``. Checked on construction (a ConfigError names the field).
+    """
     epochs: int = 10
     batch_size: int = 64
     lr: float = 2e-5
@@ -67,7 +74,7 @@ class TrainConfig:
         check_positive_finite("lr", self.lr, 1.0)
         check_seed(self.seed)
         if self.max_gap < 1:
-            raise ConfigError(f"max_gap must be >= 1, got {self.max_gap}")
+            raise ConfigError(f"max_gap must be >= 1, got {self.max_gap}", field="max_gap")
         if self.batches_per_epoch is not None:
             check_range("batches_per_epoch", self.batches_per_epoch, 1, MAX_BATCHES_PER_EPOCH)
         if self.min_track_length < 1:
@@ -200,6 +207,30 @@ def load_checkpoint(path: str | Path) -> dict:
 
 
 def load_model(path: str | Path) -> PointNetEmbedding:
+    """Load an embedding checkpoint (what ``train`` writes) for inference.
+
+    Loading never runs code from the file: the checkpoint is read with ``torch.load(...,
+    weights_only=True)`` and checked before use.
+
+    Args:
+        path: the checkpoint.
+
+    Returns:
+        The :class:`~ssda_core.embedding.model.PointNetEmbedding`, in eval mode.
+
+    Raises:
+        MissingDataError: no such file.
+        DataFormatError: not a checkpoint, or weights that do not fit the architecture.
+
+    Example:
+        >>> import tempfile
+        >>> path = tempfile.mkdtemp() + "/notes.pt"
+        >>> _ = open(path, "w").write("not a checkpoint")
+        >>> load_model(path)
+        Traceback (most recent call last):
+        ...
+        ssda_core.errors.DataFormatError: ...notes.pt: not a loadable checkpoint (UnpicklingError)
+    """
     payload = load_checkpoint(path)
     model = PointNetEmbedding(EmbeddingConfig.from_json(payload["embedding"]))
     try:
@@ -314,10 +345,11 @@ def train(index: TripletIndex, out: str | Path, config: TrainConfig = TrainConfi
     if loop not in LOOPS:
         raise ConfigError(f"loop must be one of {', '.join(LOOPS)}, got {loop!r}")
     if worker.world > 1 and (loop != "fused" or not config.freeze_batchnorm):
-        raise ConfigError("training on several workers runs the fused loop, with BatchNorm frozen (not --update-batchnorm)")
+        raise ConfigError("freeze_batchnorm must be on: training on several workers runs the fused loop, with BatchNorm "
+                          "frozen", field="freeze_batchnorm")
     if worker.total(float(len(index.anchors) == 0)) > 0:
         raise ConfigError("no usable triplet: no track has two usable detections with another detection of its class in the frame"
-                          + (f" (in some worker's share of the shards: fewer --workers than {worker.world})" if worker.world > 1 else ""))
+                          + (f" (in some worker's share of the shards: fewer workers than {worker.world})" if worker.world > 1 else ""))
     made, asked = (index.min_points, index.max_gap, index.min_track_length), (config.min_points, config.max_gap, config.min_track_length)
     if made != asked:  # the checkpoint records the config: it must be what the triplets were drawn by
         raise ConfigError(f"the triplet index was made with min_points, max_gap, min_track_length {made}, the config says {asked}")

@@ -87,7 +87,7 @@ def train_on_ray(pseudo: str | Path, out: str | Path, config, engine: Engine, re
     try:
         trainer.fit()
     except Exception as e:  # a worker's error comes back wrapped; its last line says what it was
-        raise EngineError(f"train --engine ray failed: {last_error_line(str(e) or type(e).__name__)}") from None
+        raise EngineError(f"training on Ray failed: {last_error_line(str(e) or type(e).__name__)}") from None
     finally:
         shutil.rmtree(storage, ignore_errors=True)
     from ssda_core.embedding.train import load_checkpoint

@@ -60,8 +60,26 @@ class AssociationHardness:
 
 def association_hardness(sequences, source: str, classes: tuple[str, ...],
                          tracker_config: TrackerConfig | None = None) -> AssociationHardness:
-    """:class:`AssociationHardness` of ``sequences`` (each with truth) and their detections
-    ``source``, classes ``classes``, tracked with ``tracker_config`` (default settings)."""
+    """How hard a detector's associations are (what the simulated detector is fitted to imitate):
+    how long false-positive tracks live, how often a track ending in a false positive goes on
+    with another, how close truth objects come, how often objects are lost and found again.
+
+    Args:
+        sequences: labelled sequences.
+        source: their detection source.
+        classes: the classes measured.
+        tracker_config: the tracker's settings (the shipped defaults when None).
+
+    Returns:
+        The raw samples, an :class:`AssociationHardness`; its ``numbers()`` summarise them.
+
+    Example:
+        >>> from ssda_core.sim import SimConfig, SimulatedSequence
+        >>> seq = SimulatedSequence(SimConfig(frames=10, actors=8))
+        >>> numbers = association_hardness([seq], "simulated", ("Car",)).numbers()
+        >>> sorted(numbers["classes"]["Car"])
+        ['fp_ended_track_frames', 'fp_persistence', 'neighbour_median_m', 'neighbour_under_2m', 'occlusion_gaps']
+    """
     out = AssociationHardness()
     for seq in sequences:
         _sequence(seq, source, classes, tracker_config or TrackerConfig.default(), out)

@@ -44,7 +44,13 @@ KIND_NAMES = {"correct": "correct", "id_switch": "ID switch", "truth_to_fp": "ob
 
 
 def describe_counts(counts: dict[str, int]) -> str:
-    """The one sentence of a judgement's counts (:data:`COUNTED`), as summary lines print it.
+    """The one sentence of a judgement's counts, as the summary lines print it.
+
+    Args:
+        counts: kind -> count, for every kind of :data:`COUNTED`.
+
+    Returns:
+        The sentence, association errors first.
 
     Example:
         >>> describe_counts({"correct": 90, "id_switch": 2, "truth_to_fp": 3, "fp_to_fp": 40, "missed": 7})
@@ -81,7 +87,23 @@ def missed_matches(track_ids: np.ndarray, matched_rows, track_object: dict[int, 
 
 
 def assign_to_truth(dets: Boxes, gt: Boxes | None, min_iou: float = 0.25) -> np.ndarray:
-    """Truth id of each detection (-1: none): greedy on 3D IoU >= ``min_iou`` within a class."""
+    """The truth object of each detection: greedy matching on 3D IoU within a class.
+
+    Args:
+        dets: (N,) boxes of one frame.
+        gt: the frame's truth boxes, or None.
+        min_iou: a detection is its truth box's at this 3D IoU or more.
+
+    Returns:
+        (N,) int64 truth track ids; -1 for a false positive.
+
+    Example:
+        >>> from ssda_core.data import Boxes
+        >>> gt = Boxes(np.array([[10, 0, 0, 0, 4, 2, 1.5]]), np.array(["Car"]), track_ids=np.array([7]))
+        >>> dets = Boxes(np.array([[10.3, 0, 0, 0, 4, 2, 1.5], [30, 0, 0, 0, 4, 2, 1.5]]), np.array(["Car", "Car"]))
+        >>> assign_to_truth(dets, gt)
+        array([ 7, -1])
+    """
     out = np.full(len(dets), -1, np.int64)
     if gt is None or len(gt) == 0 or len(dets) == 0:
         return out
@@ -270,9 +292,27 @@ def _frame_judgement(frame, cols, born, born_object, born_class, truth) -> Frame
 
 def judge_sequence(sequence, source: str, config: TrackerConfig | None = None, classes=CLASSES, steps=CAC_STEPS,
                    missed: list | None = None) -> dict[int, Judged]:
-    """Run the tracker over a sequence and judge it (:class:`FrameJudge`): k -> judged k-step
-    pairs (k = 1 is AC). ``missed`` (optional): a list to which each missed match is appended
-    as (class, sequence, frame, track, truth object)."""
+    """Track a sequence and judge every association against the truth (:class:`FrameJudge`), and
+    every k-step pair of a track's detections by its CAC.
+
+    Args:
+        sequence: a labelled sequence.
+        source: its detection source, or "gt".
+        config: the tracker's settings (the shipped defaults when None).
+        classes: the classes tracked.
+        steps: the k of the k-step pairs (k = 1: each association and its AC).
+        missed: a list to which each missed match is appended as (class, sequence, frame,
+            track, truth object); not collected when None.
+
+    Returns:
+        k -> :class:`Judged` pairs (confidence, correct, kind, class, frame, track, objects).
+
+    Example:
+        >>> from ssda_core.sim import SimConfig, SimulatedSequence
+        >>> judged = judge_sequence(SimulatedSequence(SimConfig(frames=10, actors=8)), "simulated")
+        >>> sorted(judged), set(judged[1].kind) <= set(KINDS)
+        ([1, 2, 5, 10], True)
+    """
     history: dict[int, list[tuple[int, float, int, str]]] = {}  # track -> [(frame, AC, truth object, class)]
     judge = FrameJudge()
     for step in track_frames(sequence, source, config, classes):
@@ -323,9 +363,29 @@ def _judge_one(item, source, config, classes, steps, with_missed: bool) -> tuple
 
 def judge_sequences(sequences, source: str, config: TrackerConfig | None = None, classes=CLASSES, steps=CAC_STEPS,
                     on_sequence=None, missed: list | None = None, engine: Engine = LOCAL) -> dict[int, Judged]:
-    """:func:`judge_sequence` over many sequences, each k's pairs concatenated in the
-    sequences' order. ``engine`` ray (``sequences`` from :func:`~ssda_core.engine.sequence_jobs`):
-    one task per sequence, the same judgement."""
+    """:func:`judge_sequence` over many sequences, each k's pairs concatenated in the sequences' order.
+
+    Args:
+        sequences: labelled sequences, or with a Ray ``engine`` the items of
+            :func:`~ssda_core.engine.sequence_jobs` (one task per sequence, the same judgement).
+        source: the detection source, or "gt".
+        config: the tracker's settings.
+        classes: the classes tracked.
+        steps: the k of the k-step pairs.
+        on_sequence: called once per sequence judged.
+        missed: a list collecting the missed matches (:func:`judge_sequence`).
+        engine: local or Ray.
+
+    Returns:
+        k -> :class:`Judged`.
+
+    Example:
+        >>> from ssda_core.sim import SimConfig, SimulatedSequence
+        >>> seqs = [SimulatedSequence(SimConfig(frames=6, actors=6), seed=s) for s in (0, 1)]
+        >>> judged = judge_sequences(seqs, "simulated", steps=(1,))
+        >>> len(judged[1].kind) == sum(len(judge_sequence(s, "simulated", steps=(1,))[1].kind) for s in seqs)
+        True
+    """
     parts: dict[int, list[Judged]] = {}
     jobs = [(item, source, config, classes, steps, missed is not None) for item in sequences]
     done = (lambda i: on_sequence()) if on_sequence is not None else None
@@ -338,8 +398,19 @@ def judge_sequences(sequences, source: str, config: TrackerConfig | None = None,
 
 
 def auroc(scores: np.ndarray, positive: np.ndarray) -> float:
-    """Area under the ROC curve of ``scores`` as a detector of ``positive`` (ties count half);
-    NaN without both classes."""
+    """Area under the ROC curve of scores as a detector of the positives (ties count half).
+
+    Args:
+        scores: (N,) scores, higher meaning more likely positive.
+        positive: (N,) bool.
+
+    Returns:
+        The AUROC in [0, 1]; NaN without both classes.
+
+    Example:
+        >>> auroc(np.array([0.9, 0.8, 0.3, 0.3]), np.array([True, False, True, False]))
+        0.625
+    """
     from scipy.stats import rankdata
 
     scores = np.asarray(scores, dtype=np.float64)
@@ -388,8 +459,26 @@ def summarize(j: Judged, bins: int = 10) -> dict:
 
 
 def report_numbers(judged: dict[int, Judged], classes=CLASSES, missed: list | None = None) -> dict:
-    """{"ac": {class|all: summary}, "cac": {k: {class|all: summary}}, "missed": {class|all: count}}
-    (``missed`` as :func:`judge_sequences` collects it; counts 0 without it)."""
+    """The report's numbers of judged associations: per class and over all, the mean confidence of
+    correct and wrong associations, AUROC, counts per kind, the separation of correct ones from
+    association errors and from carried false positives, and the reliability curve.
+
+    Args:
+        judged: k -> :class:`Judged` (:func:`judge_sequences`).
+        classes: the classes reported (those with pairs).
+        missed: the missed matches :func:`judge_sequences` collected; counts 0 without them.
+
+    Returns:
+        ``{"ac": {class|"all": summary}, "cac": {k: {class|"all": summary}}, "missed": {class|"all": count}}``.
+
+    Example:
+        >>> from ssda_core.sim import SimConfig, SimulatedSequence
+        >>> missed = []
+        >>> judged = judge_sequences([SimulatedSequence(SimConfig(frames=10, actors=8))], "simulated", missed=missed)
+        >>> numbers = report_numbers(judged, missed=missed)
+        >>> sorted(numbers), sorted(numbers["cac"]), numbers["ac"]["all"]["n_correct"] > 0
+        (['ac', 'cac', 'missed'], ['1', '10', '2', '5'], True)
+    """
     def by_class(j: Judged) -> dict:
         out = {c: summarize(j.select(j.class_name == c)) for c in classes if (j.class_name == c).any()}
         out["all"] = summarize(j)

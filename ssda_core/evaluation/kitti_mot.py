@@ -50,6 +50,12 @@ METRIC_NAMES = ("sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG", "FP",
 
 @dataclass(frozen=True)
 class EvalConfig:
+    """The KITTI 3D MOT evaluation's settings, AB3DMOT's by default: a match at 3D IoU >=
+    ``min_iou``; truth boxes above ``max_truncation`` or ``max_occlusion`` are ignored (a
+    match to one is neither credited nor penalised); an unmatched tracker box no taller than
+    ``min_height_px`` in the image is not a false positive; ``reaverage``: each track's scores
+    re-averaged on every pass, as the published evaluation does.
+    """
     min_iou: float = 0.25
     max_truncation: float = 0
     max_occlusion: int = 2
@@ -173,7 +179,19 @@ TRACK_SCORE_GRID = 2.0 ** -16
 
 
 def track_mean_score(track: np.ndarray, score: np.ndarray) -> np.ndarray:
-    """(N,) the mean score of each row's track (what the evaluation ranks tracks by). track (N,), score (N,)."""
+    """Each row's track's mean score: what the KITTI evaluation ranks tracks by.
+
+    Args:
+        track: (N,) each row's track id.
+        score: (N,) each row's score.
+
+    Returns:
+        (N,) float64 means.
+
+    Example:
+        >>> track_mean_score(np.array([1, 1, 2]), np.array([0.2, 0.6, 0.9]))
+        array([0.4, 0.4, 0.9])
+    """
     _, inverse = np.unique(track, return_inverse=True)
     return (np.bincount(inverse, score) / np.bincount(inverse))[inverse]
 
@@ -325,9 +343,33 @@ def evaluate_class(
     cfg: EvalConfig = EvalConfig(),
     result_paths: dict[int, Path] | None = None,
 ) -> dict[str, float] | None:
-    """Evaluate one class over sequences. Returns metric name -> value, percentages 0-100
-    (IDS, FRAG, FP, FN as counts, MT and ML as percentages of the truth trajectories), all zero
-    but FN and ML when the tracker has no box of a class the truth has, or None when neither has one."""
+    """The KITTI tracking benchmark's CLEAR MOT metrics of one class over sequences, as AB3DMOT's
+    evaluation computes them (sAMOTA / AMOTA / AMOTP over 40 recall thresholds; the module doc).
+
+    Args:
+        labels: sequence id -> its truth objects.
+        results: sequence id -> the tracker's objects (with scores).
+        num_frames: sequence id -> its frame count.
+        cls: the class ("Car", "Pedestrian", "Cyclist").
+        cfg: the evaluation's settings.
+        result_paths: sequence id -> the results file, for error messages.
+
+    Returns:
+        Metric name -> value: percentages 0-100, except IDS, FRAG, FP and FN (counts); MT and ML
+        in percent of the truth trajectories. All zero but FN and ML when the tracker has no box
+        of a class the truth has; None when neither has one.
+
+    Example:
+        >>> import dataclasses, tempfile
+        >>> from ssda_core.data import open_dataset
+        >>> from ssda_core.sim import SimConfig, write_dataset
+        >>> seq = open_dataset(write_dataset(tempfile.mkdtemp() + "/world", 1, SimConfig(frames=10, actors=8))).sequence(0)
+        >>> truth = seq.labels
+        >>> as_results = dataclasses.replace(truth, scores=np.ones(len(truth.frames)))  # the truth, scored 1
+        >>> m = evaluate_class({0: truth}, {0: as_results}, {0: seq.num_frames}, "Car")
+        >>> m["MOTA"], m["IDS"], m["FP"], m["FN"]
+        (100.0, 0, 0, 0)
+    """
     cls = cls.lower()
     paths = result_paths or {}
     seqs = [
@@ -375,10 +417,33 @@ RESULTS_ID_STRIDE = 1_000_000  # classes' track ids kept apart, as the tracker d
 
 
 def results_boxes(results_dir: str | Path, sequence, classes=("Car", "Pedestrian", "Cyclist")) -> Boxes:
-    """Any tracker's KITTI results of one sequence (``DIR/<Class>/SSSS.txt`` or ``DIR/SSSS.txt``)
-    as :class:`Boxes` in the LiDAR frame (through the sequence's calibration), with frames,
-    scores and track ids; class k's ids are offset by k x :data:`RESULTS_ID_STRIDE`, since a
-    tracker may number each class from 1. Only the rows of ``classes``."""
+    """Any tracker's KITTI results of one sequence as boxes in the LiDAR frame (through the
+    sequence's calibration), with frames, scores and track ids.
+
+    Args:
+        results_dir: the results folder (``DIR/<Class>/SSSS.txt`` or ``DIR/SSSS.txt``).
+        sequence: the KITTI-layout sequence the results are of.
+        classes: the classes read; class k's ids are offset by k x :data:`RESULTS_ID_STRIDE`,
+            since a tracker may number each class from 1.
+
+    Returns:
+        The :class:`~ssda_core.data.boxes.Boxes`.
+
+    Raises:
+        MissingDataError: no folder, or no file for the sequence.
+        DataFormatError: a malformed row, or a frame past the sequence's end.
+
+    Example:
+        >>> import tempfile
+        >>> from ssda_core.data import open_dataset
+        >>> from ssda_core.pipelines import track_dataset
+        >>> from ssda_core.sim import SimConfig, write_dataset
+        >>> folder = tempfile.mkdtemp()
+        >>> dataset = open_dataset(write_dataset(folder + "/world", 1, SimConfig(frames=10, actors=8)))
+        >>> counts = track_dataset(dataset, "simulated", folder + "/results")
+        >>> len(results_boxes(folder + "/results", dataset.sequence(0))) == sum(counts.values())
+        True
+    """
     from ssda_core.data.kitti import camera_to_lidar
 
     results_dir = Path(results_dir)
@@ -414,7 +479,34 @@ def results_path(results_dir: Path, cls: str, sequence_name: str) -> Path:
 
 
 def evaluate_results(dataset, results_dir: str | Path, split: str | None = "val", classes=("Car", "Pedestrian", "Cyclist"), cfg: EvalConfig = EvalConfig()) -> dict[str, dict[str, float]]:
-    """Evaluate a results folder against a KITTI dataset's labels: class name -> metrics."""
+    """``ssda-viz eval mot``: a results folder scored against a KITTI-layout dataset's labels.
+
+    Args:
+        dataset: a labelled KITTI-layout dataset.
+        results_dir: any tracker's results in the KITTI layout.
+        split: the split scored (``test`` once; None for all).
+        classes: the classes scored (a class neither side has is left out).
+        cfg: the evaluation's settings.
+
+    Returns:
+        Class name -> metrics (:func:`evaluate_class`).
+
+    Raises:
+        MissingDataError: no folder, a sequence's file missing, or labels missing.
+        ConfigError: no tracker box of any of ``classes``.
+
+    Example:
+        >>> import tempfile
+        >>> from ssda_core.data import open_dataset
+        >>> from ssda_core.pipelines import track_dataset
+        >>> from ssda_core.sim import SimConfig, write_dataset
+        >>> folder = tempfile.mkdtemp()
+        >>> dataset = open_dataset(write_dataset(folder + "/world", 1, SimConfig(frames=10, actors=8)))
+        >>> _ = track_dataset(dataset, "simulated", folder + "/results")
+        >>> metrics = evaluate_results(dataset, folder + "/results", split=None)
+        >>> sorted(metrics), 0 <= metrics["Car"]["sAMOTA"] <= 100
+        (['Car', 'Pedestrian'], True)
+    """
     results_dir = Path(results_dir)
     if not results_dir.is_dir():
         raise MissingDataError(results_dir, "results folder not found")

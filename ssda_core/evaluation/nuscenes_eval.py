@@ -76,7 +76,7 @@ def evaluate_nuscenes_tracking(dataset, results: str | Path, eval_set: str, outp
         for token in scene.sample_tokens:
             if token not in boxes:
                 raise ConfigError(f"{results}: no entry for sample {token!r} (scene {scene.name}, in {eval_set}): "
-                                  f"track the split's scenes (track --split)")
+                                  f"track the split's scenes")
             keep[token] = boxes[token]
     with tempfile.TemporaryDirectory(prefix="ssda-nuscenes-eval-") as tmp:
         out = Path(output_dir) if output_dir is not None else Path(tmp) / "metrics"

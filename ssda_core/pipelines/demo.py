@@ -82,13 +82,47 @@ Progress = Callable[[int, str], AbstractContextManager[Callable[[], None]]]
 
 
 def no_progress(total: int, what: str) -> AbstractContextManager[Callable[[], None]]:
+    """The progress callback that shows nothing (the default of every pipeline that reports progress).
+
+    Args:
+        total: the steps to come.
+        what: what they are ("simulating", "training").
+
+    Returns:
+        A context manager yielding ``advance(*_)``, which does nothing.
+
+    Example:
+        >>> with no_progress(10, "training") as advance:
+        ...     advance(0.25)
+    """
     return nullcontext(lambda *_: None)
 
 
 def run_demo_pipeline(out: str | Path, config: DemoConfig = DemoConfig(), compute=None,
                       stage: Stage = lambda _t: None, progress: Progress = no_progress) -> DemoResult:
-    """Everything of the demo but the drawing; writes ``out``/data, pseudo, embedding.pt, the
-    association models, tracks_{motion,score,appearance}/ and mot.json."""
+    """Everything ``make demo`` computes, without the drawing: a simulated world, pseudo-labels
+    from the simulated detector and the tracker, a briefly trained embedding, single-object
+    association accuracy against an untrained network, tracking with motion, score and appearance,
+    and every association judged.
+
+    Args:
+        out: the folder written: ``data``, ``pseudo``, ``embedding.pt``, the association models,
+            ``tracks_{motion,score,appearance}/`` and ``mot.json``.
+        config: the world's and the training's size.
+        compute: where and in what precision the embedding runs (default what this machine does natively).
+        stage: called with a sentence as each stage starts.
+        progress: ``progress(total, what)`` context manager yielding ``advance()``.
+
+    Returns:
+        A :class:`DemoResult`: the accuracies and their claims, the tracking table, the judgement.
+
+    Example:
+        >>> result = run_demo_pipeline("demo-out", DemoConfig(sequences=3, frames=10, epochs=1))  # doctest: +SKIP
+        >>> sorted(result.sot)  # doctest: +SKIP
+        ['random-choice', 'random-init', 'trained']
+
+        (Minutes: skipped here; ``ssda-viz demo`` runs it in tests/apps/test_cli.py.)
+    """
     out = Path(out)
     compute = compute or plan()  # a ComputePlan; default what this machine does natively
     start = time.perf_counter()
@@ -133,7 +167,22 @@ def run_demo_pipeline(out: str | Path, config: DemoConfig = DemoConfig(), comput
 
 
 def effect_words(c: Claim | None, unit: str) -> str:
-    """``+1.23 points [-0.50, +2.96]: no measurable difference`` and the like."""
+    """A claim's effect in words, as the demo prints it.
+
+    Args:
+        c: the claim, or None where it could not be measured.
+        unit: the effect's unit ("points").
+
+    Returns:
+        The effect, its interval and what it says.
+
+    Example:
+        >>> from ssda_core.evaluation import Claim
+        >>> effect_words(Claim(1.23, -0.5, 2.96, None, "inconclusive"), "points")
+        '+1.23 points [-0.50, +2.96]: no measurable difference'
+        >>> effect_words(Claim(4.0, 1.0, 7.0, 3.6, "reproduced"), "points")
+        '+4.00 points [+1.00, +7.00]: better'
+    """
     if c is None:
         return "not measurable here (no Car track in the test split)"
     text = f"{signed(c.effect)} {unit} [{signed(c.ci_low)}, {signed(c.ci_high)}]"

@@ -11,13 +11,39 @@ from ssda_core.pipelines.track import NUSCENES_RESULTS, native_format
 def evaluate_tracking(dataset, results: Path, split: str | None, protocol: str | None = None, metrics: str = "clear",
                       classes: tuple[str, ...] | None = None, min_iou: float = 0.25,
                       exact_means: bool = False) -> tuple[str, dict[str, dict[str, float]], str | None]:
-    """Score ``results`` on ``split`` of ``dataset``: ("kitti", its 3D MOT table) with
-    ``metrics`` "clear" (3D IoU >= ``min_iou``; ``exact_means``: each track's scores averaged
-    once), ("hota", TrackEval's HOTA table) with "hota", or ("nuscenes", the devkit's table, its
-    eval set) on a nuScenes dataset. ``protocol``: "kitti" or "nuscenes"; the dataset's by default.
+    """``ssda-viz eval mot``: score a results folder on a split of a dataset, by the dataset's
+    protocol.
+
+    Args:
+        dataset: a labelled dataset.
+        results: the results folder (or a nuScenes results JSON).
+        split: the split scored (``test`` once; None for all).
+        protocol: "kitti" or "nuscenes"; the dataset's by default (a protocol it cannot be scored
+            by is refused).
+        metrics: "clear" (the KITTI 3D MOT table, 3D IoU >= ``min_iou``) or "hota" (TrackEval's
+            HOTA table); KITTI protocol only.
+        classes: the classes scored; the dataset's when None.
+        min_iou: the CLEAR MOT match threshold.
+        exact_means: each track's scores averaged once (the official evaluation re-averages them
+            on every pass).
+
+    Returns:
+        (protocol, class -> metrics, the nuScenes eval set or None).
 
     Raises:
         ConfigError: a protocol the dataset cannot be scored by, or options it does not take.
+
+    Example:
+        >>> import tempfile
+        >>> from ssda_core.data import open_dataset
+        >>> from ssda_core.pipelines import track_dataset
+        >>> from ssda_core.sim import SimConfig, write_dataset
+        >>> folder = tempfile.mkdtemp()
+        >>> dataset = open_dataset(write_dataset(folder + "/world", 1, SimConfig(frames=10, actors=8)))
+        >>> _ = track_dataset(dataset, "simulated", folder + "/results")
+        >>> protocol, table, _ = evaluate_tracking(dataset, folder + "/results", None)
+        >>> protocol, "AMOTA" in table["Car"]
+        ('kitti', True)
     """
     native = native_format(dataset)
     protocol = protocol or native
@@ -25,8 +51,9 @@ def evaluate_tracking(dataset, results: Path, split: str | None, protocol: str |
         raise ConfigError(f"protocol {protocol} needs a {protocol} dataset; {dataset.root} is {dataset.kind}", field="protocol")
     if protocol == "nuscenes":
         if metrics != "clear" or exact_means or min_iou != 0.25 or classes is not None:
-            raise ConfigError("metrics, --min-iou, --exact-means and --classes are options of the KITTI protocol (the "
-                              "devkit scores every nuScenes tracking class by its own rules)", field="metrics")
+            raise ConfigError("metrics, min_iou, exact_means and classes are options of the KITTI protocol (the "
+                              "devkit scores every nuScenes tracking class by its own rules)", field="metrics",
+                              also=("min_iou", "exact_means", "classes"))
         from ssda_core.evaluation.nuscenes_eval import evaluate_nuscenes_tracking, summary_table
 
         path = results / NUSCENES_RESULTS if results.is_dir() else results
@@ -36,7 +63,8 @@ def evaluate_tracking(dataset, results: Path, split: str | None, protocol: str |
         raise ConfigError(f"min_iou must be in (0, 1], got {min_iou}", field="min_iou")
     if metrics == "hota":
         if exact_means or min_iou != 0.25:
-            raise ConfigError("min_iou and --exact-means are options of --metrics clear (HOTA averages its own 19 thresholds)", field="min_iou")
+            raise ConfigError("min_iou and exact_means are options of metrics clear (HOTA averages its own 19 thresholds)",
+                              field="min_iou", also=("exact_means", "metrics"))
         from ssda_core.evaluation.hota import HOTA_CLASSES, check_hota_classes, evaluate_hota
 
         return "hota", evaluate_hota(dataset, results, split, check_hota_classes(classes or HOTA_CLASSES)), None

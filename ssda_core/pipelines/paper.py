@@ -90,13 +90,43 @@ PAPER_TABLE3_CAR = {"motion": 74.5, "motion + score": 74.3, "motion + score + ap
 def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int | None = None, classes=("Car",),
                          log: Callable[[str], None] = print, compute=None, overwrite: bool = False,
                          engine: Engine = LOCAL) -> dict:
-    """Run a profile into ``out_dir`` (results.md, results.json, data, pseudo-labels,
-    checkpoints, tracking results). Built under ``OUT.partial-*`` and renamed at the end
-    (:func:`ssda_core.io.output_folder`): a non-empty ``out_dir`` is refused unless
-    ``overwrite``, and an interrupted run leaves nothing there. ``engine`` ray: the per-sequence
-    stages (the three regimes' pseudo-labels, the tracking arms) run one Ray task per sequence,
-    with the same files and so the same numbers; training and the SOT choices (one random
-    stream across the test sequences) run in this process."""
+    """``ssda-viz experiment paper``: the paper's experiment on a simulated world (the three
+    regimes' pseudo-labels, training with and without uncertainty and hard negatives, over
+    seeds; single-object association accuracy and tracking on the test split; every claim with
+    its interval and verdict).
+
+    Built under ``OUT.partial-*`` and renamed at the end (:func:`ssda_core.io.output_folder`): a
+    non-empty ``out_dir`` is refused unless ``overwrite``, and an interrupted run leaves nothing
+    there.
+
+    Args:
+        out_dir: the folder written (results.md, results.json, data, pseudo-labels, checkpoints,
+            tracking results).
+        profile: the experiment's size, a key of :data:`PROFILES`.
+        seeds: training seeds per arm; the profile's when None.
+        classes: the classes trained and scored.
+        log: called with each progress line.
+        compute: where and in what precision the embedding runs.
+        overwrite: replace ``out_dir`` if the experiment wrote it.
+        engine: Ray runs the per-sequence stages one task per sequence, with the same files and so
+            the same numbers; training and the SOT choices (one random stream across the test
+            sequences) run in this process.
+
+    Returns:
+        What results.json holds.
+
+    Raises:
+        ConfigError: an unknown profile or fewer than one seed.
+
+    Example:
+        >>> sorted(PROFILES)
+        ['full', 'quick', 'smoke', 'standard']
+        >>> results = run_paper_experiment("paper-out", "smoke", log=lambda line: None)  # doctest: +SKIP
+        >>> sorted(results)  # doctest: +SKIP
+        [...]
+
+        (About a minute even for "smoke": skipped here; tests/ssda_core/test_engine.py runs it.)
+    """
     if profile not in PROFILES:
         raise ConfigError(f"profile must be one of {', '.join(PROFILES)}, got {profile!r}", field="profile")
     p = PROFILES[profile]

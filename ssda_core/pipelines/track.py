@@ -124,22 +124,50 @@ def track_dataset(
     fmt: ResultsFormat | None = None,
     inputs=(),
 ) -> dict[str, int]:
-    """Track every sequence of ``split``; write ``OUT/<Class>/SSSS.txt`` (18-column KITTI results)
-    and ``OUT/records/SSSS.npz`` (association records), each file atomically.
+    """``ssda-viz track``: track every sequence of a split and write the results, each file
+    atomically: ``OUT/<Class>/SSSS.txt`` (18-column KITTI results) and ``OUT/records/SSSS.npz``
+    (association records), or for a nuScenes dataset ``OUT/tracking_results.json``.
 
-    ``scores``: "track-mean" writes every box with its track's mean detection score in the
-    sequence (``ssda_core.evaluation.kitti_mot.exact_track_mean_scores``: what the evaluation uses, made immune to its
-    re-averaging); "detection" writes each box's matched detection score (as AB3DMOT does).
-    The folder is built under ``OUT.partial-*`` and renamed at the end (:func:`ssda_core.io.output_folder`):
-    a non-empty ``OUT`` is refused unless ``overwrite`` (and then replaced only if ``track`` made it),
-    as is an ``OUT`` at, inside or above the dataset or any other of ``inputs``; an interrupted run
-    leaves nothing.
-    ``min_score``: class -> the lowest written score kept in its results file (with track-mean
-    scores, whole tracks are dropped); the records keep every association. ``engine``: where
-    the sequences are tracked (:mod:`ssda_core.engine`); the files are the same. ``fmt``
-    (the dataset's by default) "nuscenes" (a nuScenes dataset): ``OUT/tracking_results.json`` in the nuScenes tracking results
-    format, every key frame of the split in it, instead of the per-class text files.
-    Returns the number of reported boxes per class."""
+    The folder is built under ``OUT.partial-*`` and renamed at the end
+    (:func:`ssda_core.io.output_folder`): a non-empty ``OUT`` is refused unless ``overwrite``
+    (and then replaced only if ``track`` made it), as is an ``OUT`` at, inside or above the
+    dataset or any other of ``inputs``; an interrupted run leaves nothing.
+
+    Args:
+        dataset: a :class:`~ssda_core.data.base.Dataset`.
+        source: its detection source, or "gt".
+        out_dir: the results folder.
+        split: the split tracked; None for all.
+        classes: the classes tracked.
+        config: the tracker's settings (the shipped defaults when None).
+        on_frame: called once per frame tracked.
+        association_model: a fitted association model (``fit-association``): tracking on its
+            score instead of the Mahalanobis distance.
+        embedder: the model's appearance embedder, when it uses appearance.
+        scores: "track-mean" writes every box with its track's mean detection score in the
+            sequence (``ssda_core.evaluation.kitti_mot.exact_track_mean_scores``: what the
+            evaluation uses, made immune to its re-averaging); "detection" writes each box's
+            matched detection score (as AB3DMOT does).
+        overwrite: replace ``out_dir`` if ``track`` wrote it.
+        min_score: class -> the lowest written score kept in its results file (with track-mean
+            scores, whole tracks are dropped); the records keep every association.
+        engine: where the sequences are tracked (:mod:`ssda_core.engine`); the files are the same.
+        fmt: "kitti" or "nuscenes" (every key frame of the split in one JSON); the dataset's by default.
+        inputs: other folders ``out_dir`` must not be at, inside or above.
+
+    Returns:
+        The number of reported boxes per class.
+
+    Example:
+        >>> import tempfile
+        >>> from ssda_core.data import open_dataset
+        >>> from ssda_core.sim import SimConfig, write_dataset
+        >>> folder = tempfile.mkdtemp()
+        >>> dataset = open_dataset(write_dataset(folder + "/world", 1, SimConfig(frames=6, actors=6)))
+        >>> counts = track_dataset(dataset, "simulated", folder + "/results")
+        >>> sorted(counts), sorted(p.name for p in Path(folder, "results").iterdir())
+        (['Car', 'Cyclist', 'Pedestrian'], ['.ssda-output.json', 'Car', 'Cyclist', 'Pedestrian', 'records'])
+    """
     if scores not in SCORE_MODES:
         raise ValueError(f"scores must be one of {', '.join(SCORE_MODES)}, got {scores!r}")
     native = native_format(dataset)

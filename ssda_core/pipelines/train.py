@@ -31,15 +31,39 @@ class TrainResult:
 
 def train_embedding(pseudo: str | Path, out: str | Path, settings: dict, compute=None, engine: Engine = LOCAL,
                     resume: bool = False, progress=None) -> TrainResult:
-    """Train the embedding on the pseudo-label folder ``pseudo``; checkpoint to ``out`` after
-    every epoch. ``settings``: :class:`~ssda_core.embedding.train.TrainConfig` fields (its
-    ``min_points`` is the pseudo-labels'). ``compute``: a
-    :class:`~ssda_core.embedding.compute.ComputePlan` (default what this machine does natively).
-    ``progress(total, what)``: a context manager yielding
-    ``advance(loss)``, called per batch (in this process; Ray Train reports per epoch).
+    """``ssda-viz train``: train the embedding on a pseudo-label folder, checkpointing after every
+    epoch.
+
+    Args:
+        pseudo: the pseudo-label folder (:func:`~ssda_core.embedding.write_pseudo_labels`).
+        out: the checkpoint written (never inside ``pseudo``).
+        settings: :class:`~ssda_core.embedding.train.TrainConfig` fields (its ``min_points`` is
+            the pseudo-labels' unless given).
+        compute: a :class:`~ssda_core.embedding.compute.ComputePlan` (default what this machine
+            does natively).
+        engine: local, or Ray Train's workers.
+        resume: go on from ``out``'s last epoch.
+        progress: ``progress(total, what)`` context manager yielding ``advance(loss)``, called per
+            batch (in this process; Ray Train reports per epoch).
+
+    Returns:
+        A :class:`TrainResult`: the checkpoint, each epoch's mean loss, where it ran.
 
     Raises:
         ConfigError: ``out`` is the pseudo-label folder or inside it; no usable track.
+
+    Example:
+        >>> import tempfile
+        >>> from ssda_core.data import open_dataset
+        >>> from ssda_core.embedding import plan, write_pseudo_labels
+        >>> from ssda_core.sim import SimConfig, write_dataset
+        >>> folder = tempfile.mkdtemp()
+        >>> dataset = open_dataset(write_dataset(folder + "/world", 1, SimConfig(frames=6, actors=5)))
+        >>> _ = write_pseudo_labels(dataset, "simulated", "tracker", folder + "/pseudo")
+        >>> settings = {"epochs": 1, "batch_size": 8, "batches_per_epoch": 2, "min_points": 5}
+        >>> result = train_embedding(folder + "/pseudo", folder + "/model.pt", settings, compute=plan("cpu", "fp32"))
+        >>> len(result.losses), result.out.name
+        (1, 'model.pt')
     """
     from ssda_core.embedding.compute import plan
     from ssda_core.embedding.pseudo_labels import load_pseudo_labels

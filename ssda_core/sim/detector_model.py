@@ -60,6 +60,10 @@ class ClassDetectorModel:
 
 @dataclass(frozen=True)
 class DetectorModel:
+    """What the simulated detector imitates of a real one, per class (``classes``: class name ->
+    its measured rates, errors and score distributions); :func:`fit_detector_model` measures it,
+    and ``ssda_core/defaults/detector_pointrcnn.json`` holds PointRCNN's on KITTI train.
+    """
     classes: dict[str, ClassDetectorModel]
 
     def to_json(self) -> dict:
@@ -87,7 +91,30 @@ def _greedy_iou(gt: np.ndarray, det: np.ndarray, min_iou: float):
 
 
 def fit_detector_model(sequences, source: str, classes=CLASSES, min_iou: float = 0.25) -> tuple[DetectorModel, dict]:
-    """Measure a :class:`DetectorModel` from detections against KITTI labels."""
+    """Measure a :class:`DetectorModel` (what the simulated detector imitates) from a real
+    detector's boxes against the labels.
+
+    Per class: detection rate by occlusion level and distance bin, box error spread, yaw-flip
+    rate, true and false positive score distributions, false positives per frame, mean size.
+    Detections are matched to truth greedily by 3D IoU.
+
+    Args:
+        sequences: labelled :class:`~ssda_core.data.base.Sequence` objects.
+        source: the detection source measured.
+        classes: the classes measured.
+        min_iou: a detection matches a truth box at this 3D IoU or more.
+
+    Returns:
+        The model, and per class the counts it rests on (``matched``, ``truth_boxes``, ``frames``,
+        ``false_positives``).
+
+    Example:
+        >>> from ssda_core.sim import SimConfig, SimulatedSequence
+        >>> seq = SimulatedSequence(SimConfig(frames=4, actors=4, classes=("Car",)))
+        >>> model, counts = fit_detector_model([seq], "simulated", classes=("Car",))
+        >>> sorted(model.classes), sorted(counts["Car"])
+        (['Car'], ['false_positives', 'frames', 'matched', 'truth_boxes'])
+    """
     n_bins = len(DISTANCE_BINS) - 1
     models, counts = {}, {}
     for c in classes:

@@ -56,7 +56,7 @@ def scene_names(n: int) -> list[str]:
     """Names for n scenes: the test sequences get mini_val's, the others mini_train's."""
     if not 1 <= n <= MAX_SCENES:
         raise ConfigError(f"format nuscenes writes at most {MAX_SCENES} scenes (named as the devkit's mini splits, "
-                          f"so that its evaluation runs on them), got --sequences {n}", field="format")
+                          f"so that its evaluation runs on them), got sequences {n}", field="format", also=("sequences",))
     test = split_ids(n)["test"] if n >= 3 else []
     train_names, val_names = iter(MINI_TRAIN), iter(MINI_VAL)
     return [next(val_names) if i in test else next(train_names) for i in range(n)]

@@ -993,8 +993,21 @@ class SimulatedSequence:
 
 
 def split_ids(n: int) -> dict[str, list[int]]:
-    """train / val / test over n sequences: the last fifth (at least one) is test, the fifth
-    before it val; with fewer than three sequences all splits reuse what there is."""
+    """The train / val / test split of a simulated world of ``n`` sequences.
+
+    Args:
+        n: the number of sequences.
+
+    Returns:
+        Split name -> sequence ids: the last fifth (at least one) is test, the fifth before it
+        val, the rest train; with fewer than three sequences every split reuses what there is.
+
+    Example:
+        >>> split_ids(10)
+        {'train': [0, 1, 2, 3, 4, 5], 'val': [6, 7], 'test': [8, 9]}
+        >>> split_ids(2)
+        {'train': [0, 1], 'val': [1], 'test': [1]}
+    """
     ids = list(range(n))
     if n < 3:
         return {"train": ids, "val": ids[-1:], "test": ids[-1:]}
@@ -1003,10 +1016,28 @@ def split_ids(n: int) -> dict[str, list[int]]:
 
 
 def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: int = 0, overwrite: bool = False, on_frame=None):
-    """Simulate ``sequences`` sequences and write them in the KITTI tracking layout under ``out``.
+    """Simulate a world and write it in the KITTI tracking layout (what ``ssda-viz simulate`` does).
 
     Written into ``OUT.partial-*`` beside ``out`` and renamed at the end: an interrupted run
-    leaves no folder under the final name. The same seed gives byte-identical files."""
+    leaves no folder under the final name. The same seed gives byte-identical files.
+
+    Args:
+        out: the dataset folder to write.
+        sequences: how many sequences (numbered from 0).
+        config: what each sequence simulates.
+        seed: the world's seed.
+        overwrite: replace ``out`` if it is a dataset ``simulate`` wrote (never another folder).
+        on_frame: called once per frame written (a progress bar).
+
+    Returns:
+        ``out`` as a Path.
+
+    Example:
+        >>> import tempfile
+        >>> out = write_dataset(tempfile.mkdtemp() + "/world", 1, SimConfig(frames=2, actors=2))
+        >>> sorted(p.name for p in out.iterdir())  # the marker says ssda wrote it: --overwrite may replace it
+        ['.ssda-output.json', 'detections', 'simulation.json', 'splits.json', 'training']
+    """
     import json
     from pathlib import Path
 

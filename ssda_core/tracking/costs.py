@@ -26,7 +26,27 @@ COSTS: dict[str, type[AssociationCost]] = {}
 
 
 def register_cost(cls: type[AssociationCost]) -> type[AssociationCost]:
-    """Make ``cls`` choosable by its ``name`` (:func:`cost_by_name`)."""
+    """Make an :class:`AssociationCost` subclass choosable by its ``name`` (a class decorator).
+
+    Args:
+        cls: the cost class; its ``name`` must be set and new.
+
+    Returns:
+        ``cls``.
+
+    Raises:
+        ValueError: no name, or a name taken.
+
+    Example:
+        >>> @register_cost
+        ... class Euclidean(AssociationCost):
+        ...     name = "euclidean-doc"
+        ...     def cost(self, mahalanobis, predicted, track_ids, detections, columns):
+        ...         return np.linalg.norm(predicted[:, None, :2] - detections.params[None, :, :2], axis=-1)
+        >>> cost_by_name("euclidean-doc").name
+        'euclidean-doc'
+        >>> del COSTS["euclidean-doc"]
+    """
     if not cls.name or cls.name in COSTS:
         raise ValueError(f"an association cost needs a name of its own, got {cls.name!r}")
     COSTS[cls.name] = cls
@@ -34,7 +54,17 @@ def register_cost(cls: type[AssociationCost]) -> type[AssociationCost]:
 
 
 def cost_by_name(name: str, **kwargs) -> AssociationCost:
-    """The registered cost ``name`` made with ``kwargs``.
+    """A registered cost, made by its name.
+
+    Args:
+        name: a key of :data:`COSTS`.
+        **kwargs: the cost's constructor arguments.
+
+    Returns:
+        The :class:`AssociationCost`.
+
+    Raises:
+        ConfigError: no cost of that name.
 
     Example:
         >>> cost_by_name("mahalanobis").name, sorted(COSTS)
@@ -94,7 +124,7 @@ class LearnedAssociation(AssociationCost):
 
     def __init__(self, model: ScoreModel, embedder=None):
         if model.uses_appearance and embedder is None:
-            raise ConfigError("this association model uses appearance: pass --checkpoint")
+            raise ConfigError("this association model uses appearance: it needs its embedding's checkpoint", also=("checkpoint",))
         self.model = model
         self.embedder = embedder if model.uses_appearance else None
         self.track_emb: dict[int, np.ndarray] = {}

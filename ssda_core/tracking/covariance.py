@@ -65,10 +65,32 @@ def _sequence_statistics(item, source: str, classes, min_iou: float) -> dict[str
 
 def fit_covariances(sequences, source: str, classes=CLASSES, min_iou: float = 0.25, base: TrackerConfig | None = None,
                     dt: float = 0.1, engine: Engine = LOCAL) -> tuple[TrackerConfig, dict]:
-    """Fit P0, Q, R per class over ``sequences`` (sequence objects, or with ``engine`` ray
-    :class:`~ssda_core.engine.SequenceSource` items: :func:`~ssda_core.engine.sequence_jobs`).
-    Returns the config (other settings from ``base``) and counts of what the fit used; the same
-    numbers whatever the engine."""
+    """Fit the Kalman filter's P0, Q and R per class from a detector's boxes against the labels
+    (Chiu et al.'s recipe: R from detection errors, Q from second differences of the truth, P0
+    from R and the truth's velocities).
+
+    Args:
+        sequences: labelled sequence objects, or with a Ray ``engine`` the
+            :class:`~ssda_core.engine.SequenceSource` items of :func:`~ssda_core.engine.sequence_jobs`.
+        source: the detection source whose errors R measures.
+        classes: the classes fitted.
+        min_iou: a detection matches a truth box at this 3D IoU or more.
+        base: the settings kept (gate, life cycle, matching) and used for a class without data;
+            the shipped defaults when None.
+        dt: the frame period in seconds (velocities are per second in the state).
+        engine: local or Ray; the numbers are the same either way.
+
+    Returns:
+        The fitted :class:`~ssda_core.tracking.tracker.TrackerConfig`, and per class the counts it
+        rests on (``matched_detections``, ``motion_steps``, ``fitted``).
+
+    Example:
+        >>> from ssda_core.sim import SimConfig, SimulatedSequence
+        >>> seq = SimulatedSequence(SimConfig(frames=5, actors=5, classes=("Car",)))
+        >>> config, counts = fit_covariances([seq], "simulated", classes=("Car",))
+        >>> counts["Car"]["fitted"], len(config.classes["Car"].Q)
+        (True, 11)
+    """
     errors: dict[str, list] = defaultdict(list)
     second_diffs: dict[str, list] = defaultdict(list)
     velocities: dict[str, list] = defaultdict(list)
@@ -102,9 +124,32 @@ def fit_covariances(sequences, source: str, classes=CLASSES, min_iou: float = 0.
 
 
 def write_covariances(dataset, source: str, split: str | None, classes, out, engine: Engine = LOCAL) -> dict:
-    """``fit-covariance``: :func:`fit_covariances` on ``split`` of ``dataset`` (per-step variances
-    at the dataset's frame period), written to the tracker config JSON ``out`` (atomically) with
-    where it came from. Returns the per-class counts."""
+    """``ssda-viz fit-covariance``: :func:`fit_covariances` on a split of a dataset, at the
+    dataset's own frame period, written as a tracker config JSON (atomically) with where it came
+    from (dataset, detections, split, frame period, counts).
+
+    Args:
+        dataset: a labelled :class:`~ssda_core.data.base.Dataset`.
+        source: its detection source.
+        split: the split fitted on (train: never the split you evaluate on); None for all.
+        classes: the classes fitted.
+        out: the JSON file written (never inside the dataset).
+        engine: local or Ray.
+
+    Returns:
+        The per-class counts of :func:`fit_covariances`.
+
+    Example:
+        >>> import json, tempfile
+        >>> from ssda_core.data import open_dataset
+        >>> from ssda_core.sim import SimConfig, write_dataset
+        >>> folder = tempfile.mkdtemp()
+        >>> dataset = open_dataset(write_dataset(folder + "/world", 1, SimConfig(frames=4, actors=4)))
+        >>> counts = write_covariances(dataset, "simulated", None, ("Car",), folder + "/car.json")
+        >>> saved = json.load(open(folder + "/car.json"))
+        >>> saved["source"]["frame_period_s"], sorted(saved["classes"])
+        (0.1, ['Car'])
+    """
     import json
 
     from ssda_core.data.base import frame_period

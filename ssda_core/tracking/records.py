@@ -15,8 +15,25 @@ _RECORD_ARRAYS = ("track_ids", "detection_indices", "predicted", "updated", "bor
 
 
 def save_records(path: str | Path, records) -> None:
-    """Store a sequence's :class:`~ssda_core.tracking.tracker.AssociationRecord` list in one ``.npz``:
-    per-record arrays concatenated, with counts to split them again."""
+    """Store a sequence's :class:`~ssda_core.tracking.tracker.AssociationRecord` list in one
+    ``.npz`` (per-record arrays concatenated, with counts to split them again), atomically.
+
+    Args:
+        path: the ``.npz`` file to write.
+        records: the records, in frame order.
+
+    Example:
+        >>> import tempfile
+        >>> from ssda_core.sim import SimConfig, SimulatedSequence
+        >>> from ssda_core.tracking import track_frames
+        >>> seq = SimulatedSequence(SimConfig(frames=3, actors=3))
+        >>> records = [r for step in track_frames(seq, "gt") for r in step.output.records]
+        >>> path = tempfile.mkdtemp() + "/0000.npz"
+        >>> save_records(path, records)
+        >>> back = load_records(path)
+        >>> len(back) == len(records), all(np.array_equal(a.matches, b.matches) for a, b in zip(records, back))
+        (True, True)
+    """
     recs = list(records)
     data = {
         "frame": np.array([r.frame for r in recs], np.int64),
@@ -38,6 +55,26 @@ def save_records(path: str | Path, records) -> None:
 
 
 def load_records(path: str | Path):
+    """Read what :func:`save_records` wrote.
+
+    Args:
+        path: an association-record ``.npz`` (``track`` writes one per sequence under ``records/``).
+
+    Returns:
+        The :class:`~ssda_core.tracking.tracker.AssociationRecord` list, in the order saved.
+
+    Raises:
+        DataFormatError: the file is not an association-record file (``allow_pickle`` stays off:
+            loading never runs code from it).
+
+    Example:
+        >>> import tempfile
+        >>> save_records(tempfile.mkdtemp() + "/empty.npz", [])
+        >>> load_records(tempfile.mkdtemp() + "/missing.npz")
+        Traceback (most recent call last):
+        ...
+        ssda_core.errors.DataFormatError: ...missing.npz: not an association-record file (FileNotFoundError)
+    """
     path = Path(path)
     try:
         z = np.load(path)

@@ -78,9 +78,19 @@ def track_frames(sequence, source: str, config: TrackerConfig | None = None, cla
 
 
 def replay_frames(sequence, source: str, results: Boxes, classes=CLASSES) -> Iterator[FrameStep]:
-    """A results folder's tracks (any tracker's boxes with track ids and frames, e.g.
-    :func:`ssda_core.evaluation.kitti_mot.results_boxes`) as a stream: one :class:`FrameStep`
-    per frame of ``sequence``, its reported tracks those of the frame, no association records.
+    """A results folder's tracks as a stream, so that every surface judges any tracker's output as
+    it judges ssda's own.
+
+    Args:
+        sequence: the sequence the results are of.
+        source: the detection source the frames' detections come from ("gt" for truth boxes).
+        results: any tracker's boxes with track ids and frames (e.g.
+            :func:`ssda_core.evaluation.kitti_mot.results_boxes`).
+        classes: the classes kept.
+
+    Returns:
+        An iterator of :class:`FrameStep`, one per frame of ``sequence``: its reported tracks
+        those of the frame, ``replayed`` True, no association records.
 
     Example:
         >>> from ssda_core.sim.world import SimConfig, SimulatedSequence

@@ -140,7 +140,24 @@ def transition_matrix(dt: float) -> np.ndarray:
 
 
 def association_confidence(mahalanobis: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """AC of each match (rows[k], cols[k]) of a (T, D) Mahalanobis matrix; see the module doc."""
+    """The association confidence AC of each match, from its distance to its nearest competitors
+    (the formula is in the module doc).
+
+    Args:
+        mahalanobis: (T, D) distances of a class's tracks (rows) to its detections (columns).
+        rows: (M,) the matched rows.
+        cols: (M,) the matched columns.
+
+    Returns:
+        (M,) AC in [0, 1]; a match with no competitor in its row or column has AC 1.
+
+    Example:
+        >>> m = np.array([[1.0, 4.0], [3.0, 2.0]])
+        >>> association_confidence(m, np.array([0, 1]), np.array([0, 1])).round(3)
+        array([0.95 , 0.777])
+        >>> association_confidence(np.array([[2.0]]), np.array([0]), np.array([0]))
+        array([1.])
+    """
     m = np.ascontiguousarray(mahalanobis, dtype=np.float64).reshape(np.shape(mahalanobis))
     rows = np.ascontiguousarray(rows, dtype=np.int64)
     cols = np.ascontiguousarray(cols, dtype=np.int64)
@@ -150,8 +167,24 @@ def association_confidence(mahalanobis: np.ndarray, rows: np.ndarray, cols: np.n
 
 
 def cumulative_confidence(confidences: np.ndarray, start: int, end: int) -> float:
-    """CAC between positions ``start`` < ``end`` of a track's per-frame AC list: the product of
-    the ACs of the associations after ``start`` up to and including ``end``."""
+    """The cumulative confidence CAC of a track between two of its positions: the product of the
+    ACs of its associations after ``start`` up to and including ``end``.
+
+    Args:
+        confidences: (K,) a track's per-frame AC, in order.
+        start: the earlier position (its own AC is not counted).
+        end: the later position, ``start < end < K``.
+
+    Returns:
+        CAC in [0, 1].
+
+    Raises:
+        ValueError: positions out of order or out of range.
+
+    Example:
+        >>> cumulative_confidence(np.array([1.0, 0.9, 0.5, 0.8]), 0, 2)
+        0.45
+    """
     c = np.asarray(confidences, dtype=np.float64)
     if not 0 <= start < end <= len(c) - 1:
         raise ValueError(f"need 0 <= start < end < {len(c)}, got {start}, {end}")
@@ -159,7 +192,22 @@ def cumulative_confidence(confidences: np.ndarray, start: int, end: int) -> floa
 
 
 def greedy_match(cost: np.ndarray, gate: float) -> tuple[np.ndarray, np.ndarray]:
-    """Pairs in ascending cost (ties in row-major order), each row and column used once, cost < gate."""
+    """Greedy matching: pairs taken in ascending cost (ties in row-major order), each row and
+    column used once, and only pairs with cost < ``gate``.
+
+    Args:
+        cost: (T, D) costs (NaN and inf are never matched).
+        gate: the largest cost (exclusive) a pair may have.
+
+    Returns:
+        (M,) rows and (M,) columns of the matches, in the order taken.
+
+    Example:
+        >>> greedy_match(np.array([[1.0, 4.0], [3.0, 2.0]]), gate=11.0)
+        (array([0, 1]), array([0, 1]))
+        >>> greedy_match(np.array([[12.0, 0.5]]), gate=11.0)
+        (array([0]), array([1]))
+    """
     cost = np.ascontiguousarray(cost, dtype=np.float64)
     if cost.size == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)

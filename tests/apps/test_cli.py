@@ -185,6 +185,13 @@ def test_eval_missing_sequence_exits_2(kitti_root, tmp_path):
     _assert_one_line_error(run_cli("eval", "mot", kitti_root, "--results", tmp_path / "res", "--classes", "Car"), "missing sequence 0006")
 
 
+def test_an_error_naming_several_settings_names_each_flag(kitti_root, tmp_path):
+    # The library's message names settings (min_iou, exact_means, metrics); the CLI writes flags.
+    r = run_cli("eval", "mot", kitti_root, "--results", tmp_path, "--metrics", "hota", "--exact-means")
+    assert r.returncode == 2 and r.stderr.strip() == ("error: --min-iou and --exact-means are options of --metrics clear "
+                                                      "(HOTA averages its own 19 thresholds)"), r.stderr
+
+
 def test_every_command_has_help():
     for cmd in (["info"], ["track"], ["eval", "mot"], ["fit-covariance"], ["demo"]):
         r = run_cli(*cmd, "--help")

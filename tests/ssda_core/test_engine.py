@@ -171,11 +171,12 @@ def test_bad_engine_options_are_one_line(kitti_root, tmp_path):
     from apps.entry import in_flags
 
     for kwargs, says, field in (({"kind": "spark"}, "^engine must be local or ray", "engine"),
-                                ({"address": "auto"}, "use it with --engine ray", "address"),
+                                ({"address": "auto"}, "use it with engine ray", "address"),
                                 ({"kind": "ray", "workers": 0}, "^workers must be at least 1", "workers")):
         with pytest.raises(ConfigError, match=says) as e:
             Engine(**kwargs)
         assert e.value.field == field and in_flags(e.value).startswith(f"--{field} ")
+        assert "--" not in str(e.value) and "use it with engine" not in in_flags(e.value)  # every setting named is a flag there
     r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--out", tmp_path / "o", "--engine", "spark")
     assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "Invalid value for '--engine': 'spark' is not one of 'local', 'ray'" in r.stderr, r.stderr
     assert not (tmp_path / "o").exists()

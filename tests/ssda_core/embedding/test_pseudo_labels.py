@@ -4,7 +4,6 @@ import pytest
 from ssda_core.data.base import frame_detections
 from ssda_core.data.geometry import crop_and_align
 from ssda_core.embedding.pseudo_labels import (
-    interpolate_track_gaps,
     pseudo_label_sequence,
     rts_smooth_track_boxes,
     smooth_track_boxes,
@@ -75,53 +74,6 @@ def test_smoothing_fits_lines_takes_median_sizes_and_undoes_flips():
     # Two boxes: their mean; the tracks do not mix.
     np.testing.assert_allclose(back[10:, :3], [[10.1, 5.0, -0.8]] * 2)
     np.testing.assert_allclose(back[10:, 3:], still[:, 3:])
-
-
-def test_gap_filling_interpolates_boxes_and_moves_the_closing_ac():
-    # Track 4: frames 0, 3 (a gap of two), 4; its box at 3 is the 180-degree twin of a heading
-    # 0.3 rad turned from frame 0's. Track 6: no gap.
-    track = np.array([4, 6, 4, 6, 4])
-    frame = np.array([0, 0, 3, 1, 4])
-    boxes = np.zeros((5, 7))
-    boxes[:, 4:] = 1.0
-    boxes[0, :4] = [0.0, 0.0, -1.0, 0.1]
-    boxes[2, :4] = [3.0, 6.0, -1.0, 0.4 - np.pi]
-    boxes[2, 4] = 4.0
-    ac = np.array([1.0, 1.0, 0.5, 0.9, 0.8])
-    filled = interpolate_track_gaps(track, frame, boxes, ac)
-    np.testing.assert_array_equal(filled["track"], [4, 4])
-    np.testing.assert_array_equal(filled["frame"], [1, 2])
-    np.testing.assert_array_equal(filled["source"], [2, 2])
-    np.testing.assert_allclose(filled["boxes"][:, :3], [[1.0, 2.0, -1.0], [2.0, 4.0, -1.0]])
-    np.testing.assert_allclose(filled["boxes"][:, 3], [0.2, 0.3])  # the short way round
-    np.testing.assert_allclose(filled["boxes"][:, 4], [2.0, 3.0])
-    # The gap's AC moves to its first filled row: the CAC across the gap counts it once.
-    np.testing.assert_allclose(filled["ac"], [0.5, 1.0])
-    np.testing.assert_allclose(ac, [1.0, 1.0, 1.0, 0.9, 0.8])
-    assert len(interpolate_track_gaps(track, frame, boxes, ac.copy(), tracks=np.array([6]))["track"]) == 0
-
-
-def test_filled_rows_join_the_shard_and_leave_the_detections_crops_alone():
-    seq = SimulatedSequence(SimConfig(frames=20, actors=12), seed=3)
-    plain = pseudo_label_sequence(seq, "simulated", "tracker", ("Car",))
-    filled = pseudo_label_sequence(seq, "simulated", "tracker", ("Car",), fill_gaps=True)
-    n = len(plain["track"])
-    assert not plain["interpolated"].any() and filled["interpolated"][n:].all() and len(filled["track"]) > n
-    for key in ("track", "frame", "boxes", "crops", "n_raw", "truth", "score"):
-        np.testing.assert_array_equal(filled[key][:n], plain[key][:n])
-    extra = slice(n, None)
-    assert np.isnan(filled["score"][extra]).all()
-    # Every filled row lies strictly inside its track's span, in a frame the track had no row.
-    for t, f in zip(filled["track"][extra], filled["frame"][extra]):
-        frames = plain["frame"][plain["track"] == t]
-        assert frames.min() < f < frames.max() and f not in frames
-    # Each crop is cut from its interpolated box.
-    for i in range(n, min(n + 10, len(filled["track"]))):
-        points = seq[int(filled["frame"][i])].points[:, :3]
-        assert filled["n_raw"][i] == crop_and_align(points, filled["boxes"][i]).n_raw
-    # Only tracks scoring high enough on average are filled.
-    strict = pseudo_label_sequence(seq, "simulated", "tracker", ("Car",), fill_gaps=True, fill_min_track_score=1e9)
-    assert len(strict["track"]) == n
 
 
 def test_rts_smoothing_beats_the_noise_undoes_flips_and_bridges_gaps():
