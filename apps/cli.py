@@ -96,14 +96,15 @@ def sequence(
                                       "sequence is still tracked and judged from frame 0, so the window shows what the "
                                       "full run does in it."),
     out: Path | None = typer.Option(None, help="Recording to write; default ssda_<dataset>_<seq>.rrd."),
-    render: Path | None = typer.Option(None, help="Also write headless Open3D PNG renders (and a contact sheet) here."),
+    render: Path | None = typer.Option(None, help="Also write headless PNG renders (and a contact sheet) here."),
     render_every: int = typer.Option(10, help="Render every N-th frame, and every frame with an association error."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace the --render folder whole if it is not empty and an "
                                    "earlier sequence --render made it (refused otherwise, and always for an input or a "
                                    "folder above one); it is built under DIR.partial-* and renamed at the end."),
     video: Path | None = typer.Option(None, help="With --render, also write the renders as an MP4 video (H.264), "
                                       "at 10 / --render-every frames a second."),
-    view: RenderView = typer.Option("bev", help="Render view: bird's-eye or chase camera."),
+    view: RenderView = typer.Option("bev", help="Render view: bird's-eye (drawn as the nuScenes devkit draws a tracking frame) or chase camera (Open3D)."),
+    render_size: str = typer.Option("1024x768", help="Render size WIDTHxHEIGHT in pixels (160..4096 each)."),
     point_stride: int = typer.Option(1, help="Log every N-th LiDAR point (smaller recordings)."),
     sim_frames: int | None = typer.Option(None, help="Frames of the built-in simulated sequence (no DATASET); default: the end of --frames, else 60. It is simulated as it is recorded, never held whole.", show_default=False),
     spawn: bool = typer.Option(False, "--spawn", help="Start the Rerun viewer and stream the recording into it live, as the file is written (needs a display)."),
@@ -129,7 +130,7 @@ def sequence(
     # Tracked (and judged) from frame 0 whatever A is, so a window shows what the full run does there.
     with progress_bar(stop, "recording" if start == 0 else f"tracking from frame 0, recording {start}:{stop}") as advance:
         summary = record_job(
-            s, source, path, (start, stop), render=render, render_every=render_every, view=view, video=video,
+            s, source, path, (start, stop), render=render, render_every=render_every, view=view, video=video, size=parse_size(render_size),
             overwrite=overwrite, inputs=[dataset, checkpoint, covariance, association, results, compare], on_frame=advance,
             properties={"dataset": str(dataset or "built-in simulation (seed 0)"), "ssda_version": ssda_version()},
             config=config, classes=class_names, point_stride=point_stride, embedding=model,

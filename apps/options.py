@@ -16,7 +16,7 @@ from ssda_core.errors import SsdaError
 __all__ = ["AddressOpt", "association_options", "Associations", "CLASS_HELP", "ClassesOpt", "compute_plan",
            "CropBox", "Device", "DeviceOpt", "emit", "engine_of", "EngineKind", "EngineOpt", "fail",
            "JsonOpt", "load_checkpoint", "Matching", "Metrics", "OverwriteOpt", "parse_classes",
-           "parse_frames", "parse_min_score", "pick_split", "Profile", "progress_bar", "RenderView",
+           "parse_frames", "parse_size", "parse_min_score", "pick_split", "Profile", "progress_bar", "RenderView",
            "require_source", "ResultsFormat", "ScoreMode", "shown_sequence", "spawn_viewer", "SplitOpt",
            "ssda_version", "stage_printer", "SweepsOpt", "tracker_config", "WorkersOpt"]
 
@@ -228,6 +228,22 @@ def progress_bar(total: int, description: str):
             yield advance
 
     return bar()
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``WIDTHxHEIGHT`` -> (width, height), each 160..4096.
+
+    Example:
+        >>> parse_size("1024x768")
+        (1024, 768)
+    """
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        fail(f"--render-size: expected WIDTHxHEIGHT, e.g. 1024x768, got {text!r}")
+    if not (160 <= width <= 4096 and 160 <= height <= 4096):
+        fail(f"--render-size {text}: width and height must be 160..4096 pixels")
+    return width, height
 
 
 def parse_frames(text: str | None, n: int) -> tuple[int, int]:

@@ -19,6 +19,7 @@ from ssda_core.io import give_umask_permissions
 from ssda_core.tracking import TrackerConfig, replay_frames, track_frames
 
 from . import recording as R
+from .bev import BevFrame, BevView, draw_bev
 from .render import (
     DETECTION_RGB,
     TRUTH_RGB,
@@ -40,6 +41,7 @@ class RenderOptions:
     view: str = "bev"
     log_images: bool = True
     video: Path | None = None  # also write the renders as an MP4 (H.264, through imageio's ffmpeg)
+    size: tuple[int, int] = (1024, 768)  # width, height in pixels
 
 
 SHEET_THUMBS = 48  # renders a contact sheet shows at most (every other one dropped beyond): memory stays bounded
@@ -104,6 +106,7 @@ class RecordSummary:
     compare_judgement: dict[str, int] = field(default_factory=lambda: dict.fromkeys(COUNTED, 0))
     differing_frames: list[int] = field(default_factory=list)
     renders: list[Path] = field(default_factory=list)
+    panels: list[str] = field(default_factory=list)  # the entity each visible panel of the layout shows
     contact_sheet: Path | None = None
     video: Path | None = None
 
@@ -165,7 +168,11 @@ def record_sequence(
     judge, judge_compare = FrameJudge(), FrameJudge()
     # The logger stops before the recording closes (or is discarded, on an error); the video
     # is renamed into place only if everything went well.
-    with _closing(renders), R.Recording(path, viewer_url=viewer_url) as rec_file, _FrameLogger(rec_file.stream, summary, gates, start, stop, point_stride, flush_every) as logger:
+    blueprint = R.default_blueprint("compare" if compare is not None else "results" if results is not None else "track",
+                                    classes, truth=sequence.gt is not None, renders=render is not None and render.log_images,
+                                    hard_negatives=embedding is not None and sequence.has_points)
+    summary.panels = R.panel_origins(blueprint)
+    with _closing(renders), R.Recording(path, viewer_url=viewer_url, blueprint=blueprint) as rec_file, _FrameLogger(rec_file.stream, summary, gates, start, stop, point_stride, flush_every) as logger:
         rec = rec_file.stream
         R.log_static(rec, {"source": source, "sequence": sequence.name, "classes": ",".join(classes), **(properties or {})})
         for step in steps:
@@ -190,7 +197,7 @@ def record_sequence(
             regular = render is not None and (f - start) % render.every == 0
             if render is not None and (regular or (judged is not None and judged.errors.any())):
                 image = _render(points, frame.gt, step.detections, step.output.tracks, errors, classes,
-                                View(kind=render.view), f"{sequence.name} frame {f}")
+                                render.view, render.size, f"{sequence.name} frame {f}")
                 png = render.directory / f"{sequence.name}_{f:06d}_{render.view}.png"
                 write_png(png, image)
                 summary.renders.append(png)
@@ -211,6 +218,62 @@ def record_sequence(
             summary.contact_sheet = sheet
         summary.video = render.video
     return summary
+
+
+ID_STRIDE = 1_000_000  # each class's track ids count from its own million (the tracker's and a results folder's)
+LISTED = 4  # tracks named per kind and side in a comparison line
+
+
+def short_track(class_name: str, track_id: int) -> str:
+    """A track's short label, its class and its id within the class: ``Car 53`` for 1000053.
+
+    Example:
+        >>> short_track("Pedestrian", 1000053), short_track("Car", 7)
+        ('Pedestrian 53', 'Car 7')
+    """
+    return f"{class_name} {int(track_id) % ID_STRIDE}"
+
+
+def compare_line(frame: int, a: FrameJudgement, b: FrameJudgement) -> str:
+    """The line naming how two trackers' judgements of a frame differ: each kind (of
+    :data:`~ssda_core.evaluation.COUNTED` but correct) whose count per class differs, both
+    sides' count and tracks; "" where they agree. Track ids are each tracker's own, so tracks
+    are compared by count, and named to be found.
+
+    Example:
+        >>> from ssda_core.evaluation import FrameJudge
+        >>> empty = FrameJudge().judge_tracks(0, Boxes(np.zeros((0, 7)), np.zeros(0, str)), None)
+        >>> compare_line(0, empty, empty)
+        ''
+    """
+    parts = []
+    for kind in (k for k in COUNTED if k != "correct"):
+        sides = [sorted(zip(j.class_name[j.kind == kind], j.track[j.kind == kind])) for j in (a, b)]
+        if sorted(c for c, _ in sides[0]) == sorted(c for c, _ in sides[1]):
+            continue
+
+        def named(side) -> str:
+            names = [short_track(c, t) for c, t in side[:LISTED]]
+            return f"{len(side)}" + (f" ({', '.join(names)}{', ...' if len(side) > LISTED else ''})" if side else "")
+
+        parts.append(f"{KIND_NAMES[kind]} A {named(sides[0])}, B {named(sides[1])}")
+    return f"frame {frame}: " + "; ".join(parts) if parts else ""
+
+
+def judged_cells(judged: FrameJudgement | None, record) -> tuple[np.ndarray, np.ndarray]:
+    """(T, D) bool masks of a class's matrix (``record``): the matches that are association
+    errors, and the missed matches (a track beside its object's detection, unmatched)."""
+    shape = record.mahalanobis.shape
+    wrong, missed = np.zeros(shape, bool), np.zeros(shape, bool)
+    if judged is None:
+        return wrong, missed
+    row_of = {int(t): r for r, t in enumerate(record.track_ids)}
+    col_of = {int(d): j for j, d in enumerate(record.detection_indices)}
+    for i in np.nonzero((judged.class_name == record.class_name) & (judged.errors | (judged.kind == MISSED)))[0]:
+        r, j = row_of.get(int(judged.track[i])), col_of.get(int(judged.detection[i]))
+        if r is not None and j is not None:
+            (missed if judged.kind[i] == MISSED else wrong)[r, j] = True
+    return wrong, missed
 
 
 def error_boxes(step, judged: FrameJudgement | None) -> Boxes:
@@ -258,10 +321,19 @@ def box_layers(gt: Boxes | None, dets: Boxes, tracks: Boxes, errors: Boxes, clas
     return layers
 
 
-def _render(points, gt: Boxes | None, dets: Boxes, tracks: Boxes, errors: Boxes, classes, view: View, title: str) -> np.ndarray:
-    """A headless render of a frame (:func:`box_layers`), each layer in the legend, the frame in the title."""
+def _render(points, gt: Boxes | None, dets: Boxes, tracks: Boxes, errors: Boxes, classes, view: str,
+            size: tuple[int, int], title: str) -> np.ndarray:
+    """A headless render of a frame: "bev" drawn as the devkit draws a tracking frame
+    (:func:`ssda_viz.bev.draw_bev`), "chase" by Open3D (:func:`box_layers`, each layer in the
+    legend); the frame in the title."""
+    title = title if gt is not None else f"{title} (no truth)"
+    if view == "bev":
+        truth = gt.select(np.isin(gt.class_names, classes)) if gt is not None else None
+        frame = BevFrame(points, truth, dets, tracks, (R.track_colors(tracks.track_ids) * 0.8).astype(np.uint8), errors)
+        return draw_bev(frame, BevView(width=size[0], height=size[1]), title)
+    camera = View(kind=view, width=size[0], height=size[1])
     layers = box_layers(gt, dets, tracks, errors, classes)
-    return annotate(render_layers(points, layers, view), view, layers, title if gt is not None else f"{title} (no truth)")
+    return annotate(render_layers(points, layers, camera), camera, layers, title)
 
 
 class _FrameLogger:
@@ -287,7 +359,9 @@ class _FrameLogger:
         self._series: dict[str, list[float]] = {"tracks": [], "matches": [], "mean_ac": [], "association_errors": []}
         self._trails: dict[int, deque] = {}  # track id -> its last centres
         self._shown: set[int] = set()  # the tracks whose entities hold a box now
+        self._shown_compare: set[int] = set()  # the same for the compared tracker's
         self._recent_ac: dict[int, deque] = {}  # track id -> its last 5 ACs
+        self._heatmaps: dict[str, R.HeatmapStream] = {}  # class -> its matrices, drawn at the end on one canvas
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ssda-logger")
         self._pending = None
         self._points_static_logged = False
@@ -315,6 +389,8 @@ class _FrameLogger:
 
     def _finish(self) -> None:
         self._columns.flush()
+        for heatmaps in self._heatmaps.values():
+            heatmaps.send()
         # The scalar series go in one call each at the end.
         R.send_series(self._rec, self._series_frames, self._series_times, self._series)
 
@@ -394,25 +470,18 @@ class _FrameLogger:
                 ac[record.matches[:, 0], record.matches[:, 1]] = record.confidence
             R.log_association_matrices(out_columns, f"{base}/matrices", record.mahalanobis, record.association, matched, ac)
             axes[c] = ([f"track {i}" for i in record.track_ids], [f"det {j} ({dets.scores[j]:.2f})" for j in record.detection_indices])
-            R.log_heatmap(out_columns, f"{base}/heatmap", c, record.mahalanobis, matched > 0, self._gates[c],
-                          [f"track {i}" for i in record.track_ids], [f"d{j} {dets.scores[j]:.2f}" for j in record.detection_indices])
+            wrong, missed = judged_cells(judged, record)
+            heatmaps = self._heatmaps.get(c) or self._heatmaps.setdefault(
+                c, R.HeatmapStream(self._rec, f"{base}/heatmap", c, self._gates[c]))
+            heatmaps.add(f, ts, record.mahalanobis, matched > 0, wrong, missed, [f"track {i}" for i in record.track_ids],
+                         [f"d{j} {dets.scores[j]:.2f}" for j in record.detection_indices])
             for (row, _col), ac in zip(record.matches, record.confidence):
                 tid = int(record.track_ids[row])
                 recent = self._recent_ac.setdefault(tid, deque(maxlen=5))
                 recent.append(float(ac))
                 R.log_track_association(out_columns, tid, float(ac), float(np.prod(recent)), kind_of_track.get(tid))
         if compare is not None:
-            R.log_boxes(out_columns, R.PATH_COMPARE, compare, np.tile(np.uint8(R.COMPARE_RGB), (len(compare), 1)),
-                        [f"B {i}" for i in compare.track_ids])
-            if judged_compare is not None:
-                for kind, n in judged_compare.counts().items():
-                    summary.compare_judgement[kind] += n
-                a, b = sorted(judged.kind[judged.errors].tolist()), sorted(judged_compare.kind[judged_compare.errors].tolist())
-                if a != b:  # the two trackers' association errors differ in this frame
-                    text = (f"frame {f}: A {len(a)} association errors ({', '.join(KIND_NAMES[k] for k in a) or 'none'}), "
-                            f"B {len(b)} ({', '.join(KIND_NAMES[k] for k in b) or 'none'})")
-                    summary.differing_frames.append(f)
-                    out_columns.add(R.PATH_COMPARE_LOG, "text_log", (text, "WARN"))
+            self._log_compared(out_columns, f, compare, judged, judged_compare)
         R.log_axis_labels(out_columns, f"{R.PATH_ASSOCIATION}/labels", axes)
         predicted = Boxes.concatenate(predicted_parts)
         R.log_boxes(out_columns, R.PATH_PREDICTED, predicted, R.track_colors(predicted.track_ids) // 2 + 60)
@@ -432,6 +501,29 @@ class _FrameLogger:
         summary.frames += 1
         summary.boxes_per_frame.append(len(tracks))
         summary.matrix_shapes.append(shapes)
+
+    def _log_compared(self, out_columns, f: int, compare: Boxes, judged: FrameJudgement | None,
+                      judged_compare: FrameJudgement | None) -> None:
+        """The compared tracker B: one entity per track (emptied when it ends, as A's), and where
+        the two judgements differ, one line naming each kind that differs with its tracks."""
+        for k, tid in enumerate(map(int, compare.track_ids)):
+            R.log_track(out_columns, tid, compare.select([k]), np.uint8(R.COMPARE_RGB), None, R.PATH_COMPARE,
+                        f"B {short_track(compare.class_names[k], tid)}")
+        shown = set(map(int, compare.track_ids))
+        for tid in sorted(self._shown_compare - shown):
+            R.log_track_ended(out_columns, tid, R.PATH_COMPARE, trail=False)
+        self._shown_compare = shown
+        if f == self._start:
+            R.log_error(out_columns, "the frames where A's and B's judgements differ: each kind whose count differs, "
+                        "with the tracks (class and per-class id) on each side", "INFO", R.PATH_COMPARE_LOG)
+        if judged_compare is None or judged is None:
+            return
+        for kind, n in judged_compare.counts().items():
+            self._summary.compare_judgement[kind] += n
+        text = compare_line(f, judged, judged_compare)
+        if text:
+            self._summary.differing_frames.append(f)
+            R.log_error(out_columns, text, "WARN", R.PATH_COMPARE_LOG)
 
     def _log_points(self, points: np.ndarray, tracks: Boxes) -> None:
         if not self._points_static_logged:

@@ -1,8 +1,12 @@
 """An association matrix drawn as a readable image: one cell per (track, detection) pair,
 coloured by the Mahalanobis distance, each cell's value written in it, the matched pairs
-outlined, rows labelled with track ids, columns with detection indices and scores, and a colour
-scale with the gate marked. A frame without tracks or detections is drawn as a sentence that
-says so, never as a cell.
+outlined (white; an association error red, a missed match orange), rows labelled with track
+ids, columns with detection indices and scores, and a colour scale with the gate marked. A
+frame without tracks or detections is drawn as a sentence that says so, never as a cell.
+
+Every frame of a class is drawn on one canvas size (``cells``: the most rows and columns the
+sequence needs), so the viewer's panel keeps its scale and the image stream its size; the
+cells sit at the top left.
 
 Drawing only (numpy and Pillow); :func:`ssda_viz.recording.log_heatmap` logs the PNG.
 """
@@ -18,6 +22,8 @@ from PIL import Image, ImageDraw, ImageFont
 # Viridis at 5 stops (0, 0.25, 0.5, 0.75, 1), interpolated linearly: dark is close, yellow far.
 _VIRIDIS = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], np.float64)
 MATCH_OUTLINE = (255, 255, 255)
+ERROR_OUTLINE = (235, 40, 40)  # the recording's error red
+MISSED_OUTLINE = (255, 150, 30)
 BACKGROUND = (24, 24, 28)
 TEXT = (230, 230, 230)
 CELL = 38  # pixels a cell is wide and tall
@@ -60,25 +66,51 @@ def left_margin(rows: list[str]) -> int:
     return max(70, 10 + 6 * max((min(len(r), LABEL_CHARS) for r in rows), default=0))
 
 
+def canvas_size(cells: tuple[int, int], rows: list[str]) -> tuple[int, int]:
+    """(width, height) in pixels of a matrix image of ``cells`` (rows, columns) at most, its
+    left margin fitted to ``rows``' labels (or :data:`LABEL_CHARS` when ``rows`` is empty)."""
+    t, d = (min(max(int(n), 1), MAX_CELLS) for n in cells)
+    left = left_margin(rows) if rows else left_margin(["x" * LABEL_CHARS])
+    return max(left + d * CELL + 10, 520), 44 + t * CELL + 46
+
+
 def draw_heatmap(title: str, mahalanobis: np.ndarray, matched: np.ndarray, gate: float,
-                 rows: list[str], cols: list[str]) -> np.ndarray:
-    """(H, W, 3) uint8 image of a class's matrix: ``mahalanobis`` (T, D) distances (inf / NaN
-    where not computed), ``matched`` (T, D) bool, the colour scale from 0 to 2 x ``gate``;
-    ``rows`` (T,) and ``cols`` (D,) the axis labels (e.g. "track 12", "d3 .87")."""
+                 rows: list[str], cols: list[str], wrong: np.ndarray | None = None, missed: np.ndarray | None = None,
+                 cells: tuple[int, int] | None = None) -> np.ndarray:
+    """(H, W, 3) uint8 image of a class's matrix.
+
+    Args:
+        title: the class.
+        mahalanobis: (T, D) distances (inf / NaN where not computed).
+        matched: (T, D) bool, the matches (outlined white).
+        gate: the colour scale runs from 0 to 2 x ``gate``.
+        rows: (T,) row labels ("track 12"); cols: (D,) column labels ("d3 .87").
+        wrong: (T, D) bool, the matches that are association errors (outlined red).
+        missed: (T, D) bool, missed matches: a track left unmatched beside its object's
+            detection (outlined orange).
+        cells: the canvas in cells (rows, columns), at least (T, D) up to :data:`MAX_CELLS`;
+            (T, D) when None. The left margin is fixed (:data:`LABEL_CHARS`) when it is given.
+
+    Returns:
+        The image; a matrix with no cell is a sentence on the canvas.
+    """
     m = np.asarray(mahalanobis, np.float64).reshape(len(rows), len(cols))
+    fixed = cells is not None
+    t, d = min(len(rows), MAX_CELLS), min(len(cols), MAX_CELLS)
+    cells = (max(t, cells[0]), max(d, cells[1])) if fixed else (t, d)
+    width, height = canvas_size(cells, [] if fixed else rows)
     if m.size == 0:
         text = f"{title}: {len(rows)} tracks x {len(cols)} detections - nothing to associate this frame"
-        img = Image.new("RGB", (max(360, 7 * len(text)), 40), BACKGROUND)
+        img = Image.new("RGB", (width, height) if fixed else (max(360, 7 * len(text)), 40), BACKGROUND)
         _text(img, (10, 14), text, TEXT)
         return np.asarray(img)
-    t, d = min(len(rows), MAX_CELLS), min(len(cols), MAX_CELLS)
     high = 2.0 * gate
-    left, top, bar = left_margin(rows), 44, 46
-    width, height = left + d * CELL + 10, top + t * CELL + bar
-    img = Image.new("RGB", (max(width, 330), height), BACKGROUND)
+    left, top = (left_margin(["x" * LABEL_CHARS]) if fixed else left_margin(rows)), 44
+    img = Image.new("RGB", (width, height), BACKGROUND)
     draw = ImageDraw.Draw(img)
     shown = m[:t, :d]
     colours = viridis(np.where(np.isfinite(shown), shown, high) / high)
+    outlines = ((matched, MATCH_OUTLINE), (missed, MISSED_OUTLINE), (wrong, ERROR_OUTLINE))  # errors drawn last
     for i in range(t):
         for j in range(d):
             x0, y0 = left + j * CELL, top + i * CELL
@@ -88,8 +120,9 @@ def draw_heatmap(title: str, mahalanobis: np.ndarray, matched: np.ndarray, gate:
             label = "-" if not np.isfinite(v) else (f"{v:.1f}" if v < 100 else ">99")
             ink = (0, 0, 0) if sum(c) > 380 else (255, 255, 255)
             _text(img, (x0 + 6, y0 + 12), label, ink)
-            if matched[i, j]:
-                draw.rectangle([x0, y0, x0 + CELL - 2, y0 + CELL - 2], outline=MATCH_OUTLINE, width=3)
+            for mask, colour in outlines:
+                if mask is not None and mask[i, j]:
+                    draw.rectangle([x0, y0, x0 + CELL - 2, y0 + CELL - 2], outline=colour, width=3)
     for i in range(t):
         _text(img, (4, top + i * CELL + 12), rows[i][:LABEL_CHARS], TEXT)
     for j in range(d):
@@ -97,11 +130,11 @@ def draw_heatmap(title: str, mahalanobis: np.ndarray, matched: np.ndarray, gate:
         _text(img, (left + j * CELL + 3, top - 26), first[:6], TEXT)
         _text(img, (left + j * CELL + 3, top - 14), rest[:6], TEXT)
     more = [f"{len(rows) - t} more tracks" if len(rows) > t else "", f"{len(cols) - d} more detections" if len(cols) > d else ""]
-    _text(img, (4, 4), f"{title}: Mahalanobis, tracks x detections; outlined = matched"
-              + "".join(f"; {x}" for x in more if x), TEXT)
-    # The colour scale: 0 .. 2 x gate, the gate marked.
+    _text(img, (4, 4), f"{title}: Mahalanobis, tracks x detections; white = matched, red = association error, "
+              "orange = missed" + "".join(f"; {x}" for x in more if x), TEXT)
+    # The colour scale: 0 .. 2 x gate, the gate marked, under the cells.
     y = top + t * CELL + 10
-    scale_w = max(width, 330) - left - 10
+    scale_w = max(left + d * CELL + 10, 330) - left - 10
     ramp = viridis(np.linspace(0, 1, scale_w))
     img_arr = np.asarray(img).copy()
     img_arr[y:y + 10, left:left + scale_w] = ramp[None]

@@ -33,7 +33,8 @@ def check_record_options(spawn: bool, results, compare, association, covariance,
 
 
 def record_job(sequence, source: str, path: Path, frames: tuple[int, int], *, render: Path | None = None,
-               render_every: int = 10, view: str = "bev", video: Path | None = None, overwrite: bool = False,
+               render_every: int = 10, view: str = "bev", video: Path | None = None, size: tuple[int, int] = (1024, 768),
+               overwrite: bool = False,
                inputs=(), on_frame=None, **record) -> RecordSummary:
     """``sequence``: record ``sequence`` to ``path`` (:func:`~ssda_viz.debugger.record_sequence`,
     ``record`` its other arguments), the renders (with ``render``) in a folder that follows the
@@ -53,7 +54,7 @@ def record_job(sequence, source: str, path: Path, frames: tuple[int, int], *, re
     with output_folder(render, overwrite, "sequence", [*inputs, path]) if render is not None else nullcontext() as render_tmp:
         # A video inside the renders' folder is built there too, and moves with it.
         video_at = render_tmp / video.resolve().relative_to(render.resolve()) if inside else video
-        options = RenderOptions(render_tmp, render_every, view, video=video_at) if render is not None else None
+        options = RenderOptions(render_tmp, render_every, view, video=video_at, size=size) if render is not None else None
         summary = record_sequence(sequence, source, path, frames, render=options, on_frame=on_frame, **record)
     if render is not None:  # the paths where the renders are now
         summary.renders = [render / p.name for p in summary.renders]
@@ -72,7 +73,7 @@ def recording_result(summary: RecordSummary, sequence, results: Path | None = No
                "judgement": summary.judgement if judged else None, "results": str(results) if results else None,
                "compare": None if compare is None else {"results": str(compare), "judgement": summary.compare_judgement,
                                                          "differing_frames": summary.differing_frames},
-               "renders": [str(r) for r in summary.renders],
+               "renders": [str(r) for r in summary.renders], "panels": summary.panels,
                "contact_sheet": summary.contact_sheet and str(summary.contact_sheet),
                "video": summary.video and str(summary.video), "open": rerun_command(summary.path)}
     judgement = describe_counts(summary.judgement) if judged else "no ground truth: associations not judged"
@@ -81,8 +82,10 @@ def recording_result(summary: RecordSummary, sequence, results: Path | None = No
     if compare is not None and judged:
         differ = summary.differing_frames
         frames_text = ", ".join(map(str, differ[:30])) + (" ..." if len(differ) > 30 else "")
-        lines.append(f"A = {results}, B = {compare}: association errors differ in {len(differ)} frames"
-                     + (f": {frames_text} (log/compare)" if differ else ""))
+        lines.append(f"A = {results}: {describe_counts(summary.judgement)}")
+        lines.append(f"B = {compare}: {describe_counts(summary.compare_judgement)}")
+        lines.append(f"A and B are judged differently in {len(differ)} frames"
+                     + (f": {frames_text} (each kind that differs, with its tracks: log/compare)" if differ else ""))
     if not sequence.has_points:
         lines.append("no point clouds in this sequence: the recording holds boxes only (no points, crops or hard negatives)")
     if summary.contact_sheet is not None:

@@ -52,8 +52,8 @@ TRAIL_FRAMES = 50  # past centres a trail shows
 PATH_ERROR_LOG = "log/errors"  # association errors only (ID switch, object <-> false positive)
 PATH_MISSED_LOG = "log/missed_matches"  # live tracks left unmatched though their object was detected
 PATH_CARRIED_LOG = "log/carried_false_positives"  # false positives carried on: the detector's errors, not association errors
-PATH_COMPARE = "world/compare"  # sequence --compare: the second tracker's boxes, labelled "B <id>"
-PATH_COMPARE_LOG = "log/compare"  # the frames where the two trackers' association errors differ
+PATH_COMPARE = "world/compare"  # + /<id>: sequence --compare: the second tracker's boxes, one entity per track, "B Car 53"
+PATH_COMPARE_LOG = "log/compare"  # the frames where the two trackers' judgements differ, kind by kind
 COMPARE_RGB = (255, 150, 40)
 PATH_RENDER = "renders"  # + /<view>
 PATH_HARD_NEGATIVES = "hard_negatives"
@@ -67,8 +67,9 @@ def class_id(name: str) -> int:
 
 
 def track_color(track_id: int) -> tuple[int, int, int]:
-    """A stable, well-spread colour per track id (golden-ratio hue steps)."""
-    h = (int(track_id) * 0.618033988749895) % 1.0
+    """A stable, well-spread colour per track id (golden-ratio hue steps), never red: the hues
+    within about 25 degrees of red belong to the association errors alone."""
+    h = 0.07 + 0.80 * ((int(track_id) * 0.618033988749895) % 1.0)
     r, g, b = colorsys.hsv_to_rgb(h, 0.75, 0.95)
     return int(r * 255), int(g * 255), int(b * 255)
 
@@ -86,8 +87,10 @@ class Recording:
     (an interrupted run never leaves a partial recording under the final name)."""
 
     def __init__(self, path: str | Path, application_id: str = "ssda", recording_id: str | None = None,
-                 viewer_url: str | None = None):
-        """``viewer_url`` (``rerun+http://HOST:PORT/proxy``): also stream to that viewer, live."""
+                 viewer_url: str | None = None, blueprint: rrb.Blueprint | None = None):
+        """``viewer_url`` (``rerun+http://HOST:PORT/proxy``): also stream to that viewer, live;
+        ``blueprint``: the layout it opens with (:func:`default_blueprint` when None)."""
+        blueprint = blueprint if blueprint is not None else default_blueprint()
         self.path = Path(path)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -99,9 +102,9 @@ class Recording:
         self._tmp = Path(tmp)
         self.stream = rr.RecordingStream(application_id, recording_id=recording_id or self.path.stem)
         if viewer_url is None:
-            self.stream.save(str(self._tmp), default_blueprint=default_blueprint())
+            self.stream.save(str(self._tmp), default_blueprint=blueprint)
         else:
-            self.stream.set_sinks(rr.FileSink(str(self._tmp)), rr.GrpcSink(viewer_url), default_blueprint=default_blueprint())
+            self.stream.set_sinks(rr.FileSink(str(self._tmp)), rr.GrpcSink(viewer_url), default_blueprint=blueprint)
         self._closed = False
 
     def close(self) -> Path:
@@ -129,45 +132,86 @@ class Recording:
             self.abort()
 
 
-def default_blueprint() -> rrb.Blueprint:
-    """3D view beside the association matrices; histograms and series below."""
-    return rrb.Blueprint(
-        rrb.Vertical(
-            rrb.Horizontal(
-                # The tracks as one entity each (world/track/<id>: select one to follow it); the
-                # batch of all tracks (world/tracks/updated) would draw them twice.
-                rrb.Spatial3DView(origin="world", name="3D: points, truth, detections, tracks",
-                                  contents=["+ /world/**", f"- /{PATH_UPDATED}"]),
-                rrb.Vertical(
-                    *[rrb.Spatial2DView(origin=f"{PATH_ASSOCIATION}/{c}/heatmap", name=f"{c}: Mahalanobis (tracks x detections)") for c in CLASSES],
-                    rrb.TextDocumentView(origin=f"{PATH_ASSOCIATION}/labels", name="matrix axes"),
-                ),
-                column_shares=[3, 2],
-            ),
-            rrb.Horizontal(
-                rrb.BarChartView(origin=PATH_AC_FRAME, name="AC this frame"),
-                rrb.BarChartView(origin=PATH_AC_CORRECT, name="AC of correct associations (running)"),
-                rrb.BarChartView(origin=PATH_AC_INCORRECT, name="AC of incorrect associations (running)"),
-                # Counts and the mean AC (0-1) on axes of their own.
-                rrb.TimeSeriesView(origin=PATH_SERIES, name="tracks, matches, association errors so far (counts)",
-                                   contents=[f"+ /{PATH_SERIES}/{n}" for n in ("tracks", "matches", "association_errors")]),
-                rrb.TimeSeriesView(origin=PATH_SERIES, name="mean AC of the frame's matches (0-1)",
-                                   contents=[f"+ /{PATH_SERIES}/mean_ac"], axis_y=rrb.ScalarAxis(range=(0.0, 1.0))),
-            ),
-            # The error log wide enough to read its lines; the renders and hard negatives beside it.
-            rrb.Horizontal(
-                rrb.TextLogView(origin=PATH_ERROR_LOG, name="association errors (ID switch, object <-> false positive)"),
-                # Not association errors: in their own panels, hidden until asked for.
-                rrb.TextLogView(origin=PATH_MISSED_LOG, name="missed matches", visible=False),
-                rrb.TextLogView(origin=PATH_CARRIED_LOG, name="false positives carried on", visible=False),
-                rrb.Spatial2DView(origin=PATH_RENDER, name="Open3D render (with --render)"),
-                rrb.Spatial3DView(origin=PATH_HARD_NEGATIVES, name="hard negatives: anchor | positive | negative"),
-                column_shares=[3, 1, 1, 1, 1],
-            ),
-            row_shares=[3, 1, 1],
-        ),
-        collapse_panels=True,
-    )
+MODES = ("track", "results", "compare")
+
+
+def default_blueprint(mode: str = "track", classes=CLASSES, truth: bool = True, renders: bool = False,
+                      hard_negatives: bool = False) -> rrb.Blueprint:
+    """The layout a recording opens with, one per mode and without a panel that would stay
+    empty: ``track`` (the tracker run here: the 3D view beside the association heat maps, one
+    tab per class; confidence histograms and series below; the errors log), ``results`` (a
+    results folder replayed: no matrices, no AC) and ``compare`` (as ``results``, with the two
+    trackers' differences). ``truth``: the dataset has labels (else no judgement panels);
+    ``renders`` / ``hard_negatives``: the recording holds them.
+
+    Example:
+        >>> type(default_blueprint("compare", ("Car",), renders=True)).__name__
+        'Blueprint'
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+    tracked = mode == "track"
+    # The tracks as one entity each (world/track/<id>: select one to follow it); the batch of
+    # all tracks (world/tracks/updated) would draw them twice.
+    view3d = rrb.Spatial3DView(origin="world", name="3D: points, truth, detections, tracks"
+                               + (" (B: the compared tracker)" if mode == "compare" else ""),
+                               contents=["+ /world/**", f"- /{PATH_UPDATED}"])
+    if tracked:
+        matrices = rrb.Tabs(*[rrb.Spatial2DView(origin=f"{PATH_ASSOCIATION}/{c}/heatmap", name=f"{c}: Mahalanobis")
+                              for c in classes], name="association heat maps (tracks x detections)")
+        top = rrb.Horizontal(view3d, matrices, column_shares=[3, 2])
+    else:
+        top = view3d
+    counts = ["tracks"] + (["matches"] if tracked else []) + (["association_errors"] if truth else [])
+    charts = []
+    if tracked:
+        charts.append(rrb.BarChartView(origin=PATH_AC_FRAME, name="AC this frame"))
+        if truth:
+            charts += [rrb.BarChartView(origin=PATH_AC_CORRECT, name="AC of correct associations (running)"),
+                       rrb.BarChartView(origin=PATH_AC_INCORRECT, name="AC of incorrect associations (running)")]
+    charts.append(rrb.TimeSeriesView(origin=PATH_SERIES, name=", ".join(counts).replace("_", " ") + " (counts)",
+                                     contents=[f"+ /{PATH_SERIES}/{n}" for n in counts]))
+    if tracked:
+        charts.append(rrb.TimeSeriesView(origin=PATH_SERIES, name="mean AC of the frame's matches (0-1)",
+                                         contents=[f"+ /{PATH_SERIES}/mean_ac"], axis_y=rrb.ScalarAxis(range=(0.0, 1.0))))
+    logs = []
+    if truth:
+        # The error log wide enough to read its lines; what is not an association error in
+        # panels of its own, hidden until asked for.
+        logs += [rrb.TextLogView(origin=PATH_ERROR_LOG, name="association errors (ID switch, object <-> false positive)")]
+        if mode == "compare":
+            logs.append(rrb.TextLogView(origin=PATH_COMPARE_LOG, name="A vs B: frames whose judgements differ"))
+        if tracked:  # a results folder has no detections to miss
+            logs.append(rrb.TextLogView(origin=PATH_MISSED_LOG, name="missed matches", visible=False))
+        logs.append(rrb.TextLogView(origin=PATH_CARRIED_LOG, name="false positives carried on", visible=False))
+    if renders:
+        logs.append(rrb.Spatial2DView(origin=PATH_RENDER, name="render (--render)"))
+    if hard_negatives:
+        logs.append(rrb.Spatial3DView(origin=PATH_HARD_NEGATIVES, name="hard negatives: anchor | positive | negative"))
+    rows = [top, rrb.Horizontal(*charts)] + ([rrb.Horizontal(*logs)] if logs else [])
+    return rrb.Blueprint(rrb.Vertical(*rows, row_shares=[3, 1, 1][:len(rows)]), collapse_panels=True)
+
+
+def panel_origins(blueprint: rrb.Blueprint) -> list[str]:
+    """The entity path each visible panel of ``blueprint`` shows (its origin), in layout order.
+
+    Example:
+        >>> panel_origins(default_blueprint("results", ("Car",)))
+        ['world', 'series', 'log/errors']
+    """
+    out = []
+
+    def walk(part) -> None:
+        if getattr(part, "visible", None) is False:
+            return
+        if hasattr(part, "origin"):
+            out.append(str(part.origin))
+        for child in getattr(part, "contents", None) or []:
+            if not isinstance(child, str):
+                walk(child)
+
+    walk(blueprint.root_container)
+    return out
 
 
 # ------------------------------------------------------------------ one function per kind of data
@@ -355,19 +399,23 @@ def log_boxes(out: FrameColumns, path: str, boxes: Boxes, colors: np.ndarray, la
     out.add(path, "boxes", (p[:, :3], p[:, 4:7] / 2, quats, colors, class_ids, labels))
 
 
-def log_track(out: FrameColumns, track_id: int, box: Boxes, color: np.ndarray, trail: np.ndarray) -> None:
-    """One track's own entities this frame: its box at ``world/track/<id>`` (so that selecting it
-    in the viewer selects the track over time) and its trail, the line through its last
-    :data:`TRAIL_FRAMES` centres (K, 3), at ``world/track/<id>/trail``."""
-    log_boxes(out, f"{PATH_TRACK}/{track_id}", box, np.asarray(color, np.uint8).reshape(1, 3), [f"track {track_id}"])
-    out.add(f"{PATH_TRACK}/{track_id}/trail", "strip", (trail, tuple(int(v) for v in np.asarray(color).ravel()[:3])))
+def log_track(out: FrameColumns, track_id: int, box: Boxes, color: np.ndarray, trail: np.ndarray | None,
+              base: str = PATH_TRACK, label: str | None = None) -> None:
+    """One track's own entities this frame: its box at ``<base>/<id>`` (``world/track/<id>``, so
+    that selecting it in the viewer selects the track over time; ``world/compare/<id>`` for the
+    compared tracker) and its trail, the line through its last :data:`TRAIL_FRAMES` centres
+    (K, 3), at ``<base>/<id>/trail`` (none when ``trail`` is None)."""
+    log_boxes(out, f"{base}/{track_id}", box, np.asarray(color, np.uint8).reshape(1, 3), [label or f"track {track_id}"])
+    if trail is not None:
+        out.add(f"{base}/{track_id}/trail", "strip", (trail, tuple(int(v) for v in np.asarray(color).ravel()[:3])))
 
 
-def log_track_ended(out: FrameColumns, track_id: int) -> None:
-    """A track no longer reported: its box and trail are emptied this frame, so the viewer
+def log_track_ended(out: FrameColumns, track_id: int, base: str = PATH_TRACK, trail: bool = True) -> None:
+    """A track no longer reported: its box (and trail) are emptied this frame, so the viewer
     draws at each frame only the tracks reported in it (issue 30: ended tracks stayed)."""
-    log_boxes(out, f"{PATH_TRACK}/{track_id}", Boxes(np.zeros((0, 7)), np.zeros(0, str)), np.zeros((0, 3), np.uint8), [])
-    out.add(f"{PATH_TRACK}/{track_id}/trail", "strip", (np.zeros((0, 3), np.float32), (0, 0, 0)))
+    log_boxes(out, f"{base}/{track_id}", Boxes(np.zeros((0, 7)), np.zeros(0, str)), np.zeros((0, 3), np.uint8), [])
+    if trail:
+        out.add(f"{base}/{track_id}/trail", "strip", (np.zeros((0, 3), np.float32), (0, 0, 0)))
 
 
 def log_track_association(out: FrameColumns, track_id: int, ac: float, cac5: float, judgement: str | None) -> None:
@@ -391,12 +439,36 @@ def log_association_matrices(out: FrameColumns, path: str, mahalanobis: np.ndarr
     out.add(path, "tensor", np.stack([mahalanobis, score, matched, confidence]).astype(np.float32))
 
 
-def log_heatmap(out: FrameColumns, path: str, title: str, mahalanobis: np.ndarray, matched: np.ndarray, gate: float,
-                rows: list[str], cols: list[str]) -> None:
-    """A class's matrix as a readable PNG (:func:`ssda_viz.heatmap.draw_heatmap`: values in the
-    cells, matched pairs outlined, rows = tracks and columns = detections labelled, a colour
-    scale with the gate); a frame with no tracks or no detections says so in words."""
-    out.add(path, "png", png_bytes(draw_heatmap(title, mahalanobis, matched, gate, rows, cols)))
+class HeatmapStream:
+    """A class's matrices as readable PNGs (:func:`ssda_viz.heatmap.draw_heatmap`: values in
+    the cells, matches outlined, association errors red, missed matches orange, rows = tracks
+    and columns = detections labelled, a colour scale with the gate), all on one canvas size: the
+    most rows and columns any frame of the sequence needs. That size is known only when the
+    sequence ends, so the matrices are held (a few kB a frame) and the images drawn and sent
+    then, ``chunk`` frames per call; a live viewer gets them at the end of the recording."""
+
+    def __init__(self, rec: rr.RecordingStream, path: str, title: str, gate: float, chunk: int = 50):
+        self.rec, self.path, self.title, self.gate, self.chunk = rec, path, title, gate, chunk
+        self._frames: list[tuple] = []
+
+    def add(self, frame: int, timestamp_s: float, mahalanobis: np.ndarray, matched: np.ndarray, wrong: np.ndarray,
+            missed: np.ndarray, rows: list[str], cols: list[str]) -> None:
+        self._frames.append((frame, timestamp_s, mahalanobis, matched, wrong, missed, rows, cols))
+
+    def cells(self) -> tuple[int, int]:
+        """The canvas in cells: the most tracks and detections of any frame."""
+        return (max((len(f[6]) for f in self._frames), default=1), max((len(f[7]) for f in self._frames), default=1))
+
+    def send(self) -> None:
+        cells = self.cells()
+        for at in range(0, len(self._frames), self.chunk):
+            part = self._frames[at:at + self.chunk]
+            pngs = [png_bytes(draw_heatmap(self.title, m, ok, self.gate, rows, cols, wrong, missed, cells))
+                    for _, _, m, ok, wrong, missed, rows, cols in part]
+            indexes = [rr.TimeColumn("frame", sequence=np.array([f[0] for f in part], np.int64)),
+                       rr.TimeColumn("sensor_time", duration=np.array([f[1] for f in part], np.float64))]
+            self.rec.send_columns(self.path, indexes=indexes, columns=_COLUMNS["png"](pngs))
+        self._frames = []
 
 
 def log_axis_labels(out: FrameColumns, path: str, axes: dict[str, tuple[list[str], list[str]]]) -> None:

@@ -155,7 +155,8 @@ def test_every_public_function_has_args_returns_and_an_example():
 
 
 EXAMPLE_MODULES = sorted(".".join(p.relative_to(ROOT).with_suffix("").parts)
-                         for folder in (CORE, ROOT / "apps") for p in folder.rglob("*.py") if ">>>" in p.read_text())
+                         for folder in (CORE, ROOT / "ssda_viz", ROOT / "apps") for p in folder.rglob("*.py")
+                         if ">>>" in p.read_text())
 
 
 def test_there_are_docstring_examples():

@@ -451,11 +451,18 @@ def test_sequence_compares_two_trackers(tmp_path, kitti_root):
     frames = got["compare"]["differing_frames"]
     assert frames and frames == sorted(set(frames))
     store = RrdReader(tmp_path / "c.rrd").store()
-    logged = [f for c in store.stream().filter(content="/log/compare", components="TextLog:text")
-              for f in c.to_record_batch().column("frame").to_pylist()]
-    assert sorted(logged) == frames
-    boxes = sum(c.num_rows for c in store.stream().filter(content="/world/compare", components="Boxes3D:centers"))
-    assert boxes > 0
+    lines = [(f, t[0]) for c in store.stream().filter(content="/log/compare", components="TextLog:text")
+             for f, t in zip(c.to_record_batch().column("frame").to_pylist(), c.to_record_batch().column("TextLog:text").to_pylist())]
+    assert sorted(f for f, t in lines if t.startswith("frame ")) == frames
+    # Each difference names the kind, both sides' counts and their tracks by class ("Car 53").
+    assert all(" A " in t and ", B " in t and "Car " in t for f, t in lines if t.startswith("frame "))
+    assert any("false positive carried on" in t for f, t in lines)  # not only association errors are compared
+    # B's tracks are one entity each, as A's are.
+    b_tracks = {p for p in store.schema().entity_paths() if p.startswith("/world/compare/")}
+    assert len(b_tracks) > 5
+    # Both sides' counts are printed.
+    printed = run_cli(*args[:-1], "--results", tmp_path / "ssda", "--compare", ref, "--out", tmp_path / "c2.rrd").stdout
+    assert f"B = {ref}: " in printed and f"A = {tmp_path / 'ssda'}: " in printed and "association errors (ID switch" in printed
     r = run_cli("sequence", kitti_root, "--seq", "1", "--compare", ref)
     assert r.returncode == 2 and "--compare DIR2 needs --results DIR" in r.stderr
 
@@ -503,3 +510,30 @@ def test_the_cli_is_thin():
     makers = [p.relative_to(root).as_posix() for pkg in ("ssda_core", "ssda_viz", "apps") for p in (root / pkg).rglob("*.py")
               if re.search(r"\bTracker\(|\.step\(\s*f\b", p.read_text())]
     assert makers == ["ssda_core/tracking/stream.py"], makers
+
+
+def test_every_name_the_cli_uses_is_defined():
+    """apps/cli.py takes its shared options by ``from apps.options import *`` (ruff cannot check
+    those names): each name it reads is a builtin, its own, imported by name, or in
+    apps.options.__all__ (a parser missing from it failed only when its command ran)."""
+    import ast
+    import builtins
+
+    import apps.options
+
+    root = Path(__file__).resolve().parents[2]
+    tree = ast.parse((root / "apps" / "cli.py").read_text())
+    known = set(dir(builtins)) | set(apps.options.__all__)
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.ClassDef)):
+            known.add(node.name)
+        if isinstance(node, (ast.FunctionDef, ast.Lambda)):
+            known.update(a.arg for a in node.args.args + node.args.kwonlyargs)
+        elif isinstance(node, (ast.Import, ast.ImportFrom)):
+            known.update((a.asname or a.name).split(".")[0] for a in node.names)
+        elif isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+            known.add(node.id)
+        elif isinstance(node, ast.comprehension):
+            known.update(n.id for n in ast.walk(node.target) if isinstance(n, ast.Name))
+    used = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name) and isinstance(n.ctx, ast.Load)}
+    assert not used - known, sorted(used - known)

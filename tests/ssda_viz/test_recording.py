@@ -311,6 +311,7 @@ class _BrokenPoints:
     def __init__(self, seq):
         self._seq = seq
         self.name, self.num_frames, self.timestamps = seq.name, seq.num_frames, seq.timestamps
+        self.gt, self.has_points = seq.gt, seq.has_points  # the rest of the Sequence protocol
 
     def __getitem__(self, f):
         frame = self._seq[f]
@@ -356,40 +357,59 @@ def test_track_colours_equal_the_scalar_ones_cached_or_not():
 
 def test_heatmaps_are_readable_images_of_the_recorded_matrices(recorded):
     """Each frame's heat map is a PNG of its matrix: one cell per (track, detection), the matched
-    cells outlined in white (as many as the matrix's matches), a colour scale below; a frame
-    with no tracks or no detections is a line of text, never a cell."""
+    cells outlined (white; association errors red, missed matches orange: over the classes, as
+    many of each as the judgement counts), a colour scale below; every frame of a class on one
+    canvas size (the viewer's panel keeps its scale); a frame with no tracks or no detections is
+    a line of text, never a cell."""
     import io
 
     from PIL import Image
 
+    from ssda_core.data import CLASSES
     from ssda_viz import heatmap as H
 
-    path, _ = recorded
+    path, summary = recorded
     store = RrdReader(path).store()
-    matrices = dict(_rows(store, f"{R.PATH_ASSOCIATION}/Car/matrices", "Tensor:data"))
-    images = _rows(store, f"{R.PATH_ASSOCIATION}/Car/heatmap", "EncodedImage:blob")
-    # The rows' labels of each frame, from the axes document ("**Car** rows (tracks): track 0, ...; columns ...").
-    labels = {f: v[0].split("**Car** rows (tracks): ")[1].split("; columns")[0].split(", ")
-              for f, v in _rows(store, f"{R.PATH_ASSOCIATION}/labels", "TextDocument:text")}
-    assert [f for f, _ in images] == sorted(matrices)
-    seen_matches = 0
-    for f, blob in images:
-        img = np.asarray(Image.open(io.BytesIO(bytes(blob[0]))).convert("RGB"))
-        v = matrices[f][0]
-        _, T, D = (d["size"] if isinstance(d, dict) else d for d in v["shape"])
-        if T == 0 or D == 0:
-            assert img.shape[0] == 40  # the sentence, not a cell
-            continue
-        t, d = min(T, H.MAX_CELLS), min(D, H.MAX_CELLS)
-        assert img.shape[0] == 44 + t * H.CELL + 46
-        matched = np.asarray(v["buffer"], np.float32).reshape(4, T, D)[2][:t, :d] > 0
-        # A cell's top-left corner is white exactly where the pair was matched.
-        left = H.left_margin(labels[f])
-        corners = np.array([[tuple(img[44 + i * H.CELL + 1, left + j * H.CELL + 1]) == H.MATCH_OUTLINE for j in range(d)]
-                            for i in range(t)])
-        assert np.array_equal(corners, matched), f
-        seen_matches += int(matched.sum())
-    assert seen_matches > 0
+    left, seen = H.left_margin(["x" * H.LABEL_CHARS]), {"matched": 0, "wrong": 0, "missed": 0}
+    for c in CLASSES:
+        matrices = dict(_rows(store, f"{R.PATH_ASSOCIATION}/{c}/matrices", "Tensor:data"))
+        images = _rows(store, f"{R.PATH_ASSOCIATION}/{c}/heatmap", "EncodedImage:blob")
+        assert [f for f, _ in images] == sorted(matrices)
+        shapes = {f: tuple(d["size"] if isinstance(d, dict) else d for d in v[0]["shape"])[1:] for f, v in matrices.items()}
+        size = H.canvas_size((max(t for t, _ in shapes.values()), max(d for _, d in shapes.values())), [])
+        for f, blob in images:
+            img = np.asarray(Image.open(io.BytesIO(bytes(blob[0]))).convert("RGB"))
+            assert (img.shape[1], img.shape[0]) == size, (c, f)
+            T, D = shapes[f]
+            if T == 0 or D == 0:
+                assert not (img[44:] != H.BACKGROUND).any()  # the sentence at the top, not a cell
+                continue
+            matched = np.asarray(matrices[f][0]["buffer"], np.float32).reshape(4, T, D)[2] > 0
+            corners = np.array([[tuple(img[44 + i * H.CELL + 1, left + j * H.CELL + 1]) for j in range(D)] for i in range(T)])
+            white, red, orange = (np.all(corners == rgb, axis=-1) for rgb in (H.MATCH_OUTLINE, H.ERROR_OUTLINE, H.MISSED_OUTLINE))
+            assert np.array_equal(white | red, matched) and not (orange & matched).any(), (c, f)
+            seen["matched"] += int(matched.sum())
+            seen["wrong"] += int(red.sum())
+            seen["missed"] += int(orange.sum())
+    judged = summary.judgement
+    assert seen["matched"] == sum(judged[k] for k in ("correct", "id_switch", "truth_to_fp", "fp_to_fp"))
+    assert seen["wrong"] == judged["id_switch"] + judged["truth_to_fp"] > 0 and seen["missed"] == judged["missed"], (seen, judged)
+
+
+@pytest.mark.parametrize("mode", ["track", "results", "compare"])
+def test_each_mode_opens_a_layout_without_an_empty_panel(tmp_path, mode):
+    """The tracker run, a results folder replayed and two compared each get their own layout,
+    and every panel it shows has data in the recording (no "No data available")."""
+    seq = SimulatedSequence(SimConfig(frames=6, actors=10), seed=4)
+    boxes = {"results": seq.gt} if mode != "track" else {}
+    if mode == "compare":
+        boxes["compare"] = seq.gt.select(seq.gt.track_ids % 2 == 0)  # B: half the truth
+    summary = record_sequence(seq, "simulated", tmp_path / "r.rrd", point_stride=8, **boxes)
+    assert summary.panels[0] == "world" and (("association/Car/heatmap" in summary.panels) == (mode == "track"))
+    assert ("log/compare" in summary.panels) == (mode == "compare")
+    paths = RrdReader(tmp_path / "r.rrd").store().schema().entity_paths()
+    empty = [o for o in summary.panels if not any(p == f"/{o}" or p.startswith(f"/{o}/") for p in paths)]
+    assert not empty, (mode, empty)
 
 
 def test_an_empty_matrix_is_a_sentence():

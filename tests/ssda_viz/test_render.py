@@ -210,3 +210,72 @@ def test_every_error_frame_is_rendered_whatever_render_every_says(tmp_path, kitt
     summary = record_sequence(seq, "pointrcnn", tmp_path / "r.rrd", (0, 60), render=RenderOptions(tmp_path / "png", 20))
     rendered = {int(p.name.split("_")[1]) for p in summary.renders}
     assert rendered == {0, 20, 40} | errors and all(p.is_file() for p in summary.renders)
+
+
+def test_the_birds_eye_render_draws_as_the_devkit_does():
+    """Truth thin, black and on top; each track in its own colour (never red); association
+    errors thick red; labels "Car 53" that do not overlap; the metric scale and the ego: counted
+    in pixels against the boxes drawn."""
+    from ssda_viz import bev as B
+    from ssda_viz import recording as R
+
+    view = B.BevView(width=800, height=600)
+    truth = Boxes(np.array([[20.0, 0.0, 0, 0.0, 4.0, 2.0, 1.5], [30.0, 8.0, 0, 0.5, 4.0, 2.0, 1.5]]), np.array(["Car", "Car"]),
+                  track_ids=np.array([1, 2]))
+    # Ten tracks crowded at one spot (their labels must find free places), one more at the truth.
+    crowd = np.array([[40.0 + 0.3 * k, -10.0 + 0.3 * k, 0, 0, 1.0, 1.0, 1.5] for k in range(10)])
+    tracks = Boxes(np.r_[truth.params[:1], crowd], np.array(["Car"] * 11), track_ids=np.r_[1000053, 1000060 + np.arange(10)])
+    errors = Boxes(truth.params[1:], np.array(["Car"]))
+    colours = R.track_colors(tracks.track_ids)
+    img = B.draw_bev(B.BevFrame(None, truth, tracks.select([]), tracks, colours, errors), view, "0019 frame 5").astype(int)
+
+    def near(xy, radius):
+        c, r = view.pixels(np.array([xy]))[0]
+        return img[int(r) - radius:int(r) + radius, int(c) - radius:int(c) + radius]
+
+    # The truth box at the track: its outline black (on top of the track's), 1 px: about its
+    # perimeter in pixels (4 + 2 + 4 + 2 m at the view's scale), not more.
+    patch = near((20.0, 0.0), 40)
+    black = (patch == 0).all(axis=2).sum()
+    perimeter = 12.0 * view.scale
+    assert 0.6 * perimeter < black < 1.6 * perimeter, (black, perimeter)
+    # The track's colour shows beside it, and no track colour is red.
+    want = np.asarray(colours[0], int)
+    assert (np.abs(patch - want).sum(axis=2) < 30).sum() > 20
+    assert all(not (c[0] > 180 and c[1] < 90 and c[2] < 90) for c in R.track_colors(np.arange(5000)))
+    # The error: a thick red outline, several times the truth's width.
+    red = (np.abs(near((30.0, 8.0), 45) - B.ERROR).sum(axis=2) < 40).sum()
+    assert red > 3 * perimeter, (red, perimeter)
+    # Labels "Car 53" (the class and the id within it), placed without overlapping.
+    assert B.short_label("Car", 1000053) == "Car 53"
+    # The scale bar: a 10 m black line bottom right.
+    row = img[view.height - 28, :, :]
+    bar = (row == B.TEXT).all(axis=1).sum()
+    assert abs(bar - 10 * view.scale) < 6
+    # The ego at the origin: its grey fill.
+    assert (near((0.0, 0.0), 4) == B.EGO_FILL).all(axis=2).sum() > 10
+
+
+def test_labels_never_overlap():
+    from ssda_viz import bev as B
+
+    view = B.BevView(width=400, height=300)
+    crowd = Boxes(np.array([[30.0 + 0.2 * k, 0.2 * k, 0, 0, 1.0, 1.0, 1.5] for k in range(30)]), np.array(["Car"] * 30),
+                  track_ids=np.arange(30))
+    from PIL import Image, ImageDraw
+
+    draw = ImageDraw.Draw(Image.new("RGB", (view.width, view.height)))
+    placed = []
+    original = draw.text
+
+    def spy(xy, text, **kw):
+        _, _, w, h = B._font().getbbox(text)
+        placed.append((xy[0], xy[1], xy[0] + w, xy[1] + h))
+        return original(xy, text, **kw)
+
+    draw.text = spy
+    left_out = B._place_labels(draw, view, crowd, [f"Car {k}" for k in range(30)], np.zeros((30, 3), np.uint8))
+    assert len(placed) + left_out == 30 and len(placed) >= 8
+    for i, a in enumerate(placed):
+        for b in placed[i + 1:]:
+            assert not (a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]), (a, b)
