@@ -14,14 +14,8 @@ from apps.entry import run
 from apps.options import *  # noqa: F403 - the one shared option set (apps.options.__all__)
 from apps.tables import format_hota_table, format_mot_table, format_nuscenes_table, format_summary
 
-app = typer.Typer(
-    name="ssda-viz",
-    help="Self-supervised 3D data association (Wang et al., IROS 2020) with a Rerun visual debugger.",
-    no_args_is_help=True,
-    add_completion=False,
-    pretty_exceptions_enable=False,
-    rich_markup_mode=None,
-)
+app = typer.Typer(name="ssda-viz", help="Self-supervised 3D data association (Wang et al., IROS 2020) with a Rerun visual "
+                  "debugger.", no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
 eval_app = typer.Typer(help="Evaluate tracking results or embeddings.", no_args_is_help=True)
 app.add_typer(eval_app, name="eval")
 experiment_app = typer.Typer(help="Run the paper's experiments on the built-in world.", no_args_is_help=True)
@@ -403,6 +397,15 @@ def fit_association_cmd(
     emit(as_json, {"out": str(out), "features": list(model.names), **info},
          f"wrote {out}: features {', '.join(model.names)}; {info['pairs']} pairs ({info['positive']} positive), "
          f"train accuracy {100 * info['train_accuracy']:.1f} %")
+
+
+@app.command()
+def screenshot(recording: Path = typer.Argument(..., help="A .rrd recording (sequence writes them).", show_default=False),
+               frame: int = typer.Option(0, help="The frame shown."), out: Path = typer.Option(..., help="PNG (or .jpg) to write.")) -> None:
+    """Open a recording in the real Rerun viewer, headless, with the layout it carries, and save it at a frame as a PNG."""
+    from ssda_viz.viewer import screenshot as save
+
+    typer.echo(f"wrote {save(recording, frame, out)}")
 
 
 @eval_app.command("mot")

@@ -302,15 +302,13 @@ def _closing(renders: "_Renders | None"):
 
 def box_layers(gt: Boxes | None, dets: Boxes, tracks: Boxes, errors: Boxes, classes,
                shown: dict[str, bool] | None = None) -> list[BoxLayer]:
-    """A frame's boxes as render layers, in the judgement's colours: truth (when the dataset has
-    it), detections, the reported tracks with their ids and, drawn last, the association errors
-    in red (the error log's boxes: a track's prediction and the detection it took or missed);
+    """A frame's boxes as render layers, in the judgement's colours: detections, the reported
+    tracks with their ids, the association errors in red (the error log's boxes: a track's
+    prediction and the detection it took or missed) and, drawn last so that it shows over the
+    tracks, the truth (when the dataset has it);
     ``shown`` (layer name -> bool, e.g. the window's toggles) leaves layers out."""
     shown = shown or {}
     layers = []
-    if gt is not None and shown.get("truth", True):
-        g = gt.select(np.isin(gt.class_names, classes))
-        layers.append(BoxLayer("truth", g, np.tile(np.uint8(TRUTH_RGB), (len(g), 1)), legend_rgb=TRUTH_RGB))
     if shown.get("detections", True):
         layers.append(BoxLayer("detections", dets, np.tile(np.uint8(DETECTION_RGB), (len(dets), 1)), legend_rgb=DETECTION_RGB))
     if shown.get("tracks", True):
@@ -318,6 +316,9 @@ def box_layers(gt: Boxes | None, dets: Boxes, tracks: Boxes, errors: Boxes, clas
     if gt is not None and shown.get("errors", True):
         layers.append(BoxLayer("association errors", errors, np.tile(np.uint8(R.INCORRECT_RGB), (len(errors), 1)),
                                legend_rgb=R.INCORRECT_RGB))
+    if gt is not None and shown.get("truth", True):  # last: drawn over the tracks, as the devkit draws truth
+        g = gt.select(np.isin(gt.class_names, classes))
+        layers.append(BoxLayer("truth", g, np.tile(np.uint8(TRUTH_RGB), (len(g), 1)), legend_rgb=TRUTH_RGB))
     return layers
 
 
@@ -413,14 +414,16 @@ class _FrameLogger:
         if points is not None:
             self._log_points(points[::self._point_stride], tracks)
         if gt is not None:
-            R.log_boxes(out_columns, R.PATH_GT, gt, np.full((len(gt), 3), 200, np.uint8), [f"{c} {i}" for c, i in zip(gt.class_names, gt.track_ids)])
+            # Truth labelled by object, as the error lines name them ("object 17").
+            R.log_boxes(out_columns, R.PATH_GT, gt, np.full((len(gt), 3), 200, np.uint8), [f"object {i}" for i in gt.track_ids])
         R.log_boxes(out_columns, R.PATH_DETECTIONS, dets, np.tile(np.uint8([255, 220, 60]), (len(dets), 1)), [f"{s:.2f}" for s in dets.scores])
         colours = R.track_colors(tracks.track_ids)
         R.log_boxes(out_columns, R.PATH_UPDATED, tracks, colours, [f"track {i}" for i in tracks.track_ids])
         for k, tid in enumerate(map(int, tracks.track_ids)):
             trail = self._trails.setdefault(tid, deque(maxlen=R.TRAIL_FRAMES))
             trail.append(tracks.params[k, :3])
-            R.log_track(out_columns, tid, tracks.select([k]), colours[k], np.array(trail))
+            R.log_track(out_columns, tid, tracks.select([k]), colours[k], np.array(trail),
+                        label=short_track(tracks.class_names[k], tid))
         shown = set(map(int, tracks.track_ids))
         for tid in sorted(self._shown - shown):  # ended (or not reported this frame): off the screen
             R.log_track_ended(out_columns, tid)

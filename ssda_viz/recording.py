@@ -155,7 +155,12 @@ def default_blueprint(mode: str = "track", classes=CLASSES, truth: bool = True, 
     # all tracks (world/tracks/updated) would draw them twice.
     view3d = rrb.Spatial3DView(origin="world", name="3D: points, truth, detections, tracks"
                                + (" (B: the compared tracker)" if mode == "compare" else ""),
-                               contents=["+ /world/**", f"- /{PATH_UPDATED}"])
+                               contents=["+ /world/**", f"- /{PATH_UPDATED}"],
+                               # From behind and above the ego, looking 25 m ahead: the tracks
+                               # at their usual range fill the view (the viewer's own default
+                               # frames the whole sequence's bounds, far away).
+                               eye_controls=rrb.EyeControls3D(position=[-20.0, 0.0, 30.0], look_target=[25.0, 0.0, 0.0],
+                                                              eye_up=[0.0, 0.0, 1.0]))
     if tracked:
         matrices = rrb.Tabs(*[rrb.Spatial2DView(origin=f"{PATH_ASSOCIATION}/{c}/heatmap", name=f"{c}: Mahalanobis")
                               for c in classes], name="association heat maps (tracks x detections)")

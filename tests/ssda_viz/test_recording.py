@@ -1,12 +1,9 @@
 """Real recordings written and read back with rerun.chunk.RrdReader; the real viewer."""
 
-import contextlib
 import json
 import os
-import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -130,52 +127,17 @@ def test_partial_recording_never_left_under_final_name(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-@contextlib.contextmanager
 def _headless_viewer():
-    """The real viewer, headless on loopback: yields (URL to stream to, connected ViewerClient)."""
-    import rerun_cli
-    from rerun.experimental import ViewerClient
+    """The real viewer, headless on loopback (:func:`ssda_viz.viewer.headless_viewer`)."""
+    from ssda_viz.viewer import headless_viewer
 
-    binary = Path(rerun_cli.__file__).parent / "rerun"
-    port = _free_port()
-    url = f"rerun+http://127.0.0.1:{port}/proxy"
-    proc = subprocess.Popen(
-        [str(binary), "--headless", "--bind", "127.0.0.1", "--port", str(port)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ, "CI": "true"},
-    )
-    try:
-        client = None
-        for _ in range(60):
-            try:
-                client = ViewerClient.connect(url)
-                break
-            except Exception:
-                time.sleep(0.5)
-        assert client is not None, "viewer did not come up"
-        yield url, client
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+    return headless_viewer()
 
 
 def _screenshot_is_not_blank(client, shot: Path) -> None:
-    from PIL import Image
+    from ssda_viz.viewer import save_screenshot
 
-    for _ in range(3):
-        time.sleep(2)
-        client.save_screenshot(str(shot))
-        img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
-        if img.std() > 5:
-            break
+    img = save_screenshot(client, shot).astype(int)
     assert img.shape[0] > 100 and img.shape[1] > 100
     assert img.std() > 5, "blank screenshot"
     assert len(np.unique(img.reshape(-1, 3), axis=0)) > 50
@@ -188,6 +150,33 @@ def test_recording_opens_in_the_real_viewer(recorded, tmp_path):
         client.open(str(path))
         client.set_time("frame", sequence=5, play_state="paused")
         _screenshot_is_not_blank(client, tmp_path / "shot.png")
+
+
+@pytest.mark.parametrize("mode", ["track", "results", "compare"])
+def test_each_layout_as_the_real_viewer_shows_it(tmp_path, mode):
+    """Each mode's recording in the real viewer (headless, its own screenshot call): not blank,
+    and in the tracking layout the heat map takes a readable share of the screen (its viridis
+    cells, counted in the screenshot's right two fifths, where its tab is)."""
+    from PIL import Image
+
+    seq = SimulatedSequence(SimConfig(frames=6, actors=12), seed=4)
+    boxes = {"track": {}, "results": {"results": seq.gt},
+             "compare": {"results": seq.gt, "compare": seq.gt.select(seq.gt.track_ids % 2 == 0)}}[mode]
+    record_sequence(seq, "simulated", tmp_path / "r.rrd", point_stride=8, **boxes)
+    with _headless_viewer() as (_, client):
+        client.open(str(tmp_path / "r.rrd"))
+        client.set_time("frame", sequence=5, play_state="paused")
+        _screenshot_is_not_blank(client, tmp_path / "shot.png")
+    img = np.asarray(Image.open(tmp_path / "shot.png").convert("RGB")).astype(int)
+    from ssda_viz.heatmap import viridis
+
+    ramp = viridis(np.linspace(0, 1, 32)).astype(int)
+    right = img[:, int(img.shape[1] * 0.6):].reshape(-1, 3)[::7]
+    near = (np.abs(right[:, None, :] - ramp[None]).sum(axis=2).min(axis=1) < 12).mean()
+    if mode == "track":  # measured: 15 % of the sampled pixels, 0 in the other layouts
+        assert near > 0.05, near
+    else:  # no matrices in a replayed results folder: the 3D view over the whole width
+        assert near < 0.01, near
 
 
 def test_streams_live_into_a_viewer_while_writing_the_file(tmp_path):
@@ -515,3 +504,18 @@ def test_a_results_recording_logs_no_value_where_there_is_none(tmp_path):
     values = {n: _rows(store, f"{R.PATH_SERIES}/{n}", "Scalars:scalars") for n in ("tracks", "association_errors", "matches", "mean_ac")}
     assert len(values["tracks"]) == len(values["association_errors"]) == 6
     assert values["matches"] == [] and values["mean_ac"] == []
+
+
+def test_the_screenshot_command_saves_the_layout_at_a_frame(recorded, tmp_path):
+    """`ssda-viz screenshot RRD --frame N --out PNG`: the real viewer's picture of the recording
+    (what docs/recording.md shows); a missing recording is one line, exit 2."""
+    from PIL import Image
+
+    path, _ = recorded
+    r = run_cli("screenshot", path, "--frame", "5", "--out", tmp_path / "shot.png")
+    assert r.returncode == 0, r.stderr
+    img = np.asarray(Image.open(tmp_path / "shot.png").convert("RGB")).astype(int)
+    assert img.shape[1] >= 800 and img.std() > 5 and len(np.unique(img.reshape(-1, 3), axis=0)) > 50
+    r = run_cli("screenshot", tmp_path / "none.rrd", "--out", tmp_path / "no.png")
+    assert r.returncode == 2 and r.stderr.strip() == f"error: {tmp_path / 'none.rrd'}: recording not found"
+    assert not (tmp_path / "no.png").exists()

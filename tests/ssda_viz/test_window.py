@@ -33,9 +33,9 @@ def test_screenshot_of_the_window(tmp_path):
     assert r.stdout.strip() == f"wrote {shot} (frame 9)"
     img = np.asarray(Image.open(shot).convert("RGB")).astype(int)
     assert img.shape == (800, 1280 - 330, 3)
-    for k, rgb in enumerate((TRUTH_RGB, DETECTION_RGB)):
-        assert tuple(img[5 + 14 * k + 4, 10]) == rgb
-    assert tuple(img[5 + 14 * 3 + 4, 10]) == R.INCORRECT_RGB
+    # The legend in drawing order: detections, tracks, errors, and the truth last (drawn over the tracks).
+    for k, rgb in ((0, DETECTION_RGB), (2, R.INCORRECT_RGB), (3, TRUTH_RGB)):
+        assert tuple(img[5 + 14 * k + 4, 10]) == rgb, k
     assert (img[2:16, -90:] > 200).all(axis=2).sum() > 20  # the title
     assert img[100:, :].std() > 10  # the scene, not a blank image
 
