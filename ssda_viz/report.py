@@ -21,52 +21,80 @@ def _name(kind: str) -> str:
 CORRECT, INCORRECT = ("#{:02x}{:02x}{:02x}".format(*c) for c in (CORRECT_RGB, INCORRECT_RGB))
 
 
+LOG_FLOOR = 1e-3  # the log axis's bottom: a share below it draws no bar
+
+
 def _histogram_svg(figure_id: str, title: str, correct: np.ndarray, incorrect: np.ndarray, bins: int = 20) -> str:
-    """Two normalised histograms (correct, incorrect) over [0, 1]."""
-    w, h, pad = 360, 200, 30
+    """Two normalised histograms (correct, incorrect) over [0, 1] on a log axis (shares 0.001
+    to 1, ticks at each power of ten): both groups pile up near AC 1, and on a linear axis the
+    incorrect group's tail, what the figure is for, is a row of invisible bars."""
+    w, h, pad, left = 380, 200, 30, 46
     edges = np.linspace(0, 1, bins + 1)
     hc = np.histogram(correct, edges)[0].astype(float)
     hi = np.histogram(incorrect, edges)[0].astype(float)
     hc = hc / hc.sum() if hc.sum() else hc
     hi = hi / hi.sum() if hi.sum() else hi
-    top = max(hc.max(initial=0), hi.max(initial=0), 1e-9)
-    bw = (w - 2 * pad) / bins
+    plot_h = h - pad - 20
+    decades = -math.log10(LOG_FLOOR)
+
+    def y_of(share: float) -> float:
+        return (h - pad) - plot_h * (math.log10(max(share, LOG_FLOOR)) + decades) / decades
+
+    bw = (w - left - pad) / bins
     parts = [f'<svg class="figure" data-figure="{figure_id}" width="{w}" height="{h + 24}" viewBox="0 0 {w} {h + 24}" xmlns="http://www.w3.org/2000/svg">',
              f'<text x="{w / 2}" y="14" text-anchor="middle" font-size="12">{html.escape(title)}</text>',
              f'<text x="10" y="{(h - pad) / 2 + 10:.0f}" font-size="10" text-anchor="middle" '
-             f'transform="rotate(-90 10 {(h - pad) / 2 + 10:.0f})">share of its group</text>']
+             f'transform="rotate(-90 10 {(h - pad) / 2 + 10:.0f})">share of its group (log)</text>']
+    for e in range(int(decades) + 1):  # y ticks: 0.001, 0.01, 0.1, 1
+        share = 10.0 ** -e
+        y = y_of(share)
+        parts.append(f'<line class="ytick" x1="{left - 4}" y1="{y:.1f}" x2="{w - pad}" y2="{y:.1f}" stroke="#e3e3e3"/>')
+        parts.append(f'<text x="{left - 6}" y="{y + 3:.1f}" text-anchor="end" font-size="9">{share:g}</text>')
     for k in range(bins):
         for j, (vals, color) in enumerate(((hc, CORRECT), (hi, INCORRECT))):
-            bh = (h - pad - 20) * vals[k] / top
-            x = pad + k * bw + j * bw / 2
-            parts.append(f'<rect x="{x:.1f}" y="{h - pad - bh:.1f}" width="{bw / 2 - 0.5:.1f}" height="{bh:.1f}" fill="{color}"/>')
-    parts.append(f'<line x1="{pad}" y1="{h - pad}" x2="{w - pad}" y2="{h - pad}" stroke="#333"/>')
-    for t in (0, 0.5, 1):
-        parts.append(f'<text x="{pad + t * (w - 2 * pad):.1f}" y="{h - pad + 14}" text-anchor="middle" font-size="10">{t:g}</text>')
-    parts.append(f'<text x="{w / 2}" y="{h - pad + 26}" text-anchor="middle" font-size="10">confidence ({html.escape(title.split(",")[0])})</text>')
+            if vals[k] < LOG_FLOOR:
+                continue
+            top = y_of(vals[k])
+            x = left + k * bw + j * bw / 2
+            parts.append(f'<rect x="{x:.1f}" y="{top:.1f}" width="{bw / 2 - 0.5:.1f}" height="{h - pad - top:.1f}" fill="{color}"/>')
+    parts.append(f'<line x1="{left}" y1="{h - pad}" x2="{w - pad}" y2="{h - pad}" stroke="#333"/>')
+    parts.append(f'<line x1="{left}" y1="{h - pad}" x2="{left}" y2="{h - pad - plot_h}" stroke="#333"/>')
+    for t in (0, 0.2, 0.4, 0.6, 0.8, 1):  # x ticks
+        x = left + t * (w - left - pad)
+        parts.append(f'<line class="xtick" x1="{x:.1f}" y1="{h - pad}" x2="{x:.1f}" y2="{h - pad + 4}" stroke="#333"/>')
+        parts.append(f'<text x="{x:.1f}" y="{h - pad + 14}" text-anchor="middle" font-size="10">{t:g}</text>')
+    parts.append(f'<text x="{(w + left) / 2}" y="{h - pad + 26}" text-anchor="middle" font-size="10">confidence ({html.escape(title.split(",")[0])})</text>')
     parts.append(f'<text x="{w - pad}" y="{h + 18}" text-anchor="end" font-size="10" fill="{CORRECT}">correct n={len(correct)}</text>')
-    parts.append(f'<text x="{pad}" y="{h + 18}" font-size="10" fill="{INCORRECT}">incorrect n={len(incorrect)}</text>')
+    parts.append(f'<text x="{left}" y="{h + 18}" font-size="10" fill="{INCORRECT}">incorrect n={len(incorrect)}</text>')
     parts.append("</svg>")
     return "".join(parts)
 
 
 def _reliability_svg(figure_id: str, title: str, reliability: list[dict]) -> str:
-    w, h, pad = 300, 220, 30
+    """Fraction correct per AC bin against the diagonal, both axes ticked at 0, 0.25 ... 1."""
+    w, h, pad, left = 320, 230, 34, 46
+    pw, ph = w - left - pad, h - 2 * pad
     parts = [f'<svg class="figure" data-figure="{figure_id}" width="{w}" height="{h}" viewBox="0 0 {w} {h}" xmlns="http://www.w3.org/2000/svg">',
              f'<text x="{w / 2}" y="14" text-anchor="middle" font-size="12">{html.escape(title)}</text>',
-             f'<line x1="{pad}" y1="{h - pad}" x2="{w - pad}" y2="{pad}" stroke="#bbb" stroke-dasharray="4"/>',
-             f'<rect x="{pad}" y="{pad}" width="{w - 2 * pad}" height="{h - 2 * pad}" fill="none" stroke="#333"/>']
+             f'<line x1="{left}" y1="{h - pad}" x2="{left + pw}" y2="{pad}" stroke="#bbb" stroke-dasharray="4"/>',
+             f'<rect x="{left}" y="{pad}" width="{pw}" height="{ph}" fill="none" stroke="#333"/>']
+    for t in (0, 0.25, 0.5, 0.75, 1):
+        x, y = left + t * pw, h - pad - t * ph
+        parts.append(f'<line class="xtick" x1="{x:.1f}" y1="{h - pad}" x2="{x:.1f}" y2="{h - pad + 4}" stroke="#333"/>')
+        parts.append(f'<text x="{x:.1f}" y="{h - pad + 14}" text-anchor="middle" font-size="9">{t:g}</text>')
+        parts.append(f'<line class="ytick" x1="{left - 4}" y1="{y:.1f}" x2="{left}" y2="{y:.1f}" stroke="#333"/>')
+        parts.append(f'<text x="{left - 6}" y="{y + 3:.1f}" text-anchor="end" font-size="9">{t:g}</text>')
     pts = []
     for b in reliability:
         if b["fraction_correct"] is None:
             continue
-        x = pad + (b["low"] + b["high"]) / 2 * (w - 2 * pad)
-        y = h - pad - b["fraction_correct"] * (h - 2 * pad)
+        x = left + (b["low"] + b["high"]) / 2 * pw
+        y = h - pad - b["fraction_correct"] * ph
         pts.append(f"{x:.1f},{y:.1f}")
         parts.append(f'<circle cx="{x:.1f}" cy="{y:.1f}" r="{2 + min(6, math.log1p(b["n"])):.1f}" fill="#3367d6"/>')
     if pts:
         parts.append(f'<polyline points="{" ".join(pts)}" fill="none" stroke="#3367d6"/>')
-    parts.append(f'<text x="{w / 2}" y="{h - 8}" text-anchor="middle" font-size="10">AC bin, 0 to 1 (dot size: count)</text>')
+    parts.append(f'<text x="{left + pw / 2}" y="{h - 4}" text-anchor="middle" font-size="10">AC bin, 0 to 1 (dot size: count)</text>')
     parts.append(f'<text x="12" y="{h / 2:.0f}" font-size="10" text-anchor="middle" transform="rotate(-90 12 {h / 2:.0f})">'
                  'fraction correct, 0 to 1</text>')
     parts.append("</svg>")

@@ -46,7 +46,7 @@ def test_report_numbers(kitti_report):
     page = kitti_report[0].read_text()
     for text in ("<b>AC</b>:", "<b>CAC</b>", "<b>AUROC</b>:", "object <b>-1</b>", "Every association judged",
                  "false positives carried on", "association errors", "CAC k=10", "Most confident association errors",
-                 "share of its group", "fraction correct, 0 to 1", "confidence (AC)"):
+                 "share of its group (log)", "fraction correct, 0 to 1", "confidence (AC)"):
         assert text in page, text
 
 
@@ -64,6 +64,13 @@ def test_report_renders_in_headless_chromium(kitti_report, tmp_path):
     for figure in expected:
         assert f'data-figure="{figure}"' in dom.stdout, figure
     assert dom.stdout.count("<rect") > 100  # the histogram bars made it into the DOM
+    # Ticks on every axis: the log histograms' four decades and six x ticks, the reliability
+    # diagrams' five on each axis.
+    histograms = dom.stdout.count('data-figure="ac-') + dom.stdout.count('data-figure="cac-')
+    diagrams = dom.stdout.count('data-figure="reliability-')
+    assert histograms >= 6 and diagrams >= 2
+    assert dom.stdout.count('class="ytick"') == 4 * histograms + 5 * diagrams
+    assert dom.stdout.count('class="xtick"') == 6 * histograms + 5 * diagrams
     shot = tmp_path / "page.png"
     r = subprocess.run([chromium, *flags, "--window-size=1200,1600", f"--screenshot={shot}", page.as_uri()],
                        capture_output=True, text=True, timeout=120)
