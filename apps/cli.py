@@ -99,6 +99,7 @@ def sequence(
                                       "at 10 / --render-every frames a second."),
     view: RenderView = typer.Option("bev", help="Render view: bird's-eye (drawn as the nuScenes devkit draws a tracking frame) or chase camera (Open3D)."),
     render_size: str = typer.Option("1024x768", help="Render size WIDTHxHEIGHT in pixels (160..4096 each)."),
+    coordinates: Coordinates = typer.Option("ego", help="ego: every frame in the LiDAR's coordinates (the ego still, the world moving). world: the world still and the ego moving, by the dataset's ego poses (from the first frame recorded)."),
     point_stride: int = typer.Option(1, help="Log every N-th LiDAR point (smaller recordings)."),
     sim_frames: int | None = typer.Option(None, help="Frames of the built-in simulated sequence (no DATASET); default: the end of --frames, else 60. It is simulated as it is recorded, never held whole.", show_default=False),
     spawn: bool = typer.Option(False, "--spawn", help="Start the Rerun viewer and stream the recording into it live, as the file is written (needs a display)."),
@@ -129,7 +130,7 @@ def sequence(
             properties={"dataset": str(dataset or "built-in simulation (seed 0)"), "ssda_version": ssda_version()},
             config=config, classes=class_names, point_stride=point_stride, embedding=model,
             viewer_url=spawn_viewer() if spawn else None, compute=compute_plan(device) if model is not None else None,
-            association=learned, results=tracks, compare=others)
+            association=learned, results=tracks, compare=others, world=coordinates == "world")
     as_json_result, lines = recording_result(summary, s, results, compare)
     emit(as_json, as_json_result, "\n".join(lines))
 
@@ -141,13 +142,11 @@ def view(
     detections: str | None = typer.Option(None, help="Detection source, or 'gt'; the dataset's first source (else gt) by default."),
     results: Path | None = typer.Option(None, help="Show this KITTI-format results folder (any tracker's) instead of tracking."),
     classes: str | None = ClassesOpt(),
-    frames: str | None = typer.Option(None, help="Show frames A:B (B exclusive); all by default. Tracked and judged "
-                                      "from frame 0 whatever A is, as the recording."),
+    frames: str | None = typer.Option(None, help="Show frames A:B (B exclusive); all by default. Tracked and judged from frame 0 whatever A is, as the recording."),
     sim_frames: int | None = typer.Option(None, help="Frames of the built-in simulated sequence (no DATASET); default: the end of --frames, else 60. It is simulated as it is recorded, never held whole.", show_default=False),
     screenshot: Path | None = typer.Option(None, help="Render one frame of the window's 3D view (annotated) to this PNG and exit."),
     frame: int = typer.Option(0, help="With --screenshot: which frame (an index into --frames, from 0)."),
-    width: int = typer.Option(1280, help="Window width in pixels (the 3D view is this minus the 330-pixel panel)."),
-    height: int = typer.Option(800, help="Window height in pixels."),
+    width: int = typer.Option(1280, help="Window width in pixels (the 3D view is this minus the 330-pixel panel)."), height: int = typer.Option(800, help="Window height in pixels."),
     sweeps: int = SweepsOpt(),
 ) -> None:
     """Open a native Open3D window on a sequence: frame slider, play / pause, layer toggles (points, truth,

@@ -16,12 +16,13 @@ from ssda_core.errors import SsdaError
 __all__ = ["AddressOpt", "association_options", "Associations", "CLASS_HELP", "ClassesOpt", "compute_plan",
            "CropBox", "Device", "DeviceOpt", "emit", "engine_of", "EngineKind", "EngineOpt", "fail",
            "JsonOpt", "load_checkpoint", "Matching", "Metrics", "OverwriteOpt", "parse_classes",
-           "parse_frames", "parse_size", "parse_min_score", "pick_split", "Profile", "progress_bar", "RenderView",
+           "parse_frames", "parse_size", "parse_min_score", "pick_split", "Profile", "progress_bar", "RenderView", "Coordinates",
            "require_source", "ResultsFormat", "ScoreMode", "shown_sequence", "spawn_viewer", "SplitOpt",
            "ssda_version", "stage_printer", "SweepsOpt", "tracker_config", "WorkersOpt"]
 
 # The choices of the flags that take one (typer checks them: a bad one is one line, exit 2).
 RenderView = Literal["bev", "chase"]
+Coordinates = Literal["ego", "world"]  # ssda_viz.recording.COORDINATES
 Matching = Literal["greedy", "hungarian"]
 Metrics = Literal["clear", "hota"]
 Associations = Literal["tracker", "gt"]

@@ -14,6 +14,7 @@ from typing import Callable
 import numpy as np
 
 from ssda_core.data import CLASSES, FRAME_PERIOD_S, Boxes, point_box_labels
+from ssda_core.errors import ConfigError
 from ssda_core.evaluation import COUNTED, KIND_NAMES, MISSED, FrameJudge, FrameJudgement
 from ssda_core.io import give_umask_permissions
 from ssda_core.tracking import TrackerConfig, replay_frames, track_frames
@@ -130,6 +131,7 @@ def record_sequence(
     association=None,
     results: Boxes | None = None,
     compare: Boxes | None = None,
+    world: bool = False,
 ) -> RecordSummary:
     """Track ``sequence`` with detections ``source`` ("gt" for truth boxes) and record it.
 
@@ -151,8 +153,12 @@ def record_sequence(
     its box in the next is judged against the truth like an association
     (:meth:`~ssda_core.evaluation.judgement.FrameJudge.judge_tracks`). ``compare`` (with
     ``results``): a second tracker's boxes, recorded beside them (``world/compare``) and judged
-    the same way; the frames whose association errors differ are listed (``log/compare``,
-    ``summary.differing_frames``)."""
+    the same way; the frames whose judgements differ are listed (``log/compare``,
+    ``summary.differing_frames``).
+
+    ``world``: record in world coordinates: each frame's ego pose, relative to the first frame
+    recorded, is logged as the transform of the 3D entities' parents (:data:`ssda_viz.recording.POSED`),
+    so the world stays still and the ego moves (the sequence must have ego poses)."""
     start, stop = frames if frames is not None else (0, sequence.num_frames)
     if embedding is not None:
         from ssda_core.embedding import FastEmbedding
@@ -170,11 +176,14 @@ def record_sequence(
     # is renamed into place only if everything went well.
     blueprint = R.default_blueprint("compare" if compare is not None else "results" if results is not None else "track",
                                     classes, truth=sequence.gt is not None, renders=render is not None and render.log_images,
-                                    hard_negatives=embedding is not None and sequence.has_points)
+                                    hard_negatives=embedding is not None and sequence.has_points, world=world)
     summary.panels = R.panel_origins(blueprint)
-    with _closing(renders), R.Recording(path, viewer_url=viewer_url, blueprint=blueprint) as rec_file, _FrameLogger(rec_file.stream, summary, gates, start, stop, point_stride, flush_every) as logger:
+    posed = [p for p in R.POSED if p != R.PATH_COMPARE or compare is not None]
+    with _closing(renders), R.Recording(path, viewer_url=viewer_url, blueprint=blueprint) as rec_file, _FrameLogger(rec_file.stream, summary, gates, start, stop, point_stride, flush_every, posed if world else None) as logger:
         rec = rec_file.stream
-        R.log_static(rec, {"source": source, "sequence": sequence.name, "classes": ",".join(classes), **(properties or {})})
+        R.log_static(rec, {"source": source, "sequence": sequence.name, "classes": ",".join(classes),
+                           "coordinates": "world" if world else "ego", **(properties or {})})
+        R.log_ego_box(rec)
         for step in steps:
             f, frame = step.index, step.frame
             if f >= stop:
@@ -186,6 +195,9 @@ def record_sequence(
                 if on_frame is not None:
                     on_frame()
                 continue
+            if world and frame.ego_pose is None:
+                raise ConfigError(f"coordinates world: {sequence.name} frame {f} has no ego pose (the dataset holds none: "
+                                  "record it in ego coordinates)", field="coordinates")
             points = frame.points
             errors = error_boxes(step, judged)  # the same red boxes in the recording and the render
             logger.submit(step, points, judged, errors, other, judged_other)
@@ -346,7 +358,7 @@ class _FrameLogger:
     :meth:`submit` or when the block ends. The summary's per-frame fields are filled here."""
 
     def __init__(self, rec, summary: RecordSummary, gates: dict[str, float], start: int, stop: int,
-                 point_stride: int, flush_every: int):
+                 point_stride: int, flush_every: int, posed: list[str] | None = None):
         self._rec = rec
         self._summary = summary
         self._gates = gates
@@ -362,6 +374,8 @@ class _FrameLogger:
         self._shown: set[int] = set()  # the tracks whose entities hold a box now
         self._shown_compare: set[int] = set()  # the same for the compared tracker's
         self._recent_ac: dict[int, deque] = {}  # track id -> its last 5 ACs
+        self._posed = posed  # world coordinates: the entities whose transform is the ego pose; None: ego coordinates
+        self._origin_inv: np.ndarray | None = None  # the first recorded frame's pose, inverted
         self._heatmaps: dict[str, R.HeatmapStream] = {}  # class -> its matrices, drawn at the end on one canvas
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ssda-logger")
         self._pending = None
@@ -411,6 +425,12 @@ class _FrameLogger:
             if points is None:
                 R.log_error(out_columns, NO_POINTS, level="WARN")
         tracks = out.tracks
+        pose = np.eye(4)  # this frame's LiDAR in the recording's coordinates
+        if self._posed is not None:
+            if self._origin_inv is None:
+                self._origin_inv = np.linalg.inv(step.frame.ego_pose)
+            pose = self._origin_inv @ step.frame.ego_pose
+            R.log_ego_pose(out_columns, pose, self._posed)
         if points is not None:
             self._log_points(points[::self._point_stride], tracks)
         if gt is not None:
@@ -420,9 +440,12 @@ class _FrameLogger:
         colours = R.track_colors(tracks.track_ids)
         R.log_boxes(out_columns, R.PATH_UPDATED, tracks, colours, [f"track {i}" for i in tracks.track_ids])
         for k, tid in enumerate(map(int, tracks.track_ids)):
+            # The trail's centres kept in the recording's coordinates and drawn in this frame's
+            # LiDAR coordinates (the track's entity is moved by the pose in world coordinates).
             trail = self._trails.setdefault(tid, deque(maxlen=R.TRAIL_FRAMES))
-            trail.append(tracks.params[k, :3])
-            R.log_track(out_columns, tid, tracks.select([k]), colours[k], np.array(trail),
+            trail.append(pose[:3, :3] @ tracks.params[k, :3] + pose[:3, 3])
+            here = (np.array(trail) - pose[:3, 3]) @ pose[:3, :3]
+            R.log_track(out_columns, tid, tracks.select([k]), colours[k], here,
                         label=short_track(tracks.class_names[k], tid))
         shown = set(map(int, tracks.track_ids))
         for tid in sorted(self._shown - shown):  # ended (or not reported this frame): off the screen

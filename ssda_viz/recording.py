@@ -55,6 +55,12 @@ PATH_CARRIED_LOG = "log/carried_false_positives"  # false positives carried on: 
 PATH_COMPARE = "world/compare"  # + /<id>: sequence --compare: the second tracker's boxes, one entity per track, "B Car 53"
 PATH_COMPARE_LOG = "log/compare"  # the frames where the two trackers' judgements differ, kind by kind
 COMPARE_RGB = (255, 150, 40)
+PATH_EGO = "world/ego"  # the ego vehicle's box (static), moved by the ego pose in world coordinates
+# The parents whose Transform3D carries the ego pose in world coordinates: every per-frame
+# entity of the 3D view lies under one of them (a transform applies to an entity's children).
+POSED = ("world/lidar", "world/ground_truth", "world/detections", "world/tracks", "world/errors", "world/track",
+         "world/compare", PATH_EGO)
+COORDINATES = ("ego", "world")
 PATH_RENDER = "renders"  # + /<view>
 PATH_HARD_NEGATIVES = "hard_negatives"
 
@@ -136,13 +142,14 @@ MODES = ("track", "results", "compare")
 
 
 def default_blueprint(mode: str = "track", classes=CLASSES, truth: bool = True, renders: bool = False,
-                      hard_negatives: bool = False) -> rrb.Blueprint:
+                      hard_negatives: bool = False, world: bool = False) -> rrb.Blueprint:
     """The layout a recording opens with, one per mode and without a panel that would stay
     empty: ``track`` (the tracker run here: the 3D view beside the association heat maps, one
     tab per class; confidence histograms and series below; the errors log), ``results`` (a
     results folder replayed: no matrices, no AC) and ``compare`` (as ``results``, with the two
     trackers' differences). ``truth``: the dataset has labels (else no judgement panels);
-    ``renders`` / ``hard_negatives``: the recording holds them.
+    ``renders`` / ``hard_negatives``: the recording holds them; ``world``: world coordinates (the
+    3D view's eye follows the ego).
 
     Example:
         >>> type(default_blueprint("compare", ("Car",), renders=True)).__name__
@@ -160,7 +167,8 @@ def default_blueprint(mode: str = "track", classes=CLASSES, truth: bool = True, 
                                # at their usual range fill the view (the viewer's own default
                                # frames the whole sequence's bounds, far away).
                                eye_controls=rrb.EyeControls3D(position=[-20.0, 0.0, 30.0], look_target=[25.0, 0.0, 0.0],
-                                                              eye_up=[0.0, 0.0, 1.0]))
+                                                              eye_up=[0.0, 0.0, 1.0],
+                                                              tracking_entity=f"/{PATH_EGO}" if world else None))
     if tracked:
         matrices = rrb.Tabs(*[rrb.Spatial2DView(origin=f"{PATH_ASSOCIATION}/{c}/heatmap", name=f"{c}: Mahalanobis")
                               for c in classes], name="association heat maps (tracks x detections)")
@@ -253,7 +261,8 @@ class FrameColumns:
     def __init__(self, rec: rr.RecordingStream, every: int = 10):
         self.rec = rec
         self.every = max(1, int(every))
-        self._rows: dict[str, tuple[str, list[int], list[float], list]] = {}
+        # (entity, kind) -> the rows held: one entity may hold two kinds (boxes and the ego pose's transform)
+        self._rows: dict[tuple[str, str], tuple[list[int], list[float], list]] = {}
         self._static: set[str] = set()
         self._frame = 0
         self._time = 0.0
@@ -269,10 +278,10 @@ class FrameColumns:
         set_time(self.rec, frame, timestamp_s)
 
     def add(self, path: str, kind: str, payload) -> None:
-        rows = self._rows.setdefault(path, (kind, [], [], []))
-        rows[1].append(self._frame)
-        rows[2].append(self._time)
-        rows[3].append(payload)
+        rows = self._rows.setdefault((path, kind), ([], [], []))
+        rows[0].append(self._frame)
+        rows[1].append(self._time)
+        rows[2].append(payload)
 
     def log_static_once(self, path: str, make_archetype: Callable[[], object]) -> None:
         """Log ``make_archetype()`` as the path's static part the first time only: building
@@ -282,7 +291,7 @@ class FrameColumns:
             self.rec.log(path, make_archetype(), static=True)
 
     def flush(self) -> None:
-        for path, (kind, frames, times, payloads) in self._rows.items():
+        for (path, kind), (frames, times, payloads) in self._rows.items():
             indexes = [rr.TimeColumn("frame", sequence=np.asarray(frames, np.int64)),
                        rr.TimeColumn("sensor_time", duration=np.asarray(times, np.float64))]
             self.rec.send_columns(path, indexes=indexes, columns=_COLUMNS[kind](payloads))
@@ -353,6 +362,11 @@ def _scalar_columns(payloads):
     return rr.Scalars.columns(scalars=np.asarray(payloads, np.float64))
 
 
+def _transform_columns(payloads):
+    return rr.Transform3D.columns(translation=np.array([p[0] for p in payloads], np.float32).reshape(-1, 3),
+                                  mat3x3=np.array([p[1] for p in payloads], np.float32).reshape(-1, 3, 3))
+
+
 def _png_columns(payloads):
     return rr.EncodedImage.columns(blob=payloads, media_type=["image/png"] * len(payloads))
 
@@ -369,7 +383,7 @@ def _text_log_columns(payloads):
     return rr.TextLog.columns(text=[t for t, _ in payloads], level=[level for _, level in payloads])
 
 
-_COLUMNS = {"boxes": _boxes_columns, "tensor": _tensor_columns, "png": _png_columns, "strip": _strip_columns, "scalar": _scalar_columns,
+_COLUMNS = {"transform": _transform_columns, "boxes": _boxes_columns, "tensor": _tensor_columns, "png": _png_columns, "strip": _strip_columns, "scalar": _scalar_columns,
             "bars": _bars_columns, "markdown": _markdown_columns, "text_log": _text_log_columns}
 
 
@@ -402,6 +416,19 @@ def log_boxes(out: FrameColumns, path: str, boxes: Boxes, colors: np.ndarray, la
     class_ids = np.fromiter((class_id(c) for c in boxes.class_names), np.uint16, len(p))
     out.log_static_once(path, lambda: rr.Boxes3D.from_fields(fill_mode=rr.components.FillMode.MajorWireframe, show_labels=labels is not None))
     out.add(path, "boxes", (p[:, :3], p[:, 4:7] / 2, quats, colors, class_ids, labels))
+
+
+def log_ego_pose(out: FrameColumns, pose: np.ndarray, parents=POSED) -> None:
+    """The ego pose of this frame (4, 4), relative to the first frame recorded, on each entity
+    parent of ``parents``: the world stays still in the 3D view and the ego (``world/ego``) moves."""
+    for path in parents:
+        out.add(path, "transform", (pose[:3, 3], pose[:3, :3]))
+
+
+def log_ego_box(rec: rr.RecordingStream) -> None:
+    """The ego vehicle, once: a car-sized grey box at the LiDAR's origin."""
+    rec.log(PATH_EGO, rr.Boxes3D(centers=[[0.0, 0.0, -0.9]], half_sizes=[[2.25, 0.95, 0.8]], colors=[[150, 150, 150]],
+                                 labels=["ego"]), static=True)
 
 
 def log_track(out: FrameColumns, track_id: int, box: Boxes, color: np.ndarray, trail: np.ndarray | None,

@@ -519,3 +519,50 @@ def test_the_screenshot_command_saves_the_layout_at_a_frame(recorded, tmp_path):
     r = run_cli("screenshot", tmp_path / "none.rrd", "--out", tmp_path / "no.png")
     assert r.returncode == 2 and r.stderr.strip() == f"error: {tmp_path / 'none.rrd'}: recording not found"
     assert not (tmp_path / "no.png").exists()
+
+
+def test_world_coordinates_keep_the_world_still_and_move_the_ego(tmp_path):
+    """`--coordinates world`: each frame's ego pose (relative to the first recorded) is the
+    transform of the 3D entities' parents, so a parked car's truth box, moved by it, stays at
+    one place in the world while the ego drives; the ego's own box moves by the same pose. In
+    ego coordinates no transform is logged. A dataset without poses is one line, exit 2."""
+    seq = SimulatedSequence(SimConfig(frames=8, actors=10), seed=5)
+    record_sequence(seq, "simulated", tmp_path / "w.rrd", point_stride=8, world=True)
+    store = RrdReader(tmp_path / "w.rrd").store()
+    poses = {}
+    for f, t in _rows(store, R.PATH_GT, "Transform3D:translation"):
+        poses.setdefault(f, {})["t"] = np.asarray(t[0], float)
+    for f, m in _rows(store, R.PATH_GT, "Transform3D:mat3x3"):
+        poses[f]["m"] = np.asarray(m[0], float).reshape(3, 3).T  # stored column-major
+    assert sorted(poses) == list(range(8))
+    np.testing.assert_allclose(poses[0]["t"], 0, atol=1e-5)
+    origin = np.linalg.inv(seq[0].ego_pose)
+    for f in range(8):
+        want = origin @ seq[f].ego_pose
+        np.testing.assert_allclose(poses[f]["t"], want[:3, 3], atol=1e-3)
+        np.testing.assert_allclose(poses[f]["m"], want[:3, :3], atol=1e-5)
+    assert np.linalg.norm(poses[7]["t"]) > 1.0  # the ego drove
+    # A pedestrian walking 0.7 s moves under a metre in the world, moved by the logged poses, while
+    # in the LiDAR's coordinates it moves with the ego (measured: 7.3 m in the LiDAR's, 0.72 m in the world).
+    gt = seq.gt
+    first, last = gt.select(gt.frames == 0), gt.select(gt.frames == 7)
+    moves = []
+    for tid in np.intersect1d(first.track_ids, last.track_ids):
+        a = first.params[first.track_ids == tid][0, :3]
+        b = last.params[last.track_ids == tid][0, :3]
+        world_move = np.linalg.norm((poses[0]["m"] @ a + poses[0]["t"]) - (poses[7]["m"] @ b + poses[7]["t"]))
+        moves.append((np.linalg.norm(a - b), world_move))
+    assert any(lidar > 5.0 and world < 1.0 for lidar, world in moves), moves
+    # Every posed parent carries the pose; ego coordinates log none.
+    paths = store.schema().entity_paths()
+    assert all(any(c.num_rows for c in store.stream().filter(content=f"/{p}", components="Transform3D:translation"))
+               for p in R.POSED if p != R.PATH_COMPARE and f"/{p}" in paths)
+    record_sequence(seq, "simulated", tmp_path / "e.rrd", point_stride=8)
+    assert not _rows(RrdReader(tmp_path / "e.rrd").store(), R.PATH_GT, "Transform3D:translation")
+
+
+def test_world_coordinates_without_poses_is_one_line(kitti_root, tmp_path):
+    r = run_cli("sequence", kitti_root, "--seq", "1", "--detections", "pointrcnn", "--frames", "0:3",
+                "--coordinates", "world", "--out", tmp_path / "k.rrd")
+    assert r.returncode == 2 and r.stderr.strip().startswith("error: --coordinates world: 0001 frame 0 has no ego pose")
+    assert not list(tmp_path.iterdir())
