@@ -9,7 +9,11 @@ from ssda_core import lazy_exports
 _WHERE = {
     "Claim": "claims",
     "claim": "claims",
+    "holm": "claims",
+    "Interval": "claims",
     "paired_bootstrap": "claims",
+    "paired_interval": "claims",
+    "VERDICTS": "claims",
     "signed": "claims",
     "verdict": "claims",
     "AssociationHardness": "hardness",

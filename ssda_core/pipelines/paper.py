@@ -30,7 +30,7 @@ from ssda_core.embedding.sot import collect_trials, trial_choices
 from ssda_core.embedding.train import TrainConfig, TripletIndex, load_model, train
 from ssda_core.engine import LOCAL, Engine
 from ssda_core.errors import ConfigError
-from ssda_core.evaluation.claims import Claim, claim, signed
+from ssda_core.evaluation.claims import Claim, claim, holm, signed
 from ssda_core.evaluation.judgement import KINDS, association_kinds
 from ssda_core.evaluation.kitti_mot import evaluate_results
 from ssda_core.io import output_folder, write_text_atomic
@@ -199,6 +199,7 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
     if tracking is not None:
         table3, tracking_claims = tracking.results()
         claims.update(tracking_claims)
+    claims = holm(claims)  # the verdicts read intervals corrected for testing them all at once
     # How wrong are the tracker's pseudo-labels, and what CAC do they get? (Truth is used here
     # for the analysis only, never in training.)
     analysis = {}
@@ -238,14 +239,13 @@ for _r, (_none, _unc, _hard, _both) in PAPER_TABLE2.items():
 
 def sot_claims(choices: dict[str, dict[str, list[np.ndarray]]], groups: dict[str, np.ndarray]) -> dict[str, Claim]:
     """Every SOT claim without and with box noise (" (noise)"), paired over the same choices,
-    bootstrapped over seeds and test tracks. Where the paper gives no number with noise, the
-    verdict reads the interval against the sign of its effect without noise."""
+    bootstrapped over seeds and test tracks. Where the paper states no effect with noise (the
+    ablations), the row is measured and its verdict is "no paper claim"."""
     out = {}
     for name, (a, b, paper, paper_noise) in SOT_CLAIMS.items():
         for kind, suffix, effect in (("clean", "", paper), ("noise", " (noise)", paper_noise)):
             ca, cb = np.stack(choices[a][kind]), np.stack(choices[b][kind])
-            out[name + suffix] = claim(ca, cb, groups[kind], None if effect is None else round(effect, 2),
-                                       expected_sign=paper if effect is None else effect)
+            out[name + suffix] = claim(ca, cb, groups[kind], None if effect is None else round(effect, 2))
     return out
 
 
@@ -297,14 +297,14 @@ class TrackingArms:
         claims = {}
         paper_app = PAPER_TABLE3_CAR["motion + score + appearance"]
         for base, base_name in ((self.score, "motion + score"), (self.motion, "motion")):
-            for m, paper, sign in (("AMOTA", paper_app - PAPER_TABLE3_CAR[base_name], 1.0), ("sAMOTA", None, 1.0), ("IDS", None, -1.0)):
+            for m, paper in (("AMOTA", paper_app - PAPER_TABLE3_CAR[base_name]), ("sAMOTA", None), ("IDS", None)):
                 app = np.stack([a[m] for a in self.appearance])  # (seeds, sequences)
                 ref = np.broadcast_to(base[m], app.shape)
                 keep = np.isfinite(app).all(0) & np.isfinite(ref).all(0)  # sequences with Car tracks in every arm
                 if not keep.any():
                     continue
                 claims[f"appearance in tracking: {m} vs {base_name}"] = claim(
-                    app[:, keep], ref[:, keep], np.nonzero(keep)[0], None if paper is None else round(paper, 2), sign, scale=1.0)
+                    app[:, keep], ref[:, keep], np.nonzero(keep)[0], None if paper is None else round(paper, 2), scale=1.0)
         return table, claims
 
 
@@ -352,11 +352,15 @@ def results_markdown(r: dict) -> str:
         for row in ("motion", "motion + score", "motion + score + appearance"):
             v = t3[row]
             lines.append(f"| {row} | {v['AMOTA']:.2f} | {v['sAMOTA']:.2f} | {v['IDS']:.1f} | {t3['paper_car_amota'][row]} |")
-    lines += ["", "## Claims (effect a - b in points; 95 % interval, paired, bootstrap over seeds and test tracks or sequences)", "",
-              "| claim | effect | 95 % interval | paper | verdict |", "|---|---|---|---|---|"]
+    lines += ["", "## Claims (effect a - b in points; 95 % interval, paired, bootstrap over seeds and test tracks or sequences; "
+              "Holm-corrected over the claims the paper states; the verdict reads the corrected interval: docs/embedding.md)", "",
+              "| claim | effect | 95 % interval | Holm-corrected | paper | verdict |", "|---|---|---|---|---|---|"]
     for name, c in r["claims"].items():
         paper = "-" if c["paper_effect"] is None else signed(c["paper_effect"])
-        lines.append(f"| {name} | {signed(c['effect'])} | [{signed(c['ci_low'])}, {signed(c['ci_high'])}] | {paper} | {c['verdict']} |")
+        corrected = ("-" if c.get("ci_low_corrected") is None or c["paper_effect"] is None
+                     else f"[{signed(c['ci_low_corrected'])}, {signed(c['ci_high_corrected'])}]")
+        lines.append(f"| {name} | {signed(c['effect'])} | [{signed(c['ci_low'])}, {signed(c['ci_high'])}] | {corrected} | {paper} | "
+                     f"{c['verdict']} |")
     lines += ["", "## Pseudo-labels", "",
               "| regime | detections | matching no truth | dropped crops | wrong associations | of which ID switch | object <-> false positive | false positive carried on | mean AC wrong | mean AC right |",
               "|---|---|---|---|---|---|---|---|---|---|"]

@@ -39,10 +39,17 @@ def test_experiment_paper_smoke_profile_writes_both_tables(tmp_path):
     assert {"self vs oracle", "self vs random-init (noise)", "uncertainty alone (self)",
             "hard negatives on top of uncertainty (weakly)"} <= set(claims)
     assert any(k.startswith("appearance in tracking: AMOTA") for k in claims)
-    for c in claims.values():
-        assert set(c) == {"effect", "ci_low", "ci_high", "paper_effect", "verdict"}
-        assert c["ci_low"] <= c["effect"] <= c["ci_high"]
-        assert c["verdict"] in ("reproduced", "refuted", "inconclusive")
+    from ssda_core.evaluation import VERDICTS
+
+    for name, c in claims.items():
+        assert set(c) == {"effect", "ci_low", "ci_high", "paper_effect", "verdict", "se", "dof", "p_value", "seeds",
+                          "groups", "ci_low_corrected", "ci_high_corrected"}
+        assert c["ci_low"] <= c["effect"] <= c["ci_high"] and c["verdict"] in VERDICTS
+        assert c["ci_low_corrected"] <= c["ci_low"] + 1e-9 and c["ci_high_corrected"] >= c["ci_high"] - 1e-9
+        # The smoke profile trains one seed: no claim is decided at that size; rows the paper never
+        # stated (the ablations with box noise) say so.
+        assert c["verdict"] == ("no paper claim" if c["paper_effect"] is None else "not decidable at this size"), name
+    assert claims["uncertainty alone (self) (noise)"]["verdict"] == "no paper claim"
     assert claims["self vs random-init"]["paper_effect"] == 3.6
     assert set(results["table3"]) >= {"motion", "motion + score", "motion + score + appearance"}
     md = (tmp_path / "exp" / "results.md").read_text()
