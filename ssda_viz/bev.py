@@ -22,7 +22,7 @@ from PIL import Image, ImageDraw, ImageFont
 
 from ssda_core.data import Boxes, box_corners
 
-from .recording import INCORRECT_RGB
+from .recording import INCORRECT_RGB, short_track
 
 BACKGROUND = (255, 255, 255)
 GRID = (225, 225, 225)
@@ -84,11 +84,6 @@ class BevFrame:
 @lru_cache(maxsize=1)
 def _font():
     return ImageFont.load_default()
-
-
-def short_label(class_name: str, track_id: int, stride: int = 1_000_000) -> str:
-    """A track's label, its class and its id within the class: ``Car 53`` for 1000053."""
-    return f"{class_name} {int(track_id) % stride}"
 
 
 def _outline(draw: ImageDraw.ImageDraw, view: BevView, boxes: Boxes, colours, width: int, heading: bool = False) -> None:
@@ -208,7 +203,7 @@ def draw_bev(frame: BevFrame, view: BevView = BevView(), title: str = "") -> np.
     _outline(draw, view, frame.errors, [ERROR], ERROR_WIDTH)
     if frame.truth is not None:
         _outline(draw, view, frame.truth, [TRUTH], TRUTH_WIDTH)  # thin, on top of everything
-    labels = [short_label(c, t) for c, t in zip(frame.tracks.class_names, frame.tracks.track_ids)]
+    labels = [short_track(c, t) for c, t in zip(frame.tracks.class_names, frame.tracks.track_ids)]
     left_out = _place_labels(draw, view, frame.tracks, labels, frame.track_rgb)
     _scale_bar(draw, view)
     _legend(draw, frame, left_out)

@@ -232,18 +232,7 @@ def record_sequence(
     return summary
 
 
-ID_STRIDE = 1_000_000  # each class's track ids count from its own million (the tracker's and a results folder's)
 LISTED = 4  # tracks named per kind and side in a comparison line
-
-
-def short_track(class_name: str, track_id: int) -> str:
-    """A track's short label, its class and its id within the class: ``Car 53`` for 1000053.
-
-    Example:
-        >>> short_track("Pedestrian", 1000053), short_track("Car", 7)
-        ('Pedestrian 53', 'Car 7')
-    """
-    return f"{class_name} {int(track_id) % ID_STRIDE}"
 
 
 def compare_line(frame: int, a: FrameJudgement, b: FrameJudgement) -> str:
@@ -265,7 +254,7 @@ def compare_line(frame: int, a: FrameJudgement, b: FrameJudgement) -> str:
             continue
 
         def named(side) -> str:
-            names = [short_track(c, t) for c, t in side[:LISTED]]
+            names = [R.short_track(c, t) for c, t in side[:LISTED]]
             return f"{len(side)}" + (f" ({', '.join(names)}{', ...' if len(side) > LISTED else ''})" if side else "")
 
         parts.append(f"{KIND_NAMES[kind]} A {named(sides[0])}, B {named(sides[1])}")
@@ -446,7 +435,7 @@ class _FrameLogger:
             trail.append(pose[:3, :3] @ tracks.params[k, :3] + pose[:3, 3])
             here = (np.array(trail) - pose[:3, 3]) @ pose[:3, :3]
             R.log_track(out_columns, tid, tracks.select([k]), colours[k], here,
-                        label=short_track(tracks.class_names[k], tid))
+                        label=R.short_track(tracks.class_names[k], tid))
         shown = set(map(int, tracks.track_ids))
         for tid in sorted(self._shown - shown):  # ended (or not reported this frame): off the screen
             R.log_track_ended(out_columns, tid)
@@ -534,7 +523,7 @@ class _FrameLogger:
         the two judgements differ, one line naming each kind that differs with its tracks."""
         for k, tid in enumerate(map(int, compare.track_ids)):
             R.log_track(out_columns, tid, compare.select([k]), np.uint8(R.COMPARE_RGB), None, R.PATH_COMPARE,
-                        f"B {short_track(compare.class_names[k], tid)}")
+                        f"B {R.short_track(compare.class_names[k], tid)}")
         shown = set(map(int, compare.track_ids))
         for tid in sorted(self._shown_compare - shown):
             R.log_track_ended(out_columns, tid, R.PATH_COMPARE, trail=False)

@@ -72,6 +72,19 @@ def class_id(name: str) -> int:
     return CLASS_IDS.get(str(name), CLASS_IDS["Other"])
 
 
+ID_STRIDE = 1_000_000  # each class's track ids count from its own million (the tracker's and a results folder's)
+
+
+def short_track(class_name: str, track_id: int) -> str:
+    """A track's short label, its class and its id within the class: ``Car 53`` for 1000053.
+
+    Example:
+        >>> short_track("Pedestrian", 1000053), short_track("Car", 7)
+        ('Pedestrian 53', 'Car 7')
+    """
+    return f"{class_name} {int(track_id) % ID_STRIDE}"
+
+
 def track_color(track_id: int) -> tuple[int, int, int]:
     """A stable, well-spread colour per track id (golden-ratio hue steps), never red: the hues
     within about 25 degrees of red belong to the association errors alone."""

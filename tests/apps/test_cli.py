@@ -498,6 +498,9 @@ def test_the_cli_choices_are_the_librarys():
     assert get_args(options.CropBox) == CROP_BOXES and get_args(options.Device) == DEVICES
     assert get_args(options.EngineKind) == ENGINES and get_args(options.Profile) == tuple(PROFILES)
     assert get_args(options.ScoreMode) == SCORE_MODES and get_args(options.ResultsFormat) == RESULTS_FORMATS
+    from ssda_viz.recording import COORDINATES
+
+    assert get_args(options.Coordinates) == COORDINATES
 
 
 def test_the_cli_is_thin():

@@ -247,7 +247,7 @@ def test_the_birds_eye_render_draws_as_the_devkit_does():
     red = (np.abs(near((30.0, 8.0), 45) - B.ERROR).sum(axis=2) < 40).sum()
     assert red > 3 * perimeter, (red, perimeter)
     # Labels "Car 53" (the class and the id within it), placed without overlapping.
-    assert B.short_label("Car", 1000053) == "Car 53"
+    assert R.short_track("Car", 1000053) == "Car 53"
     # The scale bar: a 10 m black line bottom right.
     row = img[view.height - 28, :, :]
     bar = (row == B.TEXT).all(axis=1).sum()
