@@ -133,15 +133,34 @@ def _ego(draw: ImageDraw.ImageDraw, view: BevView) -> None:
 
 
 def _place_labels(draw: ImageDraw.ImageDraw, view: BevView, boxes: Boxes, labels: list[str], colours) -> int:
+    """Each box's label beside it, without overlaps (:func:`place_labels`)."""
+    centres = view.pixels(boxes.params[:, :2]) if len(boxes) else np.zeros((0, 2))
+    reach = np.hypot(boxes.params[:, 4], boxes.params[:, 5]) / 2 * view.scale + 3 if len(boxes) else np.zeros(0)
+    return place_labels(draw, centres, reach, labels, colours, (view.width, view.height), BACKGROUND)
+
+
+def place_labels(draw: ImageDraw.ImageDraw, centres: np.ndarray, reach: np.ndarray, labels: list[str], colours,
+                 size: tuple[int, int], background=BACKGROUND) -> int:
     """Each label beside its box where it overlaps no label placed before: eight spots around
-    the box, then two rings further out (joined to the box by a thin leader line); returns how
-    many found no free spot and were left out."""
+    the box (``reach`` pixels from its centre), then two rings further out (joined to the box by
+    a thin leader line); returns how many found no free spot and were left out.
+
+    Args:
+        draw: the image's drawing context.
+        centres: (N, 2) the boxes' centres in pixels (column, row).
+        reach: (N,) pixels from a centre to clear of its box.
+        labels: (N,) the texts.
+        colours: (N, 3) uint8, each label's colour.
+        size: (width, height) of the image.
+        background: the colour behind a label.
+
+    Returns:
+        The number of labels left out.
+    """
     font = _font()
     taken: list[tuple[float, float, float, float]] = []
     left_out = 0
-    centres = view.pixels(boxes.params[:, :2]) if len(boxes) else np.zeros((0, 2))
-    reach = np.hypot(boxes.params[:, 4], boxes.params[:, 5]) / 2 * view.scale + 3 if len(boxes) else np.zeros(0)
-    for k in np.argsort(centres[:, 1], kind="stable"):  # top to bottom: stable placements frame to frame
+    for k in np.argsort(np.asarray(centres).reshape(-1, 2)[:, 1], kind="stable"):  # top to bottom: stable frame to frame
         text, rgb = labels[k], tuple(int(v) for v in colours[k])
         _, _, w, h = font.getbbox(text)
         (c, r) = centres[k]
@@ -149,13 +168,13 @@ def _place_labels(draw: ImageDraw.ImageDraw, view: BevView, boxes: Boxes, labels
             d = reach[k] + ring * (h + 4)
             spots = [(c + d, r - h / 2), (c - d - w, r - h / 2), (c - w / 2, r - d - h), (c - w / 2, r + d),
                      (c + d, r - d - h), (c - d - w, r - d - h), (c + d, r + d), (c - d - w, r + d)]
-            spot = next((xy for xy in spots if _free((xy[0] - 1, xy[1] - 1, xy[0] + w + 1, xy[1] + h + 1), taken, view)), None)
+            spot = next((xy for xy in spots if _free((xy[0] - 1, xy[1] - 1, xy[0] + w + 1, xy[1] + h + 1), taken, size)), None)
             if spot is not None:
                 x, y = spot
                 taken.append((x - 1, y - 1, x + w + 1, y + h + 1))
                 if ring:
                     draw.line([(c, r), (x + w / 2, y + h / 2)], fill=rgb, width=1)
-                draw.rectangle(taken[-1], fill=BACKGROUND)
+                draw.rectangle(taken[-1], fill=background)
                 draw.text((x, y), text, fill=rgb, font=font)
                 break
         else:
@@ -163,8 +182,8 @@ def _place_labels(draw: ImageDraw.ImageDraw, view: BevView, boxes: Boxes, labels
     return left_out
 
 
-def _free(rect, taken, view: BevView) -> bool:
-    inside = rect[0] >= 0 and rect[1] >= 0 and rect[2] < view.width and rect[3] < view.height
+def _free(rect, taken, size: tuple[int, int]) -> bool:
+    inside = rect[0] >= 0 and rect[1] >= 0 and rect[2] < size[0] and rect[3] < size[1]
     return inside and not any(rect[0] < t[2] and t[0] < rect[2] and rect[1] < t[3] and t[1] < rect[3] for t in taken)
 
 

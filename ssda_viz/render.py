@@ -263,13 +263,17 @@ def annotate(image: np.ndarray, view: View, layers: list[BoxLayer], title: str) 
     draw.rectangle([image.shape[1] - width - 12, 0, image.shape[1], 18], fill=(0, 0, 0))
     draw.text((image.shape[1] - width - 6, 4), title, fill=(235, 235, 235), font=font)
     if view.kind == "bev":
+        from .bev import place_labels
+
+        scale = view.project_bev(np.array([[0.0, 0.0], [1.0, 0.0]]))
+        per_metre = float(np.hypot(*(scale[0] - scale[1])))
         for layer in layers:
             if layer.labels is None or not len(layer.boxes):
                 continue
-            px = view.project_bev(layer.boxes.params[:, :2])
-            for (col, row), text, c in zip(px, layer.labels, np.asarray(layer.colors).reshape(-1, 3)):
-                if 0 <= col < image.shape[1] and 0 <= row < image.shape[0]:
-                    draw.text((col + 8, row - 6), text, fill=tuple(int(v) for v in c), font=font)
+            # Beside each box, clear of its edges and of the other labels (as the devkit-style renders).
+            reach = np.hypot(layer.boxes.params[:, 4], layer.boxes.params[:, 5]) / 2 * per_metre + 3
+            place_labels(draw, view.project_bev(layer.boxes.params[:, :2]), reach, list(layer.labels),
+                         np.asarray(layer.colors).reshape(-1, 3), (image.shape[1], image.shape[0]), (0, 0, 0))
     return np.asarray(img)
 
 
