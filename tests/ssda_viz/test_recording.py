@@ -80,7 +80,7 @@ def test_cli_writes_default_name_and_bad_input(tmp_path, kitti_root):
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "ssda_sim_0000.rrd").is_file() and "rerun ssda_sim_0000.rrd" in r.stdout
     # No dataset: --frames A:B sizes the simulated sequence (simulated as it is recorded).
-    r = run_cli("sequence", "--frames", "61:64", "--point-stride", "16", "--out", tmp_path / "f.rrd", "--json")
+    r = run_cli("sequence", "--frames", "7:10", "--point-stride", "16", "--out", tmp_path / "f.rrd", "--json")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["frames"] == 3
     # Real KITTI labels and PointRCNN detections (no points).
