@@ -196,20 +196,21 @@ def test_the_renders_folder_follows_the_output_policy(tmp_path):
 
 
 def test_every_error_frame_is_rendered_whatever_render_every_says(tmp_path, kitti_dataset):
-    """Issue 30: with --render-every 20 on KITTI seq 19 frames 0:60 the renders are frames 0, 20,
-    40 and every frame the judgement finds an association error in (none of them was rendered)."""
+    """Issue 30: with --render-every 50 on KITTI seq 19 frames 0:200 the renders are frames 0,
+    50, 100, 150 and every frame the judgement finds an association error in (none of the 25
+    error frames was rendered with --render-every 10)."""
     from ssda_core.evaluation import FrameJudge
     from ssda_core.tracking import track_frames
     from ssda_viz.debugger import RenderOptions, record_sequence
 
     seq = kitti_dataset.sequence("0019")
     judge = FrameJudge()
-    steps = itertools.takewhile(lambda s: s.index < 60, track_frames(seq, "pointrcnn"))
+    steps = itertools.takewhile(lambda s: s.index < 200, track_frames(seq, "pointrcnn"))
     errors = {s.index for s in steps if judge.judge(s).errors.any()}
-    assert errors - {0, 20, 40}
-    summary = record_sequence(seq, "pointrcnn", tmp_path / "r.rrd", (0, 60), render=RenderOptions(tmp_path / "png", 20))
+    assert len(errors - {0, 50, 100, 150}) >= 10
+    summary = record_sequence(seq, "pointrcnn", tmp_path / "r.rrd", (0, 200), render=RenderOptions(tmp_path / "png", 50))
     rendered = {int(p.name.split("_")[1]) for p in summary.renders}
-    assert rendered == {0, 20, 40} | errors and all(p.is_file() for p in summary.renders)
+    assert rendered == {0, 50, 100, 150} | errors and all(p.is_file() for p in summary.renders)
 
 
 def test_the_birds_eye_render_draws_as_the_devkit_does():
