@@ -21,6 +21,8 @@ from ssda_core.embedding.model import FastEmbedding
 from ssda_core.engine import LOCAL, Engine, map_sequences, resolve_sequence
 from ssda_core.errors import ConfigError, MissingDataError
 
+SEQUENCE_STRIDE = 1_000_000  # a trial's track: its sequence's index x this + the truth track id
+
 
 @dataclass(frozen=True)
 class SotResult:
@@ -143,7 +145,7 @@ def sequence_trials(seq, s_index: int, classes, noise: bool, rng: np.random.Gene
             cand = _crops(points, boxes, rng)
             for k in targets:
                 tid = int(ids[sel[k]])
-                trials.append(SotTrial(anchors[tid], cand, k, s_index * 1_000_000 + tid))
+                trials.append(SotTrial(anchors[tid], cand, k, s_index * SEQUENCE_STRIDE + tid))
     return trials
 
 

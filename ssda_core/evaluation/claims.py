@@ -200,7 +200,9 @@ def paired_interval(diff: np.ndarray, groups: np.ndarray, n_boot: int = 2000, se
     effect = float(diff.mean())
     rng = np.random.default_rng(seed)
     counts = rng.multinomial(k, np.full(k, 1.0 / k), size=n_boot).astype(np.float64)  # (B, K)
-    track_var = float(((counts @ per_group) / (counts @ sizes)).var(ddof=1))
+    # The bootstrap variance of a mean over k groups is the plug-in one, k - 1 / k of the
+    # unbiased: scaled back, which matters with a dozen test sequences as the groups.
+    track_var = float(((counts @ per_group) / (counts @ sizes)).var(ddof=1)) * k / max(k - 1, 1)
     seed_var = 0.0
     if s > 1:
         seed_means = diff.mean(axis=1)

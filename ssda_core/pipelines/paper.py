@@ -26,7 +26,7 @@ from ssda_core.embedding.association import crop_embedder, fit_association
 from ssda_core.embedding.compute import plan
 from ssda_core.embedding.model import EmbeddingConfig, PointNetEmbedding
 from ssda_core.embedding.pseudo_labels import load_pseudo_labels, write_pseudo_labels
-from ssda_core.embedding.sot import collect_trials, trial_choices
+from ssda_core.embedding.sot import SEQUENCE_STRIDE, collect_trials, trial_choices
 from ssda_core.embedding.train import TrainConfig, TripletIndex, load_model, train
 from ssda_core.engine import LOCAL, Engine
 from ssda_core.errors import ConfigError
@@ -193,7 +193,11 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
         mn, sn = stat(acc(key, "noise"))
         table1[row] = {"accuracy": m, "accuracy_std": s, "accuracy_noise": mn, "accuracy_noise_std": sn}
     table2 = {r: {a: dict(zip(("accuracy", "accuracy_std"), stat(acc(f"{r}/{a}")))) for a in ABLATIONS} for r in ("weakly", "self")}
-    groups = {kind: np.array([t.track for t in tests[kind == "noise"]]) for kind in ("clean", "noise")}
+    # The claims resample whole test sequences with their tracks: tracks cluster in sequences (on
+    # a 3-seed quick run, grouping by sequence gave 2.2x the variance of grouping by track;
+    # tests/ssda_core/evaluation/test_claims.py: tracks resampled alone cover 88 % where 95 % is due).
+    tracks = {kind: np.array([t.track for t in tests[kind == "noise"]]) for kind in ("clean", "noise")}
+    groups = {kind: t // SEQUENCE_STRIDE for kind, t in tracks.items()}
     claims = sot_claims(choices, groups)
     table3 = None
     if tracking is not None:
@@ -210,7 +214,7 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
                             "dropped_crops": shards[regime][0]["dropped"]}
     results = {"table1": table1, "table2": table2, "table3": table3, "claims": {k: c.to_json() for k, c in claims.items()},
                "seeds": n_seeds, "profile": profile, "compute": compute.describe(),
-               "test_choices": len(tests[False]), "test_tracks": int(len(np.unique(groups["clean"]))),
+               "test_choices": len(tests[False]), "test_tracks": int(len(np.unique(tracks["clean"]))),
                "mean_candidates": float(np.mean([len(t.candidates) for t in tests[False]])),
                "pseudo_labels": analysis, "seconds": round(time.perf_counter() - start, 1)}
     write_text_atomic(out / "results.json", json.dumps(results, indent=1) + "\n")
@@ -239,7 +243,7 @@ for _r, (_none, _unc, _hard, _both) in PAPER_TABLE2.items():
 
 def sot_claims(choices: dict[str, dict[str, list[np.ndarray]]], groups: dict[str, np.ndarray]) -> dict[str, Claim]:
     """Every SOT claim without and with box noise (" (noise)"), paired over the same choices,
-    bootstrapped over seeds and test tracks. Where the paper states no effect with noise (the
+    bootstrapped over seeds and test sequences (``groups``: each choice's sequence). Where the paper states no effect with noise (the
     ablations), the row is measured and its verdict is "no paper claim"."""
     out = {}
     for name, (a, b, paper, paper_noise) in SOT_CLAIMS.items():
@@ -352,7 +356,7 @@ def results_markdown(r: dict) -> str:
         for row in ("motion", "motion + score", "motion + score + appearance"):
             v = t3[row]
             lines.append(f"| {row} | {v['AMOTA']:.2f} | {v['sAMOTA']:.2f} | {v['IDS']:.1f} | {t3['paper_car_amota'][row]} |")
-    lines += ["", "## Claims (effect a - b in points; 95 % interval, paired, bootstrap over seeds and test tracks or sequences; "
+    lines += ["", "## Claims (effect a - b in points; 95 % interval, paired, bootstrap over seeds and test sequences; "
               "Holm-corrected over the claims the paper states; the verdict reads the corrected interval: docs/embedding.md)", "",
               "| claim | effect | 95 % interval | Holm-corrected | paper | verdict |", "|---|---|---|---|---|---|"]
     for name, c in r["claims"].items():

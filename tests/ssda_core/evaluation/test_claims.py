@@ -94,6 +94,36 @@ def test_interval_covers_the_true_effect_about_95_percent_of_the_time(seed_sd):
     assert np.mean(widths) > np.mean(naive)
 
 
+def test_intervals_over_sequences_cover_where_tracks_cluster_in_sequences():
+    """Issue 31: test tracks are nested in test sequences, and an effect varies by sequence and
+    by track. Simulated (1,000 experiments: 5 seeds, 12 sequences of 8 tracks of 6 choices; the
+    true effect 2 points, a sequence's own effect N(0, 4 points), a track's N(0, 3)), the 95 %
+    interval resampling whole sequences covers the truth 93-97 % of the time (measured 94.2 %,
+    with the k / (k - 1) correction of the bootstrap variance; 92.75 % of 400 without it), while
+    resampling tracks as if independent covers it under 90 % (87.6 %)."""
+    from ssda_core.evaluation.claims import paired_interval
+
+    rng = np.random.default_rng(0)
+    n_seeds, n_seq, tracks_per_seq, per_track, true = 5, 12, 8, 6, 0.02
+    track_of = np.repeat(np.arange(n_seq * tracks_per_seq), per_track)
+    seq_of = track_of // tracks_per_seq
+    covered = {"track": 0, "sequence": 0}
+    n = 1000
+    for _ in range(n):
+        seq_effect = rng.normal(0, 0.04, n_seq)[seq_of]
+        track_effect = rng.normal(0, 0.03, n_seq * tracks_per_seq)[track_of]
+        base = rng.normal(0, 0.15, n_seq * tracks_per_seq)[track_of]  # a track is easy or hard
+        seed_effect = rng.normal(0, 0.02, (n_seeds, 1))
+        a = rng.random((n_seeds, len(track_of))) < np.clip(0.5 + base + true + seq_effect + track_effect + seed_effect, 0, 1)
+        b = rng.random((n_seeds, len(track_of))) < np.clip(0.5 + base, 0, 1)
+        d = 100 * (a.astype(float) - b)
+        for name, groups in (("track", track_of), ("sequence", seq_of)):
+            i = paired_interval(d, groups, n_boot=400, seed=int(rng.integers(1 << 30)))
+            covered[name] += i.low <= 100 * true <= i.high
+    assert 0.93 <= covered["sequence"] / n <= 0.97, covered
+    assert covered["track"] / n < 0.90, covered
+
+
 def test_bad_shapes_are_refused():
     with pytest.raises(ValueError, match="seeds, choices"):
         paired_bootstrap(np.zeros(5), np.arange(5))
