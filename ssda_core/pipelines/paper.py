@@ -295,16 +295,26 @@ class TrackingArms:
         self.appearance.append(self._run(name or f"appearance-seed{seed}", app_model, embedder))
 
     def results(self) -> tuple[dict, dict[str, Claim]]:
-        table = {"motion": self.motion["pooled"], "motion + score": self.score["pooled"],
-                 "motion + score + appearance": {m: float(np.mean([a["pooled"][m] for a in self.appearance])) for m in self.METRICS},
-                 "paper_car_amota": PAPER_TABLE3_CAR, "test_sequences": len(self.test)}
+        """Table 3 and the tracking claims, by one definition (issue 31: the table pooled the
+        split, the claim averaged sequences, and the two disagreed): each row's metric is its
+        mean over the test sequences that have Car tracks in every arm (and over the seeds for
+        appearance), which is what a claim's effect is the difference of; the split pooled is
+        kept beside it (``pooled``)."""
+        arms = {"motion": [self.motion], "motion + score": [self.score], "motion + score + appearance": self.appearance}
+        kept = {m: np.logical_and.reduce([np.isfinite(run[m]) for runs in arms.values() for run in runs]) for m in self.METRICS}
+        table = {row: {m: float(np.mean([run[m][kept[m]] for run in runs])) if kept[m].any() else float("nan")
+                       for m in self.METRICS} for row, runs in arms.items()}
+        table["pooled"] = {row: {m: float(np.mean([run["pooled"][m] for run in runs])) for m in self.METRICS}
+                           for row, runs in arms.items()}
+        table.update({"paper_car_amota": PAPER_TABLE3_CAR, "test_sequences": len(self.test),
+                      "sequences_averaged": {m: int(k.sum()) for m, k in kept.items()}})
         claims = {}
         paper_app = PAPER_TABLE3_CAR["motion + score + appearance"]
         for base, base_name in ((self.score, "motion + score"), (self.motion, "motion")):
             for m, paper in (("AMOTA", paper_app - PAPER_TABLE3_CAR[base_name]), ("sAMOTA", None), ("IDS", None)):
                 app = np.stack([a[m] for a in self.appearance])  # (seeds, sequences)
                 ref = np.broadcast_to(base[m], app.shape)
-                keep = np.isfinite(app).all(0) & np.isfinite(ref).all(0)  # sequences with Car tracks in every arm
+                keep = kept[m]  # the table's sequences: with Car tracks in every arm
                 if not keep.any():
                     continue
                 claims[f"appearance in tracking: {m} vs {base_name}"] = claim(
@@ -351,11 +361,13 @@ def results_markdown(r: dict) -> str:
         lines.append(f"| {regime} | {cells} | {' / '.join(str(x) for x in PAPER_TABLE2[regime])} |")
     if r.get("table3"):
         t3 = r["table3"]
-        lines += ["", f"## Table 3 (tracking the test split's {t3['test_sequences']} sequences, Car, KITTI 3D MOT)", "",
-                  "| association | AMOTA | sAMOTA | IDS (CLEAR MOT) | paper AMOTA (nuScenes Car) |", "|---|---|---|---|---|"]
+        lines += ["", f"## Table 3 (tracking the test split's {t3['test_sequences']} sequences, Car, KITTI 3D MOT; each metric the "
+                  "mean over the sequences with Car tracks in every arm, the claims' definition; pooled over the split beside it)", "",
+                  "| association | AMOTA | sAMOTA | IDS (CLEAR MOT) | pooled AMOTA | paper AMOTA (nuScenes Car) |", "|---|---|---|---|---|---|"]
         for row in ("motion", "motion + score", "motion + score + appearance"):
-            v = t3[row]
-            lines.append(f"| {row} | {v['AMOTA']:.2f} | {v['sAMOTA']:.2f} | {v['IDS']:.1f} | {t3['paper_car_amota'][row]} |")
+            v, pooled = t3[row], t3.get("pooled", {}).get(row, {})
+            lines.append(f"| {row} | {v['AMOTA']:.2f} | {v['sAMOTA']:.2f} | {v['IDS']:.1f} | {pooled.get('AMOTA', float('nan')):.2f} | "
+                         f"{t3['paper_car_amota'][row]} |")
     lines += ["", "## Claims (effect a - b in points; 95 % interval, paired, bootstrap over seeds and test sequences; "
               "Holm-corrected over the claims the paper states; the verdict reads the corrected interval: docs/embedding.md)", "",
               "| claim | effect | 95 % interval | Holm-corrected | paper | verdict |", "|---|---|---|---|---|---|"]

@@ -51,7 +51,14 @@ def test_experiment_paper_smoke_profile_writes_both_tables(tmp_path):
         assert c["verdict"] == ("no paper claim" if c["paper_effect"] is None else "not decidable at this size"), name
     assert claims["uncertainty alone (self) (noise)"]["verdict"] == "no paper claim"
     assert claims["self vs random-init"]["paper_effect"] == 3.6
-    assert set(results["table3"]) >= {"motion", "motion + score", "motion + score + appearance"}
+    assert set(results["table3"]) >= {"motion", "motion + score", "motion + score + appearance", "pooled"}
+    # One definition (issue 31): a tracking claim's effect is the difference of Table 3's rows.
+    t3 = results["table3"]
+    for base in ("motion", "motion + score"):
+        for m in ("AMOTA", "sAMOTA", "IDS"):
+            c = claims.get(f"appearance in tracking: {m} vs {base}")
+            if c is not None:
+                assert c["effect"] == pytest.approx(t3["motion + score + appearance"][m] - t3[base][m], abs=1e-9), (m, base)
     md = (tmp_path / "exp" / "results.md").read_text()
     assert "Table 1" in md and "Table 2" in md and "42.9" in md and "Table 3" in md and "| verdict |" in md
     r = run_cli("experiment", "paper", "--profile", "huge", "--out", tmp_path / "x")
