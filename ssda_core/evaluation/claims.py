@@ -54,7 +54,8 @@ class Claim:
         return self.seeds >= 2 and self.groups >= 2
 
     def to_json(self) -> dict:
-        return asdict(self)
+        """The fields, a non-finite number (a zero-variance claim's dof) as None: strict JSON."""
+        return {k: None if isinstance(v, float) and not np.isfinite(v) else v for k, v in asdict(self).items()}
 
 
 def signed(x: float, digits: int = 2) -> str:
