@@ -214,6 +214,7 @@ class KittiSequence:
 
 # The validation split of the AB3DMOT benchmark (its seqmap.val); the other training sequences form `train`.
 KITTI_VAL = (1, 6, 8, 10, 12, 13, 14, 15, 16, 18, 19)
+KITTI_TRACKING_SEQUENCES = 21  # KITTI tracking's training sequences 0000-0020
 KITTI_SOT_TEST = (19, 20)
 
 
@@ -227,6 +228,10 @@ class KittiTrackingDataset:
         DATASET/detections/<NAME>/<Class>/SSSS.txt  (optional, 15 columns)
         DATASET/splits.json                         (optional: {"name": [ids...]})
         DATASET/seqmap.val                          (optional: the val split)
+
+    Splits: ``all``; those of ``splits.json`` and ``seqmap.val`` (val, and train the rest); and
+    for KITTI tracking itself (sequences 0000-0020 exactly) its own val / train (AB3DMOT's) and
+    sot-test, which no other folder in the layout gets.
     """
 
     kind = "kitti"
@@ -289,11 +294,15 @@ class KittiTrackingDataset:
     def splits(self) -> dict[str, tuple[int, ...]]:
         splits: dict[str, tuple[int, ...]] = {}
         seqmap = self.root / "seqmap.val"
-        val = _read_seqmap(seqmap) if seqmap.is_file() else KITTI_VAL
-        if all(i in self.sequence_ids for i in val):
+        # KITTI's own splits only for KITTI tracking itself (its 21 training sequences): another
+        # folder in the layout (a detector's output over 150 nuScenes scenes, say) would get 11
+        # of its scenes as "val" by their numbers (issue 32). It names its splits itself.
+        kitti_tracking = self.sequence_ids == tuple(range(KITTI_TRACKING_SEQUENCES))
+        val = _read_seqmap(seqmap) if seqmap.is_file() else (KITTI_VAL if kitti_tracking else None)
+        if val is not None and all(i in self.sequence_ids for i in val):
             splits["val"] = tuple(val)
             splits["train"] = tuple(i for i in self.sequence_ids if i not in val)
-        if all(i in self.sequence_ids for i in KITTI_SOT_TEST):
+        if kitti_tracking:
             splits["sot-test"] = KITTI_SOT_TEST
         path = self.root / "splits.json"
         if path.is_file():

@@ -100,6 +100,31 @@ def test_splits_json_and_bad_splits_json(tmp_path, kitti_root):
         open_dataset(root).split_ids("train")
 
 
+def test_kittis_own_splits_only_for_kitti_tracking(tmp_path, kitti_root):
+    """Issue 32: a KITTI-layout folder of 22 sequences (a detector's output over other scenes,
+    say) got KITTI's val by its numbers (11 of 150 scenes). Now only KITTI tracking's own 21
+    sequences 0000-0020 get val / train / sot-test; any other folder has `all` (and what its
+    seqmap.val or splits.json names), and asking for val says so in one line."""
+    import shutil
+
+    root = tmp_path / "ds"
+    for sub in ("training/label_02", "training/calib"):
+        (root / sub).mkdir(parents=True)
+        for s in range(22):
+            shutil.copy(kitti_root / sub / f"{s % 21:04d}.txt", root / sub / f"{s:04d}.txt")
+    ds = open_dataset(root)
+    assert len(ds.sequence_ids) == 22 and set(ds.splits) == {"all"}
+    with pytest.raises(ConfigError, match="unknown split 'val'; known: all"):
+        ds.split_ids("val")
+    (root / "seqmap.val").write_text("0003 empty 000000 000010\n0021 empty 000000 000010\n")
+    ds = open_dataset(root)
+    assert ds.split_ids("val") == (3, 21) and len(ds.split_ids("train")) == 20 and "sot-test" not in ds.splits
+    (root / "training/label_02/0021.txt").unlink()
+    (root / "training/calib/0021.txt").unlink()
+    (root / "seqmap.val").unlink()
+    assert open_dataset(root).split_ids("val") == (1, 6, 8, 10, 12, 13, 14, 15, 16, 18, 19)  # KITTI tracking itself
+
+
 def test_oxts_poses_round_trip(tmp_path):
     from ssda_core.data.kitti import pose_to_oxts_row, read_oxts_poses
 
