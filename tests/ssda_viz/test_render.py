@@ -198,19 +198,31 @@ def test_the_renders_folder_follows_the_output_policy(tmp_path):
 def test_every_error_frame_is_rendered_whatever_render_every_says(tmp_path, kitti_dataset):
     """Issue 30: with --render-every 50 on KITTI seq 19 frames 0:200 the renders are frames 0,
     50, 100, 150 and every frame the judgement finds an association error in (none of the 25
-    error frames was rendered with --render-every 10)."""
+    error frames was rendered with --render-every 10), and the errors panel lists exactly the
+    judgement's 18 association errors (issue 30's must-show)."""
     from ssda_core.evaluation import FrameJudge
     from ssda_core.tracking import track_frames
     from ssda_viz.debugger import RenderOptions, record_sequence
 
     seq = kitti_dataset.sequence("0019")
-    judge = FrameJudge()
-    steps = itertools.takewhile(lambda s: s.index < 200, track_frames(seq, "pointrcnn"))
-    errors = {s.index for s in steps if judge.judge(s).errors.any()}
+    judge, lines = FrameJudge(), []
+    for step in itertools.takewhile(lambda s: s.index < 200, track_frames(seq, "pointrcnn")):
+        j = judge.judge(step)
+        lines += [(step.index, j.describe(i)) for i in np.nonzero(j.errors)[0]]
+    errors = {f for f, _ in lines}
     assert len(errors - {0, 50, 100, 150}) >= 10
     summary = record_sequence(seq, "pointrcnn", tmp_path / "r.rrd", (0, 200), render=RenderOptions(tmp_path / "png", 50))
     rendered = {int(p.name.split("_")[1]) for p in summary.renders}
     assert rendered == {0, 50, 100, 150} | errors and all(p.is_file() for p in summary.renders)
+    # The errors panel lists exactly the judgement's association errors, line for line.
+    from rerun.chunk import RrdReader
+
+    from ssda_viz.recording import PATH_ERROR_LOG
+
+    logged = [(f, t) for c in RrdReader(tmp_path / "r.rrd").store().stream().filter(content=f"/{PATH_ERROR_LOG}", components="TextLog:text")
+              for f, texts in zip(c.to_record_batch().column("frame").to_pylist(), c.to_record_batch().column("TextLog:text").to_pylist())
+              for t in texts if t.startswith("frame ")]
+    assert sorted(logged) == sorted(lines) and len(lines) == 18
 
 
 def test_the_birds_eye_render_draws_as_the_devkit_does():
