@@ -83,20 +83,13 @@ def sequence(
     association: Path | None = typer.Option(None, help="Association model from fit-association: track on it, as track does."),
     results: Path | None = typer.Option(None, help="Record this KITTI-format results folder (ssda's or any tracker's: "
                                         "<Class>/SSSS.txt or SSSS.txt) judged against the truth, instead of tracking."),
-    compare: Path | None = typer.Option(None, help="With --results: a second results folder, recorded beside the first "
-                                        "(world/compare) and judged the same way; the frames where their association "
-                                        "errors differ are listed (log/compare, and printed)."),
-    frames: str | None = typer.Option(None, help="Record frames A:B (B exclusive), e.g. 20:30; all by default. The "
-                                      "sequence is still tracked and judged from frame 0, so the window shows what the "
-                                      "full run does in it."),
+    compare: Path | None = typer.Option(None, help="With --results: a second results folder, recorded beside the first (world/compare) and judged the same way; the frames where the two judgements differ are listed kind by kind (log/compare), both sides' counts printed."),
+    frames: str | None = typer.Option(None, help="Record frames A:B (B exclusive), e.g. 20:30; all by default. The sequence is still tracked and judged from frame 0, so the window shows what the full run does in it."),
     out: Path | None = typer.Option(None, help="Recording to write; default ssda_<dataset>_<seq>.rrd."),
     render: Path | None = typer.Option(None, help="Also write headless PNG renders (and a contact sheet) here."),
     render_every: int = typer.Option(10, help="Render every N-th frame, and every frame with an association error."),
-    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the --render folder whole if it is not empty and an "
-                                   "earlier sequence --render made it (refused otherwise, and always for an input or a "
-                                   "folder above one); it is built under DIR.partial-* and renamed at the end."),
-    video: Path | None = typer.Option(None, help="With --render, also write the renders as an MP4 video (H.264), "
-                                      "at 10 / --render-every frames a second."),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace the --render folder whole if it is not empty and an earlier sequence --render made it (refused otherwise, and always for an input or a folder above one); it is built under DIR.partial-* and renamed at the end."),
+    video: Path | None = typer.Option(None, help="With --render, also write the renders as an MP4 video (H.264), at 10 / --render-every frames a second."),
     view: RenderView = typer.Option("bev", help="Render view: bird's-eye (drawn as the nuScenes devkit draws a tracking frame) or chase camera (Open3D)."),
     render_size: str = typer.Option("1024x768", help="Render size WIDTHxHEIGHT in pixels (160..4096 each)."),
     coordinates: Coordinates = typer.Option("ego", help="ego: every frame in the LiDAR's coordinates (the ego still, the world moving). world: the world still and the ego moving, by the dataset's ego poses (from the first frame recorded)."),
@@ -104,6 +97,7 @@ def sequence(
     sim_frames: int | None = typer.Option(None, help="Frames of the built-in simulated sequence (no DATASET); default: the end of --frames, else 60. It is simulated as it is recorded, never held whole.", show_default=False),
     spawn: bool = typer.Option(False, "--spawn", help="Start the Rerun viewer and stream the recording into it live, as the file is written (needs a display)."),
     device: Device = DeviceOpt(),
+    precision: Precision = PrecisionOpt(),
     as_json: bool = JsonOpt(),
     sweeps: int = SweepsOpt(),
 ) -> None:
@@ -114,7 +108,7 @@ def sequence(
 
     check_record_options(spawn, results, compare, association, covariance, matching)
     model = load_checkpoint(checkpoint) if checkpoint is not None else None
-    learned = LearnedAssociation(*association_options(association, checkpoint, device)) if association is not None else None
+    learned = LearnedAssociation(*association_options(association, checkpoint, device, precision)) if association is not None else None
     ds, s, source = shown_sequence(dataset, seq, detections, sim_frames, frames, sweeps)
     class_names = parse_classes(classes, ds)
     config = tracker_config(covariance, matching, class_names)
@@ -129,7 +123,7 @@ def sequence(
             overwrite=overwrite, inputs=[dataset, checkpoint, covariance, association, results, compare], on_frame=advance,
             properties={"dataset": str(dataset or "built-in simulation (seed 0)"), "ssda_version": ssda_version()},
             config=config, classes=class_names, point_stride=point_stride, embedding=model,
-            viewer_url=spawn_viewer() if spawn else None, compute=compute_plan(device) if model is not None else None,
+            viewer_url=spawn_viewer() if spawn else None, compute=compute_plan(device, precision) if model is not None else None,
             association=learned, results=tracks, compare=others, world=coordinates == "world")
     as_json_result, lines = recording_result(summary, s, results, compare)
     emit(as_json, as_json_result, "\n".join(lines))
@@ -188,6 +182,7 @@ def track(
         "metrics rank by score themselves and want every track. Choose it on train (docs/evaluation.md)."),
     overwrite: bool = OverwriteOpt(),
     device: Device = DeviceOpt(),
+    precision: Precision = PrecisionOpt(),
     engine: EngineKind = EngineOpt(),
     workers: int | None = WorkersOpt(),
     address: str | None = AddressOpt(),
@@ -206,7 +201,7 @@ def track(
     config = tracker_config(covariance, matching, class_names)
     sequences = ds.sequences(split)
     total = sum(s.num_frames for s in sequences)
-    model, embedder = association_options(association, checkpoint, device)
+    model, embedder = association_options(association, checkpoint, device, precision)
     with progress_bar(total, "tracking") as advance:
         counts = track_dataset(ds, detections, out, split, class_names, config, on_frame=advance,
                                association_model=model, embedder=embedder, scores=scores, overwrite=overwrite,
@@ -295,6 +290,7 @@ def train_cmd(
     update_batchnorm: bool = typer.Option(False, "--update-batchnorm",
                                           help="Update BatchNorm statistics from the training batches (default: keep them at their evaluation values)."),
     device: Device = DeviceOpt(),
+    precision: Precision = PrecisionOpt(),
     engine: EngineKind = EngineOpt(),
     workers: int | None = typer.Option(None, help="With --engine ray: Ray Train workers (DistributedDataParallel; each reads "
                                        "every N-th sequence's shard; the batch is split across them). Default 1."),
@@ -308,7 +304,7 @@ def train_cmd(
                     hard_negatives=not no_hard_negatives, batches_per_epoch=batches_per_epoch,
                     freeze_batchnorm=not update_batchnorm,
                     **({} if min_track_length is None else {"min_track_length": min_track_length}))
-    result = train_embedding(pseudo, out, settings, compute_plan(device), engine_of(engine, workers, address), resume, progress_bar)
+    result = train_embedding(pseudo, out, settings, compute_plan(device, precision), engine_of(engine, workers, address), resume, progress_bar)
     emit(as_json, result.to_json(), result.describe())
 
 
@@ -323,6 +319,7 @@ def eval_sot(
     seed: int = typer.Option(0, help="Random seed (crops, noise, random baselines)."),
     as_json: bool = typer.Option(False, "--json", help="Print accuracy, choices and mean_candidates as JSON."),
     device: Device = DeviceOpt(),
+    precision: Precision = PrecisionOpt(),
     engine: EngineKind = EngineOpt(),
     workers: int | None = WorkersOpt(),
     address: str | None = AddressOpt(),
@@ -339,7 +336,7 @@ def eval_sot(
     rng = parse_frames(frames, min(s.num_frames for s in ds.sequences(split))) if frames is not None else None
     where = engine_of(engine, workers, address)
     result = evaluate_sot(sequence_jobs(ds, split, where), scorer, parse_classes(classes, ds), noise, seed, rng,
-                          compute=compute_plan(device), engine=where)
+                          compute=compute_plan(device, precision), engine=where)
     emit(as_json, result.to_json(), f"accuracy {result.accuracy:.2f} % over {result.choices} choices "
          f"({result.mean_candidates:.2f} candidates each)")
 
@@ -352,6 +349,7 @@ def experiment_paper(
                                 "or full (the paper's 1024-d network and training length; meant for a GPU)."),
     seeds: int | None = typer.Option(None, help="Seeds; the profile's default (quick 3, standard 6, full 3)."),
     device: Device = DeviceOpt(),
+    precision: Precision = PrecisionOpt(),
     overwrite: bool = OverwriteOpt(),
     engine: EngineKind = typer.Option("local", help="local, or ray: the per-sequence stages (pseudo-labels, tracking) as one Ray task "
                                "per sequence, the same numbers; training and SOT scoring stay in this process."),
@@ -363,7 +361,7 @@ def experiment_paper(
     from ssda_core.pipelines import run_paper_experiment
 
     where = engine_of(engine, workers, address)
-    results = run_paper_experiment(out, profile, seeds, log=lambda m: typer.echo(m, err=True), compute=compute_plan(device),
+    results = run_paper_experiment(out, profile, seeds, log=lambda m: typer.echo(m, err=True), compute=compute_plan(device, precision),
                                    overwrite=overwrite, engine=where)
     emit(as_json, results, (out / "results.md").read_text()
          + f"\nwrote {out / 'results.md'} and {out / 'results.json'} ({results['seconds']:.0f} s)")
@@ -378,6 +376,7 @@ def fit_association_cmd(
     out: Path = typer.Option(..., help="Output JSON."),
     classes: str | None = ClassesOpt(),
     device: Device = DeviceOpt(),
+    precision: Precision = PrecisionOpt(),
     as_json: bool = JsonOpt(),
     sweeps: int = SweepsOpt(),
 ) -> None:
@@ -389,7 +388,7 @@ def fit_association_cmd(
     check_output_file(out, [dataset, checkpoint])
     ds = open_dataset(dataset, sweeps=sweeps)
     require_source(ds, dataset, detections)
-    embedder = crop_embedder(load_checkpoint(checkpoint), compute=compute_plan(device)) if checkpoint is not None else None
+    embedder = crop_embedder(load_checkpoint(checkpoint), compute=compute_plan(device, precision)) if checkpoint is not None else None
     split = pick_split(ds, split, "train")
     model, info = fit_association(ds.sequences(split), detections, classes=parse_classes(classes, ds), embedder=embedder)
     save_model(out, model, info)
@@ -481,6 +480,7 @@ def demo(
     seed: int = typer.Option(0, help="Random seed."),
     render_every: int = typer.Option(20, help="Render every N-th frame of the recorded sequence."),
     device: Device = DeviceOpt(),
+    precision: Precision = PrecisionOpt(),
     overwrite: bool = OverwriteOpt(),
     as_json: bool = JsonOpt(),
 ) -> None:
@@ -490,7 +490,7 @@ def demo(
     from ssda_viz.demo import run_demo
 
     config = DemoConfig(sequences=sequences, frames=frames, seed=seed)
-    text, numbers = run_demo(out, config, compute_plan(device), render_every, stage_printer(), progress_bar, overwrite=overwrite)
+    text, numbers = run_demo(out, config, compute_plan(device, precision), render_every, stage_printer(), progress_bar, overwrite=overwrite)
     emit(as_json, numbers, text)
 
 

@@ -17,6 +17,7 @@ __all__ = ["AddressOpt", "association_options", "Associations", "CLASS_HELP", "C
            "CropBox", "Device", "DeviceOpt", "emit", "engine_of", "EngineKind", "EngineOpt", "fail",
            "JsonOpt", "load_checkpoint", "Matching", "Metrics", "OverwriteOpt", "parse_classes",
            "parse_frames", "parse_size", "parse_min_score", "pick_split", "Profile", "progress_bar", "RenderView", "Coordinates",
+           "Precision", "PrecisionOpt",
            "require_source", "ResultsFormat", "ScoreMode", "shown_sequence", "spawn_viewer", "SplitOpt",
            "ssda_version", "stage_printer", "SweepsOpt", "tracker_config", "WorkersOpt"]
 
@@ -30,15 +31,21 @@ CropBox = Literal["auto", "rts", "track", "detection", "smoothed"]  # ssda_core.
 Profile = Literal["smoke", "quick", "standard", "full"]  # ssda_core.pipelines.paper.PROFILES
 EngineKind = Literal["local", "ray"]  # ssda_core.engine.ENGINES
 Device = Literal["auto", "cpu", "cuda"]  # ssda_core.embedding.compute.DEVICES
+Precision = Literal["auto", "fp32", "bf16"]  # ssda_core.embedding.compute.PRECISIONS
 ScoreMode = Literal["track-mean", "detection"]  # ssda_core.pipelines.track.SCORE_MODES
 ResultsFormat = Literal["kitti", "nuscenes"]  # ssda_core.pipelines.track.RESULTS_FORMATS
 
-DEVICE_HELP = ("Where the embedding runs: auto (a CUDA GPU if torch sees one, else the CPU), cpu or cuda. "
-               "The precision follows the machine: bfloat16 only where it is native and measured faster.")
+DEVICE_HELP = ("Where the embedding runs: auto (a CUDA GPU if torch sees one, else the CPU), cpu or cuda "
+               "(--precision says in what precision).")
 
 
 def DeviceOpt():  # noqa: N802 - a fresh typer option per command
     return typer.Option("auto", "--device", help=DEVICE_HELP)
+
+
+def PrecisionOpt():  # noqa: N802 - a fresh typer option per command
+    return typer.Option("auto", "--precision", help="The embedding's matmul precision: auto (bfloat16 only where it is "
+                        "native and measured faster), fp32 (repeats a run exactly on any machine) or bf16.")
 
 
 def OverwriteOpt():  # noqa: N802
@@ -122,11 +129,12 @@ def load_checkpoint(path: Path):
     return load_model(path)
 
 
-def compute_plan(device: str):
-    """The device and precision for ``--device`` (a one-line error for cuda without a GPU)."""
+def compute_plan(device: str, precision: str = "auto"):
+    """The device and precision for ``--device`` and ``--precision`` (a one-line error for cuda
+    without a GPU)."""
     from ssda_core.embedding import plan
 
-    return plan(device)
+    return plan(device, precision)
 
 
 def fail(message: str) -> None:
@@ -337,7 +345,7 @@ def tracker_config(covariance: Path | None, matching: str | None, class_names):
     return config
 
 
-def association_options(association: Path | None, checkpoint: Path | None, device: str = "auto"):
+def association_options(association: Path | None, checkpoint: Path | None, device: str = "auto", precision: str = "auto"):
     """(association model or None, crop embedder or None) from the CLI options."""
     if association is None:
         if checkpoint is not None:
@@ -352,5 +360,5 @@ def association_options(association: Path | None, checkpoint: Path | None, devic
             fail(f"{association}: this association model uses appearance; pass --checkpoint")
         from ssda_core.embedding import load_model
 
-        embedder = crop_embedder(load_model(checkpoint), compute=compute_plan(device))
+        embedder = crop_embedder(load_model(checkpoint), compute=compute_plan(device, precision))
     return model, embedder

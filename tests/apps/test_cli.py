@@ -192,6 +192,22 @@ def test_an_error_naming_several_settings_names_each_flag(kitti_root, tmp_path):
                                                       "(HOTA averages its own 19 thresholds)"), r.stderr
 
 
+def test_precision_is_chosen_on_every_embedding_command(tmp_path):
+    """Issue 31: `--precision fp32` forces float32 on any machine (a run repeats exactly where
+    auto would pick bfloat16); every command that embeds takes it; a bad one is one line."""
+    assert run_cli("simulate", "--out", tmp_path / "w", "--sequences", "1", "--frames", "6", "--actors", "5").returncode == 0
+    assert run_cli("pseudo-label", tmp_path / "w", "--detections", "simulated", "--split", "all", "--min-points", "5",
+                   "--out", tmp_path / "p").returncode == 0
+    r = run_cli("train", tmp_path / "p", "--out", tmp_path / "m.pt", "--epochs", "1", "--batch-size", "8",
+                "--batches-per-epoch", "1", "--precision", "fp32", "--json")
+    assert r.returncode == 0, r.stderr
+    assert "fp32 (forced)" in json.loads(r.stdout)["compute"]
+    for command in (["train"], ["eval", "sot"], ["experiment", "paper"], ["fit-association"], ["sequence"], ["track"], ["demo"]):
+        assert "--precision" in run_cli(*command, "--help").stdout, command
+    r = run_cli("train", tmp_path / "p", "--out", tmp_path / "n.pt", "--precision", "fp64")
+    assert r.returncode == 2 and "Invalid value for '--precision'" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
 def test_every_command_has_help():
     for cmd in (["info"], ["track"], ["eval", "mot"], ["fit-covariance"], ["demo"]):
         r = run_cli(*cmd, "--help")
@@ -498,9 +514,10 @@ def test_the_cli_choices_are_the_librarys():
     assert get_args(options.CropBox) == CROP_BOXES and get_args(options.Device) == DEVICES
     assert get_args(options.EngineKind) == ENGINES and get_args(options.Profile) == tuple(PROFILES)
     assert get_args(options.ScoreMode) == SCORE_MODES and get_args(options.ResultsFormat) == RESULTS_FORMATS
+    from ssda_core.embedding.compute import PRECISIONS
     from ssda_viz.recording import COORDINATES
 
-    assert get_args(options.Coordinates) == COORDINATES
+    assert get_args(options.Coordinates) == COORDINATES and get_args(options.Precision) == PRECISIONS
 
 
 def test_the_cli_is_thin():
