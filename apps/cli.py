@@ -40,9 +40,7 @@ def info(
 def simulate(
     legacy_out: Path | None = typer.Argument(None, help="Deprecated: give the folder with --out.", show_default=False, metavar="[OUT]"),
     out: Path | None = typer.Option(None, help="Output dataset folder."),
-    fmt: ResultsFormat = typer.Option("kitti", "--format", help="kitti: the KITTI tracking layout (10 Hz). nuscenes: a v1.0-mini nuScenes "
-                            "dataset the official devkit opens (every frame a LIDAR_TOP sweep, every 5th a 2 Hz key frame with "
-                            "its annotations, detections/simulated.json; at most 10 scenes, named as the devkit's mini splits)."),
+    fmt: ResultsFormat = typer.Option("kitti", "--format", help="kitti: the KITTI tracking layout (10 Hz). nuscenes: a v1.0-mini nuScenes dataset the official devkit opens (every frame a LIDAR_TOP sweep, every 5th a 2 Hz key frame with its annotations, detections/simulated.json; at most 10 scenes, named as the devkit's mini splits)."),
     sequences: int = typer.Option(4, help="Number of sequences."),
     frames: int = typer.Option(100, help="Frames per sequence (10 Hz)."),
     actors: int = typer.Option(20, help="Actors per sequence (moving and parked)."),
@@ -75,14 +73,12 @@ def sequence(
     dataset: Path | None = typer.Argument(None, help="Dataset folder; none: a short simulated sequence (seed 0) made in memory.", show_default=False),
     seq: str | None = typer.Option(None, help="Sequence id; the dataset's first by default."),
     detections: str | None = typer.Option(None, help="Detection source, or 'gt'; the dataset's first source (else gt) by default."),
-    checkpoint: Path | None = typer.Option(None, help="Embedding checkpoint (from train): log anchor / positive / hardest-negative "
-                                           "crops, and the appearance of an --association model that uses it."),
+    checkpoint: Path | None = typer.Option(None, help="Embedding checkpoint (from train): log anchor / positive / hardest-negative crops, and the appearance of an --association model that uses it."),
     classes: str | None = ClassesOpt(),
     covariance: Path | None = typer.Option(None, help="Tracker config JSON from fit-covariance, as for track."),
     matching: Matching | None = typer.Option(None, help="Override the matching of every class."),
     association: Path | None = typer.Option(None, help="Association model from fit-association: track on it, as track does."),
-    results: Path | None = typer.Option(None, help="Record this KITTI-format results folder (ssda's or any tracker's: "
-                                        "<Class>/SSSS.txt or SSSS.txt) judged against the truth, instead of tracking."),
+    results: Path | None = typer.Option(None, help="Record this KITTI-format results folder (ssda's or any tracker's: <Class>/SSSS.txt or SSSS.txt) judged against the truth, instead of tracking."),
     compare: Path | None = typer.Option(None, help="With --results: a second results folder, recorded beside the first (world/compare) and judged the same way; the frames where the two judgements differ are listed kind by kind (log/compare), both sides' counts printed."),
     frames: str | None = typer.Option(None, help="Record frames A:B (B exclusive), e.g. 20:30; all by default. The sequence is still tracked and judged from frame 0, so the window shows what the full run does in it."),
     out: Path | None = typer.Option(None, help="Recording to write; default ssda_<dataset>_<seq>.rrd."),
@@ -166,20 +162,15 @@ def track(
     detections: str = typer.Option(..., help="Detection source under DATASET/detections/, or 'gt' for ground-truth boxes."),
     out: Path = typer.Option(..., help="Output folder: <Class>/SSSS.txt results (nuScenes: tracking_results.json) and records/SSSS.npz."),
     split: str | None = SplitOpt(None),
-    fmt: ResultsFormat | None = typer.Option(None, "--format", help="Results format: kitti (18-column files per class and sequence) or "
-                                   "nuscenes (one tracking results JSON, as the devkit's evaluation reads). Default: the dataset's.",
+    fmt: ResultsFormat | None = typer.Option(None, "--format", help="Results format: kitti (18-column files per class and sequence) or nuscenes (one tracking results JSON, as the devkit's evaluation reads). Default: the dataset's.",
                                    show_default=False),
     classes: str | None = ClassesOpt(),
     covariance: Path | None = typer.Option(None, help="Tracker config JSON from fit-covariance; the shipped KITTI/PointRCNN fit by default."),
     matching: Matching | None = typer.Option(None, help="Override the matching of every class."),
     association: Path | None = typer.Option(None, help="Association model from fit-association: match on it (the Mahalanobis gate kept)."),
     checkpoint: Path | None = typer.Option(None, help="Embedding checkpoint, for an association model that uses appearance."),
-    scores: ScoreMode = typer.Option("track-mean", help="Score column: 'track-mean' (each box gets its track's mean detection score, which is what the KITTI "
-        "evaluation ranks by, written so that the evaluation's re-averaging cannot change it) or 'detection' "
-        "(each box's own detection score, as AB3DMOT writes)."),
-    min_score: str | None = typer.Option(None, help="Drop written boxes whose score is below this: one number for every class, or per class, e.g. "
-        "Car=3,Pedestrian=3 (with track-mean scores whole tracks go). For HOTA, which counts every box; the 3D MOT "
-        "metrics rank by score themselves and want every track. Choose it on train (docs/evaluation.md)."),
+    scores: ScoreMode = typer.Option("track-mean", help="Score column: 'track-mean' (each box gets its track's mean detection score, which is what the KITTI evaluation ranks by, written so that the evaluation's re-averaging cannot change it) or 'detection' (each box's own detection score, as AB3DMOT writes)."),
+    min_score: str | None = typer.Option(None, help="Drop written boxes whose score is below this: one number for every class, or per class, e.g. Car=3,Pedestrian=3 (with track-mean scores whole tracks go). For HOTA, which counts every box; the 3D MOT metrics rank by score themselves and want every track. Choose it on train (docs/evaluation.md)."),
     overwrite: bool = OverwriteOpt(),
     device: Device = DeviceOpt(),
     precision: Precision = PrecisionOpt(),
@@ -245,10 +236,7 @@ def pseudo_label(
     classes: str | None = ClassesOpt(),
     min_points: int = typer.Option(20, help="Crops with fewer raw points are not used for training."),
     min_score: float | None = typer.Option(None, help="Keep only detections scored at least this high (before tracking). Default: all."),
-    crop_box: CropBox = typer.Option("auto", help="Cut each crop from: the detections' boxes smoothed along the whole track by the tracker's "
-                                 "Kalman filter, forwards and backwards (rts); the tracker's box after each update (track); the detector's box "
-                                 "(detection); a line fit over 3 frames either side (smoothed). auto: rts for a detector, detection for "
-                                 "--detections gt (truth boxes are exact). With --associations gt all are the detection."),
+    crop_box: CropBox = typer.Option("auto", help="Cut each crop from: the detections' boxes smoothed along the whole track by the tracker's Kalman filter, forwards and backwards (rts); the tracker's box after each update (track); the detector's box (detection); a line fit over 3 frames either side (smoothed). auto: rts for a detector, detection for --detections gt (truth boxes are exact). With --associations gt all are the detection."),
     overwrite: bool = OverwriteOpt(),
     engine: EngineKind = EngineOpt(),
     workers: int | None = WorkersOpt(),
@@ -285,15 +273,13 @@ def train_cmd(
     no_hard_negatives: bool = typer.Option(False, "--no-hard-negatives", help="A random negative instead of the hardest."),
     seed: int = typer.Option(0, help="Random seed."),
     resume: bool = typer.Option(False, "--resume", help="Continue from OUT if it exists."),
-    min_track_length: int | None = typer.Option(None, help="Anchors only from tracks of at least this many detections (short tracks are mostly the detector's "
-                   "false positives); every detection can still be a negative. Default: 3."),
+    min_track_length: int | None = typer.Option(None, help="Anchors only from tracks of at least this many detections (short tracks are mostly the detector's false positives); every detection can still be a negative. Default: 3."),
     update_batchnorm: bool = typer.Option(False, "--update-batchnorm",
                                           help="Update BatchNorm statistics from the training batches (default: keep them at their evaluation values)."),
     device: Device = DeviceOpt(),
     precision: Precision = PrecisionOpt(),
     engine: EngineKind = EngineOpt(),
-    workers: int | None = typer.Option(None, help="With --engine ray: Ray Train workers (DistributedDataParallel; each reads "
-                                       "every N-th sequence's shard; the batch is split across them). Default 1."),
+    workers: int | None = typer.Option(None, help="With --engine ray: Ray Train workers (DistributedDataParallel; each reads every N-th sequence's shard; the batch is split across them). Default 1."),
     address: str | None = AddressOpt(),
     as_json: bool = JsonOpt(),
 ) -> None:
@@ -344,15 +330,12 @@ def eval_sot(
 @experiment_app.command("paper")
 def experiment_paper(
     out: Path = typer.Option(..., help="Output folder: results.md, results.json, data, pseudo-labels, checkpoints."),
-    profile: Profile = typer.Option("quick", help="smoke (seconds, for tests), quick (at most 20 minutes on two cores), "
-                                "standard (the paper's design with 6 seeds and 100+ test tracks, at most 90 minutes on two cores) "
-                                "or full (the paper's 1024-d network and training length; meant for a GPU)."),
+    profile: Profile = typer.Option("quick", help="smoke (seconds, for tests), quick (at most 20 minutes on two cores), standard (the paper's design with 6 seeds and 100+ test tracks, at most 90 minutes on two cores) or full (the paper's 1024-d network and training length; meant for a GPU)."),
     seeds: int | None = typer.Option(None, help="Seeds; the profile's default (quick 3, standard 6, full 3)."),
     device: Device = DeviceOpt(),
     precision: Precision = PrecisionOpt(),
     overwrite: bool = OverwriteOpt(),
-    engine: EngineKind = typer.Option("local", help="local, or ray: the per-sequence stages (pseudo-labels, tracking) as one Ray task "
-                               "per sequence, the same numbers; training and SOT scoring stay in this process."),
+    engine: EngineKind = typer.Option("local", help="local, or ray: the per-sequence stages (pseudo-labels, tracking) as one Ray task per sequence, the same numbers; training and SOT scoring stay in this process."),
     workers: int | None = WorkersOpt(),
     address: str | None = AddressOpt(),
     as_json: bool = typer.Option(False, "--json", help="Print results.json instead of the tables."),
@@ -365,6 +348,19 @@ def experiment_paper(
                                    overwrite=overwrite, engine=where)
     emit(as_json, results, (out / "results.md").read_text()
          + f"\nwrote {out / 'results.md'} and {out / 'results.json'} ({results['seconds']:.0f} s)")
+
+
+@experiment_app.command("tables")
+def experiment_tables(
+    root: Path = typer.Option(Path("."), help="The repository: README.md and docs/*.md, their blocks generated from docs/results/*.json."),
+    check: bool = typer.Option(False, "--check", help="Write nothing; exit 1 if a generated block differs from what its results file generates."),
+) -> None:
+    """Regenerate the README's and docs' published result tables from the stored results files (docs/results/)."""
+    from ssda_core.pipelines import publish_tables
+
+    changed = publish_tables(root, check)
+    typer.echo("\n".join(f"{'differs' if check else 'rewrote'}: {p}" for p in changed) or "every generated block is up to date")
+    raise typer.Exit(1 if check and changed else 0)
 
 
 @app.command("fit-association")
@@ -409,23 +405,14 @@ def screenshot(recording: Path = typer.Argument(..., help="A .rrd recording (seq
 @eval_app.command("mot")
 def eval_mot(
     dataset: Path = DatasetArg,
-    results: Path = typer.Option(..., help="Results folder: <Class>/SSSS.txt (or SSSS.txt) in the 18-column KITTI format; "
-                                 "with --protocol nuscenes a tracking results JSON (or a track output folder holding one)."),
+    results: Path = typer.Option(..., help="Results folder: <Class>/SSSS.txt (or SSSS.txt) in the 18-column KITTI format; with --protocol nuscenes a tracking results JSON (or a track output folder holding one)."),
     split: str | None = SplitOpt("val"),
-    protocol: ResultsFormat | None = typer.Option(None, help="kitti: ssda's KITTI evaluation (--metrics). nuscenes: the nuScenes devkit's "
-                                        "own TrackingEval (AMOTA, AMOTP, MOTA, IDS, FRAG... per class; 40 recall thresholds, centre "
-                                        "distance 2 m), in its own environment, on the devkit split named by --split (default val; "
-                                        "mini_val for v1.0-mini). Default: the dataset's.", show_default=False),
-    classes: str | None = typer.Option(None, help=CLASS_HELP + " Default: all three with --metrics clear; Car,Pedestrian "
-                                       "with --metrics hota."),
-    metrics: Metrics = typer.Option("clear", help="clear: KITTI 3D MOT (3D IoU, 40 recall thresholds, as AB3DMOT scores it). hota: HOTA, DetA, AssA, "
-        "DetRe, DetPr, AssRe, AssPr, LocA (%) by TrackEval's own KITTI 2D box evaluation, as the KITTI benchmark ranks "
-        "trackers (Car and Pedestrian only; the results' 2D boxes)."),
+    protocol: ResultsFormat | None = typer.Option(None, help="kitti: ssda's KITTI evaluation (--metrics). nuscenes: the nuScenes devkit's own TrackingEval (AMOTA, AMOTP, MOTA, IDS, FRAG... per class; 40 recall thresholds, centre distance 2 m), in its own environment, on the devkit split named by --split (default val; mini_val for v1.0-mini). Default: the dataset's.", show_default=False),
+    classes: str | None = typer.Option(None, help=CLASS_HELP + " Default: all three with --metrics clear; Car,Pedestrian with --metrics hota."),
+    metrics: Metrics = typer.Option("clear", help="clear: KITTI 3D MOT (3D IoU, 40 recall thresholds, as AB3DMOT scores it). hota: HOTA, DetA, AssA, DetRe, DetPr, AssRe, AssPr, LocA (%) by TrackEval's own KITTI 2D box evaluation, as the KITTI benchmark ranks trackers (Car and Pedestrian only; the results' 2D boxes)."),
     min_iou: float = typer.Option(0.25, help="3D IoU a match needs (0.25, 0.5, 0.7); --metrics clear only."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object: class -> metric -> value."),
-    exact_means: bool = typer.Option(False, "--exact-means", help="Average each track's scores once. By default every threshold's pass re-averages the previous "
-        "pass's means as the published evaluation does, which can drop the track that defines a threshold; "
-        "use this to compare outputs written with per-detection scores like for like."),
+    exact_means: bool = typer.Option(False, "--exact-means", help="Average each track's scores once. By default every threshold's pass re-averages the previous pass's means as the published evaluation does, which can drop the track that defines a threshold; use this to compare outputs written with per-detection scores like for like."),
 ) -> None:
     """Evaluate tracking results: KITTI 3D MOT (sAMOTA, AMOTA, AMOTP, MOTA, MOTP, IDS, FRAG, FP, FN) or HOTA; nuScenes
     tracking (AMOTA, AMOTP, ... by the official devkit)."""
@@ -450,9 +437,7 @@ def report(
     split: str | None = SplitOpt("val"),
     out: Path = typer.Option(Path("report.html"), help="The HTML page to write (self-contained)."),
     classes: str | None = ClassesOpt(),
-    as_json: bool = typer.Option(False, "--json", help="Print the numbers as JSON: class|all -> mean_conf_correct, ..., "
-                                 "kinds (counts of correct, id_switch, truth_to_fp, fp_to_fp), association_errors and "
-                                 "carried_false_positives (mean AC of each against the correct ones, AUROC), missed."),
+    as_json: bool = typer.Option(False, "--json", help="Print the numbers as JSON: class|all -> mean_conf_correct, ..., kinds (counts of correct, id_switch, truth_to_fp, fp_to_fp), association_errors and carried_false_positives (mean AC of each against the correct ones, AUROC), missed."),
     engine: EngineKind = EngineOpt(),
     workers: int | None = WorkersOpt(),
     address: str | None = AddressOpt(),
@@ -473,8 +458,7 @@ def report(
 
 @app.command()
 def demo(
-    out: Path = typer.Option(Path("demo-out"), help="Output folder; an earlier demo there (its .ssda-output.json names "
-                             "demo) is replaced, any other non-empty folder refused."),
+    out: Path = typer.Option(Path("demo-out"), help="Output folder; an earlier demo there (its .ssda-output.json names demo) is replaced, any other non-empty folder refused."),
     sequences: int = typer.Option(10, help="Simulated sequences (train / val / test by splits.json: 6 / 2 / 2 of 10)."),
     frames: int = typer.Option(60, help="Frames per simulated sequence."),
     seed: int = typer.Option(0, help="Random seed."),

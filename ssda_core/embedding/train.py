@@ -46,7 +46,10 @@ class TrainConfig:
     most similar under the current network, else a random one) as the paper's ablations; ``seed``; positives at most ``max_gap``
     frames apart; crops with at least ``min_points`` raw points; anchors from tracks of at least
     ``min_track_length`` detections; ``batches_per_epoch`` (default usable anchors / batch size);
-    ``freeze_batchnorm``. Checked on construction (a ConfigError names the field).
+    ``freeze_batchnorm``; ``oracle_weights`` (an ablation, needs the shards' truth column:
+    weight 1 where every association between anchor and positive joins the same truth object,
+    0 otherwise; the best any confidence weighting could do). Checked on construction (a
+    ConfigError names the field).
     """
     epochs: int = 10
     batch_size: int = 64
@@ -67,6 +70,7 @@ class TrainConfig:
     # statistics from anchor / positive / negative batches instead gained half as much over an
     # untrained network on the simulated val split (README, embedding section).
     freeze_batchnorm: bool = True
+    oracle_weights: bool = False
 
     def __post_init__(self) -> None:
         check_range("epochs", self.epochs, 1, MAX_EPOCHS)
@@ -79,6 +83,16 @@ class TrainConfig:
             check_range("batches_per_epoch", self.batches_per_epoch, 1, MAX_BATCHES_PER_EPOCH)
         if self.min_track_length < 1:
             raise ConfigError(f"min_track_length must be >= 1, got {self.min_track_length}", field="min_track_length")
+        if self.oracle_weights and self.uncertainty:
+            raise ConfigError("oracle_weights replaces the CAC weights: set uncertainty to False with it",
+                              field="oracle_weights", also=("uncertainty",))
+
+    def weights(self, index: "TripletIndex", a: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """Each triplet's loss weight (B,) for anchors ``a`` and positives ``p``: CAC, the oracle's
+        0 / 1, or 1."""
+        if self.oracle_weights:
+            return index.oracle(a, p)
+        return index.cac(a, p) if self.uncertainty else np.ones(len(a))
 
 
 class TripletIndex:
@@ -89,25 +103,33 @@ class TripletIndex:
         """``min_track_length``: anchors (and so positives) only from tracks of at least that
         many detections (usable or not); every usable detection can still be a negative."""
         self.min_points, self.max_gap, self.min_track_length = min_points, max_gap, min_track_length
-        crops, track, frame, cls, log_ac, key, long_track = [], [], [], [], [], [], []
+        crops, track, frame, cls, log_ac, key, long_track, wrong = [], [], [], [], [], [], [], []
         for s, sh in enumerate(shards):
             usable = np.asarray(sh["n_raw"]) >= min_points
             _, inverse, counts = np.unique(sh["track"], return_inverse=True, return_counts=True)
             # Cumulative log AC along each track (over all its detections, usable or not):
             # CAC between two of its detections is exp(cum[later] - cum[earlier]).
-            cum = np.zeros(len(sh["track"]))
+            # Likewise the count of wrong associations (by the truth column, where the shards
+            # have one): a positive is the anchor's object when no wrong join lies between them.
+            cum, cum_wrong = np.zeros(len(sh["track"])), np.zeros(len(sh["track"]), np.int64)
+            truth = sh.get("truth")
             for t in np.unique(sh["track"]):
                 rows = np.nonzero(sh["track"] == t)[0]
                 rows = rows[np.argsort(sh["frame"][rows], kind="stable")]
                 la = np.log(np.clip(sh["ac"][rows], 1e-12, 1.0))
                 la[0] = 0.0  # the first detection of a track joins nothing
                 cum[rows] = np.cumsum(la)
+                if truth is not None:
+                    obj = np.asarray(truth)[rows]
+                    bad = np.concatenate([[obj[0] < 0], (obj[1:] != obj[:-1]) | (obj[1:] < 0)])
+                    cum_wrong[rows] = np.cumsum(bad)
             idx = np.nonzero(usable)[0]
             crops.append(sh["crops"][idx] if len(idx) else np.zeros((0,) + sh["crops"].shape[1:], np.float16))
             track.append(sh["track"][idx] + (s << 32))
             frame.append(sh["frame"][idx])
             cls.append(sh["class_name"][idx])
             log_ac.append(cum[idx])
+            wrong.append(cum_wrong[idx] if truth is not None else np.full(len(idx), -1))
             key.append(np.full(len(idx), s))
             long_track.append(counts[inverse][idx] >= min_track_length)
         self.crops = np.concatenate(crops).astype(np.float32) if crops else np.zeros((0, 150, 3), np.float32)
@@ -115,6 +137,8 @@ class TripletIndex:
         self.frame = np.concatenate(frame)
         self.cls = np.concatenate(cls)
         self.cum_log_ac = np.concatenate(log_ac)
+        self.cum_wrong = np.concatenate(wrong) if wrong else np.zeros(0, np.int64)
+        self.has_truth = bool(shards) and all(sh.get("truth") is not None for sh in shards)
         self.shard = np.concatenate(key)
         eligible = np.concatenate(long_track) if long_track else np.zeros(0, bool)
         self.positives: list[np.ndarray] = []
@@ -139,6 +163,14 @@ class TripletIndex:
 
     def cac(self, a: np.ndarray, p: np.ndarray) -> np.ndarray:
         return np.exp(self.cum_log_ac[p] - self.cum_log_ac[a])
+
+    def oracle(self, a: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """1 where anchor ``a`` and positive ``p`` (B,) are one truth object joined by correct
+        associations only (a false positive counts as wrong), else 0: needs the truth column."""
+        if not self.has_truth:
+            raise ConfigError("oracle weights need pseudo-labels with a truth column (simulated or labelled data)",
+                              field="oracle_weights")
+        return ((self.cum_wrong[p] == self.cum_wrong[a]) & (self.cum_wrong[a] >= 0)).astype(np.float64)
 
     def candidates(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The negative candidates of anchors ``a`` (B,) as a padded (B, C) matrix of rows and its
@@ -353,6 +385,8 @@ def train(index: TripletIndex, out: str | Path, config: TrainConfig = TrainConfi
     made, asked = (index.min_points, index.max_gap, index.min_track_length), (config.min_points, config.max_gap, config.min_track_length)
     if made != asked:  # the checkpoint records the config: it must be what the triplets were drawn by
         raise ConfigError(f"the triplet index was made with min_points, max_gap, min_track_length {made}, the config says {asked}")
+    if config.oracle_weights:
+        index.oracle(index.anchors[:0], index.anchors[:0])  # refuses, before anything is written, without a truth column
     compute = compute if compute is not None else plan()
     torch.manual_seed(config.seed)
     model = PointNetEmbedding(emb).to(compute.device)
@@ -389,7 +423,7 @@ def train(index: TripletIndex, out: str | Path, config: TrainConfig = TrainConfi
                 a = rng.choice(index.anchors, size=size, replace=len(index.anchors) < size)
                 p = _pick(index.positive_ptr, index.positive_rows, a, rng)
                 n = None if config.hard_negatives else _pick(index.negative_ptr, index.negative_rows, a, rng)
-                w = index.cac(a, p) if config.uncertainty else np.ones(len(a))
+                w = config.weights(index, a, p)
                 loss = step(crops, index, a, p, n, w, compute, stats)
             else:
                 loss = reference_batch(model, crops, index, config, rng)
@@ -461,7 +495,7 @@ def reference_batch(model: PointNetEmbedding, crops: torch.Tensor, index: Triple
         n = np.array(n)
     else:
         n = np.array([rng.choice(index.negatives[i]) for i in a])
-    w = torch.as_tensor(index.cac(a, p) if config.uncertainty else np.ones(len(a)), dtype=torch.float32, device=crops.device)
+    w = torch.as_tensor(config.weights(index, a, p), dtype=torch.float32, device=crops.device)
     model.train()  # after the mining, which ran in eval mode
     if config.freeze_batchnorm:
         for module in model.modules():

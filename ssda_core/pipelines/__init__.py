@@ -1,7 +1,7 @@
 """Whole jobs, one function each, one module per command: simulate (:mod:`.simulate`), track a
 dataset into KITTI or nuScenes results (:mod:`.track`), train the embedding (:mod:`.train`),
 score tracking results (:mod:`.evaluate`), the paper's experiment on the built-in world
-(:mod:`.paper`), the demo's pipeline (:mod:`.demo`).
+(:mod:`.paper`) and its published tables (:mod:`.published`), the demo's pipeline (:mod:`.demo`).
 Names load on first use (importing one job does not import the others' torch).
 """
 
@@ -17,6 +17,8 @@ _WHERE = {
     "evaluate_tracking": "evaluate",
     "PROFILES": "paper",
     "run_paper_experiment": "paper",
+    "provenance": "published",
+    "publish_tables": "published",
     "simulate_dataset": "simulate",
     "track_dataset": "track",
     "train_embedding": "train",

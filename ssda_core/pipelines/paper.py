@@ -34,11 +34,16 @@ from ssda_core.evaluation.claims import Claim, claim, holm, signed
 from ssda_core.evaluation.judgement import KINDS, association_kinds
 from ssda_core.evaluation.kitti_mot import evaluate_results
 from ssda_core.io import output_folder, write_text_atomic
+from ssda_core.pipelines.published import provenance
 from ssda_core.pipelines.track import track_dataset
 from ssda_core.sim.world import SimConfig, write_dataset
 
 REGIMES = {"oracle": ("gt", "gt"), "weakly": ("gt", "tracker"), "self": ("simulated", "tracker")}
 ABLATIONS = {"none": (False, False), "uncertainty": (True, False), "hard-negatives": (False, True), "both": (True, True)}
+# Issue 31: the best any confidence weighting could do. Hard negatives, as "both", and each
+# triplet weighted 1 where its associations are right and 0 where one is wrong (by the truth,
+# which the self regime's pseudo-labels carry for analysis). Trained for the self regime only.
+ORACLE_ARM = "self/oracle-weights"
 
 
 @dataclass(frozen=True)
@@ -177,6 +182,14 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
                 record(f"{regime}/{ablation}", load_model(ckpt), seed)
                 log(f"seed {seed} {regime}/{ablation}: loss {losses[-1]:.4f}, accuracy "
                     f"{100 * choices[f'{regime}/{ablation}']['clean'][-1].mean():.2f} % ({time.perf_counter() - start:.0f} s)")
+            if regime == "self":
+                cfg = TrainConfig(epochs=p.epochs, batch_size=p.batch_size, lr=p.lr, uncertainty=False, hard_negatives=True,
+                                  oracle_weights=True, seed=seed, batches_per_epoch=p.batches_per_epoch)
+                ckpt = out / "checkpoints" / f"self-oracle-weights-seed{seed}.pt"
+                losses = train(index, ckpt, cfg, emb=emb, compute=compute)
+                record(ORACLE_ARM, load_model(ckpt), seed)
+                log(f"seed {seed} {ORACLE_ARM}: loss {losses[-1]:.4f}, accuracy "
+                    f"{100 * choices[ORACLE_ARM]['clean'][-1].mean():.2f} % ({time.perf_counter() - start:.0f} s)")
         if tracking is not None:
             tracking.add_seed(load_model(out / "checkpoints" / f"self-both-seed{seed}.pt"), seed, compute)
             log(f"seed {seed} tracking with appearance ({time.perf_counter() - start:.0f} s)")
@@ -193,6 +206,7 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
         mn, sn = stat(acc(key, "noise"))
         table1[row] = {"accuracy": m, "accuracy_std": s, "accuracy_noise": mn, "accuracy_noise_std": sn}
     table2 = {r: {a: dict(zip(("accuracy", "accuracy_std"), stat(acc(f"{r}/{a}")))) for a in ABLATIONS} for r in ("weakly", "self")}
+    table2["self"]["oracle-weights"] = dict(zip(("accuracy", "accuracy_std"), stat(acc(ORACLE_ARM))))
     # The claims resample whole test sequences with their tracks: tracks cluster in sequences (on
     # a 3-seed quick run, grouping by sequence gave 2.2x the variance of grouping by track;
     # tests/ssda_core/evaluation/test_claims.py: tracks resampled alone cover 88 % where 95 % is due).
@@ -214,9 +228,11 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
                             "dropped_crops": shards[regime][0]["dropped"]}
     results = {"table1": table1, "table2": table2, "table3": table3, "claims": {k: c.to_json() for k, c in claims.items()},
                "seeds": n_seeds, "profile": profile, "compute": compute.describe(),
+               "world": {"format": "kitti", "frame_rate_hz": 10, "sequences": p.sequences, "frames": p.frames},
                "test_choices": len(tests[False]), "test_tracks": int(len(np.unique(tracks["clean"]))),
                "mean_candidates": float(np.mean([len(t.candidates) for t in tests[False]])),
                "pseudo_labels": analysis, "seconds": round(time.perf_counter() - start, 1)}
+    results["provenance"] = provenance(compute, n_seeds, results["seconds"])
     write_text_atomic(out / "results.json", json.dumps(results, indent=1) + "\n")
     write_text_atomic(out / "results.md", results_markdown(results))
     return results
@@ -225,7 +241,7 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
 TABLE1_ARMS = {"oracle": "oracle/both", "weakly": "weakly/both", "self": "self/both", "random-init": "random-init",
                "random-choice": "random-choice"}
 # name -> (arm a, arm b, the paper's effect a - b without noise, with noise (None: not in the paper)).
-SOT_CLAIMS: dict[str, tuple[str, str, float, float | None]] = {
+SOT_CLAIMS: dict[str, tuple[str, str, float | None, float | None]] = {
     "self vs oracle": ("self/both", "oracle/both", 42.4 - 42.9, 39.5 - 39.4),
     "weakly vs oracle": ("weakly/both", "oracle/both", 42.7 - 42.9, 38.9 - 39.4),
     "oracle vs random-init": ("oracle/both", "random-init", 42.9 - 38.8, 39.4 - 38.4),
@@ -239,6 +255,11 @@ for _r, (_none, _unc, _hard, _both) in PAPER_TABLE2.items():
         f"hard negatives alone ({_r})": (f"{_r}/hard-negatives", f"{_r}/none", _hard - _none, None),
         f"hard negatives on top of uncertainty ({_r})": (f"{_r}/both", f"{_r}/uncertainty", _both - _unc, None),
     })
+# The paper states nothing of oracle weights: measured, verdict "no paper claim".
+SOT_CLAIMS.update({
+    "oracle weights vs no weighting (self)": (ORACLE_ARM, "self/hard-negatives", None, None),
+    "oracle weights vs CAC (self)": (ORACLE_ARM, "self/both", None, None),
+})
 
 
 def sot_claims(choices: dict[str, dict[str, list[np.ndarray]]], groups: dict[str, np.ndarray]) -> dict[str, Claim]:
@@ -348,42 +369,66 @@ def pseudo_label_errors(shards: list[dict]) -> dict:
 
 
 def results_markdown(r: dict) -> str:
-    lines = [f"# SOT association accuracy on the simulator ({r['profile']} profile, {r['seeds']} seeds, "
-             f"{r['test_choices']} test choices of {r['test_tracks']} tracks, {r['mean_candidates']:.2f} candidates each; "
-             "mean ± standard deviation over seeds)", "",
-             "## Table 1", "", "| row | accuracy | with noise | paper | paper with noise |", "|---|---|---|---|---|"]
-    for row, v in r["table1"].items():
+    """results.md: every section of :func:`results_sections` in order."""
+    return "\n".join(results_sections(r).values())
+
+
+def results_sections(r: dict) -> dict[str, str]:
+    """The markdown of each part of a results file (the blocks the README and docs generate
+    from ``docs/results/``: :mod:`ssda_core.pipelines.published`), each ending in a newline."""
+    sec = {"heading": f"# SOT association accuracy on the simulator ({r['profile']} profile, {r['seeds']} seeds, "
+           f"{r['test_choices']} test choices of {r['test_tracks']} tracks, {r['mean_candidates']:.2f} candidates each; "
+           "mean ± standard deviation over seeds)\n"}
+    lines = ["## Table 1", "", "| row | accuracy | with noise | paper | paper with noise |", "|---|---|---|---|---|"]
+    for row, v in r.get("table1", {}).items():
         pa, pn = PAPER_TABLE1[row]
         lines.append(f"| {row} | {v['accuracy']:.2f} ± {v['accuracy_std']:.2f} | {v['accuracy_noise']:.2f} ± {v['accuracy_noise_std']:.2f} | {pa} | {pn} |")
-    lines += ["", "## Table 2 (accuracy without noise)", "", "| regime | none | uncertainty | hard negatives | both | paper |", "|---|---|---|---|---|---|"]
-    for regime, v in r["table2"].items():
-        cells = " | ".join(f"{v[a]['accuracy']:.2f} ± {v[a]['accuracy_std']:.2f}" for a in ABLATIONS)
+    sec["table1"] = "\n".join(lines) + "\n"
+    lines = ["## Table 2 (accuracy without noise; oracle weights: the self regime's hard negatives with each triplet weighted "
+             "1 if its associations are right, 0 if not)", "",
+             "| regime | none | uncertainty | hard negatives | both | oracle weights | paper |", "|---|---|---|---|---|---|---|"]
+    for regime, v in r.get("table2", {}).items():
+        cells = " | ".join(f"{v[a]['accuracy']:.2f} ± {v[a]['accuracy_std']:.2f}" if a in v else "-"
+                           for a in (*ABLATIONS, "oracle-weights"))
         lines.append(f"| {regime} | {cells} | {' / '.join(str(x) for x in PAPER_TABLE2[regime])} |")
+    sec["table2"] = "\n".join(lines) + "\n"
+    lines = []
     if r.get("table3"):
         t3 = r["table3"]
-        lines += ["", f"## Table 3 (tracking the test split's {t3['test_sequences']} sequences, Car, KITTI 3D MOT; each metric the "
+        lines += [f"## Table 3 (tracking the test split's {t3['test_sequences']} sequences, Car, KITTI 3D MOT; each metric the "
                   "mean over the sequences with Car tracks in every arm, the claims' definition; pooled over the split beside it)", "",
                   "| association | AMOTA | sAMOTA | IDS (CLEAR MOT) | pooled AMOTA | paper AMOTA (nuScenes Car) |", "|---|---|---|---|---|---|"]
         for row in ("motion", "motion + score", "motion + score + appearance"):
             v, pooled = t3[row], t3.get("pooled", {}).get(row, {})
             lines.append(f"| {row} | {v['AMOTA']:.2f} | {v['sAMOTA']:.2f} | {v['IDS']:.1f} | {pooled.get('AMOTA', float('nan')):.2f} | "
                          f"{t3['paper_car_amota'][row]} |")
-    lines += ["", "## Claims (effect a - b in points; 95 % interval, paired, bootstrap over seeds and test sequences; "
-              "Holm-corrected over the claims the paper states; the verdict reads the corrected interval: docs/embedding.md)", "",
-              "| claim | effect | 95 % interval | Holm-corrected | paper | verdict |", "|---|---|---|---|---|---|"]
-    for name, c in r["claims"].items():
+    sec["table3"] = "\n".join(lines) + "\n" if lines else "(no tracking arms in this profile)\n"
+    lines = ["## Claims (effect a - b in points; 95 % interval, paired, bootstrap over seeds and test sequences; "
+             "Holm-corrected over the claims the paper states; the verdict reads the corrected interval: docs/embedding.md)", "",
+             "| claim | effect | 95 % interval | Holm-corrected | paper | verdict |", "|---|---|---|---|---|---|"]
+    for name, c in r.get("claims", {}).items():
         paper = "-" if c["paper_effect"] is None else signed(c["paper_effect"])
         corrected = ("-" if c.get("ci_low_corrected") is None or c["paper_effect"] is None
                      else f"[{signed(c['ci_low_corrected'])}, {signed(c['ci_high_corrected'])}]")
         lines.append(f"| {name} | {signed(c['effect'])} | [{signed(c['ci_low'])}, {signed(c['ci_high'])}] | {corrected} | {paper} | "
                      f"{c['verdict']} |")
-    lines += ["", "## Pseudo-labels", "",
-              "| regime | detections | matching no truth | dropped crops | wrong associations | of which ID switch | object <-> false positive | false positive carried on | mean AC wrong | mean AC right |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
-    for regime, a in r["pseudo_labels"].items():
+    sec["claims"] = "\n".join(lines) + "\n"
+    lines = ["## Pseudo-labels", "",
+             "| regime | detections | matching no truth | dropped crops | wrong associations | of which ID switch | object <-> false positive | false positive carried on | mean AC wrong | mean AC right |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for regime, a in r.get("pseudo_labels", {}).items():
         fmt = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731
         lines.append(f"| {regime} | {a['detections']} | {a['no_truth_detections']} | {a['dropped_crops']} | {100 * a['wrong_associations']:.2f} % | "
                      f"{100 * a['id_switch']:.2f} % | {100 * a['truth_to_fp']:.2f} % | {100 * a['fp_to_fp']:.2f} % | {fmt(a['mean_ac_wrong'])} | "
                      f"{fmt(a['mean_ac_right'])} |")
-    lines += ["", f"Embedding on {r['compute']}. Run time: {r['seconds']:.0f} s."]
-    return "\n".join(lines) + "\n"
+    sec["pseudo-labels"] = "\n".join(lines) + "\n"
+    pv = r.get("provenance")
+    if pv:
+        commit = (pv["commit"] or "unknown")[:12] + (" with uncommitted changes" if pv.get("uncommitted_changes") else "")
+        sec["provenance"] = (f"Made by `ssda-viz experiment paper --profile {r['profile']} --seeds {r['seeds']} --precision "
+                             f"{pv['precision']} --out DIR` at commit {commit}, on {pv['cpu']} ({pv['cpu_capability']}, "
+                             f"{pv['cores']} threads), torch {pv['torch']}, embedding on {pv['compute']}; "
+                             f"{pv['wall_seconds'] / 60:.1f} minutes.\n")
+    else:
+        sec["provenance"] = f"Embedding on {r.get('compute', 'an unrecorded device')}. Run time: {r.get('seconds', float('nan')):.0f} s.\n"
+    return sec

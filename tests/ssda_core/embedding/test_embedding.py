@@ -50,6 +50,35 @@ def test_index_weights_are_products_of_acs():
     assert all(len(idx.negatives[i]) == 3 for i in idx.anchors)
 
 
+def test_oracle_weights_are_one_only_across_correct_associations(tmp_path):
+    """Issue 31's oracle-weight ablation: a triplet's weight is 1 where every join between anchor
+    and positive links one truth object, else 0 (an ID switch, an object to a false positive, a
+    false positive carried on)."""
+    sh = _shard(np.random.default_rng(0))  # 4 tracks x 6 frames
+    truth = sh["track"].astype(np.int64).copy() + 10
+    truth[(sh["track"] == 1) & (sh["frame"] >= 3)] = 99  # track 1 switches object at frame 3
+    truth[(sh["track"] == 2) & (sh["frame"] == 2)] = -1  # track 2 joins a false positive at frame 2
+    sh["truth"] = truth
+    idx = TripletIndex([sh], 20, 10)
+
+    def row(track, frame):
+        return np.nonzero((idx.track == track) & (idx.frame == frame))[0][0]
+
+    pairs = [((0, 0), (0, 5), 1.0), ((1, 0), (1, 2), 1.0), ((1, 0), (1, 3), 0.0), ((1, 3), (1, 5), 1.0),
+             ((2, 0), (2, 1), 1.0), ((2, 1), (2, 2), 0.0), ((2, 1), (2, 4), 0.0), ((2, 2), (2, 3), 0.0), ((2, 3), (2, 5), 1.0)]
+    a = np.array([row(*x) for x, _, _ in pairs])
+    p = np.array([row(*y) for _, y, _ in pairs])
+    assert idx.oracle(a, p).tolist() == [w for _, _, w in pairs]
+    cfg = TrainConfig(epochs=1, batch_size=4, uncertainty=False, oracle_weights=True)
+    assert cfg.weights(idx, a, p).tolist() == idx.oracle(a, p).tolist()
+    assert TrainConfig().weights(idx, a, p).tolist() == idx.cac(a, p).tolist()
+    with pytest.raises(ConfigError, match="^oracle_weights replaces the CAC weights"):
+        TrainConfig(oracle_weights=True)
+    del sh["truth"]  # real data has no truth: the ablation says so in one line
+    with pytest.raises(ConfigError, match="^oracle weights need pseudo-labels with a truth column"):
+        train(TripletIndex([sh], 20, 10), tmp_path / "m.pt", cfg, emb=SMALL)
+
+
 def test_index_min_track_length_limits_anchors_not_negatives(tmp_path):
     sh = _shard(np.random.default_rng(0))  # 4 tracks x 6 frames
     keep = (sh["track"] != 3) | (sh["frame"] < 2)  # track 3: two detections

@@ -33,7 +33,13 @@ def test_experiment_paper_smoke_profile_writes_both_tables(tmp_path):
         assert set(row) == {"accuracy", "accuracy_std", "accuracy_noise", "accuracy_noise_std"}
         assert 0 <= row["accuracy"] <= 100
     assert set(results["table2"]) == {"weakly", "self"}
-    assert all(set(v) == {"none", "uncertainty", "hard-negatives", "both"} for v in results["table2"].values())
+    assert set(results["table2"]["weakly"]) == {"none", "uncertainty", "hard-negatives", "both"}
+    # The oracle-weight ablation (issue 31), the self regime only: the bound on any weighting.
+    assert set(results["table2"]["self"]) == {"none", "uncertainty", "hard-negatives", "both", "oracle-weights"}
+    # Where and how it ran (issue 31): enough to repeat it and to know which machine it was.
+    pv = results["provenance"]
+    assert pv["seeds"] == [0] and pv["precision"] in ("fp32", "bf16") and pv["torch"] and pv["cpu"]
+    assert pv["wall_seconds"] == results["seconds"] and (pv["commit"] is None or len(pv["commit"]) == 40)
     # Every claim: an effect inside its interval, the paper's effect where it gives one, a verdict.
     claims = results["claims"]
     assert {"self vs oracle", "self vs random-init (noise)", "uncertainty alone (self)",
@@ -51,6 +57,7 @@ def test_experiment_paper_smoke_profile_writes_both_tables(tmp_path):
         assert c["verdict"] == ("no paper claim" if c["paper_effect"] is None else "not decidable at this size"), name
     assert claims["uncertainty alone (self) (noise)"]["verdict"] == "no paper claim"
     assert claims["self vs random-init"]["paper_effect"] == 3.6
+    assert claims["oracle weights vs CAC (self)"]["verdict"] == "no paper claim"
     assert set(results["table3"]) >= {"motion", "motion + score", "motion + score + appearance", "pooled"}
     # One definition (issue 31): a tracking claim's effect is the difference of Table 3's rows.
     t3 = results["table3"]
@@ -61,6 +68,7 @@ def test_experiment_paper_smoke_profile_writes_both_tables(tmp_path):
                 assert c["effect"] == pytest.approx(t3["motion + score + appearance"][m] - t3[base][m], abs=1e-9), (m, base)
     md = (tmp_path / "exp" / "results.md").read_text()
     assert "Table 1" in md and "Table 2" in md and "42.9" in md and "Table 3" in md and "| verdict |" in md
+    assert "| oracle weights |" in md and "--profile smoke --seeds 1 --precision" in md
     r = run_cli("experiment", "paper", "--profile", "huge", "--out", tmp_path / "x")
     assert r.returncode == 2 and "Invalid value for '--profile': 'huge' is not one of 'smoke', 'quick'" in r.stderr
     # One output policy: built aside and renamed (nothing partial left), a non-empty folder

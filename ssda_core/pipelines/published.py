@@ -1,0 +1,165 @@
+"""Published results: where a run was made (:func:`provenance`), and the README / docs tables
+regenerated from the stored results files under ``docs/results/`` (:func:`publish_tables`).
+
+A generated block in a markdown file reads::
+
+    <!-- generated from results/standard-10hz.json: claims -->
+    ... (the table, written by ``ssda-viz experiment tables``) ...
+    <!-- end generated -->
+
+The path is relative to ``docs/``; the name after the colon is one of :data:`BLOCKS`. Nothing
+else in the file is touched, and a test checks the files equal what the results generate.
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import re
+import subprocess
+import time
+from pathlib import Path
+
+from ssda_core.errors import DataFormatError
+from ssda_core.io import write_text_atomic
+
+__all__ = ["BLOCKS", "provenance", "publish_tables", "render_block"]
+
+_BLOCK = re.compile(r"(<!-- generated from (?P<file>[\w./-]+\.json): (?P<block>[\w-]+) -->\n)(?P<body>.*?)(<!-- end generated -->)", re.S)
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _commit(root: Path) -> tuple[str | None, bool]:
+    """HEAD's hash and whether tracked files differ from it; (None, False) outside a git clone."""
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
+        if head.returncode:
+            return None, False
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=30)
+        return head.stdout.strip(), bool(dirty.stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        return None, False
+
+
+def provenance(compute, seeds: int, seconds: float) -> dict:
+    """What a results file records of the run that made it (issue 31): precision, device, CPU,
+    torch / numpy / Python versions, the commit (and whether the work tree had changes), seeds
+    and wall time.
+
+    Args:
+        compute: the run's :class:`ssda_core.embedding.compute.ComputePlan`.
+        seeds: how many training seeds (0, 1, ... seeds - 1).
+        seconds: the run's wall time.
+
+    Returns:
+        A JSON-ready dict.
+
+    Example:
+        >>> from ssda_core.embedding.compute import plan
+        >>> p = provenance(plan("cpu", "fp32"), 2, 12.34)
+        >>> p["precision"], p["seeds"], p["wall_seconds"]
+        ('fp32', [0, 1], 12.3)
+        >>> {"commit", "cpu", "torch", "uncommitted_changes"} <= set(p)
+        True
+    """
+    import numpy
+    import torch
+
+    commit, dirty = _commit(Path(__file__).resolve().parents[2])
+    return {"commit": commit, "uncommitted_changes": dirty, "precision": compute.precision, "device": compute.device.type,
+            "compute": compute.describe(), "cpu": _cpu_model(), "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+            "cores": torch.get_num_threads(), "torch": torch.__version__, "numpy": numpy.__version__,
+            "python": platform.python_version(), "seeds": list(range(seeds)), "wall_seconds": round(float(seconds), 1),
+            "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
+def _sections(results: dict) -> dict[str, str]:
+    from ssda_core.pipelines.paper import results_sections
+
+    return results_sections(results)
+
+
+# The blocks a results file generates (ssda_core.pipelines.paper.results_sections).
+BLOCKS = ("heading", "table1", "table2", "table3", "claims", "pseudo-labels", "provenance")
+
+
+def render_block(results: dict, block: str) -> str:
+    """One generated block's text (ending in a newline) from a results file's content.
+
+    Args:
+        results: what the experiment's results.json holds.
+        block: one of :data:`BLOCKS`.
+
+    Returns:
+        The markdown.
+
+    Raises:
+        KeyError: an unknown block.
+
+    Example:
+        >>> "heading" in BLOCKS
+        True
+    """
+    return _sections(results)[block]
+
+
+def publish_tables(root: str | Path, check: bool = False) -> list[Path]:
+    """Regenerate every generated block of ``root``'s README.md and docs/*.md from the results
+    files they name (``root/docs/<file>``).
+
+    Args:
+        root: the repository's root.
+        check: only compare; write nothing.
+
+    Returns:
+        The markdown files whose blocks differed (and, unless ``check``, were rewritten).
+
+    Raises:
+        DataFormatError: a block names a results file that is missing or not JSON, or a block
+            name not in :data:`BLOCKS`.
+
+    Example:
+        >>> import pathlib, json
+        >>> root = pathlib.Path("pub"); (root / "docs" / "results").mkdir(parents=True, exist_ok=True)
+        >>> run = {"profile": "quick", "seeds": 3, "test_choices": 900, "test_tracks": 45, "mean_candidates": 4.2}
+        >>> _ = (root / "docs" / "results" / "r.json").write_text(json.dumps(run))
+        >>> _ = (root / "README.md").write_text("# x\\n<!-- generated from results/r.json: heading -->\\n<!-- end generated -->\\n")
+        >>> [p.name for p in publish_tables(root)], publish_tables(root, check=True)
+        (['README.md'], [])
+    """
+    root = Path(root)
+    changed = []
+    cache: dict[str, dict] = {}
+    for md in [root / "README.md", *sorted((root / "docs").glob("*.md"))]:
+        if not md.is_file():
+            continue
+        text = md.read_text()
+
+        def fill(m: re.Match, md=md) -> str:
+            name, block = m["file"], m["block"]
+            if block not in BLOCKS:
+                raise DataFormatError(md, f"generated block {block!r} is not one of {', '.join(BLOCKS)}")
+            if name not in cache:
+                path = root / "docs" / name
+                try:
+                    cache[name] = json.loads(path.read_text())
+                except (OSError, ValueError) as e:
+                    raise DataFormatError(md, f"its block {block} names {name}, which cannot be read ({type(e).__name__})") from None
+            return m.group(1) + render_block(cache[name], block) + m.group(5)
+
+        new = _BLOCK.sub(fill, text)
+        if new != text:
+            changed.append(md)
+            if not check:
+                write_text_atomic(md, new)
+    return changed
