@@ -413,6 +413,8 @@ def eval_mot(
     min_iou: float = typer.Option(0.25, help="3D IoU a match needs (0.25, 0.5, 0.7); --metrics clear only."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object: class -> metric -> value."),
     exact_means: bool = typer.Option(False, "--exact-means", help="Average each track's scores once. By default every threshold's pass re-averages the previous pass's means as the published evaluation does, which can drop the track that defines a threshold; use this to compare outputs written with per-detection scores like for like."),
+    min_score: str | None = typer.Option(None, help="Drop boxes scored below this before scoring, the same post-processing for every tracker's output: one number, or Class=number pairs; choose it on train (docs/evaluation.md)."),
+    score_filter: ScoreFilter = typer.Option("box", help="With --min-score: box (each box's own score: online) or track-mean (each track's mean score: offline, it uses the track's future boxes)."),
 ) -> None:
     """Evaluate tracking results: KITTI 3D MOT (sAMOTA, AMOTA, AMOTP, MOTA, MOTP, IDS, FRAG, FP, FN) or HOTA; nuScenes
     tracking (AMOTA, AMOTP, ... by the official devkit)."""
@@ -424,7 +426,8 @@ def eval_mot(
         split = pick_split(ds, split, "val")
     # (A nuScenes dataset takes no --classes: the devkit scores every class; evaluate_tracking says so.)
     chosen = None if not classes else (() if ds.kind == "nuscenes" else parse_classes(classes, ds if metrics == "clear" else None))
-    kind, table, eval_set = evaluate_tracking(ds, results, split, protocol, metrics, chosen, min_iou, exact_means)
+    thresholds = parse_min_score(min_score, chosen or tuple(ds.classes)) if min_score else None
+    kind, table, eval_set = evaluate_tracking(ds, results, split, protocol, metrics, chosen, min_iou, exact_means, thresholds, score_filter)
     text = {"nuscenes": lambda: format_nuscenes_table(table, eval_set), "hota": lambda: format_hota_table(table),
             "kitti": lambda: format_mot_table(table)}[kind]()
     emit(as_json, table, text)

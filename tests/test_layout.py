@@ -1,6 +1,7 @@
 """The house: ssda_core's packages import only the ones below them, and never the layers above."""
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -180,7 +181,7 @@ PUBLIC = {
     'data': ['Av2Dataset', 'Boxes', 'CLASSES', 'Dataset', 'DatasetReader', 'FRAME_PERIOD_S', 'Frame', 'KittiSequence', 'KittiTrackingDataset', 'NuScenesDataset', 'READERS', 'Sequence', 'box_corners', 'crop_and_align', 'dataset_summary', 'frame_detections', 'iou3d_matrix', 'open_dataset', 'point_box_labels', 'register_reader', 'resolve_split'] ,
     'tracking': ['AssociationCost', 'AssociationRecord', 'COSTS', 'ClassTrackerConfig', 'FrameOutput', 'FrameStep', 'LearnedAssociation', 'MahalanobisCost', 'Tracker', 'TrackerConfig', 'association_confidence', 'cost_by_name', 'cumulative_confidence', 'fit_covariances', 'greedy_match', 'load_records', 'register_cost', 'replay_frames', 'save_records', 'track_frames', 'write_covariances'] ,
     'sim': ['DETECTION_SOURCE', 'DetectorModel', 'SIM_CLASSES', 'SimConfig', 'SimulatedSequence', 'SimulatedSequenceSource', 'fit_detector_model', 'split_ids', 'write_dataset'] ,
-    'evaluation': ['AssociationHardness', 'COUNTED', 'Claim', 'ERROR_KINDS', 'EvalConfig', 'FrameJudge', 'FrameJudgement', 'HOTA_METRICS', 'Interval', 'Judged', 'KINDS', 'KIND_NAMES', 'MISSED', 'VERDICTS', 'assign_to_truth', 'association_hardness', 'auroc', 'claim', 'describe_counts', 'evaluate_class', 'evaluate_results', 'holm', 'judge_sequence', 'judge_sequences', 'paired_bootstrap', 'paired_interval', 'report_numbers', 'results_boxes', 'signed', 'track_mean_score', 'verdict'] ,
+    'evaluation': ['AssociationHardness', 'COUNTED', 'Claim', 'ERROR_KINDS', 'EvalConfig', 'FrameJudge', 'FrameJudgement', 'HOTA_METRICS', 'Interval', 'Judged', 'KINDS', 'KIND_NAMES', 'MISSED', 'SCORE_FILTERS', 'VERDICTS', 'assign_to_truth', 'association_hardness', 'auroc', 'claim', 'describe_counts', 'evaluate_class', 'evaluate_results', 'filter_results', 'holm', 'judge_sequence', 'judge_sequences', 'paired_bootstrap', 'paired_interval', 'report_numbers', 'results_boxes', 'signed', 'track_mean_score', 'verdict'] ,
     'embedding': ['AssociationModel', 'ComputePlan', 'EmbeddingConfig', 'FastEmbedding', 'PointNetEmbedding', 'SotResult', 'TrainConfig', 'TripletIndex', 'collect_trials', 'crop_embedder', 'evaluate_sot', 'fit_association', 'load_model', 'load_pseudo_labels', 'plan', 'save_model', 'score_trials', 'scorer_from', 'triplet_loss', 'write_pseudo_labels'] ,
     'pipelines': ['DemoConfig', 'PROFILES', 'Progress', 'Stage', 'effect_words', 'evaluate_tracking', 'no_progress', 'provenance', 'publish_tables', 'run_demo_pipeline', 'run_paper_experiment', 'simulate_dataset', 'track_dataset', 'train_embedding'] ,
 }
@@ -206,3 +207,22 @@ def test_the_cli_and_the_debugger_import_ssda_core_through_its_packages():
                 if isinstance(node, ast.ImportFrom) and (node.module or "").count(".") >= 2 and node.module.startswith("ssda_core."):
                     inside.append(f"{path.relative_to(ROOT)}:{node.lineno} {node.module}")
     assert not inside, "\n".join(inside)
+
+
+def test_the_published_tables_are_what_their_results_files_generate():
+    """Issue 31: every table in the README and docs/ that results live in is a generated block
+    of a stored results file (docs/results/*.json, with where and how it was made), and equals
+    what ``ssda-viz experiment tables`` generates from it now."""
+    import json
+
+    from ssda_core.pipelines.published import publish_tables
+
+    assert publish_tables(ROOT, check=True) == []
+    texts = {p.name: p.read_text() for p in [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]}
+    named = {m for t in texts.values() for m in re.findall(r"<!-- generated from (results/[\w./-]+\.json): ", t)}
+    stored = {f"results/{p.name}" for p in (ROOT / "docs" / "results").glob("*.json")}
+    assert named == stored and named, (named, stored)  # no results file unused, none missing
+    for name in stored:
+        results = json.loads((ROOT / "docs" / name).read_text())
+        assert results.get("provenance", {}).get("wall_seconds"), name
+    assert "<!-- generated from results/hota-kitti-val.json: hota-headline -->" in texts["README.md"]

@@ -44,8 +44,9 @@ def _no_points() -> None:
 class KittiSequence:
     """One sequence of a KITTI tracking layout (see :class:`KittiTrackingDataset`)."""
 
-    def __init__(self, root: Path, sequence_id: int, detection_sources: tuple[str, ...]):
+    def __init__(self, root: Path, sequence_id: int, detection_sources: tuple[str, ...], frame_period: float = FRAME_PERIOD_S):
         self.root = root
+        self.frame_period = frame_period
         self.sequence_id = sequence_id
         self.name = f"{sequence_id:04d}"
         self._sources = detection_sources
@@ -146,8 +147,9 @@ class KittiSequence:
 
     @property
     def timestamps(self) -> np.ndarray:
-        """(F,) seconds from the sequence start (KITTI records at 10 Hz)."""
-        return np.arange(self.num_frames) * FRAME_PERIOD_S
+        """(F,) seconds from the sequence start (KITTI records at 10 Hz; a folder's dataset.json
+        may state another period)."""
+        return np.arange(self.num_frames) * self.frame_period
 
     def detections(self, source: str) -> Boxes:
         """All detections of ``source`` in this sequence, LiDAR frame: the folders of the classes
@@ -203,13 +205,27 @@ class KittiSequence:
         load = (lambda: read_velodyne(path)) if files else _no_points
         return Frame(
             index=index,
-            timestamp=index * FRAME_PERIOD_S,
+            timestamp=index * self.frame_period,
             load_points=load,
             gt=gt,
             detections=dets,
             ego_pose=None if self.ego_poses is None or index >= len(self.ego_poses) else self.ego_poses[index],
             dontcare=dc_boxes[dc_frames == index],
         )
+
+
+def _declared_frame_period(root: Path) -> float:
+    """``DATASET/dataset.json``'s ``frame_period_s`` (seconds between frames), else KITTI's 0.1."""
+    path = root / "dataset.json"
+    if not path.is_file():
+        return FRAME_PERIOD_S
+    from ssda_core.io import read_json
+
+    data = read_json(path, "dataset description not found")
+    period = data.get("frame_period_s") if isinstance(data, dict) else None
+    if isinstance(period, bool) or not isinstance(period, (int, float)) or not 0 < period < 3600:
+        raise DataFormatError(path, f"frame_period_s must be a positive number of seconds, got {period!r}")
+    return float(period)
 
 
 # The validation split of the AB3DMOT benchmark (its seqmap.val); the other training sequences form `train`.
@@ -228,6 +244,10 @@ class KittiTrackingDataset:
         DATASET/detections/<NAME>/<Class>/SSSS.txt  (optional, 15 columns)
         DATASET/splits.json                         (optional: {"name": [ids...]})
         DATASET/seqmap.val                          (optional: the val split)
+        DATASET/dataset.json                        (optional: {"frame_period_s": 0.5})
+
+    Frames are 0.1 s apart (KITTI's 10 Hz) unless ``dataset.json`` states the period (the
+    simulator's 2 Hz key-frame worlds write it).
 
     Splits: ``all``; those of ``splits.json`` and ``seqmap.val`` (val, and train the rest); and
     for KITTI tracking itself (sequences 0000-0020 exactly) its own val / train (AB3DMOT's) and
@@ -261,6 +281,7 @@ class KittiTrackingDataset:
             tuple(sorted(p.name for p in det_root.iterdir() if p.is_dir())) if det_root.is_dir() else ()
         )
         self._sequences: dict[int, KittiSequence] = {}
+        self.frame_period = _declared_frame_period(self.root)
 
     def other_class_folders(self) -> dict[str, list[str]]:
         """Per detection source, its class folders of classes the library does not know (not read)."""
@@ -284,7 +305,7 @@ class KittiTrackingDataset:
         if sid not in self.sequence_ids:
             raise ConfigError(f"{self.root}: no sequence {sequence_id!r}; it has {_format_ids(self.sequence_ids)}")
         if sid not in self._sequences:
-            self._sequences[sid] = KittiSequence(self.root, sid, self.detection_sources)
+            self._sequences[sid] = KittiSequence(self.root, sid, self.detection_sources, self.frame_period)
         return self._sequences[sid]
 
     def sequences(self, split: str | None = None) -> list[KittiSequence]:

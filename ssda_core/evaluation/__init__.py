@@ -1,7 +1,8 @@
 """Scoring against the truth: the KITTI 3D MOT evaluation (AB3DMOT's protocol, :mod:`.kitti_mot`),
 the judgement of every association as correct or not (:mod:`.judgement`), and effects with
-intervals and verdicts for the paper's claims (:mod:`.claims`), and how hard a dataset's
-association is (:mod:`.hardness`: the statistics the simulator is fitted to).
+intervals and verdicts for the paper's claims (:mod:`.claims`), how hard a dataset's
+association is (:mod:`.hardness`: the statistics the simulator is fitted to), and one score
+filter applied to every tracker's output before it is compared (:mod:`.postprocess`).
 """
 
 from ssda_core import lazy_exports
@@ -38,6 +39,8 @@ _WHERE = {
     "evaluate_class": "kitti_mot",
     "evaluate_results": "kitti_mot",
     "track_mean_score": "kitti_mot",
+    "SCORE_FILTERS": "postprocess",
+    "filter_results": "postprocess",
 }
 __all__ = list(_WHERE)
 __getattr__ = lazy_exports(__name__, _WHERE)

@@ -369,8 +369,9 @@ def pseudo_label_errors(shards: list[dict]) -> dict:
 
 
 def results_markdown(r: dict) -> str:
-    """results.md: every section of :func:`results_sections` in order."""
-    return "\n".join(results_sections(r).values())
+    """results.md: the sections of :func:`results_sections` in order (the README's shorter
+    claims table left out)."""
+    return "\n".join(text for name, text in results_sections(r).items() if name != "claims-headline")
 
 
 def results_sections(r: dict) -> dict[str, str]:
@@ -413,6 +414,17 @@ def results_sections(r: dict) -> dict[str, str]:
         lines.append(f"| {name} | {signed(c['effect'])} | [{signed(c['ci_low'])}, {signed(c['ci_high'])}] | {corrected} | {paper} | "
                      f"{c['verdict']} |")
     sec["claims"] = "\n".join(lines) + "\n"
+    # The README's: the claims the paper states, without box noise, and the oracle-weight bound.
+    lines = ["| claim | effect [95 % interval] | Holm-corrected | paper | verdict |", "|---|---|---|---|---|"]
+    for name, c in r.get("claims", {}).items():
+        if name.endswith("(noise)") or (c["paper_effect"] is None and not name.startswith("oracle weights")):
+            continue
+        paper = "-" if c["paper_effect"] is None else signed(c["paper_effect"])
+        corrected = "-" if c.get("ci_low_corrected") is None or c["paper_effect"] is None else \
+            f"[{signed(c['ci_low_corrected'])}, {signed(c['ci_high_corrected'])}]"
+        lines.append(f"| {name} | {signed(c['effect'])} [{signed(c['ci_low'])}, {signed(c['ci_high'])}] | {corrected} | {paper} | "
+                     f"{c['verdict']} |")
+    sec["claims-headline"] = "\n".join(lines) + "\n"
     lines = ["## Pseudo-labels", "",
              "| regime | detections | matching no truth | dropped crops | wrong associations | of which ID switch | object <-> false positive | false positive carried on | mean AC wrong | mean AC right |",
              "|---|---|---|---|---|---|---|---|---|---|"]

@@ -84,13 +84,45 @@ def provenance(compute, seeds: int, seconds: float) -> dict:
 
 
 def _sections(results: dict) -> dict[str, str]:
+    if results.get("kind") == "hota-filters":
+        return hota_sections(results)
     from ssda_core.pipelines.paper import results_sections
 
     return results_sections(results)
 
 
-# The blocks a results file generates (ssda_core.pipelines.paper.results_sections).
-BLOCKS = ("heading", "table1", "table2", "table3", "claims", "pseudo-labels", "provenance")
+# The blocks a results file generates: the paper experiment's
+# (ssda_core.pipelines.paper.results_sections) and the HOTA filter study's (hota_sections).
+BLOCKS = ("heading", "table1", "table2", "table3", "claims", "claims-headline", "pseudo-labels", "provenance",
+          "hota-table", "hota-headline")
+_FILTER_NAMES = {"none": "every box", "box": "boxes scored >= threshold (online)",
+                 "track-mean": "tracks whose mean score >= threshold (offline)"}
+
+
+def hota_sections(r: dict) -> dict[str, str]:
+    """The blocks of ``studies/hota_score_threshold.py``'s results: every tracker's output
+    through each filter at the thresholds chosen on train (``hota-table``), and the online
+    comparison the README leads with (``hota-headline``)."""
+    classes = r["classes"]
+    head = "| output | filter | " + " | ".join(f"{c} HOTA | DetA | AssA" for c in classes) + " |"
+    lines = [head, "|---|---|" + "---|" * (3 * len(classes))]
+    for name, rows in r["val"].items():
+        for by, row in rows.items():
+            cells = " | ".join(f"{100 * row[c]['HOTA']:.2f} | {100 * row[c]['DetA']:.2f} | {100 * row[c]['AssA']:.2f}" for c in classes)
+            lines.append(f"| {name} | {_FILTER_NAMES[by]} | {cells} |")
+    chosen = "; ".join(f"{by}: " + ", ".join(f"{c} {t:g}" for c, t in ts.items()) for by, ts in r["chosen"].items())
+    table = "\n".join(lines) + f"\n\nThresholds chosen on train from ssda's output: {chosen}. " + _made(r) + "\n"
+    lines = ["| output, online filter (each box's own score) | " + " | ".join(f"{c} HOTA" for c in classes) + " |",
+             "|---|" + "---|" * len(classes)]
+    for name, rows in r["val"].items():
+        lines.append(f"| {name} | " + " | ".join(f"{100 * rows['box'][c]['HOTA']:.2f}" for c in classes) + " |")
+    return {"hota-table": table, "hota-headline": "\n".join(lines) + "\n"}
+
+
+def _made(r: dict) -> str:
+    pv = r.get("provenance") or {}
+    return (f"Made by `{pv.get('command', '?')}` ({pv.get('wall_seconds', float('nan')) / 60:.1f} minutes, "
+            f"{pv.get('finished', '?')[:10]}).")
 
 
 def render_block(results: dict, block: str) -> str:

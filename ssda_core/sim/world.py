@@ -1015,8 +1015,16 @@ def split_ids(n: int) -> dict[str, list[int]]:
     return {"train": ids[: n - 2 * k], "val": ids[n - 2 * k: n - k], "test": ids[n - k:]}
 
 
-def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: int = 0, overwrite: bool = False, on_frame=None):
+def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: int = 0, overwrite: bool = False, on_frame=None,
+                  key_every: int = 1, sweeps: int = 1):
     """Simulate a world and write it in the KITTI tracking layout (what ``ssda-viz simulate`` does).
+
+    With ``key_every`` > 1 only every ``key_every``-th simulated frame is written (a key frame,
+    as nuScenes annotates 2 Hz key frames of its 20 Hz LiDAR), its points the last ``sweeps``
+    sweeps up to it moved into its sensor frame by the ego poses (moving objects smear, as
+    nuScenes detectors see them), its labels and detections those of the key frame;
+    ``dataset.json`` then states the period (``frame_period * key_every``) the readers time
+    frames by.
 
     Written into ``OUT.partial-*`` beside ``out`` and renamed at the end: an interrupted run
     leaves no folder under the final name. The same seed gives byte-identical files.
@@ -1027,7 +1035,9 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
         config: what each sequence simulates.
         seed: the world's seed.
         overwrite: replace ``out`` if it is a dataset ``simulate`` wrote (never another folder).
-        on_frame: called once per frame written (a progress bar).
+        on_frame: called once per frame simulated (a progress bar).
+        key_every: write every N-th simulated frame (1: all of them, at ``config.frame_period``).
+        sweeps: sweeps aggregated into a written frame's points (1: its own).
 
     Returns:
         ``out`` as a Path.
@@ -1052,6 +1062,8 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
 
     out = Path(out)
     check_range("sequences", sequences, 1, MAX_SEQUENCES)
+    check_range("key_every", key_every, 1, 100)
+    check_range("sweeps", sweeps, 1, 100)
     check_seed(seed)
     with output_folder(out, overwrite, "simulate") as tmp:
         calib_text = Calibration.identity().to_text()
@@ -1060,17 +1072,22 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
             name = seq.name
             velo = tmp / "training" / "velodyne" / name
             velo.mkdir(parents=True)
-            label_rows, det_parts, oxts = [], [], []
+            label_rows, det_parts, oxts, recent = [], [], [], []
             for i in range(config.frames):
                 f = seq.simulate(i)
-                # Through Python's file write, not ndarray.tofile: a full disk is then ENOSPC
-                # (one line), where numpy's fwrite raises an OSError without an errno.
-                (velo / f"{i:06d}.bin").write_bytes(f.points.tobytes())
-                label_rows.append(f.gt)
-                det_parts.append(f.detections)
-                oxts.append(pose_to_oxts_row(f.ego_pose))
+                recent = (recent + [(f.points, f.ego_pose)])[-sweeps:]
                 if on_frame is not None:
                     on_frame()
+                if i % key_every:
+                    continue
+                k = i // key_every
+                points = f.points if sweeps == 1 else _aggregate_sweeps(recent, f.ego_pose)
+                # Through Python's file write, not ndarray.tofile: a full disk is then ENOSPC
+                # (one line), where numpy's fwrite raises an OSError without an errno.
+                (velo / f"{k:06d}.bin").write_bytes(points.tobytes())
+                label_rows.append(f.gt if key_every == 1 else replace(f.gt, frames=np.full(len(f.gt), k)))
+                det_parts.append(f.detections if key_every == 1 else replace(f.detections, frames=np.full(len(f.detections), k)))
+                oxts.append(pose_to_oxts_row(f.ego_pose))
             gt = Boxes.concatenate(label_rows)
             cam = lidar_to_camera(gt.params, seq.calibration)
             objs = KittiObjects(gt.frames, gt.track_ids, gt.class_names, gt.truncation, gt.occlusion,
@@ -1091,5 +1108,23 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
         (tmp / "splits.json").write_text(json.dumps(split_ids(sequences), indent=1) + "\n")
         meta = {"generator": "ssda simulate", "seed": seed, "sequences": sequences, "frames": config.frames,
                 "actors": config.actors, "classes": list(config.classes)}
+        if key_every > 1 or sweeps > 1:
+            meta.update(key_every=key_every, sweeps=sweeps)
         (tmp / "simulation.json").write_text(json.dumps(meta, indent=1) + "\n")
+        if key_every > 1 or config.frame_period != 0.1:
+            period = round(config.frame_period * key_every, 9)
+            (tmp / "dataset.json").write_text(json.dumps({"frame_period_s": period}, indent=1) + "\n")
     return out
+
+
+def _aggregate_sweeps(recent: list[tuple[np.ndarray, np.ndarray]], pose: np.ndarray) -> np.ndarray:
+    """The points (N, 4) of sweeps ``recent`` (points, world-from-sensor pose), oldest first, in
+    the sensor frame of ``pose``: static points line up, moving objects smear."""
+    to_key = np.linalg.inv(pose)
+    parts = []
+    for pts, p in recent:
+        m = to_key @ p
+        moved = pts.copy()
+        moved[:, :3] = (pts[:, :3].astype(np.float64) @ m[:3, :3].T + m[:3, 3]).astype(np.float32)
+        parts.append(moved)
+    return np.concatenate(parts)

@@ -118,7 +118,7 @@ def fit_covariances(sequences, source: str, classes=CLASSES, min_iou: float = 0.
         p0 = np.r_[r, np.maximum(vel.var(0) / dt**2, FLOOR)]
         template = base.for_class(c) if known else ClassTrackerConfig(P0=tuple(p0), Q=tuple(q), R=tuple(r))
         # The template's settings (gate, life cycle, matching) are kept; only the covariances are fitted.
-        fitted[c] = replace(template, P0=tuple(p0), Q=tuple(q), R=tuple(r))
+        fitted[c] = replace(template, P0=tuple(p0), Q=tuple(q), R=tuple(r), frame_period=float(dt))
         counts[c] = {"matched_detections": len(err), "motion_steps": len(acc), "fitted": True}
     return TrackerConfig(fitted), counts
 

@@ -45,7 +45,15 @@ CONFIDENCE_EPS = 1e-4
 
 @dataclass(frozen=True)
 class ClassTrackerConfig:
-    """Tracker settings of one class. Covariances are diagonals: P0 and Q (11,), R (7,)."""
+    """Tracker settings of one class. Covariances are diagonals: P0 and Q (11,), R (7,).
+
+    ``Q`` is the process noise of one step of ``frame_period`` seconds (the period it was fitted
+    at: KITTI 0.1). On data at another period a step of dt seconds adds ``Q * dt /
+    frame_period`` (white-noise motion: its variance grows linearly in time), so a 10 Hz config
+    tracks 2 Hz key frames with five steps' noise per frame; velocities are per second and P0,
+    R and the gate (a Mahalanobis distance, unitless) need no change. ``min_hits`` and
+    ``max_age`` count frames (evidence, not time) at any period.
+    """
 
     P0: tuple[float, ...]
     Q: tuple[float, ...]
@@ -59,6 +67,7 @@ class ClassTrackerConfig:
     # Report a track before min_hits in a frame whose matched detection scores at least this
     # (None: never): a confident detector needs no waiting to be believed.
     confirm_score: float | None = None
+    frame_period: float = 0.1
 
     def __post_init__(self) -> None:
         for name, n in (("P0", STATE_DIM), ("Q", STATE_DIM), ("R", OBS_DIM)):
@@ -68,6 +77,8 @@ class ClassTrackerConfig:
             object.__setattr__(self, name, tuple(float(x) for x in v))
         if self.gate <= 0:
             raise ConfigError(f"tracker config gate must be positive, got {self.gate}")
+        if isinstance(self.frame_period, bool) or not isinstance(self.frame_period, (int, float)) or not 0 < self.frame_period < 3600:
+            raise ConfigError(f"tracker config frame_period must be a positive number of seconds, got {self.frame_period!r}")
         if self.min_hits < 1 or self.max_age < 1:
             raise ConfigError("tracker config min_hits and max_age must be at least 1")
         if self.confirm_score is not None and (isinstance(self.confirm_score, bool) or not isinstance(self.confirm_score, (int, float))
@@ -121,7 +132,11 @@ class TrackerConfig:
         data = read_json(path, "covariance file not found")
         if not isinstance(data, dict):
             raise DataFormatError(path, "expected an object of class name -> tracker settings")
-        return TrackerConfig.from_json(data.get("classes", data), str(path))
+        classes = data.get("classes", data)
+        period = (data.get("source") or {}).get("frame_period_s") if "classes" in data else None
+        if period is not None and isinstance(classes, dict):  # written before the classes carried it
+            classes = {k: ({"frame_period": period, **v} if isinstance(v, dict) else v) for k, v in classes.items()}
+        return TrackerConfig.from_json(classes, str(path))
 
     @staticmethod
     def default() -> TrackerConfig:
@@ -359,8 +374,12 @@ class ClassTracker:
         tracks reported in this frame.
         """
         cfg = self.config
-        dt = 0.1 if self.last_timestamp is None else max(timestamp - self.last_timestamp, 1e-3)
+        dt = cfg.frame_period if self.last_timestamp is None else max(timestamp - self.last_timestamp, 1e-3)
         self.last_timestamp = timestamp
+        # Q is per step of the config's period: a step of dt adds dt / period of it (rounded,
+        # so that 10 Hz timestamps' float noise leaves a 10 Hz config's arithmetic exact).
+        steps = round(dt / cfg.frame_period, 6)
+        q_obs, q_vel = (self._q_obs, self._q_vel) if steps == 1.0 else (self._q_obs * steps, self._q_vel * steps)
         self.frame_count += 1
         t = self.tracks
         d = t.data
@@ -371,7 +390,7 @@ class ClassTracker:
         det_scores = np.ones(n_d) if det_scores is None else np.ascontiguousarray(det_scores, dtype=np.float64)
         record_ids = d[:, t.ID].astype(np.int64)
         # Predict in place; S = H P H^T + R is diagonal (see _Tracks), inv_var its reciprocals.
-        predicted, inv_var, maha = kernels.predict_and_distances(d, dt, self._q_obs, self._q_vel, self._r_diag, z)
+        predicted, inv_var, maha = kernels.predict_and_distances(d, dt, q_obs, q_vel, self._r_diag, z)
         if self.mahalanobis is not mahalanobis_matrix:  # a replacement (the benchmark's per-pair loop) gets the full inverse
             S_inv = np.zeros((n_t, OBS_DIM, OBS_DIM))
             S_inv[:, np.arange(OBS_DIM), np.arange(OBS_DIM)] = inv_var

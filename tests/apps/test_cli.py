@@ -518,6 +518,9 @@ def test_the_cli_choices_are_the_librarys():
     from ssda_viz.recording import COORDINATES
 
     assert get_args(options.Coordinates) == COORDINATES and get_args(options.Precision) == PRECISIONS
+    from ssda_core.evaluation.postprocess import SCORE_FILTERS
+
+    assert get_args(options.ScoreFilter) == SCORE_FILTERS
 
 
 def test_the_cli_is_thin():

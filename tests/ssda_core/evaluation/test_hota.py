@@ -3,6 +3,7 @@ hand-made sequence, the shared reference results, and the CLI's errors."""
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -81,3 +82,21 @@ def test_cli_json(kitti_root):
     assert r.returncode == 0, r.stderr
     table = json.loads(r.stdout)
     assert list(table) == ["Car"] and 0.6 < table["Car"]["HOTA"] < 0.8 and set(table["Car"]) >= {"DetA", "AssA"}
+
+
+def test_one_filter_for_every_trackers_output_reproduces_the_stored_table(kitti_root):
+    """Issue 31 (HOTA like for like): `eval mot --min-score --score-filter box` filters any
+    tracker's output before scoring; on AB3DMOT's it gives the row of the stored results file
+    that docs/evaluation.md and the README are generated from, and the offline track-mean
+    filter gives that row too."""
+    import json
+
+    stored = json.loads((Path(__file__).resolve().parents[3] / "docs" / "results" / "hota-kitti-val.json").read_text())
+    for by in ("box", "track-mean"):
+        chosen = stored["chosen"][by]
+        r = run_cli("eval", "mot", kitti_root, "--results", kitti_root / "reference-results/ab3dmot-2021", "--metrics", "hota",
+                    "--min-score", ",".join(f"{c}={t:g}" for c, t in chosen.items()), "--score-filter", by, "--json")
+        assert r.returncode == 0, r.stderr
+        got = json.loads(r.stdout)
+        for cls in ("Car", "Pedestrian"):
+            assert round(100 * got[cls]["HOTA"], 2) == round(100 * stored["val"]["AB3DMOT 2021"][by][cls]["HOTA"], 2), (by, cls)

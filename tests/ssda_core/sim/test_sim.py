@@ -50,6 +50,40 @@ def test_same_seed_gives_identical_bytes_and_loader_reads_it(tmp_path):
     assert np.allclose(seq_disk.gt.params[:, :3], seq_mem.gt.params[:, :3], atol=1e-5)
 
 
+def test_key_frame_worlds_are_2_hz_with_sweeps_aggregated(tmp_path):
+    """Issue 31's paper setting: every 5th simulated frame written, its points the last 3 sweeps
+    moved into its sensor frame, its labels and detections the key frame's; dataset.json says
+    0.5 s and every reader times frames by it (the tracker's and fit-covariance's period)."""
+    from ssda_core.data import open_dataset
+    from ssda_core.data.base import frame_period
+
+    config = SimConfig(frames=11, actors=6)
+    out = write_dataset(tmp_path / "w", 1, config, key_every=5, sweeps=3)
+    assert json.loads((out / "dataset.json").read_text()) == {"frame_period_s": 0.5}
+    ds = open_dataset(out)
+    seq = ds.sequences()[0]
+    assert seq.num_frames == 3 and list(seq.timestamps) == [0.0, 0.5, 1.0] and frame_period(ds.sequences()) == 0.5
+    sim = SimulatedSequence(config, 0, 0)
+    frames = [sim.simulate(i) for i in range(11)]
+    key = seq[1]
+    assert key.timestamp == 0.5
+    assert len(key.points) == sum(len(frames[i].points) for i in (3, 4, 5))
+    np.testing.assert_allclose(key.gt.params, frames[5].gt.params, atol=1e-3)
+    # The key frame's own sweep is last and unmoved; an earlier one is moved by the ego motion.
+    np.testing.assert_allclose(key.points[-len(frames[5].points):, :3], frames[5].points[:, :3], atol=1e-4)
+    older = key.points[:len(frames[3].points), :3]
+    assert not np.allclose(older, frames[3].points[:, :3], atol=1e-2)
+    to_key = np.linalg.inv(frames[5].ego_pose) @ frames[3].ego_pose
+    np.testing.assert_allclose(older, frames[3].points[:, :3] @ to_key[:3, :3].T + to_key[:3, 3], atol=1e-3)
+    plain = write_dataset(tmp_path / "p", 1, SimConfig(frames=3, actors=2))
+    assert not (plain / "dataset.json").exists() and open_dataset(plain).frame_period == 0.1
+    (plain / "dataset.json").write_text('{"frame_period_s": -1}')
+    from ssda_core.errors import DataFormatError
+
+    with pytest.raises(DataFormatError, match="dataset.json.*frame_period_s must be a positive number"):
+        open_dataset(plain)
+
+
 def test_frames_are_sensible():
     seq = SimulatedSequence(SimConfig(frames=3, actors=20), seed=1)
     f = seq.simulate(2)

@@ -116,6 +116,41 @@ def test_kalman_step_equals_filterpy():
         assert np.allclose(tr.tracks.P[0], kf.P, atol=1e-9)
 
 
+def test_a_10_hz_config_on_2_hz_frames_adds_five_steps_of_process_noise(tmp_path):
+    """Issue 31 / 32: Q is per step of the config's frame period; at 0.5 s a 0.1 s config adds
+    5 Q per frame (filterpy with F(0.5) and Q * 5 agrees), the same numbers as a config fitted
+    at 0.5 s with Q * 5 itself; a config file that states its period in ``source`` gives it to
+    classes written before they carried one."""
+    import json
+    from dataclasses import replace
+
+    rng = np.random.default_rng(1)
+    tr = ClassTracker("Car", CFG)
+    fitted_at_2hz = ClassTracker("Car", replace(CFG, Q=tuple(5 * q for q in CFG.Q), frame_period=0.5))
+    z0 = np.array(box(10.0, 2.0, 0.3))
+    kf = KalmanFilter(dim_x=11, dim_z=7)
+    kf.F, kf.H = transition_matrix(0.5), np.eye(7, 11)
+    kf.P, kf.Q, kf.R = np.diag(CFG.P0), 5 * np.diag(CFG.Q), np.diag(CFG.R)
+    kf.x = np.r_[z0, np.zeros(4)].reshape(11, 1)
+    for t in (tr, fitted_at_2hz):
+        t.step(0, 0.0, z0[None])
+    for f in range(1, 6):
+        z = z0 + np.r_[f * 4.0, f * 0.5, 0, 0.05 * f, 0, 0, 0] + rng.normal(0, 0.05, 7)
+        rec, _ = tr.step(f, f * 0.5, z[None])
+        other, _ = fitted_at_2hz.step(f, f * 0.5, z[None])
+        kf.predict()
+        kf.update(z.reshape(7, 1))
+        assert np.allclose(tr.tracks.x[0], kf.x.ravel(), atol=1e-9) and np.allclose(tr.tracks.P[0], kf.P, atol=1e-9)
+        assert np.allclose(rec.mahalanobis, other.mahalanobis, atol=1e-12)
+    old = {"source": {"frame_period_s": 0.5}, "classes": {"Car": {k: v for k, v in TrackerConfig({"Car": CFG}).to_json()["Car"].items()
+                                                                  if k != "frame_period"}}}
+    (tmp_path / "c.json").write_text(json.dumps(old))
+    assert TrackerConfig.load(tmp_path / "c.json").classes["Car"].frame_period == 0.5
+    assert TrackerConfig.default().classes["Car"].frame_period == 0.1
+    with pytest.raises(Exception, match="frame_period must be a positive number"):
+        replace(CFG, frame_period=0)
+
+
 def test_real_time_step_drives_prediction():
     tr = ClassTracker("Car", CFG)
     tr.step(0, 0.0, np.array([box(0.0)]))
