@@ -18,7 +18,7 @@ __all__ = ["AddressOpt", "association_options", "Associations", "CLASS_HELP", "C
            "JsonOpt", "load_checkpoint", "Matching", "Metrics", "OverwriteOpt", "parse_classes",
            "parse_frames", "parse_size", "parse_min_score", "pick_split", "Profile", "progress_bar", "RenderView", "Coordinates",
            "Precision", "PrecisionOpt",
-           "require_source", "ResultsFormat", "ScoreFilter", "ScoreMode", "shown_sequence", "spawn_viewer", "SplitOpt",
+           "require_source", "ResultsFormat", "ScoreFilter", "ScoreMode", "WorldSetting", "shown_sequence", "spawn_viewer", "SplitOpt",
            "ssda_version", "stage_printer", "SweepsOpt", "tracker_config", "WorkersOpt"]
 
 # The choices of the flags that take one (typer checks them: a bad one is one line, exit 2).
@@ -34,6 +34,7 @@ Device = Literal["auto", "cpu", "cuda"]  # ssda_core.embedding.compute.DEVICES
 Precision = Literal["auto", "fp32", "bf16"]  # ssda_core.embedding.compute.PRECISIONS
 ScoreMode = Literal["track-mean", "detection"]  # ssda_core.pipelines.track.SCORE_MODES
 ScoreFilter = Literal["box", "track-mean"]  # ssda_core.evaluation.postprocess.SCORE_FILTERS
+WorldSetting = Literal["10hz", "2hz"]  # ssda_core.pipelines.paper.SETTINGS
 ResultsFormat = Literal["kitti", "nuscenes"]  # ssda_core.pipelines.track.RESULTS_FORMATS
 
 DEVICE_HELP = ("Where the embedding runs: auto (a CUDA GPU if torch sees one, else the CPU), cpu or cuda "

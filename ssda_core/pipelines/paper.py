@@ -86,6 +86,33 @@ PROFILES = {
 
 TRAIN = TrainConfig()  # what the profiles leave at the library's defaults
 
+
+@dataclass(frozen=True)
+class Setting:
+    """The world's time base: ``key_every`` simulated 10 Hz frames per written frame, the
+    written frame's points ``sweeps`` sweeps aggregated, and ``frames_factor`` times the
+    profile's frames simulated (so that a 2 Hz scene keeps nuScenes' 20 s, 40 key frames)."""
+
+    key_every: int
+    sweeps: int
+    frames_factor: int
+
+    @property
+    def frame_rate_hz(self) -> float:
+        return 10.0 / self.key_every
+
+
+SETTINGS = {
+    # KITTI's: every 10 Hz sweep a frame.
+    "10hz": Setting(key_every=1, sweeps=1, frames_factor=1),
+    # The paper's tracking setting (nuScenes key frames): 2 Hz frames, each aggregating the 0.5 s
+    # of sweeps since the last (nuScenes detectors see 10 sweeps of its 20 Hz LiDAR; the
+    # simulator's LiDAR is 10 Hz, so 5 sweeps span the same time). Motion alone makes ID switches
+    # here: 27 per 100 Car truth tracks on 12 sequences, against 6 at 10 Hz and 2 on KITTI val
+    # (docs/embedding.md).
+    "2hz": Setting(key_every=5, sweeps=5, frames_factor=2),
+}
+
 # The paper's numbers (Tables 1-3; Table 3 is nuScenes Car AMOTA with PanoNet3D detections).
 PAPER_TABLE1 = {"oracle": (42.9, 39.4), "weakly": (42.7, 38.9), "self": (42.4, 39.5), "random-init": (38.8, 38.4), "random-choice": (25.3, 25.3)}
 PAPER_TABLE2 = {"weakly": (40.3, 41.9, 41.4, 42.7), "self": (39.7, 41.4, 41.3, 42.4)}
@@ -94,7 +121,7 @@ PAPER_TABLE3_CAR = {"motion": 74.5, "motion + score": 74.3, "motion + score + ap
 
 def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int | None = None, classes=("Car",),
                          log: Callable[[str], None] = print, compute=None, overwrite: bool = False,
-                         engine: Engine = LOCAL) -> dict:
+                         engine: Engine = LOCAL, setting: str = "10hz") -> dict:
     """``ssda-viz experiment paper``: the paper's experiment on a simulated world (the three
     regimes' pseudo-labels, training with and without uncertainty and hard negatives, over
     seeds; single-object association accuracy and tracking on the test split; every claim with
@@ -116,12 +143,15 @@ def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int
         engine: Ray runs the per-sequence stages one task per sequence, with the same files and so
             the same numbers; training and the SOT choices (one random stream across the test
             sequences) run in this process.
+        setting: the world's time base, a key of :data:`SETTINGS`: "10hz" (KITTI's) or "2hz" (the
+            paper's nuScenes key frames, sweeps aggregated; the tracker scales its process noise
+            to the period).
 
     Returns:
         What results.json holds.
 
     Raises:
-        ConfigError: an unknown profile or fewer than one seed.
+        ConfigError: an unknown profile or setting, or fewer than one seed.
 
     Example:
         >>> sorted(PROFILES)
@@ -134,19 +164,26 @@ def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int
     """
     if profile not in PROFILES:
         raise ConfigError(f"profile must be one of {', '.join(PROFILES)}, got {profile!r}", field="profile")
+    if setting not in SETTINGS:
+        raise ConfigError(f"setting must be one of {', '.join(SETTINGS)}, got {setting!r}", field="setting")
     p = PROFILES[profile]
     n_seeds = seeds if seeds is not None else p.seeds
     if n_seeds < 1:
         raise ConfigError(f"seeds must be at least 1, got {n_seeds}", field="seeds")
     compute = compute or plan()  # a ComputePlan; default what this machine does natively
     with output_folder(out_dir, overwrite, "experiment paper") as out:
-        return _run(out, p, profile, n_seeds, classes, log, compute, engine)
+        return _run(out, p, profile, n_seeds, classes, log, compute, engine, setting)
 
 
-def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, compute, engine: Engine = LOCAL) -> dict:
+def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, compute, engine: Engine = LOCAL,
+         setting: str = "10hz") -> dict:
     start = time.perf_counter()
-    log(f"simulating {p.sequences} sequences x {p.frames} frames; the embedding runs on {compute.describe()}")
-    data = write_dataset(out / "data", p.sequences, SimConfig(frames=p.frames), seed=0, overwrite=True)
+    st = SETTINGS[setting]
+    frames = p.frames * st.frames_factor
+    log(f"simulating {p.sequences} sequences x {frames} frames at 10 Hz ({setting}: every {st.key_every} a frame, "
+        f"{st.sweeps} sweeps each); the embedding runs on {compute.describe()}")
+    data = write_dataset(out / "data", p.sequences, SimConfig(frames=frames), seed=0, overwrite=True,
+                         key_every=st.key_every, sweeps=st.sweeps)
     ds = open_dataset(data)
     shards = {}
     for regime, (source, assoc) in REGIMES.items():
@@ -228,7 +265,10 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
                             "dropped_crops": shards[regime][0]["dropped"]}
     results = {"table1": table1, "table2": table2, "table3": table3, "claims": {k: c.to_json() for k, c in claims.items()},
                "seeds": n_seeds, "profile": profile, "compute": compute.describe(),
-               "world": {"format": "kitti", "frame_rate_hz": 10, "sequences": p.sequences, "frames": p.frames},
+               "setting": setting,
+               "world": {"format": "kitti", "frame_rate_hz": st.frame_rate_hz, "sequences": p.sequences,
+                         "frames": frames // st.key_every + (frames % st.key_every > 0), "sweeps": st.sweeps,
+                         "id_switches_per_100_truth_tracks": None if table3 is None else table3.get("motion_ids_per_100_tracks")},
                "test_choices": len(tests[False]), "test_tracks": int(len(np.unique(tracks["clean"]))),
                "mean_candidates": float(np.mean([len(t.candidates) for t in tests[False]])),
                "pseudo_labels": analysis, "seconds": round(time.perf_counter() - start, 1)}
@@ -327,8 +367,13 @@ class TrackingArms:
                        for m in self.METRICS} for row, runs in arms.items()}
         table["pooled"] = {row: {m: float(np.mean([run["pooled"][m] for run in runs])) for m in self.METRICS}
                            for row, runs in arms.items()}
+        # How much motion alone leaves to fix: its CLEAR MOT ID switches over the split per 100
+        # truth tracks of the class (KITTI val with PointRCNN: 2.1 for Car, measured the same way).
+        truth_tracks = sum(len(np.unique(s.gt.track_ids[s.gt.class_names == self.cls])) for s in self.ds.sequences(
+            ",".join(self.test)) if s.gt is not None)
         table.update({"paper_car_amota": PAPER_TABLE3_CAR, "test_sequences": len(self.test),
-                      "sequences_averaged": {m: int(k.sum()) for m, k in kept.items()}})
+                      "sequences_averaged": {m: int(k.sum()) for m, k in kept.items()}, "truth_tracks": truth_tracks,
+                      "motion_ids_per_100_tracks": 100.0 * self.motion["pooled"]["IDS"] / truth_tracks if truth_tracks else None})
         claims = {}
         paper_app = PAPER_TABLE3_CAR["motion + score + appearance"]
         for base, base_name in ((self.score, "motion + score"), (self.motion, "motion")):
@@ -377,7 +422,8 @@ def results_markdown(r: dict) -> str:
 def results_sections(r: dict) -> dict[str, str]:
     """The markdown of each part of a results file (the blocks the README and docs generate
     from ``docs/results/``: :mod:`ssda_core.pipelines.published`), each ending in a newline."""
-    sec = {"heading": f"# SOT association accuracy on the simulator ({r['profile']} profile, {r['seeds']} seeds, "
+    where = "" if r.get("setting", "10hz") == "10hz" else f", {r['setting']} key frames"
+    sec = {"heading": f"# SOT association accuracy on the simulator ({r['profile']} profile{where}, {r['seeds']} seeds, "
            f"{r['test_choices']} test choices of {r['test_tracks']} tracks, {r['mean_candidates']:.2f} candidates each; "
            "mean ± standard deviation over seeds)\n"}
     lines = ["## Table 1", "", "| row | accuracy | with noise | paper | paper with noise |", "|---|---|---|---|---|"]
@@ -396,8 +442,11 @@ def results_sections(r: dict) -> dict[str, str]:
     lines = []
     if r.get("table3"):
         t3 = r["table3"]
+        ids = t3.get("motion_ids_per_100_tracks")
         lines += [f"## Table 3 (tracking the test split's {t3['test_sequences']} sequences, Car, KITTI 3D MOT; each metric the "
                   "mean over the sequences with Car tracks in every arm, the claims' definition; pooled over the split beside it)", "",
+                  *([] if ids is None else [f"Motion alone: {ids:.1f} ID switches per 100 truth tracks over the split "
+                                            f"({t3['truth_tracks']} tracks; KITTI val with PointRCNN: 2.1).", ""]),
                   "| association | AMOTA | sAMOTA | IDS (CLEAR MOT) | pooled AMOTA | paper AMOTA (nuScenes Car) |", "|---|---|---|---|---|---|"]
         for row in ("motion", "motion + score", "motion + score + appearance"):
             v, pooled = t3[row], t3.get("pooled", {}).get(row, {})
@@ -437,7 +486,8 @@ def results_sections(r: dict) -> dict[str, str]:
     pv = r.get("provenance")
     if pv:
         commit = (pv["commit"] or "unknown")[:12] + (" with uncommitted changes" if pv.get("uncommitted_changes") else "")
-        sec["provenance"] = (f"Made by `ssda-viz experiment paper --profile {r['profile']} --seeds {r['seeds']} --precision "
+        where = "" if r.get("setting", "10hz") == "10hz" else f" --setting {r['setting']}"
+        sec["provenance"] = (f"Made by `ssda-viz experiment paper --profile {r['profile']}{where} --seeds {r['seeds']} --precision "
                              f"{pv['precision']} --out DIR` at commit {commit}, on {pv['cpu']} ({pv['cpu_capability']}, "
                              f"{pv['cores']} threads), torch {pv['torch']}, embedding on {pv['compute']}; "
                              f"{pv['wall_seconds'] / 60:.1f} minutes.\n")

@@ -521,6 +521,9 @@ def test_the_cli_choices_are_the_librarys():
     from ssda_core.evaluation.postprocess import SCORE_FILTERS
 
     assert get_args(options.ScoreFilter) == SCORE_FILTERS
+    from ssda_core.pipelines.paper import SETTINGS
+
+    assert get_args(options.WorldSetting) == tuple(SETTINGS)
 
 
 def test_the_cli_is_thin():

@@ -184,16 +184,21 @@ def test_bad_engine_options_are_one_line(kitti_root, tmp_path):
 
 def test_the_experiment_on_ray_writes_what_its_stages_write_locally(ray_local, tmp_path):
     """experiment paper --engine ray: its pseudo-labels and tracking results are the files the
-    local stages write from the same world (and so its numbers are the local engine's)."""
+    local stages write from the same world (and so its numbers are the local engine's). On the
+    paper's 2 Hz key-frame setting (issue 31): frames 0.5 s apart, the period in the results,
+    motion's ID switches per 100 truth tracks counted."""
     from ssda_core.data.datasets import open_dataset
     from ssda_core.embedding.pseudo_labels import write_pseudo_labels
     from ssda_core.pipelines.paper import REGIMES, run_paper_experiment
     from ssda_core.pipelines.track import track_dataset
 
     out = tmp_path / "exp"
-    results = run_paper_experiment(out, "smoke", log=lambda m: None, engine=Engine("ray", workers=2))
-    assert results["table3"] is not None
+    results = run_paper_experiment(out, "smoke", log=lambda m: None, engine=Engine("ray", workers=2), setting="2hz")
+    assert results["table3"] is not None and results["setting"] == "2hz"
+    assert results["world"]["frame_rate_hz"] == 2.0 and results["world"]["frames"] == 4  # 20 sweeps, every 5th a frame
+    assert results["world"]["id_switches_per_100_truth_tracks"] == results["table3"]["motion_ids_per_100_tracks"] >= 0
     ds = open_dataset(out / "data")
+    assert ds.frame_period == 0.5 and list(ds.sequences()[0].timestamps) == [0.0, 0.5, 1.0, 1.5]
     for regime, (source, assoc) in REGIMES.items():
         write_pseudo_labels(ds, source, assoc, tmp_path / regime, "train", ("Car",))
         assert _files(tmp_path / regime) == _files(out / "pseudo" / regime), regime
