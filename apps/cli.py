@@ -29,10 +29,12 @@ def info(
     split: str | None = SplitOpt(None),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of a table."),
 ) -> None:
-    """Show what a dataset holds: sequences, frames, classes, track ids, detection sources."""
+    """Show what a dataset holds: sequences, frames, classes (and the tracker settings each gets), track ids, detection sources."""
     from ssda_core.data import dataset_summary, open_dataset
+    from ssda_core.tracking import TrackerConfig
 
-    summary = dataset_summary(open_dataset(dataset), split)
+    ds = open_dataset(dataset)
+    summary = {**dataset_summary(ds, split), "tracker_settings": TrackerConfig.default().describe(ds.classes)}
     emit(as_json, summary, format_summary(summary))
 
 
@@ -160,10 +162,10 @@ def view(
 def track(
     dataset: Path = DatasetArg,
     detections: str = typer.Option(..., help="Detection source under DATASET/detections/, or 'gt' for ground-truth boxes."),
-    out: Path = typer.Option(..., help="Output folder: <Class>/SSSS.txt results (nuScenes: tracking_results.json) and records/SSSS.npz."),
+    out: Path = typer.Option(..., help="Output folder: <Class>/SSSS.txt results (nuScenes: tracking_results.json)."),
     split: str | None = SplitOpt(None),
-    fmt: ResultsFormat | None = typer.Option(None, "--format", help="Results format: kitti (18-column files per class and sequence) or nuscenes (one tracking results JSON, as the devkit's evaluation reads). Default: the dataset's.",
-                                   show_default=False),
+    fmt: ResultsFormat | None = typer.Option(None, "--format", help="Results format: kitti (18-column files per class and sequence) or nuscenes (one tracking results JSON, as the devkit's evaluation reads). Default: the dataset's.", show_default=False),
+    records: bool = typer.Option(False, "--records", help="Also write records/SSSS.npz: every frame's Mahalanobis and association matrices, matches and confidences (on dense data larger and slower to write than the results; sequence and report compute their own)."),
     classes: str | None = ClassesOpt(),
     covariance: Path | None = typer.Option(None, help="Tracker config JSON from fit-covariance; the shipped KITTI/PointRCNN fit by default."),
     matching: Matching | None = typer.Option(None, help="Override the matching of every class."),
@@ -180,7 +182,7 @@ def track(
     as_json: bool = JsonOpt(),
     sweeps: int = SweepsOpt(),
 ) -> None:
-    """Track detections with the probabilistic Kalman tracker; write KITTI (or nuScenes) results and association records."""
+    """Track detections with the probabilistic Kalman tracker; write KITTI (or nuScenes) results (and, with --records, the association records)."""
     from ssda_core.data import open_dataset
     from ssda_core.pipelines import track_dataset
 
@@ -196,10 +198,12 @@ def track(
     with progress_bar(total, "tracking") as advance:
         counts = track_dataset(ds, detections, out, split, class_names, config, on_frame=advance,
                                association_model=model, embedder=embedder, scores=scores, overwrite=overwrite,
-                               min_score=thresholds, engine=where, fmt=fmt, inputs=(covariance, association, checkpoint))
-    emit(as_json, {"out": str(out), "sequences": len(sequences), "track_boxes": counts},
+                               min_score=thresholds, engine=where, fmt=fmt, inputs=(covariance, association, checkpoint), records=records)
+    settings = config.describe(class_names)
+    borrowed = "; ".join(f"{c} takes {how}" for c, how in settings.items() if how != "its own")
+    emit(as_json, {"out": str(out), "sequences": len(sequences), "track_boxes": counts, "tracker_settings": settings},
          f"wrote {sum(counts.values())} track boxes ({', '.join(f'{k} {v}' for k, v in counts.items())}) "
-         f"for {len(sequences)} sequences to {out}")
+         f"for {len(sequences)} sequences to {out}" + (f" (tracker settings: {borrowed})" if borrowed else ""))
 
 
 @app.command("fit-covariance")

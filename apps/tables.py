@@ -42,12 +42,15 @@ def format_summary(summary: dict) -> str:
              f"points      {'yes' if summary['has_points'] else 'no'}",
              "classes     " + ("none" if not summary["classes"] else "")]
     lines += [f"  {name:<16} {c['boxes']:>8} boxes {c['track_ids']:>6} tracks" for name, c in summary["classes"].items()]
+    if summary.get("tracker_settings"):
+        lines.append("tracker     the shipped settings each class gets (fit-covariance fits its own)")
+        lines += [f"  {name:<16} {how}" for name, how in summary["tracker_settings"].items()]
     if summary["other_categories"]:
         lines.append("other       labelled, outside the class set (counted here; not tracked or scored)")
         lines += [f"  {name:<16} {c['boxes']:>8} boxes {c['track_ids']:>6} tracks" for name, c in summary["other_categories"].items()]
     lines.append("detections  " + ("none" if not summary["detections"] else ""))
     lines += [f"  {source}: " + ", ".join(f"{k} {v}" for k, v in counts.items()) for source, counts in summary["detections"].items()]
-    lines += [f"  {source}: also folders of classes ssda does not know (not read): {', '.join(folders)}"
+    lines += [f"  {source}: also folders outside the dataset's classes (not read): {', '.join(folders)}"
               for source, folders in summary.get("other_class_folders", {}).items()]
     lines.append("splits      " + "; ".join(f"{k}: {len(v)}" for k, v in summary["splits"].items()))
     return "\n".join(lines)

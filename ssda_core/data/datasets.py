@@ -44,9 +44,11 @@ def _no_points() -> None:
 class KittiSequence:
     """One sequence of a KITTI tracking layout (see :class:`KittiTrackingDataset`)."""
 
-    def __init__(self, root: Path, sequence_id: int, detection_sources: tuple[str, ...], frame_period: float = FRAME_PERIOD_S):
+    def __init__(self, root: Path, sequence_id: int, detection_sources: tuple[str, ...], frame_period: float = FRAME_PERIOD_S,
+                 classes: tuple[str, ...] = CLASSES):
         self.root = root
         self.frame_period = frame_period
+        self.classes = classes
         self.sequence_id = sequence_id
         self.name = f"{sequence_id:04d}"
         self._sources = detection_sources
@@ -152,10 +154,10 @@ class KittiSequence:
         return np.arange(self.num_frames) * self.frame_period
 
     def detections(self, source: str) -> Boxes:
-        """All detections of ``source`` in this sequence, LiDAR frame: the folders of the classes
-        the library knows (:data:`ssda_core.data.boxes.CLASSES`); a folder of another class (a
-        nuScenes detector's Bus, Truck...) is not read (:meth:`KittiDataset.other_class_folders`
-        lists them)."""
+        """All detections of ``source`` in this sequence, LiDAR frame: the folders of the
+        dataset's classes (:attr:`KittiTrackingDataset.classes`); another folder (in KITTI
+        tracking itself, a class outside its three) is not read
+        (:meth:`KittiTrackingDataset.other_class_folders` lists them)."""
         if source not in self._det_cache:
             if source not in self._sources:
                 raise ConfigError(
@@ -163,7 +165,7 @@ class KittiSequence:
                 )
             parts = []
             folder = self.root / "detections" / source
-            for class_dir in sorted(p for p in folder.iterdir() if p.is_dir() and p.name in CLASSES):
+            for class_dir in sorted(p for p in folder.iterdir() if p.is_dir() and p.name in self.classes):
                 path = class_dir / f"{self.name}.txt"
                 if not path.is_file():
                     continue
@@ -252,13 +254,16 @@ class KittiTrackingDataset:
     Splits: ``all``; those of ``splits.json`` and ``seqmap.val`` (val, and train the rest); and
     for KITTI tracking itself (sequences 0000-0020 exactly) its own val / train (AB3DMOT's) and
     sot-test, which no other folder in the layout gets.
+
+    Classes (``classes``: what is tracked, trained on and scored): KITTI tracking itself has
+    its three (Car, Pedestrian, Cyclist); any other folder the class folders its detection
+    sources have (a nuScenes detector's output: Car, Truck, Bus, ...; KITTI's three first, the
+    rest by name), or KITTI's three where it has none. Other label types (KITTI's Van, Truck,
+    Tram, Misc, Person_sitting) stay in the labels as the evaluation's ignored or neighbouring
+    classes and are counted apart by ``info``.
     """
 
     kind = "kitti"
-    # The dataset's class set: what is tracked, trained on and scored. Other label types (Van,
-    # Truck, Tram, Misc, Person_sitting) stay in the labels as the evaluation's ignored or
-    # neighbouring classes and are counted apart by ``info``.
-    classes: tuple[str, ...] = CLASSES
 
     def __init__(self, root: str | Path):
         self.root = Path(root)
@@ -282,12 +287,21 @@ class KittiTrackingDataset:
         )
         self._sequences: dict[int, KittiSequence] = {}
         self.frame_period = _declared_frame_period(self.root)
+        self.classes: tuple[str, ...] = self._classes_from_data()
+
+    def _classes_from_data(self) -> tuple[str, ...]:
+        if self.sequence_ids == tuple(range(KITTI_TRACKING_SEQUENCES)) or not self.detection_sources:
+            return CLASSES
+        folders = {p.name for source in self.detection_sources for p in (self.root / "detections" / source).iterdir()
+                   if p.is_dir() and not p.name.startswith(".")}
+        return tuple(c for c in CLASSES if c in folders) + tuple(sorted(folders - set(CLASSES))) or CLASSES
 
     def other_class_folders(self) -> dict[str, list[str]]:
-        """Per detection source, its class folders of classes the library does not know (not read)."""
+        """Per detection source, its class folders outside the dataset's classes (not read)."""
         out = {}
         for source in self.detection_sources:
-            others = sorted(p.name for p in (self.root / "detections" / source).iterdir() if p.is_dir() and p.name not in CLASSES)
+            others = sorted(p.name for p in (self.root / "detections" / source).iterdir()
+                            if p.is_dir() and p.name not in self.classes and not p.name.startswith("."))
             if others:
                 out[source] = others
         return out
@@ -305,7 +319,7 @@ class KittiTrackingDataset:
         if sid not in self.sequence_ids:
             raise ConfigError(f"{self.root}: no sequence {sequence_id!r}; it has {_format_ids(self.sequence_ids)}")
         if sid not in self._sequences:
-            self._sequences[sid] = KittiSequence(self.root, sid, self.detection_sources, self.frame_period)
+            self._sequences[sid] = KittiSequence(self.root, sid, self.detection_sources, self.frame_period, self.classes)
         return self._sequences[sid]
 
     def sequences(self, split: str | None = None) -> list[KittiSequence]:

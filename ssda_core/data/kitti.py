@@ -363,10 +363,16 @@ class KittiDetections:
 
 
 def read_detections(path: str | Path, expected_class: str | None = None) -> KittiDetections:
-    """Read a detection file. ``expected_class`` (the folder name) must match every row's type code."""
+    """Read a detection file. ``expected_class`` (the folder name) must match every row's type
+    code (1 Pedestrian, 2 Car, 3 Cyclist, AB3DMOT's); a folder of another class (a nuScenes
+    detector's Truck) has no code of its own, so its rows take the folder's class whatever
+    integer they carry."""
     path = check_input_file(path, "detection file", MAX_TEXT_BYTES)
+    other = expected_class is not None and expected_class not in DETECTION_CODE_OF
     arr = _fast_table(path, ",", 15)
-    if arr is not None and _detections_valid(arr, expected_class):
+    if other and arr is not None and _detections_valid(arr, None, any_code=True):
+        return _detections_from_array(arr, expected_class)
+    if arr is not None and not other and _detections_valid(arr, expected_class):
         return _detections_from_array(arr)
     # Slow path: find and name the first bad line.
     rows = []
@@ -378,9 +384,9 @@ def read_detections(path: str | Path, expected_class: str | None = None) -> Kitt
             raise DataFormatError(path, f"{len(fields)} columns, expected 15", lineno)
         values = _parse_floats(path, lineno, fields)
         code = int(values[1])
-        if code not in DETECTION_TYPE_CODES or values[1] != code:
+        if values[1] != code or (code not in DETECTION_TYPE_CODES and not other):
             raise DataFormatError(path, f"unknown class code {fields[1]!r} (1=Pedestrian, 2=Car, 3=Cyclist)", lineno)
-        if expected_class is not None and DETECTION_TYPE_CODES[code] != expected_class:
+        if expected_class is not None and not other and DETECTION_TYPE_CODES[code] != expected_class:
             raise DataFormatError(
                 path, f"class code {code} ({DETECTION_TYPE_CODES[code]}) in the {expected_class} folder", lineno
             )
@@ -391,7 +397,7 @@ def read_detections(path: str | Path, expected_class: str | None = None) -> Kitt
         if np.any(values[7:10] <= 0):
             raise DataFormatError(path, f"non-positive box size h, w, l = {values[7]:g}, {values[8]:g}, {values[9]:g}", lineno)
         rows.append(values)
-    return _detections_from_array(np.array(rows).reshape(-1, 15))
+    return _detections_from_array(np.array(rows).reshape(-1, 15), expected_class if other else None)
 
 
 def _fast_table(path: Path, delimiter: str | None, columns: int) -> np.ndarray | None:
@@ -411,22 +417,23 @@ def _fast_table(path: Path, delimiter: str | None, columns: int) -> np.ndarray |
     return arr
 
 
-def _detections_valid(arr: np.ndarray, expected_class: str | None) -> bool:
+def _detections_valid(arr: np.ndarray, expected_class: str | None, any_code: bool = False) -> bool:
     if len(arr) == 0:
         return True
     codes = arr[:, 1]
-    if not np.all(np.isin(codes, list(DETECTION_TYPE_CODES))):
+    if not (np.all(codes == np.round(codes)) if any_code else np.all(np.isin(codes, list(DETECTION_TYPE_CODES)))):
         return False
     if expected_class is not None and not np.all(codes == DETECTION_CODE_OF[expected_class]):
         return False
     return bool(np.all(arr[:, 0] >= 0) and np.all(arr[:, 0] < MAX_FRAMES) and np.all(arr[:, 0] == np.round(arr[:, 0])) and np.all(arr[:, 7:10] > 0))
 
 
-def _detections_from_array(arr: np.ndarray) -> KittiDetections:
+def _detections_from_array(arr: np.ndarray, class_name: str | None = None) -> KittiDetections:
     codes = arr[:, 1].astype(int)
+    names = np.full(len(arr), class_name) if class_name is not None else [DETECTION_TYPE_CODES[c] for c in codes]
     return KittiDetections(
         frames=arr[:, 0].astype(np.int64),
-        class_names=np.array([DETECTION_TYPE_CODES[c] for c in codes], dtype=str).reshape(-1),
+        class_names=np.array(names, dtype=str).reshape(-1),
         bbox2d=arr[:, 2:6],
         scores=arr[:, 6],
         cam_boxes=np.c_[arr[:, 10:13], arr[:, 13], arr[:, 7:10]],
@@ -442,7 +449,7 @@ def format_detection_rows(frames, class_names, bbox2d, scores, cam_boxes) -> str
         x1, y1, x2, y2 = bbox2d[i]
         x, y, z, ry, h, w, l = cam[i]
         lines.append(
-            f"{int(frames[i])},{DETECTION_CODE_OF[str(class_names[i])]},{x1:.4f},{y1:.4f},{x2:.4f},{y2:.4f},"
+            f"{int(frames[i])},{DETECTION_CODE_OF.get(str(class_names[i]), 0)},{x1:.4f},{y1:.4f},{x2:.4f},{y2:.4f},"
             f"{scores[i]:.4f},{h:.4f},{w:.4f},{l:.4f},{x:.4f},{y:.4f},{z:.4f},{ry:.4f},{alpha[i]:.4f}\n"
         )
     return "".join(lines)

@@ -150,7 +150,7 @@ def run_demo_pipeline(out: str | Path, config: DemoConfig = DemoConfig(), comput
     correct = {k: trial_choices(trials, v, seed=config.seed, compute=compute) for k, v in arms.items()}
     groups = np.array([t.track for t in trials])
     sot_effect = claim(correct["trained"][None], correct["random-init"][None], groups, paper_effect=42.4 - 38.8)
-    tracking = TrackingArms(ds, out, ("Car",), stage, prefix="tracks_")
+    tracking = TrackingArms(ds, out, ("Car",), stage, prefix="tracks_", records=True)  # the recording is checked against them
     tracking.add_seed(model, config.seed, compute, name="appearance")
     save_model(out / "association_score.json", tracking.score_model, {})
     save_model(out / "association_appearance.json", tracking.appearance_models[0], {})

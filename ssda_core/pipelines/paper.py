@@ -324,8 +324,9 @@ class TrackingArms:
 
     METRICS = ("AMOTA", "sAMOTA", "IDS")
 
-    def __init__(self, ds, out: Path, classes, log, prefix: str = "", engine: Engine = LOCAL):
+    def __init__(self, ds, out: Path, classes, log, prefix: str = "", engine: Engine = LOCAL, records: bool = False):
         self.ds, self.out, self.classes, self.log, self.prefix = ds, Path(out), tuple(classes), log, prefix
+        self.records = records
         self.engine = engine
         self.test = [str(i) for i in ds.split_ids("test")]
         self.cls = self.classes[0]
@@ -340,7 +341,7 @@ class TrackingArms:
         """metric -> (test sequences,) values, and "pooled" -> the split's metrics."""
         folder = self.out / (self.prefix + name)
         track_dataset(self.ds, "simulated", folder, ",".join(self.test), self.classes, association_model=model, embedder=embedder,
-                      overwrite=True, engine=self.engine)
+                      overwrite=True, engine=self.engine, records=self.records)
         per = {m: [] for m in self.METRICS}
         for sid in self.test:
             metrics = evaluate_results(self.ds, folder, sid, self.classes).get(self.cls, {})

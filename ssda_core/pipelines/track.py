@@ -61,9 +61,10 @@ def tracks_to_kitti(tracks: Boxes, sequence) -> KittiObjects:
 
 
 def _track_one(item, source, config, classes, association_model, embedder, scores, min_score, on_frame,
-               fmt="kitti") -> tuple[str, dict[str, str] | Boxes, list]:
+               fmt="kitti", keep_records: bool = True) -> tuple[str, dict[str, str] | Boxes, list]:
     """One sequence's work (in this process or a Ray task): its results text per class (KITTI)
-    or its reported boxes with their written scores (nuScenes), and its association records."""
+    or its reported boxes with their written scores (nuScenes), and its association records
+    (none unless ``keep_records``: on dense data they outweigh the results)."""
     from ssda_core.tracking.costs import LearnedAssociation
 
     seq = resolve_sequence(item)
@@ -74,7 +75,7 @@ def _track_one(item, source, config, classes, association_model, embedder, score
         if on_frame is not None:
             on_frame()
     tracks = Boxes.concatenate([o.tracks for o in outputs])
-    records = [r for o in outputs for r in o.records]
+    records = [r for o in outputs for r in o.records] if keep_records else []
     if fmt == "nuscenes":
         return seq.name, _scored_tracks(tracks, classes, scores, min_score), records
     rows = tracks_to_kitti(tracks, seq) if len(tracks) else None
@@ -123,10 +124,12 @@ def track_dataset(
     engine: Engine = LOCAL,
     fmt: ResultsFormat | None = None,
     inputs=(),
+    records: bool = False,
 ) -> dict[str, int]:
     """``ssda-viz track``: track every sequence of a split and write the results, each file
-    atomically: ``OUT/<Class>/SSSS.txt`` (18-column KITTI results) and ``OUT/records/SSSS.npz``
-    (association records), or for a nuScenes dataset ``OUT/tracking_results.json``.
+    atomically: ``OUT/<Class>/SSSS.txt`` (18-column KITTI results), or for a nuScenes dataset
+    ``OUT/tracking_results.json``; with ``records`` also ``OUT/records/SSSS.npz`` (association
+    records).
 
     The folder is built under ``OUT.partial-*`` and renamed at the end
     (:func:`ssda_core.io.output_folder`): a non-empty ``OUT`` is refused unless ``overwrite``
@@ -154,6 +157,8 @@ def track_dataset(
         engine: where the sequences are tracked (:mod:`ssda_core.engine`); the files are the same.
         fmt: "kitti" or "nuscenes" (every key frame of the split in one JSON); the dataset's by default.
         inputs: other folders ``out_dir`` must not be at, inside or above.
+        records: also write every frame's association records (its matrices, matches and
+            confidences: on dense data larger and slower to write than the results, issue 32).
 
     Returns:
         The number of reported boxes per class.
@@ -164,7 +169,7 @@ def track_dataset(
         >>> from ssda_core.sim import SimConfig, write_dataset
         >>> folder = tempfile.mkdtemp()
         >>> dataset = open_dataset(write_dataset(folder + "/world", 1, SimConfig(frames=6, actors=6)))
-        >>> counts = track_dataset(dataset, "simulated", folder + "/results")
+        >>> counts = track_dataset(dataset, "simulated", folder + "/results", records=True)
         >>> sorted(counts), sorted(p.name for p in Path(folder, "results").iterdir())
         (['Car', 'Cyclist', 'Pedestrian'], ['.ssda-output.json', 'Car', 'Cyclist', 'Pedestrian', 'records'])
     """
@@ -178,7 +183,7 @@ def track_dataset(
         raise ConfigError(f"format {fmt}: a {dataset.kind} dataset's results are written as {native} (the format needs "
                           "the dataset's " + ("calibration" if fmt == "kitti" else "sample tokens and ego poses") + ")", field="format")
     jobs = [(item, source, config, classes, association_model, embedder, scores, min_score,
-             on_frame if engine.kind == "local" else None, fmt) for item in sequence_jobs(dataset, split, engine)]
+             on_frame if engine.kind == "local" else None, fmt, records) for item in sequence_jobs(dataset, split, engine)]
     frames = [item.num_frames for item in dataset.sequences(split)] if on_frame is not None and engine.kind != "local" else None
 
     def advance(i: int) -> None:  # per frame in this process; a whole sequence's frames when a task ends
@@ -189,7 +194,7 @@ def track_dataset(
     with output_folder(out_dir, overwrite, "track", (getattr(dataset, "root", None), *inputs)) as out_dir:
         totals = dict.fromkeys(classes, 0)
         reported: dict[str, Boxes] = {}
-        for name, result, records in map_sequences(_track_one, jobs, engine, advance):
+        for name, result, recs in map_sequences(_track_one, jobs, engine, advance):
             if fmt == "nuscenes":
                 reported[name] = result
                 for c in classes:
@@ -198,7 +203,8 @@ def track_dataset(
                 for c in classes:
                     totals[c] += result[c].count("\n")
                     write_text_atomic(out_dir / c / f"{name}.txt", result[c])
-            save_records(out_dir / "records" / f"{name}.npz", records)
+            if records:
+                save_records(out_dir / "records" / f"{name}.npz", recs)
         if fmt == "nuscenes":
             import json
 

@@ -102,7 +102,7 @@ def fit_covariances(sequences, source: str, classes=CLASSES, min_iou: float = 0.
     base = base or TrackerConfig.default()
     fitted, counts = {}, {}
     for c in classes:
-        known = c in base.classes or STAND_IN.get(c) in base.classes
+        known = c in base.classes or STAND_IN.get(c.lower()) in base.classes
         if not errors[c] or not second_diffs[c]:
             if known:  # kept as the base has it (a nuScenes class: its stand-in's settings)
                 fitted[c] = base.for_class(c)

@@ -88,10 +88,15 @@ class ClassTrackerConfig:
             raise ConfigError(f"tracker config matching must be 'greedy' or 'hungarian', got {self.matching!r}")
 
 
-# The KITTI class whose settings a nuScenes class borrows when a config has none of its own
-# (the shipped default is fitted on KITTI): like size and motion. Fitted ones replace them.
-STAND_IN = {"car": "Car", "truck": "Car", "bus": "Car", "trailer": "Car", "motorcycle": "Cyclist",
-            "bicycle": "Cyclist", "pedestrian": "Pedestrian"}
+# The size group of a class by its name (any case), and the fitted class whose settings a group
+# borrows when a config has none of its own (the shipped default is fitted on KITTI's three):
+# like size and motion. There is no truck-like fit to ship, so truck-like classes take Car's
+# (stated in `info` and `track --json`); `fit-covariance` on labelled data replaces them.
+SIZE_GROUPS = {"car": "car-like", "van": "car-like", "truck": "truck-like", "bus": "truck-like", "trailer": "truck-like",
+               "construction_vehicle": "truck-like", "pedestrian": "pedestrian-like", "person_sitting": "pedestrian-like",
+               "cyclist": "two-wheeler", "bicycle": "two-wheeler", "motorcycle": "two-wheeler"}
+GROUP_DEFAULTS = {"car-like": "Car", "truck-like": "Car", "pedestrian-like": "Pedestrian", "two-wheeler": "Cyclist"}
+STAND_IN = {name: GROUP_DEFAULTS[group] for name, group in SIZE_GROUPS.items()}
 
 
 @dataclass(frozen=True)
@@ -101,13 +106,36 @@ class TrackerConfig:
     classes: dict[str, ClassTrackerConfig]
 
     def for_class(self, name: str) -> ClassTrackerConfig:
-        """The class's settings; a nuScenes class without its own takes those of its stand-in
-        (:data:`STAND_IN`) until ``fit-covariance`` fits it."""
+        """The class's settings; a class without its own (a nuScenes class, a KITTI-layout
+        folder's Truck or Bus) takes those of its size group's default (:data:`STAND_IN`) until
+        ``fit-covariance`` fits it."""
         if name in self.classes:
             return self.classes[name]
-        if STAND_IN.get(name) in self.classes:
-            return self.classes[STAND_IN[name]]
-        raise ConfigError(f"no tracker settings for class {name!r}; have {', '.join(self.classes)}")
+        if STAND_IN.get(name.lower()) in self.classes:
+            return self.classes[STAND_IN[name.lower()]]
+        groups = ", ".join(sorted(SIZE_GROUPS))
+        raise ConfigError(f"no tracker settings for class {name!r}: this config has {', '.join(self.classes)} and size-group "
+                          f"defaults for {groups}; fit its own with fit-covariance")
+
+    def describe(self, classes) -> dict[str, str]:
+        """class -> :meth:`settings_of`: what ``info`` and ``track --json`` report."""
+        return {c: self.settings_of(c) for c in classes}
+
+    def settings_of(self, name: str) -> str:
+        """Where a class's settings come from, in words: its own, or a size group's default.
+
+        Example:
+            >>> config = TrackerConfig.default()
+            >>> config.settings_of("Car"), config.settings_of("Bus"), config.settings_of("motorcycle")
+            ('its own', "Car's (truck-like: no truck-like fit shipped)", "Cyclist's (two-wheeler)")
+        """
+        if name in self.classes:
+            return "its own"
+        group = SIZE_GROUPS.get(name.lower())
+        if group is None or GROUP_DEFAULTS[group] not in self.classes:
+            return "none"
+        note = ": no truck-like fit shipped" if group == "truck-like" else ""
+        return f"{GROUP_DEFAULTS[group]}'s ({group}{note})"
 
     def with_overrides(self, **kwargs) -> TrackerConfig:
         return TrackerConfig({k: replace(v, **kwargs) for k, v in self.classes.items()})

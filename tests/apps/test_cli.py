@@ -120,7 +120,7 @@ def test_track_then_eval_on_one_sequence(kitti_root, tmp_path):
     from ssda_core.tracking.records import load_records
 
     out = tmp_path / "out"
-    r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--out", out)
+    r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--out", out, "--records")
     assert r.returncode == 0, r.stderr
     rows = read_objects(out / "Car" / "0001.txt", with_score=True)
     assert len(rows) > 100 and set(rows.types) == {"Car"}
@@ -404,7 +404,7 @@ def test_sequence_tracks_with_the_options_of_track(tmp_path):
     r = run_cli("fit-association", sim, "--detections", "simulated", "--split", "val", "--out", tmp_path / "a.json")
     assert r.returncode == 0, r.stderr
     r = run_cli("track", sim, "--detections", "simulated", "--split", "3", "--classes", "Car", "--association",
-                tmp_path / "a.json", "--matching", "hungarian", "--out", tmp_path / "trk")
+                tmp_path / "a.json", "--matching", "hungarian", "--out", tmp_path / "trk", "--records")
     assert r.returncode == 0, r.stderr
     r = run_cli("sequence", sim, "--seq", "3", "--classes", "Car", "--association", tmp_path / "a.json", "--matching",
                 "hungarian", "--point-stride", "16", "--out", tmp_path / "s.rrd", "--json")

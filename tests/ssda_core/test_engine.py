@@ -57,10 +57,16 @@ def _files(folder: Path) -> dict[str, bytes]:
 def test_track_on_ray_writes_the_same_bytes(ray_local, kitti_dataset, tmp_path):
     from ssda_core.pipelines.track import track_dataset
 
-    track_dataset(kitti_dataset, "pointrcnn", tmp_path / "local", "1,6,8")
-    track_dataset(kitti_dataset, "pointrcnn", tmp_path / "ray", "1,6,8", engine=Engine("ray", workers=2))
+    track_dataset(kitti_dataset, "pointrcnn", tmp_path / "local", "1,6,8", records=True)
+    track_dataset(kitti_dataset, "pointrcnn", tmp_path / "ray", "1,6,8", engine=Engine("ray", workers=2), records=True)
     assert _files(tmp_path / "ray") == _files(tmp_path / "local")
     assert len(_files(tmp_path / "local")) == 3 * 4 + 1  # 3 classes and the records, 3 sequences; the marker
+    # Records only when asked (issue 32): the results are the same bytes without them.
+    track_dataset(kitti_dataset, "pointrcnn", tmp_path / "plain", "1,6,8", engine=Engine("ray", workers=2))
+    plain = _files(tmp_path / "plain")
+    assert not (tmp_path / "plain" / "records").exists()
+    assert {k: v for k, v in plain.items() if k != ".ssda-output.json"} == {
+        k: v for k, v in _files(tmp_path / "local").items() if not k.startswith("records") and k != ".ssda-output.json"}
 
 
 def test_fit_covariance_on_ray_fits_the_same_numbers(ray_local, kitti_dataset):

@@ -141,22 +141,48 @@ def test_oxts_poses_round_trip(tmp_path):
     assert np.allclose(back, np.array(poses), atol=1e-3)
 
 
-def test_detection_folders_of_other_classes_are_listed_not_read(tmp_path):
-    """A detector's output with more classes than KITTI's (a nuScenes detector's Bus, Truck)
-    written in the KITTI layout: `info` and `track` read the known classes' folders and list the
-    others, instead of stopping at the first unknown class code."""
+def test_a_kitti_layout_folder_tracks_every_class_it_has_over_split_all(tmp_path):
+    """Issue 32: a detector's output with 7 classes (a nuScenes detector's, in the KITTI layout,
+    no seqmap or splits.json): every class folder is a class, all 7 are tracked over split
+    `all` (the only split: another is refused in one line), a class outside KITTI's three takes
+    its size group's settings, and `info` and `track` say which each got. KITTI tracking itself
+    keeps its three and lists the other folders."""
     from conftest import run_cli
 
+    from ssda_core.data import open_dataset
     from ssda_core.sim.world import SimConfig, write_dataset
 
-    data = write_dataset(tmp_path / "sim", 1, SimConfig(frames=3, actors=6))
-    for other in ("Bus", "Truck"):
-        (data / "detections" / "simulated" / other).mkdir()
-        (data / "detections" / "simulated" / other / "0000.txt").write_text("0,5,0,0,10,10,0.9,3,2.5,10,5,1,20,0,0\n")
+    data = write_dataset(tmp_path / "sim", 1, SimConfig(frames=8, actors=12))
+    (data / "splits.json").unlink()
+    det = data / "detections" / "simulated"
+    for other, like in (("Bus", "Car"), ("Truck", "Car"), ("Trailer", "Car"), ("Motorcycle", "Cyclist")):
+        (det / other).mkdir()
+        rows = (det / like / "0000.txt").read_text().splitlines() or ["0,2,0,0,10,10,0.9,1.5,1.6,3.9,5,1,20,0,0"]
+        # No class code of their own in the 15-column format: the folder names the class.
+        (det / other / "0000.txt").write_text("".join(r.split(",", 2)[0] + ",0," + r.split(",", 2)[2] + "\n" for r in rows))
+    ds = open_dataset(data)
+    assert ds.classes == ("Car", "Pedestrian", "Cyclist", "Bus", "Motorcycle", "Trailer", "Truck")
+    assert list(ds.splits) == ["all"] and ds.other_class_folders() == {}
     r = run_cli("info", data, "--json")
     assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout)["other_class_folders"] == {"simulated": ["Bus", "Truck"]}
-    r = run_cli("info", data)
-    assert "also folders of classes ssda does not know (not read): Bus, Truck" in r.stdout
-    r = run_cli("track", data, "--detections", "simulated", "--classes", "Car", "--out", tmp_path / "trk")
+    info = json.loads(r.stdout)
+    assert set(info["detections"]["simulated"]) == set(ds.classes)
+    assert info["tracker_settings"] == {"Car": "its own", "Pedestrian": "its own", "Cyclist": "its own",
+                                        "Bus": "Car's (truck-like: no truck-like fit shipped)", "Motorcycle": "Cyclist's (two-wheeler)",
+                                        "Trailer": "Car's (truck-like: no truck-like fit shipped)",
+                                        "Truck": "Car's (truck-like: no truck-like fit shipped)"}
+    r = run_cli("track", data, "--detections", "simulated", "--out", tmp_path / "trk", "--json")
     assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert set(out["track_boxes"]) == set(ds.classes) and out["tracker_settings"] == info["tracker_settings"]
+    assert out["track_boxes"]["Truck"] == out["track_boxes"]["Car"] > 0  # the same boxes, the same settings
+    assert all((tmp_path / "trk" / c / "0000.txt").is_file() for c in ds.classes)
+    r = run_cli("track", data, "--detections", "simulated", "--split", "val", "--out", tmp_path / "t2")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "unknown split 'val'" in r.stderr, r.stderr
+
+
+def test_kitti_tracking_itself_keeps_its_three_classes(kitti_root):
+    from ssda_core.data import open_dataset
+
+    ds = open_dataset(kitti_root)
+    assert ds.classes == ("Car", "Pedestrian", "Cyclist") and ds.frame_period == 0.1
