@@ -165,6 +165,7 @@ def track(
     out: Path = typer.Option(..., help="Output folder: <Class>/SSSS.txt results (nuScenes: tracking_results.json)."),
     split: str | None = SplitOpt(None),
     fmt: ResultsFormat | None = typer.Option(None, "--format", help="Results format: kitti (18-column files per class and sequence) or nuscenes (one tracking results JSON, as the devkit's evaluation reads). Default: the dataset's.", show_default=False),
+    frame_rate: float | None = typer.Option(None, "--frame-rate", help="Frames a second of a KITTI-layout folder (default its dataset.json's, else KITTI's 10): the tracker scales its process noise to the period. nuScenes and AV2 use their timestamps.", show_default=False),
     records: bool = typer.Option(False, "--records", help="Also write records/SSSS.npz: every frame's Mahalanobis and association matrices, matches and confidences (on dense data larger and slower to write than the results; sequence and report compute their own)."),
     classes: str | None = ClassesOpt(),
     covariance: Path | None = typer.Option(None, help="Tracker config JSON from fit-covariance; the shipped KITTI/PointRCNN fit by default."),
@@ -186,7 +187,7 @@ def track(
     from ssda_core.data import open_dataset
     from ssda_core.pipelines import track_dataset
 
-    ds = open_dataset(dataset, sweeps=sweeps)
+    ds = open_dataset(dataset, sweeps=sweeps, frame_rate=frame_rate)
     require_source(ds, dataset, detections)
     class_names = parse_classes(classes, ds)
     thresholds = parse_min_score(min_score, class_names) if min_score else None
@@ -201,7 +202,8 @@ def track(
                                min_score=thresholds, engine=where, fmt=fmt, inputs=(covariance, association, checkpoint), records=records)
     settings = config.describe(class_names)
     borrowed = "; ".join(f"{c} takes {how}" for c, how in settings.items() if how != "its own")
-    emit(as_json, {"out": str(out), "sequences": len(sequences), "track_boxes": counts, "tracker_settings": settings},
+    emit(as_json, {"out": str(out), "sequences": len(sequences), "track_boxes": counts, "tracker_settings": settings,
+                   "frame_period_s": getattr(ds, "frame_period", None)},
          f"wrote {sum(counts.values())} track boxes ({', '.join(f'{k} {v}' for k, v in counts.items())}) "
          f"for {len(sequences)} sequences to {out}" + (f" (tracker settings: {borrowed})" if borrowed else ""))
 

@@ -62,16 +62,18 @@ class SequenceSource:
 
 @dataclass(frozen=True)
 class SequenceRef(SequenceSource):
-    """A sequence by its dataset folder and id (and the sweeps a frame aggregates: nuScenes)."""
+    """A sequence by its dataset folder and id (and the sweeps a frame aggregates: nuScenes; the
+    frame rate given for a KITTI-layout folder, None: the folder's own)."""
 
     root: str
     sequence_id: int
     sweeps: int = 1
+    frame_rate: float | None = None
 
     def open(self):
         from ssda_core.data.datasets import open_dataset
 
-        return open_dataset(self.root, sweeps=self.sweeps).sequence(self.sequence_id)
+        return open_dataset(self.root, sweeps=self.sweeps, frame_rate=self.frame_rate).sequence(self.sequence_id)
 
 
 def sequence_jobs(dataset, split, engine: Engine) -> list:
@@ -90,7 +92,8 @@ def sequence_jobs(dataset, split, engine: Engine) -> list:
     sweeps = getattr(dataset, "sweeps", 1)
     # Absolute: a task runs in its worker's folder, not this process's.
     root = str(Path(dataset.root).resolve())
-    return [SequenceRef(root, int(s.sequence_id), sweeps) for s in sequences]
+    rate = getattr(dataset, "frame_rate_given", None)
+    return [SequenceRef(root, int(s.sequence_id), sweeps, rate) for s in sequences]
 
 
 def resolve_sequence(item):

@@ -442,7 +442,7 @@ register_reader(DatasetReader("av2", lambda root: (root / "annotations.feather")
 register_reader(DatasetReader("kitti", lambda root: True, lambda root, sweeps: KittiTrackingDataset(root)))
 
 
-def open_dataset(path: str | Path, sweeps: int = 1):
+def open_dataset(path: str | Path, sweeps: int = 1, frame_rate: float | None = None):
     """Open a dataset folder with the first of :data:`READERS` that recognises it: nuScenes, the
     Argoverse 2 sample layout, else the KITTI tracking layout (what ``simulate`` writes).
 
@@ -450,13 +450,16 @@ def open_dataset(path: str | Path, sweeps: int = 1):
         path: the dataset's folder.
         sweeps: LiDAR sweeps a frame's points aggregate (nuScenes only: its key frame's sweep and
             the ones before it, as nuScenes detectors take 10; a KITTI or AV2 frame is one sweep).
+        frame_rate: frames a second of a KITTI-layout folder, over its ``dataset.json`` (and
+            KITTI's 10); nuScenes and AV2 time their frames by their own timestamps.
 
     Returns:
         A :class:`~ssda_core.data.base.Dataset`.
 
     Raises:
         MissingDataError: the folder does not exist.
-        ConfigError: ``sweeps`` other than 1 for a one-sweep layout.
+        ConfigError: ``sweeps`` other than 1 for a one-sweep layout; a frame rate for a layout
+            with timestamps, or one that is not a positive number.
 
     Example:
         >>> import tempfile
@@ -474,4 +477,13 @@ def open_dataset(path: str | Path, sweeps: int = 1):
     reader = next(r for r in READERS if r.recognises(path))
     if sweeps != 1 and not reader.multi_sweep:
         raise ConfigError(f"sweeps {sweeps}: {path} is not a nuScenes dataset, and its frames are one sweep each", field="sweeps")
-    return reader.open(path, sweeps)
+    dataset = reader.open(path, sweeps)
+    if frame_rate is not None:
+        if dataset.kind != "kitti":
+            raise ConfigError(f"frame_rate: {path} is a {dataset.kind} dataset, which times its frames by its own timestamps",
+                              field="frame_rate")
+        if isinstance(frame_rate, bool) or not 0 < float(frame_rate) <= 1000:
+            raise ConfigError(f"frame_rate must be in (0, 1000] frames a second, got {frame_rate!r}", field="frame_rate")
+        # Before any sequence is opened: each takes the dataset's period when it is made.
+        dataset.frame_period, dataset.frame_rate_given = 1.0 / float(frame_rate), float(frame_rate)
+    return dataset

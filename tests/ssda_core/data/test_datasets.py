@@ -179,6 +179,13 @@ def test_a_kitti_layout_folder_tracks_every_class_it_has_over_split_all(tmp_path
     assert all((tmp_path / "trk" / c / "0000.txt").is_file() for c in ds.classes)
     r = run_cli("track", data, "--detections", "simulated", "--split", "val", "--out", tmp_path / "t2")
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "unknown split 'val'" in r.stderr, r.stderr
+    # Its frame rate given (a detector's 2 Hz output): the tracker steps 0.5 s, five steps' noise.
+    assert out["frame_period_s"] == 0.1
+    r = run_cli("track", data, "--detections", "simulated", "--classes", "Car", "--frame-rate", "2", "--out", tmp_path / "t3", "--json")
+    assert r.returncode == 0 and json.loads(r.stdout)["frame_period_s"] == 0.5, r.stderr
+    assert (tmp_path / "t3" / "Car" / "0000.txt").read_text() != (tmp_path / "trk" / "Car" / "0000.txt").read_text()
+    r = run_cli("track", data, "--detections", "simulated", "--frame-rate", "0", "--out", tmp_path / "t4")
+    assert r.returncode == 2 and r.stderr.startswith("error: --frame-rate must be in (0, 1000]"), r.stderr
 
 
 def test_kitti_tracking_itself_keeps_its_three_classes(kitti_root):
