@@ -34,7 +34,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from ssda_core.data.base import rows_by_frame
 from ssda_core.data.boxes import Boxes
@@ -245,6 +244,9 @@ def _clear_mot(seqs: list[_Sequence], threshold: float, cfg: EvalConfig) -> _Cou
             if n_g and n_t:
                 cost = 1.0 - fr.iou[:, cols]
                 cost = np.where(cost <= min_cost, cost, MAX_COST)
+                # Imported here: scipy.optimize costs about a second, which the track path need not pay.
+                from scipy.optimize import linear_sum_assignment
+
                 r, c = linear_sum_assignment(cost)
                 n_assoc = len(r)
                 for i, j in zip(r, c):

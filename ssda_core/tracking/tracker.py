@@ -29,7 +29,6 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.geometry import fold_angle_half_pi
@@ -265,6 +264,9 @@ def hungarian_match(cost: np.ndarray, gate: float) -> tuple[np.ndarray, np.ndarr
     # as a learned association gives, made scipy refuse the matrix), and are dropped after.
     allowed = np.isfinite(cost) & (cost < gate)
     big = 2.0 * float(np.abs(cost[allowed]).max()) + 1e6 if allowed.any() else 1e6
+    # Imported here: scipy.optimize costs about a second, which the track path need not pay.
+    from scipy.optimize import linear_sum_assignment
+
     r, c = linear_sum_assignment(np.where(allowed, cost, big))
     keep = allowed[r, c]
     return r[keep].astype(np.int64), c[keep].astype(np.int64)
