@@ -180,8 +180,8 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
     start = time.perf_counter()
     st = SETTINGS[setting]
     frames = p.frames * st.frames_factor
-    log(f"simulating {p.sequences} sequences x {frames} frames at 10 Hz ({setting}: every {st.key_every} a frame, "
-        f"{st.sweeps} sweeps each); the embedding runs on {compute.describe()}")
+    keys = "" if st.key_every == 1 else f", every {st.key_every}th a {st.frame_rate_hz:g} Hz key frame of {st.sweeps} sweeps"
+    log(f"simulating {p.sequences} sequences x {frames} frames at 10 Hz{keys}; the embedding runs on {compute.describe()}")
     data = write_dataset(out / "data", p.sequences, SimConfig(frames=frames), seed=0, overwrite=True,
                          key_every=st.key_every, sweeps=st.sweeps)
     ds = open_dataset(data)
