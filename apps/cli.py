@@ -336,7 +336,7 @@ def eval_sot(
 @experiment_app.command("paper")
 def experiment_paper(
     out: Path = typer.Option(..., help="Output folder: results.md, results.json, data, pseudo-labels, checkpoints."),
-    profile: Profile = typer.Option("quick", help="smoke (seconds, for tests), quick (at most 20 minutes on two cores), standard (the paper's design with 6 seeds and 100+ test tracks, at most 90 minutes on two cores) or full (the paper's 1024-d network and training length; meant for a GPU)."),
+    profile: Profile = typer.Option("quick", help="smoke (seconds, for tests), quick (15-30 minutes on two cores, by CPU), standard (the paper's design with 6 seeds and 100+ test tracks: 80 minutes to over 2 hours on two cores, by CPU) or full (the paper's 1024-d network and training length; meant for a GPU)."),
     seeds: int | None = typer.Option(None, help="Seeds; the profile's default (quick 3, standard 6, full 3)."),
     setting: WorldSetting = typer.Option("10hz", help="The world's time base: 10hz (KITTI's, every sweep a frame) or 2hz (the paper's nuScenes key frames: every 5th sweep a frame aggregating the 5 since the last, scenes of 40 key frames; motion alone makes ID switches there)."),
     device: Device = DeviceOpt(),

@@ -64,7 +64,8 @@ class Profile:
 PROFILES = {
     # A seconds-long run that exercises every step (the tests use it).
     "smoke": Profile(sequences=3, frames=10, epochs=1, batches_per_epoch=1, batch_size=4, lr=1e-3, widths=(16, 32, 64), seeds=1),
-    # Sized for at most 20 minutes on two CPU cores: a narrower network, short training.
+    # Sized for at most 20 minutes on two CPU cores: a narrower network, short training. (With
+    # the oracle-weight arm: 1,614 s on a 2-core Xeon @ 2.00 GHz, over the bar; issue 31.)
     # 6 epochs, not 3: on the simulated val split (studies/investigate_pseudo_labels.py) the
     # self regime gained 3 points from them, the oracle 0.4.
     # 25 sequences x 100 frames (test: 5, 48 Car tracks), not 12 x 120 (test: 2, 17 tracks,
@@ -75,7 +76,8 @@ PROFILES = {
     # Car tracks), 6 seeds (the seeds' spread is what left the quick profile's small effects
     # undecided), the quick network trained 2.7x longer. 8 seeds of 90 batches ran 57 minutes
     # on a 2-core AMX CPU (bfloat16) but were on course for about 115 on the AVX2 EPYC
-    # (13.5 minutes a seed, measured 2026-12-17); docs/embedding.md has this size's run.
+    # (13.5 minutes a seed, measured 2026-12-17); docs/embedding.md has this size's run. With the
+    # oracle-weight arm a seed took about 22 minutes on a 2-core Xeon @ 2.00 GHz: to be resized.
     "standard": Profile(sequences=60, frames=100, epochs=6, batches_per_epoch=80, batch_size=32, lr=1e-3, widths=(64, 128, 256), seeds=6),
     # The paper's network and optimiser (input transform, 3-64-128-1024, Adam lr 2e-5, batch
     # 64), trained 100 epochs of 100 batches; meant for a GPU (--device cuda). FLOPs and time
