@@ -63,10 +63,11 @@ def generate(root: Path, sequences: int = 20, frames: int = 300, seed: int = 0) 
     return root
 
 
-def timed_track(python_path: Path, data: Path, out: Path, records: bool) -> float:
+def timed_track(python_path: Path, data: Path, out: Path, records: bool, classes: str | None = None) -> float:
     env = {**os.environ, "PYTHONPATH": str(python_path)}
     shutil.rmtree(out, ignore_errors=True)
     cmd = [sys.executable, "-m", "apps", "track", str(data), "--detections", "dense", "--out", str(out)] + (["--records"] if records else [])
+    cmd += ["--classes", classes] if classes else []
     start = time.perf_counter()
     r = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=python_path)
     took = time.perf_counter() - start
@@ -150,13 +151,18 @@ def main() -> None:
                        capture_output=True)
     try:
         print(f"{frames} frames, {sum(c for c, _, _ in CLASSES.values())} boxes a frame over {len(CLASSES)} classes; "
-              f"track end to end (one process), best of {args.repeats}, frames/s:")
+              f"track end to end (one process), best of {args.repeats} after a warm-up run each (numba's cache), frames/s:")
+        kitti = "Car,Pedestrian,Cyclist"  # what the baseline reads of such a folder: like for like
+        for path in (ROOT, base):
+            timed_track(path, data, work / "warm", False, kitti)
+        then = min(timed_track(base, data, work / "out-base", False, kitti) for _ in range(args.repeats))
         for records in (False, True):
-            now = min(timed_track(ROOT, data, work / "out", records) for _ in range(args.repeats))
+            now = min(timed_track(ROOT, data, work / "out", records, kitti) for _ in range(args.repeats))
+            every = min(timed_track(ROOT, data, work / "out", records) for _ in range(args.repeats))
             # The baseline has no --records: it always wrote them.
-            then = min(timed_track(base, data, work / "out-base", False) for _ in range(args.repeats))
-            print(f"  records {'on ' if records else 'off'}: {frames / now:7.0f} frames/s ({now:.1f} s); baseline {args.baseline} "
-                  f"{frames / then:7.0f} ({then:.1f} s, records always on); ratio {then / now:.2f}x")
+            print(f"  records {'on ' if records else 'off'}: {kitti} {frames / now:6.0f} ({now:.1f} s), baseline {args.baseline} "
+                  f"{frames / then:6.0f} ({then:.1f} s, records always on): ratio {then / now:.2f}x; all 7 classes "
+                  f"{frames / every:6.0f} ({every:.1f} s)")
         print("split of one in-process run (s):")
         for name, seconds in split(data, work / "split").items():
             print(f"  {name:<30} {seconds:7.2f}")
