@@ -30,8 +30,9 @@ def _kept(objects, thresholds: dict[str, float], by: str) -> np.ndarray:
     from ssda_core.evaluation.kitti_mot import track_mean_score
 
     keep = np.ones(len(objects), bool)
+    types = np.char.lower(objects.types.astype(str))  # once, not per class
     for cls, t in thresholds.items():
-        rows = np.char.lower(objects.types.astype(str)) == cls.lower()
+        rows = types == cls.lower()
         if not rows.any():
             continue
         score = objects.scores[rows]
