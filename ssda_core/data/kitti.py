@@ -463,20 +463,19 @@ def _score_text(score: float) -> str:
 
 
 def format_object_rows(objects: KittiObjects, with_score: bool) -> str:
-    """KITTI label (17 columns) or results (18 columns) text."""
-    lines = []
-    for i in range(len(objects)):
-        x, y, z, ry, h, w, l = objects.cam_boxes[i]
-        x1, y1, x2, y2 = objects.bbox2d[i]
-        line = (
-            f"{int(objects.frames[i])} {int(objects.track_ids[i])} {objects.types[i]} {objects.truncation[i]:g} "
-            f"{int(objects.occlusion[i])} {objects.alpha[i]:.6f} {x1:.6f} {y1:.6f} {x2:.6f} {y2:.6f} "
-            f"{h:.6f} {w:.6f} {l:.6f} {x:.6f} {y:.6f} {z:.6f} {ry:.6f}"
-        )
-        if with_score:
-            line += f" {_score_text(float(objects.scores[i]))}"
-        lines.append(line + "\n")
-    return "".join(lines)
+    """KITTI label (17 columns) or results (18 columns) text: frame, track id, type, truncation
+    (``%g``), occlusion, alpha, the 2D box, h w l, x y z, rotation_y (``%.6f``), and the score
+    (:func:`_score_text`), written by :func:`ssda_core.data.text_rows.format_rows`."""
+    from ssda_core.data.text_rows import format_rows
+
+    cam = np.asarray(objects.cam_boxes, dtype=np.float64).reshape(-1, 7)
+    bbox = np.asarray(objects.bbox2d, dtype=np.float64).reshape(-1, 4)
+    fields = [("%d", objects.frames), ("%d", objects.track_ids), ("%s", objects.types), ("%g", objects.truncation),
+              ("%d", objects.occlusion), ("%.6f", objects.alpha)]
+    fields += [("%.6f", bbox[:, k]) for k in range(4)] + [("%.6f", cam[:, k]) for k in (4, 5, 6, 0, 1, 2, 3)]
+    if with_score:
+        fields.append((_score_text, np.asarray(objects.scores, dtype=np.float64)))
+    return format_rows(fields)
 
 
 def read_velodyne(path: str | Path) -> np.ndarray:

@@ -21,8 +21,8 @@ from ssda_core.engine import LOCAL, Engine, map_sequences, resolve_sequence, seq
 from ssda_core.errors import ConfigError
 from ssda_core.evaluation.kitti_mot import exact_track_mean_scores
 from ssda_core.io import output_folder, write_text_atomic
-from ssda_core.tracking.records import save_records
-from ssda_core.tracking.stream import track_frames
+from ssda_core.tracking.records import record_arrays, write_record_arrays
+from ssda_core.tracking.stream import track_frames, track_sequence
 from ssda_core.tracking.tracker import TrackerConfig
 
 ScoreMode = Literal["track-mean", "detection"]
@@ -61,21 +61,27 @@ def tracks_to_kitti(tracks: Boxes, sequence) -> KittiObjects:
 
 
 def _track_one(item, source, config, classes, association_model, embedder, scores, min_score, on_frame,
-               fmt="kitti", keep_records: bool = True) -> tuple[str, dict[str, str] | Boxes, list]:
+               fmt="kitti", keep_records: bool = True) -> tuple[str, dict[str, str] | Boxes, dict | None]:
     """One sequence's work (in this process or a Ray task): its results text per class (KITTI)
-    or its reported boxes with their written scores (nuScenes), and its association records
-    (none unless ``keep_records``: on dense data they outweigh the results)."""
+    or its reported boxes with their written scores (nuScenes), and its association records'
+    arrays (None unless ``keep_records``: on dense data they outweigh the results)."""
     from ssda_core.tracking.costs import LearnedAssociation
 
     seq = resolve_sequence(item)
-    learned = LearnedAssociation(association_model, embedder) if association_model is not None else None
-    outputs = []
-    for step in track_frames(seq, source, config, classes, association=learned):
-        outputs.append(step.output)
-        if on_frame is not None:
+    if association_model is None:  # the Mahalanobis distance: the whole sequence in one compiled loop
+        out = track_sequence(seq, source, config, classes, records=keep_records)
+        tracks, records = out.tracks, out.records
+        for _ in range(seq.num_frames if on_frame is not None else 0):
             on_frame()
-    tracks = Boxes.concatenate([o.tracks for o in outputs])
-    records = [r for o in outputs for r in o.records] if keep_records else []
+    else:
+        learned = LearnedAssociation(association_model, embedder)
+        outputs = []
+        for step in track_frames(seq, source, config, classes, association=learned):
+            outputs.append(step.output)
+            if on_frame is not None:
+                on_frame()
+        tracks = Boxes.concatenate([o.tracks for o in outputs])
+        records = record_arrays([r for o in outputs for r in o.records]) if keep_records else None
     if fmt == "nuscenes":
         return seq.name, _scored_tracks(tracks, classes, scores, min_score), records
     rows = tracks_to_kitti(tracks, seq) if len(tracks) else None
@@ -204,7 +210,7 @@ def track_dataset(
                     totals[c] += result[c].count("\n")
                     write_text_atomic(out_dir / c / f"{name}.txt", result[c])
             if records:
-                save_records(out_dir / "records" / f"{name}.npz", recs)
+                write_record_arrays(out_dir / "records" / f"{name}.npz", recs)
         if fmt == "nuscenes":
             import json
 

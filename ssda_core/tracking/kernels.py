@@ -66,7 +66,10 @@ def greedy_match(cost, gate):
     """Pairs in ascending cost (ties in row-major order), each row and column once, cost < gate."""
     n_rows, n_cols = cost.shape
     flat = cost.ravel()
-    order = np.argsort(flat, kind="mergesort")
+    # Only pairs under the gate are sorted (few of the T x D): a stable sort of them is the
+    # full stable sort's order restricted to them (NaN never passes).
+    candidates = np.nonzero(flat < gate)[0]
+    order = candidates[np.argsort(flat[candidates], kind="mergesort")]
     n_max = min(n_rows, n_cols)
     rows = np.empty(n_max, np.int64)
     cols = np.empty(n_max, np.int64)
@@ -74,7 +77,7 @@ def greedy_match(cost, gate):
     col_used = np.zeros(n_cols, np.bool_)
     n = 0
     for idx in order:
-        if n == n_max or not flat[idx] < gate:  # sorted: nothing after passes the gate either
+        if n == n_max:
             break
         r, c = idx // n_cols, idx % n_cols
         if row_used[r] or col_used[c]:
@@ -186,3 +189,99 @@ def update_birth_report(d, rows, cols, z, det_scores, inv_var, r_diag, cov0, nex
     rep_scores = rep[:, SCORE].copy()
     alive = full[:, AGE] < max_age
     return full[alive], updated, born_ids, unmatched.astype(np.int64), rep_ids, rep_cols, rep_boxes, rep_scores
+
+
+@njit(cache=True)
+def _grown(a, need):
+    """``a`` with room for ``need`` rows along its first axis (doubling; the rows kept)."""
+    if need <= a.shape[0]:
+        return a
+    shape = (max(need, 2 * a.shape[0]),) + a.shape[1:]
+    b = np.empty(shape, a.dtype)
+    b[:a.shape[0]] = a
+    return b
+
+
+@njit(cache=True)
+def track_class(z_all, scores_all, offsets, dts, steps, q_obs, q_vel, r_diag, cov0, gate, next_id,
+                min_hits, max_age, report_coasting, confirm_score, with_records):
+    """A whole sequence of one class in one call: per frame the kernels above, in the order
+    :meth:`ssda_core.tracking.tracker.ClassTracker.step` calls them (so the same arithmetic), the
+    per-frame Python between them gone. Greedy matching on the Mahalanobis distance only.
+
+    Frame f's detections are rows ``offsets[f]:offsets[f + 1]`` of z_all (N, 7) and scores_all
+    (N,); its time step dts[f] and process-noise multiple steps[f].
+
+    Returns (reported, records, next_id): reported = (frame, id, detection column, box (R, 7),
+    score) of every reported track; records (with_records; else empty) = per frame (F, 4) the
+    numbers of tracks, detections, matches and births, then flat over frames: the Mahalanobis
+    entries, matches (M, 2), AC, track ids, predicted (T, 7), updated (T, 7), born ids, born
+    columns.
+    """
+    n_frames = len(offsets) - 1
+    d = np.zeros((0, WIDTH))
+    r_frame = np.empty(16, np.int64)
+    r_id = np.empty(16, np.int64)
+    r_col = np.empty(16, np.int64)
+    r_box = np.empty((16, 7))
+    r_score = np.empty(16)
+    n_rep = 0
+    counts = np.zeros((n_frames if with_records else 0, 4), np.int64)
+    maha_flat = np.empty(16)
+    matches = np.empty((16, 2), np.int64)
+    conf = np.empty(16)
+    ids = np.empty(16, np.int64)
+    predicted_all = np.empty((16, 7))
+    updated_all = np.empty((16, 7))
+    born_all = np.empty(16, np.int64)
+    born_cols = np.empty(16, np.int64)
+    n_maha = n_m = n_t_all = n_b_all = 0
+    frame_count = 0
+    for f in range(n_frames):
+        frame_count += 1
+        z = z_all[offsets[f]:offsets[f + 1]]
+        n_t, n_d = d.shape[0], z.shape[0]
+        if n_t == 0 and n_d == 0:
+            continue
+        track_ids = d[:, ID].astype(np.int64)
+        predicted, inv_var, maha = predict_and_distances(d, dts[f], q_obs * steps[f], q_vel * steps[f], r_diag, z)
+        rows, cols = greedy_match(maha, gate)
+        confidence = association_confidence(maha, rows, cols, 1e-4)
+        d, updated, born_ids, unmatched, rep_ids, rep_cols, rep_boxes, rep_scores = update_birth_report(
+            d, rows, cols, z, scores_all[offsets[f]:offsets[f + 1]], inv_var, r_diag, cov0, next_id,
+            frame_count, min_hits, max_age, report_coasting, confirm_score)
+        next_id += len(unmatched)
+        k = len(rep_ids)
+        r_frame, r_id, r_col = _grown(r_frame, n_rep + k), _grown(r_id, n_rep + k), _grown(r_col, n_rep + k)
+        r_box, r_score = _grown(r_box, n_rep + k), _grown(r_score, n_rep + k)
+        r_frame[n_rep:n_rep + k] = f
+        r_id[n_rep:n_rep + k] = rep_ids
+        r_col[n_rep:n_rep + k] = rep_cols
+        r_box[n_rep:n_rep + k] = rep_boxes
+        r_score[n_rep:n_rep + k] = rep_scores
+        n_rep += k
+        if not with_records:
+            continue
+        m, b = len(rows), len(born_ids)
+        counts[f, 0], counts[f, 1], counts[f, 2], counts[f, 3] = n_t, n_d, m, b
+        maha_flat = _grown(maha_flat, n_maha + n_t * n_d)
+        maha_flat[n_maha:n_maha + n_t * n_d] = maha.ravel()
+        matches, conf = _grown(matches, n_m + m), _grown(conf, n_m + m)
+        matches[n_m:n_m + m, 0] = rows
+        matches[n_m:n_m + m, 1] = cols
+        conf[n_m:n_m + m] = confidence
+        ids, predicted_all, updated_all = _grown(ids, n_t_all + n_t), _grown(predicted_all, n_t_all + n_t), _grown(updated_all, n_t_all + n_t)
+        ids[n_t_all:n_t_all + n_t] = track_ids
+        predicted_all[n_t_all:n_t_all + n_t] = predicted
+        updated_all[n_t_all:n_t_all + n_t] = updated
+        born_all, born_cols = _grown(born_all, n_b_all + b), _grown(born_cols, n_b_all + b)
+        born_all[n_b_all:n_b_all + b] = born_ids
+        born_cols[n_b_all:n_b_all + b] = unmatched
+        n_maha += n_t * n_d
+        n_m += m
+        n_t_all += n_t
+        n_b_all += b
+    reported = (r_frame[:n_rep].copy(), r_id[:n_rep].copy(), r_col[:n_rep].copy(), r_box[:n_rep].copy(), r_score[:n_rep].copy())
+    records = (counts, maha_flat[:n_maha].copy(), matches[:n_m].copy(), conf[:n_m].copy(), ids[:n_t_all].copy(),
+               predicted_all[:n_t_all].copy(), updated_all[:n_t_all].copy(), born_all[:n_b_all].copy(), born_cols[:n_b_all].copy())
+    return reported, records, next_id

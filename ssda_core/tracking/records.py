@@ -34,6 +34,12 @@ def save_records(path: str | Path, records) -> None:
         >>> len(back) == len(records), all(np.array_equal(a.matches, b.matches) for a, b in zip(records, back))
         (True, True)
     """
+    write_record_arrays(path, record_arrays(records))
+
+
+def record_arrays(records) -> dict[str, np.ndarray]:
+    """The flat arrays a record file holds (per-record arrays concatenated, with counts to split
+    them again), from a list of records."""
     recs = list(records)
     data = {
         "frame": np.array([r.frame for r in recs], np.int64),
@@ -50,8 +56,14 @@ def save_records(path: str | Path, records) -> None:
     for name in _RECORD_ARRAYS:
         parts = [getattr(r, name) for r in recs]
         data[name] = np.concatenate(parts) if parts else np.zeros(0)
+    return data
+
+
+def write_record_arrays(path: str | Path, arrays: dict[str, np.ndarray]) -> None:
+    """Write :func:`record_arrays`' arrays (or :class:`~ssda_core.tracking.tracker.SequenceOutput`'s
+    records) to one ``.npz``, atomically."""
     with atomic_path(path, suffix=".npz") as tmp:
-        np.savez_compressed(tmp, **data)
+        np.savez_compressed(tmp, **arrays)
 
 
 def load_records(path: str | Path):

@@ -12,10 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ssda_core.data.base import Frame, frame_detections
+from ssda_core.data.base import Frame, frame_detections, truth_as_detections
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.tracking.costs import AssociationCost
-from ssda_core.tracking.tracker import FrameOutput, Tracker, TrackerConfig
+from ssda_core.tracking.tracker import FrameOutput, SequenceOutput, Tracker, TrackerConfig
 
 
 @dataclass(frozen=True)
@@ -75,6 +75,33 @@ def track_frames(sequence, source: str, config: TrackerConfig | None = None, cla
         if association is not None:
             association.update(out)
         yield FrameStep(f, float(timestamps[f]), frame, dets, out, source)
+
+
+def track_sequence(sequence, source: str, config: TrackerConfig | None = None, classes=CLASSES,
+                   min_score: float | None = None, records: bool = False) -> SequenceOutput:
+    """The whole of ``sequence`` tracked at once, on the Mahalanobis distance: the tracks
+    :func:`track_frames` reports, concatenated, and its records as flat arrays (bit for bit the
+    same; :meth:`~ssda_core.tracking.tracker.Tracker.track_sequence` compiles the frame loop).
+    What a results file is written from; a consumer that reads frames reads :func:`track_frames`.
+
+    Args:
+        sequence, source, config, classes, min_score: as :func:`track_frames`.
+        records: also return the association records.
+
+    Returns:
+        A :class:`~ssda_core.tracking.tracker.SequenceOutput`.
+
+    Example:
+        >>> from ssda_core.sim.world import SimConfig, SimulatedSequence
+        >>> seq = SimulatedSequence(SimConfig(frames=3, actors=4))
+        >>> stepped = Boxes.concatenate([s.output.tracks for s in track_frames(seq, "simulated")])
+        >>> bool(np.array_equal(track_sequence(seq, "simulated").tracks.track_ids, stepped.track_ids))
+        True
+    """
+    table = truth_as_detections(sequence.gt, classes) if source == "gt" else sequence.detections(source)
+    if min_score is not None:
+        table = table.select(table.scores >= min_score)
+    return Tracker(config, classes).track_sequence(table, sequence.timestamps, records)
 
 
 def replay_frames(sequence, source: str, results: Boxes, classes=CLASSES) -> Iterator[FrameStep]:

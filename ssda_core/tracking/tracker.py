@@ -493,6 +493,132 @@ class Tracker:
         return FrameOutput(Boxes.concatenate(parts), np.concatenate(det_index) if det_index else np.zeros(0, np.int64), records)
 
 
+    def track_sequence(self, detections: Boxes, timestamps: np.ndarray, records: bool = False) -> SequenceOutput:
+        """Track a whole sequence's detections at once: what stepping every frame in order gives
+        (the same reported tracks and records, bit for bit: a test compares them), with the
+        frame loop compiled (:func:`ssda_core.tracking.kernels.track_class`) where every class
+        matches greedily on the Mahalanobis distance; else frame by frame with :meth:`step`.
+        This tracker must not have stepped yet.
+
+        Args:
+            detections: the (N,) detections of all frames, with their ``frames`` column (rows
+                of other classes, or of frames outside ``0..F-1``, are ignored); within a frame
+                in the order :meth:`step` would be given them.
+            timestamps: (F,) seconds of each frame.
+            records: also return the association records (the arrays ``track --records`` stores).
+
+        Returns:
+            A :class:`SequenceOutput`.
+
+        Example:
+            >>> from ssda_core.sim import SimConfig, SimulatedSequence
+            >>> seq = SimulatedSequence(SimConfig(frames=4, actors=4))
+            >>> out = Tracker().track_sequence(seq.detections("simulated"), seq.timestamps)
+            >>> tracker = Tracker()
+            >>> stepped = [tracker.step(f, seq.timestamps[f], seq[f].detections["simulated"]).tracks for f in range(4)]
+            >>> bool(np.array_equal(out.tracks.params, Boxes.concatenate(stepped).params))
+            True
+        """
+        if any(t.frame_count for t in self.trackers.values()):
+            raise ValueError("track_sequence needs a tracker that has not stepped")
+        timestamps = np.asarray(timestamps, dtype=np.float64).reshape(-1)
+        n_frames = len(timestamps)
+        keep = np.nonzero(np.isin(detections.class_names, self.classes) & (detections.frames >= 0) & (detections.frames < n_frames))[0]
+        dets = detections.select(keep[np.argsort(detections.frames[keep], kind="stable")])
+        frame_start = np.searchsorted(dets.frames, np.arange(n_frames + 1))
+        if any(t.config.matching != "greedy" for t in self.trackers.values()):
+            return self._stepped_sequence(dets, frame_start, timestamps, records)
+        in_frame = np.arange(len(dets)) - frame_start[dets.frames]  # each row's index among its frame's detections
+        scores = np.nan_to_num(dets.scores, nan=1.0)
+        gaps = np.maximum(np.diff(timestamps), 1e-3)
+        parts, class_records = [], []
+        for ci, (c, tracker) in enumerate(self.trackers.items()):
+            cfg = tracker.config
+            rows = np.nonzero(dets.class_names == c)[0]
+            offsets = np.searchsorted(dets.frames[rows], np.arange(n_frames + 1))
+            dts = np.r_[cfg.frame_period, gaps][:n_frames]
+            # As step rounds it, per frame in Python (numpy's round differs in the last bit).
+            steps = np.array([round(x, 6) for x in (dts / cfg.frame_period).tolist()])
+            reported, recs, tracker.next_id = kernels.track_class(
+                np.ascontiguousarray(dets.params[rows]), np.ascontiguousarray(scores[rows]), offsets, dts, steps,
+                tracker._q_obs, tracker._q_vel, tracker._r_diag, tracker._cov0, float(cfg.gate), tracker.next_id,
+                cfg.min_hits, cfg.max_age, cfg.report_coasting, np.inf if cfg.confirm_score is None else float(cfg.confirm_score),
+                records)
+            tracker.frame_count = n_frames
+            frames, ids, cols, boxes, rep_scores = reported
+            matched = cols >= 0
+            src = np.full(len(cols), -1, np.int64)
+            src[matched] = rows[offsets[frames[matched]] + cols[matched]]
+            parts.append((frames, np.full(len(ids), ci), ids, src, boxes, rep_scores))
+            if records:
+                class_records.append((c, rows, offsets, in_frame[rows], recs))
+        for t in self.trackers.values():  # left as stepping leaves it
+            t.last_timestamp = float(timestamps[-1]) if n_frames else None
+        frames, class_index, ids, src, boxes, rep_scores = (np.concatenate([p[k] for p in parts]) for k in range(6))
+        order = np.argsort(frames * len(self.classes) + class_index, kind="stable")  # as step reports: frame, then class
+        frames, class_index, ids, src, boxes, rep_scores = (a[order] for a in (frames, class_index, ids, src, boxes, rep_scores))
+        bbox = np.full((len(src), 4), np.nan)
+        bbox[src >= 0] = dets.bbox2d[src[src >= 0]]
+        names = np.array(self.classes)[class_index] if len(class_index) else np.zeros(0, dtype=str)
+        tracks = Boxes(boxes, names, scores=rep_scores, track_ids=ids, frames=frames, bbox2d=bbox)
+        return SequenceOutput(tracks, np.where(src >= 0, in_frame[np.maximum(src, 0)], -1) if len(src) else np.zeros(0, np.int64),
+                              _records_by_frame(class_records, n_frames) if records else None)
+
+    def _stepped_sequence(self, dets: Boxes, frame_start: np.ndarray, timestamps: np.ndarray, records: bool) -> SequenceOutput:
+        outputs = [self.step(f, float(timestamps[f]), dets.select(np.arange(frame_start[f], frame_start[f + 1])))
+                   for f in range(len(timestamps))]
+        from ssda_core.tracking.records import record_arrays
+
+        return SequenceOutput(Boxes.concatenate([o.tracks for o in outputs]),
+                              np.concatenate([o.detection_index for o in outputs]) if outputs else np.zeros(0, np.int64),
+                              record_arrays([r for o in outputs for r in o.records]) if records else None)
+
+
+@dataclass(frozen=True)
+class SequenceOutput:
+    """A whole sequence tracked (:meth:`Tracker.track_sequence`): the reported tracks of every
+    frame in frame order (as the frames' :class:`FrameOutput` tracks concatenated), each one's
+    matched detection's index among its frame's detections (-1 coasting), and the association
+    records as the flat arrays ``records/SSSS.npz`` holds (None unless asked for)."""
+
+    tracks: Boxes
+    detection_index: np.ndarray
+    records: dict[str, np.ndarray] | None
+
+
+def _segments(flat: np.ndarray, lengths: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """The segments of ``flat`` (consecutive, ``lengths`` long) taken in ``order``."""
+    starts = np.r_[0, np.cumsum(lengths)[:-1]]
+    taken = lengths[order]
+    if not taken.sum():
+        return flat[:0]
+    new_starts = np.r_[0, np.cumsum(taken)[:-1]]
+    return flat[np.repeat(starts[order] - new_starts, taken) + np.arange(taken.sum())]
+
+
+def _records_by_frame(class_records, n_frames: int) -> dict[str, np.ndarray]:
+    """The kernel's per-class record arrays merged into the frame-major order of
+    :func:`ssda_core.tracking.records.record_arrays` (for each frame, each class in order)."""
+    n_classes = len(class_records)
+    counts = np.concatenate([r[4][0] for r in class_records]).reshape(-1, 4)  # class-major
+    order = np.arange(n_frames * n_classes).reshape(n_classes, n_frames).T.ravel()  # frame-major -> class-major
+    nt, nd, nm, nb = counts.T
+    flat = {k: np.concatenate([r[4][i] for r in class_records]) for i, k in
+            enumerate(("counts", "mahalanobis", "matches", "confidence", "track_ids", "predicted", "updated", "born", "born_detections"))}
+    det_idx = np.concatenate([r[3] for r in class_records])
+    maha = _segments(flat["mahalanobis"], nt * nd, order)
+    matches = _segments(flat["matches"], nm, order)
+    return {
+        "frame": np.repeat(np.arange(n_frames, dtype=np.int64), n_classes),
+        "class_name": np.tile(np.array([r[0] for r in class_records], dtype=str), n_frames),
+        "n_tracks": nt[order], "n_detections": nd[order], "n_matches": nm[order], "n_born": nb[order],
+        "mahalanobis": maha, "association": maha, "matches": matches, "confidence": _segments(flat["confidence"], nm, order),
+        "track_ids": _segments(flat["track_ids"], nt, order), "detection_indices": _segments(det_idx, nd, order),
+        "predicted": _segments(flat["predicted"], nt, order), "updated": _segments(flat["updated"], nt, order),
+        "born": _segments(flat["born"], nb, order), "born_detections": _segments(flat["born_detections"], nb, order),
+    }
+
+
 _EMPTY_REPORT = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, OBS_DIM)), np.zeros(0))
 
 

@@ -2,9 +2,12 @@ import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
 
+from ssda_core.data.base import truth_as_detections
+from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.tracking.tracker import (
     ClassTracker,
     ClassTrackerConfig,
+    Tracker,
     TrackerConfig,
     association_confidence,
     cumulative_confidence,
@@ -256,3 +259,51 @@ def test_an_association_cost_is_what_the_tracker_matches_on():
     assert matches(plain) > 10 and matches(named) == matches(plain) and matches(apart) == 0
     assert matches(shifted) == matches(plain)
     assert all(np.array_equal(a.tracks.params, b.tracks.params) for a, b in zip(plain, named))
+
+
+def _stepped(tracker, seq, frames, source, classes):
+    from ssda_core.data.base import frame_detections
+    from ssda_core.tracking.records import record_arrays
+
+    outs = [tracker.step(f, float(seq.timestamps[f]), frame_detections(frames[f], source, classes)) for f in range(seq.num_frames)]
+    return Boxes.concatenate([o.tracks for o in outs]), np.concatenate([o.detection_index for o in outs]), record_arrays(
+        [r for o in outs for r in o.records])
+
+
+def _assert_same_run(seq, source, classes, config=None, frames=None):
+    frames = frames or list(seq)
+    tracks, index, records = _stepped(Tracker(config, classes), seq, frames, source, classes)
+    table = seq.detections(source) if source != "gt" else truth_as_detections(seq.gt, classes)
+    at_once = Tracker(config, classes).track_sequence(table, seq.timestamps, records=True)
+    for name in ("params", "class_names", "scores", "track_ids", "frames", "bbox2d"):
+        a, b = getattr(tracks, name), getattr(at_once.tracks, name)
+        assert a.shape == b.shape and np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), (seq.name, name)
+    assert np.array_equal(index, at_once.detection_index)
+    assert records.keys() == at_once.records.keys()
+    for name, a in records.items():
+        assert a.shape == at_once.records[name].shape and np.array_equal(a, at_once.records[name]), (seq.name, name)
+    return len(tracks)
+
+
+def test_a_whole_sequence_tracked_at_once_is_every_frame_stepped_bit_for_bit(kitti_dataset):
+    # The compiled sequence loop (what `track` writes results from) against the per-frame stream,
+    # on real PointRCNN detections, the reported tracks and every record array.
+    reported = sum(_assert_same_run(seq, "pointrcnn", kitti_dataset.classes) for seq in kitti_dataset.sequences("val")[:4])
+    assert reported > 1000
+
+
+def test_tracked_at_once_equals_stepping_under_every_setting_and_at_2_hz():
+    from ssda_core.sim import SimConfig, SimulatedSequence
+
+    seq = SimulatedSequence(SimConfig(frames=24, actors=12), seed=3)
+    base = TrackerConfig.default()
+    coasting = base.with_overrides(report_coasting=True, confirm_score=0.5, min_hits=2, frame_period=0.5)
+    hungarian = base.with_overrides(matching="hungarian")  # no compiled loop: stepped inside
+    frames = list(seq)  # simulated once
+    for config in (base, coasting, hungarian):
+        assert _assert_same_run(seq, "simulated", CLASSES, config, frames) > 0
+    assert _assert_same_run(seq, "gt", ("Car",), None, frames) > 0
+    tracker = Tracker()
+    tracker.step(0, 0.0, seq[0].detections["simulated"])
+    with pytest.raises(ValueError, match="not stepped"):
+        tracker.track_sequence(seq.detections("simulated"), seq.timestamps)
