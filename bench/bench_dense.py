@@ -77,61 +77,76 @@ def timed_track(python_path: Path, data: Path, out: Path, records: bool, classes
 
 
 def split(data: Path, out: Path) -> dict[str, float]:
-    """One in-process run, timed by stage (the imports in a fresh interpreter)."""
+    """One in-process run, timed by stage as `track` runs them (the imports in a fresh
+    interpreter; numba's loading of its compiled cache on the first call its own line)."""
     code = "import apps.cli; from ssda_core.data import open_dataset; import ssda_core.pipelines.track; import ssda_core.tracking.kernels"
     start = time.perf_counter()
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
     parts = {"imports (a fresh interpreter)": time.perf_counter() - start}
+    code += "; import numpy as np; ssda_core.tracking.kernels.greedy_match(np.zeros((1, 1)), 1.0)"
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    parts["numba's first call (its cache)"] = time.perf_counter() - start - parts["imports (a fresh interpreter)"]
     from ssda_core.data import open_dataset
+    from ssda_core.data.kitti import format_object_rows
+    from ssda_core.evaluation.kitti_mot import exact_track_mean_scores
     from ssda_core.pipelines.track import tracks_to_kitti
-    from ssda_core.tracking import track_frames
-    from ssda_core.tracking.records import save_records
+    from ssda_core.tracking.records import write_record_arrays
+    from ssda_core.tracking.stream import track_sequence
 
     t = time.perf_counter()
     ds = open_dataset(data)
     seqs = ds.sequences()
     for s in seqs:
         s.detections("dense")
-        s._frame_index  # noqa: B018 - the per-frame split is part of reading
     parts["reading"] = time.perf_counter() - t
     t = time.perf_counter()
-    outputs = {s.name: [step.output for step in track_frames(s, "dense", None, ds.classes)] for s in seqs}
-    parts["tracking"] = time.perf_counter() - t
-    from ssda_core.data.boxes import Boxes
-    from ssda_core.data.kitti import format_object_rows
-
+    outputs = {s.name: track_sequence(s, "dense", None, ds.classes, records=True) for s in seqs}
+    parts["tracking (with records)"] = time.perf_counter() - t
     t = time.perf_counter()
     for s in seqs:
-        rows = tracks_to_kitti(Boxes.concatenate([o.tracks for o in outputs[s.name]]), s)
+        rows = tracks_to_kitti(outputs[s.name].tracks, s)
         for c in ds.classes:
             (out / c).mkdir(parents=True, exist_ok=True)
-            (out / c / f"{s.name}.txt").write_text(format_object_rows(rows.select(rows.types == c), with_score=True))
+            rows_c = rows.select(rows.types == c)
+            rows_c.scores[:] = exact_track_mean_scores(rows_c.track_ids, rows_c.scores)
+            (out / c / f"{s.name}.txt").write_text(format_object_rows(rows_c, with_score=True))
     parts["writing results"] = time.perf_counter() - t
     t = time.perf_counter()
     for s in seqs:
-        save_records(out / "records" / f"{s.name}.npz", [r for o in outputs[s.name] for r in o.records])
+        write_record_arrays(out / "records" / f"{s.name}.npz", outputs[s.name].records)
     parts["writing records"] = time.perf_counter() - t
     return parts
 
 
-def loop_only(data: Path) -> tuple[float, float]:
-    """Car's tracking loop alone (detections split per frame first): frames/s, detections a frame."""
+def loop_only(data: Path) -> tuple[float, float, float]:
+    """Car's tracking alone, detections read first: the whole-sequence compiled loop `track`
+    runs (frames/s), the per-frame `ClassTracker.step` the frame stream runs (frames/s), and
+    the detections a frame."""
     sys.path.insert(0, str(ROOT / "bench"))
     from bench_tracker import frames_of
 
     from ssda_core.data import open_dataset
-    from ssda_core.tracking.tracker import ClassTracker, TrackerConfig
+    from ssda_core.tracking.tracker import ClassTracker, Tracker, TrackerConfig
 
     ds = open_dataset(data)
-    per_seq = [frames_of(s, "dense", "Car") for s in ds.sequences()]
+    seqs = ds.sequences()
+    tables = [(s.detections("dense").of_class("Car"), s.timestamps) for s in seqs]
+    Tracker(None, ("Car",)).track_sequence(*tables[0])  # numba's cache loaded
+    start = time.perf_counter()
+    for table, timestamps in tables:
+        Tracker(None, ("Car",)).track_sequence(table, timestamps)
+    n = sum(s.num_frames for s in seqs)
+    whole = n / (time.perf_counter() - start)
+    per_seq = [frames_of(s, "dense", "Car") for s in seqs]
     cfg = TrackerConfig.default().for_class("Car")
     start = time.perf_counter()
     for frames in per_seq:
         tracker = ClassTracker("Car", cfg)
         for f, (params, scores) in enumerate(frames):
             tracker.step(f, 0.1 * f, params, None, scores)
-    n = sum(len(f) for f in per_seq)
-    return n / (time.perf_counter() - start), sum(len(p) for fr in per_seq for p, _ in fr) / n
+    stepped = n / (time.perf_counter() - start)
+    return whole, stepped, sum(len(p) for fr in per_seq for p, _ in fr) / n
 
 
 def main() -> None:
@@ -166,8 +181,9 @@ def main() -> None:
         print("split of one in-process run (s):")
         for name, seconds in split(data, work / "split").items():
             print(f"  {name:<30} {seconds:7.2f}")
-        fps, dets = loop_only(data)
-        print(f"tracking loop alone, Car ({dets:.1f} detections a frame): {fps:,.0f} frames/s")
+        whole, stepped, dets = loop_only(data)
+        print(f"tracking alone, Car ({dets:.1f} detections a frame): the whole-sequence loop {whole:,.0f} frames/s, "
+              f"per-frame step {stepped:,.0f} frames/s")
     finally:
         subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(base)], capture_output=True)
 

@@ -401,9 +401,17 @@ def read_detections(path: str | Path, expected_class: str | None = None) -> Kitt
 
 
 def _fast_table(path: Path, delimiter: str | None, columns: int) -> np.ndarray | None:
-    """Parse a numeric table in one go; None when anything is off (the caller then names the line)."""
+    """Parse a numeric table in one go; None when anything is off (the caller then names the line).
+    Plain decimals are read by :func:`ssda_core.data.text_rows.parse_table` (compiled, the same
+    values), anything else by numpy."""
     import warnings
 
+    from ssda_core.data.text_rows import parse_table
+
+    if delimiter is not None:
+        arr = parse_table(path.read_bytes(), delimiter, columns)
+        if arr is not None:
+            return arr if np.all(np.isfinite(arr)) else None
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -430,10 +438,13 @@ def _detections_valid(arr: np.ndarray, expected_class: str | None, any_code: boo
 
 def _detections_from_array(arr: np.ndarray, class_name: str | None = None) -> KittiDetections:
     codes = arr[:, 1].astype(int)
-    names = np.full(len(arr), class_name) if class_name is not None else [DETECTION_TYPE_CODES[c] for c in codes]
+    if class_name is not None:
+        names = np.full(len(arr), class_name)
+    else:  # the codes are checked before: 1, 2 or 3
+        names = np.array([DETECTION_TYPE_CODES.get(c, "") for c in range(4)])[codes]
     return KittiDetections(
         frames=arr[:, 0].astype(np.int64),
-        class_names=np.array(names, dtype=str).reshape(-1),
+        class_names=names.astype(str).reshape(-1),
         bbox2d=arr[:, 2:6],
         scores=arr[:, 6],
         cam_boxes=np.c_[arr[:, 10:13], arr[:, 13], arr[:, 7:10]],

@@ -26,6 +26,21 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % _TWO_PI - math.pi
 
 
+@njit(cache=True, inline="always")
+def _fold_half_pi(diff: float) -> float:
+    """``(diff + pi/2) % pi - pi/2`` bit for bit, without the floating modulo where the sum lies
+    in [-pi, 2 pi): there Python's ``%`` is the sum itself, the sum less pi (exact, Sterbenz) or
+    the sum plus pi (the one rounding Python's ``%`` does too)."""
+    t = diff + _HALF_PI
+    if 0.0 <= t < math.pi:
+        return t - _HALF_PI
+    if math.pi <= t < _TWO_PI:
+        return (t - math.pi) - _HALF_PI
+    if -math.pi <= t < 0.0:
+        return (t + math.pi) - _HALF_PI
+    return t % math.pi - _HALF_PI
+
+
 @njit(cache=True)
 def predict_and_distances(d, dt, q_obs, q_vel, r_diag, z):
     """Predict every track in place (x = F x, P = F P F^T + Q), then the Mahalanobis matrix to
@@ -55,7 +70,7 @@ def predict_and_distances(d, dt, q_obs, q_vel, r_diag, z):
             for k in range(7):
                 diff = z[j, k] - predicted[t, k]
                 if k == 3:
-                    diff = (diff + _HALF_PI) % math.pi - _HALF_PI
+                    diff = _fold_half_pi(diff)
                 s += diff * diff * inv_var[t, k]
             maha[t, j] = math.sqrt(s)
     return predicted, inv_var, maha
@@ -123,12 +138,12 @@ def update_birth_report(d, rows, cols, z, det_scores, inv_var, r_diag, cov0, nex
     reported ids, their detection columns (-1 coasting), reported boxes (R, 7), their scores).
     """
     n_t, n_d = d.shape[0], z.shape[0]
+    y = np.empty(7)
+    k_obs = np.empty(7)
     for m in range(len(rows)):
         t, j = rows[m], cols[m]
         if abs(_wrap(z[j, 3] - d[t, 3])) > _HALF_PI:
             d[t, 3] = _wrap(d[t, 3] + math.pi)
-        y = np.empty(7)
-        k_obs = np.empty(7)
         for k in range(7):
             y[k] = z[j, k] - d[t, k]
             k_obs[k] = d[t, 11 + k] * inv_var[t, k]
@@ -178,17 +193,30 @@ def update_birth_report(d, rows, cols, z, det_scores, inv_var, r_diag, cov0, nex
 
     early = frame_count <= min_hits
     report = np.zeros(n_t + n_b, np.bool_)
+    n_rep = n_alive = 0
     for t in range(n_t + n_b):
         fresh = full[t, AGE] == 0.0
         confirmed = full[t, HITS] >= min_hits or early or (fresh and full[t, SCORE] >= confirm_score)
         report[t] = confirmed and (fresh or report_coasting)
-    rep = full[report]
-    rep_ids = rep[:, ID].astype(np.int64)
-    rep_cols = det_col[report]
-    rep_boxes = rep[:, :7].copy()
-    rep_scores = rep[:, SCORE].copy()
-    alive = full[:, AGE] < max_age
-    return full[alive], updated, born_ids, unmatched.astype(np.int64), rep_ids, rep_cols, rep_boxes, rep_scores
+        n_rep += report[t]
+        n_alive += full[t, AGE] < max_age
+    rep_ids = np.empty(n_rep, np.int64)
+    rep_cols = np.empty(n_rep, np.int64)
+    rep_boxes = np.empty((n_rep, 7))
+    rep_scores = np.empty(n_rep)
+    alive = np.empty((n_alive, WIDTH))
+    r = a = 0
+    for t in range(n_t + n_b):
+        if report[t]:
+            rep_ids[r] = np.int64(full[t, ID])
+            rep_cols[r] = det_col[t]
+            rep_boxes[r] = full[t, :7]
+            rep_scores[r] = full[t, SCORE]
+            r += 1
+        if full[t, AGE] < max_age:
+            alive[a] = full[t]
+            a += 1
+    return alive, updated, born_ids, unmatched.astype(np.int64), rep_ids, rep_cols, rep_boxes, rep_scores
 
 
 @njit(cache=True)

@@ -61,9 +61,17 @@ def record_arrays(records) -> dict[str, np.ndarray]:
 
 def write_record_arrays(path: str | Path, arrays: dict[str, np.ndarray]) -> None:
     """Write :func:`record_arrays`' arrays (or :class:`~ssda_core.tracking.tracker.SequenceOutput`'s
-    records) to one ``.npz``, atomically."""
+    records) to one ``.npz``, atomically.
+
+    Stored uncompressed, and the association matrix left out where it is the Mahalanobis one
+    (tracking on the Mahalanobis distance): measured on the dense benchmark's records, deflate
+    saved a third of the bytes (floats compress badly) at 28 times the writing time, which was
+    then longer than the tracking (issue 32)."""
+    arrays = dict(arrays)
+    if arrays.get("association") is arrays.get("mahalanobis") or np.array_equal(arrays["association"], arrays["mahalanobis"], equal_nan=True):
+        del arrays["association"]
     with atomic_path(path, suffix=".npz") as tmp:
-        np.savez_compressed(tmp, **arrays)
+        np.savez(tmp, **arrays)
 
 
 def load_records(path: str | Path):
@@ -91,6 +99,7 @@ def load_records(path: str | Path):
     try:
         z = np.load(path)
         d = {k: z[k] for k in z.files}
+        d.setdefault("association", d["mahalanobis"])  # left out where it is the Mahalanobis matrix
     except (OSError, ValueError, KeyError) as e:
         raise DataFormatError(path, f"not an association-record file ({type(e).__name__})") from None
     out = []

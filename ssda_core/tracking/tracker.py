@@ -523,22 +523,26 @@ class Tracker:
             raise ValueError("track_sequence needs a tracker that has not stepped")
         timestamps = np.asarray(timestamps, dtype=np.float64).reshape(-1)
         n_frames = len(timestamps)
-        keep = np.nonzero(np.isin(detections.class_names, self.classes) & (detections.frames >= 0) & (detections.frames < n_frames))[0]
-        dets = detections.select(keep[np.argsort(detections.frames[keep], kind="stable")])
+        names, name_code = np.unique(detections.class_names, return_inverse=True)  # compared as codes, not strings
+        tracked = np.isin(names, self.classes)[name_code]
+        keep = np.nonzero(tracked & (detections.frames >= 0) & (detections.frames < n_frames))[0]
+        keep = keep[np.argsort(detections.frames[keep], kind="stable")]
+        dets, dets_code = detections.select(keep), name_code.reshape(-1)[keep]
         frame_start = np.searchsorted(dets.frames, np.arange(n_frames + 1))
         if any(t.config.matching != "greedy" for t in self.trackers.values()):
             return self._stepped_sequence(dets, frame_start, timestamps, records)
         in_frame = np.arange(len(dets)) - frame_start[dets.frames]  # each row's index among its frame's detections
         scores = np.nan_to_num(dets.scores, nan=1.0)
         gaps = np.maximum(np.diff(timestamps), 1e-3)
-        parts, class_records = [], []
+        parts, class_records, steps_of = [], [], {}
         for ci, (c, tracker) in enumerate(self.trackers.items()):
             cfg = tracker.config
-            rows = np.nonzero(dets.class_names == c)[0]
+            rows = np.nonzero(dets_code == np.searchsorted(names, c))[0] if c in names else np.zeros(0, np.int64)
             offsets = np.searchsorted(dets.frames[rows], np.arange(n_frames + 1))
             dts = np.r_[cfg.frame_period, gaps][:n_frames]
-            # As step rounds it, per frame in Python (numpy's round differs in the last bit).
-            steps = np.array([round(x, 6) for x in (dts / cfg.frame_period).tolist()])
+            if cfg.frame_period not in steps_of:  # as step rounds it, in Python (numpy's round differs in the last bit)
+                steps_of[cfg.frame_period] = np.array([round(x, 6) for x in (dts / cfg.frame_period).tolist()])
+            steps = steps_of[cfg.frame_period]
             reported, recs, tracker.next_id = kernels.track_class(
                 np.ascontiguousarray(dets.params[rows]), np.ascontiguousarray(scores[rows]), offsets, dts, steps,
                 tracker._q_obs, tracker._q_vel, tracker._r_diag, tracker._cov0, float(cfg.gate), tracker.next_id,

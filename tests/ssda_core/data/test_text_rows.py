@@ -34,3 +34,60 @@ def test_compiled_rows_are_pythons_percent_formatting_on_the_hard_cases():
 def test_compiled_rows_equal_python_on_any_values(rows):
     ints, floats, names = (np.array(c) for c in zip(*rows))
     assert _compiled(ints.astype(np.int64), floats.astype(np.float64), names) == _python(ints, floats.astype(np.float64), names)
+
+
+def _loadtxt(data: bytes, columns: int):
+    import io
+    import warnings
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            arr = np.loadtxt(io.StringIO(data.decode()), delimiter=",", ndmin=2, dtype=np.float64)
+    except ValueError:
+        return None
+    return arr.reshape(-1, columns) if arr.size == 0 or arr.shape[1] == columns else None
+
+
+_number = st.one_of(
+    st.floats(allow_nan=False, allow_infinity=False).map(repr),
+    st.floats(-1e4, 1e4).map(lambda x: f"{x:.4f}"),
+    st.decimals(allow_nan=False, allow_infinity=False, places=20).map(str),
+    st.decimals(allow_nan=False, allow_infinity=False, places=3).map(str),
+    st.from_regex(r"[+-]?(\d{0,20}\.?\d{0,20})([eE][+-]?\d{1,4})?", fullmatch=True),
+    st.sampled_from(["nan", "inf", "-0", "-0.0", ".5", "5.", "1_0", "#", "", " ", "0e-50", "0e99999", "1e22", "9007199254740993"]),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.lists(_number, min_size=1, max_size=4), max_size=6), st.sampled_from(["\n", "\r\n"]),
+       st.sampled_from(["", " "]))
+def test_the_compiled_table_parser_reads_what_loadtxt_reads_bit_for_bit(lines, newline, pad):
+    from ssda_core.data.text_rows import parse_table
+
+    columns = max((len(fields) for fields in lines), default=3)
+    data = newline.join(f"{pad},{pad}".join(fields) for fields in lines).encode()
+    parsed = parse_table(data, ",", columns)
+    if parsed is not None:  # it never reads what the general parser would not, nor a different value
+        reference = _loadtxt(data, columns)
+        assert reference is not None and reference.shape == parsed.shape
+        assert np.array_equal(reference.view(np.int64), parsed.view(np.int64))
+
+
+def test_the_compiled_table_parser_takes_a_real_detection_file(kitti_root):
+    from ssda_core.data.text_rows import parse_table
+
+    path = next((kitti_root / "detections").glob("*/Car/0001.txt"), None) or next((kitti_root / "detections").rglob("*.txt"))
+    parsed = parse_table(path.read_bytes(), ",", 15)
+    assert parsed is not None and len(parsed) > 100
+    assert np.array_equal(parsed.view(np.int64), np.loadtxt(path, delimiter=",", ndmin=2).view(np.int64))
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(*[st.floats(-1e5, 1e5).map(lambda x: f"{x:.4f}")] * 3), min_size=1, max_size=20))
+def test_plain_decimals_always_take_the_compiled_path(rows):
+    from ssda_core.data.text_rows import parse_table
+
+    data = "".join(",".join(r) + "\n" for r in rows).encode()
+    parsed = parse_table(data, ",", 3)
+    assert parsed is not None and np.array_equal(parsed.view(np.int64), _loadtxt(data, 3).view(np.int64))

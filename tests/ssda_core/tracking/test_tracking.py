@@ -307,3 +307,21 @@ def test_tracked_at_once_equals_stepping_under_every_setting_and_at_2_hz():
     tracker.step(0, 0.0, seq[0].detections["simulated"])
     with pytest.raises(ValueError, match="not stepped"):
         tracker.track_sequence(seq.detections("simulated"), seq.timestamps)
+
+
+def test_records_store_the_association_matrix_only_where_it_is_not_the_mahalanobis_one(tmp_path):
+    from dataclasses import replace
+
+    from ssda_core.sim import SimConfig, SimulatedSequence
+    from ssda_core.tracking.records import load_records, save_records
+    from ssda_core.tracking.stream import track_frames
+
+    records = [r for step in track_frames(SimulatedSequence(SimConfig(frames=5, actors=5)), "simulated") for r in step.output.records]
+    learned = [replace(r, association=r.mahalanobis * 0.5 + 1.0) for r in records]
+    for name, recs in (("motion", records), ("learned", learned)):
+        save_records(tmp_path / f"{name}.npz", recs)
+        back = load_records(tmp_path / f"{name}.npz")
+        assert all(np.array_equal(a.association, b.association) and np.array_equal(a.mahalanobis, b.mahalanobis)
+                   for a, b in zip(recs, back, strict=True))
+    assert "association" not in np.load(tmp_path / "motion.npz").files
+    assert "association" in np.load(tmp_path / "learned.npz").files
