@@ -185,14 +185,15 @@ def track(
 ) -> None:
     """Track detections with the probabilistic Kalman tracker; write KITTI (or nuScenes) results (and, with --records, the association records)."""
     from ssda_core.data import open_dataset
-    from ssda_core.pipelines import track_dataset
+    from ssda_core.pipelines.track import score_thresholds, track_dataset
 
     ds = open_dataset(dataset, sweeps=sweeps, frame_rate=frame_rate)
     require_source(ds, dataset, detections)
     class_names = parse_classes(classes, ds)
     thresholds = parse_min_score(min_score, class_names) if min_score else None
     where = engine_of(engine, workers, address)
-    config = tracker_config(covariance, matching, class_names)
+    given = tracker_config(covariance, matching, class_names)
+    config, confirm = score_thresholds(ds, detections, split, given, class_names)
     sequences = ds.sequences(split)
     total = sum(s.num_frames for s in sequences)
     model, embedder = association_options(association, checkpoint, device, precision)
@@ -200,12 +201,15 @@ def track(
         counts = track_dataset(ds, detections, out, split, class_names, config, on_frame=advance,
                                association_model=model, embedder=embedder, scores=scores, overwrite=overwrite,
                                min_score=thresholds, engine=where, fmt=fmt, inputs=(covariance, association, checkpoint), records=records)
-    settings = config.describe(class_names)
+    settings = given.describe(class_names)
     borrowed = "; ".join(f"{c} takes {how}" for c, how in settings.items() if how != "its own")
+    unreached = "; ".join(f"no {c} detection reaches its confirm_score {t['confirm_score']:g} (state it in the source's units "
+                          "or as confirm_quantile)" for c, t in confirm.items() if not t["reached_by"])
     emit(as_json, {"out": str(out), "sequences": len(sequences), "track_boxes": counts, "tracker_settings": settings,
-                   "frame_period_s": getattr(ds, "frame_period", None)},
+                   "score_thresholds": confirm, "frame_period_s": getattr(ds, "frame_period", None)},
          f"wrote {sum(counts.values())} track boxes ({', '.join(f'{k} {v}' for k, v in counts.items())}) "
-         f"for {len(sequences)} sequences to {out}" + (f" (tracker settings: {borrowed})" if borrowed else ""))
+         f"for {len(sequences)} sequences to {out}" + (f" (tracker settings: {borrowed})" if borrowed else "")
+         + (f"\nnote: {unreached}" if unreached else ""))
 
 
 @app.command("fit-covariance")

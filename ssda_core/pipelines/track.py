@@ -22,8 +22,8 @@ from ssda_core.errors import ConfigError
 from ssda_core.evaluation.kitti_mot import exact_track_mean_scores
 from ssda_core.io import output_folder, write_text_atomic
 from ssda_core.tracking.records import record_arrays, write_record_arrays
-from ssda_core.tracking.stream import track_frames, track_sequence
-from ssda_core.tracking.tracker import TrackerConfig
+from ssda_core.tracking.stream import detection_table, track_frames, track_sequence
+from ssda_core.tracking.tracker import TrackerConfig, resolve_score_thresholds
 
 ScoreMode = Literal["track-mean", "detection"]
 SCORE_MODES: tuple[str, ...] = get_args(ScoreMode)
@@ -114,6 +114,26 @@ def _scored_tracks(tracks: Boxes, classes, scores: str, min_score: dict[str, flo
     return Boxes.concatenate(parts)
 
 
+def score_thresholds(dataset, source: str, split: str | None, config: TrackerConfig | None, classes=CLASSES):
+    """The tracker's score thresholds on this run's detections: ``confirm_quantile`` resolved
+    over every sequence of the split, and for each class the share of its detections that
+    reaches its ``confirm_score`` (:func:`ssda_core.tracking.tracker.resolve_score_thresholds`).
+
+    Returns:
+        (the resolved :class:`TrackerConfig` of ``classes``, class -> threshold report).
+    """
+    config = config or TrackerConfig.default()
+    config = TrackerConfig({c: config.for_class(c) for c in classes})
+    if not any(c.confirm_score is not None or c.confirm_quantile is not None for c in config.classes.values()):
+        return config, {}
+    parts = {c: [] for c in classes}
+    for seq in dataset.sequences(split):
+        dets = detection_table(seq, source, classes)
+        for c in classes:
+            parts[c].append(dets.scores[dets.class_names == c])
+    return resolve_score_thresholds(config, {c: np.concatenate(p) if p else np.zeros(0) for c, p in parts.items()})
+
+
 def track_dataset(
     dataset,
     source: str,
@@ -188,6 +208,8 @@ def track_dataset(
     if fmt != native:
         raise ConfigError(f"format {fmt}: a {dataset.kind} dataset's results are written as {native} (the format needs "
                           "the dataset's " + ("calibration" if fmt == "kitti" else "sample tokens and ego poses") + ")", field="format")
+    if config is not None and any(c.confirm_quantile is not None for c in config.classes.values()):
+        config, _ = score_thresholds(dataset, source, split, config, classes)
     jobs = [(item, source, config, classes, association_model, embedder, scores, min_score,
              on_frame if engine.kind == "local" else None, fmt, records) for item in sequence_jobs(dataset, split, engine)]
     frames = [item.num_frames for item in dataset.sequences(split)] if on_frame is not None and engine.kind != "local" else None

@@ -98,10 +98,17 @@ def track_sequence(sequence, source: str, config: TrackerConfig | None = None, c
         >>> bool(np.array_equal(track_sequence(seq, "simulated").tracks.track_ids, stepped.track_ids))
         True
     """
-    table = truth_as_detections(sequence.gt, classes) if source == "gt" else sequence.detections(source)
+    table = detection_table(sequence, source, classes)  # the tracker leaves out other classes itself
     if min_score is not None:
         table = table.select(table.scores >= min_score)
     return Tracker(config, classes).track_sequence(table, sequence.timestamps, records)
+
+
+def detection_table(sequence, source: str, classes=CLASSES) -> Boxes:
+    """All of a sequence's detections of ``source`` with their frames ("gt": its truth boxes of
+    ``classes``, score 1; a detection source's rows of every class): what
+    :func:`track_sequence` tracks."""
+    return truth_as_detections(sequence.gt, classes) if source == "gt" else sequence.detections(source)
 
 
 def replay_frames(sequence, source: str, results: Boxes, classes=CLASSES) -> Iterator[FrameStep]:

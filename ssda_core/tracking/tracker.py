@@ -64,9 +64,13 @@ class ClassTrackerConfig:
     # Also report tracks that missed this frame (their predicted box) while they live.
     report_coasting: bool = False
     # Report a track before min_hits in a frame whose matched detection scores at least this
-    # (None: never): a confident detector needs no waiting to be believed.
+    # (None: never): a confident detector needs no waiting to be believed. In the detection
+    # source's own units (the shipped 4.0 is PointRCNN's raw score on KITTI).
     confirm_score: float | None = None
     frame_period: float = 0.1
+    # Or the threshold as a quantile (0-1) of the class's detection scores in the run, for a
+    # detector in other units: resolve_score_thresholds turns it into a confirm_score.
+    confirm_quantile: float | None = None
 
     def __post_init__(self) -> None:
         for name, n in (("P0", STATE_DIM), ("Q", STATE_DIM), ("R", OBS_DIM)):
@@ -85,6 +89,11 @@ class ClassTrackerConfig:
             raise ConfigError(f"tracker config confirm_score must be a number or null, got {self.confirm_score!r}")
         if self.matching not in ("greedy", "hungarian"):
             raise ConfigError(f"tracker config matching must be 'greedy' or 'hungarian', got {self.matching!r}")
+        q = self.confirm_quantile
+        if q is not None and (isinstance(q, bool) or not isinstance(q, (int, float)) or not 0 < q < 1):
+            raise ConfigError(f"tracker config confirm_quantile must be a number between 0 and 1 (exclusive) or null, got {q!r}")
+        if q is not None and self.confirm_score is not None:
+            raise ConfigError("tracker config: give confirm_score (the source's units) or confirm_quantile, not both")
 
 
 # The size group of a class by its name (any case), and the fitted class whose settings a group
@@ -171,6 +180,44 @@ class TrackerConfig:
         text = resources.files("ssda_core").joinpath("defaults/covariance_kitti_pointrcnn.json").read_text()
         data = json.loads(text)
         return TrackerConfig.from_json(data.get("classes", data), "ssda_core/defaults/covariance_kitti_pointrcnn.json")
+
+
+def resolve_score_thresholds(config: TrackerConfig, scores: dict[str, np.ndarray]) -> tuple[TrackerConfig, dict[str, dict]]:
+    """Each class's ``confirm_quantile`` turned into a ``confirm_score`` in the source's units,
+    and what every class's threshold means on these detections.
+
+    Args:
+        config: the tracker's settings.
+        scores: class -> (N,) the detection scores of the run (every sequence tracked).
+
+    Returns:
+        (the settings with no quantile left, class -> {"confirm_score", "from", "reached_by"}):
+        where the threshold came from ("config" or "quantile q") and the share of the class's
+        detections scoring at least it (0 for a threshold none reaches: a PointRCNN threshold
+        on scores in 0-1 never confirms a track early).
+
+    Example:
+        >>> base = TrackerConfig.default()
+        >>> config = TrackerConfig({"Car": base.for_class("Car"), "Pedestrian": replace(base.for_class("Pedestrian"),
+        ...                         confirm_score=None, confirm_quantile=0.75)})
+        >>> resolved, report = resolve_score_thresholds(config, {"Car": np.ones(3), "Pedestrian": np.array([0.1, 0.2, 0.3, 0.9])})
+        >>> resolved.for_class("Pedestrian").confirm_score, report["Pedestrian"]
+        (0.45, {'confirm_score': 0.45, 'from': 'quantile 0.75', 'reached_by': 0.25})
+    """
+    classes, report = {}, {}
+    for c, cfg in config.classes.items():
+        s = np.asarray(scores.get(c, np.zeros(0)), dtype=np.float64)
+        s = s[np.isfinite(s)]
+        if cfg.confirm_quantile is not None:
+            cfg = replace(cfg, confirm_score=float(np.quantile(s, cfg.confirm_quantile)) if len(s) else None, confirm_quantile=None)
+            how = f"quantile {config.classes[c].confirm_quantile:g}"
+        else:
+            how = "config"
+        classes[c] = cfg
+        if cfg.confirm_score is not None:
+            reached = float(np.mean(s >= cfg.confirm_score)) if len(s) else 0.0
+            report[c] = {"confirm_score": round(cfg.confirm_score, 6), "from": how, "reached_by": round(reached, 4)}
+    return TrackerConfig(classes), report
 
 
 def transition_matrix(dt: float) -> np.ndarray:
@@ -380,6 +427,9 @@ class ClassTracker:
     mahalanobis = staticmethod(mahalanobis_matrix)
 
     def __init__(self, class_name: str, config: ClassTrackerConfig, id_offset: int = 0):
+        if config.confirm_quantile is not None:
+            raise ConfigError(f"{class_name}: confirm_quantile {config.confirm_quantile:g} is not resolved to a score; "
+                              "track resolves it over the run's detections (tracking.resolve_score_thresholds)")
         self.class_name = class_name
         self.config = config
         self._r_diag = np.asarray(config.R)
