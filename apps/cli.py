@@ -185,7 +185,7 @@ def track(
 ) -> None:
     """Track detections with the probabilistic Kalman tracker; write KITTI (or nuScenes) results (and, with --records, the association records)."""
     from ssda_core.data import open_dataset
-    from ssda_core.pipelines.track import score_thresholds, track_dataset
+    from ssda_core.pipelines import score_thresholds, track_dataset
 
     ds = open_dataset(dataset, sweeps=sweeps, frame_rate=frame_rate)
     require_source(ds, dataset, detections)

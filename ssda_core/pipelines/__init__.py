@@ -19,6 +19,7 @@ _WHERE = {
     "run_paper_experiment": "paper",
     "provenance": "published",
     "publish_tables": "published",
+    "score_thresholds": "track",
     "simulate_dataset": "simulate",
     "track_dataset": "track",
     "train_embedding": "train",

@@ -119,8 +119,24 @@ def score_thresholds(dataset, source: str, split: str | None, config: TrackerCon
     over every sequence of the split, and for each class the share of its detections that
     reaches its ``confirm_score`` (:func:`ssda_core.tracking.tracker.resolve_score_thresholds`).
 
+    Args:
+        dataset: a :class:`~ssda_core.data.base.Dataset`.
+        source: its detection source, or "gt".
+        split: the split to be tracked (None: all).
+        config: the tracker's settings (the shipped defaults when None).
+        classes: the classes to be tracked.
+
     Returns:
         (the resolved :class:`TrackerConfig` of ``classes``, class -> threshold report).
+
+    Example:
+        >>> import tempfile
+        >>> from ssda_core.data import open_dataset
+        >>> from ssda_core.sim import SimConfig, write_dataset
+        >>> dataset = open_dataset(write_dataset(tempfile.mkdtemp() + "/world", 1, SimConfig(frames=4, actors=6)))
+        >>> config, report = score_thresholds(dataset, "simulated", None, None, ("Car", "Pedestrian"))
+        >>> sorted(config.classes), list(report), report["Pedestrian"]["from"]
+        (['Car', 'Pedestrian'], ['Pedestrian'], 'config')
     """
     config = config or TrackerConfig.default()
     config = TrackerConfig({c: config.for_class(c) for c in classes})
