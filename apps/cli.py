@@ -180,20 +180,20 @@ def track(
     engine: EngineKind = EngineOpt(),
     workers: int | None = WorkersOpt(),
     address: str | None = AddressOpt(),
+    ray_host: str = RayHostOpt(), insecure_ray: bool = InsecureRayOpt(),
     as_json: bool = JsonOpt(),
     sweeps: int = SweepsOpt(),
 ) -> None:
     """Track detections with the probabilistic Kalman tracker; write KITTI (or nuScenes) results (and, with --records, the association records)."""
     from ssda_core.data import open_dataset
-    from ssda_core.pipelines import score_thresholds, track_dataset
+    from ssda_core.pipelines import score_thresholds, threshold_note, track_dataset
 
     ds = open_dataset(dataset, sweeps=sweeps, frame_rate=frame_rate)
     require_source(ds, dataset, detections)
     class_names = parse_classes(classes, ds)
     thresholds = parse_min_score(min_score, class_names) if min_score else None
-    where = engine_of(engine, workers, address)
-    given = tracker_config(covariance, matching, class_names)
-    config, confirm = score_thresholds(ds, detections, split, given, class_names)
+    where = engine_of(engine, workers, address, ray_host, insecure_ray)
+    config, confirm = score_thresholds(ds, detections, split, given := tracker_config(covariance, matching, class_names), class_names)
     sequences = ds.sequences(split)
     total = sum(s.num_frames for s in sequences)
     model, embedder = association_options(association, checkpoint, device, precision)
@@ -203,13 +203,11 @@ def track(
                                min_score=thresholds, engine=where, fmt=fmt, inputs=(covariance, association, checkpoint), records=records)
     settings = given.describe(class_names)
     borrowed = "; ".join(f"{c} takes {how}" for c, how in settings.items() if how != "its own")
-    unreached = "; ".join(f"no {c} detection reaches its confirm_score {t['confirm_score']:g} (state it in the source's units "
-                          "or as confirm_quantile)" for c, t in confirm.items() if not t["reached_by"])
     emit(as_json, {"out": str(out), "sequences": len(sequences), "track_boxes": counts, "tracker_settings": settings,
                    "score_thresholds": confirm, "frame_period_s": getattr(ds, "frame_period", None)},
          f"wrote {sum(counts.values())} track boxes ({', '.join(f'{k} {v}' for k, v in counts.items())}) "
          f"for {len(sequences)} sequences to {out}" + (f" (tracker settings: {borrowed})" if borrowed else "")
-         + (f"\nnote: {unreached}" if unreached else ""))
+         + (f"\nnote: {threshold_note(confirm)}" if threshold_note(confirm) else ""))
 
 
 @app.command("fit-covariance")
@@ -222,6 +220,7 @@ def fit_covariance(
     engine: EngineKind = EngineOpt(),
     workers: int | None = WorkersOpt(),
     address: str | None = AddressOpt(),
+    ray_host: str = RayHostOpt(), insecure_ray: bool = InsecureRayOpt(),
     as_json: bool = JsonOpt(),
 ) -> None:
     """Estimate the tracker's per-class P0, Q, R from ground truth and detections (Chiu et al.)."""
@@ -231,7 +230,7 @@ def fit_covariance(
     ds = open_dataset(dataset)
     require_source(ds, dataset, detections, allow_gt=False)
     split = pick_split(ds, split, "train")
-    counts = write_covariances(ds, detections, split, parse_classes(classes, ds), out, engine_of(engine, workers, address))
+    counts = write_covariances(ds, detections, split, parse_classes(classes, ds), out, engine_of(engine, workers, address, ray_host, insecure_ray))
     emit(as_json, {"out": str(out), "counts": counts},
          f"wrote {out}: " + ", ".join(f"{c} ({v['matched_detections']} matched detections)" for c, v in counts.items()))
 
@@ -251,6 +250,7 @@ def pseudo_label(
     engine: EngineKind = EngineOpt(),
     workers: int | None = WorkersOpt(),
     address: str | None = AddressOpt(),
+    ray_host: str = RayHostOpt(), insecure_ray: bool = InsecureRayOpt(),
     as_json: bool = JsonOpt(),
     sweeps: int = SweepsOpt(),
 ) -> None:
@@ -258,7 +258,7 @@ def pseudo_label(
     from ssda_core.data import open_dataset
     from ssda_core.embedding import write_pseudo_labels
 
-    where = engine_of(engine, workers, address)
+    where = engine_of(engine, workers, address, ray_host, insecure_ray)
     ds = open_dataset(dataset, sweeps=sweeps)
     require_source(ds, dataset, detections)
     split = pick_split(ds, split, "train")
@@ -291,6 +291,7 @@ def train_cmd(
     engine: EngineKind = EngineOpt(),
     workers: int | None = typer.Option(None, help="With --engine ray: Ray Train workers (DistributedDataParallel; each reads every N-th sequence's shard; the batch is split across them). Default 1."),
     address: str | None = AddressOpt(),
+    ray_host: str = RayHostOpt(), insecure_ray: bool = InsecureRayOpt(),
     as_json: bool = JsonOpt(),
 ) -> None:
     """Train the PointNet embedding with the CAC-weighted cosine triplet loss (on several workers with --engine ray)."""
@@ -300,7 +301,7 @@ def train_cmd(
                     hard_negatives=not no_hard_negatives, batches_per_epoch=batches_per_epoch,
                     freeze_batchnorm=not update_batchnorm,
                     **({} if min_track_length is None else {"min_track_length": min_track_length}))
-    result = train_embedding(pseudo, out, settings, compute_plan(device, precision), engine_of(engine, workers, address), resume, progress_bar)
+    result = train_embedding(pseudo, out, settings, compute_plan(device, precision), engine_of(engine, workers, address, ray_host, insecure_ray), resume, progress_bar)
     emit(as_json, result.to_json(), result.describe())
 
 
@@ -319,6 +320,7 @@ def eval_sot(
     engine: EngineKind = EngineOpt(),
     workers: int | None = WorkersOpt(),
     address: str | None = AddressOpt(),
+    ray_host: str = RayHostOpt(), insecure_ray: bool = InsecureRayOpt(),
     sweeps: int = SweepsOpt(),
 ) -> None:
     """Single-object association accuracy of an embedding on ground-truth tracks."""
@@ -330,7 +332,7 @@ def eval_sot(
     ds = open_dataset(dataset, sweeps=sweeps)
     split = pick_split(ds, split, "val")
     rng = parse_frames(frames, min(s.num_frames for s in ds.sequences(split))) if frames is not None else None
-    where = engine_of(engine, workers, address)
+    where = engine_of(engine, workers, address, ray_host, insecure_ray)
     result = evaluate_sot(sequence_jobs(ds, split, where), scorer, parse_classes(classes, ds), noise, seed, rng,
                           compute=compute_plan(device, precision), engine=where)
     emit(as_json, result.to_json(), f"accuracy {result.accuracy:.2f} % over {result.choices} choices "
@@ -349,12 +351,13 @@ def experiment_paper(
     engine: EngineKind = typer.Option("local", help="local, or ray: the per-sequence stages (pseudo-labels, tracking) as one Ray task per sequence, the same numbers; training and SOT scoring stay in this process."),
     workers: int | None = WorkersOpt(),
     address: str | None = AddressOpt(),
+    ray_host: str = RayHostOpt(), insecure_ray: bool = InsecureRayOpt(),
     as_json: bool = typer.Option(False, "--json", help="Print results.json instead of the tables."),
 ) -> None:
     """The paper's Tables 1-3 on the built-in world, and every claim as an effect with a 95 % interval and a verdict."""
     from ssda_core.pipelines import run_paper_experiment
 
-    where = engine_of(engine, workers, address)
+    where = engine_of(engine, workers, address, ray_host, insecure_ray)
     results = run_paper_experiment(out, profile, seeds, log=lambda m: typer.echo(m, err=True), compute=compute_plan(device, precision),
                                    overwrite=overwrite, engine=where, setting=setting)
     emit(as_json, results, (out / "results.md").read_text()
@@ -455,6 +458,7 @@ def report(
     engine: EngineKind = EngineOpt(),
     workers: int | None = WorkersOpt(),
     address: str | None = AddressOpt(),
+    ray_host: str = RayHostOpt(), insecure_ray: bool = InsecureRayOpt(),
 ) -> None:
     """Confidence vs correctness: judge every association against ground truth (correct, ID switch, object <-> false
     positive, false positive carried on, missed match); write an HTML report."""
@@ -465,7 +469,7 @@ def report(
     require_source(ds, dataset, detections)
     split = pick_split(ds, split, "val")
     with progress_bar(len(ds.sequences(split)), "judging sequences") as advance:
-        numbers = report_job(ds, detections, split, parse_classes(classes, ds), out, engine_of(engine, workers, address), advance)
+        numbers = report_job(ds, detections, split, parse_classes(classes, ds), out, engine_of(engine, workers, address, ray_host, insecure_ray), advance)
     as_json_result, line = report_result(numbers, out)
     emit(as_json, as_json_result, line)
 
@@ -487,8 +491,7 @@ def demo(
     from ssda_core.pipelines import DemoConfig
     from ssda_viz.demo import run_demo
 
-    config = DemoConfig(sequences=sequences, frames=frames, seed=seed)
-    text, numbers = run_demo(out, config, compute_plan(device, precision), render_every, stage_printer(), progress_bar, overwrite=overwrite)
+    text, numbers = run_demo(out, DemoConfig(sequences=sequences, frames=frames, seed=seed), compute_plan(device, precision), render_every, stage_printer(), progress_bar, overwrite=overwrite)
     emit(as_json, numbers, text)
 
 

@@ -13,7 +13,7 @@ import typer
 
 from ssda_core.errors import SsdaError
 
-__all__ = ["AddressOpt", "association_options", "Associations", "CLASS_HELP", "ClassesOpt", "compute_plan",
+__all__ = ["AddressOpt", "InsecureRayOpt", "RayHostOpt", "association_options", "Associations", "CLASS_HELP", "ClassesOpt", "compute_plan",
            "CropBox", "Device", "DeviceOpt", "emit", "engine_of", "EngineKind", "EngineOpt", "fail",
            "JsonOpt", "load_checkpoint", "Matching", "Metrics", "OverwriteOpt", "parse_classes",
            "parse_frames", "parse_size", "parse_min_score", "pick_split", "Profile", "progress_bar", "RenderView", "Coordinates",
@@ -73,10 +73,21 @@ def AddressOpt():  # noqa: N802
                         "the dataset must be on storage every node sees.", show_default=False)
 
 
-def engine_of(kind: str, workers: int | None, address: str | None):
+def RayHostOpt():  # noqa: N802
+    return typer.Option("127.0.0.1", "--ray-host", help="With --engine ray and no --address: where the Ray that ssda starts listens. "
+                        "Default: loopback only (Ray runs whatever code its clients send); this machine's network address opens "
+                        "it to that network (Ray then listens on every interface; docs/scale.md).")
+
+
+def InsecureRayOpt():  # noqa: N802
+    return typer.Option(False, "--insecure-ray", help="With --address: join the cluster even where it accepts clients without "
+                        "a token (started with RAY_AUTH_MODE=disabled); refused otherwise.")
+
+
+def engine_of(kind: str, workers: int | None, address: str | None, ray_host: str = "127.0.0.1", insecure_ray: bool = False):
     from ssda_core.engine import Engine
 
-    return Engine(kind, workers, address)
+    return Engine(kind, workers, address, ray_host, insecure_ray)
 
 
 def SweepsOpt():  # noqa: N802

@@ -23,15 +23,25 @@ from ssda_core.errors import ConfigError, EngineError
 ENGINES = ("local", "ray")
 
 
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
 @dataclass(frozen=True)
 class Engine:
     """``kind``: local or ray. ``workers``: tasks in flight at once (ray; by default the
     cluster's CPUs). ``address``: an existing Ray cluster (``auto``, ``ray://host:10001``); none
-    starts a local one with ``workers`` CPUs."""
+    starts a local one with ``workers`` CPUs.
+
+    ``ray_host``: where a local Ray that ssda starts listens: loopback (the default: no other
+    machine can reach it, and Ray runs whatever code its clients send) or this machine's address
+    on a network (Ray then listens on every interface). ``insecure_ray``: join a cluster at
+    ``address`` even where it accepts clients without a token."""
 
     kind: str = "local"
     workers: int | None = None
     address: str | None = None
+    ray_host: str = "127.0.0.1"
+    insecure_ray: bool = False
 
     def __post_init__(self):
         if self.kind not in ENGINES:
@@ -40,6 +50,17 @@ class Engine:
             raise ConfigError(f"workers must be at least 1, got {self.workers}", field="workers")
         if self.kind == "local" and self.address is not None:
             raise ConfigError("address names a Ray cluster: use it with engine ray", field="address", also=("engine",))
+        if self.ray_host not in LOOPBACK:
+            import ipaddress
+
+            try:
+                unspecified = ipaddress.ip_address(self.ray_host).is_unspecified
+            except ValueError:
+                raise ConfigError(f"ray_host must be an IP address of this machine (or 127.0.0.1), got {self.ray_host!r}",
+                                  field="ray_host") from None
+            if unspecified:
+                raise ConfigError(f"ray_host {self.ray_host}: give this machine's address on the network (Ray then listens "
+                                  "on every interface) or 127.0.0.1", field="ray_host")
 
     def describe(self) -> str:
         if self.kind == "local":
@@ -109,19 +130,54 @@ def _ray():
     return ray
 
 
+# Ray's own switch for a node that is one machine only (its default on macOS and Windows): its
+# node address is then loopback and every server it starts listens there alone. Read by Ray
+# when it is imported, and by its processes from their environment.
+_LOCAL_ONLY_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+
+
 def ensure_ray(engine: Engine):
-    """The ``ray`` module, connected: to ``engine.address``, else to the Ray this process
-    already runs, else to a new local one with ``engine.workers`` CPUs (all by default)."""
+    """The ``ray`` module, connected: to ``engine.address`` (refused in one line where that
+    cluster accepts clients without a token, unless ``engine.insecure_ray``), else to the Ray this
+    process already runs, else to a new local one with ``engine.workers`` CPUs (all by
+    default), listening on ``engine.ray_host`` only when that is loopback."""
+    import os
+    import sys
+
+    local_only = engine.address is None and engine.ray_host in LOOPBACK
+    connected = "ray" in sys.modules and sys.modules["ray"].is_initialized()
+    if engine.address is not None and not connected:  # asked before Ray is imported: it reads its modes then
+        check_reachable(engine.address)
+        auth = cluster_auth(engine.address)
+        if auth == "open" and not engine.insecure_ray:
+            raise ConfigError(f"address {engine.address}: that Ray cluster accepts clients without a token (started with "
+                              "RAY_AUTH_MODE=disabled), so anyone who reaches it can run code on it; restart it with token "
+                              "authentication (Ray's default, docs/scale.md) or pass insecure_ray", field="address",
+                              also=("insecure_ray",))
+        if auth == "open":  # asked for: this process speaks to it without a token too
+            os.environ["RAY_AUTH_MODE"] = "disabled"
+        if auth == "refused":
+            raise ConfigError(f"address {engine.address}: that Ray cluster wants a token this machine does not have: copy "
+                              "what `ray get-auth-token` prints on its head node to ~/.ray/auth_token here (docs/scale.md)",
+                              field="address")
+    if local_only and "ray" not in sys.modules:
+        os.environ[_LOCAL_ONLY_ENV] = "0"
     ray = _ray()
     if not ray.is_initialized():
         kwargs: dict[str, Any] = {"include_dashboard": False, "logging_level": "ERROR", "log_to_driver": False}
         if engine.address is not None:
-            check_reachable(engine.address)
             kwargs["address"] = engine.address
         else:  # "local": a new instance even where RAY_ADDRESS or a `ray start` cluster exists
             kwargs["address"] = "local"
             if engine.workers is not None:
                 kwargs["num_cpus"] = engine.workers
+            if not local_only:
+                kwargs["_node_ip_address"] = engine.ray_host
+        from ray._private import ray_constants
+
+        # Ray imported before (a caller's own): its module-level switch set for this start only.
+        was = ray_constants.ENABLE_RAY_CLUSTER
+        ray_constants.ENABLE_RAY_CLUSTER = was and not local_only
         try:
             ray.init(**kwargs)
         except ConnectionError as e:
@@ -131,7 +187,38 @@ def ensure_ray(engine: Engine):
                 raise
             raise ConfigError(f"address {engine.address}: a ray:// address needs Ray's client: pip install "
                               f"'ray[client]=={ray.__version__}' (or give the cluster's HOST:6379 from a node of it)", field="address") from None
+        finally:
+            ray_constants.ENABLE_RAY_CLUSTER = was
     return ray
+
+
+def cluster_auth(address: str, timeout: float | None = None) -> str:
+    """How the cluster at ``address`` (its GCS, ``HOST:PORT`` or ``auto``) treats clients:
+    "open" (it answers one that sends no token: it then runs code for anyone who reaches it),
+    "token" (it answers this machine's token), "refused" (it wants a token this machine does
+    not have), or "unknown" (no answer, or a ``ray://`` address, Ray's client server, which is
+    not asked). Asked from fresh processes (Ray holds its authentication mode per process)."""
+    import os
+    import subprocess
+    import sys
+
+    if address.startswith("ray://"):
+        return "unknown"
+    probe = ("import sys\nfrom ray._private.services import canonicalize_bootstrap_address_or_die as gcs\n"
+             "from ray._raylet import GcsClient\nGcsClient(address=gcs(sys.argv[1])).internal_kv_get(b'ssda-probe', None, timeout=10)")
+
+    def answers(env) -> tuple[bool, str]:
+        try:
+            r = subprocess.run([sys.executable, "-c", probe, address], env=env, capture_output=True, text=True,
+                               timeout=timeout or ADDRESS_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            return False, ""
+        return r.returncode == 0, r.stderr
+
+    if answers({**os.environ, "RAY_AUTH_MODE": "disabled"})[0]:
+        return "open"
+    ok, err = answers(dict(os.environ))
+    return "token" if ok else "refused" if "AuthenticationError" in err or "Unauthenticated" in err else "unknown"
 
 
 ADDRESS_TIMEOUT_S = 30.0

@@ -21,6 +21,7 @@ _WHERE = {
     "publish_tables": "published",
     "score_thresholds": "track",
     "simulate_dataset": "simulate",
+    "threshold_note": "track",
     "track_dataset": "track",
     "train_embedding": "train",
 }

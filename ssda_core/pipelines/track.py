@@ -150,6 +150,24 @@ def score_thresholds(dataset, source: str, split: str | None, config: TrackerCon
     return resolve_score_thresholds(config, {c: np.concatenate(p) if p else np.zeros(0) for c, p in parts.items()})
 
 
+def threshold_note(report: dict[str, dict]) -> str:
+    """What :func:`score_thresholds`' report warns of, in words ("" for nothing): the classes
+    whose confirm_score no detection of the run reaches.
+
+    Args:
+        report: class -> threshold report (``score_thresholds``' second value).
+
+    Returns:
+        One line, or "".
+
+    Example:
+        >>> threshold_note({"Pedestrian": {"confirm_score": 4.0, "from": "config", "reached_by": 0.0}})
+        "no Pedestrian detection reaches its confirm_score 4 (state it in the source's units or as confirm_quantile)"
+    """
+    return "; ".join(f"no {c} detection reaches its confirm_score {t['confirm_score']:g} (state it in the source's units or as "
+                     "confirm_quantile)" for c, t in report.items() if not t["reached_by"])
+
+
 def track_dataset(
     dataset,
     source: str,

@@ -98,10 +98,18 @@ def track_sequence(sequence, source: str, config: TrackerConfig | None = None, c
         >>> bool(np.array_equal(track_sequence(seq, "simulated").tracks.track_ids, stepped.track_ids))
         True
     """
+    tracker = Tracker(config, classes)
+    if any(t.config.matching != "greedy" for t in tracker.trackers.values()):  # no compiled loop: the frames stepped
+        from ssda_core.tracking.records import record_arrays
+
+        outputs = [step.output for step in track_frames(sequence, source, config, classes, min_score)]
+        return SequenceOutput(Boxes.concatenate([o.tracks for o in outputs]),
+                              np.concatenate([o.detection_index for o in outputs]) if outputs else np.zeros(0, np.int64),
+                              record_arrays([r for o in outputs for r in o.records]) if records else None)
     table = detection_table(sequence, source, classes)  # the tracker leaves out other classes itself
     if min_score is not None:
         table = table.select(table.scores >= min_score)
-    return Tracker(config, classes).track_sequence(table, sequence.timestamps, records)
+    return tracker.track_sequence(table, sequence.timestamps, records)
 
 
 def detection_table(sequence, source: str, classes=CLASSES) -> Boxes:

@@ -544,11 +544,12 @@ class Tracker:
 
 
     def track_sequence(self, detections: Boxes, timestamps: np.ndarray, records: bool = False) -> SequenceOutput:
-        """Track a whole sequence's detections at once: what stepping every frame in order gives
-        (the same reported tracks and records, bit for bit: a test compares them), with the
-        frame loop compiled (:func:`ssda_core.tracking.kernels.track_class`) where every class
-        matches greedily on the Mahalanobis distance; else frame by frame with :meth:`step`.
-        This tracker must not have stepped yet.
+        """Track a whole sequence's detections at once, every class matching greedily on the
+        Mahalanobis distance: what stepping every frame in order gives (the same reported tracks
+        and records, bit for bit: a test compares them), with the frame loop compiled
+        (:func:`ssda_core.tracking.kernels.track_class`). This tracker must not have stepped yet.
+        :func:`ssda_core.tracking.stream.track_sequence` is the way in (it steps the frames of a
+        Hungarian setting through the frame stream instead).
 
         Args:
             detections: the (N,) detections of all frames, with their ``frames`` column (rows
@@ -560,14 +561,15 @@ class Tracker:
         Returns:
             A :class:`SequenceOutput`.
 
+        Raises:
+            ValueError: the tracker has stepped, or a class matches with the Hungarian algorithm.
+
         Example:
             >>> from ssda_core.sim import SimConfig, SimulatedSequence
-            >>> seq = SimulatedSequence(SimConfig(frames=4, actors=4))
-            >>> out = Tracker().track_sequence(seq.detections("simulated"), seq.timestamps)
-            >>> tracker = Tracker()
-            >>> stepped = [tracker.step(f, seq.timestamps[f], seq[f].detections["simulated"]).tracks for f in range(4)]
-            >>> bool(np.array_equal(out.tracks.params, Boxes.concatenate(stepped).params))
-            True
+            >>> from ssda_core.tracking.stream import track_sequence
+            >>> out = track_sequence(SimulatedSequence(SimConfig(frames=4, actors=4)), "simulated", records=True)
+            >>> bool(np.all(np.diff(out.tracks.frames) >= 0)), sorted(out.records)[:3]
+            (True, ['association', 'born', 'born_detections'])
         """
         if any(t.frame_count for t in self.trackers.values()):
             raise ValueError("track_sequence needs a tracker that has not stepped")
@@ -580,7 +582,7 @@ class Tracker:
         dets, dets_code = detections.select(keep), name_code.reshape(-1)[keep]
         frame_start = np.searchsorted(dets.frames, np.arange(n_frames + 1))
         if any(t.config.matching != "greedy" for t in self.trackers.values()):
-            return self._stepped_sequence(dets, frame_start, timestamps, records)
+            raise ValueError("track_sequence compiles greedy matching only (stream.track_sequence steps the others)")
         in_frame = np.arange(len(dets)) - frame_start[dets.frames]  # each row's index among its frame's detections
         scores = np.nan_to_num(dets.scores, nan=1.0)
         gaps = np.maximum(np.diff(timestamps), 1e-3)
@@ -617,15 +619,6 @@ class Tracker:
         tracks = Boxes(boxes, names, scores=rep_scores, track_ids=ids, frames=frames, bbox2d=bbox)
         return SequenceOutput(tracks, np.where(src >= 0, in_frame[np.maximum(src, 0)], -1) if len(src) else np.zeros(0, np.int64),
                               _records_by_frame(class_records, n_frames) if records else None)
-
-    def _stepped_sequence(self, dets: Boxes, frame_start: np.ndarray, timestamps: np.ndarray, records: bool) -> SequenceOutput:
-        outputs = [self.step(f, float(timestamps[f]), dets.select(np.arange(frame_start[f], frame_start[f + 1])))
-                   for f in range(len(timestamps))]
-        from ssda_core.tracking.records import record_arrays
-
-        return SequenceOutput(Boxes.concatenate([o.tracks for o in outputs]),
-                              np.concatenate([o.detection_index for o in outputs]) if outputs else np.zeros(0, np.int64),
-                              record_arrays([r for o in outputs for r in o.records]) if records else None)
 
 
 @dataclass(frozen=True)

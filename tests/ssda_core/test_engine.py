@@ -210,3 +210,83 @@ def test_the_experiment_on_ray_writes_what_its_stages_write_locally(ray_local, t
         assert _files(tmp_path / regime) == _files(out / "pseudo" / regime), regime
     track_dataset(ds, "simulated", tmp_path / "motion", ",".join(map(str, ds.split_ids("test"))), ("Car",))
     assert _files(tmp_path / "motion") == _files(out / "tracking" / "motion")
+
+
+_LOOPBACK = {"127.0.0.1", "::1", "::ffff:127.0.0.1"}
+
+
+def _listening(root_pid: int) -> set[tuple[str, str, int]]:
+    """(process name, address, port) of every TCP socket listening in a process and its descendants."""
+    import psutil
+
+    try:
+        procs = [psutil.Process(root_pid)]
+        procs += procs[0].children(recursive=True)
+    except psutil.NoSuchProcess:
+        return set()
+    found = set()
+    for p in procs:
+        try:
+            found |= {(p.name(), c.laddr.ip, c.laddr.port) for c in p.net_connections(kind="tcp") if c.status == psutil.CONN_LISTEN}
+        except (psutil.NoSuchProcess, psutil.AccessDenied):
+            pass
+    return found
+
+
+def test_a_local_ray_that_ssda_starts_listens_on_loopback_only(kitti_root, tmp_path):
+    """Issue 34: `--engine ray` starts its own Ray listening on 127.0.0.1 alone (Ray runs what
+    any client sends it): every socket its processes listen on during a run, read as the run goes."""
+    cmd = [sys.executable, "-m", "apps", "track", str(kitti_root), "--detections", "pointrcnn", "--split", "1,6",
+           "--out", str(tmp_path / "ray"), "--engine", "ray", "--workers", "1"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    seen: set = set()
+    while proc.poll() is None:
+        seen |= _listening(proc.pid)
+        time.sleep(0.05)
+    out, err = proc.communicate()
+    assert proc.returncode == 0, err
+    names = {name for name, _, _ in seen}
+    assert {"gcs_server", "raylet"} <= names, seen  # Ray's own servers were seen listening
+    assert {ip for _, ip, _ in seen} <= _LOOPBACK, seen
+    r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--out", tmp_path / "x", "--engine", "ray", "--ray-host", "0.0.0.0")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and r.stderr.startswith("error: --ray-host 0.0.0.0:"), r.stderr
+
+
+@pytest.fixture
+def open_ray_head():
+    """A Ray head started with token authentication off (RAY_AUTH_MODE=disabled), on a free port
+    and its own temp dir; its processes killed at the end (``ray stop`` would stop every Ray)."""
+    import socket
+    import tempfile
+
+    import psutil
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    temp = tempfile.mkdtemp(prefix="ssr", dir="/tmp")  # short: Ray's socket paths have a length limit
+    ray_bin = Path(sys.executable).with_name("ray")
+    env = {**os.environ, "RAY_AUTH_MODE": "disabled"}
+    subprocess.run([str(ray_bin), "start", "--head", "--port", str(port), "--num-cpus", "2", "--include-dashboard", "false",
+                    "--temp-dir", temp, "--disable-usage-stats"], env=env, check=True, capture_output=True, timeout=120)
+    try:
+        yield f"127.0.0.1:{port}"
+    finally:
+        for p in psutil.process_iter(["cmdline"]):
+            if any(temp in arg for arg in p.info["cmdline"] or ()):
+                p.kill()
+
+
+def test_joining_a_cluster_without_token_authentication_is_refused_unless_insecure(kitti_root, tmp_path, open_ray_head):
+    """Issue 34: a cluster that accepts clients without a token runs code for anyone who reaches
+    it; `--address` to one is refused in one line, and `--insecure-ray` joins it (the same bytes)."""
+    args = ("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--engine", "ray", "--address", open_ray_head)
+    r = run_cli(*args, "--out", tmp_path / "refused")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert "accepts clients without a token" in r.stderr and "--insecure-ray" in r.stderr, r.stderr
+    assert not (tmp_path / "refused").exists()
+    r = run_cli(*args, "--out", tmp_path / "joined", "--insecure-ray")
+    assert r.returncode == 0, r.stderr
+    assert run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--out", tmp_path / "local").returncode == 0
+    assert (tmp_path / "joined" / "Car" / "0001.txt").read_bytes() == (tmp_path / "local" / "Car" / "0001.txt").read_bytes()

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
 
-from ssda_core.data.base import truth_as_detections
 from ssda_core.data.boxes import CLASSES, Boxes
+from ssda_core.tracking.stream import track_sequence
 from ssda_core.tracking.tracker import (
     ClassTracker,
     ClassTrackerConfig,
@@ -273,8 +273,7 @@ def _stepped(tracker, seq, frames, source, classes):
 def _assert_same_run(seq, source, classes, config=None, frames=None):
     frames = frames or list(seq)
     tracks, index, records = _stepped(Tracker(config, classes), seq, frames, source, classes)
-    table = seq.detections(source) if source != "gt" else truth_as_detections(seq.gt, classes)
-    at_once = Tracker(config, classes).track_sequence(table, seq.timestamps, records=True)
+    at_once = track_sequence(seq, source, config, classes, records=True)
     for name in ("params", "class_names", "scores", "track_ids", "frames", "bbox2d"):
         a, b = getattr(tracks, name), getattr(at_once.tracks, name)
         assert a.shape == b.shape and np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), (seq.name, name)
@@ -298,7 +297,7 @@ def test_tracked_at_once_equals_stepping_under_every_setting_and_at_2_hz():
     seq = SimulatedSequence(SimConfig(frames=24, actors=12), seed=3)
     base = TrackerConfig.default()
     coasting = base.with_overrides(report_coasting=True, confirm_score=0.5, min_hits=2, frame_period=0.5)
-    hungarian = base.with_overrides(matching="hungarian")  # no compiled loop: stepped inside
+    hungarian = base.with_overrides(matching="hungarian")  # no compiled loop: the stream steps it
     frames = list(seq)  # simulated once
     for config in (base, coasting, hungarian):
         assert _assert_same_run(seq, "simulated", CLASSES, config, frames) > 0
@@ -307,6 +306,8 @@ def test_tracked_at_once_equals_stepping_under_every_setting_and_at_2_hz():
     tracker.step(0, 0.0, seq[0].detections["simulated"])
     with pytest.raises(ValueError, match="not stepped"):
         tracker.track_sequence(seq.detections("simulated"), seq.timestamps)
+    with pytest.raises(ValueError, match="greedy matching only"):
+        Tracker(hungarian).track_sequence(seq.detections("simulated"), seq.timestamps)
 
 
 def test_records_store_the_association_matrix_only_where_it_is_not_the_mahalanobis_one(tmp_path):
