@@ -175,9 +175,10 @@ def ensure_ray(engine: Engine):
                 kwargs["_node_ip_address"] = engine.ray_host
         from ray._private import ray_constants
 
-        # Ray imported before (a caller's own): its module-level switch set for this start only.
+        # Ray imported before (a caller's own, or this process's own loopback start): its
+        # module-level switch set for this start only (a cluster joined needs it on).
         was = ray_constants.ENABLE_RAY_CLUSTER
-        ray_constants.ENABLE_RAY_CLUSTER = was and not local_only
+        ray_constants.ENABLE_RAY_CLUSTER = not local_only
         try:
             ray.init(**kwargs)
         except ConnectionError as e:

@@ -542,7 +542,6 @@ class Tracker:
             )
         return FrameOutput(Boxes.concatenate(parts), np.concatenate(det_index) if det_index else np.zeros(0, np.int64), records)
 
-
     def track_sequence(self, detections: Boxes, timestamps: np.ndarray, records: bool = False) -> SequenceOutput:
         """Track a whole sequence's detections at once, every class matching greedily on the
         Mahalanobis distance: what stepping every frame in order gives (the same reported tracks
@@ -573,6 +572,12 @@ class Tracker:
         """
         if any(t.frame_count for t in self.trackers.values()):
             raise ValueError("track_sequence needs a tracker that has not stepped")
+        if any(t.config.matching != "greedy" for t in self.trackers.values()):
+            raise ValueError("track_sequence compiles greedy matching only (stream.track_sequence steps the others)")
+        if not self.trackers:
+            from ssda_core.tracking.records import record_arrays  # records.py imports this module
+
+            return SequenceOutput(Boxes.empty(), np.zeros(0, np.int64), record_arrays([]) if records else None)
         timestamps = np.asarray(timestamps, dtype=np.float64).reshape(-1)
         n_frames = len(timestamps)
         names, name_code = np.unique(detections.class_names, return_inverse=True)  # compared as codes, not strings
@@ -581,8 +586,6 @@ class Tracker:
         keep = keep[np.argsort(detections.frames[keep], kind="stable")]
         dets, dets_code = detections.select(keep), name_code.reshape(-1)[keep]
         frame_start = np.searchsorted(dets.frames, np.arange(n_frames + 1))
-        if any(t.config.matching != "greedy" for t in self.trackers.values()):
-            raise ValueError("track_sequence compiles greedy matching only (stream.track_sequence steps the others)")
         in_frame = np.arange(len(dets)) - frame_start[dets.frames]  # each row's index among its frame's detections
         scores = np.nan_to_num(dets.scores, nan=1.0)
         gaps = np.maximum(np.diff(timestamps), 1e-3)
@@ -651,7 +654,7 @@ def _records_by_frame(class_records, n_frames: int) -> dict[str, np.ndarray]:
     order = np.arange(n_frames * n_classes).reshape(n_classes, n_frames).T.ravel()  # frame-major -> class-major
     nt, nd, nm, nb = counts.T
     flat = {k: np.concatenate([r[4][i] for r in class_records]) for i, k in
-            enumerate(("counts", "mahalanobis", "matches", "confidence", "track_ids", "predicted", "updated", "born", "born_detections"))}
+            enumerate(("mahalanobis", "matches", "confidence", "track_ids", "predicted", "updated", "born", "born_detections"), 1)}
     det_idx = np.concatenate([r[3] for r in class_records])
     maha = _segments(flat["mahalanobis"], nt * nd, order)
     matches = _segments(flat["matches"], nm, order)
