@@ -219,7 +219,12 @@ def cluster_auth(address: str, timeout: float | None = None) -> str:
     if answers({**os.environ, "RAY_AUTH_MODE": "disabled"})[0]:
         return "open"
     ok, err = answers(dict(os.environ))
-    return "token" if ok else "refused" if "AuthenticationError" in err or "Unauthenticated" in err else "unknown"
+    if ok:
+        return "token"
+    # Ray's words for a token missing, unreadable or wrong (its AuthenticationError, an
+    # Unauthenticated RPC, or RAY_AUTH_TOKEN_PATH naming no token).
+    said = err.lower()
+    return "refused" if "authenticat" in said or ("token" in said and "auth" in said) else "unknown"
 
 
 ADDRESS_TIMEOUT_S = 30.0

@@ -253,10 +253,9 @@ def test_a_local_ray_that_ssda_starts_listens_on_loopback_only(kitti_root, tmp_p
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and r.stderr.startswith("error: --ray-host 0.0.0.0:"), r.stderr
 
 
-@pytest.fixture
-def open_ray_head():
-    """A Ray head started with token authentication off (RAY_AUTH_MODE=disabled), on a free port
-    and its own temp dir; its processes killed at the end (``ray stop`` would stop every Ray)."""
+def _ray_head(auth_mode: str):
+    """A Ray head started with RAY_AUTH_MODE ``auth_mode``, on a free port and its own temp dir;
+    its processes killed at the end (``ray stop`` would stop every Ray on the machine)."""
     import socket
     import tempfile
 
@@ -267,7 +266,7 @@ def open_ray_head():
         port = s.getsockname()[1]
     temp = tempfile.mkdtemp(prefix="ssr", dir="/tmp")  # short: Ray's socket paths have a length limit
     ray_bin = Path(sys.executable).with_name("ray")
-    env = {**os.environ, "RAY_AUTH_MODE": "disabled"}
+    env = {**os.environ, "RAY_AUTH_MODE": auth_mode}
     subprocess.run([str(ray_bin), "start", "--head", "--port", str(port), "--num-cpus", "2", "--include-dashboard", "false",
                     "--temp-dir", temp, "--disable-usage-stats"], env=env, check=True, capture_output=True, timeout=120)
     try:
@@ -276,6 +275,18 @@ def open_ray_head():
         for p in psutil.process_iter(["cmdline"]):
             if any(temp in arg for arg in p.info["cmdline"] or ()):
                 p.kill()
+
+
+@pytest.fixture
+def open_ray_head():
+    """A head with token authentication off."""
+    yield from _ray_head("disabled")
+
+
+@pytest.fixture
+def token_ray_head():
+    """A head with token authentication on (Ray's default; this machine's ~/.ray/auth_token)."""
+    yield from _ray_head("token")
 
 
 def test_joining_a_cluster_without_token_authentication_is_refused_unless_insecure(kitti_root, tmp_path, open_ray_head):
@@ -290,3 +301,16 @@ def test_joining_a_cluster_without_token_authentication_is_refused_unless_insecu
     assert r.returncode == 0, r.stderr
     assert run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--out", tmp_path / "local").returncode == 0
     assert (tmp_path / "joined" / "Car" / "0001.txt").read_bytes() == (tmp_path / "local" / "Car" / "0001.txt").read_bytes()
+
+
+def test_joining_a_token_cluster_works_with_its_token_and_says_where_one_goes_without(kitti_root, tmp_path, token_ray_head):
+    """Issue 34: a cluster with token authentication is joined with this machine's token; with
+    none readable (RAY_AUTH_TOKEN_PATH at an empty file) the command stops in one line saying
+    where the head's token goes, not that there is no cluster."""
+    args = ("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--engine", "ray", "--address", token_ray_head)
+    r = run_cli(*args, "--out", tmp_path / "joined")
+    assert r.returncode == 0, r.stderr
+    (tmp_path / "empty").write_text("")
+    r = run_cli(*args, "--out", tmp_path / "refused", env={**os.environ, "RAY_AUTH_TOKEN_PATH": str(tmp_path / "empty")})
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert "wants a token this machine does not have" in r.stderr and "ray get-auth-token" in r.stderr, r.stderr
