@@ -200,11 +200,11 @@ def track(
     with progress_bar(total, "tracking") as advance:
         counts = track_dataset(ds, detections, out, split, class_names, config, on_frame=advance,
                                association_model=model, embedder=embedder, scores=scores, overwrite=overwrite,
-                               min_score=thresholds, engine=where, fmt=fmt, inputs=(covariance, association, checkpoint), records=records)
+                               min_score=thresholds, engine=where, fmt=fmt, inputs=(covariance, association, checkpoint), records=records, nodes=(nodes := []))
     settings = given.describe(class_names)
     borrowed = "; ".join(f"{c} takes {how}" for c, how in settings.items() if how != "its own")
     emit(as_json, {"out": str(out), "sequences": len(sequences), "track_boxes": counts, "tracker_settings": settings,
-                   "score_thresholds": confirm, "frame_period_s": getattr(ds, "frame_period", None)},
+                   "score_thresholds": confirm, "frame_period_s": getattr(ds, "frame_period", None), "sequences_by_node": {n: nodes.count(n) for n in sorted(set(nodes))}},
          f"wrote {sum(counts.values())} track boxes ({', '.join(f'{k} {v}' for k, v in counts.items())}) "
          f"for {len(sequences)} sequences to {out}" + (f" (tracker settings: {borrowed})" if borrowed else "")
          + (f"\nnote: {threshold_note(confirm)}" if threshold_note(confirm) else ""))

@@ -250,30 +250,46 @@ def check_reachable(address: str, timeout: float = ADDRESS_TIMEOUT_S) -> None:
         raise ConfigError(f"address {address}: no Ray cluster there ({e.strerror or e})", field="address") from None
 
 
+def _on_node(task: Callable[..., Any], *job):
+    """``task(*job)`` in a Ray task, with the id of the node it ran on."""
+    import ray
+
+    return ray.get_runtime_context().get_node_id(), task(*job)
+
+
 def map_sequences(task: Callable[..., Any], jobs: Sequence[tuple], engine: Engine = LOCAL,
-                  on_done: Callable[[int], None] | None = None) -> Iterator[Any]:
+                  on_done: Callable[[int], None] | None = None, nodes: list | None = None) -> Iterator[Any]:
     """``task(*job)`` for every job, yielded in the jobs' order (``on_done(index)`` after each
     finishes, in whatever order they finish). Local: one after another in this process. Ray: one task per
     job, at most ``engine.workers`` in flight; a task that fails (its process killed, say) is
-    retried by Ray up to 3 times, then its error stops the run."""
+    retried by Ray up to 3 times, then its error stops the run. ``nodes``: gets the id of the
+    Ray node each job ran on, in the jobs' order ("local" for this process)."""
     if engine.kind == "local":
         for i, job in enumerate(jobs):
             result = task(*job)
             if on_done is not None:
                 on_done(i)
+            if nodes is not None:
+                nodes.append("local")
             yield result
         return
+    import sys
+
     ray = ensure_ray(engine)
-    remote = ray.remote(num_cpus=1, max_retries=3)(task)
+    # Named after the task (a worker's process title, Ray's task lists), not the wrapper.
+    remote = ray.remote(num_cpus=1, max_retries=3)(_on_node).options(name=getattr(task, "__name__", "task"))
     limit = engine.workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
     pending: dict[Any, int] = {}
     done: dict[int, Any] = {}
     following = 0
     submitted = 0
+    # Ray prints the cluster's error messages (a task retried, a node lost) to this process's
+    # stdout: sent to stderr while the tasks run, so that stdout stays the caller's (--json).
+    stdout, sys.stdout = sys.stdout, sys.stderr
     try:
         while following < len(jobs):
             while submitted < len(jobs) and len(pending) < limit:
-                pending[remote.remote(*jobs[submitted])] = submitted
+                pending[remote.remote(task, *jobs[submitted])] = submitted
                 submitted += 1
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:
@@ -282,9 +298,13 @@ def map_sequences(task: Callable[..., Any], jobs: Sequence[tuple], engine: Engin
                 if on_done is not None:
                     on_done(index)
             while following in done:
-                yield _get(ray, done.pop(following))
+                node, result = _get(ray, done.pop(following))
+                if nodes is not None:
+                    nodes.append(node)
+                yield result
                 following += 1
     finally:
+        sys.stdout = stdout
         for ref in pending:
             ray.cancel(ref, force=True)
 

@@ -185,6 +185,7 @@ def track_dataset(
     fmt: ResultsFormat | None = None,
     inputs=(),
     records: bool = False,
+    nodes: list | None = None,
 ) -> dict[str, int]:
     """``ssda-viz track``: track every sequence of a split and write the results, each file
     atomically: ``OUT/<Class>/SSSS.txt`` (18-column KITTI results), or for a nuScenes dataset
@@ -219,6 +220,7 @@ def track_dataset(
         inputs: other folders ``out_dir`` must not be at, inside or above.
         records: also write every frame's association records (its matrices, matches and
             confidences: on dense data larger and slower to write than the results, issue 32).
+        nodes: gets the Ray node id each sequence ran on, in order ("local" in this process).
 
     Returns:
         The number of reported boxes per class.
@@ -256,7 +258,7 @@ def track_dataset(
     with output_folder(out_dir, overwrite, "track", (getattr(dataset, "root", None), *inputs)) as out_dir:
         totals = dict.fromkeys(classes, 0)
         reported: dict[str, Boxes] = {}
-        for name, result, recs in map_sequences(_track_one, jobs, engine, advance):
+        for name, result, recs in map_sequences(_track_one, jobs, engine, advance, nodes):
             if fmt == "nuscenes":
                 reported[name] = result
                 for c in classes:

@@ -253,9 +253,10 @@ def test_a_local_ray_that_ssda_starts_listens_on_loopback_only(kitti_root, tmp_p
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and r.stderr.startswith("error: --ray-host 0.0.0.0:"), r.stderr
 
 
-def _ray_head(auth_mode: str):
-    """A Ray head started with RAY_AUTH_MODE ``auth_mode``, on a free port and its own temp dir;
-    its processes killed at the end (``ray stop`` would stop every Ray on the machine)."""
+def _ray_head(auth_mode: str, workers: int = 0):
+    """A Ray head started with RAY_AUTH_MODE ``auth_mode`` (and ``workers`` more nodes of one
+    CPU each joined to it), on a free port and its own temp dir; their processes killed at the
+    end (``ray stop`` would stop every Ray on the machine)."""
     import socket
     import tempfile
 
@@ -267,9 +268,13 @@ def _ray_head(auth_mode: str):
     temp = tempfile.mkdtemp(prefix="ssr", dir="/tmp")  # short: Ray's socket paths have a length limit
     ray_bin = Path(sys.executable).with_name("ray")
     env = {**os.environ, "RAY_AUTH_MODE": auth_mode}
-    subprocess.run([str(ray_bin), "start", "--head", "--port", str(port), "--num-cpus", "2", "--include-dashboard", "false",
-                    "--temp-dir", temp, "--disable-usage-stats"], env=env, check=True, capture_output=True, timeout=120)
     try:
+        subprocess.run([str(ray_bin), "start", "--head", "--port", str(port), "--num-cpus", "1" if workers else "2",
+                        "--include-dashboard", "false", "--temp-dir", temp, "--disable-usage-stats"],
+                       env=env, check=True, capture_output=True, timeout=120)
+        for _ in range(workers):  # another raylet on this machine, its files under the head's temp dir
+            subprocess.run([str(ray_bin), "start", "--address", f"127.0.0.1:{port}", "--num-cpus", "1", "--disable-usage-stats"],
+                           env=env, check=True, capture_output=True, timeout=120)
         yield f"127.0.0.1:{port}"
     finally:
         for p in psutil.process_iter(["cmdline"]):
@@ -287,6 +292,12 @@ def open_ray_head():
 def token_ray_head():
     """A head with token authentication on (Ray's default; this machine's ~/.ray/auth_token)."""
     yield from _ray_head("token")
+
+
+@pytest.fixture
+def two_node_cluster():
+    """A head and a second node, one CPU each, token authentication on."""
+    yield from _ray_head("token", workers=1)
 
 
 def test_joining_a_cluster_without_token_authentication_is_refused_unless_insecure(kitti_root, tmp_path, open_ray_head):
@@ -314,3 +325,53 @@ def test_joining_a_token_cluster_works_with_its_token_and_says_where_one_goes_wi
     r = run_cli(*args, "--out", tmp_path / "refused", env={**os.environ, "RAY_AUTH_TOKEN_PATH": str(tmp_path / "empty")})
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
     assert "wants a token this machine does not have" in r.stderr and "ray get-auth-token" in r.stderr, r.stderr
+
+
+def test_a_two_node_cluster_runs_tasks_on_both_nodes_and_writes_the_local_bytes(kitti_root, tmp_path, two_node_cluster):
+    """Issue 34: `track --address` on a head and a second node (one CPU each, on this machine):
+    the node each sequence ran on is reported (`--json` sequences_by_node), both nodes ran some,
+    and the files are the local engine's, byte for byte."""
+    import json
+
+    split = "1,2,6,8"
+    r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", split, "--engine", "ray", "--address", two_node_cluster,
+                "--out", tmp_path / "cluster", "--json")
+    assert r.returncode == 0, r.stderr
+    by_node = json.loads(r.stdout)["sequences_by_node"]
+    assert len(by_node) == 2 and sum(by_node.values()) == 4 and "local" not in by_node, by_node
+    assert run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", split, "--out", tmp_path / "local").returncode == 0
+    assert _files(tmp_path / "cluster") == _files(tmp_path / "local")
+
+
+def test_a_node_killed_mid_run_has_its_sequences_retried_on_the_other(kitti_root, tmp_path, two_node_cluster):
+    """Issue 34: the second node's raylet killed (SIGKILL) while a sequence runs on it: Ray runs
+    its tasks again on the head, the command ends well, and the files are the local engine's."""
+    import json
+
+    import psutil
+
+    split = ",".join(str(i) for i in range(10))
+    cmd = [sys.executable, "-m", "apps", "track", str(kitti_root), "--detections", "pointrcnn", "--split", split,
+           "--engine", "ray", "--address", two_node_cluster, "--out", str(tmp_path / "cluster"), "--json"]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    raylets = sorted((p for p in psutil.process_iter(["name", "create_time"]) if p.info["name"] == "raylet"),
+                     key=lambda p: p.info["create_time"])
+    second = raylets[-1]  # the node joined last: the second node of this cluster
+    killed = False
+    deadline = time.time() + 300
+    while proc.poll() is None and time.time() < deadline:
+        busy = [c for c in second.children(recursive=True) if "_track_one" in " ".join(c.cmdline() or [])] if second.is_running() else []
+        if busy and not killed:
+            for c in [second, *second.children(recursive=True)]:
+                c.kill()
+            killed = True
+        time.sleep(0.05)
+    out, err = proc.communicate(timeout=300)
+    assert killed, "no sequence was seen running on the second node"
+    assert proc.returncode == 0, err
+    assert out.startswith("{"), out[:300]  # nothing but the JSON on stdout, a node lost or not
+    assert sum(json.loads(out)["sequences_by_node"].values()) == 10
+    assert run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", split, "--out", tmp_path / "local").returncode == 0
+    assert _files(tmp_path / "cluster") == _files(tmp_path / "local")
+    assert not list(tmp_path.glob("cluster.partial-*"))
