@@ -1,7 +1,10 @@
-"""Text tables written by compiled code: rows of space-separated integers (``%d``), fixed-point
-floats (``%.6f``) and strings, byte for byte what Python's ``%`` formatting writes, at a few
-tens of nanoseconds a field instead of about a microsecond (issue 32: a dense run's results
-files took longer to format than to track).
+"""Text tables read and written by compiled code (issue 32: a dense run's results files took
+longer to format than to track, and its detection files a third of the time to read).
+
+:func:`format_rows` writes rows of space-separated integers (``%d``), fixed-point floats
+(``%.6f``) and strings, byte for byte what Python's ``%`` formatting writes (measured on the
+2-core Xeon: about 80 ns a field against about 2 us for f-strings). :func:`parse_table` reads a
+table of plain decimals to the same doubles as ``float()``.
 
 Python's ``%.6f`` rounds a double's exact value to six decimals. Here ``x * 1e6`` is rounded
 to an integer in float64; for ``|x| < 1e6`` its error is below 1e-4, so it rounds the same way
