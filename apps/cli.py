@@ -264,9 +264,9 @@ def pseudo_label(
     split = pick_split(ds, split, "train")
     seqs = ds.sequences(split)
     with progress_bar(len(seqs), "pseudo-labelling sequences") as advance:
-        summary = write_pseudo_labels(ds, detections, associations, out, split, parse_classes(classes, ds), min_points=min_points, on_sequence=advance, min_score=min_score, crop_box=crop_box, overwrite=overwrite, engine=where)
+        summary = write_pseudo_labels(ds, detections, associations, out, split, parse_classes(classes, ds), min_points=min_points, on_sequence=advance, min_score=min_score, crop_box=crop_box, overwrite=overwrite, engine=where, nodes=(nodes := []))
     emit(as_json, {"out": str(out), "detections": summary["detections"], "tracks": sum(s["tracks"] for s in summary["shards"]),
-                   "dropped": summary["dropped"]},
+                   "dropped": summary["dropped"], "sequences_by_node": {n: nodes.count(n) for n in sorted(set(nodes))}},
          f"wrote {summary['detections']} detections of {sum(s['tracks'] for s in summary['shards'])} tracks to {out}; "
          f"{summary['dropped']} crops have fewer than {min_points} points and are not used for training")
 

@@ -238,7 +238,7 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
 def write_pseudo_labels(dataset, source: str, associations: str, out_dir: str | Path, split: str | None = None,
                         classes=CLASSES, config: TrackerConfig | None = None, min_points: int = 20, on_sequence=None,
                         min_score: float | None = None, crop_box: str = "auto", overwrite: bool = False,
-                        engine=None) -> dict:
+                        engine=None, nodes: list | None = None) -> dict:
     """``ssda-viz pseudo-label``: track each sequence of a split and write its pseudo-labels, one
     shard per sequence (rows and aligned crops: the module doc) and ``pseudo.json`` (counts,
     dropped crops).
@@ -263,6 +263,8 @@ def write_pseudo_labels(dataset, source: str, associations: str, out_dir: str | 
             track box for a detector's boxes, the detection for truth boxes).
         overwrite: replace ``out_dir`` if ``pseudo-label`` wrote it.
         engine: where the sequences are labelled (:mod:`ssda_core.engine`; this process by default).
+        nodes: gets the Ray node id each sequence ran on, in order ("local" in this process;
+            not in the summary, which is the same whatever the engine).
 
     Returns:
         The summary written to ``pseudo.json``.
@@ -283,7 +285,7 @@ def write_pseudo_labels(dataset, source: str, associations: str, out_dir: str | 
     check_options(associations, crop_box)  # before anything is written
     with output_folder(out_dir, overwrite, "pseudo-label", [getattr(dataset, "root", None)]) as out_dir:
         return _write_shards(dataset, source, associations, out_dir, split, classes, config, min_points, on_sequence,
-                             min_score, crop_box, engine)
+                             min_score, crop_box, engine, nodes)
 
 
 def _label_one(item, source, associations, classes, config, min_score, crop_box):
@@ -295,7 +297,7 @@ def _label_one(item, source, associations, classes, config, min_score, crop_box)
 
 
 def _write_shards(dataset, source, associations, out_dir: Path, split, classes, config, min_points, on_sequence,
-                  min_score, crop_box, engine=None) -> dict:
+                  min_score, crop_box, engine=None, nodes=None) -> dict:
     from ssda_core.engine import LOCAL, map_sequences, sequence_jobs
 
     engine = engine or LOCAL
@@ -303,7 +305,7 @@ def _write_shards(dataset, source, associations, out_dir: Path, split, classes, 
                "crop_box": resolve_crop_box(crop_box, source), "classes": list(classes), "shards": []}
     jobs = [(item, source, associations, classes, config, min_score, crop_box)
             for item in sequence_jobs(dataset, split, engine)]
-    for name, rows in map_sequences(_label_one, jobs, engine, (lambda i: on_sequence()) if on_sequence else None):
+    for name, rows in map_sequences(_label_one, jobs, engine, (lambda i: on_sequence()) if on_sequence else None, nodes):
         with atomic_path(out_dir / f"{name}.crops.npy", suffix=".npy") as tmp:
             save_array(tmp, rows.pop("crops"))
         with atomic_path(out_dir / f"{name}.meta.npz", suffix=".npz") as tmp:

@@ -375,3 +375,16 @@ def test_a_node_killed_mid_run_has_its_sequences_retried_on_the_other(kitti_root
     assert run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", split, "--out", tmp_path / "local").returncode == 0
     assert _files(tmp_path / "cluster") == _files(tmp_path / "local")
     assert not list(tmp_path.glob("cluster.partial-*"))
+
+
+def test_pseudo_labels_on_a_two_node_cluster_are_the_local_bytes(sim_dataset, local_shards, tmp_path, two_node_cluster):
+    """Issue 34: `pseudo-label --address` on the two nodes: both label sequences (`--json`
+    sequences_by_node) and the shards are this process's, byte for byte."""
+    import json
+
+    r = run_cli("pseudo-label", sim_dataset, "--detections", "simulated", "--split", "all", "--classes", "Car", "--engine", "ray",
+                "--address", two_node_cluster, "--out", tmp_path / "cluster", "--json")
+    assert r.returncode == 0, r.stderr
+    by_node = json.loads(r.stdout)["sequences_by_node"]
+    assert len(by_node) == 2 and sum(by_node.values()) == 4, by_node
+    assert _files(tmp_path / "cluster") == local_shards
