@@ -256,7 +256,10 @@ def test_a_local_ray_that_ssda_starts_listens_on_loopback_only(kitti_root, tmp_p
 def _ray_head(auth_mode: str, workers: int = 0):
     """A Ray head started with RAY_AUTH_MODE ``auth_mode`` (and ``workers`` more nodes of one
     CPU each joined to it), on a free port and its own temp dir; their processes killed at the
-    end (``ray stop`` would stop every Ray on the machine)."""
+    end (``ray stop`` would stop every Ray on the machine). Yields (its address, the environment
+    a command joining it runs with: with token authentication, the cluster's own token file,
+    made here as Ray makes one, so that nothing depends on ~/.ray)."""
+    import secrets
     import socket
     import tempfile
 
@@ -268,6 +271,10 @@ def _ray_head(auth_mode: str, workers: int = 0):
     temp = tempfile.mkdtemp(prefix="ssr", dir="/tmp")  # short: Ray's socket paths have a length limit
     ray_bin = Path(sys.executable).with_name("ray")
     env = {**os.environ, "RAY_AUTH_MODE": auth_mode}
+    client = dict(os.environ)
+    if auth_mode == "token":
+        (Path(temp) / "token").write_text(secrets.token_hex(32))
+        env["RAY_AUTH_TOKEN_PATH"] = client["RAY_AUTH_TOKEN_PATH"] = str(Path(temp) / "token")
     try:
         subprocess.run([str(ray_bin), "start", "--head", "--port", str(port), "--num-cpus", "1" if workers else "2",
                         "--include-dashboard", "false", "--temp-dir", temp, "--disable-usage-stats"],
@@ -275,7 +282,7 @@ def _ray_head(auth_mode: str, workers: int = 0):
         for _ in range(workers):  # another raylet on this machine, its files under the head's temp dir
             subprocess.run([str(ray_bin), "start", "--address", f"127.0.0.1:{port}", "--num-cpus", "1", "--disable-usage-stats"],
                            env=env, check=True, capture_output=True, timeout=120)
-        yield f"127.0.0.1:{port}"
+        yield f"127.0.0.1:{port}", client
     finally:
         for p in psutil.process_iter(["cmdline"]):
             if any(temp in arg for arg in p.info["cmdline"] or ()):
@@ -290,7 +297,7 @@ def open_ray_head():
 
 @pytest.fixture
 def token_ray_head():
-    """A head with token authentication on (Ray's default; this machine's ~/.ray/auth_token)."""
+    """A head with token authentication on (Ray's default), with its own token."""
     yield from _ray_head("token")
 
 
@@ -303,7 +310,8 @@ def two_node_cluster():
 def test_joining_a_cluster_without_token_authentication_is_refused_unless_insecure(kitti_root, tmp_path, open_ray_head):
     """Issue 34: a cluster that accepts clients without a token runs code for anyone who reaches
     it; `--address` to one is refused in one line, and `--insecure-ray` joins it (the same bytes)."""
-    args = ("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--engine", "ray", "--address", open_ray_head)
+    address, _ = open_ray_head
+    args = ("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--engine", "ray", "--address", address)
     r = run_cli(*args, "--out", tmp_path / "refused")
     assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
     assert "accepts clients without a token" in r.stderr and "--insecure-ray" in r.stderr, r.stderr
@@ -315,11 +323,12 @@ def test_joining_a_cluster_without_token_authentication_is_refused_unless_insecu
 
 
 def test_joining_a_token_cluster_works_with_its_token_and_says_where_one_goes_without(kitti_root, tmp_path, token_ray_head):
-    """Issue 34: a cluster with token authentication is joined with this machine's token; with
-    none readable (RAY_AUTH_TOKEN_PATH at an empty file) the command stops in one line saying
+    """Issue 34: a cluster with token authentication is joined with its token; with none
+    readable (RAY_AUTH_TOKEN_PATH at an empty file) the command stops in one line saying
     where the head's token goes, not that there is no cluster."""
-    args = ("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--engine", "ray", "--address", token_ray_head)
-    r = run_cli(*args, "--out", tmp_path / "joined")
+    address, env = token_ray_head
+    args = ("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--engine", "ray", "--address", address)
+    r = run_cli(*args, "--out", tmp_path / "joined", env=env)
     assert r.returncode == 0, r.stderr
     (tmp_path / "empty").write_text("")
     r = run_cli(*args, "--out", tmp_path / "refused", env={**os.environ, "RAY_AUTH_TOKEN_PATH": str(tmp_path / "empty")})
@@ -334,8 +343,9 @@ def test_a_two_node_cluster_runs_tasks_on_both_nodes_and_writes_the_local_bytes(
     import json
 
     split = "1,2,6,8"
-    r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", split, "--engine", "ray", "--address", two_node_cluster,
-                "--out", tmp_path / "cluster", "--json")
+    address, env = two_node_cluster
+    r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", split, "--engine", "ray", "--address", address,
+                "--out", tmp_path / "cluster", "--json", env=env)
     assert r.returncode == 0, r.stderr
     by_node = json.loads(r.stdout)["sequences_by_node"]
     assert len(by_node) == 2 and sum(by_node.values()) == 4 and "local" not in by_node, by_node
@@ -351,10 +361,11 @@ def test_a_node_killed_mid_run_has_its_sequences_retried_on_the_other(kitti_root
     import psutil
 
     split = ",".join(str(i) for i in range(10))
+    address, env = two_node_cluster
     cmd = [sys.executable, "-m", "apps", "track", str(kitti_root), "--detections", "pointrcnn", "--split", split,
-           "--engine", "ray", "--address", two_node_cluster, "--out", str(tmp_path / "cluster"), "--json"]
+           "--engine", "ray", "--address", address, "--out", str(tmp_path / "cluster"), "--json"]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+                            env={**env, "PYTHONPATH": str(ROOT)})
     raylets = sorted((p for p in psutil.process_iter(["name", "create_time"]) if p.info["name"] == "raylet"),
                      key=lambda p: p.info["create_time"])
     second = raylets[-1]  # the node joined last: the second node of this cluster
@@ -382,8 +393,9 @@ def test_pseudo_labels_on_a_two_node_cluster_are_the_local_bytes(sim_dataset, lo
     sequences_by_node) and the shards are this process's, byte for byte."""
     import json
 
+    address, env = two_node_cluster
     r = run_cli("pseudo-label", sim_dataset, "--detections", "simulated", "--split", "all", "--classes", "Car", "--engine", "ray",
-                "--address", two_node_cluster, "--out", tmp_path / "cluster", "--json")
+                "--address", address, "--out", tmp_path / "cluster", "--json", env=env)
     assert r.returncode == 0, r.stderr
     by_node = json.loads(r.stdout)["sequences_by_node"]
     assert len(by_node) == 2 and sum(by_node.values()) == 4, by_node
