@@ -232,13 +232,14 @@ def _grown(a, need):
 
 @njit(cache=True)
 def track_class(z_all, scores_all, offsets, dts, steps, q_obs, q_vel, r_diag, cov0, gate, next_id,
-                min_hits, max_age, report_coasting, confirm_score, with_records):
+                min_hits, max_age, report_coasting, confirm_score, eps, with_records):
     """A whole sequence of one class in one call: per frame the kernels above, in the order
     :meth:`ssda_core.tracking.tracker.ClassTracker.step` calls them (so the same arithmetic), the
     per-frame Python between them gone. Greedy matching on the Mahalanobis distance only.
 
     Frame f's detections are rows ``offsets[f]:offsets[f + 1]`` of z_all (N, 7) and scores_all
-    (N,); its time step dts[f] and process-noise multiple steps[f].
+    (N,); its time step dts[f] and process-noise multiple steps[f]; ``eps`` the AC's
+    (:data:`ssda_core.tracking.tracker.CONFIDENCE_EPS`).
 
     Returns (reported, records, next_id): reported = (frame, id, detection column, box (R, 7),
     score) of every reported track; records (with_records; else empty) = per frame (F, 4) the
@@ -274,7 +275,7 @@ def track_class(z_all, scores_all, offsets, dts, steps, q_obs, q_vel, r_diag, co
         track_ids = d[:, ID].astype(np.int64)
         predicted, inv_var, maha = predict_and_distances(d, dts[f], q_obs * steps[f], q_vel * steps[f], r_diag, z)
         rows, cols = greedy_match(maha, gate)
-        confidence = association_confidence(maha, rows, cols, 1e-4)
+        confidence = association_confidence(maha, rows, cols, eps)
         d, updated, born_ids, unmatched, rep_ids, rep_cols, rep_boxes, rep_scores = update_birth_report(
             d, rows, cols, z, scores_all[offsets[f]:offsets[f + 1]], inv_var, r_diag, cov0, next_id,
             frame_count, min_hits, max_age, report_coasting, confirm_score)

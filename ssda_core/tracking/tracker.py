@@ -602,7 +602,7 @@ class Tracker:
                 np.ascontiguousarray(dets.params[rows]), np.ascontiguousarray(scores[rows]), offsets, dts, steps,
                 tracker._q_obs, tracker._q_vel, tracker._r_diag, tracker._cov0, float(cfg.gate), tracker.next_id,
                 cfg.min_hits, cfg.max_age, cfg.report_coasting, np.inf if cfg.confirm_score is None else float(cfg.confirm_score),
-                records)
+                CONFIDENCE_EPS, records)
             tracker.frame_count = n_frames
             frames, ids, cols, boxes, rep_scores = reported
             matched = cols >= 0
