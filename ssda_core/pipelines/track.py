@@ -21,8 +21,13 @@ from ssda_core.engine import LOCAL, Engine, map_sequences, resolve_sequence, seq
 from ssda_core.errors import ConfigError
 from ssda_core.evaluation.kitti_mot import exact_track_mean_scores
 from ssda_core.io import output_folder, write_text_atomic
-from ssda_core.tracking.records import record_arrays, write_record_arrays
-from ssda_core.tracking.stream import detection_table, track_frames, track_sequence
+from ssda_core.tracking.records import write_record_arrays
+from ssda_core.tracking.stream import (
+    collect_sequence,
+    detection_table,
+    track_frames,
+    track_sequence,
+)
 from ssda_core.tracking.tracker import TrackerConfig, resolve_score_thresholds
 
 ScoreMode = Literal["track-mean", "detection"]
@@ -70,18 +75,12 @@ def _track_one(item, source, config, classes, association_model, embedder, score
     seq = resolve_sequence(item)
     if association_model is None:  # the Mahalanobis distance: the whole sequence in one compiled loop
         out = track_sequence(seq, source, config, classes, records=keep_records)
-        tracks, records = out.tracks, out.records
         for _ in range(seq.num_frames if on_frame is not None else 0):
             on_frame()
     else:
-        learned = LearnedAssociation(association_model, embedder)
-        outputs = []
-        for step in track_frames(seq, source, config, classes, association=learned):
-            outputs.append(step.output)
-            if on_frame is not None:
-                on_frame()
-        tracks = Boxes.concatenate([o.tracks for o in outputs])
-        records = record_arrays([r for o in outputs for r in o.records]) if keep_records else None
+        steps = track_frames(seq, source, config, classes, association=LearnedAssociation(association_model, embedder))
+        out = collect_sequence(steps, keep_records, on_frame)
+    tracks, records = out.tracks, out.records
     if fmt == "nuscenes":
         return seq.name, _scored_tracks(tracks, classes, scores, min_score), records
     rows = tracks_to_kitti(tracks, seq) if len(tracks) else None

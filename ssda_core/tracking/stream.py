@@ -100,16 +100,42 @@ def track_sequence(sequence, source: str, config: TrackerConfig | None = None, c
     """
     tracker = Tracker(config, classes)
     if any(t.config.matching != "greedy" for t in tracker.trackers.values()):  # no compiled loop: the frames stepped
-        from ssda_core.tracking.records import record_arrays
-
-        outputs = [step.output for step in track_frames(sequence, source, config, classes, min_score)]
-        return SequenceOutput(Boxes.concatenate([o.tracks for o in outputs]),
-                              np.concatenate([o.detection_index for o in outputs]) if outputs else np.zeros(0, np.int64),
-                              record_arrays([r for o in outputs for r in o.records]) if records else None)
+        return collect_sequence(track_frames(sequence, source, config, classes, min_score), records)
     table = detection_table(sequence, source, classes)  # the tracker leaves out other classes itself
     if min_score is not None:
         table = table.select(table.scores >= min_score)
     return tracker.track_sequence(table, sequence.timestamps, records)
+
+
+def collect_sequence(steps, records: bool = False, on_step=None) -> SequenceOutput:
+    """A stream's steps gathered as :func:`track_sequence` returns a sequence (for a stream it
+    cannot compile: a learned association cost, Hungarian matching).
+
+    Args:
+        steps: the :class:`FrameStep` of one sequence, in order (:func:`track_frames`).
+        records: also gather the association records.
+        on_step: called after each step (a progress bar).
+
+    Returns:
+        A :class:`~ssda_core.tracking.tracker.SequenceOutput`.
+
+    Example:
+        >>> from ssda_core.sim.world import SimConfig, SimulatedSequence
+        >>> seq = SimulatedSequence(SimConfig(frames=3, actors=4))
+        >>> out = collect_sequence(track_frames(seq, "simulated"), records=True)
+        >>> bool(np.array_equal(out.tracks.track_ids, track_sequence(seq, "simulated").tracks.track_ids)), len(out.records["frame"])
+        (True, 9)
+    """
+    from ssda_core.tracking.records import record_arrays
+
+    outputs = []
+    for step in steps:
+        outputs.append(step.output)
+        if on_step is not None:
+            on_step()
+    return SequenceOutput(Boxes.concatenate([o.tracks for o in outputs]),
+                          np.concatenate([o.detection_index for o in outputs]) if outputs else np.zeros(0, np.int64),
+                          record_arrays([r for o in outputs for r in o.records]) if records else None)
 
 
 def detection_table(sequence, source: str, classes=CLASSES) -> Boxes:
