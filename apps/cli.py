@@ -204,10 +204,10 @@ def track(
     settings = given.describe(class_names)
     borrowed = "; ".join(f"{c} takes {how}" for c, how in settings.items() if how != "its own")
     emit(as_json, {"out": str(out), "sequences": len(sequences), "track_boxes": counts, "tracker_settings": settings,
-                   "score_thresholds": confirm, "frame_period_s": getattr(ds, "frame_period", None), "sequences_by_node": {n: nodes.count(n) for n in sorted(set(nodes))}},
+                   "score_thresholds": confirm, "frame_period_s": getattr(ds, "frame_period", None), "sequences_by_node": by_node(nodes)},
          f"wrote {sum(counts.values())} track boxes ({', '.join(f'{k} {v}' for k, v in counts.items())}) "
          f"for {len(sequences)} sequences to {out}" + (f" (tracker settings: {borrowed})" if borrowed else "")
-         + (f"\nnote: {threshold_note(confirm)}" if threshold_note(confirm) else ""))
+         + (f"\nnote: {note}" if (note := threshold_note(confirm)) else ""))
 
 
 @app.command("fit-covariance")
@@ -266,7 +266,7 @@ def pseudo_label(
     with progress_bar(len(seqs), "pseudo-labelling sequences") as advance:
         summary = write_pseudo_labels(ds, detections, associations, out, split, parse_classes(classes, ds), min_points=min_points, on_sequence=advance, min_score=min_score, crop_box=crop_box, overwrite=overwrite, engine=where, nodes=(nodes := []))
     emit(as_json, {"out": str(out), "detections": summary["detections"], "tracks": sum(s["tracks"] for s in summary["shards"]),
-                   "dropped": summary["dropped"], "sequences_by_node": {n: nodes.count(n) for n in sorted(set(nodes))}},
+                   "dropped": summary["dropped"], "sequences_by_node": by_node(nodes)},
          f"wrote {summary['detections']} detections of {sum(s['tracks'] for s in summary['shards'])} tracks to {out}; "
          f"{summary['dropped']} crops have fewer than {min_points} points and are not used for training")
 

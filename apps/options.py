@@ -13,7 +13,7 @@ import typer
 
 from ssda_core.errors import SsdaError
 
-__all__ = ["AddressOpt", "InsecureRayOpt", "RayHostOpt", "association_options", "Associations", "CLASS_HELP", "ClassesOpt", "compute_plan",
+__all__ = ["AddressOpt", "InsecureRayOpt", "RayHostOpt", "by_node", "association_options", "Associations", "CLASS_HELP", "ClassesOpt", "compute_plan",
            "CropBox", "Device", "DeviceOpt", "emit", "engine_of", "EngineKind", "EngineOpt", "fail",
            "JsonOpt", "load_checkpoint", "Matching", "Metrics", "OverwriteOpt", "parse_classes",
            "parse_frames", "parse_size", "parse_min_score", "pick_split", "Profile", "progress_bar", "RenderView", "Coordinates",
@@ -82,6 +82,14 @@ def RayHostOpt():  # noqa: N802
 def InsecureRayOpt():  # noqa: N802
     return typer.Option(False, "--insecure-ray", help="With --address: join the cluster even where it accepts clients without "
                         "a token (started with RAY_AUTH_MODE=disabled); refused otherwise.")
+
+
+def by_node(nodes: list[str]) -> dict[str, int]:
+    """How many sequences ran on each node (``--json``'s sequences_by_node), from the node of
+    each sequence (``nodes`` of map_sequences)."""
+    from collections import Counter
+
+    return dict(sorted(Counter(nodes).items()))
 
 
 def engine_of(kind: str, workers: int | None, address: str | None, ray_host: str = "127.0.0.1", insecure_ray: bool = False):
