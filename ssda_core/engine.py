@@ -179,6 +179,7 @@ def ensure_ray(engine: Engine):
         # module-level switch set for this start only (a cluster joined needs it on).
         was = ray_constants.ENABLE_RAY_CLUSTER
         ray_constants.ENABLE_RAY_CLUSTER = not local_only
+        handlers = _termination_handlers()
         try:
             ray.init(**kwargs)
         except ConnectionError as e:
@@ -190,7 +191,29 @@ def ensure_ray(engine: Engine):
                               f"'ray[client]=={ray.__version__}' (or give the cluster's HOST:6379 from a node of it)", field="address") from None
         finally:
             ray_constants.ENABLE_RAY_CLUSTER = was
+            _restore(handlers)
     return ray
+
+
+def _termination_handlers() -> dict:
+    """This process's SIGTERM and SIGHUP handlers, where it can set them (the main thread)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGHUP)}
+
+
+def _restore(handlers: dict) -> None:
+    """Put back the handlers :func:`_termination_handlers` saw. ray.init replaces SIGTERM's with
+    its own (exit 15), and its core worker's crash handler then exits 1 on SIGTERM, so a driver
+    would neither clean up its partial outputs nor exit 143."""
+    import signal
+
+    for sig, handler in handlers.items():
+        if handler is not None:
+            signal.signal(sig, handler)
 
 
 def cluster_auth(address: str, timeout: float | None = None) -> str:

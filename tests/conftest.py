@@ -112,8 +112,9 @@ def pytest_collection_modifyitems(items):
     """Every test on the local Ray is marked ``ray`` and runs on one pytest-xdist worker (with
     ``--dist loadgroup``, as ``make test`` runs), so that a test run starts one Ray, not one per
     worker. They run first, so that the other worker's tests fill the time they spend waiting
-    on Ray's processes to start."""
-    on_ray = [item for item in items if "ray_local" in getattr(item, "fixturenames", ())]
+    on Ray's processes to start. The two-node tests (the ``cluster`` fixture of
+    tests/ssda_core/test_engine.py) go with them: one worker, one cluster for the run."""
+    on_ray = [item for item in items if {"ray_local", "cluster"} & set(getattr(item, "fixturenames", ()))]
     for item in on_ray:
         item.add_marker(pytest.mark.ray)
         item.add_marker(pytest.mark.xdist_group("ray"))

@@ -15,6 +15,7 @@ import pytest
 from ssda_core.engine import Engine, map_sequences
 from ssda_core.errors import ConfigError
 from tests.conftest import ROOT, run_cli
+from tests.ray_cluster import LocalCluster
 
 pytest.importorskip("ray")
 
@@ -253,58 +254,32 @@ def test_a_local_ray_that_ssda_starts_listens_on_loopback_only(kitti_root, tmp_p
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and r.stderr.startswith("error: --ray-host 0.0.0.0:"), r.stderr
 
 
-def _ray_head(auth_mode: str, workers: int = 0):
-    """A Ray head started with RAY_AUTH_MODE ``auth_mode`` (and ``workers`` more nodes of one
-    CPU each joined to it), on a free port and its own temp dir; their processes killed at the
-    end (``ray stop`` would stop every Ray on the machine). Yields (its address, the environment
-    a command joining it runs with: with token authentication, the cluster's own token file,
-    made here as Ray makes one, so that nothing depends on ~/.ray)."""
-    import secrets
-    import socket
-    import tempfile
-
-    import psutil
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    temp = tempfile.mkdtemp(prefix="ssr", dir="/tmp")  # short: Ray's socket paths have a length limit
-    ray_bin = Path(sys.executable).with_name("ray")
-    env = {**os.environ, "RAY_AUTH_MODE": auth_mode}
-    client = dict(os.environ)
-    if auth_mode == "token":
-        (Path(temp) / "token").write_text(secrets.token_hex(32))
-        env["RAY_AUTH_TOKEN_PATH"] = client["RAY_AUTH_TOKEN_PATH"] = str(Path(temp) / "token")
-    try:
-        subprocess.run([str(ray_bin), "start", "--head", "--port", str(port), "--num-cpus", "1" if workers else "2",
-                        "--include-dashboard", "false", "--temp-dir", temp, "--disable-usage-stats"],
-                       env=env, check=True, capture_output=True, timeout=120)
-        for _ in range(workers):  # another raylet on this machine, its files under the head's temp dir
-            subprocess.run([str(ray_bin), "start", "--address", f"127.0.0.1:{port}", "--num-cpus", "1", "--disable-usage-stats"],
-                           env=env, check=True, capture_output=True, timeout=120)
-        yield f"127.0.0.1:{port}", client
-    finally:
-        for p in psutil.process_iter(["cmdline"]):
-            if any(temp in arg for arg in p.info["cmdline"] or ()):
-                p.kill()
-
-
 @pytest.fixture
 def open_ray_head():
-    """A head with token authentication off."""
-    yield from _ray_head("disabled")
+    """A head with token authentication off; yields (its address, a joining command's environment)."""
+    with LocalCluster("disabled", nodes=0) as head:
+        yield head.address, head.env
 
 
 @pytest.fixture
 def token_ray_head():
     """A head with token authentication on (Ray's default), with its own token."""
-    yield from _ray_head("token")
+    with LocalCluster("token", nodes=0) as head:
+        yield head.address, head.env
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """One head and a second node, one CPU each, token authentication on, for every two-node
+    test of the run (they share one pytest worker: tests/conftest.py); a test that kills the
+    second node joins a fresh one before it ends."""
+    with LocalCluster("token", nodes=1) as c:
+        yield c
 
 
 @pytest.fixture
-def two_node_cluster():
-    """A head and a second node, one CPU each, token authentication on."""
-    yield from _ray_head("token", workers=1)
+def two_node_cluster(cluster):
+    yield cluster.address, cluster.env
 
 
 def test_joining_a_cluster_without_token_authentication_is_refused_unless_insecure(kitti_root, tmp_path, open_ray_head):
@@ -353,32 +328,46 @@ def test_a_two_node_cluster_runs_tasks_on_both_nodes_and_writes_the_local_bytes(
     assert _files(tmp_path / "cluster") == _files(tmp_path / "local")
 
 
-def test_a_node_killed_mid_run_has_its_sequences_retried_on_the_other(kitti_root, tmp_path, two_node_cluster):
-    """Issue 34: the second node's raylet killed (SIGKILL) while a sequence runs on it: Ray runs
-    its tasks again on the head, the command ends well, and the files are the local engine's."""
-    import json
+def _track_on_cluster(cluster, kitti_root, split: str, out: Path) -> subprocess.Popen:
+    """`track --engine ray --address` to ``cluster`` as a user starts it, in its own process."""
+    cmd = [sys.executable, "-m", "apps", "track", str(kitti_root), "--detections", "pointrcnn", "--split", split,
+           "--engine", "ray", "--address", cluster.address, "--out", str(out), "--json"]
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**cluster.env, "PYTHONPATH": str(ROOT)})
 
+
+def _tracking_on(raylet) -> list:
+    """The worker processes of node ``raylet`` running a `track` task now (their title names it)."""
     import psutil
 
+    try:
+        return [c for c in raylet.children(recursive=True) if "_track_one" in " ".join(c.cmdline() or [])]
+    except psutil.Error:
+        return []
+
+
+def test_a_node_killed_mid_run_has_its_sequences_retried_on_the_other(kitti_root, tmp_path, cluster):
+    """Issue 34: the second node's raylet killed (SIGKILL) while a sequence runs on it: Ray runs
+    its tasks again on the head, the command ends well, and the files are the local engine's.
+    A fresh second node joins afterwards, for the tests that share the cluster."""
+    import json
+
     split = ",".join(str(i) for i in range(10))
-    address, env = two_node_cluster
-    cmd = [sys.executable, "-m", "apps", "track", str(kitti_root), "--detections", "pointrcnn", "--split", split,
-           "--engine", "ray", "--address", address, "--out", str(tmp_path / "cluster"), "--json"]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**env, "PYTHONPATH": str(ROOT)})
-    raylets = sorted((p for p in psutil.process_iter(["name", "create_time"]) if p.info["name"] == "raylet"),
-                     key=lambda p: p.info["create_time"])
-    second = raylets[-1]  # the node joined last: the second node of this cluster
+    proc = _track_on_cluster(cluster, kitti_root, split, tmp_path / "cluster")
+    second = cluster.processes("raylet")[-1]  # the node joined last
     killed = False
-    deadline = time.time() + 300
-    while proc.poll() is None and time.time() < deadline:
-        busy = [c for c in second.children(recursive=True) if "_track_one" in " ".join(c.cmdline() or [])] if second.is_running() else []
-        if busy and not killed:
-            for c in [second, *second.children(recursive=True)]:
-                c.kill()
-            killed = True
-        time.sleep(0.05)
-    out, err = proc.communicate(timeout=300)
+    try:
+        deadline = time.time() + 300
+        while proc.poll() is None and time.time() < deadline:
+            if not killed and _tracking_on(second):
+                for c in [second, *second.children(recursive=True)]:
+                    c.kill()
+                killed = True
+            time.sleep(0.05)
+        out, err = proc.communicate(timeout=300)
+    finally:
+        if killed:
+            cluster.join_node()
     assert killed, "no sequence was seen running on the second node"
     assert proc.returncode == 0, err
     assert out.startswith("{"), out[:300]  # nothing but the JSON on stdout, a node lost or not
@@ -386,6 +375,28 @@ def test_a_node_killed_mid_run_has_its_sequences_retried_on_the_other(kitti_root
     assert run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", split, "--out", tmp_path / "local").returncode == 0
     assert _files(tmp_path / "cluster") == _files(tmp_path / "local")
     assert not list(tmp_path.glob("cluster.partial-*"))
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_interrupting_the_driver_cancels_its_tasks_on_every_node_and_leaves_nothing(kitti_root, tmp_path, cluster, sig, code):
+    """Issue 34: Ctrl-C (SIGINT) or SIGTERM at a `track --address` driver while both nodes run
+    its sequences: it exits 130 / 143, no task of it runs on either node afterwards, and
+    nothing is left at --out (not even a partial folder)."""
+    proc = _track_on_cluster(cluster, kitti_root, ",".join(str(i) for i in range(21)), tmp_path / "out")
+    raylets = cluster.processes("raylet")
+    deadline = time.time() + 120
+    while proc.poll() is None and time.time() < deadline and not all(_tracking_on(r) for r in raylets):
+        time.sleep(0.02)
+    assert proc.poll() is None and all(_tracking_on(r) for r in raylets), "the run was not seen busy on both nodes"
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == code, err
+    assert "Traceback" not in err, err
+    deadline = time.time() + 30  # a force-cancelled task's worker is killed by its raylet
+    while any(_tracking_on(r) for r in raylets) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not any(_tracking_on(r) for r in raylets), [_tracking_on(r) for r in raylets]
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
 def test_pseudo_labels_on_a_two_node_cluster_are_the_local_bytes(sim_dataset, local_shards, tmp_path, two_node_cluster):
