@@ -6,15 +6,30 @@ point cloud is written); each run starts a fresh local Ray with as many CPUs as 
 the shards go to a temporary folder. The in-run baseline is the same world in this process
 (`--engine local`).
 
+With ``--cluster``: the driver at scale instead. A two-node cluster on loopback (a head and a
+second node of one CPU each, token authentication on: tests/ray_cluster.py, docs/scale.md's
+recipe) pseudo-labels ``--small`` and then ``--sequences`` streamed sequences, each from a
+driver process of its own joined with ``--address``, which reports its peak memory (VmHWM),
+the most files it held open at once, and how many sequences each node ran.
+
     .venv/bin/python bench/bench_scale.py [--sequences 1000] [--small 100] [--frames 5]
+    .venv/bin/python bench/bench_scale.py --cluster --sequences 10000 --small 1000 --frames 2
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
+import sys
 import tempfile
+import threading
 import time
+from collections import Counter
 from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _worker_peaks_mb() -> list[float]:
@@ -34,21 +49,87 @@ def _worker_peaks_mb() -> list[float]:
     return peaks
 
 
+def _config(frames: int):
+    from ssda_core.sim.world import LidarConfig, SimConfig
+
+    # A coarse LiDAR (32 x 1024 rays) keeps a sequence's work about a quarter of a second.
+    return SimConfig(frames=frames, lidar=LidarConfig(beams=32, azimuth_steps=1024))
+
+
+def _drive(n: int, frames: int, address: str) -> None:
+    """One driver on the cluster at ``address``: ``n`` streamed sequences pseudo-labelled into a
+    temporary folder; prints one JSON line (seconds, peak memory, most open files, by node)."""
+    from ssda_core.embedding.pseudo_labels import write_pseudo_labels
+    from ssda_core.engine import Engine
+    from ssda_core.sim.world import SimulatedSequenceSource
+
+    most_fds, running = [0], True
+
+    def count_fds() -> None:  # sampled: the driver's open files rise and fall with tasks in flight
+        while running:
+            most_fds[0] = max(most_fds[0], len(os.listdir("/proc/self/fd")))
+            time.sleep(0.05)
+
+    sampler = threading.Thread(target=count_fds, daemon=True)
+    sampler.start()
+    nodes: list = []
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        world = [SimulatedSequenceSource(_config(frames), seed=i, sequence_id=i) for i in range(n)]
+        write_pseudo_labels(world, "simulated", "tracker", Path(tmp) / "pseudo", None, ("Car",),
+                            engine=Engine("ray", address=address), nodes=nodes)
+        seconds = time.perf_counter() - start
+    running = False
+    sampler.join()
+    peak = next(int(line.split()[1]) / 1024 for line in Path("/proc/self/status").read_text().splitlines()
+                if line.startswith("VmHWM:"))
+    print(json.dumps({"sequences": n, "seconds": seconds, "peak_mb": peak, "most_open_files": most_fds[0],
+                      "sequences_by_node": sorted(Counter(nodes).values())}))
+
+
+def _cluster(sequences: int, small: int, frames: int) -> None:
+    sys.path.insert(0, str(ROOT))
+    from tests.ray_cluster import LocalCluster
+
+    print(f"the driver on a two-node loopback cluster (1 CPU each, token authentication): {small} and {sequences} "
+          f"simulated sequences of {frames} frames (32 x 1024 rays), Car, pseudo-labels streamed", flush=True)
+    runs = {}
+    with LocalCluster("token", nodes=1) as cluster:
+        for n in (small, sequences):
+            done = subprocess.run([sys.executable, __file__, "--drive", str(n), "--frames", str(frames), "--address",
+                                   cluster.address], env={**cluster.env, "PYTHONPATH": str(ROOT)}, cwd=ROOT,
+                                  capture_output=True, text=True, check=True)
+            runs[n] = json.loads(done.stdout.strip().splitlines()[-1])
+            r = runs[n]
+            print(f"  {n:6d} sequences: {r['seconds']:7.1f} s  {n / r['seconds']:6.1f} sequences/s  driver peak "
+                  f"{r['peak_mb']:.0f} MB, at most {r['most_open_files']} open files; sequences by node "
+                  f"{' + '.join(map(str, r['sequences_by_node']))}", flush=True)
+    a, b = runs[small], runs[sequences]
+    print(f"driver, {sequences} against {small} sequences: peak memory {b['peak_mb'] / a['peak_mb']:.2f}x, "
+          f"most open files {b['most_open_files'] / a['most_open_files']:.2f}x")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sequences", type=int, default=1000)
     parser.add_argument("--small", type=int, default=100, help="the smaller world of the memory comparison")
     parser.add_argument("--frames", type=int, default=5)
+    parser.add_argument("--cluster", action="store_true", help="the driver's memory and open files on a two-node cluster")
+    parser.add_argument("--drive", type=int, help=argparse.SUPPRESS)  # one driver of --cluster
+    parser.add_argument("--address", help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.drive is not None:
+        return _drive(args.drive, args.frames, args.address)
+    if args.cluster:
+        return _cluster(args.sequences, args.small, args.frames)
 
     import ray
 
     from ssda_core.embedding.pseudo_labels import write_pseudo_labels
     from ssda_core.engine import Engine
-    from ssda_core.sim.world import LidarConfig, SimConfig, SimulatedSequenceSource
+    from ssda_core.sim.world import SimulatedSequenceSource
 
-    # A coarse LiDAR (32 x 1024 rays) keeps a sequence's work about a quarter of a second.
-    config = SimConfig(frames=args.frames, lidar=LidarConfig(beams=32, azimuth_steps=1024))
+    config = _config(args.frames)
 
     def world(n: int) -> list:
         return [SimulatedSequenceSource(config, seed=i, sequence_id=i) for i in range(n)]
