@@ -71,14 +71,14 @@ PROFILES = {
     # 25 sequences x 100 frames (test: 5, 48 Car tracks), not 12 x 120 (test: 2, 17 tracks,
     # studies/split_evidence.py). Decided from the truth tracks alone.
     "quick": Profile(sequences=25, frames=100, epochs=6, batches_per_epoch=30, batch_size=32, lr=1e-3, widths=(64, 128, 256), seeds=3),
-    # The paper's design at a size that decides within 90 minutes on two CPU cores, the slowest
-    # of them included (an AVX2-only CPU training in float32): 60 sequences (test: 12, over 100
-    # Car tracks), 6 seeds (the seeds' spread is what left the quick profile's small effects
-    # undecided), the quick network trained 2.7x longer. 8 seeds of 90 batches ran 57 minutes
-    # on a 2-core AMX CPU (bfloat16) but were on course for about 115 on the AVX2 EPYC
-    # (13.5 minutes a seed, measured 2026-12-17); docs/embedding.md has this size's run. With the
-    # oracle-weight arm a seed took about 22 minutes on a 2-core Xeon @ 2.00 GHz: to be resized.
-    "standard": Profile(sequences=60, frames=100, epochs=6, batches_per_epoch=80, batch_size=32, lr=1e-3, widths=(64, 128, 256), seeds=6),
+    # The paper's design at a size meant to decide within 90 minutes on two CPU cores, the
+    # slowest of them included (float32 on a CPU without bfloat16): 60 sequences (test: 12, over
+    # 100 Car tracks), 6 seeds (the seeds' spread is what left the quick profile's small effects
+    # undecided), 10 trained arms a seed (the oracle-weight arm included). At 80 batches an epoch
+    # a seed took about 22 minutes on a 2-core Xeon @ 2.00 GHz and 13.5 (9 arms) on the AVX2
+    # EPYC: over two hours for 6 seeds. 40 batches an epoch halves the training; the measured
+    # wall times of both settings are in docs/embedding.md.
+    "standard": Profile(sequences=60, frames=100, epochs=6, batches_per_epoch=40, batch_size=32, lr=1e-3, widths=(64, 128, 256), seeds=6),
     # The paper's network and optimiser (input transform, 3-64-128-1024, Adam lr 2e-5, batch
     # 64), trained 100 epochs of 100 batches; meant for a GPU (--device cuda). FLOPs and time
     # estimates: docs/embedding.md.
