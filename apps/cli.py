@@ -344,7 +344,7 @@ def experiment_paper(
     out: Path = typer.Option(..., help="Output folder: results.md, results.json, data, pseudo-labels, checkpoints."),
     profile: Profile = typer.Option("quick", help="smoke (seconds, for tests), quick (15-30 minutes on two cores, by CPU), standard (the paper's design with 6 seeds and 100+ test tracks: 80 minutes to over 2 hours on two cores, by CPU) or full (the paper's 1024-d network and training length; meant for a GPU)."),
     seeds: int | None = typer.Option(None, help="Seeds; the profile's default (quick 3, standard 6, full 3)."),
-    setting: WorldSetting = typer.Option("10hz", help="The world's time base: 10hz (KITTI's, every sweep a frame) or 2hz (the paper's nuScenes key frames: every 5th sweep a frame aggregating the 5 since the last, scenes of 40 key frames; motion alone makes ID switches there)."),
+    setting: WorldSetting = SettingOpt("10hz"),
     device: Device = DeviceOpt(),
     precision: Precision = PrecisionOpt(),
     overwrite: bool = OverwriteOpt(),
@@ -478,11 +478,11 @@ def report(
 def demo(
     out: Path = typer.Option(Path("demo-out"), help="Output folder; an earlier demo there (its .ssda-output.json names demo) is replaced, any other non-empty folder refused."),
     sequences: int = typer.Option(10, help="Simulated sequences (train / val / test by splits.json: 6 / 2 / 2 of 10)."),
-    frames: int = typer.Option(60, help="Frames per simulated sequence."),
+    frames: int = typer.Option(30, help="Frames written per simulated sequence (at 2hz key frames: 15 s scenes)."),
+    setting: WorldSetting = SettingOpt("2hz"),
     seed: int = typer.Option(0, help="Random seed."),
-    render_every: int = typer.Option(20, help="Render every N-th frame of the recorded sequence."),
-    device: Device = DeviceOpt(),
-    precision: Precision = PrecisionOpt(),
+    render_every: int = typer.Option(10, help="Render every N-th frame of the recorded sequence."),
+    device: Device = DeviceOpt(), precision: Precision = PrecisionOpt(),
     overwrite: bool = OverwriteOpt(),
     as_json: bool = JsonOpt(),
 ) -> None:
@@ -491,7 +491,7 @@ def demo(
     from ssda_core.pipelines import DemoConfig
     from ssda_viz.demo import run_demo
 
-    text, numbers = run_demo(out, DemoConfig(sequences=sequences, frames=frames, seed=seed), compute_plan(device, precision), render_every, stage_printer(), progress_bar, overwrite=overwrite)
+    text, numbers = run_demo(out, DemoConfig(sequences=sequences, frames=frames, seed=seed, setting=setting), compute_plan(device, precision), render_every, stage_printer(), progress_bar, overwrite=overwrite)
     emit(as_json, numbers, text)
 
 

@@ -18,7 +18,7 @@ __all__ = ["AddressOpt", "InsecureRayOpt", "RayHostOpt", "by_node", "association
            "JsonOpt", "load_checkpoint", "Matching", "Metrics", "OverwriteOpt", "parse_classes",
            "parse_frames", "parse_size", "parse_min_score", "pick_split", "Profile", "progress_bar", "RenderView", "Coordinates",
            "Precision", "PrecisionOpt",
-           "require_source", "ResultsFormat", "ScoreFilter", "ScoreMode", "WorldSetting", "shown_sequence", "spawn_viewer", "SplitOpt",
+           "require_source", "ResultsFormat", "ScoreFilter", "ScoreMode", "SettingOpt", "WorldSetting", "shown_sequence", "spawn_viewer", "SplitOpt",
            "ssda_version", "stage_printer", "SweepsOpt", "tracker_config", "WorkersOpt"]
 
 # The choices of the flags that take one (typer checks them: a bad one is one line, exit 2).
@@ -43,6 +43,11 @@ DEVICE_HELP = ("Where the embedding runs: auto (a CUDA GPU if torch sees one, el
 
 def DeviceOpt():  # noqa: N802 - a fresh typer option per command
     return typer.Option("auto", "--device", help=DEVICE_HELP)
+
+
+def SettingOpt(default: str):  # noqa: N802 - a fresh typer option per command
+    return typer.Option(default, help="The world's time base: 10hz (KITTI's, every sweep a frame) or 2hz (the paper's nuScenes "
+                        "key frames: every 5th sweep a frame aggregating the 5 since the last; motion alone makes ID switches there).")
 
 
 def PrecisionOpt():  # noqa: N802 - a fresh typer option per command

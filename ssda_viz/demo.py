@@ -62,13 +62,14 @@ def _run_demo(out: Path, tmp: Path, config: DemoConfig, compute, render_every: i
              f"{r.sot['trained']:.2f} %, random-init {r.sot['random-init']:.2f} %, random choice {r.sot['random-choice']:.2f} %.",
              f"Trained minus random-init: {effect_words(r.sot_effect, 'points')} "
              "(95 % interval, paired, bootstrap over the test tracks; one seed).", "",
-             f"Tracking the test split ({r.test_sequences} sequences; association scores fitted on val):", "",
+             f"Tracking the test split ({_sequences(r.test_sequences)} at {1 / r.dataset.frame_period:g} Hz, where motion alone makes "
+             f"{_per_100(r.tracking)} ID switches per 100 Car truth tracks; association scores fitted on val):", "",
              "| class | association | AMOTA | sAMOTA | ID switches |", "|---|---|---|---|---|"]
     for row in ASSOCIATIONS:
         m = r.tracking[row]
         lines.append(f"| Car | {row} | {m['AMOTA']:.2f} | {m['sAMOTA']:.2f} | {m['IDS']:.0f} |")
     lines += ["", f"Appearance minus motion-only AMOTA: {effect_words(r.tracking_effect, 'points')} "
-              f"(95 % interval over the {r.test_sequences} test sequences).", "",
+              f"(95 % interval over the test split's {_sequences(r.test_sequences)}).", "",
               f"Confidence: mean AC {a['mean_conf_correct']:.3f} for correct vs "
               f"{(a['mean_conf_incorrect'] or float('nan')):.3f} for incorrect associations, AUROC {a['auroc'] or float('nan'):.3f}.", "",
               f"Files: {out / 'demo.rrd'} (Car, tracked with the appearance model; open with: "
@@ -79,9 +80,19 @@ def _run_demo(out: Path, tmp: Path, config: DemoConfig, compute, render_every: i
     numbers = {"sot_accuracy": r.sot, "sot_choices": r.sot_choices, "sot_tracks": r.sot_tracks,
                "trained_minus_random_init": r.sot_effect.to_json(), "tracking_car": {k: r.tracking[k] for k in ASSOCIATIONS},
                "appearance_minus_motion_amota": r.tracking_effect.to_json() if r.tracking_effect else None,
+               "frame_rate_hz": round(1 / r.dataset.frame_period, 6), "motion_ids_per_100_truth_tracks": r.tracking["motion_ids_per_100_tracks"],
                "mean_ac_correct": a["mean_conf_correct"], "mean_ac_incorrect": a["mean_conf_incorrect"], "auroc": a["auroc"],
                "recording": str(out / "demo.rrd"), "open": rerun_command(out / "demo.rrd"), "report": str(out / "report.html"),
                "compute": r.compute.describe(), "seconds": round(time.perf_counter() - start, 1)}
     write_text_atomic(tmp / "summary.md", text)
     write_text_atomic(tmp / "summary.json", json.dumps(numbers, indent=1) + "\n")
     return text, numbers
+
+
+def _per_100(table: dict) -> str:
+    v = table["motion_ids_per_100_tracks"]
+    return "no" if v is None else f"{v:.1f}"
+
+
+def _sequences(n: int) -> str:
+    return f"{n} sequence" + ("" if n == 1 else "s")

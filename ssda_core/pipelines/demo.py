@@ -34,17 +34,20 @@ from ssda_core.errors import ConfigError
 from ssda_core.evaluation.claims import Claim, claim, signed
 from ssda_core.evaluation.judgement import Judged, judge_sequences, report_numbers
 from ssda_core.io import write_text_atomic
-from ssda_core.pipelines.paper import TrackingArms
+from ssda_core.pipelines.paper import SETTINGS, TrackingArms
 from ssda_core.sim.world import SimConfig, write_dataset
 
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """The demo's world and training: 10 sequences (train 6, val 2, test 2) of 60 frames, the
-    quick profile's 256-d network trained 3 epochs of 20 batches of 32 triplets."""
+    """The demo's world and training: 10 sequences (train 6, val 2, test 2) of ``frames``
+    written frames in ``setting``'s time base (:data:`ssda_core.pipelines.paper.SETTINGS`; by
+    default the paper's 2 Hz key frames, where motion alone makes ID switches for appearance to
+    fix), the quick profile's 256-d network trained 3 epochs of 20 batches of 32 triplets."""
 
     sequences: int = 10
-    frames: int = 60
+    frames: int = 30
+    setting: str = "2hz"
     seed: int = 0
     epochs: int = 3
     batches_per_epoch: int = 20
@@ -56,6 +59,8 @@ class DemoConfig:
             raise ConfigError("sequences must be at least 3 (train, val and test)", field="sequences")
         if self.frames < 2:
             raise ConfigError(f"frames must be at least 2, got {self.frames}", field="frames")
+        if self.setting not in SETTINGS:
+            raise ConfigError(f"setting must be one of {', '.join(SETTINGS)}, got {self.setting!r}", field="setting")
 
 
 @dataclass
@@ -126,11 +131,15 @@ def run_demo_pipeline(out: str | Path, config: DemoConfig = DemoConfig(), comput
     out = Path(out)
     compute = compute or plan()  # a ComputePlan; default what this machine does natively
     start = time.perf_counter()
-    stage(f"simulating {config.sequences} sequences x {config.frames} frames (64-beam LiDAR, simulated detector); "
+    st = SETTINGS[config.setting]
+    keys = "" if st.key_every == 1 else f" at {st.frame_rate_hz:g} Hz, each aggregating {st.sweeps} sweeps"
+    stage(f"simulating {config.sequences} sequences x {config.frames} frames{keys} (64-beam LiDAR, simulated detector); "
           f"the embedding runs on {compute.describe()}")
     data = out / "data"
-    with progress(config.sequences * config.frames, "simulating") as advance:
-        write_dataset(data, config.sequences, SimConfig(frames=config.frames), config.seed, overwrite=True, on_frame=advance)
+    simulated = config.frames * st.key_every  # 10 Hz sweeps, every key_every-th written
+    with progress(config.sequences * simulated, "simulating") as advance:
+        write_dataset(data, config.sequences, SimConfig(frames=simulated), config.seed, overwrite=True, on_frame=advance,
+                      key_every=st.key_every, sweeps=st.sweeps)
     ds = open_dataset(data)
     stage("pseudo-labels: simulated detections + the tracker, train split (no labels used)")
     summary = write_pseudo_labels(ds, "simulated", "tracker", out / "pseudo", "train", overwrite=True)
@@ -182,10 +191,14 @@ def effect_words(c: Claim | None, unit: str) -> str:
         '+1.23 points [-0.50, +2.96]: no measurable difference'
         >>> effect_words(Claim(4.0, 1.0, 7.0, 3.6, "reproduced"), "points")
         '+4.00 points [+1.00, +7.00]: better'
+        >>> effect_words(Claim(0.0, 0.0, 0.0, 0.7, "not decidable at this size", groups=1), "points")
+        '+0.00 points [+0.00, +0.00]: not decidable from one test group'
     """
     if c is None:
         return "not measurable here (no Car track in the test split)"
     text = f"{signed(c.effect)} {unit} [{signed(c.ci_low)}, {signed(c.ci_high)}]"
+    if c.groups == 1:  # one track or sequence: nothing to resample, the interval says nothing
+        return text + ": not decidable from one test group"
     if c.ci_low <= 0 <= c.ci_high:
         return text + ": no measurable difference"
     return text + (": better" if c.ci_low > 0 else ": worse")

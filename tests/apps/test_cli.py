@@ -237,6 +237,10 @@ def test_demo_runs_the_pipeline_on_the_built_in_world(tmp_path):
     assert "Trained minus random-init:" in r.stdout and "Appearance minus motion-only AMOTA:" in r.stdout
     assert any(w in r.stdout for w in ("no measurable difference", ": better", ": worse", "not measurable here"))
     numbers = json.loads((tmp_path / "d" / "summary.json").read_text())
+    # By default the paper's 2 Hz key frames: one test sequence here, so no tracking interval to read.
+    assert numbers["frame_rate_hz"] == 2.0 and "at 2 Hz, where motion alone makes" in r.stdout
+    assert json.loads((tmp_path / "d" / "data" / "dataset.json").read_text())["frame_period_s"] == 0.5
+    assert "AMOTA: " in r.stdout and "not decidable from one test group" in r.stdout.split("AMOTA: ")[1].splitlines()[0]
     e = numbers["trained_minus_random_init"]
     assert e["ci_low"] <= e["effect"] <= e["ci_high"] and numbers["open"].split()[0].endswith("rerun")
     for name in ("summary.md", "mot.json", "demo.rrd", "report.html", "embedding.pt", "association_appearance.json",
