@@ -71,6 +71,31 @@ def simulate(
 
 
 @app.command()
+def detect(
+    dataset: Path = typer.Argument(..., help="A KITTI-layout dataset folder with point clouds (training/velodyne), such as simulate writes.", show_default=False),
+    out: Path | None = typer.Option(None, help="Output folder (default DATASET/detections/geometric, so that later commands read it as --detections geometric).", show_default=False),
+    split: str | None = SplitOpt(None),
+    ground: GroundRemoval = typer.Option("grid", help="Ground removal: grid (the lowest point of each 2 m cell and its neighbours) or plane (a RANSAC plane)."),
+    clustering: Clustering = typer.Option("grid", help="Clustering: grid (connected bird's-eye cells, fast) or dbscan (open3d's; seconds a sweep)."),
+    overwrite: bool = OverwriteOpt(),
+    as_json: bool = JsonOpt(),
+) -> None:
+    """Detect Cars, Pedestrians and Cyclists in LiDAR sweeps with no labels and no trained model (ground removed, clusters boxed, classes from size priors, scores in 0-1)."""
+    from ssda_core.data import open_dataset
+    from ssda_core.detection import GeometricConfig
+    from ssda_core.pipelines import detect_dataset
+
+    config = GeometricConfig(ground=ground, clustering=clustering)
+    total = sum(s.num_frames for s in open_dataset(dataset).sequences(split))
+    with progress_bar(total, "detecting") as advance:
+        summary = detect_dataset(dataset, out, split, config, overwrite, on_frame=advance)
+    boxes = ", ".join(f"{c} {n}" for c, n in summary["boxes"].items())
+    emit(as_json, summary, f"wrote {sum(summary['boxes'].values())} boxes ({boxes}) for {summary['frames']} sweeps of "
+         f"{summary['sequences']} sequences to {summary['out']} ({summary['sweeps_per_second']:.1f} sweeps/s; "
+         f"{summary['dropped_clusters']} clusters of no class dropped)")
+
+
+@app.command()
 def sequence(
     dataset: Path | None = typer.Argument(None, help="Dataset folder; none: a short simulated sequence (seed 0) made in memory.", show_default=False),
     seq: str | None = typer.Option(None, help="Sequence id; the dataset's first by default."),

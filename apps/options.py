@@ -19,7 +19,7 @@ __all__ = ["AddressOpt", "InsecureRayOpt", "RayHostOpt", "by_node", "association
            "parse_frames", "parse_size", "parse_min_score", "pick_split", "Profile", "progress_bar", "RenderView", "Coordinates",
            "Precision", "PrecisionOpt",
            "require_source", "ResultsFormat", "ScoreFilter", "ScoreMode", "SettingOpt", "WorldSetting", "shown_sequence", "spawn_viewer", "SplitOpt",
-           "ssda_version", "stage_printer", "SweepsOpt", "tracker_config", "WorkersOpt"]
+           "ssda_version", "stage_printer", "GroundRemoval", "Clustering", "SweepsOpt", "tracker_config", "WorkersOpt"]
 
 # The choices of the flags that take one (typer checks them: a bad one is one line, exit 2).
 RenderView = Literal["bev", "chase"]
@@ -35,6 +35,8 @@ Precision = Literal["auto", "fp32", "bf16"]  # ssda_core.embedding.compute.PRECI
 ScoreMode = Literal["track-mean", "detection"]  # ssda_core.pipelines.track.SCORE_MODES
 ScoreFilter = Literal["box", "track-mean"]  # ssda_core.evaluation.postprocess.SCORE_FILTERS
 WorldSetting = Literal["10hz", "2hz"]  # ssda_core.pipelines.paper.SETTINGS
+GroundRemoval = Literal["grid", "plane"]  # ssda_core.detection.GeometricConfig.ground
+Clustering = Literal["grid", "dbscan"]  # ssda_core.detection.GeometricConfig.clustering
 ResultsFormat = Literal["kitti", "nuscenes"]  # ssda_core.pipelines.track.RESULTS_FORMATS
 
 DEVICE_HELP = ("Where the embedding runs: auto (a CUDA GPU if torch sees one, else the CPU), cpu or cuda "

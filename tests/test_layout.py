@@ -8,7 +8,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 CORE = ROOT / "ssda_core"
-ORDER = ["errors", "check", "io", "data", "engine", "tracking", "sim", "evaluation", "embedding", "pipelines"]
+ORDER = ["errors", "check", "io", "data", "detection", "engine", "tracking", "sim", "evaluation", "embedding", "pipelines"]
 PACKAGES = [p for p in ORDER if (CORE / p).is_dir()]  # errors, check, io and engine are single modules
 
 
@@ -39,7 +39,7 @@ def test_each_package_imports_only_the_packages_below_it():
 
 
 def test_every_package_says_what_it_is_and_what_it_exports():
-    assert PACKAGES == ["data", "tracking", "sim", "evaluation", "embedding", "pipelines"]
+    assert PACKAGES == ["data", "detection", "tracking", "sim", "evaluation", "embedding", "pipelines"]
     for pkg in PACKAGES:
         init = CORE / pkg / "__init__.py"
         tree = ast.parse(init.read_text())
@@ -179,11 +179,12 @@ def test_the_docstring_examples_run(name):
 # (kornia's guard). The CLI and ssda_viz import ssda_core only through these.
 PUBLIC = {
     'data': ['Av2Dataset', 'Boxes', 'CLASSES', 'Dataset', 'DatasetReader', 'FRAME_PERIOD_S', 'Frame', 'KittiSequence', 'KittiTrackingDataset', 'NuScenesDataset', 'READERS', 'Sequence', 'box_corners', 'crop_and_align', 'dataset_summary', 'frame_detections', 'iou3d_matrix', 'open_dataset', 'point_box_labels', 'register_reader', 'resolve_split'] ,
+    'detection': ['CLASS_PRIORS', 'Detection', 'GeometricConfig', 'detect_points'] ,
     'tracking': ['AssociationCost', 'AssociationRecord', 'COSTS', 'ClassTrackerConfig', 'FrameOutput', 'FrameStep', 'LearnedAssociation', 'MahalanobisCost', 'SequenceOutput', 'Tracker', 'TrackerConfig', 'association_confidence', 'cost_by_name', 'cumulative_confidence', 'fit_covariances', 'greedy_match', 'load_records', 'register_cost', 'replay_frames', 'resolve_score_thresholds', 'save_records', 'track_frames', 'track_sequence', 'write_covariances'] ,
     'sim': ['DETECTION_SOURCE', 'DetectorModel', 'SIM_CLASSES', 'SimConfig', 'SimulatedSequence', 'SimulatedSequenceSource', 'fit_detector_model', 'split_ids', 'write_dataset'] ,
-    'evaluation': ['AssociationHardness', 'COUNTED', 'Claim', 'ERROR_KINDS', 'EvalConfig', 'FrameJudge', 'FrameJudgement', 'HOTA_METRICS', 'Interval', 'Judged', 'KINDS', 'KIND_NAMES', 'MISSED', 'SCORE_FILTERS', 'VERDICTS', 'assign_to_truth', 'association_hardness', 'auroc', 'claim', 'describe_counts', 'evaluate_class', 'evaluate_results', 'filter_results', 'holm', 'judge_sequence', 'judge_sequences', 'paired_bootstrap', 'paired_interval', 'report_numbers', 'results_boxes', 'signed', 'track_mean_score', 'verdict'] ,
+    'evaluation': ['AssociationHardness', 'COUNTED', 'Claim', 'DetectionCounts', 'ERROR_KINDS', 'EvalConfig', 'FrameJudge', 'FrameJudgement', 'HOTA_METRICS', 'Interval', 'Judged', 'KINDS', 'KIND_NAMES', 'MISSED', 'SCORE_FILTERS', 'VERDICTS', 'assign_to_truth', 'association_hardness', 'auroc', 'claim', 'describe_counts', 'detection_quality', 'evaluate_class', 'evaluate_results', 'filter_results', 'holm', 'judge_sequence', 'judge_sequences', 'paired_bootstrap', 'paired_interval', 'report_numbers', 'results_boxes', 'signed', 'track_mean_score', 'verdict'] ,
     'embedding': ['AssociationModel', 'ComputePlan', 'EmbeddingConfig', 'FastEmbedding', 'PointNetEmbedding', 'SotResult', 'TrainConfig', 'TripletIndex', 'collect_trials', 'crop_embedder', 'evaluate_sot', 'fit_association', 'load_model', 'load_pseudo_labels', 'plan', 'save_model', 'score_trials', 'scorer_from', 'triplet_loss', 'write_pseudo_labels'] ,
-    'pipelines': ['DemoConfig', 'PROFILES', 'Progress', 'Stage', 'effect_words', 'evaluate_tracking', 'no_progress', 'provenance', 'publish_tables', 'run_demo_pipeline', 'run_paper_experiment', 'score_thresholds', 'simulate_dataset', 'threshold_note', 'track_dataset', 'train_embedding'] ,
+    'pipelines': ['DemoConfig', 'PROFILES', 'Progress', 'Stage', 'detect_dataset', 'effect_words', 'evaluate_tracking', 'no_progress', 'provenance', 'publish_tables', 'run_demo_pipeline', 'run_paper_experiment', 'score_thresholds', 'simulate_dataset', 'threshold_note', 'track_dataset', 'train_embedding'] ,
 }
 
 

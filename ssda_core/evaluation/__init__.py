@@ -2,7 +2,8 @@
 the judgement of every association as correct or not (:mod:`.judgement`), and effects with
 intervals and verdicts for the paper's claims (:mod:`.claims`), how hard a dataset's
 association is (:mod:`.hardness`: the statistics the simulator is fitted to), and one score
-filter applied to every tracker's output before it is compared (:mod:`.postprocess`).
+filter applied to every tracker's output before it is compared (:mod:`.postprocess`), and a
+detector's recall and precision by class and range (:mod:`.detection`).
 """
 
 from ssda_core import lazy_exports
@@ -17,6 +18,8 @@ _WHERE = {
     "VERDICTS": "claims",
     "signed": "claims",
     "verdict": "claims",
+    "DetectionCounts": "detection",
+    "detection_quality": "detection",
     "AssociationHardness": "hardness",
     "association_hardness": "hardness",
     "COUNTED": "judgement",

@@ -1,6 +1,6 @@
 """Whole jobs, one function each, one module per command: simulate (:mod:`.simulate`), track a
 dataset into KITTI or nuScenes results (:mod:`.track`), train the embedding (:mod:`.train`),
-score tracking results (:mod:`.evaluate`), the paper's experiment on the built-in world
+score tracking results (:mod:`.evaluate`), detect objects without labels (:mod:`.detect`), the paper's experiment on the built-in world
 (:mod:`.paper`) and its published tables (:mod:`.published`), the demo's pipeline (:mod:`.demo`).
 Names load on first use (importing one job does not import the others' torch).
 """
@@ -8,6 +8,7 @@ Names load on first use (importing one job does not import the others' torch).
 from ssda_core import lazy_exports
 
 _WHERE = {
+    "detect_dataset": "detect",
     "DemoConfig": "demo",
     "Progress": "demo",
     "Stage": "demo",

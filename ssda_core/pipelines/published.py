@@ -86,6 +86,8 @@ def provenance(compute, seeds: int, seconds: float) -> dict:
 def _sections(results: dict) -> dict[str, str]:
     if results.get("kind") == "hota-filters":
         return hota_sections(results)
+    if results.get("kind") in ("detection-stages", "detection-quality"):
+        return detection_sections(results)
     from ssda_core.pipelines.paper import results_sections
 
     return results_sections(results)
@@ -94,7 +96,7 @@ def _sections(results: dict) -> dict[str, str]:
 # The blocks a results file generates: the paper experiment's
 # (ssda_core.pipelines.paper.results_sections) and the HOTA filter study's (hota_sections).
 BLOCKS = ("heading", "table1", "table2", "table3", "claims", "claims-headline", "pseudo-labels", "provenance",
-          "hota-table", "hota-headline")
+          "hota-table", "hota-headline", "detection-stages", "detection-clustering", "detection-quality")
 _FILTER_NAMES = {"none": "every box", "box": "boxes scored >= threshold (online)",
                  "track-mean": "tracks whose mean score >= threshold (offline)"}
 
@@ -117,6 +119,44 @@ def hota_sections(r: dict) -> dict[str, str]:
     for name, rows in r["val"].items():
         lines.append(f"| {name} | " + " | ".join(f"{100 * rows['box'][c]['HOTA']:.2f}" for c in classes) + " |")
     return {"hota-table": table, "hota-headline": "\n".join(lines) + "\n"}
+
+
+def detection_sections(r: dict) -> dict[str, str]:
+    """The blocks of ``studies/geometric_detector.py``: the stage choices on the simulated val
+    split (``detection-stages``, ``detection-clustering``) or the quality scored once
+    (``detection-quality``: recall / precision by data, detector, class, IoU and range)."""
+    def found(q):
+        return f"{100 * q['recall']:.1f} % ({q['found']}/{q['truth']})"
+
+    if r["kind"] == "detection-stages":
+        lines = ["| ground | bridge | box | Car recall 0-40 m | precision | ms ground | ms cluster | ms fit |",
+                 "|---|---|---|---|---|---|---|---|"]
+        for row in r["stages"]:
+            q, ms = row["car_0_40"], row["ms"]
+            lines.append(f"| {row['ground']} | {row['bridge']} | {row['box']} | {found(q)} | "
+                         f"{100 * q['precision']:.1f} % | {ms['ground']:.1f} | {ms['cluster']:.1f} | {ms['fit']:.1f} |")
+        stages = "\n".join(lines) + f"\n\n{r['sweeps']} sweeps. " + _made(r) + "\n"
+        lines = ["| clustering | Car recall 0-40 m | precision | ms a sweep |", "|---|---|---|---|"]
+        for row in r["clustering"]:
+            q = row["car_0_40"]
+            lines.append(f"| {row['name']} | {found(q)} | {100 * q['precision']:.1f} % | "
+                         f"{row['ms']:,.0f} |")
+        return {"detection-stages": stages, "detection-clustering": "\n".join(lines) + f"\n\n{r['clustering_sweeps']} sweeps.\n"}
+
+    def cell(x):
+        if not x["truth"] and not x["detections"]:
+            return "-"
+        rec = f"{100 * x['recall']:.0f}" if x["truth"] else "-"
+        pre = f"{100 * x['precision']:.0f}" if x["detections"] else "-"
+        return f"R {rec} / P {pre} ({x['truth']})"
+
+    lines = ["| data | detector | class | IoU | 0-20 m | 20-40 m | 40+ m | 0-40 m |", "|---|---|---|---|---|---|---|---|"]
+    for run in r["runs"]:
+        for c, by_kind in run["quality"].items():
+            for kind, cells in by_kind.items():
+                lines.append(f"| {run['data']} | {run['detector']} | {c} | {kind} | "
+                             + " | ".join(cell(cells[b]) for b in ("0-20", "20-40", "40+", "0-40")) + " |")
+    return {"detection-quality": "\n".join(lines) + "\n\nR recall / P precision in %, (truth boxes). " + _made(r) + "\n"}
 
 
 def _made(r: dict) -> str:
