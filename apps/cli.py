@@ -72,11 +72,12 @@ def simulate(
 
 @app.command()
 def detect(
-    dataset: Path = typer.Argument(..., help="A KITTI-layout dataset folder with point clouds (training/velodyne), such as simulate writes.", show_default=False),
-    out: Path | None = typer.Option(None, help="Output folder (default DATASET/detections/geometric, so that later commands read it as --detections geometric).", show_default=False),
+    dataset: Path = typer.Argument(..., help="A KITTI-layout dataset folder with point clouds (training/velodyne), such as simulate writes, or a folder of raw sweeps (KITTI raw velodyne_points/*.bin, or .pcd files; every folder of sweeps a sequence).", show_default=False),
+    out: Path | None = typer.Option(None, help="Output folder. KITTI layout: default DATASET/detections/geometric, so that later commands read it as --detections geometric. Raw sweeps: required; it becomes a KITTI-layout dataset (the sweeps, an identity calibration, detections/geometric) that every other command reads.", show_default=False),
     split: str | None = SplitOpt(None),
     ground: GroundRemoval = typer.Option("grid", help="Ground removal: grid (the lowest point of each 2 m cell and its neighbours) or plane (a RANSAC plane)."),
     clustering: Clustering = typer.Option("grid", help="Clustering: grid (connected bird's-eye cells, fast) or dbscan (open3d's; seconds a sweep)."),
+    frame_rate: float | None = typer.Option(None, "--frame-rate", help="Sweeps a second of a raw sweep folder (default 10, KITTI's), written into the dataset --out becomes.", show_default=False),
     overwrite: bool = OverwriteOpt(),
     as_json: bool = JsonOpt(),
 ) -> None:
@@ -86,9 +87,9 @@ def detect(
     from ssda_core.pipelines import detect_dataset
 
     config = GeometricConfig(ground=ground, clustering=clustering)
-    total = sum(s.num_frames for s in open_dataset(dataset).sequences(split))
+    total = sum(s.num_frames for s in open_dataset(dataset, frame_rate=frame_rate).sequences(split))
     with progress_bar(total, "detecting") as advance:
-        summary = detect_dataset(dataset, out, split, config, overwrite, on_frame=advance)
+        summary = detect_dataset(dataset, out, split, config, overwrite, on_frame=advance, frame_rate=frame_rate)
     boxes = ", ".join(f"{c} {n}" for c, n in summary["boxes"].items())
     emit(as_json, summary, f"wrote {sum(summary['boxes'].values())} boxes ({boxes}) for {summary['frames']} sweeps of "
          f"{summary['sequences']} sequences to {summary['out']} ({summary['sweeps_per_second']:.1f} sweeps/s; "

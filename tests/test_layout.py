@@ -178,7 +178,7 @@ def test_the_docstring_examples_run(name):
 # The public face of each package, listed on purpose: a name added or dropped is a decision
 # (kornia's guard). The CLI and ssda_viz import ssda_core only through these.
 PUBLIC = {
-    'data': ['Av2Dataset', 'Boxes', 'CLASSES', 'Dataset', 'DatasetReader', 'FRAME_PERIOD_S', 'Frame', 'KittiSequence', 'KittiTrackingDataset', 'NuScenesDataset', 'READERS', 'Sequence', 'box_corners', 'crop_and_align', 'dataset_summary', 'frame_detections', 'iou3d_matrix', 'open_dataset', 'point_box_labels', 'register_reader', 'resolve_split'] ,
+    'data': ['Av2Dataset', 'Boxes', 'CLASSES', 'Dataset', 'DatasetReader', 'FRAME_PERIOD_S', 'Frame', 'KittiSequence', 'KittiTrackingDataset', 'NuScenesDataset', 'READERS', 'RawSweepsDataset', 'Sequence', 'box_corners', 'crop_and_align', 'dataset_summary', 'frame_detections', 'iou3d_matrix', 'open_dataset', 'point_box_labels', 'register_reader', 'resolve_split'] ,
     'detection': ['CLASS_PRIORS', 'Detection', 'GeometricConfig', 'detect_points'] ,
     'tracking': ['AssociationCost', 'AssociationRecord', 'COSTS', 'ClassTrackerConfig', 'FrameOutput', 'FrameStep', 'LearnedAssociation', 'MahalanobisCost', 'SequenceOutput', 'Tracker', 'TrackerConfig', 'association_confidence', 'cost_by_name', 'cumulative_confidence', 'fit_covariances', 'greedy_match', 'load_records', 'register_cost', 'replay_frames', 'resolve_score_thresholds', 'save_records', 'track_frames', 'track_sequence', 'write_covariances'] ,
     'sim': ['DETECTION_SOURCE', 'DetectorModel', 'SIM_CLASSES', 'SimConfig', 'SimulatedSequence', 'SimulatedSequenceSource', 'fit_detector_model', 'split_ids', 'write_dataset'] ,

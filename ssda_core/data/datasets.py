@@ -438,20 +438,37 @@ def _open_av2(root: Path, sweeps: int):
 
 register_reader(DatasetReader("nuscenes", _is_nuscenes, _open_nuscenes, multi_sweep=True))
 register_reader(DatasetReader("av2", lambda root: (root / "annotations.feather").is_file(), _open_av2))
+
+
+def _is_raw(root: Path) -> bool:
+    from ssda_core.data.raw import is_raw_sweeps
+
+    return is_raw_sweeps(root)
+
+
+def _open_raw(root: Path, sweeps: int):
+    from ssda_core.data.raw import RawSweepsDataset
+
+    return RawSweepsDataset(root)
+
+
+register_reader(DatasetReader("raw", _is_raw, _open_raw))
 # The KITTI tracking layout, also what `simulate` writes: the fallback, which says what it misses.
 register_reader(DatasetReader("kitti", lambda root: True, lambda root, sweeps: KittiTrackingDataset(root)))
 
 
 def open_dataset(path: str | Path, sweeps: int = 1, frame_rate: float | None = None):
     """Open a dataset folder with the first of :data:`READERS` that recognises it: nuScenes, the
-    Argoverse 2 sample layout, else the KITTI tracking layout (what ``simulate`` writes).
+    Argoverse 2 sample layout, a folder of raw sweeps (:mod:`ssda_core.data.raw`), else the
+    KITTI tracking layout (what ``simulate`` writes).
 
     Args:
         path: the dataset's folder.
         sweeps: LiDAR sweeps a frame's points aggregate (nuScenes only: its key frame's sweep and
             the ones before it, as nuScenes detectors take 10; a KITTI or AV2 frame is one sweep).
         frame_rate: frames a second of a KITTI-layout folder, over its ``dataset.json`` (and
-            KITTI's 10); nuScenes and AV2 time their frames by their own timestamps.
+            KITTI's 10), or of a raw sweep folder (default 10); nuScenes and AV2 time their
+            frames by their own timestamps.
 
     Returns:
         A :class:`~ssda_core.data.base.Dataset`.
@@ -469,7 +486,7 @@ def open_dataset(path: str | Path, sweeps: int = 1, frame_rate: float | None = N
         >>> dataset.kind, dataset.sequence_ids, dataset.detection_sources
         ('kitti', (0, 1), ('simulated',))
         >>> [r.name for r in READERS]
-        ['nuscenes', 'av2', 'kitti']
+        ['nuscenes', 'av2', 'raw', 'kitti']
     """
     path = Path(path)
     if not path.exists():
@@ -479,7 +496,7 @@ def open_dataset(path: str | Path, sweeps: int = 1, frame_rate: float | None = N
         raise ConfigError(f"sweeps {sweeps}: {path} is not a nuScenes dataset, and its frames are one sweep each", field="sweeps")
     dataset = reader.open(path, sweeps)
     if frame_rate is not None:
-        if dataset.kind != "kitti":
+        if dataset.kind not in ("kitti", "raw"):
             raise ConfigError(f"frame_rate: {path} is a {dataset.kind} dataset, which times its frames by its own timestamps",
                               field="frame_rate")
         if isinstance(frame_rate, bool) or not 0 < float(frame_rate) <= 1000:

@@ -3,6 +3,7 @@ dataset's sweeps, written as a detection source every later command reads (issue
 
 from __future__ import annotations
 
+import json
 import time
 from collections import Counter
 from pathlib import Path
@@ -17,30 +18,38 @@ from ssda_core.io import output_folder
 __all__ = ["detect_dataset"]
 
 SOURCE = "geometric"
+IMAGE_SIZE = (1242, 375)  # KITTI's, for the 2D boxes of a dataset with no camera
 
 
 def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: str | None = None,
-                   config: GeometricConfig = GeometricConfig(), overwrite: bool = False, on_frame=None) -> dict:
-    """Detect objects in every sweep of a KITTI-layout dataset and write them as its detection
-    source ``geometric`` (``DATASET/detections/geometric/<Class>/SSSS.txt``, 15 columns, the
-    KITTI results layout), so that ``track --detections geometric`` and the other commands read them.
+                   config: GeometricConfig = GeometricConfig(), overwrite: bool = False, on_frame=None,
+                   frame_rate: float | None = None) -> dict:
+    """Detect objects in every sweep of a dataset and write them as detection source
+    ``geometric`` (``<Class>/SSSS.txt``, 15 columns, the KITTI results layout), so that
+    ``track --detections geometric`` and the other commands read them.
 
     Args:
         dataset: a KITTI-layout folder with point clouds (``training/velodyne``), such as what
-            ``simulate`` writes.
-        out: where to write; ``DATASET/detections/geometric`` when None. Built under a partial
-            folder and renamed; an earlier ``detect`` output there is replaced with ``overwrite``.
+            ``simulate`` writes, or a folder of raw sweeps (:mod:`ssda_core.data.raw`).
+        out: where to write. For a KITTI-layout folder ``DATASET/detections/geometric`` when
+            None; a raw folder needs it and becomes a KITTI-layout dataset there (the sweeps as
+            ``training/velodyne/SSSS/FFFFFF.bin``, an identity calibration, ``dataset.json`` with
+            the frame period and the sweep folders, ``detections/geometric/``). Built under a
+            partial folder and renamed; an earlier ``detect`` output there is replaced with
+            ``overwrite``.
         split: the sequences detected (all when None).
         config: the detector's settings.
         overwrite: replace an earlier ``detect`` output at ``out``.
         on_frame: called after each sweep (progress).
+        frame_rate: frames a second of a raw folder (default 10), written to the dataset made.
 
     Returns:
         A summary: ``out``, ``sequences``, ``frames``, ``boxes`` by class, ``dropped_clusters``,
         ``sweeps_per_second`` and ``ms_per_sweep`` by stage.
 
     Raises:
-        ConfigError: a dataset of another layout, or one without point clouds.
+        ConfigError: a dataset of another layout, one without point clouds, a raw folder
+            without ``out``.
         DataFormatError: a sweep file of the wrong size, with NaN points, or empty.
 
     Example:
@@ -52,12 +61,22 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
         (2, ['Car', 'Cyclist', 'Pedestrian'], True)
     """
     from ssda_core.data import open_dataset
-    from ssda_core.data.kitti import format_detection_rows, lidar_to_camera, project_to_image
+    from ssda_core.data.kitti import (
+        Calibration,
+        format_detection_rows,
+        lidar_to_camera,
+        project_to_image,
+    )
 
-    ds = open_dataset(dataset)
-    if ds.kind != "kitti":
-        raise ConfigError(f"{dataset}: detect writes the KITTI results layout and reads KITTI-layout folders; this is a "
+    ds = open_dataset(dataset, frame_rate=frame_rate)
+    if ds.kind not in ("kitti", "raw"):
+        raise ConfigError(f"{dataset}: detect reads KITTI-layout folders and folders of raw sweeps; this is a "
                           f"{ds.kind} dataset (not supported yet)")
+    raw = ds.kind == "raw"
+    if raw and out is None:
+        raise ConfigError(f"{dataset}: a folder of raw sweeps needs --out DIR: detect writes a KITTI-layout dataset there "
+                          "(the sweeps, an identity calibration and the detections), which every other command reads",
+                          field="out")
     sequences = ds.sequences(split)
     missing = [s.name for s in sequences if not s.has_points]
     if missing:
@@ -68,17 +87,26 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
     spent = Counter()
     frames = dropped = 0
     start = time.perf_counter()
-    with output_folder(out, overwrite, "detect") as tmp:
+    with output_folder(out, overwrite, "detect", inputs=(dataset,) if raw else ()) as tmp:
+        # A raw folder becomes a dataset: its sweeps in the KITTI layout beside the detections.
+        det_root = tmp / "detections" / SOURCE if raw else tmp
+        det_root.mkdir(parents=True, exist_ok=True)
         for seq in sequences:
             found = []
+            calibration = Calibration.identity() if raw else seq.calibration
+            if raw:
+                velodyne = tmp / "training" / "velodyne" / seq.name
+                velodyne.mkdir(parents=True)
             for i in range(len(seq)):
-                path = seq.velodyne_dir / f"{i:06d}.bin"
+                path = seq.files[i] if raw else seq.velodyne_dir / f"{i:06d}.bin"
                 try:
                     points = seq[i].points
                 except MissingDataError:
                     raise MissingDataError(path, f"sweep {i} of sequence {seq.name} is missing") from None
                 if points is None or len(points) == 0:
                     raise DataFormatError(path, "empty sweep (no points)")
+                if raw:
+                    (velodyne / f"{i:06d}.bin").write_bytes(np.ascontiguousarray(points, dtype=np.float32).tobytes())
                 result = detect_points(points, config)
                 spent.update(result.seconds)
                 dropped += result.dropped
@@ -90,11 +118,17 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
             det = Boxes.concatenate(found) if found else Boxes.empty()
             for c in CLASS_PRIORS:
                 d = det.of_class(c)
-                (tmp / c).mkdir(exist_ok=True)
-                bbox = project_to_image(d.params, seq.calibration, seq.image_size)
-                (tmp / c / f"{seq.name}.txt").write_text(
-                    format_detection_rows(d.frames, d.class_names, bbox, d.scores, lidar_to_camera(d.params, seq.calibration)))
+                (det_root / c).mkdir(exist_ok=True)
+                bbox = project_to_image(d.params, calibration, getattr(seq, "image_size", IMAGE_SIZE))
+                (det_root / c / f"{seq.name}.txt").write_text(
+                    format_detection_rows(d.frames, d.class_names, bbox, d.scores, lidar_to_camera(d.params, calibration)))
                 boxes_by_class[c] += len(d)
+            if raw:
+                (tmp / "training" / "calib").mkdir(parents=True, exist_ok=True)
+                (tmp / "training" / "calib" / f"{seq.name}.txt").write_text(calibration.to_text())
+        if raw:
+            (tmp / "dataset.json").write_text(json.dumps({"frame_period_s": ds.frame_period, "made_by": "ssda-viz detect",
+                                                          "sweeps_from": {s.name: str(s.folder) for s in sequences}}, indent=1) + "\n")
     seconds = time.perf_counter() - start
     return {"out": str(out), "source": SOURCE, "sequences": len(sequences), "frames": frames,
             "boxes": {c: boxes_by_class[c] for c in CLASS_PRIORS}, "dropped_clusters": dropped,

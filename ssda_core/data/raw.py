@@ -1,0 +1,212 @@
+"""Folders of raw LiDAR sweeps with no labels and no detections (issue 33)::
+
+    ROOT/**/<folder>/0000000000.bin ...   KITTI raw Velodyne sweeps: float32 (x, y, z, reflectance)
+    ROOT/**/<folder>/000000.pcd ...       or point clouds open3d reads (x, y, z; intensity 0)
+
+Every folder that holds sweeps (``velodyne_points/`` of a KITTI raw drive, ``velodyne_points/data/``
+of the synced download, any folder of ``.pcd`` files) is a sequence of its own, its sweeps in
+file-name order; sequences are numbered in path order and the dataset has one split, ``all``.
+A folder with both ``.bin`` and ``.pcd`` sweeps is refused. Frames are 0.1 s apart (KITTI's
+10 Hz) unless ``open_dataset(..., frame_rate=)`` says otherwise. ``ssda-viz detect`` turns such a
+folder into a KITTI-layout dataset with detections, which every other command reads.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from ssda_core.data.base import FRAME_PERIOD_S, Frame, resolve_split
+from ssda_core.data.boxes import CLASSES, Boxes
+from ssda_core.data.kitti import read_velodyne
+from ssda_core.errors import ConfigError, DataFormatError
+
+__all__ = ["RawSweepsDataset", "is_raw_sweeps", "read_pcd"]
+
+SWEEP_SUFFIXES = (".bin", ".pcd")
+_MAX_DEPTH = 4  # folders below the root searched for sweeps
+
+
+def read_pcd(path: str | Path) -> np.ndarray:
+    """A ``.pcd`` point cloud as (N, 4) float32 (x, y, z, 0): open3d's reader.
+
+    Args:
+        path: the file.
+
+    Returns:
+        The points.
+
+    Raises:
+        DataFormatError: unreadable, or NaN / infinite coordinates.
+
+    Example:
+        >>> import tempfile, open3d as o3d
+        >>> path = tempfile.mkdtemp() + "/a.pcd"
+        >>> _ = o3d.io.write_point_cloud(path, o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.eye(3))))
+        >>> read_pcd(path).shape
+        (3, 4)
+    """
+    import open3d as o3d
+
+    path = Path(path)
+    cloud = o3d.io.read_point_cloud(str(path), format="pcd", remove_nan_points=False, remove_infinite_points=False)
+    xyz = np.asarray(cloud.points, dtype=np.float32)
+    if len(xyz) == 0 and path.stat().st_size > 0 and b"POINTS 0" not in path.read_bytes()[:4096]:
+        raise DataFormatError(path, "not a point cloud open3d can read")
+    if not np.isfinite(xyz).all():
+        raise DataFormatError(path, "point cloud has NaN or infinite values")
+    return np.c_[xyz, np.zeros(len(xyz), np.float32)]
+
+
+def _sweep_folders(root: Path) -> list[Path]:
+    found = []
+    for depth in range(_MAX_DEPTH + 1):
+        for folder in sorted(root.glob("/".join(["*"] * depth)) if depth else [root]):
+            if folder.is_dir() and not folder.name.startswith(".") and any(
+                    p.suffix in SWEEP_SUFFIXES for p in folder.iterdir() if p.is_file()):
+                found.append(folder)
+    return sorted(found)
+
+
+def is_raw_sweeps(root: Path) -> bool:
+    """Whether ``root`` is a folder of raw sweeps: no KITTI tracking ``training/`` folder, and
+    sweep files in it or in its folders up to four levels down.
+
+    Args:
+        root: the folder.
+
+    Returns:
+        True for a raw sweep folder.
+
+    Example:
+        >>> import tempfile
+        >>> root = Path(tempfile.mkdtemp()); (root / "drive" / "velodyne_points").mkdir(parents=True)
+        >>> _ = (root / "drive" / "velodyne_points" / "0000000000.bin").write_bytes(np.zeros(8, np.float32).tobytes())
+        >>> is_raw_sweeps(root), is_raw_sweeps(root / "drive"), is_raw_sweeps(Path(tempfile.mkdtemp()))
+        (True, True, False)
+    """
+    return root.is_dir() and not (root / "training").is_dir() and bool(_sweep_folders(root))
+
+
+class RawSweepSequence:
+    """One folder of sweeps: frames in file-name order, no labels, no detections."""
+
+    def __init__(self, folder: Path, sequence_id: int, frame_period: float):
+        self.folder = folder
+        self.sequence_id = sequence_id
+        self.name = f"{sequence_id:04d}"
+        self.frame_period = frame_period
+        self.detection_sources: tuple[str, ...] = ()
+        suffixes = sorted({p.suffix for p in self.files})
+        if len(suffixes) > 1:
+            raise DataFormatError(folder, f"mixed sweep formats ({', '.join(suffixes)}): give a folder of one format")
+
+    @cached_property
+    def files(self) -> list[Path]:
+        return sorted(p for p in self.folder.iterdir() if p.is_file() and p.suffix in SWEEP_SUFFIXES)
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.files)
+
+    def __len__(self) -> int:
+        return self.num_frames
+
+    @property
+    def timestamps(self) -> np.ndarray:
+        return np.arange(self.num_frames) * self.frame_period
+
+    @property
+    def has_points(self) -> bool:
+        return True
+
+    @property
+    def gt(self) -> Boxes | None:
+        return None
+
+    @property
+    def ego_poses(self) -> np.ndarray | None:
+        return None
+
+    def detections(self, source: str) -> Boxes:
+        raise ConfigError(f"{self.folder}: raw sweeps have no detection source {source!r}; run "
+                          "ssda-viz detect on the folder with --out DIR, then use DIR")
+
+    def read(self, index: int) -> np.ndarray:
+        """Frame ``index``'s points, (N, 4) float32."""
+        path = self.files[index]
+        return read_velodyne(path) if path.suffix == ".bin" else read_pcd(path)
+
+    def __iter__(self) -> Iterator[Frame]:
+        for i in range(self.num_frames):
+            yield self[i]
+
+    def __getitem__(self, index: int) -> Frame:
+        if not 0 <= index < self.num_frames:
+            raise IndexError(f"sequence {self.name} has frames 0..{self.num_frames - 1}, not {index}")
+        return Frame(index=index, timestamp=index * self.frame_period, load_points=lambda: self.read(index), gt=None,
+                     detections={})
+
+
+class RawSweepsDataset:
+    """A folder of raw sweep folders as a dataset of unlabelled sequences, one split ``all``.
+
+    Example:
+        >>> import tempfile
+        >>> root = Path(tempfile.mkdtemp())
+        >>> for drive in ("a", "b"):
+        ...     (root / drive).mkdir()
+        ...     for i in range(3):
+        ...         _ = (root / drive / f"{i:010d}.bin").write_bytes(np.ones((5, 4), np.float32).tobytes())
+        >>> ds = RawSweepsDataset(root)
+        >>> ds.kind, ds.sequence_ids, ds.splits, len(ds.sequence(1)), ds.sequence(1)[2].points.shape
+        ('raw', (0, 1), {'all': (0, 1)}, 3, (5, 4))
+    """
+
+    kind = "raw"
+    classes: tuple[str, ...] = CLASSES
+
+    def __init__(self, root: str | Path, frame_period: float = FRAME_PERIOD_S):
+        self.root = Path(root)
+        folders = _sweep_folders(self.root)
+        if not folders:
+            raise DataFormatError(self.root, f"no sweep files ({', '.join(SWEEP_SUFFIXES)}) in it or below it")
+        self._sequences = [RawSweepSequence(f, i, frame_period) for i, f in enumerate(folders)]
+        self.frame_period = frame_period
+        self.sequence_ids = tuple(range(len(folders)))
+        self.detection_sources: tuple[str, ...] = ()
+        self.splits = {"all": self.sequence_ids}
+
+    @property
+    def name(self) -> str:
+        return self.root.resolve().name
+
+    @property
+    def frame_period(self) -> float:
+        """Seconds between frames (every sequence's)."""
+        return self._sequences[0].frame_period
+
+    @frame_period.setter
+    def frame_period(self, seconds: float) -> None:
+        for seq in self._sequences:
+            seq.frame_period = seconds
+
+    def folder_of(self, sequence_id: int) -> Path:
+        """The sweep folder sequence ``sequence_id`` reads."""
+        return self.sequence(sequence_id).folder
+
+    def sequence(self, sequence_id: int | str) -> RawSweepSequence:
+        try:
+            return self._sequences[int(sequence_id)]
+        except (ValueError, IndexError):
+            raise ConfigError(f"{self.root}: no sequence {sequence_id!r}; it has {len(self._sequences)} "
+                              f"(0..{len(self._sequences) - 1})") from None
+
+    def sequences(self, split: str | None = None) -> list[RawSweepSequence]:
+        return [self._sequences[i] for i in self.split_ids(split)]
+
+    def split_ids(self, split: str | None) -> tuple[int, ...]:
+        return resolve_split(split, self.splits, self.sequence_ids, str(self.root))
