@@ -93,6 +93,7 @@ def screenshot(recording: str | Path, frame: int, out: str | Path) -> Path:
 
     Raises:
         MissingDataError: no such recording.
+        EngineError: the viewer missed its deadlines three times.
     """
     from PIL import Image
 
@@ -104,14 +105,23 @@ def screenshot(recording: str | Path, frame: int, out: str | Path) -> Path:
         raise MissingDataError(recording, "recording not found")
     if out.suffix.lower() not in (".png", ".jpg", ".jpeg"):
         raise ConfigError(f"out {out}: write a .png or .jpg file", field="out")
-    with headless_viewer() as (_, client):
-        client.open(str(recording.resolve()))
-        client.set_time("frame", sequence=int(frame), play_state="paused")
-        if out.suffix.lower() == ".png":
-            save_screenshot(client, out, settle_s=4.0)
-        else:  # a JPEG, 40 % of the PNG's size, for pictures kept in a repository
-            with tempfile.TemporaryDirectory() as folder:
-                image = save_screenshot(client, Path(folder) / "shot.png", settle_s=4.0)
-            with atomic_path(out, suffix=out.suffix) as tmp:
-                Image.fromarray(image).save(tmp, format="JPEG", quality=85)
+    for attempt in range(3):
+        try:
+            with headless_viewer() as (_, client):
+                client.open(str(recording.resolve()))
+                client.set_time("frame", sequence=int(frame), play_state="paused")
+                if out.suffix.lower() == ".png":
+                    save_screenshot(client, out, settle_s=4.0)
+                else:  # a JPEG, 40 % of the PNG's size, for pictures kept in a repository
+                    with tempfile.TemporaryDirectory() as folder:
+                        image = save_screenshot(client, Path(folder) / "shot.png", settle_s=4.0)
+                    with atomic_path(out, suffix=out.suffix) as tmp:
+                        Image.fromarray(image).save(tmp, format="JPEG", quality=85)
+            return out
+        except TimeoutError:
+            # The viewer's control calls have a deadline, which a loaded machine can miss while
+            # it loads a large recording (seen once of two runs on a busy 2-core machine).
+            if attempt == 2:
+                raise EngineError(f"{recording}: the Rerun viewer did not answer in time, three times (is the machine "
+                                  "busy?); nothing was written") from None
     return out
