@@ -11,13 +11,12 @@ AV2 categories map to the library's classes by :data:`AV2_CLASS_MAP` (others kee
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 
-from ssda_core.data.base import Frame, resolve_split, rows_by_frame
+from ssda_core.data.base import Frame, FrameSequence, resolve_split, rows_by_frame
 from ssda_core.data.boxes import Boxes
 from ssda_core.data.geometry import quaternion_rotation
 from ssda_core.errors import DataFormatError, MissingDataError
@@ -95,7 +94,7 @@ def read_av2_lidar(path: str | Path) -> np.ndarray:
     return pts
 
 
-class Av2Sequence:
+class Av2Sequence(FrameSequence):
     """The single log of the sample as a :class:`~ssda_core.data.base.Sequence`."""
 
     def __init__(self, root: Path):
@@ -136,9 +135,6 @@ class Av2Sequence:
     def timestamps(self) -> np.ndarray:
         """(F,) seconds from the first sweep."""
         return (self.timestamps_ns - self.timestamps_ns[0]) * 1e-9
-
-    def __len__(self) -> int:
-        return self.num_frames
 
     @cached_property
     def lidar_files(self) -> dict[int, Path]:
@@ -182,13 +178,8 @@ class Av2Sequence:
                 poses[f] = _pose(q[i], t[i])
         return poses
 
-    def __iter__(self) -> Iterator[Frame]:
-        for i in range(self.num_frames):
-            yield self[i]
-
     def __getitem__(self, index: int) -> Frame:
-        if not 0 <= index < self.num_frames:
-            raise IndexError(f"sequence {self.name} has frames 0..{self.num_frames - 1}, not {index}")
+        self._check_index(index)
         rows = self._rows[index]
         path = self.lidar_files.get(index)
         poses = self.ego_poses

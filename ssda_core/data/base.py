@@ -119,6 +119,24 @@ def resolve_split(split: str | None, splits: dict[str, tuple[int, ...]], ids: tu
     raise ConfigError(f"{where}: unknown split {split!r}; known: {', '.join(sorted(splits))}, or a comma list of sequence ids")
 
 
+class FrameSequence:
+    """What every reader's sequence shares: its length, iteration over its frames and the check
+    of a frame index (``num_frames``, ``name`` and ``__getitem__`` are the reader's own)."""
+
+    _unit = "sequence"  # how an out-of-range message names it ("scene" for nuScenes)
+
+    def __len__(self) -> int:
+        return self.num_frames
+
+    def __iter__(self) -> Iterator[Frame]:
+        for i in range(self.num_frames):
+            yield self[i]
+
+    def _check_index(self, index: int) -> None:
+        if not 0 <= index < self.num_frames:
+            raise IndexError(f"{self._unit} {self.name} has frames 0..{self.num_frames - 1}, not {index}")
+
+
 def frame_period(sequences) -> float:
     """The median time between frames of ``sequences`` (KITTI 0.1 s; nuScenes key frames 0.5 s):
     what per-step motion variances are fitted per. FRAME_PERIOD_S without two frames."""

@@ -6,7 +6,7 @@ reads a frame's point cloud only when that frame's ``points`` is asked for.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -17,6 +17,7 @@ from ssda_core.data.base import (  # noqa: F401 (Sequence: public here too)
     FRAME_PERIOD_S,
     Dataset,
     Frame,
+    FrameSequence,
     Sequence,
     resolve_split,
     rows_by_frame,
@@ -41,7 +42,7 @@ def _no_points() -> None:
     return None
 
 
-class KittiSequence:
+class KittiSequence(FrameSequence):
     """One sequence of a KITTI tracking layout (see :class:`KittiTrackingDataset`)."""
 
     def __init__(self, root: Path, sequence_id: int, detection_sources: tuple[str, ...], frame_period: float = FRAME_PERIOD_S,
@@ -182,13 +183,6 @@ class KittiSequence:
             self._det_cache[source] = Boxes.concatenate(parts)
         return self._det_cache[source]
 
-    def __len__(self) -> int:
-        return self.num_frames
-
-    def __iter__(self) -> Iterator[Frame]:
-        for i in range(self.num_frames):
-            yield self[i]
-
     @cached_property
     def _frame_index(self) -> dict[str, list[np.ndarray]]:
         """Row indices per frame of the GT and each detection table (computed once, O(N))."""
@@ -196,8 +190,7 @@ class KittiSequence:
         return {key: rows_by_frame(boxes.frames, self.num_frames) for key, boxes in tables.items() if boxes is not None}
 
     def __getitem__(self, index: int) -> Frame:
-        if not 0 <= index < self.num_frames:
-            raise IndexError(f"sequence {self.name} has frames 0..{self.num_frames - 1}, not {index}")
+        self._check_index(index)
         idx = self._frame_index
         gt = self.gt.select(idx["__gt__"][index]) if self.gt is not None else None
         dets = {s: self.detections(s).select(idx[s][index]) for s in self._sources}

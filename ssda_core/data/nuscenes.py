@@ -26,7 +26,6 @@ where the devkit cannot index the tables at all, finds the record that stops it.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 from contextlib import contextmanager
 from functools import cached_property
 from pathlib import Path
@@ -34,7 +33,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from ssda_core.data.base import Frame, resolve_split, rows_by_frame
+from ssda_core.data.base import Frame, FrameSequence, resolve_split, rows_by_frame
 from ssda_core.data.boxes import Boxes
 from ssda_core.data.geometry import quaternion_rotation
 from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
@@ -309,8 +308,10 @@ def check_tables(root: Path, version: str) -> None:
 
 # ---------------------------------------------------------------- sequences
 
-class NuScenesScene:
+class NuScenesScene(FrameSequence):
     """One scene as a :class:`~ssda_core.data.base.Sequence` of its key frames."""
+
+    _unit = "scene"
 
     def __init__(self, dataset: NuScenesDataset, sequence_id: int, scene: dict):
         self.dataset = dataset
@@ -345,9 +346,6 @@ class NuScenesScene:
     @property
     def num_frames(self) -> int:
         return len(self.samples)
-
-    def __len__(self) -> int:
-        return self.num_frames
 
     @cached_property
     def timestamps(self) -> np.ndarray:
@@ -506,13 +504,8 @@ class NuScenesScene:
             sd = t.get("sample_data", prev, f"sample_data {sd['token']}")
         return files
 
-    def __iter__(self) -> Iterator[Frame]:
-        for i in range(self.num_frames):
-            yield self[i]
-
     def __getitem__(self, index: int) -> Frame:
-        if not 0 <= index < self.num_frames:
-            raise IndexError(f"scene {self.name} has frames 0..{self.num_frames - 1}, not {index}")
+        self._check_index(index)
         rows = self._frame_rows
         pose = self._poses[index]
         return Frame(

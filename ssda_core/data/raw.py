@@ -13,13 +13,12 @@ folder into a KITTI-layout dataset with detections, which every other command re
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 
-from ssda_core.data.base import FRAME_PERIOD_S, Frame, resolve_split
+from ssda_core.data.base import FRAME_PERIOD_S, Frame, FrameSequence, resolve_split
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.kitti import read_velodyne
 from ssda_core.errors import ConfigError, DataFormatError
@@ -91,7 +90,7 @@ def is_raw_sweeps(root: Path) -> bool:
     return root.is_dir() and not (root / "training").is_dir() and bool(_sweep_folders(root))
 
 
-class RawSweepSequence:
+class RawSweepSequence(FrameSequence):
     """One folder of sweeps: frames in file-name order, no labels, no detections."""
 
     def __init__(self, folder: Path, sequence_id: int, frame_period: float):
@@ -112,9 +111,6 @@ class RawSweepSequence:
     def num_frames(self) -> int:
         return len(self.files)
 
-    def __len__(self) -> int:
-        return self.num_frames
-
     @property
     def timestamps(self) -> np.ndarray:
         return np.arange(self.num_frames) * self.frame_period
@@ -132,21 +128,16 @@ class RawSweepSequence:
         return None
 
     def detections(self, source: str) -> Boxes:
-        raise ConfigError(f"{self.folder}: raw sweeps have no detection source {source!r}; run "
-                          "ssda-viz detect on the folder with --out DIR, then use DIR")
+        raise ConfigError(f"{self.folder}: raw sweeps have no detection source {source!r}; detect makes a dataset "
+                          "with one from them (docs/detection.md)")
 
     def read(self, index: int) -> np.ndarray:
         """Frame ``index``'s points, (N, 4) float32."""
         path = self.files[index]
         return read_velodyne(path) if path.suffix == ".bin" else read_pcd(path)
 
-    def __iter__(self) -> Iterator[Frame]:
-        for i in range(self.num_frames):
-            yield self[i]
-
     def __getitem__(self, index: int) -> Frame:
-        if not 0 <= index < self.num_frames:
-            raise IndexError(f"sequence {self.name} has frames 0..{self.num_frames - 1}, not {index}")
+        self._check_index(index)
         return Frame(index=index, timestamp=index * self.frame_period, load_points=lambda: self.read(index), gt=None,
                      detections={})
 

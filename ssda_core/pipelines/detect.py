@@ -74,8 +74,8 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
                           f"{ds.kind} dataset (not supported yet)")
     raw = ds.kind == "raw"
     if raw and out is None:
-        raise ConfigError(f"{dataset}: a folder of raw sweeps needs --out DIR: detect writes a KITTI-layout dataset there "
-                          "(the sweeps, an identity calibration and the detections), which every other command reads",
+        raise ConfigError(f"out: is needed for a folder of raw sweeps ({dataset}): detect writes a KITTI-layout dataset "
+                          "there (the sweeps, an identity calibration and the detections), which every other command reads",
                           field="out")
     sequences = ds.sequences(split)
     missing = [s.name for s in sequences if not s.has_points]
