@@ -72,8 +72,8 @@ def simulate(
 
 @app.command()
 def detect(
-    dataset: Path = typer.Argument(..., help="A KITTI-layout dataset folder with point clouds (training/velodyne), such as simulate writes, or a folder of raw sweeps (KITTI raw velodyne_points/*.bin, or .pcd files; every folder of sweeps a sequence).", show_default=False),
-    out: Path | None = typer.Option(None, help="Output folder. KITTI layout: default DATASET/detections/geometric, so that later commands read it as --detections geometric. Raw sweeps: required; it becomes a KITTI-layout dataset (the sweeps, an identity calibration, detections/geometric) that every other command reads.", show_default=False),
+    dataset: Path = typer.Argument(..., help="A KITTI-layout dataset folder with point clouds (training/velodyne), such as simulate writes, a nuScenes dataset (its key frames' LIDAR_TOP sweeps), a folder of raw sweeps (KITTI raw velodyne_points/*.bin, .pcd files, an AV2 log's sensors/lidar/*.feather; every folder of sweeps a sequence), or an annotated AV2 log (its frames with a sweep).", show_default=False),
+    out: Path | None = typer.Option(None, help="Output folder. KITTI layout: default DATASET/detections/geometric, so that later commands read it as --detections geometric. nuScenes: a detection results JSON, default DATAROOT/detections/geometric.json. Raw sweeps or an AV2 log: required; it becomes a KITTI-layout dataset (the sweeps, an identity calibration, detections/geometric) that every other command reads.", show_default=False),
     split: str | None = SplitOpt(None),
     ground: GroundRemoval = typer.Option("grid", help="Ground removal: grid (the lowest point of each 2 m cell and its neighbours) or plane (a RANSAC plane)."),
     clustering: Clustering = typer.Option("grid", help="Clustering: grid (connected bird's-eye cells, fast) or dbscan (open3d's; seconds a sweep)."),
@@ -87,7 +87,9 @@ def detect(
     from ssda_core.pipelines import detect_dataset
 
     config = GeometricConfig(ground=ground, clustering=clustering)
-    total = sum(s.num_frames for s in open_dataset(dataset, frame_rate=frame_rate).sequences(split))
+    # An AV2 log's frames are its annotated timestamps; only those with a sweep are detected.
+    total = sum(len(s.lidar_files) if hasattr(s, "lidar_files") else s.num_frames
+                for s in open_dataset(dataset, frame_rate=frame_rate).sequences(split))
     with progress_bar(total, "detecting") as advance:
         summary = detect_dataset(dataset, out, split, config, overwrite, on_frame=advance, frame_rate=frame_rate)
     boxes = ", ".join(f"{c} {n}" for c, n in summary["boxes"].items())

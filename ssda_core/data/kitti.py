@@ -505,14 +505,47 @@ def read_oxts_poses(path: str | Path) -> np.ndarray:
     """KITTI oxts rows -> (F, 4, 4) world-from-IMU poses (Mercator projection as in the KITTI devkit),
     the first frame's position at the origin."""
     path = Path(path)
+    return oxts_poses([_oxts_row(path, lineno, line) for lineno, line in enumerate(read_text(path).splitlines(), 1)
+                       if line.split()])
+
+
+def read_raw_oxts_poses(files: list[Path]) -> np.ndarray:
+    """A KITTI raw drive's ``oxts/data/*.txt`` (one row a file, one file a sweep) -> (F, 4, 4)
+    world-from-IMU poses, as :func:`read_oxts_poses`."""
     rows = []
+    for path in files:
+        lines = [(n, line) for n, line in enumerate(read_text(path).splitlines(), 1) if line.split()]
+        if not lines:
+            raise DataFormatError(path, "empty oxts file")
+        rows.append(_oxts_row(path, *lines[0]))
+    return oxts_poses(rows)
+
+
+def _oxts_row(path: Path, lineno: int, line: str) -> np.ndarray:
+    fields = line.split()
+    if len(fields) < 6:
+        raise DataFormatError(path, f"{len(fields)} columns, expected 30", lineno)
+    return _parse_floats(path, lineno, fields[:6])
+
+
+def read_imu_to_velo(path: str | Path) -> np.ndarray:
+    """A KITTI raw ``calib_imu_to_velo.txt`` (rows ``R:`` 9 values, ``T:`` 3) -> (4, 4) IMU -> LiDAR."""
+    path = Path(path)
+    rows = {}
     for lineno, line in enumerate(read_text(path).splitlines(), 1):
-        fields = line.split()
-        if not fields:
-            continue
-        if len(fields) < 6:
-            raise DataFormatError(path, f"{len(fields)} columns, expected 30", lineno)
-        rows.append(_parse_floats(path, lineno, fields[:6]))
+        parts = line.split()
+        if parts and parts[0] in ("R:", "T:"):
+            rows[parts[0]] = np.array(_parse_floats(path, lineno, parts[1:]))
+    if "R:" not in rows or "T:" not in rows or rows["R:"].size != 9 or rows["T:"].size != 3:
+        raise DataFormatError(path, "expected rows R: (9 values) and T: (3 values)")
+    out = np.eye(4)
+    out[:3, :3], out[:3, 3] = rows["R:"].reshape(3, 3), rows["T:"]
+    return out
+
+
+def oxts_poses(rows: list[np.ndarray]) -> np.ndarray:
+    """(lat, lon, alt, roll, pitch, yaw) rows -> (F, 4, 4) world-from-IMU poses (Mercator
+    projection as in the KITTI devkit), the first frame's position at the origin."""
     if not rows:
         return np.zeros((0, 4, 4))
     arr = np.array(rows)

@@ -661,6 +661,32 @@ def tracking_results(scenes: list[NuScenesScene], tracks: dict[str, Boxes]) -> d
     return {"meta": RESULTS_META, "results": results}
 
 
+# The geometric detector's classes (ssda_core.detection.CLASS_PRIORS) as nuScenes detection names.
+DETECTION_NAMES = {"Car": "car", "Pedestrian": "pedestrian", "Cyclist": "bicycle"}
+
+
+def detection_results(scenes: list[NuScenesScene], detections: dict[str, Boxes], made_by: str | None = None) -> dict:
+    """A nuScenes detection results object of ``detections`` (scene name -> Boxes with frames,
+    scores, class names, ego frame) over every key frame of ``scenes`` (an empty list where a
+    key frame has none). Classes are named by :data:`DETECTION_NAMES` (a nuScenes name is
+    kept); ``velocity`` is 0 (single-frame boxes), ``attribute_name`` empty. ``made_by`` goes
+    into ``meta`` (what a later run may replace)."""
+    results: dict[str, list[dict]] = {}
+    for scene in scenes:
+        boxes = detections.get(scene.name, Boxes.empty())
+        names = np.array([DETECTION_NAMES.get(str(c), str(c)) for c in boxes.class_names])
+        poses = scene.ego_poses
+        for i, token in enumerate(scene.sample_tokens):
+            rows = np.nonzero((boxes.frames == i) & np.isin(names, NUSCENES_CLASSES))[0]
+            if not len(rows) or np.isnan(poses[i]).any():
+                results[token] = []
+                continue
+            results[token] = [{"sample_token": token, **rec, "velocity": [0.0, 0.0], "detection_name": str(names[k]),
+                               "detection_score": float(boxes.scores[k]), "attribute_name": ""}
+                              for k, rec in zip(rows, boxes_to_records(boxes.params[rows], poses[i]))]
+    return {"meta": {**RESULTS_META, **({"made_by": made_by} if made_by else {})}, "results": results}
+
+
 def _track_velocities(boxes: Boxes, recs: list[dict | None], timestamps: np.ndarray) -> list[list[float]]:
     out = [[0.0, 0.0] for _ in range(len(boxes))]
     for tid in np.unique(boxes.track_ids):

@@ -2,10 +2,18 @@
 
     ROOT/**/<folder>/0000000000.bin ...   KITTI raw Velodyne sweeps: float32 (x, y, z, reflectance)
     ROOT/**/<folder>/000000.pcd ...       or point clouds open3d reads (x, y, z; intensity 0)
+    ROOT/**/sensors/lidar/<ns>.feather    or Argoverse 2 sweeps (x, y, z, intensity; ego frame),
+                                          as in an AV2 sensor or LiDAR log without annotations
 
 Every folder that holds sweeps (``velodyne_points/`` of a KITTI raw drive, ``velodyne_points/data/``
-of the synced download, any folder of ``.pcd`` files) is a sequence of its own, its sweeps in
+of the synced download, an AV2 log's ``sensors/lidar/``, any folder of ``.pcd`` files; a
+``.feather`` file is a sweep only where its name is a timestamp, so an AV2 log's pose and
+calibration tables are not) is a sequence of its own, its sweeps in
 file-name order; sequences are numbered in path order and the dataset has one split, ``all``.
+A KITTI raw drive's poses are read where it has them: ``DRIVE/oxts/data/<sweep name>.txt`` (or
+``DRIVE/oxts/``) for every sweep of ``DRIVE/velodyne_points[/data]``, and the IMU-to-LiDAR
+calibration ``calib_imu_to_velo.txt`` in the drive's folder or the one above (the date's);
+without all of them a sequence has no poses.
 A folder with both ``.bin`` and ``.pcd`` sweeps is refused. Frames are 0.1 s apart (KITTI's
 10 Hz) unless ``open_dataset(..., frame_rate=)`` says otherwise. ``ssda-viz detect`` turns such a
 folder into a KITTI-layout dataset with detections, which every other command reads.
@@ -20,12 +28,16 @@ import numpy as np
 
 from ssda_core.data.base import FRAME_PERIOD_S, Frame, FrameSequence, resolve_split
 from ssda_core.data.boxes import CLASSES, Boxes
-from ssda_core.data.kitti import read_velodyne
+from ssda_core.data.kitti import read_imu_to_velo, read_raw_oxts_poses, read_velodyne
 from ssda_core.errors import ConfigError, DataFormatError
 
 __all__ = ["RawSweepsDataset", "is_raw_sweeps", "read_pcd"]
 
-SWEEP_SUFFIXES = (".bin", ".pcd")
+SWEEP_SUFFIXES = (".bin", ".pcd", ".feather")
+
+
+def _is_sweep(path: Path) -> bool:
+    return path.suffix in SWEEP_SUFFIXES and (path.suffix != ".feather" or path.stem.isdigit()) and path.is_file()
 _MAX_DEPTH = 4  # folders below the root searched for sweeps
 
 
@@ -64,8 +76,7 @@ def _sweep_folders(root: Path) -> list[Path]:
     found = []
     for depth in range(_MAX_DEPTH + 1):
         for folder in sorted(root.glob("/".join(["*"] * depth)) if depth else [root]):
-            if folder.is_dir() and not folder.name.startswith(".") and any(
-                    p.suffix in SWEEP_SUFFIXES for p in folder.iterdir() if p.is_file()):
+            if folder.is_dir() and not folder.name.startswith(".") and any(_is_sweep(p) for p in folder.iterdir()):
                 found.append(folder)
     return sorted(found)
 
@@ -91,7 +102,8 @@ def is_raw_sweeps(root: Path) -> bool:
 
 
 class RawSweepSequence(FrameSequence):
-    """One folder of sweeps: frames in file-name order, no labels, no detections."""
+    """One folder of sweeps: frames in file-name order, no labels, no detections; a KITTI raw
+    drive's poses where it has its oxts and IMU calibration."""
 
     def __init__(self, folder: Path, sequence_id: int, frame_period: float):
         self.folder = folder
@@ -105,7 +117,7 @@ class RawSweepSequence(FrameSequence):
 
     @cached_property
     def files(self) -> list[Path]:
-        return sorted(p for p in self.folder.iterdir() if p.is_file() and p.suffix in SWEEP_SUFFIXES)
+        return sorted(p for p in self.folder.iterdir() if _is_sweep(p))
 
     @property
     def num_frames(self) -> int:
@@ -123,9 +135,28 @@ class RawSweepSequence(FrameSequence):
     def gt(self) -> Boxes | None:
         return None
 
-    @property
-    def ego_poses(self) -> np.ndarray | None:
+    @cached_property
+    def oxts(self) -> tuple[list[Path], Path] | None:
+        """A KITTI raw drive's oxts file for every sweep and its ``calib_imu_to_velo.txt``, or None."""
+        folder = self.folder
+        drive = folder.parent.parent if folder.name == "data" and folder.parent.name == "velodyne_points" else \
+            folder.parent if folder.name == "velodyne_points" else None
+        if drive is None:
+            return None
+        calib = next((p for p in (drive / "calib_imu_to_velo.txt", drive.parent / "calib_imu_to_velo.txt") if p.is_file()), None)
+        for oxts in (drive / "oxts" / "data", drive / "oxts"):
+            files = [oxts / f"{p.stem}.txt" for p in self.files]
+            if calib is not None and files and all(p.is_file() for p in files):
+                return files, calib
         return None
+
+    @cached_property
+    def ego_poses(self) -> np.ndarray | None:
+        """(F, 4, 4) world-from-LiDAR from the drive's oxts (:attr:`oxts`), or None."""
+        if self.oxts is None:
+            return None
+        files, calib = self.oxts
+        return read_raw_oxts_poses(files) @ np.linalg.inv(read_imu_to_velo(calib))
 
     def detections(self, source: str) -> Boxes:
         raise ConfigError(f"{self.folder}: raw sweeps have no detection source {source!r}; detect makes a dataset "
@@ -134,12 +165,17 @@ class RawSweepSequence(FrameSequence):
     def read(self, index: int) -> np.ndarray:
         """Frame ``index``'s points, (N, 4) float32."""
         path = self.files[index]
+        if path.suffix == ".feather":
+            from ssda_core.data.av2 import read_av2_lidar
+
+            return read_av2_lidar(path)
         return read_velodyne(path) if path.suffix == ".bin" else read_pcd(path)
 
     def __getitem__(self, index: int) -> Frame:
         self._check_index(index)
+        poses = self.ego_poses
         return Frame(index=index, timestamp=index * self.frame_period, load_points=lambda: self.read(index), gt=None,
-                     detections={})
+                     detections={}, ego_pose=None if poses is None else poses[index])
 
 
 class RawSweepsDataset:

@@ -6,18 +6,22 @@ from __future__ import annotations
 import json
 import time
 from collections import Counter
+from dataclasses import replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
+from ssda_core.data.base import frame_period
 from ssda_core.data.boxes import Boxes
 from ssda_core.detection import CLASS_PRIORS, GeometricConfig, detect_points
 from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
-from ssda_core.io import output_folder
+from ssda_core.io import output_folder, read_text
 
 __all__ = ["detect_dataset"]
 
 SOURCE = "geometric"
+
 IMAGE_SIZE = (1242, 375)  # KITTI's, for the 2D boxes of a dataset with no camera
 
 
@@ -30,9 +34,12 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
 
     Args:
         dataset: a KITTI-layout folder with point clouds (``training/velodyne``), such as what
-            ``simulate`` writes, or a folder of raw sweeps (:mod:`ssda_core.data.raw`).
+            ``simulate`` writes, a nuScenes dataset (its key frames' LIDAR_TOP sweeps; written as a
+            detection results JSON, by default ``DATAROOT/detections/geometric.json``), a folder of raw sweeps (:mod:`ssda_core.data.raw`: KITTI raw,
+            ``.pcd``, AV2 ``sensors/lidar``) or an annotated AV2 log (:mod:`ssda_core.data.av2`:
+            its frames with a sweep; the annotations are not carried).
         out: where to write. For a KITTI-layout folder ``DATASET/detections/geometric`` when
-            None; a raw folder needs it and becomes a KITTI-layout dataset there (the sweeps as
+            None; a raw folder or an AV2 log needs it and becomes a KITTI-layout dataset there (the sweeps as
             ``training/velodyne/SSSS/FFFFFF.bin``, an identity calibration, ``dataset.json`` with
             the frame period and the sweep folders, ``detections/geometric/``). Built under a
             partial folder and renamed; an earlier ``detect`` output there is replaced with
@@ -48,8 +55,8 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
         ``sweeps_per_second`` and ``ms_per_sweep`` by stage.
 
     Raises:
-        ConfigError: a dataset of another layout, one without point clouds, a raw folder
-            without ``out``.
+        ConfigError: a dataset of another layout, one without point clouds, a raw folder or
+            AV2 log without ``out``.
         DataFormatError: a sweep file of the wrong size, with NaN points, or empty.
 
     Example:
@@ -66,17 +73,22 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
         format_detection_rows,
         lidar_to_camera,
         project_to_image,
+        read_imu_to_velo,
     )
 
     ds = open_dataset(dataset, frame_rate=frame_rate)
-    if ds.kind not in ("kitti", "raw"):
-        raise ConfigError(f"{dataset}: detect reads KITTI-layout folders and folders of raw sweeps; this is a "
+    if ds.kind == "nuscenes":
+        return _detect_nuscenes(ds, out, split, config, overwrite, on_frame)
+    if ds.kind not in ("kitti", "raw", "av2"):
+        raise ConfigError(f"{dataset}: detect reads KITTI-layout folders, AV2 logs and folders of raw sweeps; this is a "
                           f"{ds.kind} dataset (not supported yet)")
-    raw = ds.kind == "raw"
+    # A raw folder or an AV2 log becomes a KITTI-layout dataset at out: its sweeps, an identity
+    # calibration (AV2's points are in the ego frame, the library's LiDAR frame) and the boxes.
+    raw = ds.kind in ("raw", "av2")
     if raw and out is None:
-        raise ConfigError(f"out: is needed for a folder of raw sweeps ({dataset}): detect writes a KITTI-layout dataset "
-                          "there (the sweeps, an identity calibration and the detections), which every other command reads",
-                          field="out")
+        raise ConfigError(f"out: is needed for {'an AV2 log' if ds.kind == 'av2' else 'a folder of raw sweeps'} ({dataset}): "
+                          "detect writes a KITTI-layout dataset there (the sweeps, an identity calibration and the "
+                          "detections), which every other command reads", field="out")
     sequences = ds.sequences(split)
     missing = [s.name for s in sequences if not s.has_points]
     if missing:
@@ -95,10 +107,15 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
             found = []
             calibration = Calibration.identity() if raw else seq.calibration
             if raw:
+                _ = seq.ego_poses  # a raw drive's bad oxts row or calibration is refused before any sweep is detected
+            if raw:
                 velodyne = tmp / "training" / "velodyne" / seq.name
                 velodyne.mkdir(parents=True)
-            for i in range(len(seq)):
-                path = seq.files[i] if raw else seq.velodyne_dir / f"{i:06d}.bin"
+            # An AV2 log's frames are its annotated timestamps; those with a sweep are detected,
+            # renumbered from 0 in the dataset made.
+            indices = sorted(seq.lidar_files) if ds.kind == "av2" else range(len(seq))
+            for k, i in enumerate(indices):
+                path = (seq.lidar_files[i] if ds.kind == "av2" else seq.files[i]) if raw else seq.velodyne_dir / f"{i:06d}.bin"
                 try:
                     points = seq[i].points
                 except MissingDataError:
@@ -106,12 +123,12 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
                 if points is None or len(points) == 0:
                     raise DataFormatError(path, "empty sweep (no points)")
                 if raw:
-                    (velodyne / f"{i:06d}.bin").write_bytes(np.ascontiguousarray(points, dtype=np.float32).tobytes())
+                    (velodyne / f"{k:06d}.bin").write_bytes(np.ascontiguousarray(points, dtype=np.float32).tobytes())
                 result = detect_points(points, config)
                 spent.update(result.seconds)
                 dropped += result.dropped
                 b = result.boxes
-                found.append(Boxes(b.params, b.class_names, scores=b.scores, frames=np.full(len(b), i), num_points=b.num_points))
+                found.append(Boxes(b.params, b.class_names, scores=b.scores, frames=np.full(len(b), k), num_points=b.num_points))
                 frames += 1
                 if on_frame is not None:
                     on_frame()
@@ -124,13 +141,75 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
                     format_detection_rows(d.frames, d.class_names, bbox, d.scores, lidar_to_camera(d.params, calibration)))
                 boxes_by_class[c] += len(d)
             if raw:
+                # A raw drive's poses go with it: its oxts rows as the KITTI tracking layout's
+                # oxts file and its IMU -> LiDAR calibration, which the KITTI reader turns back
+                # into the same world-from-LiDAR poses.
+                oxts = getattr(seq, "oxts", None)
+                if oxts is not None:
+                    (tmp / "training" / "oxts").mkdir(parents=True, exist_ok=True)
+                    (tmp / "training" / "oxts" / f"{seq.name}.txt").write_text(
+                        "".join(next(line for line in read_text(p).splitlines() if line.split()).strip() + "\n" for p in oxts[0]))
+                    calibration = replace(calibration, Tr_imu_to_velo=read_imu_to_velo(oxts[1]))
                 (tmp / "training" / "calib").mkdir(parents=True, exist_ok=True)
                 (tmp / "training" / "calib" / f"{seq.name}.txt").write_text(calibration.to_text())
         if raw:
-            (tmp / "dataset.json").write_text(json.dumps({"frame_period_s": ds.frame_period, "made_by": "ssda-viz detect",
-                                                          "sweeps_from": {s.name: str(s.folder) for s in sequences}}, indent=1) + "\n")
+            period = ds.frame_period if ds.kind == "raw" else frame_period(
+                [SimpleNamespace(timestamps=np.asarray(s.timestamps)[sorted(s.lidar_files)]) for s in sequences])
+            sweeps_from = {s.name: str(s.folder if ds.kind == "raw" else s.root / "sensors" / "lidar") for s in sequences}
+            (tmp / "dataset.json").write_text(json.dumps({"frame_period_s": period, "made_by": "ssda-viz detect",
+                                                          "sweeps_from": sweeps_from}, indent=1) + "\n")
     seconds = time.perf_counter() - start
     return {"out": str(out), "source": SOURCE, "sequences": len(sequences), "frames": frames,
+            "boxes": {c: boxes_by_class[c] for c in CLASS_PRIORS}, "dropped_clusters": dropped,
+            "sweeps_per_second": frames / seconds if seconds > 0 else float("inf"),
+            "ms_per_sweep": {k: 1000 * v / max(frames, 1) for k, v in sorted(spent.items())}}
+
+
+MADE_BY = "ssda-viz detect"
+
+
+def _detect_nuscenes(ds, out, split, config, overwrite, on_frame) -> dict:
+    """nuScenes: every key frame's LIDAR_TOP sweep (ego frame) detected, written as a detection
+    results JSON (default ``DATAROOT/detections/geometric.json``, which the reader offers as
+    detection source ``geometric``)."""
+    from ssda_core.data.nuscenes import detection_results
+    from ssda_core.io import check_output_file, read_json, write_text_atomic
+
+    out = Path(out) if out is not None else ds.root / "detections" / f"{SOURCE}.json"
+    if out.suffix != ".json":
+        raise ConfigError(f"out: {out}: a nuScenes dataset's detections are a results JSON; give a .json file", field="out")
+    check_output_file(out)
+    if out.exists():
+        if not overwrite:
+            raise ConfigError(f"{out}: exists; --overwrite replaces it if detect wrote it")
+        meta = read_json(out).get("meta") if out.stat().st_size < 2**30 else None
+        if not isinstance(meta, dict) or meta.get("made_by") != MADE_BY:
+            raise ConfigError(f"{out}: exists and was not written by detect (its meta has no made_by {MADE_BY!r}); "
+                              "nothing is replaced")
+    sequences = ds.sequences(split)
+    found, boxes_by_class, spent = {}, Counter(), Counter()
+    frames = dropped = 0
+    start = time.perf_counter()
+    for seq in sequences:
+        per = []
+        for i in range(len(seq)):
+            points = seq[i].points
+            if points is None or len(points) == 0:
+                raise DataFormatError(ds.root, f"scene {seq.name}, key frame {i}: no LiDAR points")
+            result = detect_points(points, config)
+            spent.update(result.seconds)
+            dropped += result.dropped
+            b = result.boxes
+            per.append(Boxes(b.params, b.class_names, scores=b.scores, frames=np.full(len(b), i)))
+            boxes_by_class.update(Counter(str(c) for c in b.class_names))
+            frames += 1
+            if on_frame is not None:
+                on_frame()
+        found[seq.name] = Boxes.concatenate(per) if per else Boxes.empty()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out, json.dumps(detection_results(sequences, found, made_by=MADE_BY)) + "\n")
+    seconds = time.perf_counter() - start
+    return {"out": str(out), "source": out.stem, "sequences": len(sequences), "frames": frames,
             "boxes": {c: boxes_by_class[c] for c in CLASS_PRIORS}, "dropped_clusters": dropped,
             "sweeps_per_second": frames / seconds if seconds > 0 else float("inf"),
             "ms_per_sweep": {k: 1000 * v / max(frames, 1) for k, v in sorted(spent.items())}}

@@ -106,3 +106,44 @@ def test_without_the_devkit_a_nuscenes_folder_is_one_line_saying_how_to_get_it(t
     r = subprocess.run([sys.executable, "-c", code, "info", str(sim)], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert "needs the nuScenes devkit" in r.stderr and "--no-deps nuscenes-devkit==1.2.0" in r.stderr
+
+
+def test_detect_writes_a_results_json_the_reader_offers_as_a_source(tmp_path):
+    pytest.importorskip("nuscenes", reason="the nuScenes devkit (ssda reads nuScenes through it) is not installed")
+    sim = tmp_path / "sim"
+    r = run_cli("simulate", "--format", "nuscenes", "--out", sim, "--sequences", 2, "--frames", 10, "--actors", 8)
+    assert r.returncode == 0, r.stderr
+    r = run_cli("detect", sim, "--json")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads(r.stdout)
+    assert summary["frames"] == 4 and summary["out"] == str(sim / "detections" / "geometric.json")
+    results = json.loads((sim / "detections" / "geometric.json").read_text())
+    assert results["meta"]["use_lidar"] is True and results["meta"]["made_by"] == "ssda-viz detect"
+    assert len(results["results"]) == 4  # every key frame, empty or not
+    boxes = [b for bs in results["results"].values() for b in bs]
+    assert sum(summary["boxes"].values()) == len(boxes) > 0
+    assert {b["detection_name"] for b in boxes} <= {"car", "pedestrian", "bicycle"}
+    assert set(boxes[0]) == {"sample_token", "translation", "size", "rotation", "velocity", "detection_name",
+                             "detection_score", "attribute_name"}
+    info = json.loads(run_cli("info", sim, "--json").stdout)
+    assert sum(info["detections"]["geometric"].values()) == len(boxes)
+    # The boxes come back through the reader in the ego frame they were found in.
+    from ssda_core.data import open_dataset
+    from ssda_core.detection import detect_points
+
+    scene = open_dataset(sim).sequences()[0]
+    back = scene.detections("geometric")
+    direct = detect_points(scene[0].points).boxes
+    first = back.select(back.frames == 0)
+    assert len(first) == len(direct)
+    assert abs(sorted(first.params[:, 0])[0] - sorted(direct.params[:, 0])[0]) < 1e-3
+    t = run_cli("track", sim, "--detections", "geometric", "--out", tmp_path / "tracks", "--json")
+    assert t.returncode == 0, t.stderr
+    # Again without --overwrite: refused; a JSON that detect did not write is never replaced.
+    again = run_cli("detect", sim)
+    assert again.returncode == 2 and "--overwrite" in again.stderr
+    assert run_cli("detect", sim, "--overwrite").returncode == 0
+    theirs = sim / "detections" / "simulated.json"
+    before = theirs.read_bytes()
+    r = run_cli("detect", sim, "--out", theirs, "--overwrite")
+    assert r.returncode == 2 and "not written by detect" in r.stderr and theirs.read_bytes() == before
