@@ -392,6 +392,31 @@ def experiment_paper(
          + f"\nwrote {out / 'results.md'} and {out / 'results.json'} ({results['seconds']:.0f} s)")
 
 
+@experiment_app.command("uncertainty")
+def experiment_uncertainty(
+    out: Path = typer.Option(..., help="Output folder: results.md, results.json, data (both detection sources), pseudo-labels, checkpoints."),
+    profile: Profile = typer.Option("quick", help="The world and training size, as for experiment paper: smoke (seconds, for tests), quick (3 seeds, about 20-30 minutes on two cores), standard (6 seeds) or full."),
+    seeds: int | None = typer.Option(None, help="Seeds; the profile's default (quick 3, standard 6, full 3)."),
+    setting: WorldSetting = SettingOpt("10hz"),
+    device: Device = DeviceOpt(),
+    precision: Precision = PrecisionOpt(),
+    overwrite: bool = OverwriteOpt(),
+    engine: EngineKind = typer.Option("local", help="local, or ray: the pseudo-labels' tracking as one Ray task per sequence, the same numbers."),
+    workers: int | None = WorkersOpt(),
+    address: str | None = AddressOpt(),
+    ray_host: str = RayHostOpt(), insecure_ray: bool = InsecureRayOpt(),
+    as_json: bool = typer.Option(False, "--json", help="Print results.json instead of the tables."),
+) -> None:
+    """Does confidence weighting matter more when the detector has no labels behind it? The self regime trained without weighting, with CAC weighting and with oracle weights, on the simulated detector's boxes and on the label-free geometric detector's (detect), on one simulated world; each gain and their difference with a 95 % interval."""
+    from ssda_core.pipelines import run_uncertainty_experiment
+
+    where = engine_of(engine, workers, address, ray_host, insecure_ray)
+    results = run_uncertainty_experiment(out, profile, seeds, log=lambda m: typer.echo(m, err=True),
+                                         compute=compute_plan(device, precision), overwrite=overwrite, engine=where, setting=setting)
+    emit(as_json, results, (out / "results.md").read_text()
+         + f"\nwrote {out / 'results.md'} and {out / 'results.json'} ({results['seconds']:.0f} s)")
+
+
 @experiment_app.command("tables")
 def experiment_tables(
     root: Path = typer.Option(Path("."), help="The repository: README.md and docs/*.md, their blocks generated from docs/results/*.json."),

@@ -184,7 +184,7 @@ PUBLIC = {
     'sim': ['DETECTION_SOURCE', 'DetectorModel', 'SIM_CLASSES', 'SimConfig', 'SimulatedSequence', 'SimulatedSequenceSource', 'fit_detector_model', 'split_ids', 'write_dataset'] ,
     'evaluation': ['AssociationHardness', 'COUNTED', 'Claim', 'DetectionCounts', 'ERROR_KINDS', 'EvalConfig', 'FrameJudge', 'FrameJudgement', 'HOTA_METRICS', 'Interval', 'Judged', 'KINDS', 'KIND_NAMES', 'MISSED', 'SCORE_FILTERS', 'VERDICTS', 'assign_to_truth', 'association_hardness', 'auroc', 'claim', 'describe_counts', 'detection_quality', 'evaluate_class', 'evaluate_results', 'filter_results', 'holm', 'judge_sequence', 'judge_sequences', 'paired_bootstrap', 'paired_interval', 'report_numbers', 'results_boxes', 'signed', 'track_mean_score', 'verdict'] ,
     'embedding': ['AssociationModel', 'ComputePlan', 'EmbeddingConfig', 'FastEmbedding', 'PointNetEmbedding', 'SotResult', 'TrainConfig', 'TripletIndex', 'collect_trials', 'crop_embedder', 'evaluate_sot', 'fit_association', 'load_model', 'load_pseudo_labels', 'plan', 'save_model', 'score_trials', 'scorer_from', 'triplet_loss', 'write_pseudo_labels'] ,
-    'pipelines': ['DemoConfig', 'PROFILES', 'Progress', 'Stage', 'detect_dataset', 'effect_words', 'evaluate_tracking', 'no_progress', 'provenance', 'publish_tables', 'run_demo_pipeline', 'run_paper_experiment', 'score_thresholds', 'simulate_dataset', 'threshold_note', 'track_dataset', 'train_embedding'] ,
+    'pipelines': ['DemoConfig', 'PROFILES', 'Progress', 'Stage', 'detect_dataset', 'effect_words', 'evaluate_tracking', 'no_progress', 'provenance', 'publish_tables', 'run_demo_pipeline', 'run_paper_experiment', 'run_uncertainty_experiment', 'score_thresholds', 'simulate_dataset', 'threshold_note', 'track_dataset', 'train_embedding'] ,
 }
 
 

@@ -263,10 +263,10 @@ def _p_value(i: Interval) -> float:
     return float(2.0 * student_t.sf(abs(i.effect) / i.se, i.dof))
 
 
-def holm(claims: dict[str, Claim], alpha: float = 0.05) -> dict[str, Claim]:
+def holm(claims: dict[str, Claim], alpha: float = 0.05, family: str = "paper") -> dict[str, Claim]:
     """The claims of one experiment with Holm's correction for testing many at once.
 
-    The family is every claim with a paper effect that is decidable. Holm's step-down adjusted
+    The family is every decidable claim with a paper effect (or every decidable claim). Holm's step-down adjusted
     p-value of each is computed from the raw ones; its corrected interval is the raw one widened
     to level 1 - alpha x p / p_adjusted, the level at which it holds zero exactly when the
     adjusted p-value is at least ``alpha`` (so the corrected interval decides "no effect" as
@@ -275,6 +275,8 @@ def holm(claims: dict[str, Claim], alpha: float = 0.05) -> dict[str, Claim]:
     Args:
         claims: name -> :class:`Claim`.
         alpha: the family's error rate (1 - the raw intervals' level).
+        family: "paper" (the claims with a paper effect) or "all" (every decidable claim: an
+            experiment whose questions are its own, as ``experiment uncertainty``'s).
 
     Returns:
         name -> the corrected :class:`Claim`, in the same order.
@@ -288,7 +290,9 @@ def holm(claims: dict[str, Claim], alpha: float = 0.05) -> dict[str, Claim]:
         >>> small.ci_low > 0, corrected.ci_low_corrected < small.ci_low
         (True, True)
     """
-    family = [n for n, c in claims.items() if c.paper_effect is not None and c.decidable]
+    if family not in ("paper", "all"):
+        raise ValueError(f"family must be 'paper' or 'all', got {family!r}")
+    family = [n for n, c in claims.items() if (family == "all" or c.paper_effect is not None) and c.decidable]
     order = sorted(family, key=lambda n: claims[n].p_value)
     m, running, adjusted = len(order), 0.0, {}
     for rank, name in enumerate(order):

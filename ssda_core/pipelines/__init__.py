@@ -1,7 +1,8 @@
 """Whole jobs, one function each, one module per command: simulate (:mod:`.simulate`), track a
 dataset into KITTI or nuScenes results (:mod:`.track`), train the embedding (:mod:`.train`),
-score tracking results (:mod:`.evaluate`), detect objects without labels (:mod:`.detect`), the paper's experiment on the built-in world
-(:mod:`.paper`) and its published tables (:mod:`.published`), the demo's pipeline (:mod:`.demo`).
+score tracking results (:mod:`.evaluate`), detect objects without labels (:mod:`.detect`), the
+paper's experiment on the built-in world (:mod:`.paper`), the uncertainty ablation by detector
+(:mod:`.uncertainty`), the published tables (:mod:`.published`), the demo's pipeline (:mod:`.demo`).
 Names load on first use (importing one job does not import the others' torch).
 """
 
@@ -18,6 +19,7 @@ _WHERE = {
     "evaluate_tracking": "evaluate",
     "PROFILES": "paper",
     "run_paper_experiment": "paper",
+    "run_uncertainty_experiment": "uncertainty",
     "provenance": "published",
     "publish_tables": "published",
     "score_thresholds": "track",

@@ -181,11 +181,7 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
          setting: str = "10hz") -> dict:
     start = time.perf_counter()
     st = SETTINGS[setting]
-    frames = p.frames * st.frames_factor
-    keys = "" if st.key_every == 1 else f", every {st.key_every}th a {st.frame_rate_hz:g} Hz key frame of {st.sweeps} sweeps"
-    log(f"simulating {p.sequences} sequences x {frames} frames at 10 Hz{keys}; the embedding runs on {compute.describe()}")
-    data = write_dataset(out / "data", p.sequences, SimConfig(frames=frames), seed=0, overwrite=True,
-                         key_every=st.key_every, sweeps=st.sweeps)
+    data, written = make_world(out, p, setting, log, compute)
     ds = open_dataset(data)
     shards = {}
     for regime, (source, assoc) in REGIMES.items():
@@ -269,7 +265,7 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
                "seeds": n_seeds, "profile": profile, "compute": compute.describe(),
                "setting": setting,
                "world": {"format": "kitti", "frame_rate_hz": st.frame_rate_hz, "sequences": p.sequences,
-                         "frames": frames // st.key_every + (frames % st.key_every > 0), "sweeps": st.sweeps,
+                         "frames": written, "sweeps": st.sweeps,
                          "id_switches_per_100_truth_tracks": None if table3 is None else table3.get("motion_ids_per_100_tracks")},
                "test_choices": len(tests[False]), "test_tracks": int(len(np.unique(tracks["clean"]))),
                "mean_candidates": float(np.mean([len(t.candidates) for t in tests[False]])),
@@ -278,6 +274,19 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
     write_text_atomic(out / "results.json", json.dumps(results, indent=1) + "\n")
     write_text_atomic(out / "results.md", results_markdown(results))
     return results
+
+
+def make_world(out: Path, p: Profile, setting: str, log, compute) -> tuple[Path, int]:
+    """The experiments' simulated world at ``out / "data"``: the profile's sequences, simulated
+    at 10 Hz for ``frames_factor`` times its frames and written at the setting's rate (seed 0).
+    Returns the dataset's folder and the frames written a sequence."""
+    st = SETTINGS[setting]
+    frames = p.frames * st.frames_factor
+    keys = "" if st.key_every == 1 else f", every {st.key_every}th a {st.frame_rate_hz:g} Hz key frame of {st.sweeps} sweeps"
+    log(f"simulating {p.sequences} sequences x {frames} frames at 10 Hz{keys}; the embedding runs on {compute.describe()}")
+    data = write_dataset(out / "data", p.sequences, SimConfig(frames=frames), seed=0, overwrite=True,
+                         key_every=st.key_every, sweeps=st.sweeps)
+    return Path(data), frames // st.key_every + (frames % st.key_every > 0)
 
 
 TABLE1_ARMS = {"oracle": "oracle/both", "weakly": "weakly/both", "self": "self/both", "random-init": "random-init",

@@ -88,15 +88,21 @@ def _sections(results: dict) -> dict[str, str]:
         return hota_sections(results)
     if results.get("kind") in ("detection-stages", "detection-quality"):
         return detection_sections(results)
+    if results.get("kind") == "uncertainty-by-detector":
+        from ssda_core.pipelines.uncertainty import uncertainty_sections
+
+        return uncertainty_sections(results)
     from ssda_core.pipelines.paper import results_sections
 
     return results_sections(results)
 
 
 # The blocks a results file generates: the paper experiment's
-# (ssda_core.pipelines.paper.results_sections) and the HOTA filter study's (hota_sections).
+# (ssda_core.pipelines.paper.results_sections), the HOTA filter study's (hota_sections), the
+# detector study's (detection_sections) and experiment uncertainty's (its uncertainty_sections).
 BLOCKS = ("heading", "table1", "table2", "table3", "claims", "claims-headline", "pseudo-labels", "provenance",
-          "hota-table", "hota-headline", "detection-stages", "detection-clustering", "detection-quality")
+          "hota-table", "hota-headline", "detection-stages", "detection-clustering", "detection-quality",
+          "uncertainty-accuracy", "uncertainty-claims", "uncertainty-pseudo-labels")
 _FILTER_NAMES = {"none": "every box", "box": "boxes scored >= threshold (online)",
                  "track-mean": "tracks whose mean score >= threshold (offline)"}
 
