@@ -72,10 +72,18 @@ def main(argv=None) -> int:
         print(run.stderr)
         return 1
     summary = json.loads(run.stdout)
+    inside = summary["sweeps_per_second"]
+    # What the command costs before and after its sweeps (interpreter, imports, the dataset
+    # opened for the progress bar): paid once a run, so a longer folder amortises it.
+    fixed = wall - len(sweeps) / inside
     print(f"\nend to end (`ssda-viz detect`, one process, imports included): {len(sweeps) / wall:.1f} sweeps/s "
-          f"({wall:.2f} s; {summary['sweeps_per_second']:.1f} sweeps/s inside the command); "
+          f"({wall:.2f} s; {inside:.1f} sweeps/s inside the command, {fixed:.2f} s outside it); "
           f"{len(sweeps) / wall / base['sweeps_per_s']:.2f}x the in-process loop")
-    print(f"bar: >= 10 sweeps/s -> {'met' if len(sweeps) / wall >= 10 else 'NOT met'} end to end")
+    if inside > 10:
+        print(f"  end to end reaches 10 sweeps/s from {10 * fixed / (1 - 10 / inside):.0f} sweeps a run "
+              f"(the fixed {fixed:.2f} s at {inside:.1f} sweeps/s)")
+    print(f"bar: >= 10 sweeps/s -> inside the command {'met' if inside >= 10 else 'NOT met'}, end to end at "
+          f"{len(sweeps)} sweeps {'met' if len(sweeps) / wall >= 10 else 'NOT met'}")
     return 0
 
 

@@ -21,7 +21,7 @@ from ssda_core.io import output_folder, read_text
 __all__ = ["detect_dataset"]
 
 SOURCE = "geometric"
-
+MADE_BY = "ssda-viz detect"  # in what it writes: what a later run may replace
 IMAGE_SIZE = (1242, 375)  # KITTI's, for the 2D boxes of a dataset with no camera
 
 
@@ -34,13 +34,14 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
 
     Args:
         dataset: a KITTI-layout folder with point clouds (``training/velodyne``), such as what
-            ``simulate`` writes, a nuScenes dataset (its key frames' LIDAR_TOP sweeps; written as a
-            detection results JSON, by default ``DATAROOT/detections/geometric.json``), a folder of raw sweeps (:mod:`ssda_core.data.raw`: KITTI raw,
-            ``.pcd``, AV2 ``sensors/lidar``) or an annotated AV2 log (:mod:`ssda_core.data.av2`:
-            its frames with a sweep; the annotations are not carried).
+            ``simulate`` writes, a nuScenes dataset (its key frames' LIDAR_TOP sweeps; written as
+            a detection results JSON, by default ``DATAROOT/detections/geometric.json``), a folder
+            of raw sweeps (:mod:`ssda_core.data.raw`: KITTI raw, ``.pcd``, AV2 ``sensors/lidar``)
+            or an annotated AV2 log (:mod:`ssda_core.data.av2`: its frames with a sweep; the
+            annotations are not carried).
         out: where to write. For a KITTI-layout folder ``DATASET/detections/geometric`` when
-            None; a raw folder or an AV2 log needs it and becomes a KITTI-layout dataset there (the sweeps as
-            ``training/velodyne/SSSS/FFFFFF.bin``, an identity calibration, ``dataset.json`` with
+            None; a raw folder or an AV2 log needs it and becomes a KITTI-layout dataset there
+            (the sweeps as ``training/velodyne/SSSS/FFFFFF.bin``, an identity calibration, ``dataset.json`` with
             the frame period and the sweep folders, ``detections/geometric/``). Built under a
             partial folder and renamed; an earlier ``detect`` output there is replaced with
             ``overwrite``.
@@ -108,7 +109,6 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
             calibration = Calibration.identity() if raw else seq.calibration
             if raw:
                 _ = seq.ego_poses  # a raw drive's bad oxts row or calibration is refused before any sweep is detected
-            if raw:
                 velodyne = tmp / "training" / "velodyne" / seq.name
                 velodyne.mkdir(parents=True)
             # An AV2 log's frames are its annotated timestamps; those with a sweep are detected,
@@ -156,7 +156,7 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
             period = ds.frame_period if ds.kind == "raw" else frame_period(
                 [SimpleNamespace(timestamps=np.asarray(s.timestamps)[sorted(s.lidar_files)]) for s in sequences])
             sweeps_from = {s.name: str(s.folder if ds.kind == "raw" else s.root / "sensors" / "lidar") for s in sequences}
-            (tmp / "dataset.json").write_text(json.dumps({"frame_period_s": period, "made_by": "ssda-viz detect",
+            (tmp / "dataset.json").write_text(json.dumps({"frame_period_s": period, "made_by": MADE_BY,
                                                           "sweeps_from": sweeps_from}, indent=1) + "\n")
     seconds = time.perf_counter() - start
     return {"out": str(out), "source": SOURCE, "sequences": len(sequences), "frames": frames,
@@ -164,8 +164,6 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
             "sweeps_per_second": frames / seconds if seconds > 0 else float("inf"),
             "ms_per_sweep": {k: 1000 * v / max(frames, 1) for k, v in sorted(spent.items())}}
 
-
-MADE_BY = "ssda-viz detect"
 
 
 def _detect_nuscenes(ds, out, split, config, overwrite, on_frame) -> dict:
