@@ -13,7 +13,7 @@ driver process of its own joined with ``--address``, which reports its peak memo
 the most files it held open at once, and how many sequences each node ran.
 
     .venv/bin/python bench/bench_scale.py [--sequences 1000] [--small 100] [--frames 5]
-    .venv/bin/python bench/bench_scale.py --cluster --sequences 10000 --small 1000 --frames 2
+    .venv/bin/python bench/bench_scale.py --cluster --sequences 10000 --small 1000 --frames 2 [--beams 8 --azimuth 256]
 """
 
 from __future__ import annotations
@@ -49,14 +49,16 @@ def _worker_peaks_mb() -> list[float]:
     return peaks
 
 
-def _config(frames: int):
+def _config(frames: int, beams: int = 32, azimuth: int = 1024):
     from ssda_core.sim.world import LidarConfig, SimConfig
 
-    # A coarse LiDAR (32 x 1024 rays) keeps a sequence's work about a quarter of a second.
-    return SimConfig(frames=frames, lidar=LidarConfig(beams=32, azimuth_steps=1024))
+    # A coarse LiDAR (32 x 1024 rays) keeps a sequence's work about a quarter of a second; the
+    # driver at 10,000 sequences takes a coarser one still (--beams, --azimuth): what it holds
+    # per task does not depend on the points its tasks simulate.
+    return SimConfig(frames=frames, lidar=LidarConfig(beams=beams, azimuth_steps=azimuth))
 
 
-def _drive(n: int, frames: int, address: str) -> None:
+def _drive(n: int, frames: int, address: str, beams: int, azimuth: int) -> None:
     """One driver on the cluster at ``address``: ``n`` streamed sequences pseudo-labelled into a
     temporary folder; prints one JSON line (seconds, peak memory, most open files, by node)."""
     from ssda_core.embedding.pseudo_labels import write_pseudo_labels
@@ -75,7 +77,7 @@ def _drive(n: int, frames: int, address: str) -> None:
     nodes: list = []
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
-        world = [SimulatedSequenceSource(_config(frames), seed=i, sequence_id=i) for i in range(n)]
+        world = [SimulatedSequenceSource(_config(frames, beams, azimuth), seed=i, sequence_id=i) for i in range(n)]
         write_pseudo_labels(world, "simulated", "tracker", Path(tmp) / "pseudo", None, ("Car",),
                             engine=Engine("ray", address=address), nodes=nodes)
         seconds = time.perf_counter() - start
@@ -87,17 +89,18 @@ def _drive(n: int, frames: int, address: str) -> None:
                       "sequences_by_node": sorted(Counter(nodes).values())}))
 
 
-def _cluster(sequences: int, small: int, frames: int) -> None:
+def _cluster(sequences: int, small: int, frames: int, beams: int, azimuth: int) -> None:
     sys.path.insert(0, str(ROOT))
     from tests.ray_cluster import LocalCluster
 
     print(f"the driver on a two-node loopback cluster (1 CPU each, token authentication): {small} and {sequences} "
-          f"simulated sequences of {frames} frames (32 x 1024 rays), Car, pseudo-labels streamed", flush=True)
+          f"simulated sequences of {frames} frames ({beams} x {azimuth} rays), Car, pseudo-labels streamed", flush=True)
     runs = {}
     with LocalCluster("token", nodes=1) as cluster:
         for n in (small, sequences):
             done = subprocess.run([sys.executable, __file__, "--drive", str(n), "--frames", str(frames), "--address",
-                                   cluster.address], env={**cluster.env, "PYTHONPATH": str(ROOT)}, cwd=ROOT,
+                                   cluster.address, "--beams", str(beams), "--azimuth", str(azimuth)],
+                                  env={**cluster.env, "PYTHONPATH": str(ROOT)}, cwd=ROOT,
                                   capture_output=True, text=True, check=True)
             runs[n] = json.loads(done.stdout.strip().splitlines()[-1])
             r = runs[n]
@@ -115,13 +118,15 @@ def main() -> None:
     parser.add_argument("--small", type=int, default=100, help="the smaller world of the memory comparison")
     parser.add_argument("--frames", type=int, default=5)
     parser.add_argument("--cluster", action="store_true", help="the driver's memory and open files on a two-node cluster")
+    parser.add_argument("--beams", type=int, default=32, help="the simulated LiDAR's beams (with --cluster)")
+    parser.add_argument("--azimuth", type=int, default=1024, help="its azimuth steps (with --cluster)")
     parser.add_argument("--drive", type=int, help=argparse.SUPPRESS)  # one driver of --cluster
     parser.add_argument("--address", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.drive is not None:
-        return _drive(args.drive, args.frames, args.address)
+        return _drive(args.drive, args.frames, args.address, args.beams, args.azimuth)
     if args.cluster:
-        return _cluster(args.sequences, args.small, args.frames)
+        return _cluster(args.sequences, args.small, args.frames, args.beams, args.azimuth)
 
     import ray
 
