@@ -370,7 +370,7 @@ def eval_sot(
 @experiment_app.command("paper")
 def experiment_paper(
     out: Path = typer.Option(..., help="Output folder: results.md, results.json, data, pseudo-labels, checkpoints."),
-    profile: Profile = typer.Option("quick", help="smoke (seconds, for tests), quick (15-30 minutes on two cores, by CPU), standard (the paper's design with 6 seeds and 100+ test tracks: 80 minutes to over 2 hours on two cores, by CPU) or full (the paper's 1024-d network and training length; meant for a GPU)."),
+    profile: Profile = typer.Option("quick", help="smoke (seconds, for tests), quick (15-30 minutes on two cores, by CPU), standard (the paper's design with 6 seeds and 100+ test tracks: 40 minutes at either setting on a 2-core AMD EPYC with AVX-512, float32; docs/embedding.md) or full (the paper's 1024-d network and training length; meant for a GPU)."),
     seeds: int | None = typer.Option(None, help="Seeds; the profile's default (quick 3, standard 6, full 3)."),
     setting: WorldSetting = SettingOpt("10hz"),
     device: Device = DeviceOpt(),
