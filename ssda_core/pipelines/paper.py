@@ -164,17 +164,26 @@ def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int
 
         (About a minute even for "smoke": skipped here; tests/ssda_core/test_engine.py runs it.)
     """
+    n_seeds = checked_seeds(profile, seeds, setting)
+    compute = compute or plan()  # a ComputePlan; default what this machine does natively
+    with output_folder(out_dir, overwrite, "experiment paper") as out:
+        return _run(out, PROFILES[profile], profile, n_seeds, classes, log, compute, engine, setting)
+
+
+def checked_seeds(profile: str, seeds: int | None, setting: str) -> int:
+    """An experiment's profile and setting checked, and its seeds (the profile's when None).
+
+    Raises:
+        ConfigError: an unknown profile or setting, or fewer than one seed.
+    """
     if profile not in PROFILES:
         raise ConfigError(f"profile must be one of {', '.join(PROFILES)}, got {profile!r}", field="profile")
     if setting not in SETTINGS:
         raise ConfigError(f"setting must be one of {', '.join(SETTINGS)}, got {setting!r}", field="setting")
-    p = PROFILES[profile]
-    n_seeds = seeds if seeds is not None else p.seeds
+    n_seeds = seeds if seeds is not None else PROFILES[profile].seeds
     if n_seeds < 1:
         raise ConfigError(f"seeds must be at least 1, got {n_seeds}", field="seeds")
-    compute = compute or plan()  # a ComputePlan; default what this machine does natively
-    with output_folder(out_dir, overwrite, "experiment paper") as out:
-        return _run(out, p, profile, n_seeds, classes, log, compute, engine, setting)
+    return n_seeds
 
 
 def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, compute, engine: Engine = LOCAL,

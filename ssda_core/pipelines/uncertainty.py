@@ -28,7 +28,6 @@ from ssda_core.embedding.pseudo_labels import load_pseudo_labels, write_pseudo_l
 from ssda_core.embedding.sot import SEQUENCE_STRIDE, collect_trials, trial_choices
 from ssda_core.embedding.train import TrainConfig, TripletIndex, load_model, train
 from ssda_core.engine import LOCAL, Engine
-from ssda_core.errors import ConfigError
 from ssda_core.evaluation.claims import Claim, claim, holm, signed
 from ssda_core.io import output_folder, write_text_atomic
 from ssda_core.pipelines.paper import (
@@ -37,6 +36,7 @@ from ssda_core.pipelines.paper import (
     PROFILES,
     SETTINGS,
     TRAIN,
+    checked_seeds,
     make_world,
     pseudo_label_errors,
 )
@@ -92,14 +92,7 @@ def run_uncertainty_experiment(out_dir: str | Path, profile: str = "quick", seed
         ...
         ssda_core.errors.ConfigError: profile must be one of smoke, quick, standard, full, got 'no-such-profile'
     """
-    if profile not in PROFILES:
-        raise ConfigError(f"profile must be one of {', '.join(PROFILES)}, got {profile!r}", field="profile")
-    if setting not in SETTINGS:
-        raise ConfigError(f"setting must be one of {', '.join(SETTINGS)}, got {setting!r}", field="setting")
-    p = PROFILES[profile]
-    n_seeds = seeds if seeds is not None else p.seeds
-    if n_seeds < 1:
-        raise ConfigError(f"seeds must be at least 1, got {n_seeds}", field="seeds")
+    n_seeds = checked_seeds(profile, seeds, setting)
     compute = compute or plan()
     with output_folder(out_dir, overwrite, "experiment uncertainty") as out:
         return _run(out, profile, n_seeds, tuple(classes), log, compute, engine, setting)
