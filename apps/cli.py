@@ -11,6 +11,7 @@ from pathlib import Path
 import typer
 
 from apps.entry import run
+from apps.experiment import experiment_app
 from apps.options import *  # noqa: F403 - the one shared option set (apps.options.__all__)
 from apps.tables import format_hota_table, format_mot_table, format_nuscenes_table, format_summary
 
@@ -18,7 +19,6 @@ app = typer.Typer(name="ssda-viz", help="Self-supervised 3D data association (Wa
                   "debugger.", no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
 eval_app = typer.Typer(help="Evaluate tracking results or embeddings.", no_args_is_help=True)
 app.add_typer(eval_app, name="eval")
-experiment_app = typer.Typer(help="Run the paper's experiments on the built-in world.", no_args_is_help=True)
 app.add_typer(experiment_app, name="experiment")
 
 DatasetArg = typer.Argument(..., help="Dataset folder: KITTI tracking layout or the AV2 sample.", show_default=False)
@@ -365,69 +365,6 @@ def eval_sot(
                           compute=compute_plan(device, precision), engine=where)
     emit(as_json, result.to_json(), f"accuracy {result.accuracy:.2f} % over {result.choices} choices "
          f"({result.mean_candidates:.2f} candidates each)")
-
-
-@experiment_app.command("paper")
-def experiment_paper(
-    out: Path = typer.Option(..., help="Output folder: results.md, results.json, data, pseudo-labels, checkpoints."),
-    profile: Profile = typer.Option("quick", help="smoke (seconds, for tests), quick (15-30 minutes on two cores, by CPU), standard (the paper's design with 6 seeds and 100+ test tracks: 40 minutes at either setting on a 2-core AMD EPYC with AVX-512, float32; docs/embedding.md) or full (the paper's 1024-d network and training length; meant for a GPU)."),
-    seeds: int | None = typer.Option(None, help="Seeds; the profile's default (quick 3, standard 6, full 3)."),
-    setting: WorldSetting = SettingOpt("10hz"),
-    device: Device = DeviceOpt(),
-    precision: Precision = PrecisionOpt(),
-    overwrite: bool = OverwriteOpt(),
-    engine: EngineKind = typer.Option("local", help="local, or ray: the per-sequence stages (pseudo-labels, tracking) as one Ray task per sequence, the same numbers; training and SOT scoring stay in this process."),
-    workers: int | None = WorkersOpt(),
-    address: str | None = AddressOpt(),
-    ray_host: str = RayHostOpt(), insecure_ray: bool = InsecureRayOpt(),
-    as_json: bool = typer.Option(False, "--json", help="Print results.json instead of the tables."),
-) -> None:
-    """The paper's Tables 1-3 on the built-in world, and every claim as an effect with a 95 % interval and a verdict."""
-    from ssda_core.pipelines import run_paper_experiment
-
-    where = engine_of(engine, workers, address, ray_host, insecure_ray)
-    results = run_paper_experiment(out, profile, seeds, log=lambda m: typer.echo(m, err=True), compute=compute_plan(device, precision),
-                                   overwrite=overwrite, engine=where, setting=setting)
-    emit(as_json, results, (out / "results.md").read_text()
-         + f"\nwrote {out / 'results.md'} and {out / 'results.json'} ({results['seconds']:.0f} s)")
-
-
-@experiment_app.command("uncertainty")
-def experiment_uncertainty(
-    out: Path = typer.Option(..., help="Output folder: results.md, results.json, data (both detection sources), pseudo-labels, checkpoints."),
-    profile: Profile = typer.Option("quick", help="The world and training size, as for experiment paper: smoke (seconds, for tests), quick (3 seeds, about 20-30 minutes on two cores), standard (6 seeds) or full."),
-    seeds: int | None = typer.Option(None, help="Seeds; the profile's default (quick 3, standard 6, full 3)."),
-    setting: WorldSetting = SettingOpt("10hz"),
-    device: Device = DeviceOpt(),
-    precision: Precision = PrecisionOpt(),
-    overwrite: bool = OverwriteOpt(),
-    engine: EngineKind = typer.Option("local", help="local, or ray: the pseudo-labels' tracking as one Ray task per sequence, the same numbers."),
-    workers: int | None = WorkersOpt(),
-    address: str | None = AddressOpt(),
-    ray_host: str = RayHostOpt(), insecure_ray: bool = InsecureRayOpt(),
-    as_json: bool = typer.Option(False, "--json", help="Print results.json instead of the tables."),
-) -> None:
-    """Does confidence weighting matter more when the detector has no labels behind it? The self regime trained without weighting, with CAC weighting and with oracle weights, on the simulated detector's boxes and on the label-free geometric detector's (detect), on one simulated world; each gain and their difference with a 95 % interval."""
-    from ssda_core.pipelines import run_uncertainty_experiment
-
-    where = engine_of(engine, workers, address, ray_host, insecure_ray)
-    results = run_uncertainty_experiment(out, profile, seeds, log=lambda m: typer.echo(m, err=True),
-                                         compute=compute_plan(device, precision), overwrite=overwrite, engine=where, setting=setting)
-    emit(as_json, results, (out / "results.md").read_text()
-         + f"\nwrote {out / 'results.md'} and {out / 'results.json'} ({results['seconds']:.0f} s)")
-
-
-@experiment_app.command("tables")
-def experiment_tables(
-    root: Path = typer.Option(Path("."), help="The repository: README.md and docs/*.md, their blocks generated from docs/results/*.json."),
-    check: bool = typer.Option(False, "--check", help="Write nothing; exit 1 if a generated block differs from what its results file generates."),
-) -> None:
-    """Regenerate the README's and docs' published result tables from the stored results files (docs/results/)."""
-    from ssda_core.pipelines import publish_tables
-
-    changed = publish_tables(root, check)
-    typer.echo("\n".join(f"{'differs' if check else 'rewrote'}: {p}" for p in changed) or "every generated block is up to date")
-    raise typer.Exit(1 if check and changed else 0)
 
 
 @app.command("fit-association")

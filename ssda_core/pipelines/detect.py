@@ -179,7 +179,7 @@ def _detect_nuscenes(ds, out, split, config, overwrite, on_frame) -> dict:
     check_output_file(out)
     if out.exists():
         if not overwrite:
-            raise ConfigError(f"{out}: exists; --overwrite replaces it if detect wrote it")
+            raise ConfigError(f"{out}: exists (use overwrite to replace it, if detect wrote it)", also=("overwrite",))
         meta = read_json(out).get("meta") if out.stat().st_size < 2**30 else None
         if not isinstance(meta, dict) or meta.get("made_by") != MADE_BY:
             raise ConfigError(f"{out}: exists and was not written by detect (its meta has no made_by {MADE_BY!r}); "

@@ -536,7 +536,8 @@ def test_the_cli_is_thin():
     import re
 
     root = Path(__file__).resolve().parents[2]
-    assert len((root / "apps" / "cli.py").read_text().splitlines()) <= 500
+    for module in ("cli.py", "experiment.py"):  # the experiment command group has a module of its own
+        assert len((root / "apps" / module).read_text().splitlines()) <= 500, module
     makers = [p.relative_to(root).as_posix() for pkg in ("ssda_core", "ssda_viz", "apps") for p in (root / pkg).rglob("*.py")
               if re.search(r"\bTracker\(|\.step\(\s*f\b", p.read_text())]
     assert makers == ["ssda_core/tracking/stream.py"], makers

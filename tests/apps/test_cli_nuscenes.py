@@ -141,7 +141,7 @@ def test_detect_writes_a_results_json_the_reader_offers_as_a_source(tmp_path):
     assert t.returncode == 0, t.stderr
     # Again without --overwrite: refused; a JSON that detect did not write is never replaced.
     again = run_cli("detect", sim)
-    assert again.returncode == 2 and "--overwrite" in again.stderr
+    assert again.returncode == 2 and "--overwrite" in again.stderr and len(again.stderr.strip().splitlines()) == 1
     assert run_cli("detect", sim, "--overwrite").returncode == 0
     theirs = sim / "detections" / "simulated.json"
     before = theirs.read_bytes()
