@@ -77,6 +77,7 @@ def detect(
     split: str | None = SplitOpt(None),
     ground: GroundRemoval = typer.Option("grid", help="Ground removal: grid (the lowest point of each 2 m cell and its neighbours) or plane (a RANSAC plane)."),
     clustering: Clustering = typer.Option("grid", help="Clustering: grid (connected bird's-eye cells, fast) or dbscan (open3d's; seconds a sweep)."),
+    fov_deg: float = typer.Option(360.0, help="Keep boxes whose centre is within this many degrees ahead (90: a front camera's field, where KITTI labels); all points still shape them."),
     frame_rate: float | None = typer.Option(None, "--frame-rate", help="Sweeps a second of a raw sweep folder (default 10, KITTI's), written into the dataset --out becomes.", show_default=False),
     overwrite: bool = OverwriteOpt(),
     as_json: bool = JsonOpt(),
@@ -86,7 +87,7 @@ def detect(
     from ssda_core.detection import GeometricConfig
     from ssda_core.pipelines import detect_dataset
 
-    config = GeometricConfig(ground=ground, clustering=clustering)
+    config = GeometricConfig(ground=ground, clustering=clustering, fov_deg=fov_deg)
     # An AV2 log's frames are its annotated timestamps; only those with a sweep are detected.
     total = sum(len(s.lidar_files) if hasattr(s, "lidar_files") else s.num_frames
                 for s in open_dataset(dataset, frame_rate=frame_rate).sequences(split))

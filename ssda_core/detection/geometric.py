@@ -64,6 +64,10 @@ class GeometricConfig:
     angle_steps: int = 45  # angles tried in [0, 90) degrees
     grow: bool = True  # grow car-like boxes to the prior size away from the sensor
     fit_points: int = 400  # points of a cluster the rectangle search uses at most
+    # Boxes kept only with their centre within this angle ahead (x forward): 360 keeps all
+    # around; 90 is a front camera's field, where KITTI and the simulator label (all points are
+    # still used for the ground and the clusters).
+    fov_deg: float = 360.0
 
     def __post_init__(self) -> None:
         for name, allowed in (("ground", ("grid", "plane")), ("clustering", ("grid", "dbscan")),
@@ -75,6 +79,8 @@ class GeometricConfig:
                 raise ConfigError(f"{name} must be a positive number, got {getattr(self, name)!r}", field=name)
         if self.cluster_bridge < 0:
             raise ConfigError(f"cluster_bridge must not be negative, got {self.cluster_bridge}", field="cluster_bridge")
+        if not 0 < self.fov_deg <= 360:
+            raise ConfigError(f"fov_deg must be in (0, 360], got {self.fov_deg!r}", field="fov_deg")
         if self.min_points < 1 or self.angle_steps < 1 or self.fit_points < 3:
             raise ConfigError("min_points and angle_steps must be at least 1, fit_points at least 3", field="min_points")
 
@@ -138,6 +144,8 @@ def detect_points(points: np.ndarray, config: GeometricConfig = GeometricConfig(
     t2 = time.perf_counter()
     seconds["cluster"] = t2 - t1
     boxes, dropped = _boxes(obj, obj_height, obj_ground, labels, config, np.random.default_rng(rng_seed))
+    if config.fov_deg < 360 and len(boxes):
+        boxes = boxes.select(np.abs(np.degrees(np.arctan2(boxes.params[:, 1], boxes.params[:, 0]))) <= config.fov_deg / 2)
     seconds["fit"] = time.perf_counter() - t2
     return Detection(boxes, dropped, seconds)
 

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from ssda_core.data.datasets import open_dataset
+from ssda_core.detection import GeometricConfig
 from ssda_core.embedding.compute import plan
 from ssda_core.embedding.model import EmbeddingConfig, PointNetEmbedding
 from ssda_core.embedding.pseudo_labels import load_pseudo_labels, write_pseudo_labels
@@ -41,6 +42,7 @@ from ssda_core.pipelines.paper import (
     pseudo_label_errors,
 )
 from ssda_core.pipelines.published import provenance
+from ssda_core.sim.world import SimConfig
 
 __all__ = ["ARMS", "DETECTORS", "run_uncertainty_experiment", "uncertainty_sections"]
 
@@ -104,8 +106,12 @@ def _run(out: Path, profile: str, n_seeds: int, classes, log, compute, engine: E
     start = time.perf_counter()
     p = PROFILES[profile]
     data, frames = make_world(out, p, setting, log, compute)
-    log("detecting every sweep with the geometric detector (no labels)")
-    detection = detect_dataset(data)
+    # The simulated detector, as a KITTI detector, reports only where the world is labelled (the
+    # front 90 degrees to 70 m); the geometric one is held to the same field, so that a box the
+    # truth cannot judge (one behind the sensor) is never counted wrong, nor weighted 0.
+    sim = SimConfig()
+    log(f"detecting every sweep with the geometric detector (no labels; the front {sim.fov_deg:g} degrees to {sim.label_range:g} m)")
+    detection = detect_dataset(data, config=GeometricConfig(max_range=sim.label_range, fov_deg=sim.fov_deg))
     ds = open_dataset(data)
     shards, analysis = {}, {}
     for det in DETECTORS:

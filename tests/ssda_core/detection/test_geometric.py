@@ -81,3 +81,14 @@ def test_bad_points_and_settings_are_refused():
     with pytest.raises(ConfigError, match="cluster_cell"):
         GeometricConfig(cluster_cell=0)
     assert len(detect_points(np.zeros((0, 4))).boxes) == 0
+
+
+def test_a_field_of_view_keeps_the_boxes_ahead_only():
+    """The car is 18 degrees right of ahead, the pedestrian 32 left: a 50-degree field keeps the
+    car alone (as a front camera's labels would), and the points outside it still shape it."""
+    points, car, _ = _scene(np.random.default_rng(0))
+    found = detect_points(points, GeometricConfig(fov_deg=50))
+    assert found.boxes.class_names.tolist() == ["Car"]
+    assert iou3d_matrix(found.boxes.params[:1], car[None])[0, 0] > 0.6
+    with pytest.raises(ConfigError, match="fov_deg"):
+        GeometricConfig(fov_deg=0)
