@@ -44,7 +44,7 @@ def _worker_loop(cfg: dict) -> None:
     from ssda_core.embedding.train import TrainConfig, train_share
 
     torch.set_num_threads(cfg["threads"])
-    compute = plan(cfg["device"])
+    compute = plan(cfg["device"], cfg["precision"])
     train_share(cfg["pseudo"], cfg["out"], TrainConfig(**cfg["train"]), RayWorker(compute.device), resume=cfg["resume"],
                 emb=EmbeddingConfig.from_json(cfg["embedding"]), compute=compute)
 
@@ -58,7 +58,7 @@ def train_on_ray(pseudo: str | Path, out: str | Path, config, engine: Engine, re
     worker takes; default the local Ray's CPUs shared out (one on a cluster given by address).
     ``compute``: a :class:`~ssda_core.embedding.compute.ComputePlan` (default ``plan()``); each
     worker plans again from the device it asked for, on its own machine (its GPU, its CPU's
-    bfloat16), since a plan measured here does not hold there."""
+    bfloat16), since a plan measured here does not hold there; a forced precision is kept."""
     from ssda_core.embedding.model import EmbeddingConfig
 
     workers = engine.workers or 1
@@ -71,13 +71,16 @@ def train_on_ray(pseudo: str | Path, out: str | Path, config, engine: Engine, re
     except ImportError:
         raise ConfigError('engine ray for train needs Ray Train: pip install -e ".[scale]"', field="engine") from None
     device = compute.asked if compute is not None else "auto"
+    # A forced precision holds on every worker (a run repeats exactly); "auto" is planned again
+    # there: a worker's probe, not the driver's, says what its CPU does fast.
+    precision = compute.precision if compute is not None and compute.reason == "forced" else "auto"
     use_gpu = device == "cuda"
     cpus = cpus_per_worker or (max(1, int(ray.cluster_resources().get("CPU", 1)) // workers) if engine.address is None else 1)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     storage = Path(tempfile.mkdtemp(prefix=f"{out.name}.ray-", dir=out.parent))  # Ray Train's run state, removed after
     cfg = {"pseudo": str(Path(pseudo).resolve()), "out": str(out.resolve()), "train": asdict(config), "resume": resume,
-           "embedding": (emb or EmbeddingConfig()).to_json(), "device": device, "threads": cpus}
+           "embedding": (emb or EmbeddingConfig()).to_json(), "device": device, "precision": precision, "threads": cpus}
     trainer = TorchTrainer(
         _worker_loop,
         train_loop_config=cfg,

@@ -42,15 +42,18 @@ def test_one_worker_trains_plain_trains_weights_and_checkpoints_resume_across_en
     two = TrainConfig(**{**cfg.__dict__, "epochs": 2})
     _, shards = load_pseudo_labels(pseudo)
     index = TripletIndex(shards, cfg.min_points, cfg.max_gap, cfg.min_track_length)
+    # The precision this machine's probe would not choose, forced: the worker must keep it, not
+    # probe again (a worker's probe on a loaded machine once chose otherwise than the driver's).
+    forced = plan("cpu", "fp32" if plan("cpu").precision == "bf16" else "bf16")
     threads = torch.get_num_threads()
     torch.set_num_threads(2)  # as the one worker, which gets the local Ray's 2 CPUs: the same sums in the same order
     try:
-        plain = train(index, tmp_path / "plain.pt", two, emb=SMALL)
-        train(index, tmp_path / "ray.pt", cfg, emb=SMALL)
+        plain = train(index, tmp_path / "plain.pt", two, emb=SMALL, compute=forced)
+        train(index, tmp_path / "ray.pt", cfg, emb=SMALL, compute=forced)
     finally:
         torch.set_num_threads(threads)
     first_epoch_seconds = load_checkpoint(tmp_path / "ray.pt")["epoch_seconds"]
-    on_ray = train_on_ray(pseudo, tmp_path / "ray.pt", two, Engine("ray", 1), resume=True, emb=SMALL, compute=plan("cpu"),
+    on_ray = train_on_ray(pseudo, tmp_path / "ray.pt", two, Engine("ray", 1), resume=True, emb=SMALL, compute=forced,
                           shards=len(shards))
     assert on_ray == plain and len(on_ray) == 2
     a, b = load_checkpoint(tmp_path / "plain.pt"), load_checkpoint(tmp_path / "ray.pt")
@@ -60,8 +63,8 @@ def test_one_worker_trains_plain_trains_weights_and_checkpoints_resume_across_en
 
     # Plain train goes on from Ray Train's checkpoint exactly as from its own.
     three = TrainConfig(**{**cfg.__dict__, "epochs": 3})
-    after_plain = train(index, tmp_path / "plain.pt", three, resume=True, emb=SMALL)
-    after_ray = train(index, tmp_path / "ray.pt", three, resume=True, emb=SMALL)
+    after_plain = train(index, tmp_path / "plain.pt", three, resume=True, emb=SMALL, compute=forced)
+    after_ray = train(index, tmp_path / "ray.pt", three, resume=True, emb=SMALL, compute=forced)
     assert after_ray == after_plain and len(after_ray) == 3
     a, b = load_checkpoint(tmp_path / "plain.pt")["model"], load_checkpoint(tmp_path / "ray.pt")["model"]
     assert all(torch.equal(a[k], b[k]) for k in a)
