@@ -14,7 +14,7 @@ A KITTI raw drive's poses are read where it has them: ``DRIVE/oxts/data/<sweep n
 ``DRIVE/oxts/``) for every sweep of ``DRIVE/velodyne_points[/data]``, and the IMU-to-LiDAR
 calibration ``calib_imu_to_velo.txt`` in the drive's folder or the one above (the date's);
 without all of them a sequence has no poses.
-A folder with both ``.bin`` and ``.pcd`` sweeps is refused. Frames are 0.1 s apart (KITTI's
+A folder with sweeps of two formats is refused. Frames are 0.1 s apart (KITTI's
 10 Hz) unless ``open_dataset(..., frame_rate=)`` says otherwise. ``ssda-viz detect`` turns such a
 folder into a KITTI-layout dataset with detections, which every other command reads.
 """
@@ -28,7 +28,7 @@ import numpy as np
 
 from ssda_core.data.base import FRAME_PERIOD_S, Frame, FrameSequence, resolve_split
 from ssda_core.data.boxes import CLASSES, Boxes
-from ssda_core.data.kitti import read_imu_to_velo, read_raw_oxts_poses, read_velodyne
+from ssda_core.data.kitti import oxts_poses, read_imu_to_velo, read_raw_oxts_rows, read_velodyne
 from ssda_core.errors import ConfigError, DataFormatError
 
 __all__ = ["RawSweepsDataset", "is_raw_sweeps", "read_pcd"]
@@ -151,12 +151,22 @@ class RawSweepSequence(FrameSequence):
         return None
 
     @cached_property
+    def oxts_rows(self) -> list[str] | None:
+        """Each sweep's oxts row as its file has it (checked), or None without :attr:`oxts`."""
+        return None if self.oxts is None else read_raw_oxts_rows(self.oxts[0])
+
+    @cached_property
+    def imu_to_velo(self) -> np.ndarray | None:
+        """(4, 4) IMU -> LiDAR from the drive's ``calib_imu_to_velo.txt``, or None."""
+        return None if self.oxts is None else read_imu_to_velo(self.oxts[1])
+
+    @cached_property
     def ego_poses(self) -> np.ndarray | None:
         """(F, 4, 4) world-from-LiDAR from the drive's oxts (:attr:`oxts`), or None."""
-        if self.oxts is None:
+        if self.oxts_rows is None:
             return None
-        files, calib = self.oxts
-        return read_raw_oxts_poses(files) @ np.linalg.inv(read_imu_to_velo(calib))
+        imu = oxts_poses([np.array(row.split()[:6], dtype=np.float64) for row in self.oxts_rows])
+        return imu @ np.linalg.inv(self.imu_to_velo)
 
     def detections(self, source: str) -> Boxes:
         raise ConfigError(f"{self.folder}: raw sweeps have no detection source {source!r}; detect makes a dataset "

@@ -16,7 +16,7 @@ from ssda_core.data.base import frame_period
 from ssda_core.data.boxes import Boxes
 from ssda_core.detection import CLASS_PRIORS, GeometricConfig, detect_points
 from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
-from ssda_core.io import output_folder, read_text
+from ssda_core.io import output_folder
 
 __all__ = ["detect_dataset"]
 
@@ -74,7 +74,6 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
         format_detection_rows,
         lidar_to_camera,
         project_to_image,
-        read_imu_to_velo,
     )
 
     ds = open_dataset(dataset, frame_rate=frame_rate)
@@ -96,10 +95,7 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
         raise ConfigError(f"{dataset}: sequence {missing[0]} has no point clouds (training/velodyne/{missing[0]}/*.bin); "
                           f"detect needs the sweeps")
     out = Path(out) if out is not None else Path(dataset) / "detections" / SOURCE
-    boxes_by_class: Counter = Counter()
-    spent = Counter()
-    frames = dropped = 0
-    start = time.perf_counter()
+    tally = _Tally(config, on_frame)
     with output_folder(out, overwrite, "detect", inputs=(dataset,) if raw else ()) as tmp:
         # A raw folder becomes a dataset: its sweeps in the KITTI layout beside the detections.
         det_root = tmp / "detections" / SOURCE if raw else tmp
@@ -124,14 +120,7 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
                     raise DataFormatError(path, "empty sweep (no points)")
                 if raw:
                     (velodyne / f"{k:06d}.bin").write_bytes(np.ascontiguousarray(points, dtype=np.float32).tobytes())
-                result = detect_points(points, config)
-                spent.update(result.seconds)
-                dropped += result.dropped
-                b = result.boxes
-                found.append(Boxes(b.params, b.class_names, scores=b.scores, frames=np.full(len(b), k), num_points=b.num_points))
-                frames += 1
-                if on_frame is not None:
-                    on_frame()
+                found.append(tally.detect(points, k))
             det = Boxes.concatenate(found) if found else Boxes.empty()
             for c in CLASS_PRIORS:
                 d = det.of_class(c)
@@ -139,17 +128,15 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
                 bbox = project_to_image(d.params, calibration, getattr(seq, "image_size", IMAGE_SIZE))
                 (det_root / c / f"{seq.name}.txt").write_text(
                     format_detection_rows(d.frames, d.class_names, bbox, d.scores, lidar_to_camera(d.params, calibration)))
-                boxes_by_class[c] += len(d)
             if raw:
                 # A raw drive's poses go with it: its oxts rows as the KITTI tracking layout's
                 # oxts file and its IMU -> LiDAR calibration, which the KITTI reader turns back
                 # into the same world-from-LiDAR poses.
-                oxts = getattr(seq, "oxts", None)
-                if oxts is not None:
+                rows = getattr(seq, "oxts_rows", None)
+                if rows is not None:
                     (tmp / "training" / "oxts").mkdir(parents=True, exist_ok=True)
-                    (tmp / "training" / "oxts" / f"{seq.name}.txt").write_text(
-                        "".join(next(line for line in read_text(p).splitlines() if line.split()).strip() + "\n" for p in oxts[0]))
-                    calibration = replace(calibration, Tr_imu_to_velo=read_imu_to_velo(oxts[1]))
+                    (tmp / "training" / "oxts" / f"{seq.name}.txt").write_text("".join(row + "\n" for row in rows))
+                    calibration = replace(calibration, Tr_imu_to_velo=seq.imu_to_velo)
                 (tmp / "training" / "calib").mkdir(parents=True, exist_ok=True)
                 (tmp / "training" / "calib" / f"{seq.name}.txt").write_text(calibration.to_text())
         if raw:
@@ -158,11 +145,37 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
             sweeps_from = {s.name: str(s.folder if ds.kind == "raw" else s.root / "sensors" / "lidar") for s in sequences}
             (tmp / "dataset.json").write_text(json.dumps({"frame_period_s": period, "made_by": MADE_BY,
                                                           "sweeps_from": sweeps_from}, indent=1) + "\n")
-    seconds = time.perf_counter() - start
-    return {"out": str(out), "source": SOURCE, "sequences": len(sequences), "frames": frames,
-            "boxes": {c: boxes_by_class[c] for c in CLASS_PRIORS}, "dropped_clusters": dropped,
-            "sweeps_per_second": frames / seconds if seconds > 0 else float("inf"),
-            "ms_per_sweep": {k: 1000 * v / max(frames, 1) for k, v in sorted(spent.items())}}
+    return tally.summary(out, SOURCE, len(sequences))
+
+
+class _Tally:
+    """One detect run's sweeps: each detected (:meth:`detect`), and what the summary counts of
+    them (boxes by class, clusters of no class dropped, seconds by stage)."""
+
+    def __init__(self, config: GeometricConfig, on_frame):
+        self.config, self.on_frame = config, on_frame
+        self.frames = self.dropped = 0
+        self.boxes, self.spent = Counter(), Counter()
+        self.start = time.perf_counter()
+
+    def detect(self, points: np.ndarray, frame: int) -> Boxes:
+        """One sweep's boxes, numbered as frame ``frame``."""
+        result = detect_points(points, self.config)
+        b = result.boxes
+        self.spent.update(result.seconds)
+        self.dropped += result.dropped
+        self.boxes.update(str(c) for c in b.class_names)
+        self.frames += 1
+        if self.on_frame is not None:
+            self.on_frame()
+        return Boxes(b.params, b.class_names, scores=b.scores, frames=np.full(len(b), frame), num_points=b.num_points)
+
+    def summary(self, out: Path, source: str, sequences: int) -> dict:
+        seconds = time.perf_counter() - self.start
+        return {"out": str(out), "source": source, "sequences": sequences, "frames": self.frames,
+                "boxes": {c: self.boxes[c] for c in CLASS_PRIORS}, "dropped_clusters": self.dropped,
+                "sweeps_per_second": self.frames / seconds if seconds > 0 else float("inf"),
+                "ms_per_sweep": {k: 1000 * v / max(self.frames, 1) for k, v in sorted(self.spent.items())}}
 
 
 
@@ -185,29 +198,15 @@ def _detect_nuscenes(ds, out, split, config, overwrite, on_frame) -> dict:
             raise ConfigError(f"{out}: exists and was not written by detect (its meta has no made_by {MADE_BY!r}); "
                               "nothing is replaced")
     sequences = ds.sequences(split)
-    found, boxes_by_class, spent = {}, Counter(), Counter()
-    frames = dropped = 0
-    start = time.perf_counter()
+    found, tally = {}, _Tally(config, on_frame)
     for seq in sequences:
         per = []
         for i in range(len(seq)):
             points = seq[i].points
             if points is None or len(points) == 0:
                 raise DataFormatError(ds.root, f"scene {seq.name}, key frame {i}: no LiDAR points")
-            result = detect_points(points, config)
-            spent.update(result.seconds)
-            dropped += result.dropped
-            b = result.boxes
-            per.append(Boxes(b.params, b.class_names, scores=b.scores, frames=np.full(len(b), i)))
-            boxes_by_class.update(Counter(str(c) for c in b.class_names))
-            frames += 1
-            if on_frame is not None:
-                on_frame()
+            per.append(tally.detect(points, i))
         found[seq.name] = Boxes.concatenate(per) if per else Boxes.empty()
     out.parent.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out, json.dumps(detection_results(sequences, found, made_by=MADE_BY)) + "\n")
-    seconds = time.perf_counter() - start
-    return {"out": str(out), "source": out.stem, "sequences": len(sequences), "frames": frames,
-            "boxes": {c: boxes_by_class[c] for c in CLASS_PRIORS}, "dropped_clusters": dropped,
-            "sweeps_per_second": frames / seconds if seconds > 0 else float("inf"),
-            "ms_per_sweep": {k: 1000 * v / max(frames, 1) for k, v in sorted(spent.items())}}
+    return tally.summary(out, out.stem, len(sequences))
