@@ -266,10 +266,7 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
     # for the analysis only, never in training.)
     analysis = {}
     for regime in ("weakly", "self"):
-        sh = shards[regime][1]
-        analysis[regime] = {**pseudo_label_errors(sh), "detections": int(sum(len(s["track"]) for s in sh)),
-                            "no_truth_detections": int(sum(int((s["truth"] < 0).sum()) for s in sh)),
-                            "dropped_crops": shards[regime][0]["dropped"]}
+        analysis[regime] = pseudo_label_summary(shards[regime][1], shards[regime][0]["dropped"])
     results = {"table1": table1, "table2": table2, "table3": table3, "claims": {k: c.to_json() for k, c in claims.items()},
                "seeds": n_seeds, "profile": profile, "compute": compute.describe(),
                "setting": setting,
@@ -407,6 +404,13 @@ class TrackingArms:
                 claims[f"appearance in tracking: {m} vs {base_name}"] = claim(
                     app[:, keep], ref[:, keep], np.nonzero(keep)[0], None if paper is None else round(paper, 2), scale=1.0)
         return table, claims
+
+
+def pseudo_label_summary(shards: list[dict], dropped: int) -> dict:
+    """:func:`pseudo_label_errors` with the counts beside them: ``detections``,
+    ``no_truth_detections`` and ``dropped_crops`` (``dropped``, the writer's count)."""
+    return {**pseudo_label_errors(shards), "detections": int(sum(len(s["track"]) for s in shards)),
+            "no_truth_detections": int(sum(int((s["truth"] < 0).sum()) for s in shards)), "dropped_crops": dropped}
 
 
 def pseudo_label_errors(shards: list[dict]) -> dict:

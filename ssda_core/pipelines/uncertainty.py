@@ -39,7 +39,7 @@ from ssda_core.pipelines.paper import (
     TRAIN,
     checked_seeds,
     make_world,
-    pseudo_label_errors,
+    pseudo_label_summary,
 )
 from ssda_core.pipelines.published import provenance
 from ssda_core.sim.world import SimConfig
@@ -118,9 +118,7 @@ def _run(out: Path, profile: str, n_seeds: int, classes, log, compute, engine: E
         log(f"pseudo-labels: self regime on {det} detections")
         summary = write_pseudo_labels(ds, det, "tracker", out / "pseudo" / det, "train", classes, overwrite=True, engine=engine)
         shards[det] = load_pseudo_labels(out / "pseudo" / det)[1]
-        analysis[det] = {**pseudo_label_errors(shards[det]), "detections": int(sum(len(s["track"]) for s in shards[det])),
-                         "no_truth_detections": int(sum(int((s["truth"] < 0).sum()) for s in shards[det])),
-                         "dropped_crops": summary["dropped"]}
+        analysis[det] = pseudo_label_summary(shards[det], summary["dropped"])
     log("collecting the SOT test choices")
     trials = collect_trials(ds.sequences("test"), classes, False, seed=0)
     emb = EmbeddingConfig(widths=p.widths)
