@@ -56,6 +56,9 @@ class GeometricConfig:
     ground_margin: float = 0.25  # points this close above the ground are ground
     ground_step: float = 0.3  # a cell's lowest point this far above its neighbours' is no ground
     max_height: float = 4.0  # points higher above the ground are dropped (canopies, walls' tops)
+    # A cluster of no class is tried again on its points below this height above the ground,
+    # in its connected parts (a car under a canopy); 0 turns it off.
+    overhang_height: float = 3.0
     clustering: str = "grid"  # "grid" or "dbscan"
     cluster_cell: float = 0.3  # the occupancy grid's cell; DBSCAN's eps is 1.5 of it
     cluster_bridge: int = 1  # empty cells a gap may have inside one cluster (far objects' rings)
@@ -74,6 +77,8 @@ class GeometricConfig:
                               ("box", ("closeness", "area"))):
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}", field=name)
+        if not np.isfinite(self.overhang_height) or self.overhang_height < 0:
+            raise ConfigError(f"overhang_height must be a number >= 0, got {self.overhang_height!r}", field="overhang_height")
         for name in ("max_range", "ground_cell", "cluster_cell", "max_height"):
             if not np.isfinite(getattr(self, name)) or getattr(self, name) <= 0:
                 raise ConfigError(f"{name} must be a positive number, got {getattr(self, name)!r}", field=name)
@@ -237,43 +242,84 @@ def _clusters(obj: np.ndarray, config: GeometricConfig) -> np.ndarray:
 def _boxes(obj, height, ground_at, labels, config: GeometricConfig, rng) -> tuple[Boxes, int]:
     rows, names, scores, counts = [], [], [], []
     dropped = 0
-    if len(labels):
-        order = np.argsort(labels, kind="stable")
-        sorted_labels = labels[order]
-        starts = np.flatnonzero(np.r_[True, sorted_labels[1:] != sorted_labels[:-1]])
-        ends = np.r_[starts[1:], len(order)]
-        angles = np.linspace(0.0, np.pi / 2, config.angle_steps, endpoint=False)
-        for s, e in zip(starts, ends):
-            if sorted_labels[s] < 0 or e - s < config.min_points:
-                continue
-            idx = order[s:e]
-            xy = obj[idx, :2]
-            span = xy.max(0) - xy.min(0)
-            if np.hypot(*span) > 12.0:  # walls, buildings, rows of parked cars: no single object
-                dropped += 1
-                continue
-            fit = xy if len(xy) <= config.fit_points else xy[rng.choice(len(xy), config.fit_points, replace=False)]
-            yaw, centre, (length, width) = _rectangle(fit, xy, angles, config.box)
-            bottom = float(np.median(ground_at[idx]))
-            top = float(obj[idx, 2].max())
-            h = top - bottom
-            name = _size_class(length, width, h)
-            if name == "Cyclist" and _facing_sensor(centre, yaw) and length >= FACE_MIN:
-                # A 1.3-2.2 m line across the line of sight is far more often a car's back or
-                # front than a cyclist crossing: the car's width, its length hidden behind.
-                name, yaw, length, width = "Car", yaw + np.pi / 2, width, length
-            if name is None:
-                dropped += 1
-                continue
-            if config.grow:
-                centre, length, width = _grow(centre, yaw, length, width, CLASS_PRIORS[name])
-            rows.append((centre[0], centre[1], bottom + h / 2, yaw, length, width, h))
+    angles = np.linspace(0.0, np.pi / 2, config.angle_steps, endpoint=False)
+    for idx in _groups(labels, config.min_points):
+        fitted = _fit(obj, ground_at, idx, config, angles, rng)
+        if fitted is None and config.overhang_height > 0:
+            # Tried again below the overhang, in its connected parts: a car under a tree's
+            # canopy or beside a sign joins them in bird's-eye view, and the join has no class.
+            # A part cut at the overhang (a trunk, a wall) stands taller than any class.
+            low = idx[height[idx] < config.overhang_height]
+            parts = [fit for part in _groups(_components(obj[low, :2], config.cluster_cell), config.min_points)
+                     if (fit := _fit(obj, ground_at, low[part], config, angles, rng)) is not None] \
+                if len(low) >= config.min_points else []
+            fitted = parts or None
+        if fitted is None:
+            dropped += 1
+            continue
+        for row, name, score, count in fitted if isinstance(fitted, list) else [fitted]:
+            rows.append(row)
             names.append(name)
-            scores.append(_score(e - s, length, width, h, CLASS_PRIORS[name]))
-            counts.append(e - s)
+            scores.append(score)
+            counts.append(count)
     if not rows:
         return Boxes.empty(), dropped
     return Boxes(np.array(rows), np.array(names), scores=np.array(scores), num_points=np.array(counts)), dropped
+
+
+def _groups(labels: np.ndarray, min_points: int) -> list[np.ndarray]:
+    """The indices of each label's points (label >= 0, at least ``min_points`` of them)."""
+    if not len(labels):
+        return []
+    order = np.argsort(labels, kind="stable")
+    sorted_labels = labels[order]
+    starts = np.flatnonzero(np.r_[True, sorted_labels[1:] != sorted_labels[:-1]])
+    ends = np.r_[starts[1:], len(order)]
+    return [order[s:e] for s, e in zip(starts, ends) if sorted_labels[s] >= 0 and e - s >= min_points]
+
+
+def _components(xy: np.ndarray, cell: float) -> np.ndarray:
+    """Connected components (8-neighbour) of the points' cells on a ``cell`` grid: a label each."""
+    from scipy.ndimage import label
+
+    ij = ((xy - xy.min(0)) / cell).astype(np.int64)
+    grid = np.zeros(ij.max(0) + 1, dtype=bool)
+    grid[ij[:, 0], ij[:, 1]] = True
+    components, _ = label(grid, structure=np.ones((3, 3), dtype=bool))
+    return components[ij[:, 0], ij[:, 1]].astype(np.int64) - 1
+
+
+def _fit(obj, ground_at, idx, config: GeometricConfig, angles, rng):
+    """One cluster's box: ((x, y, z, yaw, l, w, h), class, score, points), or None (no class)."""
+    xy = obj[idx, :2]
+    span = xy.max(0) - xy.min(0)
+    if np.hypot(*span) > 12.0:  # walls, buildings, rows of parked cars: no single object
+        return None
+    fit = xy if len(xy) <= config.fit_points else xy[rng.choice(len(xy), config.fit_points, replace=False)]
+    yaw, centre, (length, width) = _rectangle(fit, xy, angles, config.box)
+    if _holds_sensor(centre, yaw, length, width):  # the ego vehicle's own roof and body
+        return None
+    bottom = float(np.median(ground_at[idx]))
+    h = float(obj[idx, 2].max()) - bottom
+    name = _size_class(length, width, h)
+    if name == "Cyclist" and _facing_sensor(centre, yaw) and length >= FACE_MIN:
+        # A 1.3-2.2 m line across the line of sight is far more often a car's back or
+        # front than a cyclist crossing: the car's width, its length hidden behind.
+        name, yaw, length, width = "Car", yaw + np.pi / 2, width, length
+    if name is None:
+        return None
+    if config.grow:
+        centre, length, width = _grow(centre, yaw, length, width, CLASS_PRIORS[name])
+    row = (centre[0], centre[1], bottom + h / 2, yaw, length, width, h)
+    return row, name, _score(len(idx), length, width, h, CLASS_PRIORS[name]), len(idx)
+
+
+def _holds_sensor(centre, yaw: float, length: float, width: float) -> bool:
+    """Whether the bird's-eye rectangle covers the sensor (the origin): then it is the vehicle
+    the sensor rides on (nuScenes' sweeps keep its roof's returns), not an object."""
+    u = np.array([np.cos(yaw), np.sin(yaw)])
+    offset = -np.asarray(centre, dtype=np.float64)
+    return bool(abs(offset @ u) <= length / 2 and abs(offset @ np.array([-u[1], u[0]])) <= width / 2)
 
 
 def _rectangle(fit: np.ndarray, xy: np.ndarray, angles: np.ndarray, criterion: str):

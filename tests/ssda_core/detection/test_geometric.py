@@ -92,3 +92,33 @@ def test_a_field_of_view_keeps_the_boxes_ahead_only():
     assert iou3d_matrix(found.boxes.params[:1], car[None])[0, 0] > 0.6
     with pytest.raises(ConfigError, match="fov_deg"):
         GeometricConfig(fov_deg=0)
+
+
+def test_a_car_under_a_tree_is_found_below_the_canopy():
+    """A parked car with a tree beside it whose crown hangs over its roof: in bird's-eye view
+    car, trunk and crown are one cluster 4 m tall, which no class fits. Below the 3 m overhang
+    cut the car and the trunk are apart, and the car is a car."""
+    rng = np.random.default_rng(3)
+    ground_z = -1.73
+    road = np.c_[rng.uniform(-40, 40, (30000, 2)), ground_z + rng.normal(0, 0.02, 30000)]
+    car = np.array([14.0, 6.0, ground_z + 0.75, 0.0, 4.2, 1.8, 1.5])
+    trunk = np.array([14.0, 8.2, ground_z + 1.75, 0.0, 0.3, 0.3, 3.5])
+    crown = np.array([14.0, 7.5, ground_z + 3.6, 0.0, 4.0, 3.5, 0.6])  # 3.3-3.9 m up, over the roof
+    points = np.r_[road, _surface(rng, car, ("back", "right")), _surface(rng, trunk, ("right", "back"), 150),
+                   _surface(rng, crown, ("right", "back", "top"), 500)]
+    assert "Car" not in detect_points(points, GeometricConfig(overhang_height=0)).boxes.class_names.tolist()
+    found = detect_points(points)
+    assert found.boxes.class_names.tolist() == ["Car"]
+    assert iou3d_matrix(found.boxes.params, car[None])[0, 0] > 0.6
+    with pytest.raises(ConfigError, match="overhang_height"):
+        GeometricConfig(overhang_height=-1)
+
+
+def test_the_vehicle_the_sensor_rides_on_is_not_an_object():
+    """nuScenes' sweeps keep returns from the ego vehicle's own roof and body around the sensor:
+    a car-sized cluster whose box covers the sensor is that vehicle, not a detection."""
+    rng = np.random.default_rng(4)
+    road = np.c_[rng.uniform(-40, 40, (30000, 2)), -1.84 + rng.normal(0, 0.02, 30000)]
+    ego = np.array([0.3, 0.0, -1.84 + 0.8, 0.0, 4.5, 1.9, 1.6])
+    found = detect_points(np.r_[road, _surface(rng, ego, ("left", "right", "front", "back"), 300)])
+    assert len(found.boxes) == 0 and found.dropped == 1
