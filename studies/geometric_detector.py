@@ -1,6 +1,7 @@
 """The label-free detector's stages chosen by measurement, then its quality scored once (issue 33).
 
     PYTHONPATH=. .venv/bin/python studies/geometric_detector.py choose   # on the simulated val split
+    PYTHONPATH=. .venv/bin/python studies/geometric_detector.py develop --sources DIR   # real labelled sweeps
     PYTHONPATH=. .venv/bin/python studies/geometric_detector.py score    # on the test split and AV2, once
 
 ``choose`` runs every combination of ground (grid / plane), gap bridging (0-2 cells) and box fit
@@ -12,6 +13,15 @@ sweeps, beside the simulated PointRCNN-like detector on the same test sweeps. Tr
 sweep's labelled region: the simulator labels the front 90 degrees to 70 m, so detections are
 scored there only; AV2's cuboids cover all around, scored to 70 m. Each stores its results file
 under docs/results/, from which ``ssda-viz experiment tables`` generates the docs' tables.
+
+``develop`` scores the detector on real labelled sweeps that are not the ones ``score`` uses:
+the sample data of four public repositories (DEV_SOURCES, at the commits named there; clone
+each into DIR under its repository name): KITTI object frames 000001, 000002 (kitti_object_vis),
+000134 (PointPillars) and 000008 (mmdetection3d, labels and calibration in its info pickle), the
+nuScenes v1.0-mini key frame of mmdetection3d's demo and the Argoverse 2 log adcf7d18 of
+av2-api's tests (another log than the shared sample's), beside the simulated val sweeps, with
+the overhang retry on and off. The pickles are read by an unpickler that builds numpy scalars
+and dtypes and nothing else.
 """
 
 from __future__ import annotations
@@ -81,6 +91,130 @@ def run(sweeps, config: GeometricConfig, region):
         pairs.append((region(found.boxes), truth))
     per_sweep = {k: 1000 * v / len(sweeps) for k, v in seconds.items()}
     return pairs, per_sweep, dropped
+
+
+# Public repositories whose sample data are real labelled sweeps: (repository, commit, what).
+DEV_SOURCES = {
+    "kitti_object_vis": ("kuixu/kitti_object_vis", "12ce0a2348f6e1405c502bf32e51d76d3a970396", "KITTI object 000001-2"),
+    "PointPillars": ("zhulf0804/PointPillars", "620e6b0d07e4cb37b7b0114f26b934e8be92a0ba", "KITTI object 000134"),
+    "mmdetection3d": ("open-mmlab/mmdetection3d", "fe25f7a51d36e3702f961e198894580d83c4387b",
+                      "KITTI object 000008, a nuScenes v1.0-mini key frame"),
+    "av2-api": ("argoverse/av2-api", "b7321d1f71f6ce0ecdd151f4f2b648338c191edd", "AV2 log adcf7d18, one sweep"),
+}
+KITTI_IGNORE = {"Car": ("Van", "Truck", "Tram", "Misc"), "Pedestrian": ("Person_sitting",)}
+NUSCENES_CLASSES = ("car", "truck", "trailer", "bus", "construction_vehicle", "bicycle", "motorcycle", "pedestrian",
+                    "traffic_cone", "barrier")  # mmdetection3d's label order
+NUSCENES_NAMES = {"car": "Car", "pedestrian": "Pedestrian", "bicycle": "Cyclist", "motorcycle": "Cyclist"}
+NUSCENES_IGNORE = {"Car": ("truck", "trailer", "bus", "construction_vehicle")}
+KITTI_OBJECT_NAMES = ("Pedestrian", "Cyclist", "Car", "Van", "Truck", "Person_sitting", "Tram", "Misc")
+
+
+def _numpy_only_pickle(path: Path):
+    """A pickle's content, building numpy scalars and dtypes and nothing else (never code)."""
+    import codecs
+    import pickle
+
+    from numpy.core.multiarray import scalar
+
+    allowed = {("_codecs", "encode"): codecs.encode, ("numpy", "dtype"): np.dtype,
+               ("numpy.core.multiarray", "scalar"): scalar, ("numpy._core.multiarray", "scalar"): scalar}
+
+    class Unpickler(pickle.Unpickler):
+        def find_class(self, module, name):
+            if (module, name) not in allowed:
+                raise pickle.UnpicklingError(f"{path}: refuses {module}.{name}")
+            return allowed[(module, name)]
+
+    with open(path, "rb") as f:
+        return Unpickler(f).load()
+
+
+def _with_points(boxes: Boxes, points: np.ndarray) -> Boxes:
+    from ssda_core.data.geometry import points_in_boxes_index
+
+    counts = [len(i) for i in points_in_boxes_index(points[:, :3], boxes.params)]
+    return Boxes(boxes.params, boxes.class_names, num_points=np.array(counts, dtype=np.int64))
+
+
+def _kitti_object(points: np.ndarray, label_rows: list[list[str]], calib) -> Boxes:
+    """KITTI object label rows (type ... h w l x y z ry) as LiDAR boxes, DontCare left out."""
+    from ssda_core.data.kitti import camera_to_lidar
+
+    rows = [r for r in label_rows if r and r[0] != "DontCare"]
+    cam = np.array([[*map(float, r[11:14]), float(r[14]), *map(float, r[8:11])] for r in rows]).reshape(-1, 7)
+    return _with_points(Boxes(camera_to_lidar(cam, calib), [r[0] for r in rows]), points)
+
+
+def dev_sweeps(sources: Path) -> list[tuple[str, np.ndarray, Boxes, object, dict]]:
+    """(data, points, truth, region, ignore) of each development sweep found under ``sources``."""
+    from ssda_core.data.kitti import Calibration, read_calibration, read_velodyne
+
+    out = []
+    front = lambda b: in_front(b, fov_deg=80.0)  # noqa: E731  KITTI labels what the front camera sees
+    vis = sources / "kitti_object_vis" / "data" / "object" / "training"
+    for frame in ("000001", "000002"):
+        if (vis / "velodyne" / f"{frame}.bin").is_file():
+            pts = read_velodyne(vis / "velodyne" / f"{frame}.bin")
+            rows = [line.split() for line in (vis / "label_2" / f"{frame}.txt").read_text().splitlines()]
+            out.append(("KITTI object", pts, _kitti_object(pts, rows, read_calibration(vis / "calib" / f"{frame}.txt")),
+                        front, KITTI_IGNORE))
+    demo = sources / "PointPillars" / "pointpillars" / "dataset" / "demo_data" / "val"
+    if (demo / "000134.bin").is_file():
+        pts = read_velodyne(demo / "000134.bin")
+        rows = [line.split() for line in (demo / "000134_gt.txt").read_text().splitlines()]
+        out.append(("KITTI object", pts, _kitti_object(pts, rows, read_calibration(demo / "000134.txt")), front, KITTI_IGNORE))
+    mm = sources / "mmdetection3d" / "demo" / "data"
+    if (mm / "kitti" / "000008.pkl").is_file():
+        info = _numpy_only_pickle(mm / "kitti" / "000008.pkl")["data_list"][0]
+        pts = read_velodyne(mm / "kitti" / "000008.bin")
+        calib = Calibration(np.array(info["images"]["CAM2"]["cam2img"])[:3], np.array(info["images"]["R0_rect"])[:3, :3],
+                            np.array(info["lidar_points"]["Tr_velo_to_cam"]), np.eye(4))
+        rows = [[KITTI_OBJECT_NAMES[i["bbox_label_3d"]] if i["bbox_label_3d"] >= 0 else "DontCare", "0", "0", "0",
+                 "0", "0", "0", "0", *(str(v) for v in (i["bbox_3d"][4], i["bbox_3d"][5], i["bbox_3d"][3])),
+                 *(str(v) for v in i["bbox_3d"][:3]), str(i["bbox_3d"][6])] for i in info["instances"]]
+        out.append(("KITTI object", pts, _kitti_object(pts, rows, calib), front, KITTI_IGNORE))
+    nus = sorted(mm.glob("nuscenes/*.pkl"))
+    if nus:
+        info = _numpy_only_pickle(nus[0])["data_list"][0]
+        pts = np.fromfile(mm / "nuscenes" / info["lidar_points"]["lidar_path"], dtype=np.float32).reshape(-1, 5)[:, :4]
+        # mmdetection3d's nuScenes boxes: LiDAR frame, (x, y, z of the centre, l, w, h, yaw).
+        params = np.array([[*i["bbox_3d"][:3], i["bbox_3d"][6], *i["bbox_3d"][3:6]] for i in info["instances"]]).reshape(-1, 7)
+        names = [NUSCENES_NAMES.get(NUSCENES_CLASSES[i["bbox_label_3d"]], NUSCENES_CLASSES[i["bbox_label_3d"]])
+                 if i["bbox_label_3d"] >= 0 else "other" for i in info["instances"]]
+        out.append(("nuScenes", pts, _with_points(Boxes(params, names), pts), within, NUSCENES_IGNORE))
+    log = sources / "av2-api" / "tests" / "unit" / "test_data" / "sensor_dataset_logs" / "adcf7d18-0510-35b0-a2fa-b4cea13a6d76"
+    if log.is_dir():
+        seq = Av2Dataset(log).sequences()[0]
+        for index in sorted(seq.lidar_files):
+            frame = seq[index]
+            out.append(("AV2 log adcf7d18", frame.points, frame.gt, within, AV2_IGNORE))
+    return out
+
+
+def develop(sources: Path, out: Path) -> None:
+    start = time.perf_counter()
+    sweeps = dev_sweeps(sources)
+    if not sweeps:
+        sys.exit(f"{sources}: none of the development sweeps found (clone {', '.join(DEV_SOURCES)} into it)")
+    sim = sim_sweeps("val")
+    results = {"kind": "detection-development", "sources": {k: {"repository": r, "commit": c, "what": w}
+                                                            for k, (r, c, w) in DEV_SOURCES.items()}, "rows": []}
+    print("| data | sweeps | overhang cut | Car recall 3D@0.25 0-40 m | precision |\n|---|---|---|---|---|")
+    for overhang in (GeometricConfig().overhang_height, 0.0):
+        cfg = GeometricConfig(overhang_height=overhang)
+        groups: dict[str, list] = {}
+        for data, points, truth, region, ignore in sweeps:
+            found = detect_points(points, cfg)
+            groups.setdefault(data, []).append(((region(found.boxes), region(truth)), ignore))
+        pairs, _, _ = run(sim, cfg, in_front)
+        groups["simulated val"] = [(pair, SIM_IGNORE) for pair in pairs]
+        for data, items in groups.items():
+            q = detection_quality([pair for pair, _ in items], ("Car",), items[0][1])["Car"]["3d@0.25"]["0-40"]
+            results["rows"].append({"data": data, "sweeps": len(items), "overhang_height": overhang, "car_0_40": q})
+            print(f"| {data} | {len(items)} | {overhang:g} m | {100 * q['recall']:.1f} % ({q['found']}/{q['truth']}) | "
+                  f"{100 * q['precision']:.1f} % |", flush=True)
+    results["provenance"] = _provenance("python studies/geometric_detector.py develop --sources DIR", start)
+    out.write_text(json.dumps(results, indent=1) + "\n")
 
 
 def _provenance(command: str, start: float) -> dict:
@@ -187,12 +321,20 @@ def score(out: Path) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("what", choices=("choose", "score"))
+    parser.add_argument("what", choices=("choose", "develop", "score"))
+    parser.add_argument("--sources", type=Path, default=None,
+                        help="develop: the folder holding clones of DEV_SOURCES' repositories (by name)")
     parser.add_argument("--out", type=Path, default=None,
                         help="results file (default docs/results/detection-stages.json or detection-quality.json)")
     args = parser.parse_args(argv)
-    out = args.out or Path("docs/results") / f"detection-{'stages' if args.what == 'choose' else 'quality'}.json"
-    choose(out) if args.what == "choose" else score(out)
+    name = {"choose": "stages", "develop": "development", "score": "quality"}[args.what]
+    out = args.out or Path("docs/results") / f"detection-{name}.json"
+    if args.what == "develop":
+        if args.sources is None:
+            parser.error("develop needs --sources DIR")
+        develop(args.sources, out)
+    else:
+        choose(out) if args.what == "choose" else score(out)
     return 0
 
 

@@ -86,7 +86,7 @@ def provenance(compute, seeds: int, seconds: float) -> dict:
 def _sections(results: dict) -> dict[str, str]:
     if results.get("kind") == "hota-filters":
         return hota_sections(results)
-    if results.get("kind") in ("detection-stages", "detection-quality"):
+    if results.get("kind") in ("detection-stages", "detection-quality", "detection-development"):
         return detection_sections(results)
     if results.get("kind") == "uncertainty-by-detector":
         from ssda_core.pipelines.uncertainty import uncertainty_sections
@@ -102,6 +102,7 @@ def _sections(results: dict) -> dict[str, str]:
 # detector study's (detection_sections) and experiment uncertainty's (its uncertainty_sections).
 BLOCKS = ("heading", "table1", "table2", "table3", "claims", "claims-headline", "pseudo-labels", "provenance",
           "hota-table", "hota-headline", "detection-stages", "detection-clustering", "detection-quality",
+          "detection-development",
           "uncertainty-accuracy", "uncertainty-claims", "uncertainty-pseudo-labels")
 _FILTER_NAMES = {"none": "every box", "box": "boxes scored >= threshold (online)",
                  "track-mean": "tracks whose mean score >= threshold (offline)"}
@@ -129,10 +130,20 @@ def hota_sections(r: dict) -> dict[str, str]:
 
 def detection_sections(r: dict) -> dict[str, str]:
     """The blocks of ``studies/geometric_detector.py``: the stage choices on the simulated val
-    split (``detection-stages``, ``detection-clustering``) or the quality scored once
-    (``detection-quality``: recall / precision by data, detector, class, IoU and range)."""
+    split (``detection-stages``, ``detection-clustering``), the real labelled development sweeps
+    (``detection-development``) or the quality scored once (``detection-quality``: recall /
+    precision by data, detector, class, IoU and range)."""
     def found(q):
         return f"{100 * q['recall']:.1f} % ({q['found']}/{q['truth']})"
+
+    if r["kind"] == "detection-development":
+        lines = ["| data | sweeps | overhang cut | Car recall 0-40 m | precision |", "|---|---|---|---|---|"]
+        for row in r["rows"]:
+            q = row["car_0_40"]
+            cut = f"{row['overhang_height']:g} m" if row["overhang_height"] else "off"
+            lines.append(f"| {row['data']} | {row['sweeps']} | {cut} | {found(q)} | {100 * q['precision']:.1f} % |")
+        sources = ", ".join(f"{v['repository']}@{v['commit'][:8]}" for v in r["sources"].values())
+        return {"detection-development": "\n".join(lines) + f"\n\nFrom {sources}. " + _made(r) + "\n"}
 
     if r["kind"] == "detection-stages":
         lines = ["| ground | bridge | box | Car recall 0-40 m | precision | ms ground | ms cluster | ms fit |",
