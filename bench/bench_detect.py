@@ -61,7 +61,8 @@ def main(argv=None) -> int:
           + ", ".join(f"{k} {v:.1f} ms" for k, v in base["ms"].items()))
     for name, cfg in {"ground plane (RANSAC)": GeometricConfig(ground="plane"),
                       "box area (min-area rectangle)": GeometricConfig(box="area"),
-                      "no gap bridging": GeometricConfig(cluster_bridge=0)}.items():
+                      "no gap bridging": GeometricConfig(cluster_bridge=0),
+                      "no overhang retry": GeometricConfig(overhang_height=0)}.items():
         r = loop(sweeps, cfg)
         print(f"  {name}: {r['sweeps_per_s']:.1f} sweeps/s, {r['sweeps_per_s'] / base['sweeps_per_s']:.2f}x the default")
     start = time.perf_counter()
