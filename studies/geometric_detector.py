@@ -19,8 +19,8 @@ the sample data of four public repositories (DEV_SOURCES, at the commits named t
 each into DIR under its repository name): KITTI object frames 000001, 000002 (kitti_object_vis),
 000134 (PointPillars) and 000008 (mmdetection3d, labels and calibration in its info pickle), the
 nuScenes v1.0-mini key frame of mmdetection3d's demo and the Argoverse 2 log adcf7d18 of
-av2-api's tests (another log than the shared sample's), beside the simulated val sweeps, with
-the overhang retry on and off. The pickles are read by an unpickler that builds numpy scalars
+av2-api's tests (another log than the shared sample's), beside the simulated val sweeps, at the
+defaults and without the overhang retry, without gap bridging and bridging two cells. The pickles are read by an unpickler that builds numpy scalars
 and dtypes and nothing else.
 """
 
@@ -199,9 +199,10 @@ def develop(sources: Path, out: Path) -> None:
     sim = sim_sweeps("val")
     results = {"kind": "detection-development", "sources": {k: {"repository": r, "commit": c, "what": w}
                                                             for k, (r, c, w) in DEV_SOURCES.items()}, "rows": []}
-    print("| data | sweeps | overhang cut | Car recall 3D@0.25 0-40 m | precision |\n|---|---|---|---|---|")
-    for overhang in (GeometricConfig().overhang_height, 0.0):
-        cfg = GeometricConfig(overhang_height=overhang)
+    print("| detector | data | sweeps | Car recall 3D@0.25 0-40 m | precision |\n|---|---|---|---|---|")
+    variants = {"default": GeometricConfig(), "no overhang retry": GeometricConfig(overhang_height=0.0),
+                "no gap bridging": GeometricConfig(cluster_bridge=0), "bridging 2 cells": GeometricConfig(cluster_bridge=2)}
+    for variant, cfg in variants.items():
         groups: dict[str, list] = {}
         for data, points, truth, region, ignore in sweeps:
             found = detect_points(points, cfg)
@@ -210,8 +211,8 @@ def develop(sources: Path, out: Path) -> None:
         groups["simulated val"] = [(pair, SIM_IGNORE) for pair in pairs]
         for data, items in groups.items():
             q = detection_quality([pair for pair, _ in items], ("Car",), items[0][1])["Car"]["3d@0.25"]["0-40"]
-            results["rows"].append({"data": data, "sweeps": len(items), "overhang_height": overhang, "car_0_40": q})
-            print(f"| {data} | {len(items)} | {overhang:g} m | {100 * q['recall']:.1f} % ({q['found']}/{q['truth']}) | "
+            results["rows"].append({"detector": variant, "data": data, "sweeps": len(items), "car_0_40": q})
+            print(f"| {variant} | {data} | {len(items)} | {100 * q['recall']:.1f} % ({q['found']}/{q['truth']}) | "
                   f"{100 * q['precision']:.1f} % |", flush=True)
     results["provenance"] = _provenance("python studies/geometric_detector.py develop --sources DIR", start)
     out.write_text(json.dumps(results, indent=1) + "\n")

@@ -137,11 +137,10 @@ def detection_sections(r: dict) -> dict[str, str]:
         return f"{100 * q['recall']:.1f} % ({q['found']}/{q['truth']})"
 
     if r["kind"] == "detection-development":
-        lines = ["| data | sweeps | overhang cut | Car recall 0-40 m | precision |", "|---|---|---|---|---|"]
+        lines = ["| detector | data | sweeps | Car recall 0-40 m | precision |", "|---|---|---|---|---|"]
         for row in r["rows"]:
             q = row["car_0_40"]
-            cut = f"{row['overhang_height']:g} m" if row["overhang_height"] else "off"
-            lines.append(f"| {row['data']} | {row['sweeps']} | {cut} | {found(q)} | {100 * q['precision']:.1f} % |")
+            lines.append(f"| {row['detector']} | {row['data']} | {row['sweeps']} | {found(q)} | {100 * q['precision']:.1f} % |")
         sources = ", ".join(f"{v['repository']}@{v['commit'][:8]}" for v in r["sources"].values())
         return {"detection-development": "\n".join(lines) + f"\n\nFrom {sources}. " + _made(r) + "\n"}
 
