@@ -83,15 +83,11 @@ def detect(
     as_json: bool = JsonOpt(),
 ) -> None:
     """Detect Cars, Pedestrians and Cyclists in LiDAR sweeps with no labels and no trained model (ground removed, clusters boxed, classes from size priors, scores in 0-1)."""
-    from ssda_core.data import open_dataset
     from ssda_core.detection import GeometricConfig
-    from ssda_core.pipelines import detect_dataset
+    from ssda_core.pipelines import detect_dataset, sweeps_to_detect
 
     config = GeometricConfig(ground=ground, clustering=clustering, fov_deg=fov_deg)
-    # An AV2 log's frames are its annotated timestamps; only those with a sweep are detected.
-    total = sum(len(s.lidar_files) if hasattr(s, "lidar_files") else s.num_frames
-                for s in open_dataset(dataset, frame_rate=frame_rate).sequences(split))
-    with progress_bar(total, "detecting") as advance:
+    with progress_bar(sweeps_to_detect(dataset, split, frame_rate), "detecting") as advance:
         summary = detect_dataset(dataset, out, split, config, overwrite, on_frame=advance, frame_rate=frame_rate)
     boxes = ", ".join(f"{c} {n}" for c, n in summary["boxes"].items())
     emit(as_json, summary, f"wrote {sum(summary['boxes'].values())} boxes ({boxes}) for {summary['frames']} sweeps of "

@@ -10,6 +10,7 @@ from ssda_core import lazy_exports
 
 _WHERE = {
     "detect_dataset": "detect",
+    "sweeps_to_detect": "detect",
     "DemoConfig": "demo",
     "Progress": "demo",
     "Stage": "demo",

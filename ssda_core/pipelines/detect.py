@@ -18,11 +18,40 @@ from ssda_core.detection import CLASS_PRIORS, GeometricConfig, detect_points
 from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
 from ssda_core.io import output_folder
 
-__all__ = ["detect_dataset"]
+__all__ = ["detect_dataset", "sweeps_to_detect"]
 
 SOURCE = "geometric"
 MADE_BY = "ssda-viz detect"  # in what it writes: what a later run may replace
 IMAGE_SIZE = (1242, 375)  # KITTI's, for the 2D boxes of a dataset with no camera
+
+
+def _frames(kind: str, seq) -> list[int]:
+    """The frames of a sequence detect reads: an AV2 log's annotated timestamps with a sweep
+    (renumbered from 0 in the dataset made), every frame of any other."""
+    return sorted(seq.lidar_files) if kind == "av2" else list(range(len(seq)))
+
+
+def sweeps_to_detect(dataset: str | Path, split: str | None = None, frame_rate: float | None = None) -> int:
+    """How many sweeps :func:`detect_dataset` reads (a progress bar's total).
+
+    Args:
+        dataset: any dataset :func:`detect_dataset` reads.
+        split: the sequences counted (all when None).
+        frame_rate: a raw folder's frames a second (as for :func:`detect_dataset`).
+
+    Returns:
+        The sweep count: every frame of every sequence, an AV2 log's frames with a sweep only.
+
+    Example:
+        >>> import tempfile
+        >>> from ssda_core.sim import SimConfig, write_dataset
+        >>> sweeps_to_detect(write_dataset(tempfile.mkdtemp() + "/world", 2, SimConfig(frames=3, actors=2)))
+        6
+    """
+    from ssda_core.data import open_dataset
+
+    ds = open_dataset(dataset, frame_rate=frame_rate)
+    return sum(len(_frames(ds.kind, s)) for s in ds.sequences(split))
 
 
 def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: str | None = None,
@@ -107,10 +136,7 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
                 _ = seq.ego_poses  # a raw drive's bad oxts row or calibration is refused before any sweep is detected
                 velodyne = tmp / "training" / "velodyne" / seq.name
                 velodyne.mkdir(parents=True)
-            # An AV2 log's frames are its annotated timestamps; those with a sweep are detected,
-            # renumbered from 0 in the dataset made.
-            indices = sorted(seq.lidar_files) if ds.kind == "av2" else range(len(seq))
-            for k, i in enumerate(indices):
+            for k, i in enumerate(_frames(ds.kind, seq)):
                 path = (seq.lidar_files[i] if ds.kind == "av2" else seq.files[i]) if raw else seq.velodyne_dir / f"{i:06d}.bin"
                 try:
                     points = seq[i].points
