@@ -59,7 +59,7 @@ def experiment_paper(
 @experiment_app.command("uncertainty")
 def experiment_uncertainty(
     out: Path = typer.Option(..., help="Output folder: results.md, results.json, data (both detection sources), pseudo-labels, checkpoints."),
-    profile: Profile = typer.Option("quick", help="The world and training size, as for experiment paper: smoke (seconds, for tests), quick (3 seeds: 10.5 minutes on a 2-core AMD EPYC in float32), standard (6 seeds) or full."),
+    profile: Profile = typer.Option("quick", help="The world and training size, as for experiment paper: smoke (seconds, for tests), quick (3 seeds: 10.5 minutes on a 2-core AMD EPYC in float32), standard (6 seeds, 118 test tracks: 25.7 minutes there) or full."),
     seeds: int | None = typer.Option(None, help="Seeds; the profile's default (quick 3, standard 6, full 3)."),
     setting: WorldSetting = SettingOpt("10hz"),
     device: Device = DeviceOpt(),
