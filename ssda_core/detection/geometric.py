@@ -13,7 +13,10 @@ The stages, each a choice measured in ``studies/geometric_detector.py`` (docs/de
   ``"closeness"`` (the L-shape criterion of Zhang et al., IV 2017: points close to two
   perpendicular edges) or ``"area"`` (the minimum-area rectangle); then, for a car-like cluster
   seen from one side, grown to the class's prior size away from the sensor (the hidden side);
-  the bottom at the local ground, the top at the highest point.
+  the bottom at the local ground, the top at the highest point; a rectangle covering the
+  sensor is the vehicle it rides on, not an object;
+- **overhang**: a cluster no class fits is fitted again on its points below
+  ``overhang_height``, part by connected part (a car under a tree's crown).
 
 Points are in the sensor's frame, x forward, y left, z up (KITTI's and AV2's LiDAR frame);
 boxes come out as :class:`~ssda_core.data.boxes.Boxes` rows ``(x, y, z, yaw, l, w, h)``, z the
@@ -244,20 +247,19 @@ def _boxes(obj, height, ground_at, labels, config: GeometricConfig, rng) -> tupl
     dropped = 0
     angles = np.linspace(0.0, np.pi / 2, config.angle_steps, endpoint=False)
     for idx in _groups(labels, config.min_points):
-        fitted = _fit(obj, ground_at, idx, config, angles, rng)
-        if fitted is None and config.overhang_height > 0:
+        whole = _fit(obj, ground_at, idx, config, angles, rng)
+        fitted = [whole] if whole is not None else []
+        low = idx[height[idx] < config.overhang_height]
+        if not fitted and len(low) >= config.min_points:
             # Tried again below the overhang, in its connected parts: a car under a tree's
             # canopy or beside a sign joins them in bird's-eye view, and the join has no class.
             # A part cut at the overhang (a trunk, a wall) stands taller than any class.
-            low = idx[height[idx] < config.overhang_height]
-            parts = [fit for part in _groups(_components(obj[low, :2], config.cluster_cell), config.min_points)
-                     if (fit := _fit(obj, ground_at, low[part], config, angles, rng)) is not None] \
-                if len(low) >= config.min_points else []
-            fitted = parts or None
-        if fitted is None:
+            fitted = [fit for part in _groups(_components(obj[low, :2], config.cluster_cell), config.min_points)
+                      if (fit := _fit(obj, ground_at, low[part], config, angles, rng)) is not None]
+        if not fitted:
             dropped += 1
             continue
-        for row, name, score, count in fitted if isinstance(fitted, list) else [fitted]:
+        for row, name, score, count in fitted:
             rows.append(row)
             names.append(name)
             scores.append(score)
