@@ -214,8 +214,76 @@ def develop(sources: Path, out: Path) -> None:
             results["rows"].append({"detector": variant, "data": data, "sweeps": len(items), "car_0_40": q})
             print(f"| {variant} | {data} | {len(items)} | {100 * q['recall']:.1f} % ({q['found']}/{q['truth']}) | "
                   f"{100 * q['precision']:.1f} % |", flush=True)
+    results["misses"] = {variant: explain_misses(sweeps, variants[variant]) for variant in ("no overhang retry", "default")}
+    results["sensor_clusters"] = sensor_clusters(sweeps)
+    print("\nsweeps with a cluster whose box covers the sensor (dropped as the ego vehicle):", results["sensor_clusters"])
     results["provenance"] = _provenance("python studies/geometric_detector.py develop --sources DIR", start)
     out.write_text(json.dumps(results, indent=1) + "\n")
+
+
+def _cluster_stage(points: np.ndarray, cfg: GeometricConfig):
+    """The detector's points above the ground, their height, their ground and cluster labels."""
+    from ssda_core.detection.geometric import _clusters, _ground
+
+    xyz = points[:, :3].astype(np.float64)
+    xyz = xyz[np.hypot(xyz[:, 0], xyz[:, 1]) <= cfg.max_range]
+    height, ground_at = _ground(xyz, cfg, 0)
+    above = (height > cfg.ground_margin) & (height < cfg.max_height)
+    return xyz[above], height[above], ground_at[above], _clusters(xyz[above], cfg)
+
+
+def explain_misses(sweeps, cfg: GeometricConfig) -> list[dict]:
+    """Each Car within 40 m with points that no detection overlaps in bird's-eye view: the
+    cluster holding most of its points (size, height) and how much of that cluster stands
+    outside the car's footprint 2 m or more above the ground (a crown, a sign)."""
+    from ssda_core.data.geometry import points_in_boxes_index
+    from ssda_core.evaluation.detection import iou_matrix
+
+    print(f"\nCars within 40 m with no box, {cfg}:")
+    rows = []
+    for data, points, truth, region, _ in sweeps:
+        found, truth = region(detect_points(points, cfg).boxes), region(truth)
+        cars = truth.select((truth.class_names == "Car") & (truth.num_points > 0)
+                            & (np.hypot(truth.params[:, 0], truth.params[:, 1]) <= 40))
+        if not len(cars):
+            continue
+        overlap = iou_matrix(found.params, cars.params, "bev") if len(found) else np.zeros((0, len(cars)))
+        obj, height, _, labels = _cluster_stage(points, cfg)
+        for j in np.flatnonzero(~(overlap > 0).any(0)):
+            footprint = cars.params[j].copy()
+            footprint[6] = 100.0  # the car's bird's-eye footprint, any height
+            inside = np.zeros(len(obj), bool)
+            inside[points_in_boxes_index(obj, cars.params[j:j + 1])[0]] = True
+            row = {"data": data, "range_m": round(float(np.hypot(*cars.params[j, :2])), 1),
+                   "truth_points": int(cars.num_points[j]), "height_m": round(float(cars.params[j, 6]), 2)}
+            held = labels[inside & (labels >= 0)]
+            if len(held):
+                cluster = labels == np.bincount(held).argmax()
+                xy = obj[cluster, :2]
+                in_footprint = np.zeros(len(obj), bool)
+                in_footprint[points_in_boxes_index(obj, footprint[None])[0]] = True
+                row.update(cluster_points=int(cluster.sum()),
+                           cluster_extent_m=round(float(np.hypot(*(xy.max(0) - xy.min(0)))), 1),
+                           cluster_top_m=round(float(height[cluster].max()), 2),
+                           outside_footprint_above_2m=int((cluster & ~in_footprint & (height >= 2.0)).sum()))
+            rows.append(row)
+            print("  " + ", ".join(f"{k} {v}" for k, v in row.items()))
+    return rows
+
+
+def sensor_clusters(sweeps) -> list[dict]:
+    """The clusters whose bird's-eye rectangle covers the sensor, by sweep (the ego vehicle)."""
+    from ssda_core.detection.geometric import _groups, _holds_sensor, _rectangle
+
+    cfg, out = GeometricConfig(), []
+    angles = np.linspace(0.0, np.pi / 2, cfg.angle_steps, endpoint=False)
+    for data, points, _, _, _ in sweeps:
+        obj, _, _, labels = _cluster_stage(points, cfg)
+        for idx in _groups(labels, cfg.min_points):
+            yaw, centre, (length, width) = _rectangle(obj[idx, :2], obj[idx, :2], angles, cfg.box)
+            if _holds_sensor(centre, yaw, length, width):
+                out.append({"data": data, "points": len(idx), "length_m": round(length, 1), "width_m": round(width, 1)})
+    return out
 
 
 def _provenance(command: str, start: float) -> dict:
