@@ -215,6 +215,7 @@ def develop(sources: Path, out: Path) -> None:
             print(f"| {variant} | {data} | {len(items)} | {100 * q['recall']:.1f} % ({q['found']}/{q['truth']}) | "
                   f"{100 * q['precision']:.1f} % |", flush=True)
     results["misses"] = {variant: explain_misses(sweeps, variants[variant]) for variant in ("no overhang retry", "default")}
+    results["false_cars"] = false_cars(sweeps, variants["default"])
     results["sensor_clusters"] = sensor_clusters(sweeps)
     print("\nsweeps with a cluster whose box covers the sensor (dropped as the ego vehicle):", results["sensor_clusters"])
     results["provenance"] = _provenance("python studies/geometric_detector.py develop --sources DIR", start)
@@ -269,6 +270,30 @@ def explain_misses(sweeps, cfg: GeometricConfig) -> list[dict]:
             rows.append(row)
             print("  " + ", ".join(f"{k} {v}" for k, v in row.items()))
     return rows
+
+
+def false_cars(sweeps, cfg: GeometricConfig) -> dict[str, dict[str, int]]:
+    """The Car boxes within 40 m that match no Car at 3D IoU 0.25 (nor an ignored class), by
+    data and by the truth class they overlap most in bird's-eye view ("nothing" where none)."""
+    from ssda_core.evaluation.detection import iou_matrix
+
+    out: dict[str, dict[str, int]] = {}
+    for data, points, truth, region, ignore in sweeps:
+        found, truth = region(detect_points(points, cfg).boxes), region(truth)
+        cars = found.select((found.class_names == "Car") & (np.hypot(found.params[:, 0], found.params[:, 1]) <= 40))
+        if not len(cars):
+            continue
+        iou = iou_matrix(cars.params, truth.params, "3d") if len(truth) else np.zeros((len(cars), 0))
+        bev = iou_matrix(cars.params, truth.params, "bev") if len(truth) else np.zeros((len(cars), 0))
+        fair = np.isin(truth.class_names, ("Car", *ignore.get("Car", ())))
+        for i in range(len(cars)):
+            if (iou[i][fair] >= 0.25).any():
+                continue
+            near = str(truth.class_names[int(bev[i].argmax())]) if bev.shape[1] and bev[i].max() > 0 else "nothing"
+            out.setdefault(data, {}).setdefault(near, 0)
+            out[data][near] += 1
+    print("\nCar boxes within 40 m matching no car, by the truth they overlap most:", out)
+    return out
 
 
 def sensor_clusters(sweeps) -> list[dict]:
