@@ -34,7 +34,7 @@ from ssda_core.evaluation.claims import Claim, claim, holm, signed
 from ssda_core.evaluation.judgement import KINDS, association_kinds
 from ssda_core.evaluation.kitti_mot import evaluate_results
 from ssda_core.io import output_folder, write_text_atomic
-from ssda_core.pipelines.published import provenance
+from ssda_core.pipelines.published import provenance, provenance_sentence
 from ssda_core.pipelines.track import track_dataset
 from ssda_core.sim.world import SimConfig, write_dataset
 
@@ -413,6 +413,17 @@ def pseudo_label_summary(shards: list[dict], dropped: int) -> dict:
             "no_truth_detections": int(sum(int((s["truth"] < 0).sum()) for s in shards)), "dropped_crops": dropped}
 
 
+def pseudo_label_cells(a: dict) -> str:
+    """A table row's cells of :func:`pseudo_label_errors`' rates and mean ACs: wrong
+    associations, ID switches, object <-> false positive, false positive carried on (in %),
+    mean AC of wrong and of right associations."""
+    def ac(x):
+        return "-" if x is None else f"{x:.3f}"
+
+    return (f"{100 * a['wrong_associations']:.2f} % | {100 * a['id_switch']:.2f} % | {100 * a['truth_to_fp']:.2f} % | "
+            f"{100 * a['fp_to_fp']:.2f} % | {ac(a['mean_ac_wrong'])} | {ac(a['mean_ac_right'])}")
+
+
 def pseudo_label_errors(shards: list[dict]) -> dict:
     """How the tracker's pseudo-labels go wrong, per association joining a track's consecutive
     detections, by the one judgement (:func:`ssda_core.evaluation.judgement.association_kinds`):
@@ -503,19 +514,13 @@ def results_sections(r: dict) -> dict[str, str]:
              "| regime | detections | matching no truth | dropped crops | wrong associations | of which ID switch | object <-> false positive | false positive carried on | mean AC wrong | mean AC right |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for regime, a in r.get("pseudo_labels", {}).items():
-        fmt = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731
-        lines.append(f"| {regime} | {a['detections']} | {a['no_truth_detections']} | {a['dropped_crops']} | {100 * a['wrong_associations']:.2f} % | "
-                     f"{100 * a['id_switch']:.2f} % | {100 * a['truth_to_fp']:.2f} % | {100 * a['fp_to_fp']:.2f} % | {fmt(a['mean_ac_wrong'])} | "
-                     f"{fmt(a['mean_ac_right'])} |")
+        lines.append(f"| {regime} | {a['detections']} | {a['no_truth_detections']} | {a['dropped_crops']} | {pseudo_label_cells(a)} |")
     sec["pseudo-labels"] = "\n".join(lines) + "\n"
     pv = r.get("provenance")
     if pv:
-        commit = (pv["commit"] or "unknown")[:12] + (" with uncommitted changes" if pv.get("uncommitted_changes") else "")
         where = "" if r.get("setting", "10hz") == "10hz" else f" --setting {r['setting']}"
-        sec["provenance"] = (f"Made by `ssda-viz experiment paper --profile {r['profile']}{where} --seeds {r['seeds']} --precision "
-                             f"{pv['precision']} --out DIR` at commit {commit}, on {pv['cpu']} ({pv['cpu_capability']}, "
-                             f"{pv['cores']} threads), torch {pv['torch']}, embedding on {pv['compute']}; "
-                             f"{pv['wall_seconds'] / 60:.1f} minutes.\n")
+        sec["provenance"] = provenance_sentence(pv, f"ssda-viz experiment paper --profile {r['profile']}{where} --seeds "
+                                                    f"{r['seeds']} --precision {pv['precision']} --out DIR")
     else:
         sec["provenance"] = f"Embedding on {r.get('compute', 'an unrecorded device')}. Run time: {r.get('seconds', float('nan')):.0f} s.\n"
     return sec

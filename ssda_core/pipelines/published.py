@@ -83,6 +83,15 @@ def provenance(compute, seeds: int, seconds: float) -> dict:
             "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
 
+def provenance_sentence(pv: dict, command: str) -> str:
+    """An experiment results file's provenance block: the command, the commit (and whether the
+    work tree had changes), the CPU, torch, the embedding's device and precision, the minutes."""
+    commit = (pv.get("commit") or "unknown")[:12] + (" with uncommitted changes" if pv.get("uncommitted_changes") else "")
+    return (f"Made by `{command}` at commit {commit}, on {pv.get('cpu', '?')} ({pv.get('cpu_capability', '?')}, "
+            f"{pv.get('cores', '?')} threads), torch {pv.get('torch', '?')}, embedding on {pv.get('compute', '?')}; "
+            f"{pv.get('wall_seconds', float('nan')) / 60:.1f} minutes.\n")
+
+
 def _sections(results: dict) -> dict[str, str]:
     if results.get("kind") == "hota-filters":
         return hota_sections(results)

@@ -39,9 +39,10 @@ from ssda_core.pipelines.paper import (
     TRAIN,
     checked_seeds,
     make_world,
+    pseudo_label_cells,
     pseudo_label_summary,
 )
-from ssda_core.pipelines.published import provenance
+from ssda_core.pipelines.published import provenance, provenance_sentence
 from ssda_core.sim.world import SimConfig
 
 __all__ = ["ARMS", "DETECTORS", "run_uncertainty_experiment", "uncertainty_sections"]
@@ -229,14 +230,8 @@ def uncertainty_sections(r: dict) -> dict[str, str]:
     lines = ["| detector | detections | matching no truth | wrong associations | of which ID switch | object <-> false positive | "
              "false positive carried on | mean AC wrong | mean AC right |", "|---|---|---|---|---|---|---|---|---|"]
     for det, a in r["pseudo_labels"].items():
-        fmt = lambda x: "-" if x is None else f"{x:.3f}"  # noqa: E731
-        lines.append(f"| {det} | {a['detections']} | {a['no_truth_detections']} | {100 * a['wrong_associations']:.2f} % | "
-                     f"{100 * a['id_switch']:.2f} % | {100 * a['truth_to_fp']:.2f} % | {100 * a['fp_to_fp']:.2f} % | "
-                     f"{fmt(a['mean_ac_wrong'])} | {fmt(a['mean_ac_right'])} |")
+        lines.append(f"| {det} | {a['detections']} | {a['no_truth_detections']} | {pseudo_label_cells(a)} |")
     sec["uncertainty-pseudo-labels"] = "\n".join(lines) + "\n"
     pv = r.get("provenance") or {}
-    commit = (pv.get("commit") or "unknown")[:12] + (" with uncommitted changes" if pv.get("uncommitted_changes") else "")
-    sec["provenance"] = (f"Made by `{pv.get('command', '?')}` at commit {commit}, on {pv.get('cpu', '?')} "
-                         f"({pv.get('cpu_capability', '?')}, {pv.get('cores', '?')} threads), torch {pv.get('torch', '?')}, "
-                         f"embedding on {pv.get('compute', '?')}; {pv.get('wall_seconds', float('nan')) / 60:.1f} minutes.\n")
+    sec["provenance"] = provenance_sentence(pv, pv.get("command", "?"))
     return sec
