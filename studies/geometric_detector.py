@@ -202,11 +202,12 @@ def develop(sources: Path, out: Path) -> None:
     print("| detector | data | sweeps | Car recall 3D@0.25 0-40 m | precision |\n|---|---|---|---|---|")
     variants = {"default": GeometricConfig(), "no overhang retry": GeometricConfig(overhang_height=0.0),
                 "no gap bridging": GeometricConfig(cluster_bridge=0), "bridging 2 cells": GeometricConfig(cluster_bridge=2)}
+    found = {}  # variant -> each development sweep's boxes, in its scored region
     for variant, cfg in variants.items():
+        found[variant] = [region(detect_points(points, cfg).boxes) for _, points, _, region, _ in sweeps]
         groups: dict[str, list] = {}
-        for data, points, truth, region, ignore in sweeps:
-            found = detect_points(points, cfg)
-            groups.setdefault(data, []).append(((region(found.boxes), region(truth)), ignore))
+        for (data, _, truth, region, ignore), boxes in zip(sweeps, found[variant]):
+            groups.setdefault(data, []).append(((boxes, region(truth)), ignore))
         pairs, _, _ = run(sim, cfg, in_front)
         groups["simulated val"] = [(pair, SIM_IGNORE) for pair in pairs]
         for data, items in groups.items():
@@ -214,41 +215,51 @@ def develop(sources: Path, out: Path) -> None:
             results["rows"].append({"detector": variant, "data": data, "sweeps": len(items), "car_0_40": q})
             print(f"| {variant} | {data} | {len(items)} | {100 * q['recall']:.1f} % ({q['found']}/{q['truth']}) | "
                   f"{100 * q['precision']:.1f} % |", flush=True)
-    results["misses"] = {variant: explain_misses(sweeps, variants[variant]) for variant in ("no overhang retry", "default")}
-    results["false_cars"] = false_cars(sweeps, variants["default"])
+    results["misses"] = {variant: explain_misses(sweeps, found[variant], variants[variant])
+                         for variant in ("no overhang retry", "default")}
+    results["false_cars"] = false_cars(sweeps, found["default"])
     results["sensor_clusters"] = sensor_clusters(sweeps)
     print("\nsweeps with a cluster whose box covers the sensor (dropped as the ego vehicle):", results["sensor_clusters"])
     results["provenance"] = _provenance("python studies/geometric_detector.py develop --sources DIR", start)
     out.write_text(json.dumps(results, indent=1) + "\n")
 
 
-def _cluster_stage(points: np.ndarray, cfg: GeometricConfig):
-    """The detector's points above the ground, their height, their ground and cluster labels."""
-    from ssda_core.detection.geometric import _clusters, _ground
+def _above_ground(points: np.ndarray, cfg: GeometricConfig):
+    """The detector's points above the ground (its first stage), their height and their ground."""
+    from ssda_core.detection.geometric import _ground
 
     xyz = points[:, :3].astype(np.float64)
     xyz = xyz[np.hypot(xyz[:, 0], xyz[:, 1]) <= cfg.max_range]
     height, ground_at = _ground(xyz, cfg, 0)
     above = (height > cfg.ground_margin) & (height < cfg.max_height)
-    return xyz[above], height[above], ground_at[above], _clusters(xyz[above], cfg)
+    return xyz[above], height[above], ground_at[above]
 
 
-def explain_misses(sweeps, cfg: GeometricConfig) -> list[dict]:
+def _cluster_stage(points: np.ndarray, cfg: GeometricConfig):
+    """The detector's points above the ground, their height, their ground and cluster labels."""
+    from ssda_core.detection.geometric import _clusters
+
+    obj, height, ground_at = _above_ground(points, cfg)
+    return obj, height, ground_at, _clusters(obj, cfg)
+
+
+def explain_misses(sweeps, found: list, cfg: GeometricConfig) -> list[dict]:
     """Each Car within 40 m with points that no detection overlaps in bird's-eye view: the
     cluster holding most of its points (size, height) and how much of that cluster stands
-    outside the car's footprint 2 m or more above the ground (a crown, a sign)."""
+    outside the car's footprint 2 m or more above the ground (a crown, a sign). ``found``: each
+    sweep's boxes from ``cfg``, in its scored region."""
     from ssda_core.data.geometry import points_in_boxes_index
     from ssda_core.evaluation.detection import iou_matrix
 
     print(f"\nCars within 40 m with no box, {cfg}:")
     rows = []
-    for data, points, truth, region, _ in sweeps:
-        found, truth = region(detect_points(points, cfg).boxes), region(truth)
+    for (data, points, truth, region, _), boxes in zip(sweeps, found):
+        truth = region(truth)
         cars = truth.select((truth.class_names == "Car") & (truth.num_points > 0)
                             & (np.hypot(truth.params[:, 0], truth.params[:, 1]) <= 40))
         if not len(cars):
             continue
-        overlap = iou_matrix(found.params, cars.params, "bev") if len(found) else np.zeros((0, len(cars)))
+        overlap = iou_matrix(boxes.params, cars.params, "bev") if len(boxes) else np.zeros((0, len(cars)))
         obj, height, _, labels = _cluster_stage(points, cfg)
         for j in np.flatnonzero(~(overlap > 0).any(0)):
             footprint = cars.params[j].copy()
@@ -272,15 +283,16 @@ def explain_misses(sweeps, cfg: GeometricConfig) -> list[dict]:
     return rows
 
 
-def false_cars(sweeps, cfg: GeometricConfig) -> dict[str, dict[str, int]]:
-    """The Car boxes within 40 m that match no Car at 3D IoU 0.25 (nor an ignored class), by
-    data and by the truth class they overlap most in bird's-eye view ("nothing" where none)."""
+def false_cars(sweeps, found: list) -> dict[str, dict[str, int]]:
+    """The Car boxes within 40 m (``found``: each sweep's, in its scored region) that match no
+    Car at 3D IoU 0.25 (nor an ignored class), by data and by the truth class they overlap most
+    in bird's-eye view ("nothing" where none)."""
     from ssda_core.evaluation.detection import iou_matrix
 
     out: dict[str, dict[str, int]] = {}
-    for data, points, truth, region, ignore in sweeps:
-        found, truth = region(detect_points(points, cfg).boxes), region(truth)
-        cars = found.select((found.class_names == "Car") & (np.hypot(found.params[:, 0], found.params[:, 1]) <= 40))
+    for (data, _, truth, region, ignore), boxes in zip(sweeps, found):
+        truth = region(truth)
+        cars = boxes.select((boxes.class_names == "Car") & (np.hypot(boxes.params[:, 0], boxes.params[:, 1]) <= 40))
         if not len(cars):
             continue
         iou = iou_matrix(cars.params, truth.params, "3d") if len(truth) else np.zeros((len(cars), 0))
@@ -352,7 +364,7 @@ def compare_clustering(sweeps) -> list[dict]:
     and box stages around each, eps matched to the grid's reach (0.3 m cells, one bridged)."""
     from sklearn.cluster import DBSCAN, HDBSCAN
 
-    from ssda_core.detection.geometric import _boxes, _clusters, _ground
+    from ssda_core.detection.geometric import _boxes, _clusters
 
     cfg = GeometricConfig()
     eps = (1.5 + 2 * cfg.cluster_bridge) * cfg.cluster_cell
@@ -375,14 +387,11 @@ def compare_clustering(sweeps) -> list[dict]:
     for name, method in methods.items():
         pairs, spent = [], 0.0
         for points, truth, _ in sweeps:
-            xyz = points[:, :3].astype(np.float64)
-            xyz = xyz[np.hypot(xyz[:, 0], xyz[:, 1]) <= cfg.max_range]
-            height, ground_at = _ground(xyz, cfg, 0)
-            above = (height > cfg.ground_margin) & (height < cfg.max_height)
+            obj, height, ground_at = _above_ground(points, cfg)
             t = time.perf_counter()
-            labels = np.asarray(method(xyz[above]), dtype=np.int64)
+            labels = np.asarray(method(obj), dtype=np.int64)
             spent += time.perf_counter() - t
-            boxes, _ = _boxes(xyz[above], height[above], ground_at[above], labels, cfg, np.random.default_rng(0))
+            boxes, _ = _boxes(obj, height, ground_at, labels, cfg, np.random.default_rng(0))
             pairs.append((in_front(boxes), truth))
         q = detection_quality(pairs, ("Car",), SIM_IGNORE)["Car"]["3d@0.25"]["0-40"]
         rows.append({"name": name, "car_0_40": q, "ms": 1000 * spent / len(sweeps)})
