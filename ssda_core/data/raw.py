@@ -34,11 +34,13 @@ from ssda_core.errors import ConfigError, DataFormatError
 __all__ = ["RawSweepsDataset", "is_raw_sweeps", "read_pcd"]
 
 SWEEP_SUFFIXES = (".bin", ".pcd", ".feather")
+_MAX_DEPTH = 4  # folders below the root searched for sweeps
 
 
 def _is_sweep(path: Path) -> bool:
+    """A sweep file: a ``.bin`` or ``.pcd``, or a ``.feather`` named by its timestamp (an AV2
+    log's pose and calibration tables are feather files too)."""
     return path.suffix in SWEEP_SUFFIXES and (path.suffix != ".feather" or path.stem.isdigit()) and path.is_file()
-_MAX_DEPTH = 4  # folders below the root searched for sweeps
 
 
 def read_pcd(path: str | Path) -> np.ndarray:

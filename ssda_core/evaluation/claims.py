@@ -292,8 +292,8 @@ def holm(claims: dict[str, Claim], alpha: float = 0.05, family: str = "paper") -
     """
     if family not in ("paper", "all"):
         raise ValueError(f"family must be 'paper' or 'all', got {family!r}")
-    family = [n for n, c in claims.items() if (family == "all" or c.paper_effect is not None) and c.decidable]
-    order = sorted(family, key=lambda n: claims[n].p_value)
+    members = [n for n, c in claims.items() if (family == "all" or c.paper_effect is not None) and c.decidable]
+    order = sorted(members, key=lambda n: claims[n].p_value)
     m, running, adjusted = len(order), 0.0, {}
     for rank, name in enumerate(order):
         running = max(running, min(1.0, (m - rank) * claims[name].p_value))

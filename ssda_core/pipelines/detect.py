@@ -204,7 +204,6 @@ class _Tally:
                 "ms_per_sweep": {k: 1000 * v / max(self.frames, 1) for k, v in sorted(self.spent.items())}}
 
 
-
 def _detect_nuscenes(ds, out, split, config, overwrite, on_frame) -> dict:
     """nuScenes: every key frame's LIDAR_TOP sweep (ego frame) detected, written as a detection
     results JSON (default ``DATAROOT/detections/geometric.json``, which the reader offers as
