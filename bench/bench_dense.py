@@ -155,27 +155,33 @@ def main() -> None:
     ap.add_argument("--baseline", default="b1e6f5a", help="The commit compared against (default: before issue 32's work).")
     ap.add_argument("--repeats", type=int, default=2)
     args = ap.parse_args()
-    work = args.work or Path(tempfile.mkdtemp(prefix="ssda-dense-"))
+    if args.work is None:  # a folder of its own, removed after
+        with tempfile.TemporaryDirectory(prefix="ssda-dense-") as tmp:
+            return bench(Path(tmp), args.baseline, args.repeats)
+    return bench(args.work, args.baseline, args.repeats)
+
+
+def bench(work: Path, baseline: str, repeats: int) -> None:
     data = work / "dense"
     if not (data / "training").is_dir():
         generate(data)
     frames = 20 * 300
     base = work / "baseline"
     if not base.is_dir():
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "-f", "--detach", str(base), args.baseline], check=True,
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "-f", "--detach", str(base), baseline], check=True,
                        capture_output=True)
     try:
         print(f"{frames} frames, {sum(c for c, _, _ in CLASSES.values())} boxes a frame over {len(CLASSES)} classes; "
-              f"track end to end (one process), best of {args.repeats} after a warm-up run each (numba's cache), frames/s:")
+              f"track end to end (one process), best of {repeats} after a warm-up run each (numba's cache), frames/s:")
         kitti = "Car,Pedestrian,Cyclist"  # what the baseline reads of such a folder: like for like
         for path in (ROOT, base):
             timed_track(path, data, work / "warm", False, kitti)
-        then = min(timed_track(base, data, work / "out-base", False, kitti) for _ in range(args.repeats))
+        then = min(timed_track(base, data, work / "out-base", False, kitti) for _ in range(repeats))
         for records in (False, True):
-            now = min(timed_track(ROOT, data, work / "out", records, kitti) for _ in range(args.repeats))
-            every = min(timed_track(ROOT, data, work / "out", records) for _ in range(args.repeats))
+            now = min(timed_track(ROOT, data, work / "out", records, kitti) for _ in range(repeats))
+            every = min(timed_track(ROOT, data, work / "out", records) for _ in range(repeats))
             # The baseline has no --records: it always wrote them.
-            print(f"  records {'on ' if records else 'off'}: {kitti} {frames / now:6.0f} ({now:.1f} s), baseline {args.baseline} "
+            print(f"  records {'on ' if records else 'off'}: {kitti} {frames / now:6.0f} ({now:.1f} s), baseline {baseline} "
                   f"{frames / then:6.0f} ({then:.1f} s, records always on): ratio {then / now:.2f}x; all 7 classes "
                   f"{frames / every:6.0f} ({every:.1f} s)")
         print("split of one in-process run (s):")

@@ -44,13 +44,19 @@ def loop(sweeps, config) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--sweeps", type=int, default=40, help="sweeps in all, over 4 simulated sequences")
-    parser.add_argument("--work", type=Path, default=None, help="where the simulated world is written (a temp dir by default)")
+    parser.add_argument("--work", type=Path, default=None, help="where the simulated world is written (by default a temp dir, removed after)")
     args = parser.parse_args(argv)
+    if args.work is None:  # a world of its own, removed after (73 MB at 40 sweeps)
+        with tempfile.TemporaryDirectory(prefix="bench-detect-") as tmp:
+            return run(args.sweeps, Path(tmp))
+    return run(args.sweeps, args.work)
+
+
+def run(n_sweeps: int, work: Path) -> int:
     from ssda_core.detection import GeometricConfig
     from ssda_core.sim import SimConfig, write_dataset
 
-    work = args.work or Path(tempfile.mkdtemp(prefix="bench-detect-"))
-    per_seq = max(1, args.sweeps // 4)
+    per_seq = max(1, n_sweeps // 4)
     world = write_dataset(work / "world", 4, SimConfig(frames=per_seq), seed=0, overwrite=True)
     files = sorted((world / "training" / "velodyne").rglob("*.bin"))
     sweeps = [np.fromfile(p, np.float32).reshape(-1, 4) for p in files]

@@ -165,12 +165,18 @@ def test_there_are_docstring_examples():
 
 
 @pytest.mark.parametrize("name", EXAMPLE_MODULES)
-def test_the_docstring_examples_run(name):
+def test_the_docstring_examples_run(name, tmp_path, monkeypatch):
     """Every ``>>>`` example in the library's docstrings runs and prints what it says (kornia's
-    practice: the examples are tests), one module per test so that the workers share them."""
+    practice: the examples are tests), one module per test so that the workers share them. They
+    run in the test's own folder, their ``tempfile.mkdtemp()`` folders inside it, so that pytest
+    removes what they write (a suite run used to leave about 2 GB in /tmp and folders in the
+    checkout)."""
     import doctest
     import importlib
+    import tempfile
 
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     result = doctest.testmod(importlib.import_module(name), optionflags=doctest.ELLIPSIS)
     assert result.failed == 0 and result.attempted > 0, (name, result)
 
