@@ -17,6 +17,36 @@ MACHINE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EIO, 
 drive): the CLI says them in one line with exit code 1."""
 
 
+
+def check_free_space(path: str | Path, need_bytes: int, what: str) -> None:
+    """Refuse to start writing about ``need_bytes`` at ``path`` where its disk has less free.
+
+    A long run would otherwise stop part-way, when the disk fills; this says so before the
+    first byte. Raised as the OSError a full disk raises (ENOSPC), which the CLI says in one
+    line with exit code 1.
+
+    Args:
+        path: where the output will be (it need not exist yet: its nearest existing folder's
+            disk is asked).
+        need_bytes: what the output will take.
+        what: the output's name in the message ("the simulated world").
+
+    Example:
+        >>> import tempfile
+        >>> check_free_space(tempfile.gettempdir() + "/new/out", 1, "a byte")  # fits: nothing happens
+        >>> check_free_space(tempfile.gettempdir(), 10**18, "an exabyte")  # doctest: +ELLIPSIS
+        Traceback (most recent call last):
+        OSError: [Errno 28] an exabyte needs about 1000000000.0 GB and the disk has ... GB free: '...'
+    """
+    path = Path(path)
+    probe = path
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    free = shutil.disk_usage(probe).free
+    if free < need_bytes:
+        raise OSError(errno.ENOSPC, f"{what} needs about {need_bytes / 1e9:.1f} GB and the disk has "
+                      f"{free / 1e9:.1f} GB free", str(path))
+
 def give_umask_permissions(path: str | Path, directory: bool = False) -> None:
     """chmod ``path`` to what ``open`` / ``mkdir`` would have given it under the process's umask
     (``mkstemp`` and ``mkdtemp`` make 0600 / 0700, which the rename would otherwise keep)."""

@@ -36,14 +36,15 @@ def kitti_dataset(kitti_root):
     return open_dataset(kitti_root)
 
 
-def run_cli(*args: str, cwd: Path | None = None, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+def run_cli(*args: str, cwd: Path | None = None, env: dict[str, str] | None = None,
+            timeout: float = 600) -> subprocess.CompletedProcess:
     """Run the real ``ssda-viz`` entry point in a subprocess (``env``: its whole environment)."""
     return subprocess.run(
         [sys.executable, "-c", "from apps.cli import main; main()", *map(str, args)],
         capture_output=True,
         text=True,
         cwd=cwd or ROOT,
-        timeout=600,
+        timeout=timeout,
         env=env,
     )
 

@@ -41,7 +41,7 @@ from ssda_core.data.geometry import (
 from ssda_core.data.kitti import MAX_FRAMES, Calibration, project_to_image
 from ssda_core.engine import SequenceSource
 from ssda_core.errors import ConfigError
-from ssda_core.io import output_folder
+from ssda_core.io import check_free_space, output_folder
 from ssda_core.sim.detector_model import DetectorModel
 
 MAX_SEQUENCES = 9_999  # KITTI names a sequence by four digits
@@ -1015,6 +1015,24 @@ def split_ids(n: int) -> dict[str, list[int]]:
     return {"train": ids[: n - 2 * k], "val": ids[n - 2 * k: n - k], "test": ids[n - k:]}
 
 
+def world_bytes(sequences: int, config: SimConfig, key_every: int = 1, sweeps: int = 1) -> int:
+    """What :func:`write_dataset` writes of sweeps, at most: each written frame holds up to
+    ``sweeps`` sweeps (fewer at a sequence's start) of one return per beam and azimuth step that
+    dropout keeps, 16 bytes a point (x, y, z, intensity as float32). The sweeps are nearly all of a world (labels, detections and
+    poses are kilobytes); the simulated LiDAR hits the ground or an object with almost every
+    ray, so this is within a few percent of what is written (a test).
+
+    Example:
+        >>> round(world_bytes(60, SimConfig()) / 1e9, 1)  # the standard profile's world at 10 Hz
+        12.0
+        >>> world_bytes(60, SimConfig(frames=200), key_every=5, sweeps=5) / world_bytes(60, SimConfig())
+        1.96
+    """
+    lidar = config.lidar
+    per_sequence = sum(min(sweeps, i + 1) for i in range(0, config.frames, key_every))
+    return round(sequences * per_sequence * lidar.beams * lidar.azimuth_steps * (1 - lidar.dropout) * 16)
+
+
 def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: int = 0, overwrite: bool = False, on_frame=None,
                   key_every: int = 1, sweeps: int = 1):
     """Simulate a world and write it in the KITTI tracking layout (what ``ssda-viz simulate`` does).
@@ -1065,6 +1083,8 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
     check_range("key_every", key_every, 1, 100)
     check_range("sweeps", sweeps, 1, 100)
     check_seed(seed)
+    # Before the first frame: a world of many gigabytes would otherwise stop when the disk fills.
+    check_free_space(out, world_bytes(sequences, config, key_every, sweeps), "the simulated world")
     with output_folder(out, overwrite, "simulate") as tmp:
         calib_text = Calibration.identity().to_text()
         for sid in range(sequences):

@@ -14,6 +14,7 @@ from ssda_core.sim.world import (
     SimulatedSequence,
     random_shape,
     twin_of,
+    world_bytes,
     write_dataset,
 )
 from ssda_core.tracking.tracker import greedy_match
@@ -206,6 +207,25 @@ def test_interrupted_run_leaves_nothing_under_the_final_name(tmp_path):
         write_dataset(tmp_path / "ds", 1, SimConfig(frames=5, actors=4), on_frame=boom)
     assert list(tmp_path.iterdir()) == []
 
+
+
+@pytest.mark.parametrize("key_every, sweeps", [(1, 1), (5, 5)])
+def test_world_bytes_is_what_the_sweeps_take(tmp_path, key_every, sweeps):
+    config = SimConfig(frames=20, actors=8)
+    out = write_dataset(tmp_path / "w", 2, config, key_every=key_every, sweeps=sweeps)
+    written = sum(p.stat().st_size for p in (out / "training" / "velodyne").rglob("*.bin"))
+    # An upper bound within a few percent (the rays that hit nothing: the sky above a far street).
+    assert 0.9 < written / world_bytes(2, config, key_every, sweeps) <= 1.0
+
+
+def test_a_world_larger_than_the_disk_is_refused_before_it_starts(tmp_path):
+    """9,999 sequences of 100,000 frames: about 2 million GB, more than any disk this runs on.
+    (Were the check gone the run would start writing: the timeout stops it, in tmp_path.)"""
+    r = run_cli("simulate", "--out", tmp_path / "out", "--sequences", "9999", "--frames", "100000", timeout=60)
+    assert r.returncode == 1, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and str(tmp_path / "out") in r.stderr
+    assert "the simulated world needs about" in r.stderr and "GB free" in r.stderr
+    assert list(tmp_path.iterdir()) == []
 
 def test_impossible_parameters():
     with pytest.raises(ConfigError, match="^frames must be 1..100,000, got 0"):
