@@ -17,7 +17,6 @@ MACHINE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EIO, 
 drive): the CLI says them in one line with exit code 1."""
 
 
-
 def check_free_space(path: str | Path, need_bytes: int, what: str) -> None:
     """Refuse to start writing about ``need_bytes`` at ``path`` where its disk has less free.
 
@@ -46,6 +45,7 @@ def check_free_space(path: str | Path, need_bytes: int, what: str) -> None:
     if free < need_bytes:
         raise OSError(errno.ENOSPC, f"{what} needs about {need_bytes / 1e9:.1f} GB and the disk has "
                       f"{free / 1e9:.1f} GB free", str(path))
+
 
 def give_umask_permissions(path: str | Path, directory: bool = False) -> None:
     """chmod ``path`` to what ``open`` / ``mkdir`` would have given it under the process's umask

@@ -169,8 +169,8 @@ def test_the_docstring_examples_run(name, tmp_path, monkeypatch):
     """Every ``>>>`` example in the library's docstrings runs and prints what it says (kornia's
     practice: the examples are tests), one module per test so that the workers share them. They
     run in the test's own folder, their ``tempfile.mkdtemp()`` folders inside it, so that pytest
-    removes what they write (a suite run used to leave about 2 GB in /tmp and folders in the
-    checkout)."""
+    removes what they write (earlier runs had left 359 folders, 2.3 GB, in /tmp, and folders in
+    the checkout)."""
     import doctest
     import importlib
     import tempfile

@@ -1018,9 +1018,10 @@ def split_ids(n: int) -> dict[str, list[int]]:
 def world_bytes(sequences: int, config: SimConfig, key_every: int = 1, sweeps: int = 1) -> int:
     """What :func:`write_dataset` writes of sweeps, at most: each written frame holds up to
     ``sweeps`` sweeps (fewer at a sequence's start) of one return per beam and azimuth step that
-    dropout keeps, 16 bytes a point (x, y, z, intensity as float32). The sweeps are nearly all of a world (labels, detections and
-    poses are kilobytes); the simulated LiDAR hits the ground or an object with almost every
-    ray, so this is within a few percent of what is written (a test).
+    dropout keeps, 16 bytes a point (x, y, z, intensity as float32). The sweeps are nearly all
+    of a world (labels, detections and poses are kilobytes); the simulated LiDAR hits the ground
+    or an object with almost every ray, so this is within a few percent of what is written (a
+    test).
 
     Example:
         >>> round(world_bytes(60, SimConfig()) / 1e9, 1)  # the standard profile's world at 10 Hz

@@ -208,7 +208,6 @@ def test_interrupted_run_leaves_nothing_under_the_final_name(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-
 @pytest.mark.parametrize("key_every, sweeps", [(1, 1), (5, 5)])
 def test_world_bytes_is_what_the_sweeps_take(tmp_path, key_every, sweeps):
     config = SimConfig(frames=20, actors=8)
@@ -226,6 +225,7 @@ def test_a_world_larger_than_the_disk_is_refused_before_it_starts(tmp_path):
     assert len(r.stderr.strip().splitlines()) == 1 and str(tmp_path / "out") in r.stderr
     assert "the simulated world needs about" in r.stderr and "GB free" in r.stderr
     assert list(tmp_path.iterdir()) == []
+
 
 def test_impossible_parameters():
     with pytest.raises(ConfigError, match="^frames must be 1..100,000, got 0"):
