@@ -386,9 +386,12 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(small_disk, tree):
     r = subprocess.run([sys.executable, "-c", "from apps.cli import main; main()", "simulate", "--out",
                         str(small_disk / "sim"), "--sequences", "2", "--frames", "20"],
                        capture_output=True, text=True, cwd=ROOT, timeout=300)
-    line = one_line(r.returncode, r.stderr, "No space left on device", exit_code=1)
-    assert "nothing half-written was kept" in line
+    # Its 80 MB of sweeps cannot fit in 2 MiB: refused before the first frame, from their size.
+    line = one_line(r.returncode, r.stderr, "the simulated world needs about 0.1 GB and the disk has 0.0 GB free",
+                    exit_code=1)
+    assert str(small_disk / "sim") in line and "nothing half-written was kept" in line
     assert sorted(p.name for p in small_disk.iterdir()) == ["mine.txt"]
+    # Where the disk fills part-way (track checks no size first): the same one line, nothing left.
     r = subprocess.run([sys.executable, "-c", "from apps.cli import main; main()", "track", str(tree / "parent/data"),
                         "--detections", "simulated", "--out", str(small_disk / "t")],
                        capture_output=True, text=True, cwd=ROOT, timeout=300)
