@@ -80,8 +80,21 @@ def _first_null(col) -> int:
 
 
 def quaternion_yaw(qw, qx, qy, qz) -> np.ndarray:
-    """Heading about +z of rotations given as quaternions (w, x, y, z)."""
-    return np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    """Heading about +z of rotations given as quaternions (w, x, y, z), of any length: scaled by
+    their largest component first, so that a file's unnormalised or huge values give the same
+    heading as the unit quaternion and never overflow (NaN where a quaternion is all zeros).
+
+    Example:
+        >>> import numpy as np
+        >>> np.degrees(quaternion_yaw(np.array([1.0, 2.0, 1e300]), 0.0, 0.0, np.array([1.0, 2.0, 1e300])))
+        array([90., 90., 90.])
+    """
+    q = np.stack(np.broadcast_arrays(*(np.asarray(v, dtype=np.float64) for v in (qw, qx, qy, qz))))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        w, x, y, z = q / np.abs(q).max(0)
+    # The homogeneous form (w^2 + x^2 - y^2 - z^2 where a unit quaternion has 1 - 2 (y^2 + z^2)):
+    # the same for a unit quaternion, and independent of its length.
+    return np.arctan2(2.0 * (w * z + x * y), w * w + x * x - y * y - z * z)
 
 
 def read_av2_lidar(path: str | Path) -> np.ndarray:
@@ -109,6 +122,9 @@ class Av2Sequence(FrameSequence):
         if not np.all(np.isfinite(numeric)):
             raise DataFormatError(path, f"row {int(np.nonzero(~np.isfinite(numeric).all(1))[0][0])}: NaN or infinite value")
         sizes = numeric[:, :3]
+        if not np.all(np.any(numeric[:, 3:7] != 0, 1)):
+            raise DataFormatError(path, f"row {int(np.nonzero(~np.any(numeric[:, 3:7] != 0, 1))[0][0])}: "
+                                  "quaternion (0, 0, 0, 0) is no rotation")
         if np.any(sizes <= 0):
             raise DataFormatError(path, f"row {int(np.nonzero((sizes <= 0).any(1))[0][0])}: non-positive cuboid size")
         self.timestamps_ns = np.unique(col["timestamp_ns"].astype(np.int64))

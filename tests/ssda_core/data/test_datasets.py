@@ -193,3 +193,34 @@ def test_kitti_tracking_itself_keeps_its_three_classes(kitti_root):
 
     ds = open_dataset(kitti_root)
     assert ds.classes == ("Car", "Pedestrian", "Cyclist") and ds.frame_period == 0.1
+
+
+@pytest.mark.parametrize("scale", [3.0, 1e300])
+def test_av2_headings_do_not_depend_on_the_quaternions_length(av2_root, tmp_path, scale):
+    """A file's quaternions scaled (unnormalised, or near float64's end) give the same boxes; one
+    of all zeros is no rotation: one error naming the row."""
+    import shutil
+
+    import pyarrow as pa
+    from pyarrow import feather
+
+    from ssda_core.errors import DataFormatError
+
+    root = tmp_path / "log"
+    shutil.copytree(av2_root, root)
+    table = feather.read_table(av2_root / "annotations.feather")
+
+    def rewrite(q):
+        t = table
+        for name, values in q.items():
+            t = t.set_column(t.column_names.index(name), name, pa.array(values))
+        (root / "annotations.feather").chmod(0o644)
+        feather.write_feather(t, root / "annotations.feather")
+
+    q = {c: table.column(c).to_numpy() for c in ("qw", "qx", "qy", "qz")}
+    rewrite({c: v * scale for c, v in q.items()})
+    expected = open_dataset(av2_root).sequence(0).gt.params
+    assert np.allclose(open_dataset(root).sequence(0).gt.params, expected, atol=1e-9)
+    rewrite({c: np.where(np.arange(len(v)) == 7, 0.0, v) for c, v in q.items()})
+    with pytest.raises(DataFormatError, match=r"annotations.feather: row 7: quaternion \(0, 0, 0, 0\) is no rotation"):
+        open_dataset(root).sequence(0)
