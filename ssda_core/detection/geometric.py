@@ -203,6 +203,18 @@ def _plane_ground(xyz: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
     return xyz[:, 2] - ground_at, ground_at
 
 
+_EIGHT = np.ones((3, 3), dtype=bool)  # cells touching at an edge or a corner are connected
+
+
+def _cell_labels(grid: np.ndarray, ix: np.ndarray, iy: np.ndarray) -> np.ndarray:
+    """The connected component (8-neighbour, numbered from 0) of the occupied cells ``grid``
+    that each point's cell ``(ix, iy)`` lies in."""
+    from scipy.ndimage import label
+
+    components, _ = label(grid, structure=_EIGHT)
+    return components[ix, iy].astype(np.int64) - 1
+
+
 def _clusters(obj: np.ndarray, config: GeometricConfig) -> np.ndarray:
     """A cluster id for each point (-1: noise)."""
     if len(obj) == 0:
@@ -214,16 +226,13 @@ def _clusters(obj: np.ndarray, config: GeometricConfig) -> np.ndarray:
         cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(flat))
         eps = (1.5 + 2 * config.cluster_bridge) * config.cluster_cell
         return np.asarray(cloud.cluster_dbscan(eps=eps, min_points=3), dtype=np.int64)
-    from scipy.ndimage import label
-
     cell = config.cluster_cell
     n = int(np.ceil(2 * config.max_range / cell)) + 1
     ix = np.clip(((obj[:, 0] + config.max_range) / cell).astype(np.int64), 0, n - 1)
     iy = np.clip(((obj[:, 1] + config.max_range) / cell).astype(np.int64), 0, n - 1)
     grid = np.zeros((n, n), dtype=bool)
     grid[ix, iy] = True
-    components, _ = label(grid, structure=np.ones((3, 3), dtype=bool))
-    labels = components[ix, iy].astype(np.int64) - 1
+    labels = _cell_labels(grid, ix, iy)
     if not config.cluster_bridge:
         return labels
     from scipy.ndimage import binary_dilation
@@ -231,9 +240,7 @@ def _clusters(obj: np.ndarray, config: GeometricConfig) -> np.ndarray:
     # Labelled on a dilated grid, points keeping their own cells: gaps of up to 2 x
     # cluster_bridge cells join (a far car's LiDAR rings lie a metre apart on its roof). A
     # joined cluster larger than any car keeps its undilated parts (parked cars in a row).
-    bridged, _ = label(binary_dilation(grid, structure=np.ones((3, 3), dtype=bool), iterations=config.cluster_bridge),
-                       structure=np.ones((3, 3), dtype=bool))
-    joined = bridged[ix, iy].astype(np.int64) - 1
+    joined = _cell_labels(binary_dilation(grid, structure=_EIGHT, iterations=config.cluster_bridge), ix, iy)
     lo = np.full((joined.max() + 1, 2), np.inf)
     hi = np.full((joined.max() + 1, 2), -np.inf)
     np.minimum.at(lo, joined, obj[:, :2])
@@ -282,13 +289,10 @@ def _groups(labels: np.ndarray, min_points: int) -> list[np.ndarray]:
 
 def _components(xy: np.ndarray, cell: float) -> np.ndarray:
     """Connected components (8-neighbour) of the points' cells on a ``cell`` grid: a label each."""
-    from scipy.ndimage import label
-
     ij = ((xy - xy.min(0)) / cell).astype(np.int64)
     grid = np.zeros(ij.max(0) + 1, dtype=bool)
     grid[ij[:, 0], ij[:, 1]] = True
-    components, _ = label(grid, structure=np.ones((3, 3), dtype=bool))
-    return components[ij[:, 0], ij[:, 1]].astype(np.int64) - 1
+    return _cell_labels(grid, ij[:, 0], ij[:, 1])
 
 
 def _fit(obj, ground_at, idx, config: GeometricConfig, angles, rng):
