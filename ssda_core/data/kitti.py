@@ -509,18 +509,18 @@ def read_oxts_poses(path: str | Path) -> np.ndarray:
                        if line.split()])
 
 
-def read_raw_oxts_rows(files: list[Path]) -> list[str]:
+def read_raw_oxts_rows(files: list[Path]) -> tuple[list[str], list[np.ndarray]]:
     """A KITTI raw drive's ``oxts/data/*.txt`` (one row a file, one file a sweep) -> each file's
-    row as it stands (checked: at least 6 numbers), what the tracking layout's oxts file holds
-    one a line and :func:`oxts_poses` reads."""
-    rows = []
+    row as it stands, what the tracking layout's oxts file holds one a line, and its first six
+    numbers (checked), what :func:`oxts_poses` reads."""
+    rows, values = [], []
     for path in files:
         lines = [(n, line) for n, line in enumerate(read_text(path).splitlines(), 1) if line.split()]
         if not lines:
             raise DataFormatError(path, "empty oxts file")
-        _oxts_row(path, *lines[0])
+        values.append(_oxts_row(path, *lines[0]))
         rows.append(lines[0][1].strip())
-    return rows
+    return rows, values
 
 
 def _oxts_row(path: Path, lineno: int, line: str) -> np.ndarray:

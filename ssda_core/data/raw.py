@@ -153,9 +153,13 @@ class RawSweepSequence(FrameSequence):
         return None
 
     @cached_property
+    def _oxts_read(self) -> tuple[list[str], list[np.ndarray]] | None:
+        return None if self.oxts is None else read_raw_oxts_rows(self.oxts[0])
+
+    @property
     def oxts_rows(self) -> list[str] | None:
         """Each sweep's oxts row as its file has it (checked), or None without :attr:`oxts`."""
-        return None if self.oxts is None else read_raw_oxts_rows(self.oxts[0])
+        return None if self._oxts_read is None else self._oxts_read[0]
 
     @cached_property
     def imu_to_velo(self) -> np.ndarray | None:
@@ -165,10 +169,9 @@ class RawSweepSequence(FrameSequence):
     @cached_property
     def ego_poses(self) -> np.ndarray | None:
         """(F, 4, 4) world-from-LiDAR from the drive's oxts (:attr:`oxts`), or None."""
-        if self.oxts_rows is None:
+        if self._oxts_read is None:
             return None
-        imu = oxts_poses([np.array(row.split()[:6], dtype=np.float64) for row in self.oxts_rows])
-        return imu @ np.linalg.inv(self.imu_to_velo)
+        return oxts_poses(self._oxts_read[1]) @ np.linalg.inv(self.imu_to_velo)
 
     def detections(self, source: str) -> Boxes:
         raise ConfigError(f"{self.folder}: raw sweeps have no detection source {source!r}; detect makes a dataset "
