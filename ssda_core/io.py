@@ -43,8 +43,30 @@ def check_free_space(path: str | Path, need_bytes: int, what: str) -> None:
         probe = probe.parent
     free = shutil.disk_usage(probe).free
     if free < need_bytes:
-        raise OSError(errno.ENOSPC, f"{what} needs about {need_bytes / 1e9:.1f} GB and the disk has "
-                      f"{free / 1e9:.1f} GB free", str(path))
+        raise OSError(errno.ENOSPC, f"{what} needs about {size_text(need_bytes)} and the disk has "
+                      f"{size_text(free)} free", str(path))
+
+
+def size_text(n: int) -> str:
+    """A size in bytes as a person reads it: GB with one decimal from 1 GB, else MB, kB or bytes.
+
+    Example:
+        >>> size_text(12_000_000_000), size_text(83_000_000), size_text(2_097_152), size_text(4096), size_text(12)
+        ('12.0 GB', '83 MB', '2.1 MB', '4 kB', '12 bytes')
+    """
+    for unit, scale in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= scale:
+            value = n / scale
+            return f"{value:.1f} {unit}" if unit == "GB" or value < 10 else f"{value:.0f} {unit}"
+    return f"{n} bytes"
+
+
+def named(error: OSError, path: str | Path) -> OSError:
+    """``error`` with ``path`` as its file name where it has none (a write that ran out of disk
+    inside a library says ENOSPC without saying where): the one line the CLI prints names it."""
+    if error.filename is None and error.errno is not None:
+        return OSError(error.errno, error.strerror or os.strerror(error.errno), str(path))
+    return error
 
 
 def give_umask_permissions(path: str | Path, directory: bool = False) -> None:
@@ -72,6 +94,11 @@ def atomic_path(path: str | Path, suffix: str = ""):
         give_umask_permissions(tmp)
         yield Path(tmp)
         os.replace(tmp, path)
+    except OSError as e:
+        Path(tmp).unlink(missing_ok=True)
+        if e.errno in MACHINE_ERRNOS:
+            raise named(e, path) from None
+        raise
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -96,6 +123,26 @@ def _inside(child: Path, parent: Path) -> bool:
     return child == parent or parent in child.parents
 
 
+def _identity(path: Path) -> tuple[int, int] | None:
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino
+
+
+def _within(child: Path, parent: Path) -> bool:
+    """Whether resolved ``child`` is ``parent`` or below it, by the folders themselves (device
+    and inode) as well as by path: a bind mount or a second mount of the same folder is the
+    same folder under another name."""
+    if _inside(child, parent):
+        return True
+    target = _identity(parent)
+    if target is None:
+        return False
+    return any(_identity(p) == target for p in (child, *child.parents) if p.exists())
+
+
 def check_output_path(out: str | Path, inputs=(), what: str = "output") -> Path:
     """Refuse an output path that could only destroy what is not ssda's: one that resolves
     (symbolic links followed) to ``/``, the home folder, the working folder or a folder above
@@ -116,15 +163,16 @@ def check_output_path(out: str | Path, inputs=(), what: str = "output") -> Path:
         raise ConfigError(f"{out}: is the file system's root; refusing to write there")
     for name, place in (("your home folder", os.path.expanduser("~")), ("the working folder", os.getcwd())):
         place = _resolved(Path(place))
-        if _inside(place, real):
+        if _within(place, real):
             where = "is" if place == real else "holds"
             raise ConfigError(f"{out}: {where} {name} ({place}); refusing to write there")
     for given in inputs:
         if given is None:
             continue
         source = _resolved(Path(given))
-        if _inside(real, source) or _inside(source, real):
-            where = "is" if real == source else ("is inside" if _inside(real, source) else "holds")
+        if _within(real, source) or _within(source, real):
+            same = real == source or (_identity(real) is not None and _identity(real) == _identity(source))
+            where = "is" if same else ("is inside" if _within(real, source) else "holds")
             raise ConfigError(f"{out}: {where} an input of this command ({given}); choose an {what} elsewhere")
     return real
 
@@ -221,6 +269,11 @@ def output_folder(out: str | Path, overwrite: bool = False, command: str = "ssda
         raise SsdaError(f"{out}: cannot write ({e.strerror})") from None
     try:
         yield tmp
+    except OSError as e:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if e.errno in MACHINE_ERRNOS:
+            raise named(e, out) from None
+        raise
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -297,6 +350,16 @@ def check_input_file(path: str | Path, what: str = "file", max_bytes: int | None
         raise DataFormatError(path, f"{st.st_size / 2**20:.0f} MiB, over the {max_bytes / 2**20:.0f} MiB a {what} may have; "
                               "refused unread")
     return path
+
+
+def optional_input_file(path: str | Path, what: str = "file", max_bytes: int | None = None) -> Path | None:
+    """``path`` checked as :func:`check_input_file` does where anything has that name (a FIFO,
+    a folder or a broken link named ``splits.json`` is refused, not passed over), None where
+    nothing has."""
+    path = Path(path)
+    if not os.path.lexists(path):
+        return None
+    return check_input_file(path, what, max_bytes)
 
 
 def file_in_root(root: str | Path, relative, where: str | Path, record: str) -> Path:

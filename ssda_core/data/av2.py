@@ -19,7 +19,8 @@ import numpy as np
 from ssda_core.data.base import Frame, FrameSequence, resolve_split, rows_by_frame
 from ssda_core.data.boxes import Boxes
 from ssda_core.data.geometry import quaternion_rotation
-from ssda_core.errors import DataFormatError, MissingDataError
+from ssda_core.errors import DataFormatError
+from ssda_core.io import check_input_file
 
 AV2_CLASS_MAP = {
     "REGULAR_VEHICLE": "Car",
@@ -37,8 +38,7 @@ _ANNOTATION_COLUMNS = (
 def _read_feather(path: Path, columns: tuple[str, ...]):
     from pyarrow import feather
 
-    if not path.is_file():
-        raise MissingDataError(path, "file not found")
+    check_input_file(path, "feather file")
     try:
         table = feather.read_table(path)
     except Exception as e:  # pyarrow raises several types for a damaged file

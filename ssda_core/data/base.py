@@ -14,6 +14,20 @@ from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.errors import ConfigError
 
 FRAME_PERIOD_S = 0.1  # KITTI and the simulator record at 10 Hz
+# The periods a dataset may state (dataset.json) and --frame-rate may give: one range, so that a
+# dataset detect writes from a rate it took is one every reader takes.
+FRAME_PERIOD_RANGE_S = (1e-3, 3600.0)
+
+
+def is_frame_period(seconds) -> bool:
+    """Whether ``seconds`` is a frame period ssda takes: a number in [1 ms, 1 hour).
+
+    Example:
+        >>> is_frame_period(0.1), is_frame_period(1e300), is_frame_period(0), is_frame_period(True)
+        (True, False, False, False)
+    """
+    low, high = FRAME_PERIOD_RANGE_S
+    return not isinstance(seconds, bool) and isinstance(seconds, (int, float)) and low <= seconds < high
 
 
 @dataclass(frozen=True)

@@ -14,11 +14,13 @@ from pathlib import Path
 import numpy as np
 
 from ssda_core.data.base import (  # noqa: F401 (Sequence: public here too)
+    FRAME_PERIOD_RANGE_S,
     FRAME_PERIOD_S,
     Dataset,
     Frame,
     FrameSequence,
     Sequence,
+    is_frame_period,
     resolve_split,
     rows_by_frame,
 )
@@ -35,7 +37,7 @@ from ssda_core.data.kitti import (
     read_velodyne,
 )
 from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
-from ssda_core.io import read_json, read_text
+from ssda_core.io import optional_input_file, read_json, read_text
 
 
 def _no_points() -> None:
@@ -211,15 +213,14 @@ class KittiSequence(FrameSequence):
 
 def _declared_frame_period(root: Path) -> float:
     """``DATASET/dataset.json``'s ``frame_period_s`` (seconds between frames), else KITTI's 0.1."""
-    path = root / "dataset.json"
-    if not path.is_file():
+    path = optional_input_file(root / "dataset.json", "dataset description")
+    if path is None:
         return FRAME_PERIOD_S
-    from ssda_core.io import read_json
-
     data = read_json(path, "dataset description not found")
     period = data.get("frame_period_s") if isinstance(data, dict) else None
-    if isinstance(period, bool) or not isinstance(period, (int, float)) or not 0 < period < 3600:
-        raise DataFormatError(path, f"frame_period_s must be a positive number of seconds, got {period!r}")
+    if not is_frame_period(period):
+        low, high = FRAME_PERIOD_RANGE_S
+        raise DataFormatError(path, f"frame_period_s must be a number of seconds in [{low:g}, {high:g}), got {period!r}")
     return float(period)
 
 
@@ -326,14 +327,14 @@ class KittiTrackingDataset:
         # folder in the layout (a detector's output over 150 nuScenes scenes, say) would get 11
         # of its scenes as "val" by their numbers (issue 32). It names its splits itself.
         kitti_tracking = self.sequence_ids == tuple(range(KITTI_TRACKING_SEQUENCES))
-        val = _read_seqmap(seqmap) if seqmap.is_file() else (KITTI_VAL if kitti_tracking else None)
+        val = _read_seqmap(seqmap) if optional_input_file(seqmap, "seqmap") else (KITTI_VAL if kitti_tracking else None)
         if val is not None and all(i in self.sequence_ids for i in val):
             splits["val"] = tuple(val)
             splits["train"] = tuple(i for i in self.sequence_ids if i not in val)
         if kitti_tracking:
             splits["sot-test"] = KITTI_SOT_TEST
-        path = self.root / "splits.json"
-        if path.is_file():
+        path = optional_input_file(self.root / "splits.json", "splits file")
+        if path is not None:
             data = read_json(path)
             if not isinstance(data, dict):
                 raise DataFormatError(path, "expected an object of split name -> list of sequence ids")
@@ -492,8 +493,11 @@ def open_dataset(path: str | Path, sweeps: int = 1, frame_rate: float | None = N
         if dataset.kind not in ("kitti", "raw"):
             raise ConfigError(f"frame_rate: {path} is a {dataset.kind} dataset, which times its frames by its own timestamps",
                               field="frame_rate")
-        if isinstance(frame_rate, bool) or not 0 < float(frame_rate) <= 1000:
-            raise ConfigError(f"frame_rate must be in (0, 1000] frames a second, got {frame_rate!r}", field="frame_rate")
+        if isinstance(frame_rate, bool) or not float(frame_rate) > 0 or not is_frame_period(1.0 / float(frame_rate)):
+            low, high = FRAME_PERIOD_RANGE_S
+            raise ConfigError(f"frame_rate must be in (1/{high:g}, {1 / low:g}] frames a second (frame periods of "
+                              f"{low * 1000:g} ms to {high:g} s, what dataset.json may state), got {frame_rate!r}",
+                              field="frame_rate")
         # Before any sequence is opened: each takes the dataset's period when it is made.
         dataset.frame_period, dataset.frame_rate_given = 1.0 / float(frame_rate), float(frame_rate)
     return dataset

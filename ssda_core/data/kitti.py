@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ssda_core.data.geometry import wrap_angle
+from ssda_core.data.sweeps import read_float_sweep
 from ssda_core.errors import DataFormatError, MissingDataError
 from ssda_core.io import MAX_TEXT_BYTES, check_input_file, read_text
 
@@ -87,6 +88,18 @@ MAX_FRAMES = 100_000
 MAX_TRACK_ID = 2**53  # every id below is an exact float64 and far inside int64
 
 
+def check_rotation(rot: np.ndarray, path: Path, what: str, lineno: int | None = None) -> None:
+    """Refuse a (3, 3) ``rot`` that is not a rotation (orthonormal, determinant +1, within
+    :data:`ROTATION_TOLERANCE`): calibrations get inverted and chained into poses, where a
+    singular, scaled or mirrored one gives a LinAlgError or silently wrong boxes. Real files
+    are orthonormal to ~1e-7."""
+    off = float(np.abs(rot @ rot.T - np.eye(3)).max())
+    det = float(np.linalg.det(rot))
+    if off > ROTATION_TOLERANCE or det <= 0:
+        raise DataFormatError(path, f"{what} is not a rotation (R R^T is off the identity by {off:.3g}, det {det:.3g}; "
+                                    f"tolerance {ROTATION_TOLERANCE})", lineno)
+
+
 def read_calibration(path: str | Path) -> Calibration:
     """Read a KITTI tracking calibration file (both ``R0_rect:`` and ``R_rect`` spellings)."""
     path = Path(path)
@@ -114,13 +127,11 @@ def read_calibration(path: str | Path) -> Calibration:
     for key in ("P2", "R0_rect", "Tr_velo_to_cam"):
         if key not in rows:
             raise DataFormatError(path, f"calibration has no {key} row")
-    # Both rotations get inverted (LiDAR <-> camera): a singular or non-rotation one would give
-    # a LinAlgError or silently wrong boxes. Real files are orthonormal to ~1e-7.
     for key, rot in (("R0_rect", rows["R0_rect"].reshape(3, 3)), ("Tr_velo_to_cam", rows["Tr_velo_to_cam"].reshape(3, 4)[:, :3])):
-        off = float(np.abs(rot @ rot.T - np.eye(3)).max())
-        if off > ROTATION_TOLERANCE or np.linalg.det(rot) <= 0:
-            raise DataFormatError(path, f"calibration row {key!r} is not a rotation (R R^T is off the identity by {off:.3g}, "
-                                        f"det {np.linalg.det(rot):.3g}; tolerance {ROTATION_TOLERANCE})", lines[key])
+        check_rotation(rot, path, f"calibration row {key!r}", lines[key])
+    if "Tr_imu_to_velo" in rows:
+        check_rotation(rows["Tr_imu_to_velo"].reshape(3, 4)[:, :3], path, "calibration row 'Tr_imu_to_velo'",
+                       lines["Tr_imu_to_velo"])
     imu = _homogeneous(rows["Tr_imu_to_velo"].reshape(3, 4)) if "Tr_imu_to_velo" in rows else np.eye(4)
     return Calibration(
         rows["P2"].reshape(3, 4), rows["R0_rect"].reshape(3, 3), _homogeneous(rows["Tr_velo_to_cam"].reshape(3, 4)), imu
@@ -491,14 +502,7 @@ def format_object_rows(objects: KittiObjects, with_score: bool) -> str:
 
 def read_velodyne(path: str | Path) -> np.ndarray:
     """A KITTI ``.bin`` point cloud: float32 (x, y, z, reflectance) rows -> (N, 4) float32."""
-    path = check_input_file(path, "point cloud")
-    size = path.stat().st_size
-    if size % 16:
-        raise DataFormatError(path, f"truncated point cloud: {size} bytes is not a multiple of 16 (4 float32 per point)")
-    pts = np.fromfile(path, dtype=np.float32).reshape(-1, 4)
-    if not np.all(np.isfinite(pts)):
-        raise DataFormatError(path, "point cloud has NaN or infinite values")
-    return pts
+    return read_float_sweep(path, 4, "x, y, z, reflectance")
 
 
 def read_oxts_poses(path: str | Path) -> np.ndarray:
@@ -533,13 +537,15 @@ def _oxts_row(path: Path, lineno: int, line: str) -> np.ndarray:
 def read_imu_to_velo(path: str | Path) -> np.ndarray:
     """A KITTI raw ``calib_imu_to_velo.txt`` (rows ``R:`` 9 values, ``T:`` 3) -> (4, 4) IMU -> LiDAR."""
     path = Path(path)
-    rows = {}
+    rows, lines = {}, {}
     for lineno, line in enumerate(read_text(path).splitlines(), 1):
         parts = line.split()
         if parts and parts[0] in ("R:", "T:"):
             rows[parts[0]] = np.array(_parse_floats(path, lineno, parts[1:]))
+            lines[parts[0]] = lineno
     if "R:" not in rows or "T:" not in rows or rows["R:"].size != 9 or rows["T:"].size != 3:
         raise DataFormatError(path, "expected rows R: (9 values) and T: (3 values)")
+    check_rotation(rows["R:"].reshape(3, 3), path, "row R:", lines["R:"])
     out = np.eye(4)
     out[:3, :3], out[:3, 3] = rows["R:"].reshape(3, 3), rows["T:"]
     return out

@@ -36,8 +36,9 @@ import numpy as np
 from ssda_core.data.base import Frame, FrameSequence, resolve_split, rows_by_frame
 from ssda_core.data.boxes import Boxes
 from ssda_core.data.geometry import quaternion_rotation
+from ssda_core.data.sweeps import read_float_sweep
 from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
-from ssda_core.io import check_input_file, file_in_root, read_json
+from ssda_core.io import check_input_file, file_in_root, optional_input_file, read_json
 
 # The nuScenes tracking classes (the tracking challenge's seven).
 NUSCENES_CLASSES = ("car", "truck", "bus", "trailer", "motorcycle", "bicycle", "pedestrian")
@@ -168,14 +169,7 @@ def boxes_to_records(params: np.ndarray, world_from_ego: np.ndarray) -> list[dic
 
 def read_lidar(path: str | Path) -> np.ndarray:
     """A ``.pcd.bin`` sweep (float32 x, y, z, intensity, ring) -> (N, 5) float32, sensor frame."""
-    path = check_input_file(path, "sweep file")
-    data = np.fromfile(path, dtype=np.float32)
-    if data.size % 5:
-        raise DataFormatError(path, f"not a whole number of 5-float points (x, y, z, intensity, ring): {data.size} floats")
-    pts = data.reshape(-1, 5)
-    if not np.all(np.isfinite(pts[:, :4])):
-        raise DataFormatError(path, "point cloud has NaN or infinite values")
-    return pts
+    return read_float_sweep(path, 5, "x, y, z, intensity, ring")
 
 
 # ---------------------------------------------------------------- tables
@@ -593,8 +587,8 @@ class NuScenesDataset:
         ``simulate --format nuscenes`` writes (train / val / test, and the devkit's mini_train /
         mini_val that its scenes are named after)."""
         splits: dict[str, tuple[int, ...]] = {}
-        path = self.root / "splits.json"
-        if path.is_file():
+        path = optional_input_file(self.root / "splits.json", "splits file")
+        if path is not None:
             data = read_json(path)
             names = self.scene_index
             if not isinstance(data, dict):

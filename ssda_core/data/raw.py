@@ -29,6 +29,7 @@ import numpy as np
 from ssda_core.data.base import FRAME_PERIOD_S, Frame, FrameSequence, resolve_split
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.kitti import oxts_poses, read_imu_to_velo, read_raw_oxts_rows, read_velodyne
+from ssda_core.data.sweeps import check_sweep_file, pcd_header
 from ssda_core.errors import ConfigError, DataFormatError
 
 __all__ = ["RawSweepsDataset", "is_raw_sweeps", "read_pcd"]
@@ -37,10 +38,16 @@ SWEEP_SUFFIXES = (".bin", ".pcd", ".feather")
 _MAX_DEPTH = 4  # folders below the root searched for sweeps
 
 
-def _is_sweep(path: Path) -> bool:
-    """A sweep file: a ``.bin`` or ``.pcd``, or a ``.feather`` named by its timestamp (an AV2
+def _named_as_sweep(path: Path) -> bool:
+    """A sweep's name: a ``.bin`` or ``.pcd``, or a ``.feather`` named by its timestamp (an AV2
     log's pose and calibration tables are feather files too)."""
-    return path.suffix in SWEEP_SUFFIXES and (path.suffix != ".feather" or path.stem.isdigit()) and path.is_file()
+    return path.suffix in SWEEP_SUFFIXES and (path.suffix != ".feather" or path.stem.isdigit())
+
+
+def _is_sweep(path: Path) -> bool:
+    """A sweep file: named as one and a regular file (what else bears the name is refused when
+    the folder's sweeps are listed)."""
+    return _named_as_sweep(path) and path.is_file()
 
 
 def read_pcd(path: str | Path) -> np.ndarray:
@@ -53,7 +60,8 @@ def read_pcd(path: str | Path) -> np.ndarray:
         The points.
 
     Raises:
-        DataFormatError: unreadable, or NaN / infinite coordinates.
+        DataFormatError: not a regular file, a header that disagrees with its data
+            (:func:`~ssda_core.data.sweeps.pcd_header`), unreadable, or NaN / infinite coordinates.
 
     Example:
         >>> import tempfile, open3d as o3d
@@ -64,22 +72,28 @@ def read_pcd(path: str | Path) -> np.ndarray:
     """
     import open3d as o3d
 
-    path = Path(path)
+    header = pcd_header(path)  # the header agrees with the data: open3d pads or cuts where it does not
     cloud = o3d.io.read_point_cloud(str(path), format="pcd", remove_nan_points=False, remove_infinite_points=False)
     xyz = np.asarray(cloud.points, dtype=np.float32)
-    if len(xyz) == 0 and path.stat().st_size > 0 and b"POINTS 0" not in path.read_bytes()[:4096]:
-        raise DataFormatError(path, "not a point cloud open3d can read")
+    if len(xyz) != header["points"]:
+        raise DataFormatError(path, f"open3d read {len(xyz)} of the {header['points']} points its header says (not a "
+                              "point cloud open3d can read)")
     if not np.isfinite(xyz).all():
         raise DataFormatError(path, "point cloud has NaN or infinite values")
     return np.c_[xyz, np.zeros(len(xyz), np.float32)]
 
 
 def _sweep_folders(root: Path) -> list[Path]:
-    found = []
+    """The folders with sweeps, each once: a folder reached again through a link (a link to a
+    folder above it, say) is the same folder, found first at the shallower depth."""
+    found, seen = [], set()
     for depth in range(_MAX_DEPTH + 1):
         for folder in sorted(root.glob("/".join(["*"] * depth)) if depth else [root]):
             if folder.is_dir() and not folder.name.startswith(".") and any(_is_sweep(p) for p in folder.iterdir()):
-                found.append(folder)
+                st = folder.stat()
+                if (st.st_dev, st.st_ino) not in seen:
+                    seen.add((st.st_dev, st.st_ino))
+                    found.append(folder)
     return sorted(found)
 
 
@@ -119,7 +133,12 @@ class RawSweepSequence(FrameSequence):
 
     @cached_property
     def files(self) -> list[Path]:
-        return sorted(p for p in self.folder.iterdir() if _is_sweep(p))
+        """The sweeps in name order. Anything else named as a sweep (a FIFO, a folder, a broken
+        link) is refused unread: skipping it would renumber every later frame."""
+        named = sorted(p for p in self.folder.iterdir() if _named_as_sweep(p))
+        for p in named:
+            check_sweep_file(p)
+        return named
 
     @property
     def num_frames(self) -> int:

@@ -185,7 +185,7 @@ def test_a_kitti_layout_folder_tracks_every_class_it_has_over_split_all(tmp_path
     assert r.returncode == 0 and json.loads(r.stdout)["frame_period_s"] == 0.5, r.stderr
     assert (tmp_path / "t3" / "Car" / "0000.txt").read_text() != (tmp_path / "trk" / "Car" / "0000.txt").read_text()
     r = run_cli("track", data, "--detections", "simulated", "--frame-rate", "0", "--out", tmp_path / "t4")
-    assert r.returncode == 2 and r.stderr.startswith("error: --frame-rate must be in (0, 1000]"), r.stderr
+    assert r.returncode == 2 and r.stderr.startswith("error: --frame-rate must be in (1/3600, 1000]"), r.stderr
 
 
 def test_kitti_tracking_itself_keeps_its_three_classes(kitti_root):

@@ -255,7 +255,7 @@ def test_bad_input_names_the_file_and_the_token(nuscenes_root, tmp_path):
     scene = NuScenesDataset(root, sweeps=3).sequence(0)
     sweep = root / scene.tables.lidar_of_sample[scene.sample_tokens[1]]["filename"]
     sweep.write_bytes(sweep.read_bytes()[:-8])
-    with pytest.raises(SsdaError, match=rf"{sweep.name}: not a whole number of 5-float points"):
+    with pytest.raises(SsdaError, match=rf"{sweep.name}: 146712 bytes is not a whole number of points of 5 float32"):
         scene.sweep_points(1)
 
     root = _broken(nuscenes_root, tmp_path / "r")
