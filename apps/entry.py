@@ -39,6 +39,10 @@ def _interrupted(hard: bool = False) -> None:
     sys.exit(code)
 
 
+RERUN_LOG = "warn,re_log_encoding=off,re_sdk::recording_stream=off"
+"""Rerun's log filter in the CLI (where RUST_LOG is not set): its warnings, less the file
+sink's, whose failures the recording's own check reports (ssda_viz.recording.Recording)."""
+
 # Settings whose flag is not their name with dashes.
 FLAG_OF = {"fmt": "--format"}
 
@@ -72,7 +76,12 @@ def flag_of(setting: str) -> str:
 
 def run(app: typer.Typer) -> None:
     """Run ``app`` and turn bad input into one line + exit 2 (see the module doc)."""
+    import os
     import signal
+
+    # Rerun's file sink logs a failed write (a full disk) and carries on; ssda checks every
+    # recording whole before it keeps it and says so in its one line, so those log lines go.
+    os.environ.setdefault("RUST_LOG", RERUN_LOG)
 
     for sig in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(sig, _on_terminate)

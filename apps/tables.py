@@ -49,7 +49,10 @@ def format_summary(summary: dict) -> str:
         lines.append("other       labelled, outside the class set (counted here; not tracked or scored)")
         lines += [f"  {name:<16} {c['boxes']:>8} boxes {c['track_ids']:>6} tracks" for name, c in summary["other_categories"].items()]
     lines.append("detections  " + ("none" if not summary["detections"] else ""))
-    lines += [f"  {source}: " + ", ".join(f"{k} {v}" for k, v in counts.items()) for source, counts in summary["detections"].items()]
+    held = summary.get("detection_sequences", {})
+    lines += [f"  {source}: " + ", ".join(f"{k} {v}" for k, v in counts.items())
+              + (f" (in {held[source]} of the {summary['sequences']} sequences)" if held.get(source, summary["sequences"]) < summary["sequences"] else "")
+              for source, counts in summary["detections"].items()]
     lines += [f"  {source}: also folders outside the dataset's classes (not read): {', '.join(folders)}"
               for source, folders in summary.get("other_class_folders", {}).items()]
     lines.append("splits      " + "; ".join(f"{k}: {len(v)}" for k, v in summary["splits"].items()))

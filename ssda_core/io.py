@@ -77,10 +77,25 @@ def give_umask_permissions(path: str | Path, directory: bool = False) -> None:
     os.chmod(path, (0o777 if directory else 0o666) & ~mask)
 
 
+def short_write(path: str | Path, problem: str) -> OSError:
+    """The error for a file a library wrote short without raising (Rerun's file sink and ffmpeg
+    only log a full disk): ENOSPC where ``path``'s disk is (nearly) full, else EIO; both are the
+    machine's, one line with exit code 1."""
+    probe = Path(path).parent
+    full = probe.exists() and shutil.disk_usage(probe).free < 2**20
+    return OSError(errno.ENOSPC if full else errno.EIO, f"{os.strerror(errno.ENOSPC) if full else 'not written whole'} "
+                   f"({problem})", str(path))
+
+
 @contextmanager
-def atomic_path(path: str | Path, suffix: str = ""):
-    """Yield a temporary path beside ``path``; on success rename it onto ``path``, otherwise
-    delete it. A reader never sees a half-written file under the final name."""
+def atomic_path(path: str | Path, suffix: str = "", verify=None):
+    """Yield a temporary path beside ``path``, its name unique to this run; on success rename
+    it onto ``path``, otherwise delete it. A reader never sees a half-written file under the
+    final name.
+
+    ``verify(tmp)``: for a file another library writes, called before the rename; it returns
+    None, or what is wrong with the file (cut short, no footer), which is raised as
+    :func:`short_write` says (the file is deleted, nothing is renamed)."""
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -93,6 +108,9 @@ def atomic_path(path: str | Path, suffix: str = ""):
     try:
         give_umask_permissions(tmp)
         yield Path(tmp)
+        problem = verify(Path(tmp)) if verify is not None else None
+        if problem is not None:
+            raise short_write(path, problem)
         os.replace(tmp, path)
     except OSError as e:
         Path(tmp).unlink(missing_ok=True)
@@ -102,6 +120,32 @@ def atomic_path(path: str | Path, suffix: str = ""):
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+class _Discarded(Exception):
+    pass
+
+
+class PartialFile:
+    """:func:`atomic_path` for a file written across many calls (a recording, a video):
+    :attr:`path` is the partial file, a name of this run's own beside ``path``;
+    :meth:`commit` checks it with ``verify`` and renames it (raising, the file deleted, where
+    ``verify`` finds it wrong); :meth:`discard` deletes it. Either happens once."""
+
+    def __init__(self, path: str | Path, suffix: str = "", verify=None):
+        self._cm = atomic_path(path, suffix, verify)
+        self.path = self._cm.__enter__()
+        self._done = False
+
+    def commit(self) -> None:
+        if not self._done:
+            self._done = True
+            self._cm.__exit__(None, None, None)
+
+    def discard(self) -> None:
+        if not self._done:
+            self._done = True
+            self._cm.__exit__(_Discarded, _Discarded(), None)
 
 
 MARKER = ".ssda-output.json"

@@ -16,7 +16,7 @@ import numpy as np
 from ssda_core.data import CLASSES, FRAME_PERIOD_S, Boxes, point_box_labels
 from ssda_core.errors import ConfigError
 from ssda_core.evaluation import COUNTED, KIND_NAMES, MISSED, FrameJudge, FrameJudgement
-from ssda_core.io import give_umask_permissions
+from ssda_core.io import PartialFile, short_write
 from ssda_core.tracking import TrackerConfig, replay_frames, track_frames
 
 from . import recording as R
@@ -57,14 +57,16 @@ class _Renders:
         self.options = options
         self.thumbs: list[np.ndarray] = []
         self.keep_every, self.seen = 1, 0
-        self._writer = self._partial = None
+        self._writer = self._video = None
         if options.video is not None:
             import imageio.v2 as imageio
 
-            options.video.parent.mkdir(parents=True, exist_ok=True)
-            self._partial = options.video.with_name(f".{options.video.name}.partial.mp4")
-            self._writer = imageio.get_writer(self._partial, format="FFMPEG", fps=fps, codec="libx264", quality=7,
-                                              macro_block_size=16, ffmpeg_log_level="error")
+            # A partial name of this run's own (two runs writing one video never mix), checked
+            # whole before the rename: ffmpeg only logs a full disk and leaves an MP4 that will
+            # not open.
+            self._video = PartialFile(options.video, ".partial.mp4", verify=self._verify)
+            self._writer = imageio.get_writer(self._video.path, format="FFMPEG", fps=fps, codec="libx264", quality=7,
+                                              macro_block_size=16, ffmpeg_log_level="quiet")
 
     def add(self, image: np.ndarray) -> None:
         from PIL import Image
@@ -76,17 +78,34 @@ class _Renders:
                 self.thumbs, self.keep_every = self.thumbs[::2], 2 * self.keep_every
         self.seen += 1
         if self._writer is not None:
-            self._writer.append_data(image)
+            try:
+                self._writer.append_data(image)
+            except OSError as e:  # ffmpeg gone (its pipe broken): it could not write the file
+                raise short_write(self.options.video, f"ffmpeg stopped: {e.strerror or e}") from None
+
+    def _verify(self, partial: Path) -> str | None:
+        import imageio_ffmpeg
+
+        try:
+            self._writer.close()
+            frames, _ = imageio_ffmpeg.count_frames_and_secs(str(partial))
+        except (OSError, RuntimeError) as e:
+            return f"an MP4 ffmpeg cannot read back ({type(e).__name__})"
+        if frames != self.seen:
+            return f"an MP4 of {frames} frames, where {self.seen} were written"
+        return None
 
     def close(self, ok: bool) -> None:
         if self._writer is None:
             return
-        self._writer.close()
         if ok:
-            self._partial.replace(self.options.video)
-            give_umask_permissions(self.options.video)
-        else:
-            self._partial.unlink(missing_ok=True)
+            self._video.commit()  # checked, then renamed (or deleted, raising)
+            return
+        try:
+            self._writer.close()
+        except Exception:  # ffmpeg already gone: the partial file goes all the same
+            pass
+        self._video.discard()
 
 
 @dataclass

@@ -8,9 +8,7 @@ from __future__ import annotations
 
 import colorsys
 import functools
-import os
 import sys
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -20,8 +18,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from ssda_core.data import CLASSES, Boxes
-from ssda_core.errors import SsdaError
-from ssda_core.io import give_umask_permissions
+from ssda_core.io import PartialFile
 
 from .heatmap import draw_heatmap, png_bytes
 from .render import pack_rgba
@@ -101,9 +98,47 @@ def track_colors(ids: np.ndarray) -> np.ndarray:
 _cached_track_color = functools.lru_cache(maxsize=1 << 16)(track_color)
 
 
+def recording_problem(path: str | Path) -> str | None:
+    """What is wrong with a ``.rrd`` file, or None for a whole one: Rerun writes the footer (the
+    manifest of its chunks) last, so a file cut short by a full disk, truncated, empty or not a
+    recording at all has none or a broken one. Reads the footer only (milliseconds for any size)."""
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # a file without a footer is also a warning; the error below says it
+            RrdReader(path).store()
+    except Exception as e:  # Rerun raises RuntimeError / ValueError for each way a file is damaged
+        said = (str(e).splitlines() or [type(e).__name__])[0]
+        return f"not a whole Rerun recording: {said.rsplit(': ', 1)[-1]}"
+    return None
+
+
+def recording_frames(path: str | Path) -> tuple[int, int] | None:
+    """The first and last frame of a recording ssda wrote (its per-frame series, logged every
+    frame, small to read), or None where it has none."""
+    import warnings
+
+    from rerun.chunk import RrdReader
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        store = RrdReader(path).store()
+    frames: list[int] = []
+    for chunk in store.stream().filter(content=f"/{PATH_SERIES}/**"):
+        batch = chunk.to_record_batch()
+        if "frame" in batch.schema.names:
+            frames += [f for f in batch.column("frame").to_pylist() if f is not None]
+    return (min(frames), max(frames)) if frames else None
+
+
 class Recording:
-    """A ``.rrd`` file being written: opened under a temporary name, renamed on :meth:`close`
-    (an interrupted run never leaves a partial recording under the final name)."""
+    """A ``.rrd`` file being written: opened under a name of its own beside the final one,
+    checked whole on :meth:`close` (Rerun's file sink only logs a failed write, so a full disk
+    would otherwise leave a recording cut short) and renamed; an interrupted or failed run
+    never leaves a partial recording under the final name."""
 
     def __init__(self, path: str | Path, application_id: str = "ssda", recording_id: str | None = None,
                  viewer_url: str | None = None, blueprint: rrb.Blueprint | None = None):
@@ -111,14 +146,9 @@ class Recording:
         ``blueprint``: the layout it opens with (:func:`default_blueprint` when None)."""
         blueprint = blueprint if blueprint is not None else default_blueprint()
         self.path = Path(path)
-        try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".partial", dir=self.path.parent)
-            os.close(fd)
-            give_umask_permissions(tmp)
-        except OSError as e:
-            raise SsdaError(f"{self.path}: cannot write ({e.strerror})") from None
-        self._tmp = Path(tmp)
+        # A name of its own (mkstemp): two runs writing the same path never share a partial file.
+        self._file = PartialFile(self.path, ".partial", verify=self._verify)
+        self._tmp = self._file.path
         self.stream = rr.RecordingStream(application_id, recording_id=recording_id or self.path.stem)
         if viewer_url is None:
             self.stream.save(str(self._tmp), default_blueprint=blueprint)
@@ -126,20 +156,23 @@ class Recording:
             self.stream.set_sinks(rr.FileSink(str(self._tmp)), rr.GrpcSink(viewer_url), default_blueprint=blueprint)
         self._closed = False
 
+    def _verify(self, tmp: Path) -> str | None:
+        rr.disconnect(recording=self.stream)  # flushes the file sink and closes the file
+        return recording_problem(tmp)
+
     def close(self) -> Path:
         if not self._closed:
-            rr.disconnect(recording=self.stream)
-            os.replace(self._tmp, self.path)
             self._closed = True
+            self._file.commit()  # verified, then renamed (or deleted, raising)
         return self.path
 
     def abort(self) -> None:
         if not self._closed:
+            self._closed = True
             try:
                 rr.disconnect(recording=self.stream)
             finally:
-                self._tmp.unlink(missing_ok=True)
-                self._closed = True
+                self._file.discard()
 
     def __enter__(self) -> "Recording":
         return self

@@ -407,9 +407,12 @@ class NuScenesScene(FrameSequence):
     def has_points(self) -> bool:
         return any(self._lidar(i) is not None for i in range(self.num_frames))
 
-    @property
+    @cached_property
     def detection_sources(self) -> tuple[str, ...]:
-        return self.dataset.detection_sources
+        """The dataset's detection sources that hold this scene: a results JSON written for some
+        scenes (``detect --split``) is no source of the others, whose frames still open."""
+        return tuple(s for s in self.dataset.detection_sources
+                     if any(t in self.dataset.detection_results(s) for t in self.sample_tokens))
 
     def detections(self, source: str) -> Boxes:
         """A detection results JSON's boxes of this scene's key frames, ego frame; only the
@@ -417,6 +420,9 @@ class NuScenesScene(FrameSequence):
         if source not in self._det_cache:
             results = self.dataset.detection_results(source)
             path = self.dataset.detection_path(source)
+            if not any(t in results for t in self.sample_tokens):
+                raise DataFormatError(path, f"holds no sample of scene {self.name}: it was written for other scenes "
+                                            "(detect --split); detect this scene too")
             params, names, scores, frames = [], [], [], []
             for i, token in enumerate(self.sample_tokens):
                 if token not in results:

@@ -20,6 +20,7 @@ def dataset_summary(dataset, split: str | None = None) -> dict:
         (class -> {"boxes", "track_ids"}), ``other_categories`` (the same for label types outside
         the dataset's class set, e.g. KITTI's Van or AV2's BOLLARD: kept as the evaluation's
         ignored classes, never tracked or scored), ``detections`` (source -> class -> count),
+        ``detection_sequences`` (source -> how many of the sequences it holds),
         ``has_points`` (any sequence with point clouds), ``splits`` (name -> sequence ids),
         ``other_class_folders`` (source -> detection folders of classes the library does not
         know, which are not read).
@@ -42,6 +43,7 @@ def dataset_summary(dataset, split: str | None = None) -> dict:
     class_boxes: Counter[str] = Counter()
     class_tracks: Counter[str] = Counter()
     detections: dict[str, Counter[str]] = {s: Counter() for s in dataset.detection_sources}
+    covered: Counter[str] = Counter()
     has_points = False
     for seq in sequences:
         frames += seq.num_frames
@@ -54,7 +56,8 @@ def dataset_summary(dataset, split: str | None = None) -> dict:
             for name in names:
                 ids = gt.track_ids[(gt.class_names == name) & (gt.track_ids >= 0)]
                 class_tracks[str(name)] += len(np.unique(ids))
-        for source in dataset.detection_sources:
+        for source in seq.detection_sources:  # a source written for some sequences only is counted where it is
+            covered[source] += 1
             det = seq.detections(source)
             names, counts = np.unique(det.class_names, return_counts=True)
             detections[source].update({str(n): int(c) for n, c in zip(names, counts)})
@@ -69,6 +72,7 @@ def dataset_summary(dataset, split: str | None = None) -> dict:
         "other_categories": {c: {"boxes": class_boxes[c], "track_ids": class_tracks[c]} for c in sorted(class_boxes)
                              if c not in known and c != "DontCare"},
         "detections": {s: dict(sorted(c.items())) for s, c in detections.items()},
+        "detection_sequences": {s: covered[s] for s in detections},
         "has_points": has_points,
         "splits": {k: list(v) for k, v in dataset.splits.items()},
         # Detection folders of classes the library does not know: listed, not read.

@@ -4,6 +4,7 @@ dataset's sweeps, written as a detection source every later command reads (issue
 from __future__ import annotations
 
 import json
+import os
 import time
 from collections import Counter
 from dataclasses import replace
@@ -16,13 +17,26 @@ from ssda_core.data.base import frame_period
 from ssda_core.data.boxes import Boxes
 from ssda_core.detection import CLASS_PRIORS, GeometricConfig, detect_points
 from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
-from ssda_core.io import output_folder
+from ssda_core.io import check_output_path, output_folder
 
 __all__ = ["detect_dataset", "sweeps_to_detect"]
 
 SOURCE = "geometric"
 MADE_BY = "ssda-viz detect"  # in what it writes: what a later run may replace
 IMAGE_SIZE = (1242, 375)  # KITTI's, for the 2D boxes of a dataset with no camera
+
+
+def _inputs_beside(out: Path, root: Path) -> tuple[Path, ...]:
+    """The inputs ``out`` is checked against: none where ``out`` is a detection source of the
+    dataset's own (``DATASET/detections/NAME``, the one place inside a dataset detect writes),
+    else the dataset, so that an ``--out`` anywhere else inside it (or above it) is refused."""
+    if Path(os.path.realpath(out)).parent == Path(os.path.realpath(Path(root) / "detections")):
+        return ()
+    try:
+        check_output_path(out, (root,))
+    except ConfigError as e:
+        raise ConfigError(f"{e} (inside a dataset detect writes only DATASET/detections/NAME)") from None
+    return (Path(root),)
 
 
 def _frames(kind: str, seq) -> list[int]:
@@ -125,7 +139,7 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
                           f"detect needs the sweeps")
     out = Path(out) if out is not None else Path(dataset) / "detections" / SOURCE
     tally = _Tally(config, on_frame)
-    with output_folder(out, overwrite, "detect", inputs=(dataset,) if raw else ()) as tmp:
+    with output_folder(out, overwrite, "detect", inputs=(Path(dataset),) if raw else _inputs_beside(out, dataset)) as tmp:
         # A raw folder becomes a dataset: its sweeps in the KITTI layout beside the detections.
         det_root = tmp / "detections" / SOURCE if raw else tmp
         det_root.mkdir(parents=True, exist_ok=True)
@@ -214,11 +228,12 @@ def _detect_nuscenes(ds, out, split, config, overwrite, on_frame) -> dict:
     out = Path(out) if out is not None else ds.root / "detections" / f"{SOURCE}.json"
     if out.suffix != ".json":
         raise ConfigError(f"out: {out}: a nuScenes dataset's detections are a results JSON; give a .json file", field="out")
-    check_output_file(out)
+    check_output_file(out, _inputs_beside(out, ds.root))
     if out.exists():
         if not overwrite:
             raise ConfigError(f"{out}: exists (use overwrite to replace it, if detect wrote it)", also=("overwrite",))
-        meta = read_json(out).get("meta") if out.stat().st_size < 2**30 else None
+        earlier = read_json(out) if out.stat().st_size < 2**30 else None
+        meta = earlier.get("meta") if isinstance(earlier, dict) else None
         if not isinstance(meta, dict) or meta.get("made_by") != MADE_BY:
             raise ConfigError(f"{out}: exists and was not written by detect (its meta has no made_by {MADE_BY!r}); "
                               "nothing is replaced")
