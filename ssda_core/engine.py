@@ -13,6 +13,8 @@ one-line error saying so.
 
 from __future__ import annotations
 
+import importlib.util
+import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,6 +52,8 @@ class Engine:
             raise ConfigError(f"workers must be at least 1, got {self.workers}", field="workers")
         if self.kind == "local" and self.address is not None:
             raise ConfigError("address names a Ray cluster: use it with engine ray", field="address", also=("engine",))
+        if self.address is not None:
+            parse_address(self.address)  # refused before any work, in one line
         if self.ray_host not in LOOPBACK:
             import ipaddress
 
@@ -253,24 +257,66 @@ def cluster_auth(address: str, timeout: float | None = None) -> str:
 ADDRESS_TIMEOUT_S = 30.0
 
 
+def parse_address(address: str) -> tuple[str, str, int] | None:
+    """A Ray address as (scheme, host, port): ``HOST:PORT`` (scheme "gcs"), ``ray://HOST:PORT``
+    (Ray's client server), ``[IPv6]:PORT``; None for ``auto`` (the cluster this node belongs
+    to, which Ray finds itself). Anything else is one :class:`ConfigError` (Ray's own is a
+    ValueError traceback). The one parser of an address: the Engine checks it when it is made.
+
+    Example:
+        >>> parse_address("10.0.0.5:6379"), parse_address("ray://head:10001"), parse_address("auto")
+        (('gcs', '10.0.0.5', 6379), ('ray', 'head', 10001), None)
+        >>> parse_address("notanaddress")
+        Traceback (most recent call last):
+        ...
+        ssda_core.errors.ConfigError: address notanaddress: expected HOST:PORT, ray://HOST:PORT or auto
+    """
+    if address == "auto":
+        return None
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        scheme, rest = "gcs", address
+    host, _, port = rest.rpartition(":")
+    host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+    if (scheme not in ("gcs", "ray") or not host or any(c in host for c in "/ @?#[]") or not port.isdigit()
+            or not 0 < int(port) < 65536 or (scheme == "gcs" and sep)):
+        raise ConfigError(f"address {address}: expected HOST:PORT, ray://HOST:PORT or auto", field="address")
+    return scheme, host, int(port)
+
+
+# HTTP/2's client preface and an empty SETTINGS frame: a gRPC server (Ray's GCS and client
+# server both are) answers with a SETTINGS frame of its own at once.
+_H2_PREFACE = b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n" + b"\x00\x00\x00\x04\x00\x00\x00\x00\x00"
+_H2_SETTINGS = 0x04
+
+
 def check_reachable(address: str, timeout: float = ADDRESS_TIMEOUT_S) -> None:
-    """A one-line :class:`ConfigError` unless something answers at ``address``'s host and port
-    within ``timeout`` seconds (Ray itself retries a dead address for minutes). ``auto`` (the
-    cluster this node belongs to) is left to Ray."""
+    """A one-line :class:`ConfigError` unless a gRPC server (a Ray cluster's GCS or client
+    server) answers at ``address`` within ``timeout`` seconds, connection and first answer
+    together: Ray itself retries a dead address for minutes, and waits on a port that accepts
+    and never answers for as long. ``auto`` is left to Ray."""
     import socket
 
-    host_port = address.split("://", 1)[-1]
-    if address == "auto" or ":" not in host_port:
+    parsed = parse_address(address)
+    if parsed is None:
         return
-    host, _, port = host_port.rpartition(":")
-    if not port.isdigit() or not 0 < int(port) < 65536:
-        raise ConfigError(f"address {address}: expected HOST:PORT, ray://HOST:PORT or auto", field="address")
+    scheme, host, port = parsed
+    if scheme == "ray" and importlib.util.find_spec("grpc") is None:  # Ray's own test for its client's extra
+        raise ConfigError(f"address {address}: a ray:// address needs Ray's client: pip install 'ray[client]' "
+                          "(or give the cluster's HOST:6379 from a node of it)", field="address")
+    deadline = time.monotonic() + timeout
     try:
-        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+        with socket.create_connection((host, port), timeout=timeout) as conn:
+            conn.settimeout(max(0.1, deadline - time.monotonic()))
+            conn.sendall(_H2_PREFACE)
+            head = conn.recv(9)
     except TimeoutError:
-        raise ConfigError(f"address {address}: nothing answered within {timeout:.0f} s", field="address") from None
+        raise ConfigError(f"address {address}: nothing answered within {timeout:.0f} s (a Ray cluster's GCS port, 6379 by "
+                          "default, answers at once)", field="address") from None
     except OSError as e:
         raise ConfigError(f"address {address}: no Ray cluster there ({e.strerror or e})", field="address") from None
+    if len(head) < 9 or head[3] != _H2_SETTINGS:
+        raise ConfigError(f"address {address}: something answered, but not as a Ray cluster (no gRPC)", field="address")
 
 
 def _on_node(task: Callable[..., Any], *job):

@@ -17,8 +17,31 @@ from .recording import rerun_command
 
 
 def has_display() -> bool:
-    """Whether a window can open here (X11 or Wayland)."""
+    """Whether a window can open here (X11 or Wayland named in the environment)."""
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def display_answers() -> bool:
+    """Whether the X server ``DISPLAY`` names accepts a client (Xlib's own ``XOpenDisplay``, the
+    call the window's GLFW makes, which otherwise aborts the process in C++). Under Wayland, or
+    where Xlib is not installed, the environment's word is taken."""
+    import ctypes
+    import ctypes.util
+
+    if not os.environ.get("DISPLAY"):
+        return bool(os.environ.get("WAYLAND_DISPLAY"))
+    name = ctypes.util.find_library("X11")
+    if name is None:
+        return True
+    xlib = ctypes.CDLL(name)
+    xlib.XOpenDisplay.restype = ctypes.c_void_p
+    xlib.XOpenDisplay.argtypes = [ctypes.c_char_p]
+    xlib.XCloseDisplay.argtypes = [ctypes.c_void_p]
+    handle = xlib.XOpenDisplay(None)
+    if not handle:
+        return bool(os.environ.get("WAYLAND_DISPLAY"))
+    xlib.XCloseDisplay(handle)
+    return True
 
 
 def check_record_options(spawn: bool, results, compare, association, covariance, matching) -> None:
@@ -143,6 +166,9 @@ def view_job(sequence, source: str, classes, frames: tuple[int, int], results=No
     if not has_display():
         raise ConfigError("view needs a display (DISPLAY is not set); on a server: xvfb-run -a ssda-viz view ... "
                           "--screenshot FILE.png, or record it: ssda-viz sequence ...")
+    if not display_answers():
+        raise ConfigError(f"view needs a display: no X server answers at DISPLAY={os.environ['DISPLAY']}; on a server: "
+                          "xvfb-run -a ssda-viz view ... --screenshot FILE.png, or record it: ssda-viz sequence ...")
     if width <= PANEL_WIDTH + 64 or height < 64:
         raise ConfigError(f"--width must be more than {PANEL_WIDTH + 64} and --height at least 64 pixels")
     if screenshot is not None:

@@ -126,9 +126,15 @@ def pytest_collection_modifyitems(items):
 def ray_local():
     """One local Ray (2 CPUs) for the whole test run, started by the first test that needs it
     and shut down at the end; every --engine ray call in this process connects to it."""
-    ray = pytest.importorskip("ray")
-    if not ray.is_initialized():
-        ray.init(num_cpus=2, include_dashboard=False, logging_level="ERROR", log_to_driver=False)
+    import importlib.util
+
+    if importlib.util.find_spec("ray") is None:
+        pytest.skip("Ray is not installed")
+    from ssda_core.engine import Engine, ensure_ray
+
+    # ssda's own start: Ray on loopback alone, as every --engine ray run of ssda's gets it
+    # (a plain ray.init listens on every interface while the tests run).
+    ray = ensure_ray(Engine("ray", workers=2))
     yield ray
     ray.shutdown()
 

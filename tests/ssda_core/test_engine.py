@@ -234,6 +234,15 @@ def _listening(root_pid: int) -> set[tuple[str, str, int]]:
     return found
 
 
+def test_the_suites_own_ray_listens_on_loopback_only(ray_local):
+    """The Ray the tests share (tests/conftest.py) is started as ssda starts its own: nothing it
+    listens on is reachable from another machine while the suite runs."""
+    found = _listening(os.getpid())
+    assert found, "the test's Ray listens on nothing: its processes were not found"
+    assert {"gcs_server", "raylet"} <= {name for name, _, _ in found}, found
+    assert {ip for _, ip, _ in found} <= _LOOPBACK, sorted(found)
+
+
 def test_a_local_ray_that_ssda_starts_listens_on_loopback_only(kitti_root, tmp_path):
     """Issue 34: `--engine ray` starts its own Ray listening on 127.0.0.1 alone (Ray runs what
     any client sends it): every socket its processes listen on during a run, read as the run goes."""
