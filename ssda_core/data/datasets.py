@@ -57,6 +57,10 @@ class KittiSequence(FrameSequence):
         self._sources = detection_sources
         self._det_cache: dict[str, Boxes] = {}
 
+    @property
+    def detection_sources(self) -> tuple[str, ...]:
+        return self._sources
+
     @cached_property
     def calibration(self) -> Calibration:
         return read_calibration(self.root / "training" / "calib" / f"{self.name}.txt")

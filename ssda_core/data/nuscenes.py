@@ -36,9 +36,9 @@ import numpy as np
 from ssda_core.data.base import Frame, FrameSequence, resolve_split, rows_by_frame
 from ssda_core.data.boxes import Boxes
 from ssda_core.data.geometry import quaternion_rotation
-from ssda_core.data.sweeps import read_float_sweep
+from ssda_core.data.sweeps import check_float_sweep, read_float_sweep
 from ssda_core.errors import ConfigError, DataFormatError, MissingDataError
-from ssda_core.io import check_input_file, file_in_root, optional_input_file, read_json
+from ssda_core.io import file_in_root, optional_input_file, read_json
 
 # The nuScenes tracking classes (the tracking challenge's seven).
 NUSCENES_CLASSES = ("car", "truck", "bus", "trailer", "motorcycle", "bicycle", "pedestrian")
@@ -167,9 +167,12 @@ def boxes_to_records(params: np.ndarray, world_from_ego: np.ndarray) -> list[dic
     return out
 
 
+SWEEP_LAYOUT = (5, "x, y, z, intensity, ring")  # a .pcd.bin's float32 columns
+
+
 def read_lidar(path: str | Path) -> np.ndarray:
     """A ``.pcd.bin`` sweep (float32 x, y, z, intensity, ring) -> (N, 5) float32, sensor frame."""
-    return read_float_sweep(path, 5, "x, y, z, intensity, ring")
+    return read_float_sweep(path, *SWEEP_LAYOUT)
 
 
 # ---------------------------------------------------------------- tables
@@ -494,8 +497,8 @@ class NuScenesScene(FrameSequence):
                     raise ValueError("filename must be the path of a .bin sweep")
             # Resolved inside the dataset root and stat-checked before the devkit opens it: a
             # table never makes ssda read elsewhere, and a FIFO never blocks the read.
-            files.append(check_input_file(file_in_root(t.root, sd["filename"], t.path("sample_data"), sd["token"]),
-                                          "sweep file"))
+            files.append(check_float_sweep(file_in_root(t.root, sd["filename"], t.path("sample_data"), sd["token"]),
+                                           *SWEEP_LAYOUT))
             prev = sd.get("prev")
             if not isinstance(prev, str):
                 raise DataFormatError(t.path("sample_data"), f"{sd['token']}: prev must be a token ('' for a scene's first sweep)")

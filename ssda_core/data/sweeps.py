@@ -13,12 +13,24 @@ import numpy as np
 from ssda_core.errors import DataFormatError
 from ssda_core.io import check_input_file
 
-__all__ = ["check_sweep_file", "pcd_header", "read_float_sweep"]
+__all__ = ["check_float_sweep", "check_sweep_file", "pcd_header", "read_float_sweep"]
 
 
 def check_sweep_file(path: str | Path) -> Path:
     """``path`` if it is a regular file (:func:`ssda_core.io.check_input_file`), else a one-line error."""
     return check_input_file(path, "sweep file")
+
+
+def check_float_sweep(path: str | Path, columns: int, layout: str) -> Path:
+    """``path`` if it is a regular file of a whole number of points of ``columns`` float32 (what
+    :func:`read_float_sweep` reads, checked without reading: the nuScenes devkit reads the file
+    itself, and drops what is not whole)."""
+    path = check_sweep_file(path)
+    size = path.stat().st_size
+    if size % (4 * columns):
+        raise DataFormatError(path, f"{size} bytes is not a whole number of points of {columns} float32 ({layout}): "
+                              "cut short, or bytes after the last point")
+    return path
 
 
 def read_float_sweep(path: str | Path, columns: int, layout: str, finite_columns: int = 4) -> np.ndarray:
@@ -45,12 +57,8 @@ def read_float_sweep(path: str | Path, columns: int, layout: str, finite_columns
         Traceback (most recent call last):
         ssda_core.errors.DataFormatError: ...a.bin: 49 bytes is not a whole number of points of 4 float32 (x, y, z, reflectance): cut short, or bytes after the last point
     """
-    path = check_sweep_file(path)
+    path = check_float_sweep(path, columns, layout)
     size = path.stat().st_size
-    width = 4 * columns
-    if size % width:
-        raise DataFormatError(path, f"{size} bytes is not a whole number of points of {columns} float32 ({layout}): "
-                              "cut short, or bytes after the last point")
     pts = np.fromfile(path, dtype=np.float32)
     if pts.size * 4 != size:  # the file changed while it was read
         raise DataFormatError(path, f"read {pts.size * 4} bytes of the {size} the file had")

@@ -28,7 +28,7 @@ def one_line(code: int, err: str, *needles: str, exit_code: int = 2) -> str:
     lines = err.strip().splitlines()
     assert code == exit_code and len(lines) == 1 and "Traceback" not in err, (code, err)
     for n in needles:
-        assert n in lines[0], lines[0]
+        assert str(n) in lines[0], lines[0]
     return lines[0]
 
 
@@ -387,7 +387,7 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(small_disk, tree):
                         str(small_disk / "sim"), "--sequences", "2", "--frames", "20"],
                        capture_output=True, text=True, cwd=ROOT, timeout=300)
     # Its 80 MB of sweeps cannot fit in 2 MiB: refused before the first frame, from their size.
-    line = one_line(r.returncode, r.stderr, "the simulated world needs about 0.1 GB and the disk has 0.0 GB free",
+    line = one_line(r.returncode, r.stderr, "the simulated world needs about 80 MB and the disk has 2.1 MB free",
                     exit_code=1)
     assert str(small_disk / "sim") in line and "nothing half-written was kept" in line
     assert sorted(p.name for p in small_disk.iterdir()) == ["mine.txt"]
@@ -471,3 +471,156 @@ def test_duplicate_tokens_are_refused(nus, tmp_path, table):
 def test_a_scene_table_nested_100000_deep_is_one_line(nus):
     (nus / "v1.0-mini/scene.json").write_text("[" * 100_000 + "]" * 100_000)
     one_line(*cli_in_process("info", nus)[::2], "scene.json", "nested deeper")
+
+
+# ---------------------------------------------------------------- the new surfaces (issue 49)
+
+def _fill(disk: Path, leave: int) -> None:
+    """Fill ``disk`` until about ``leave`` bytes are free."""
+    free = shutil.disk_usage(disk).free
+    if free > leave:
+        with open(disk / "filler", "wb") as f:
+            f.write(b"\0" * (free - leave))
+
+
+def test_a_recording_that_does_not_fit_is_one_line_and_kept_nowhere(small_disk, tree):
+    """Rerun's file sink only logs a failed write: the recording (cut at 2 MiB, exit 0 before)
+    is checked whole, and the run says so in one line, exit 1."""
+    r = run_cli("sequence", tree / "parent/data", "--frames", "0:6", "--out", small_disk / "x.rrd")
+    line = one_line(r.returncode, r.stderr, small_disk / "x.rrd", "No space left on device", exit_code=1)
+    assert "not a whole Rerun recording" in line
+    assert sorted(p.name for p in small_disk.iterdir()) == []
+
+
+def test_a_video_that_does_not_fit_is_one_line_and_kept_nowhere(small_disk, tree):
+    _fill(small_disk, 64 * 1024)  # the renders (elsewhere) fit; the video does not
+    r = run_cli("sequence", tree / "parent/data", "--frames", "0:6", "--point-stride", "8", "--out", tree / "x.rrd",
+                "--render", tree / "renders", "--render-every", "1", "--video", small_disk / "v.mp4")
+    one_line(r.returncode, r.stderr, small_disk / "v.mp4", "No space left on device", exit_code=1)
+    assert sorted(p.name for p in small_disk.iterdir()) == ["filler"]
+    assert not (tree / "renders").exists() and not list(tree.glob("renders.partial-*"))
+
+
+def test_two_runs_writing_one_video_never_mix(tree):
+    """Each run's partial video has a name of its own: both finish, and the video is whole."""
+    import imageio_ffmpeg
+
+    args = [sys.executable, "-c", "from apps.cli import main; main()", "sequence", str(tree / "parent/data"), "--frames",
+            "0:4", "--point-stride", "8", "--render-every", "1", "--video", str(tree / "cv/v.mp4")]
+    runs = [subprocess.Popen([*args, "--out", str(tree / f"r{k}.rrd"), "--render", str(tree / f"renders{k}")], cwd=ROOT,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for k in range(2)]
+    for p in runs:
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+    assert imageio_ffmpeg.count_frames_and_secs(str(tree / "cv/v.mp4"))[0] == 4
+    assert sorted(p.name for p in (tree / "cv").iterdir()) == ["v.mp4"]
+
+
+@pytest.fixture(scope="module")
+def recording(template):
+    path = template / "rec.rrd"
+    code, _, err = cli_in_process("sequence", template / "parent/data", "--frames", "0:4", "--point-stride", "8",
+                                  "--out", path)
+    assert code == 0, err
+    return path
+
+
+@pytest.mark.parametrize("damage, needle", [
+    (lambda p, whole: p.write_text("a text file, not a recording\n"), "not a whole Rerun recording"),
+    (lambda p, whole: p.write_bytes(b""), "not a whole Rerun recording"),
+    (lambda p, whole: p.write_bytes(whole[: len(whole) // 2]), "not a whole Rerun recording"),
+    (lambda p, whole: p.write_bytes(whole[:-1]), "not a whole Rerun recording"),
+    (lambda p, whole: p.write_bytes(bytes(len(whole))), "not a whole Rerun recording"),
+    (lambda p, whole: os.mkfifo(p), "not a regular file"),
+    (lambda p, whole: p.mkdir(), "is a folder"),
+])
+def test_screenshot_of_what_is_no_whole_recording_is_one_line(recording, tmp_path, damage, needle):
+    given = tmp_path / "given.rrd"
+    damage(given, recording.read_bytes())
+    code, _, err = cli_in_process("screenshot", given, "--out", tmp_path / "s.png")
+    one_line(code, err, given, needle)
+    assert not (tmp_path / "s.png").exists()
+
+
+@pytest.mark.parametrize("frame", ["500", "-3", "4"])
+def test_screenshot_of_a_frame_the_recording_does_not_hold_is_refused(recording, tmp_path, frame):
+    code, _, err = cli_in_process("screenshot", recording, "--frame", frame, "--out", tmp_path / "s.png")
+    one_line(code, err, f"--frame {frame} is out of bounds", "holds frames 0..3")
+    assert not (tmp_path / "s.png").exists()
+
+
+def test_screenshot_writes_its_picture_or_one_line_and_leaves_no_scratch(recording, small_disk, tmp_path):
+    import tempfile
+
+    scratch = set(Path(tempfile.gettempdir()).glob("rerun-data-*"))
+    r = run_cli("screenshot", recording, "--frame", "2", "--out", tmp_path / "s.png")
+    assert r.returncode == 0, r.stderr
+    from PIL import Image
+
+    assert np.asarray(Image.open(tmp_path / "s.png").convert("RGB")).std() > 5
+    assert set(Path(tempfile.gettempdir()).glob("rerun-data-*")) <= scratch  # the viewer's scratch went with it
+    _fill(small_disk, 4096)
+    r = run_cli("screenshot", recording, "--frame", "2", "--out", small_disk / "s.png")
+    one_line(r.returncode, r.stderr, small_disk / "s.png", "No space left on device", exit_code=1)
+    assert sorted(p.name for p in small_disk.iterdir()) == ["filler"]
+
+
+def test_a_ray_address_that_is_no_address_is_one_line(tree):
+    code, _, err = run(tree, "track", DATA, "--detections", "simulated", "--out", "t", "--engine", "ray", "--address",
+                       "notanaddress")
+    one_line(code, err, "--address notanaddress: expected HOST:PORT, ray://HOST:PORT or auto")
+    assert not (tree / "work/t").exists()
+
+
+@pytest.fixture
+def silent_listener():
+    """A port that accepts connections and never answers."""
+    import socket
+    import threading
+
+    server = socket.create_server(("127.0.0.1", 0))
+    held, stop = [], threading.Event()
+
+    def accept():
+        server.settimeout(0.2)
+        while not stop.is_set():
+            try:
+                held.append(server.accept()[0])
+            except OSError:
+                pass
+
+    thread = threading.Thread(target=accept, daemon=True)
+    thread.start()
+    yield server.getsockname()[1]
+    stop.set()
+    thread.join()
+    for c in held:
+        c.close()
+    server.close()
+
+
+def test_a_silent_ray_address_is_cut_off_and_sigterm_is_143(tree, silent_listener):
+    from ssda_core.engine import check_reachable
+    from ssda_core.errors import ConfigError
+
+    t0 = time.monotonic()
+    with pytest.raises(ConfigError, match="nothing answered within 2 s"):
+        check_reachable(f"127.0.0.1:{silent_listener}", timeout=2.0)  # the command's is 30 s: the same code
+    assert time.monotonic() - t0 < 5
+    p = subprocess.Popen([sys.executable, "-c", "from apps.cli import main; main()", "track", str(tree / "parent/data"),
+                          "--detections", "simulated", "--out", str(tree / "t"), "--engine", "ray", "--address",
+                          f"127.0.0.1:{silent_listener}"], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(6)
+    assert p.poll() is None, p.communicate()  # still waiting on the silent port
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 143 and err.strip().splitlines()[-1] == "terminated (SIGTERM)", err
+    assert time.monotonic() - t0 < 10 and not (tree / "t").exists()
+
+
+def test_view_with_a_display_nothing_answers_is_one_line(tree):
+    r = run_cli("view", tree / "parent/data", "--frames", "0:2", "--screenshot", tree / "v.png",
+                env={**os.environ, "DISPLAY": ":77"})
+    one_line(r.returncode, r.stderr, "no X server answers at DISPLAY=:77")
+    assert not (tree / "v.png").exists()

@@ -37,9 +37,19 @@ COMMANDS = {
     "sequence --render": (["sequence", DATA, "--frames", "0:1", "--render-every", "1", "--out", "../rec.rrd"], "--render", [],
                           True),
     "train": (["train", "../pl", "--epochs", "1", "--batches-per-epoch", "1", "--batch-size", "4"], "--out", [], False),
+    "detect": (["detect", DATA], "--out", [], True),
+    "sequence --video": (["sequence", DATA, "--frames", "0:2", "--render-every", "1", "--point-stride", "8", "--out",
+                          "../rec.rrd", "--render", "../renders"], "--video", [], False),
+    "screenshot": (["screenshot", "../given.rrd", "--frame", "1"], "--out", [], False),
 }
+# The name an output of that command needs (a place gets it added): --video writes .mp4 only,
+# screenshot a picture; without it every example would be the one refusal of the suffix.
+SUFFIX = {"sequence --video": ".mp4", "screenshot": ".png"}
+# Besides the output, what the command writes (relative to the tree).
+ALSO_WRITES = {"sequence --render": ["rec.rrd"], "sequence --video": ["rec.rrd", "renders"]}
 # The marker each folder command leaves (what --overwrite may replace).
-MADE_BY = {"simulate": "simulate", "track": "track", "pseudo-label": "pseudo-label", "sequence --render": "sequence"}
+MADE_BY = {"simulate": "simulate", "track": "track", "pseudo-label": "pseudo-label", "sequence --render": "sequence",
+           "detect": "detect"}
 # Relative to the working folder, tree/work; "~" is HOME, tree/home.
 PLACES = ["new", "new/deeper", DATA, DATA + "/training", DATA + "/training/label_02", DATA + "/splits.json", "../parent",
           "../parent/sibling", "../parent/sibling/notes.md", ".", "..", "../..", "~", "~/sub", "draft.tex", "../pl",
@@ -54,6 +64,9 @@ def template(tmp_path_factory):
                                   "--out", root / "pl")
     assert code == 0, err
     code, _, err = cli_in_process("track", root / "parent/data", "--detections", "simulated", "--out", root / "trk")
+    assert code == 0, err
+    code, _, err = cli_in_process("sequence", root / "parent/data", "--frames", "0:2", "--point-stride", "8",
+                                  "--out", root / "given.rrd")
     assert code == 0, err
     for d in ("parent/sibling", "work", "home", "empty"):
         (root / d).mkdir(parents=True, exist_ok=True)
@@ -75,7 +88,7 @@ def _owner(path: Path) -> str | None:
 
 
 @pytest.mark.slow
-@settings(max_examples=45, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
           derandomize=True)
 @given(command=st.sampled_from(sorted(COMMANDS)), place=st.sampled_from(PLACES), overwrite=st.booleans())
 def test_no_out_changes_what_the_command_did_not_create(template, command, place, overwrite):
@@ -84,7 +97,7 @@ def test_no_out_changes_what_the_command_did_not_create(template, command, place
         tree = Path(tmp) / "tree"
         shutil.copytree(template, tree, symlinks=True)
         work, home = tree / "work", tree / "home"
-        out_arg = str(home / place[2:]) if place.startswith("~") else place
+        out_arg = (str(home / place[2:]) if place.startswith("~") else place) + SUFFIX.get(command, "")
         out = Path(os.path.normpath(work / out_arg))  # the path as given, links not followed
         real = Path(os.path.realpath(work / out_arg))
         existed = out.exists() or out.is_symlink()
@@ -101,7 +114,7 @@ def test_no_out_changes_what_the_command_did_not_create(template, command, place
             return
         # It ran: only its output (and, for --render, the recording beside it) may differ, and
         # an existing folder only where it was empty or the same command's own.
-        created = [real] + ([tree / "rec.rrd"] if command == "sequence --render" else [])
+        created = [real] + [tree / p for p in ALSO_WRITES.get(command, [])]
         if existed and not was_empty_folder:
             folder_command = command in MADE_BY
             assert not out.is_symlink(), args
