@@ -52,7 +52,7 @@ def size_text(n: int) -> str:
 
     Example:
         >>> size_text(12_000_000_000), size_text(83_000_000), size_text(2_097_152), size_text(4096), size_text(12)
-        ('12.0 GB', '83 MB', '2.1 MB', '4 kB', '12 bytes')
+        ('12.0 GB', '83 MB', '2.1 MB', '4.1 kB', '12 bytes')
     """
     for unit, scale in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
         if n >= scale:

@@ -425,7 +425,7 @@ class NuScenesScene(FrameSequence):
             path = self.dataset.detection_path(source)
             if not any(t in results for t in self.sample_tokens):
                 raise DataFormatError(path, f"holds no sample of scene {self.name}: it was written for other scenes "
-                                            "(detect --split); detect this scene too")
+                                            "(detect on a split of them); detect this scene too")
             params, names, scores, frames = [], [], [], []
             for i, token in enumerate(self.sample_tokens):
                 if token not in results:

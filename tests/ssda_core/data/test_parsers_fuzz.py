@@ -73,6 +73,24 @@ def test_velodyne_and_json_bytes(tmp_path, data):
     _parses_or_typed_error(read_json, json_path)
 
 
+PCD_LINES = st.sampled_from(["VERSION .7", "FIELDS x y z", "FIELDS x y z intensity", "FIELDS a b", "SIZE 4 4 4",
+                             "SIZE 4 4 4 4", "SIZE 3 4 4", "TYPE F F F", "TYPE F F F F", "TYPE X F F", "COUNT 1 1 1",
+                             "COUNT 0 1 1", "WIDTH 2", "WIDTH -1", "WIDTH x", "HEIGHT 1", "POINTS 2", "POINTS 3",
+                             "POINTS 99999999999", "DATA ascii", "DATA binary", "DATA binary_compressed", "DATA other",
+                             "# comment", "", "1 2 3", "1 2 3 4", "nan nan nan"])
+
+
+@FUZZ
+@given(lines=st.lists(PCD_LINES, max_size=14), tail=st.binary(max_size=40))
+def test_pcd_headers(tmp_path, lines, tail):
+    """A .pcd's header against its data: a checked header, or one line; never open3d's guess."""
+    from ssda_core.data.raw import read_pcd
+
+    path = tmp_path / "000000.pcd"
+    path.write_bytes("\n".join(lines).encode() + b"\n" + tail)
+    _parses_or_typed_error(read_pcd, path)
+
+
 FINITE = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
 
 

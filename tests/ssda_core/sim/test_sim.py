@@ -81,7 +81,7 @@ def test_key_frame_worlds_are_2_hz_with_sweeps_aggregated(tmp_path):
     (plain / "dataset.json").write_text('{"frame_period_s": -1}')
     from ssda_core.errors import DataFormatError
 
-    with pytest.raises(DataFormatError, match="dataset.json.*frame_period_s must be a positive number"):
+    with pytest.raises(DataFormatError, match="dataset.json.*frame_period_s must be a number of seconds in"):
         open_dataset(plain)
 
 
