@@ -146,16 +146,17 @@ def test_pseudo_labels_on_ray_are_the_same_bytes(ray_local, sim_dataset, local_s
     assert len(local_shards) == 2 * 4 + 2  # 4 sequences' two files, pseudo.json, the marker
 
 
-def test_a_killed_worker_is_retried_and_the_output_is_the_same(ray_local, sim_dataset, local_shards, tmp_path):
-    """Kill -9 the process of a running pseudo-labelling task (the command joins the test run's
-    Ray with --address, as on a cluster): Ray retries the task, the command succeeds, and its
-    shards equal this process's."""
+def test_a_killed_worker_is_retried_and_the_output_is_the_same(two_node_cluster, sim_dataset, local_shards, tmp_path):
+    """Kill -9 the process of a running pseudo-labelling task (the command joins a two-node
+    cluster with --address, as docs/scale.md starts one): Ray retries the task, the command
+    succeeds, and its shards equal this process's. (The suite's own Ray is on loopback alone,
+    as ssda's is: a driver started elsewhere finds no node of it to join.)"""
     out = tmp_path / "ray"
-    address = ray_local.get_runtime_context().gcs_address
+    address, env = two_node_cluster
     cmd = [sys.executable, "-c", "from apps.cli import main; main()", "pseudo-label", str(sim_dataset), "--detections",
            "simulated", "--split", "all", "--classes", "Car", "--out", str(out), "--engine", "ray", "--workers", "2",
            "--address", address]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     killed = None
     deadline = time.time() + 120
     while killed is None and proc.poll() is None and time.time() < deadline:
