@@ -188,7 +188,7 @@ PUBLIC = {
     'detection': ['CLASS_PRIORS', 'Detection', 'GeometricConfig', 'detect_points'] ,
     'tracking': ['AssociationCost', 'AssociationRecord', 'COSTS', 'ClassTrackerConfig', 'FrameOutput', 'FrameStep', 'LearnedAssociation', 'MahalanobisCost', 'SequenceOutput', 'Tracker', 'TrackerConfig', 'association_confidence', 'cost_by_name', 'cumulative_confidence', 'fit_covariances', 'greedy_match', 'load_records', 'register_cost', 'replay_frames', 'resolve_score_thresholds', 'save_records', 'track_frames', 'track_sequence', 'write_covariances'] ,
     'sim': ['DETECTION_SOURCE', 'DetectorModel', 'SIM_CLASSES', 'SimConfig', 'SimulatedSequence', 'SimulatedSequenceSource', 'fit_detector_model', 'split_ids', 'write_dataset'] ,
-    'evaluation': ['AssociationHardness', 'COUNTED', 'Claim', 'DetectionCounts', 'ERROR_KINDS', 'EvalConfig', 'FrameJudge', 'FrameJudgement', 'HOTA_METRICS', 'Interval', 'Judged', 'KINDS', 'KIND_NAMES', 'MISSED', 'SCORE_FILTERS', 'VERDICTS', 'assign_to_truth', 'association_hardness', 'auroc', 'claim', 'describe_counts', 'detection_quality', 'evaluate_class', 'evaluate_results', 'filter_results', 'holm', 'judge_sequence', 'judge_sequences', 'paired_bootstrap', 'paired_interval', 'report_numbers', 'results_boxes', 'signed', 'track_mean_score', 'verdict'] ,
+    'evaluation': ['AssociationHardness', 'COUNTED', 'Claim', 'DetectionCounts', 'ERROR_KINDS', 'EvalConfig', 'FrameJudge', 'FrameJudgement', 'HOTA_METRICS', 'Interval', 'Judged', 'KINDS', 'KIND_NAMES', 'MISSED', 'SCORE_FILTERS', 'VERDICTS', 'assign_to_truth', 'association_hardness', 'auroc', 'claim', 'describe_counts', 'detection_quality', 'evaluate_class', 'evaluate_results', 'filter_results', 'judge', 'judge_sequence', 'judge_sequences', 'paired_bootstrap', 'paired_interval', 'report_numbers', 'results_boxes', 'signed', 'track_mean_score', 'verdict_of'] ,
     'embedding': ['AssociationModel', 'ComputePlan', 'EmbeddingConfig', 'FastEmbedding', 'PointNetEmbedding', 'SotResult', 'TrainConfig', 'TripletIndex', 'collect_trials', 'crop_embedder', 'evaluate_sot', 'fit_association', 'load_model', 'load_pseudo_labels', 'plan', 'save_model', 'score_trials', 'scorer_from', 'triplet_loss', 'write_pseudo_labels'] ,
     'pipelines': ['DemoConfig', 'PROFILES', 'Progress', 'Stage', 'detect_dataset', 'effect_words', 'evaluate_tracking', 'no_progress', 'provenance', 'publish_tables', 'run_demo_pipeline', 'run_paper_experiment', 'run_uncertainty_experiment', 'score_thresholds', 'simulate_dataset', 'sweeps_to_detect', 'threshold_note', 'track_dataset', 'train_embedding'] ,
 }
@@ -233,3 +233,24 @@ def test_the_published_tables_are_what_their_results_files_generate():
         results = json.loads((ROOT / "docs" / name).read_text())
         assert results.get("provenance", {}).get("wall_seconds"), name
     assert "<!-- generated from results/hota-kitti-val.json: hota-headline -->" in texts["README.md"]
+
+
+def test_a_hand_edited_verdict_sentence_fails_the_check(tmp_path):
+    """Issue 43: the README's sentence of what a run decides is generated with its table; an
+    edit by hand (a verdict the numbers do not give) is found by ``experiment tables --check``."""
+    import shutil
+
+    from conftest import run_cli
+
+    copy = tmp_path / "repo"
+    (copy / "docs").mkdir(parents=True)
+    shutil.copytree(ROOT / "docs" / "results", copy / "docs" / "results")
+    shutil.copy(ROOT / "README.md", copy / "README.md")
+    assert run_cli("experiment", "tables", "--root", copy, "--check").returncode == 0
+    text = (copy / "README.md").read_text()
+    decided = text.index("<!-- generated from results/standard-2hz.json: claims-decided -->")
+    edited = text[:decided] + text[decided:].replace("same sign, size unclear", "reproduced", 1)
+    assert edited != text
+    (copy / "README.md").write_text(edited)
+    r = run_cli("experiment", "tables", "--root", copy, "--check")
+    assert r.returncode == 1 and "README.md" in r.stdout + r.stderr, (r.stdout, r.stderr)

@@ -4,15 +4,24 @@ An effect compares two arms scored on the same test choices (paired): its value 
 ``arm_a - arm_b`` over seeds and choices, in percentage points. Its interval is a bootstrap
 over both sources of variation -- test tracks (the choices of one track are not
 independent, so whole tracks are resampled) and seeds (training runs; see
-:func:`paired_bootstrap`) -- so that an effect smaller than the seeds' spread or resting on a
+:func:`paired_interval`) -- so that an effect smaller than the seeds' spread or resting on a
 few tracks comes out wide.
 
-The verdict weighs the size of the effect, not only its sign (:func:`verdict`): it asks
-whether the interval holds zero and whether it holds the paper's effect. The claims of one
-experiment are many and correlated, so :func:`holm` widens each interval to the level at which
-Holm's step-down correction would decide it, and the verdict reads the widened one; the raw
-interval is kept beside it. A claim with one seed or one group has no estimate of one of its
-variances, and is "not decidable at this size".
+A verdict answers two questions, each with a test of its own, each Holm-corrected over its own
+family of claims (:func:`judge`):
+
+- *Is there an effect?* The zero test: the two-sided p-value of "no effect".
+- *Is its size the paper's?* The size test: the two-sided p-value of "the effect is the
+  paper's". Where the raw 95 % interval holds the paper's effect the size *agrees* (no
+  correction is applied to agreement: it would only make agreement easier); where the
+  corrected test rejects, the effect lies *beyond* the paper's (further from zero) or *short*
+  of it; between the two the size is *unclear*.
+
+:data:`DIFFERENCE_VERDICTS` combines the two answers into the word, once. A claim of equality
+(the paper's effect 0, or a claim that two arms are on a par) is decided by equivalence
+instead: two one-sided tests (TOST) against a margin of +-``margin`` points, and a test that
+the effect lies outside it (:data:`EQUALITY_VERDICTS`). A claim with fewer than two seeds or
+two groups, or a zero-width interval, is "not decidable at this size".
 """
 
 from __future__ import annotations
@@ -22,18 +31,48 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 from scipy.stats import t as student_t
 
-VERDICTS = ("reproduced", "larger than the paper", "smaller than the paper", "no effect found", "opposite",
-            "inconclusive", "not decidable at this size", "no paper claim")
+ALPHA = 0.05  # each family's error rate; the raw intervals are 1 - ALPHA
+
+# (zero test, size test) -> the verdict of a claim of a difference. The zero test: "same sign"
+# (an effect on the paper's side of zero), "opposite sign", "none" (zero not rejected). The
+# size test: "agrees" (the raw interval holds the paper's effect), "beyond" / "short" (the
+# corrected test rejects the paper's effect, the effect further from zero / nearer it),
+# "unclear" (rejected raw, not after correction).
+DIFFERENCE_VERDICTS: dict[tuple[str, str], str] = {
+    ("same sign", "agrees"): "reproduced",
+    ("same sign", "beyond"): "larger than the paper",
+    ("same sign", "short"): "smaller than the paper",
+    ("same sign", "unclear"): "same sign, size unclear",
+    **{("opposite sign", size): "opposite" for size in ("agrees", "beyond", "short", "unclear")},
+    ("none", "agrees"): "inconclusive",
+    ("none", "unclear"): "inconclusive",
+    ("none", "beyond"): "inconclusive",
+    ("none", "short"): "no effect found",
+}
+# The equivalence tests -> the verdict of a claim of equality: "equivalent" (TOST rejects an
+# effect of the margin or more, corrected), "outside" (the effect lies beyond the margin,
+# corrected), "neither".
+EQUALITY_VERDICTS = {"equivalent": "equivalent", "outside": "not equivalent", "neither": "inconclusive"}
+NOT_DECIDABLE, NO_PAPER_CLAIM = "not decidable at this size", "no paper claim"
+VERDICTS = tuple(dict.fromkeys([*DIFFERENCE_VERDICTS.values(), *EQUALITY_VERDICTS.values(), NOT_DECIDABLE, NO_PAPER_CLAIM]))
+KINDS = ("difference", "equality")
 
 
 @dataclass(frozen=True)
 class Claim:
-    """One claim of the paper, measured: ``effect`` (arm a - arm b, points), its raw 95 %
-    interval [``ci_low``, ``ci_high``], the paper's ``paper_effect`` (None where it gives none),
-    the ``verdict`` (:data:`VERDICTS`, read from the corrected interval), and what it rests on:
-    ``se`` and ``dof`` of the effect, the two-sided ``p_value`` of "no effect", the ``seeds`` and
-    ``groups`` (tracks or sequences) resampled, and the Holm-corrected interval
-    [``ci_low_corrected``, ``ci_high_corrected``] (the raw one until :func:`holm` is applied).
+    """One claim of the paper, measured.
+
+    ``effect`` (arm a - arm b, points) and its raw 95 % interval [``ci_low``, ``ci_high``]; the
+    paper's ``paper_effect`` (None where it gives none); ``kind``, "difference" or "equality"
+    (the paper says the arms are on a par; ``margin``: the equivalence margin in points); the
+    ``verdict`` (:data:`VERDICTS`); what it rests on: ``se`` and ``dof`` of the effect, the
+    ``seeds`` and ``groups`` (tracks or sequences) resampled. The tests, each p-value raw and
+    Holm-adjusted over its family (None where the claim is in none): ``p_value`` /
+    ``p_adjusted`` of "no effect", ``p_size`` / ``p_size_adjusted`` of "the paper's effect",
+    ``p_equivalent`` / ``p_equivalent_adjusted`` (TOST) and ``p_outside`` /
+    ``p_outside_adjusted`` ("within the margin"); [``ci_low_corrected``, ``ci_high_corrected``]:
+    the raw interval widened to the zero test's corrected level (it holds zero exactly when
+    ``p_adjusted`` is at least 0.05).
     """
     effect: float
     ci_low: float
@@ -47,15 +86,34 @@ class Claim:
     groups: int = 0
     ci_low_corrected: float | None = None
     ci_high_corrected: float | None = None
+    kind: str = "difference"
+    margin: float | None = None
+    p_adjusted: float | None = None
+    p_size: float | None = None
+    p_size_adjusted: float | None = None
+    p_equivalent: float | None = None
+    p_equivalent_adjusted: float | None = None
+    p_outside: float | None = None
+    p_outside_adjusted: float | None = None
 
     @property
     def decidable(self) -> bool:
-        """Two seeds and two groups at least: both variances estimated."""
-        return self.seeds >= 2 and self.groups >= 2
+        """Two seeds and two groups at least (both variances estimated) and an interval of
+        non-zero width: a zero-width one would decide every test at p = 0."""
+        return self.seeds >= 2 and self.groups >= 2 and np.isfinite(self.se) and self.se > 0
 
     def to_json(self) -> dict:
         """The fields, a non-finite number (a zero-variance claim's dof) as None: strict JSON."""
         return {k: None if isinstance(v, float) and not np.isfinite(v) else v for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_json(cls, data: dict) -> "Claim":
+        """A claim as :meth:`to_json` wrote it (an earlier file's missing fields at their defaults)."""
+        fields = {k: v for k, v in data.items() if k in cls.__dataclass_fields__}
+        for k in ("se", "dof", "p_value"):
+            if fields.get(k) is None:
+                fields[k] = float("inf") if k == "dof" else float("nan")
+        return cls(**fields)
 
 
 def signed(x: float, digits: int = 2) -> str:
@@ -76,46 +134,82 @@ def signed(x: float, digits: int = 2) -> str:
     return "+" + text[1:] if float(text) == 0 else text
 
 
-def verdict(ci_low: float, ci_high: float, paper_effect: float | None, decidable: bool = True) -> str:
-    """What an interval says about a claim of the paper, by the size of the effect.
+def _t_sf(x: float, dof: float) -> float:
+    return float(student_t.sf(x, dof))
 
-    Args:
-        ci_low: the interval's lower end.
-        ci_high: its upper end.
-        paper_effect: the paper's effect (a - b), or None where the paper states none.
-        decidable: two seeds and two groups at least (else an interval is missing a variance).
 
-    Returns:
-        "no paper claim" (no paper effect); "not decidable at this size"; with zero in the
-        interval, "inconclusive" (the paper's effect in it too) or "no effect found" (not); with
-        zero out, "opposite" (the other side of zero), "reproduced" (the paper's effect in it),
-        "larger than the paper" or "smaller than the paper" (same side, the paper's effect out).
-        A paper effect of exactly 0 (no difference) is "reproduced" by an interval holding zero,
-        "larger than the paper" by one that does not.
+def zero_p(c: Claim) -> float:
+    """Two-sided p-value of "no effect"."""
+    return float(min(1.0, 2.0 * _t_sf(abs(c.effect) / c.se, c.dof)))
+
+
+def size_p(c: Claim) -> float:
+    """Two-sided p-value of "the effect is the paper's"."""
+    return float(min(1.0, 2.0 * _t_sf(abs(c.effect - c.paper_effect) / c.se, c.dof)))
+
+
+def equivalent_p(c: Claim) -> float:
+    """TOST: the larger of the one-sided p-values of "the effect is -margin or less" and "the
+    effect is +margin or more"; below alpha, the effect is within +-margin."""
+    return max(_t_sf((c.effect + c.margin) / c.se, c.dof), _t_sf((c.margin - c.effect) / c.se, c.dof))
+
+
+def outside_p(c: Claim) -> float:
+    """Two-sided p-value of "the effect is within +-margin": below alpha, it lies outside."""
+    return float(min(1.0, 2.0 * min(_t_sf((c.effect - c.margin) / c.se, c.dof),
+                                    _t_sf((-c.effect - c.margin) / c.se, c.dof))))
+
+
+def holm_adjusted(p_values: dict[str, float]) -> dict[str, float]:
+    """Holm's step-down adjusted p-values of one family.
 
     Example:
-        >>> verdict(+9.17, +17.31, 3.6), verdict(-1.15, +1.36, 1.7), verdict(0.5, 2.0, 1.1)
-        ('larger than the paper', 'no effect found', 'reproduced')
-        >>> verdict(-0.04, +1.2, 0.7), verdict(-2.0, -0.5, 1.0), verdict(0.1, 0.3, 1.0)
-        ('inconclusive', 'opposite', 'smaller than the paper')
-        >>> verdict(0.01, 0.01, 0.0), verdict(0.5, 2.0, None), verdict(0.5, 2.0, 1.0, decidable=False)
-        ('larger than the paper', 'no paper claim', 'not decidable at this size')
+        >>> {k: round(v, 6) for k, v in holm_adjusted({"a": 0.01, "b": 0.04, "c": 0.03}).items()}
+        {'a': 0.03, 'b': 0.06, 'c': 0.06}
     """
-    if paper_effect is None:
-        return "no paper claim"
-    if not decidable:
-        return "not decidable at this size"
-    holds_zero, holds_paper = ci_low <= 0.0 <= ci_high, ci_low <= paper_effect <= ci_high
-    if paper_effect == 0.0:
-        return "reproduced" if holds_zero else "larger than the paper"
-    if holds_zero:
-        return "inconclusive" if holds_paper else "no effect found"
-    if (ci_low > 0) != (paper_effect > 0):
-        return "opposite"
-    if holds_paper:
-        return "reproduced"
-    beyond = ci_low > paper_effect if paper_effect > 0 else ci_high < paper_effect
-    return "larger than the paper" if beyond else "smaller than the paper"
+    order = sorted(p_values, key=p_values.get)
+    m, running, out = len(order), 0.0, {}
+    for rank, name in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * p_values[name]))
+        out[name] = running
+    return {name: out[name] for name in p_values}
+
+
+def size_answer(c: Claim, alpha: float = ALPHA) -> str:
+    """The size test's answer for a claim with ``p_size`` (and ``p_size_adjusted``) set."""
+    if c.p_size >= alpha:
+        return "agrees"
+    if c.p_size_adjusted is None or c.p_size_adjusted >= alpha:
+        return "unclear"
+    return "beyond" if abs(c.effect) > abs(c.paper_effect) and np.sign(c.effect) == np.sign(c.paper_effect) else "short"
+
+
+def verdict_of(c: Claim, alpha: float = ALPHA) -> str:
+    """The verdict of a claim whose tests :func:`judge` has run: :data:`DIFFERENCE_VERDICTS` or
+    :data:`EQUALITY_VERDICTS` read from its adjusted p-values.
+
+    Args:
+        c: the claim, its p-values set (:func:`judge` calls this for each of its claims).
+        alpha: each family's error rate.
+
+    Returns:
+        One of :data:`VERDICTS`.
+
+    Example:
+        >>> c = Claim(5.0, 1.0, 9.0, 1.0, "", se=2.0, dof=14.0, seeds=6, groups=12, p_adjusted=0.03, p_size=0.06)
+        >>> verdict_of(c), verdict_of(replace(c, p_size=0.01, p_size_adjusted=0.02))
+        ('reproduced', 'larger than the paper')
+    """
+    if c.paper_effect is None:
+        return NO_PAPER_CLAIM
+    if not c.decidable:
+        return NOT_DECIDABLE
+    if c.kind == "equality":
+        answer = ("equivalent" if c.p_equivalent_adjusted < alpha else
+                  "outside" if c.p_outside_adjusted < alpha else "neither")
+        return EQUALITY_VERDICTS[answer]
+    zero = "none" if c.p_adjusted >= alpha else "same sign" if np.sign(c.effect) == np.sign(c.paper_effect) else "opposite sign"
+    return DIFFERENCE_VERDICTS[(zero, size_answer(c, alpha))]
 
 
 @dataclass(frozen=True)
@@ -221,9 +315,9 @@ def paired_interval(diff: np.ndarray, groups: np.ndarray, n_boot: int = 2000, se
 
 
 def claim(a: np.ndarray, b: np.ndarray, groups: np.ndarray, paper_effect: float | None, scale: float = 100.0,
-          seed: int = 0) -> Claim:
-    """The claim "arm a differs from arm b as the paper says", judged on paired per-seed,
-    per-choice scores.
+          seed: int = 0, kind: str = "difference", margin: float | None = None, n_boot: int = 2000) -> Claim:
+    """The claim "arm a differs from arm b as the paper says" (or, ``kind="equality"``, "is on a
+    par with it within +-``margin`` points"), judged on paired per-seed, per-choice scores.
 
     Args:
         a: (S, T) arm a's scores (1 correct / 0 wrong for SOT), seeds by choices.
@@ -232,10 +326,13 @@ def claim(a: np.ndarray, b: np.ndarray, groups: np.ndarray, paper_effect: float 
         paper_effect: the paper's a - b in points, or None where it states none.
         scale: the effect's units per score unit (100: percentage points).
         seed: the bootstrap's seed.
+        kind: "difference" or "equality"; a paper effect of 0 is a claim of equality.
+        margin: the equivalence margin (points) of a claim of equality.
+        n_boot: bootstrap resamples.
 
     Returns:
         A :class:`Claim`: the effect, its interval (:func:`paired_interval`), the paper's effect
-        and the :func:`verdict` of the raw interval (:func:`holm` corrects a family of them).
+        and its verdict as a family of one (:func:`judge` decides a family of them together).
 
     Example:
         >>> rng = np.random.default_rng(1)
@@ -248,64 +345,103 @@ def claim(a: np.ndarray, b: np.ndarray, groups: np.ndarray, paper_effect: float 
         'not decidable at this size'
     """
     a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
-    i = paired_interval(scale * (a - b), groups, seed=seed)
+    i = paired_interval(scale * (a - b), groups, n_boot=n_boot, seed=seed)
     seeds, n_groups = int(a.shape[0]), int(len(np.unique(groups)))
-    p = _p_value(i)
-    decidable = seeds >= 2 and n_groups >= 2
-    return Claim(i.effect, i.low, i.high, paper_effect, verdict(i.low, i.high, paper_effect, decidable), i.se, i.dof, p,
-                 seeds, n_groups, i.low, i.high)
+    if paper_effect is not None and paper_effect == 0.0:
+        kind = "equality"
+    c = Claim(i.effect, i.low, i.high, paper_effect, NO_PAPER_CLAIM, i.se, i.dof, float("nan"), seeds, n_groups,
+              i.low, i.high, kind=kind, margin=margin)
+    return judge({"claim": c})["claim"]
 
 
-def _p_value(i: Interval) -> float:
-    """Two-sided p-value of "no effect" from the effect's t statistic."""
-    if i.se == 0.0:
-        return 0.0 if i.effect != 0.0 else 1.0
-    return float(2.0 * student_t.sf(abs(i.effect) / i.se, i.dof))
+def judge(claims: dict[str, Claim], alpha: float = ALPHA, family: str = "paper") -> dict[str, Claim]:
+    """Every test of a family of claims, each Holm-corrected over its own members, and the verdicts.
 
-
-def holm(claims: dict[str, Claim], alpha: float = 0.05, family: str = "paper") -> dict[str, Claim]:
-    """The claims of one experiment with Holm's correction for testing many at once.
-
-    The family is every decidable claim with a paper effect (or every decidable claim). Holm's step-down adjusted
-    p-value of each is computed from the raw ones; its corrected interval is the raw one widened
-    to level 1 - alpha x p / p_adjusted, the level at which it holds zero exactly when the
-    adjusted p-value is at least ``alpha`` (so the corrected interval decides "no effect" as
-    Holm does). The verdict is read from it; the raw interval stays.
+    The zero family: every decidable claim of a difference with a paper effect (``family="all"``:
+    every decidable claim of a difference, for an experiment whose questions are its own, as
+    ``experiment uncertainty``'s). The size family: the decidable claims of a difference with
+    a paper effect. The equivalence family: the decidable claims of equality (TOST and the
+    test of "outside the margin" each corrected over it). The corrected interval is the raw one
+    widened to level 1 - alpha x p / p_adjusted of the zero test (it holds zero exactly when
+    the adjusted p-value is at least ``alpha``); the raw interval stays. The same numbers give
+    the same verdict in every run: nothing but the p-values and the family decide it.
 
     Args:
-        claims: name -> :class:`Claim`.
-        alpha: the family's error rate (1 - the raw intervals' level).
-        family: "paper" (the claims with a paper effect) or "all" (every decidable claim: an
-            experiment whose questions are its own, as ``experiment uncertainty``'s).
+        claims: name -> :class:`Claim` (its own verdict and p-values are recomputed).
+        alpha: each family's error rate.
+        family: "paper" or "all" (the zero family, above).
 
     Returns:
-        name -> the corrected :class:`Claim`, in the same order.
+        name -> the judged :class:`Claim`, in the same order.
+
+    Raises:
+        ValueError: an unknown family or kind, or a claim of equality without a margin.
 
     Example:
         >>> rng = np.random.default_rng(2)
         >>> b = (rng.random((4, 400)) < 0.5).astype(float)
         >>> small = claim(np.maximum(b, rng.random((4, 400)) < 0.04), b, np.arange(400) // 4, paper_effect=2.0)
-        >>> family = {f"claim {k}": small for k in range(30)}
-        >>> corrected = holm(family)["claim 0"]
-        >>> small.ci_low > 0, corrected.ci_low_corrected < small.ci_low
-        (True, True)
+        >>> family = judge({f"claim {k}": small for k in range(30)})
+        >>> small.ci_low > 0, family["claim 0"].ci_low_corrected < small.ci_low, family["claim 0"].p_adjusted > small.p_value
+        (True, True, True)
     """
     if family not in ("paper", "all"):
         raise ValueError(f"family must be 'paper' or 'all', got {family!r}")
-    members = [n for n, c in claims.items() if (family == "all" or c.paper_effect is not None) and c.decidable]
-    order = sorted(members, key=lambda n: claims[n].p_value)
-    m, running, adjusted = len(order), 0.0, {}
-    for rank, name in enumerate(order):
-        running = max(running, min(1.0, (m - rank) * claims[name].p_value))
-        adjusted[name] = running
+    for name, c in claims.items():
+        if c.kind not in KINDS:
+            raise ValueError(f"{name}: kind must be one of {', '.join(KINDS)}, got {c.kind!r}")
+        if c.kind == "equality" and c.decidable and (c.margin is None or not c.margin > 0):
+            raise ValueError(f"{name}: a claim of equality needs a positive margin, got {c.margin!r}")
+    difference = {n: c for n, c in claims.items() if c.decidable and c.kind == "difference"}
+    zero_family = {n: zero_p(c) for n, c in difference.items() if family == "all" or c.paper_effect is not None}
+    size_family = {n: size_p(c) for n, c in difference.items() if c.paper_effect is not None}
+    equality = {n: c for n, c in claims.items() if c.decidable and c.kind == "equality"}
+    zero_adj, size_adj = holm_adjusted(zero_family), holm_adjusted(size_family)
+    equivalent_adj = holm_adjusted({n: equivalent_p(c) for n, c in equality.items()})
+    outside_adj = holm_adjusted({n: outside_p(c) for n, c in equality.items()})
     out = {}
     for name, c in claims.items():
-        if name not in adjusted or c.se == 0.0 or not np.isfinite(c.se):
-            out[name] = c
-            continue
-        level_alpha = alpha * c.p_value / adjusted[name] if adjusted[name] > 0 else alpha
-        half = float(student_t.ppf(1.0 - level_alpha / 2.0, c.dof)) * c.se
-        low, high = c.effect - half, c.effect + half
-        out[name] = replace(c, ci_low_corrected=low, ci_high_corrected=high,
-                            verdict=verdict(low, high, c.paper_effect, c.decidable))
+        fields: dict = dict(p_adjusted=None, p_size=None, p_size_adjusted=None, p_equivalent=None, p_equivalent_adjusted=None,
+                            p_outside=None, p_outside_adjusted=None, ci_low_corrected=c.ci_low, ci_high_corrected=c.ci_high)
+        fields["p_value"] = zero_p(c) if c.decidable else (0.0 if c.effect != 0.0 else 1.0)
+        if name in zero_adj:
+            fields["p_adjusted"] = zero_adj[name]
+            level_alpha = alpha * fields["p_value"] / zero_adj[name] if zero_adj[name] > 0 else alpha
+            half = float(student_t.ppf(1.0 - level_alpha / 2.0, c.dof)) * c.se
+            fields["ci_low_corrected"], fields["ci_high_corrected"] = c.effect - half, c.effect + half
+        if name in size_adj:
+            fields["p_size"], fields["p_size_adjusted"] = size_family[name], size_adj[name]
+        if name in equality:
+            fields.update(p_equivalent=equivalent_p(c), p_equivalent_adjusted=equivalent_adj[name],
+                          p_outside=outside_p(c), p_outside_adjusted=outside_adj[name])
+        judged = replace(c, **fields)
+        out[name] = replace(judged, verdict=verdict_of(judged, alpha))
     return out
+
+
+def claim_cells(c: Claim) -> dict[str, str]:
+    """A judged claim's cells as the claims tables print them: ``effect`` with its raw interval,
+    ``paper``, ``zero`` (the zero test's p-value, Holm-adjusted in brackets), ``size`` (the size
+    test's, or for a claim of equality TOST's within its margin) and ``verdict``.
+
+    Args:
+        c: a claim :func:`judge` has judged.
+
+    Returns:
+        The cells, text.
+
+    Example:
+        >>> c = judge({"c": Claim(5.0, 1.0, 9.0, 1.0, "", se=2.0, dof=14.0, seeds=6, groups=12)})["c"]
+        >>> cells = claim_cells(c)
+        >>> cells["effect"], cells["zero"], cells["size"], cells["verdict"]
+        ('+5.00 [+1.00, +9.00]', '0.025 (0.025)', '0.065 (0.065)', 'reproduced')
+    """
+    def p(raw, adjusted):
+        return "-" if raw is None else f"{raw:.2g} ({adjusted:.2g})" if adjusted is not None else f"{raw:.2g}"
+
+    equality = c.kind == "equality" and c.margin is not None
+    size = (f"within ±{c.margin:g}: {p(c.p_equivalent, c.p_equivalent_adjusted)}" if equality else p(c.p_size, c.p_size_adjusted))
+    verdict = f"equivalent within ±{c.margin:g}" if c.verdict == "equivalent" else c.verdict
+    return {"effect": f"{signed(c.effect)} [{signed(c.ci_low)}, {signed(c.ci_high)}]",
+            "paper": "-" if c.paper_effect is None else signed(c.paper_effect),
+            "zero": p(c.p_value, c.p_adjusted) if c.p_adjusted is not None else "-", "size": size, "verdict": verdict}

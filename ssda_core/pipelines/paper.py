@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -30,7 +30,7 @@ from ssda_core.embedding.sot import SEQUENCE_STRIDE, collect_trials, trial_choic
 from ssda_core.embedding.train import TrainConfig, TripletIndex, load_model, train
 from ssda_core.engine import LOCAL, Engine
 from ssda_core.errors import ConfigError
-from ssda_core.evaluation.claims import Claim, claim, holm, signed
+from ssda_core.evaluation.claims import Claim, claim, claim_cells, judge
 from ssda_core.evaluation.judgement import KINDS, association_kinds
 from ssda_core.evaluation.kitti_mot import evaluate_results
 from ssda_core.io import output_folder, write_text_atomic
@@ -261,7 +261,7 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
     if tracking is not None:
         table3, tracking_claims = tracking.results()
         claims.update(tracking_claims)
-    claims = holm(claims)  # the verdicts read intervals corrected for testing them all at once
+    claims = judge(claims)  # each test corrected over its own family, the verdicts read from them
     # How wrong are the tracker's pseudo-labels, and what CAC do they get? (Truth is used here
     # for the analysis only, never in training.)
     analysis = {}
@@ -312,6 +312,15 @@ for _r, (_none, _unc, _hard, _both) in PAPER_TABLE2.items():
         f"hard negatives alone ({_r})": (f"{_r}/hard-negatives", f"{_r}/none", _hard - _none, None),
         f"hard negatives on top of uncertainty ({_r})": (f"{_r}/both", f"{_r}/uncertainty", _both - _unc, None),
     })
+# The paper's claims of equality: the self-supervised and weakly supervised embeddings are on a
+# par with the oracle's (its -0.5 and -0.2 are within its own noise). They are decided by
+# equivalence within +-EQUIVALENCE_MARGIN points.
+EQUALITY_CLAIMS = ("self vs oracle", "weakly vs oracle")
+# The margin: the smallest effect the paper calls an improvement, among its ablations (Table 2:
+# weakly, hard negatives on top of uncertainty, 42.7 - 41.9 = 0.8 points). A difference smaller
+# than that is one the paper itself would not call a gain.
+EQUIVALENCE_MARGIN = round(min(e for n, (_, _, e, _) in SOT_CLAIMS.items() if e is not None and e > 0
+                               and not n.endswith("random-init") and n not in EQUALITY_CLAIMS), 2)
 # The paper states nothing of oracle weights: measured, verdict "no paper claim".
 SOT_CLAIMS.update({
     "oracle weights vs no weighting (self)": (ORACLE_ARM, "self/hard-negatives", None, None),
@@ -327,8 +336,58 @@ def sot_claims(choices: dict[str, dict[str, list[np.ndarray]]], groups: dict[str
     for name, (a, b, paper, paper_noise) in SOT_CLAIMS.items():
         for kind, suffix, effect in (("clean", "", paper), ("noise", " (noise)", paper_noise)):
             ca, cb = np.stack(choices[a][kind]), np.stack(choices[b][kind])
-            out[name + suffix] = claim(ca, cb, groups[kind], None if effect is None else round(effect, 2))
+            out[name + suffix] = claim(ca, cb, groups[kind], None if effect is None else round(effect, 2),
+                                       **claim_kind(name))
     return out
+
+
+def claim_kind(name: str) -> dict:
+    """A claim's ``kind`` and ``margin`` (:func:`~ssda_core.evaluation.claims.claim`) by its name:
+    the claims of equality (:data:`EQUALITY_CLAIMS`, with and without box noise) and the rest."""
+    base = name.removesuffix(" (noise)")
+    return {"kind": "equality", "margin": EQUIVALENCE_MARGIN} if base in EQUALITY_CLAIMS else {"kind": "difference"}
+
+
+def verdict_examples(judged: dict[str, Claim]) -> str:
+    """A worked example of each verdict the run gives (its first claim of that word), with the
+    tests that decided it, as docs/embedding.md shows them."""
+    lines, seen = [], set()
+    for name, c in judged.items():
+        if c.verdict in seen or c.verdict == "no paper claim":
+            continue
+        seen.add(c.verdict)
+        cells = claim_cells(c)
+        size = "-" if cells["size"] == "-" else cells["size"]
+        lines.append(f"- **{cells['verdict']}**: {name}, {cells['effect']}, paper {cells['paper']}; no effect? p "
+                     f"{cells['zero']}; the paper's size? p {size}.")
+    return "\n".join(lines) + "\n"
+
+
+def decided_sentence(judged: dict[str, Claim]) -> str:
+    """The sentence the README says of a run's claims (those the paper states, without box
+    noise): the decided ones by verdict, generated so that it never drifts from the table.
+
+    Example:
+        >>> c = Claim(5.0, 1.0, 9.0, 1.0, "larger than the paper")
+        >>> decided_sentence({"a vs b": c, "c vs d": replace(c, verdict="inconclusive")}).split(": ", 1)[1]
+        'larger than the paper: a vs b.\\n'
+    """
+    undecided = {"inconclusive", "no paper claim", "not decidable at this size"}
+    by_word: dict[str, list[str]] = {}
+    for name, c in judged.items():
+        if not name.endswith("(noise)") and c.paper_effect is not None and c.verdict not in undecided:
+            by_word.setdefault(c.verdict, []).append(name)
+    if not by_word:
+        return "Nothing the paper states is decided at this size: every claim is inconclusive.\n"
+    parts = "; ".join(f"{word}: {', '.join(names)}" for word, names in by_word.items())
+    return f"Decided at this size (every other claim the paper states is inconclusive at this size): {parts}.\n"
+
+
+def judged_claims(stored: dict[str, dict]) -> dict[str, Claim]:
+    """The claims of a results file judged by the current rule (:func:`~ssda_core.evaluation.claims.judge`)
+    from the numbers it stores (effect, interval, se, dof, seeds, groups): a file written under
+    an earlier rule gets today's verdicts without a re-run."""
+    return judge({n: replace(Claim.from_json(c), **claim_kind(n)) for n, c in stored.items()})
 
 
 class TrackingArms:
@@ -452,7 +511,7 @@ def pseudo_label_errors(shards: list[dict]) -> dict:
 def results_markdown(r: dict) -> str:
     """results.md: the sections of :func:`results_sections` in order (the README's shorter
     claims table left out)."""
-    return "\n".join(text for name, text in results_sections(r).items() if name != "claims-headline")
+    return "\n".join(text for name, text in results_sections(r).items() if name not in ("claims-headline", "claims-decided", "verdict-examples"))
 
 
 def results_sections(r: dict) -> dict[str, str]:
@@ -489,27 +548,26 @@ def results_sections(r: dict) -> dict[str, str]:
             lines.append(f"| {row} | {v['AMOTA']:.2f} | {v['sAMOTA']:.2f} | {v['IDS']:.1f} | {pooled.get('AMOTA', float('nan')):.2f} | "
                          f"{t3['paper_car_amota'][row]} |")
     sec["table3"] = "\n".join(lines) + "\n" if lines else "(no tracking arms in this profile)\n"
-    lines = ["## Claims (effect a - b in points; 95 % interval, paired, bootstrap over seeds and test sequences; "
-             "Holm-corrected over the claims the paper states; the verdict reads the corrected interval: docs/embedding.md)", "",
-             "| claim | effect | 95 % interval | Holm-corrected | paper | verdict |", "|---|---|---|---|---|---|"]
-    for name, c in r.get("claims", {}).items():
-        paper = "-" if c["paper_effect"] is None else signed(c["paper_effect"])
-        corrected = ("-" if c.get("ci_low_corrected") is None or c["paper_effect"] is None
-                     else f"[{signed(c['ci_low_corrected'])}, {signed(c['ci_high_corrected'])}]")
-        lines.append(f"| {name} | {signed(c['effect'])} | [{signed(c['ci_low'])}, {signed(c['ci_high'])}] | {corrected} | {paper} | "
-                     f"{c['verdict']} |")
+    judged = judged_claims(r.get("claims", {}))
+    lines = ["## Claims (effect a - b in points, its 95 % interval: paired, bootstrap over seeds and test sequences; "
+             "each test's p-value with its Holm-adjusted one in brackets, corrected over its own family; the verdict "
+             "combines them: docs/embedding.md, \"How to read each word\")", "",
+             "| claim | effect [95 % interval] | paper | no effect? p | the paper's size? p | verdict |",
+             "|---|---|---|---|---|---|"]
+    for name, c in judged.items():
+        cells = claim_cells(c)
+        lines.append(f"| {name} | {cells['effect']} | {cells['paper']} | {cells['zero']} | {cells['size']} | {cells['verdict']} |")
     sec["claims"] = "\n".join(lines) + "\n"
     # The README's: the claims the paper states, without box noise, and the oracle-weight bound.
-    lines = ["| claim | effect [95 % interval] | Holm-corrected | paper | verdict |", "|---|---|---|---|---|"]
-    for name, c in r.get("claims", {}).items():
-        if name.endswith("(noise)") or (c["paper_effect"] is None and not name.startswith("oracle weights")):
+    lines = ["| claim | effect [95 % interval] | paper | no effect? p | the paper's size? p | verdict |", "|---|---|---|---|---|---|"]
+    for name, c in judged.items():
+        if name.endswith("(noise)") or (c.paper_effect is None and not name.startswith("oracle weights")):
             continue
-        paper = "-" if c["paper_effect"] is None else signed(c["paper_effect"])
-        corrected = "-" if c.get("ci_low_corrected") is None or c["paper_effect"] is None else \
-            f"[{signed(c['ci_low_corrected'])}, {signed(c['ci_high_corrected'])}]"
-        lines.append(f"| {name} | {signed(c['effect'])} [{signed(c['ci_low'])}, {signed(c['ci_high'])}] | {corrected} | {paper} | "
-                     f"{c['verdict']} |")
+        cells = claim_cells(c)
+        lines.append(f"| {name} | {cells['effect']} | {cells['paper']} | {cells['zero']} | {cells['size']} | {cells['verdict']} |")
     sec["claims-headline"] = "\n".join(lines) + "\n"
+    sec["claims-decided"] = decided_sentence(judged)
+    sec["verdict-examples"] = verdict_examples(judged)
     lines = ["## Pseudo-labels", "",
              "| regime | detections | matching no truth | dropped crops | wrong associations | of which ID switch | object <-> false positive | false positive carried on | mean AC wrong | mean AC right |",
              "|---|---|---|---|---|---|---|---|---|---|"]

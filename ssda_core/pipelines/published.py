@@ -109,7 +109,7 @@ def _sections(results: dict) -> dict[str, str]:
 # The blocks a results file generates: the paper experiment's
 # (ssda_core.pipelines.paper.results_sections), the HOTA filter study's (hota_sections), the
 # detector study's (detection_sections) and experiment uncertainty's (its uncertainty_sections).
-BLOCKS = ("heading", "table1", "table2", "table3", "claims", "claims-headline", "pseudo-labels", "provenance",
+BLOCKS = ("heading", "table1", "table2", "table3", "claims", "claims-headline", "claims-decided", "verdict-examples", "pseudo-labels", "provenance",
           "hota-table", "hota-headline", "detection-stages", "detection-clustering", "detection-quality",
           "detection-development",
           "uncertainty-accuracy", "uncertainty-claims", "uncertainty-pseudo-labels")

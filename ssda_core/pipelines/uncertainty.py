@@ -29,7 +29,7 @@ from ssda_core.embedding.pseudo_labels import load_pseudo_labels, write_pseudo_l
 from ssda_core.embedding.sot import SEQUENCE_STRIDE, collect_trials, trial_choices
 from ssda_core.embedding.train import TrainConfig, TripletIndex, load_model, train
 from ssda_core.engine import LOCAL, Engine
-from ssda_core.evaluation.claims import Claim, claim, holm, signed
+from ssda_core.evaluation.claims import Claim, claim, claim_cells, judge
 from ssda_core.io import output_folder, write_text_atomic
 from ssda_core.pipelines.paper import (
     PAPER_TABLE1,
@@ -139,7 +139,7 @@ def _run(out: Path, profile: str, n_seeds: int, classes, log, compute, engine: E
                 log(f"seed {seed} {key}: loss {losses[-1]:.4f}, accuracy {100 * choices[key][-1].mean():.2f} % "
                     f"({time.perf_counter() - start:.0f} s)")
     groups = np.array([t.track for t in trials]) // SEQUENCE_STRIDE  # each choice's test sequence
-    claims = holm(uncertainty_claims(choices, groups), family="all")
+    claims = judge(uncertainty_claims(choices, groups), family="all")
     accuracy = {key: {"accuracy": float(np.mean([100 * c.mean() for c in cs])),
                       "accuracy_std": float(np.std([100 * c.mean() for c in cs]))} for key, cs in choices.items()}
     results = {"kind": "uncertainty-by-detector", "profile": profile, "seeds": n_seeds, "setting": setting,
@@ -194,9 +194,9 @@ def reading(c: Claim) -> str:
     "negative" (it excludes zero on that side), "holds zero", or "not decidable at this size".
 
     Example:
-        >>> reading(Claim(2.0, 1.0, 3.0, None, "no paper claim", seeds=3, groups=5))
+        >>> reading(Claim(2.0, 1.0, 3.0, None, "no paper claim", se=0.5, seeds=3, groups=5))
         'positive'
-        >>> reading(Claim(0.5, -1.0, 2.0, None, "no paper claim", seeds=3, groups=5))
+        >>> reading(Claim(0.5, -1.0, 2.0, None, "no paper claim", se=0.75, seeds=3, groups=5))
         'holds zero'
     """
     if not c.decidable:
@@ -220,12 +220,13 @@ def uncertainty_sections(r: dict) -> dict[str, str]:
         lines.append(f"| {det} | " + " | ".join(cell(f"{det}/{a}") for a in ARMS) + f" | {cell('random-init')} |")
     sec = {"uncertainty-accuracy": "\n".join(lines) + f"\n\nSOT accuracy in % (mean ± standard deviation over {r['seeds']} seeds; "
            f"{r['test_choices']} test choices of {r['test_tracks']} tracks).\n"}
-    lines = ["| effect | a - b [95 % interval] | Holm-corrected | paper | verdict | reading |", "|---|---|---|---|---|---|"]
-    for name, c in r["claims"].items():
-        corrected = "-" if c["ci_low_corrected"] is None else f"[{signed(c['ci_low_corrected'])}, {signed(c['ci_high_corrected'])}]"
-        paper = "-" if c["paper_effect"] is None else signed(c["paper_effect"])
-        lines.append(f"| {name} | {signed(c['effect'])} [{signed(c['ci_low'])}, {signed(c['ci_high'])}] | {corrected} | {paper} | "
-                     f"{c['verdict']} | {c['reading']} |")
+    lines = ["| effect | a - b [95 % interval] | paper | no effect? p | the paper's size? p | verdict | reading |",
+             "|---|---|---|---|---|---|---|"]
+    # Judged by the current rule from the numbers stored (every decidable claim in the zero family).
+    for name, c in judge({n: Claim.from_json(c) for n, c in r["claims"].items()}, family="all").items():
+        cells = claim_cells(c)
+        lines.append(f"| {name} | {cells['effect']} | {cells['paper']} | {cells['zero']} | {cells['size']} | {cells['verdict']} | "
+                     f"{reading(c)} |")
     sec["uncertainty-claims"] = "\n".join(lines) + "\n"
     lines = ["| detector | detections | matching no truth | wrong associations | of which ID switch | object <-> false positive | "
              "false positive carried on | mean AC wrong | mean AC right |", "|---|---|---|---|---|---|---|---|---|"]

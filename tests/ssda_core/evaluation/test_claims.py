@@ -1,42 +1,105 @@
 import numpy as np
 import pytest
 
-from ssda_core.evaluation.claims import claim, holm, paired_bootstrap, signed, verdict
+from ssda_core.evaluation.claims import (
+    DIFFERENCE_VERDICTS,
+    EQUALITY_VERDICTS,
+    VERDICTS,
+    Claim,
+    claim,
+    judge,
+    paired_bootstrap,
+    signed,
+)
 
 
 def test_signed_never_prints_minus_zero():
     assert signed(-0.001) == "+0.00" and signed(-0.006) == "-0.01" and signed(1.234) == "+1.23"
 
 
-def test_the_verdict_weighs_the_size_of_the_effect():
-    """Issue 31: "reproduced" means the interval excludes zero on the paper's side and holds the
-    paper's effect; the README's standard-profile intervals read as the issue says they should."""
-    assert verdict(+9.17, +17.31, 3.60) == "larger than the paper"  # self vs random-init: +13.24, 3.7x the paper's
-    assert verdict(-1.15, +1.36, 1.70) == "no effect found"  # uncertainty alone (self): excludes the paper's +1.70
-    assert verdict(-0.04, +0.20, 0.70) == "no effect found"  # appearance AMOTA: excludes the paper's +0.70
-    assert verdict(-2.52, +0.44, -0.50) == "inconclusive"  # self vs oracle: holds 0 and the paper's -0.50
-    assert verdict(+0.36, +5.50, 1.60) == "reproduced"
-    assert verdict(+0.10, +0.90, 1.60) == "smaller than the paper"
-    assert verdict(-3.0, -2.0, -1.0) == "larger than the paper" and verdict(-0.9, -0.2, -1.0) == "smaller than the paper"
-    assert verdict(-2.0, -0.5, +1.0) == "opposite" and verdict(0.5, 2.0, -1.0) == "opposite"
-    assert verdict(-0.5, 0.5, 0.0) == "reproduced" and verdict(0.2, 0.5, 0.0) == "larger than the paper"
-    assert verdict(0.5, 2.0, None) == "no paper claim" and verdict(0.5, 2.0, 1.0, decidable=False) == "not decidable at this size"
+def _claim(effect: float, se: float, paper: float | None, kind: str = "difference", margin: float | None = None,
+           dof: float = 14.0):
+    """A claim of known effect and standard error (6 seeds, 12 groups), its raw 95 % interval from them."""
+    from scipy.stats import t
+
+    half = float(t.ppf(0.975, dof)) * se
+    return Claim(effect, effect - half, effect + half, paper, "", se, dof, float("nan"), 6, 12, kind=kind, margin=margin)
 
 
-def test_one_seed_or_one_group_is_not_decidable():
-    """Issue 31: claim([[50.01]], [[50.0]]) gave a zero-width interval and "reproduced"."""
+def test_the_verdict_table_combines_the_zero_and_the_size_test():
+    """Issue 43: each word from the two tests' answers (a family of one: no correction)."""
+    def word(effect, se, paper):
+        return judge({"c": _claim(effect, se, paper)})["c"].verdict
+
+    assert word(3.6, 1.0, 3.6) == "reproduced"  # an effect, and the paper's in the raw interval
+    assert word(11.34, 1.94, 3.6) == "larger than the paper"  # 2 Hz self vs random-init
+    assert word(2.0, 0.3, 4.0) == "smaller than the paper"
+    assert word(-2.0, 0.5, 1.0) == "opposite"
+    assert word(0.3, 0.8, 1.6) == "inconclusive"  # holds zero and the paper's effect
+    assert word(-0.66, 0.37, 1.3) == "no effect found"  # holds zero, the paper's effect rejected
+    assert word(-3.0, 0.3, -1.0) == "larger than the paper" and word(-0.6, 0.1, -1.0) == "smaller than the paper"
+    assert word(1.0, 1.0, None) == "no paper claim"
+    assert set(DIFFERENCE_VERDICTS.values()) | set(EQUALITY_VERDICTS.values()) <= set(VERDICTS)
+
+
+def test_a_size_rejected_raw_but_not_after_correction_is_unclear_never_reproduced():
+    """Issue 43: the Holm-widened interval made "reproduced" easier (10 Hz oracle / weakly / self vs
+    random-init had raw intervals above the paper's effect). Agreement is read from the raw
+    interval; a rejection the correction takes back leaves the size unclear."""
+    family = {f"other {k}": _claim(1.0, 1.0, 1.0) for k in range(15)}  # 15 claims of the paper's size
+    family["10 Hz self vs random-init"] = _claim(11.75, 2.77, 3.6, dof=11.1)  # raw [+5.66, +17.84] above +3.6
+    judged = judge(family)["10 Hz self vs random-init"]
+    assert judged.p_size < 0.05 <= judged.p_size_adjusted
+    assert judged.verdict == "same sign, size unclear"
+    assert judge({"alone": family["10 Hz self vs random-init"]})["alone"].verdict == "larger than the paper"
+
+
+def test_the_same_numbers_give_the_same_word_in_any_run():
+    """A family's verdicts depend on nothing but the claims' numbers and the family."""
+    family = {f"c{k}": _claim(0.5 * k, 1.0, 2.0) for k in range(8)}
+    first = judge(family)
+    again = judge(dict(reversed(list(family.items()))))
+    assert all(first[n].verdict == again[n].verdict and first[n].p_adjusted == again[n].p_adjusted for n in family)
+    assert judge(first) == first  # judging judged claims changes nothing
+
+
+def test_claims_of_equality_are_decided_by_equivalence():
+    """Issue 43: "self is on a par with the oracle" can be shown (TOST) or refuted, never
+    "reproduced" by an interval that merely holds zero."""
+    def word(effect, se):
+        return judge({"c": _claim(effect, se, -0.5, kind="equality", margin=0.8)})["c"].verdict
+
+    assert word(0.1, 0.2) == "equivalent"
+    assert word(0.27, 0.42) == "inconclusive"  # 10 Hz self vs oracle: its 90 % interval reaches past +0.8
+    assert word(-3.36, 0.5) == "not equivalent"
+    assert word(0.0, 5.0) == "inconclusive"  # a wide interval holding zero decides nothing
+    rng = np.random.default_rng(0)
+    b = (rng.random((3, 60)) < 0.5).astype(float)
+    assert claim(b, b[::-1], np.arange(60) // 5, paper_effect=0.0, margin=1.0).kind == "equality"  # paper 0: equality
+    with pytest.raises(ValueError, match="needs a positive margin"):
+        judge({"c": _claim(0.1, 0.2, 0.0, kind="equality")})
+
+
+def test_one_seed_one_group_or_zero_width_is_not_decidable():
+    """Issues 31 and 43: claim([[50.01]], [[50.0]]) gave a zero-width interval and "reproduced";
+    a constant difference over seeds and groups (se 0, p 0) gave "larger than the paper"."""
     assert claim([[50.01]], [[50.0]], np.array([0]), paper_effect=0.01, scale=1.0).verdict == "not decidable at this size"
     rng = np.random.default_rng(0)
     one_seed = claim(rng.random((1, 50)) < 0.7, rng.random((1, 50)) < 0.4, np.arange(50) // 5, paper_effect=30.0)
     assert one_seed.seeds == 1 and one_seed.verdict == "not decidable at this size"
     one_group = claim(rng.random((3, 50)) < 0.7, rng.random((3, 50)) < 0.4, np.zeros(50), paper_effect=30.0)
     assert one_group.groups == 1 and one_group.verdict == "not decidable at this size"
+    a, b = np.ones((3, 40)), np.zeros((3, 40))
+    b[:, ::4] = 1  # a right in every choice, b in a quarter: 75 points on every resample
+    c = claim(a, b, np.repeat(np.arange(10), 4), paper_effect=3.0)
+    assert c.effect == pytest.approx(75.0) and c.ci_low == pytest.approx(c.ci_high) and c.se == 0.0
+    assert c.verdict == "not decidable at this size" and not c.decidable
 
 
-def test_holm_widens_the_intervals_and_decides_as_the_adjusted_p_values():
+def test_holm_decides_the_zero_test_as_the_adjusted_p_values():
     """Holm over a family: each corrected interval holds zero exactly when the claim's Holm-adjusted
     p-value is at least 0.05 (checked against the adjusted p-values computed here by hand); it is
-    never narrower than the raw one; claims without a paper effect are left as they are."""
+    never narrower than the raw one; claims without a paper effect are in no family."""
     rng = np.random.default_rng(3)
     claims = {}
     for k, true in enumerate([0.0, 0.02, 0.04, 0.06, 0.1, 0.2] * 3):
@@ -44,28 +107,79 @@ def test_holm_widens_the_intervals_and_decides_as_the_adjusted_p_values():
         a = np.where(rng.random((3, 240)) < true, 1.0, b)
         claims[f"c{k}"] = claim(a, b, np.arange(240) // 4, paper_effect=2.0, seed=k)
     claims["unstated"] = claim(a, b, np.arange(240) // 4, paper_effect=None)
-    corrected = holm(claims)
-    assert corrected["unstated"] == claims["unstated"] and corrected["unstated"].verdict == "no paper claim"
-    family = sorted((c.p_value, n) for n, c in claims.items() if n != "unstated")
+    corrected = judge(claims)
+    assert corrected["unstated"].verdict == "no paper claim" and corrected["unstated"].p_adjusted is None
+    # The claims of no true effect here are a == b exactly: zero width, in no family.
+    family = sorted((c.p_value, n) for n, c in claims.items() if n != "unstated" and c.decidable)
+    assert 0 < len(family) < len(claims) - 1
     m, running = len(family), 0.0
     for rank, (p, name) in enumerate(family):
         running = max(running, min(1.0, (m - rank) * p))
         c = corrected[name]
+        assert c.p_adjusted == pytest.approx(running)
         assert c.ci_low_corrected <= c.ci_low + 1e-9 and c.ci_high_corrected >= c.ci_high - 1e-9
         holds_zero = c.ci_low_corrected <= 0 <= c.ci_high_corrected
         assert holds_zero == (running >= 0.05), (name, p, running)
-    raw_decided = sum(not (c.ci_low <= 0 <= c.ci_high) for n, c in claims.items() if n != "unstated")
-    holm_decided = sum(not (c.ci_low_corrected <= 0 <= c.ci_high_corrected) for n, c in corrected.items() if n != "unstated")
-    assert holm_decided < raw_decided  # the correction decides fewer
+    raw_decided = sum(not (c.ci_low <= 0 <= c.ci_high) for p, n in family for c in [claims[n]])
+    holm_decided = sum(corrected[n].p_adjusted < 0.05 for p, n in family)
+    assert holm_decided <= raw_decided  # the correction never decides more
+    assert all(corrected[n].p_adjusted >= claims[n].p_value for _, n in family)
+    assert any(corrected[n].p_adjusted > claims[n].p_value for _, n in family)
 
 
-def test_a_constant_difference_has_a_zero_width_interval():
-    a = np.ones((3, 40))
-    b = np.zeros((3, 40))
-    b[:, ::4] = 1  # a right in every choice, b in a quarter: 75 points on every resample
-    c = claim(a, b, np.repeat(np.arange(10), 4), paper_effect=3.0)
-    assert c.effect == pytest.approx(75.0) and c.ci_low == pytest.approx(75.0) and c.ci_high == pytest.approx(75.0)
-    assert c.verdict == "larger than the paper" and c.p_value == 0.0
+def _experiment(rng, true_points: float, n_seeds: int = 5, n_seq: int = 12, tracks_per_seq: int = 8, per_track: int = 6):
+    """Paired SOT scores of two arms whose true difference is ``true_points`` (as the sequence
+    coverage test below simulates them: seeds, sequences and tracks each vary); (a, b, groups)."""
+    track_of = np.repeat(np.arange(n_seq * tracks_per_seq), per_track)
+    seq_of = track_of // tracks_per_seq
+    seq_effect = rng.normal(0, 0.02, n_seq)[seq_of]
+    base = rng.normal(0, 0.12, n_seq * tracks_per_seq)[track_of]
+    seed_effect = rng.normal(0, 0.01, (n_seeds, 1))
+    a = rng.random((n_seeds, len(track_of))) < 0.5 + base + true_points / 100 + seq_effect + seed_effect
+    b = rng.random((n_seeds, len(track_of))) < 0.5 + base
+    return a.astype(float), b.astype(float), seq_of
+
+
+# What the false rates may be: 5 % plus two simulation standard errors of 400 experiments.
+RUNS, BOUND = 400, 0.05 + 2 * np.sqrt(0.05 * 0.95 / 400)
+
+
+def test_false_verdicts_of_the_size_and_zero_tests_stay_under_5_percent():
+    """Issue 43 (simulated, as the clustering test below): where the true effect is the paper's,
+    "larger" / "smaller than the paper" comes out at most 5 % of the time; where it is zero, a
+    verdict that claims an effect (reproduced, larger, smaller, same sign, opposite) at most 5 %;
+    and the size test is not vacuous: where the effect is twice the paper's, "larger" comes out
+    often. Measured rates in docs/embedding.md ("How to read each word")."""
+    rng = np.random.default_rng(7)
+    claims_an_effect = {"reproduced", "larger than the paper", "smaller than the paper", "same sign, size unclear", "opposite"}
+    false_size = false_effect = larger = 0
+    for k in range(RUNS):
+        a, b, groups = _experiment(rng, 3.0)
+        false_size += claim(a, b, groups, 3.0, n_boot=400, seed=k).verdict in ("larger than the paper", "smaller than the paper")
+        a, b, groups = _experiment(rng, 0.0)
+        false_effect += claim(a, b, groups, 3.0, n_boot=400, seed=k).verdict in claims_an_effect
+        a, b, groups = _experiment(rng, 6.0)
+        larger += claim(a, b, groups, 3.0, n_boot=400, seed=k).verdict == "larger than the paper"
+    print(f"false larger/smaller {false_size / RUNS:.3f}, false effect {false_effect / RUNS:.3f}, larger at 2x {larger / RUNS:.3f}")
+    assert false_size / RUNS <= BOUND, false_size / RUNS
+    assert false_effect / RUNS <= BOUND, false_effect / RUNS
+    assert larger / RUNS > 0.2, larger / RUNS
+
+
+def test_false_equivalence_at_the_margin_stays_under_5_percent():
+    """Issue 43: where the true effect is at the margin (+-5 points here, three standard errors), TOST calls the arms
+    equivalent at most 5 % of the time; where it is zero it does most of the time: the test
+    decides, it is not merely strict. Measured rates in docs/embedding.md."""
+    rng = np.random.default_rng(8)
+    at_margin = at_zero = 0
+    for k in range(RUNS):
+        a, b, groups = _experiment(rng, 5.0 if k % 2 else -5.0)
+        at_margin += claim(a, b, groups, 0.0, margin=5.0, n_boot=400, seed=k).verdict == "equivalent"
+        a, b, groups = _experiment(rng, 0.0)
+        at_zero += claim(a, b, groups, 0.0, margin=5.0, n_boot=400, seed=k).verdict == "equivalent"
+    print(f"equivalent at the margin {at_margin / RUNS:.3f}, at zero {at_zero / RUNS:.3f}")
+    assert at_margin / RUNS <= BOUND, at_margin / RUNS
+    assert at_zero / RUNS > 0.5, at_zero / RUNS
 
 
 @pytest.mark.parametrize("seed_sd", [0.02, 0.06])
@@ -127,3 +241,17 @@ def test_intervals_over_sequences_cover_where_tracks_cluster_in_sequences():
 def test_bad_shapes_are_refused():
     with pytest.raises(ValueError, match="seeds, choices"):
         paired_bootstrap(np.zeros(5), np.arange(5))
+
+
+def test_the_docs_table_of_words_is_the_codes():
+    """docs/embedding.md's verdict table ("How to read each word") is DIFFERENCE_VERDICTS, row by row."""
+    from pathlib import Path
+
+    text = (Path(__file__).parents[3] / "docs" / "embedding.md").read_text()
+    table = text[text.index("| effect found? | size | verdict |"):].split("\n\n")[0].splitlines()[2:]
+    rows = {}
+    for line in table:
+        zero, size, word = (cell.strip().strip("*") for cell in line.strip("|").split("|"))
+        for s in (("agrees", "beyond", "short", "unclear") if size == "any" else (size,)):
+            rows[(zero, s)] = word
+    assert rows == DIFFERENCE_VERDICTS

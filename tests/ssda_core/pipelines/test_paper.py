@@ -49,7 +49,9 @@ def test_experiment_paper_smoke_profile_writes_both_tables(tmp_path):
 
     for name, c in claims.items():
         assert set(c) == {"effect", "ci_low", "ci_high", "paper_effect", "verdict", "se", "dof", "p_value", "seeds",
-                          "groups", "ci_low_corrected", "ci_high_corrected"}
+                          "groups", "ci_low_corrected", "ci_high_corrected", "kind", "margin", "p_adjusted", "p_size",
+                          "p_size_adjusted", "p_equivalent", "p_equivalent_adjusted", "p_outside", "p_outside_adjusted"}
+        assert c["kind"] == ("equality" if name.removesuffix(" (noise)") in ("self vs oracle", "weakly vs oracle") else "difference")
         assert c["ci_low"] <= c["effect"] <= c["ci_high"] and c["verdict"] in VERDICTS
         assert c["ci_low_corrected"] <= c["ci_low"] + 1e-9 and c["ci_high_corrected"] >= c["ci_high"] - 1e-9
         # The smoke profile trains one seed: no claim is decided at that size; rows the paper never

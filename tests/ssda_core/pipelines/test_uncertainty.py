@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from conftest import run_cli
 
-from ssda_core.evaluation import VERDICTS, holm
+from ssda_core.evaluation import VERDICTS, judge
 from ssda_core.pipelines.published import render_block
 from ssda_core.pipelines.uncertainty import ARMS, DETECTORS, reading, uncertainty_claims
 
@@ -24,7 +24,7 @@ def _choices(gain_geometric: float, gain_simulated: float, seeds=6, sequences=12
 
 def test_the_difference_of_gains_is_found_where_it_is_and_not_where_it_is_not():
     choices, groups = _choices(gain_geometric=0.2, gain_simulated=0.0)
-    claims = holm(uncertainty_claims(choices, groups), family="all")
+    claims = judge(uncertainty_claims(choices, groups), family="all")
     diff = claims["CAC's gain: geometric minus simulated"]
     assert diff.paper_effect is None and diff.verdict == "no paper claim"
     assert reading(diff) == "positive" and 5 < diff.effect < 25
@@ -33,17 +33,17 @@ def test_the_difference_of_gains_is_found_where_it_is_and_not_where_it_is_not():
     assert reading(claims["CAC vs no weighting (geometric)"]) == "positive"
 
     same, groups = _choices(gain_geometric=0.0, gain_simulated=0.0, seed=3)
-    claims = holm(uncertainty_claims(same, groups), family="all")
+    claims = judge(uncertainty_claims(same, groups), family="all")
     assert reading(claims["CAC's gain: geometric minus simulated"]) == "holds zero"
     # The paper's effect of CAC on top of hard negatives (self regime): +1.1 points.
     assert claims["CAC vs no weighting (simulated)"].verdict in VERDICTS
     assert claims["CAC vs no weighting (simulated)"].paper_effect == 1.1
 
 
-def test_holm_refuses_an_unknown_family():
+def test_judge_refuses_an_unknown_family():
     choices, groups = _choices(0.0, 0.0)
     with pytest.raises(ValueError, match="family"):
-        holm(uncertainty_claims(choices, groups), family="some")
+        judge(uncertainty_claims(choices, groups), family="some")
 
 
 @pytest.mark.slow
