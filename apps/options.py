@@ -54,7 +54,7 @@ def SettingOpt(default: str):  # noqa: N802 - a fresh typer option per command
 
 def PrecisionOpt():  # noqa: N802 - a fresh typer option per command
     return typer.Option("auto", "--precision", help="The embedding's matmul precision: auto (bfloat16 only where it is "
-                        "native and measured faster), fp32 (repeats a run exactly on any machine) or bf16.")
+                        "native and measured faster), fp32 (repeats a run on a machine of the same CPU kind; across CPU kinds training differs) or bf16.")
 
 
 def OverwriteOpt():  # noqa: N802

@@ -34,7 +34,7 @@ from ssda_core.evaluation.claims import Claim, claim, claim_cells, judge
 from ssda_core.evaluation.judgement import KINDS, association_kinds
 from ssda_core.evaluation.kitti_mot import evaluate_results
 from ssda_core.io import output_folder, write_text_atomic
-from ssda_core.pipelines.published import provenance, provenance_sentence
+from ssda_core.pipelines.published import provenance, provenance_sentence, run_started
 from ssda_core.pipelines.track import track_dataset
 from ssda_core.sim.world import SimConfig, write_dataset
 
@@ -188,6 +188,7 @@ def checked_seeds(profile: str, seeds: int | None, setting: str) -> int:
 
 def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, compute, engine: Engine = LOCAL,
          setting: str = "10hz") -> dict:
+    started = run_started()  # the commit and machine as the run begins
     start = time.perf_counter()
     st = SETTINGS[setting]
     data, written = make_world(out, p, setting, log, compute)
@@ -276,7 +277,7 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
                "test_choices": len(tests[False]), "test_tracks": int(len(np.unique(tracks["clean"]))),
                "mean_candidates": float(np.mean([len(t.candidates) for t in tests[False]])),
                "pseudo_labels": analysis, "seconds": round(time.perf_counter() - start, 1)}
-    results["provenance"] = provenance(compute, n_seeds, results["seconds"])
+    results["provenance"] = provenance(compute, n_seeds, results["seconds"], started)
     write_text_atomic(out / "results.json", json.dumps(results, indent=1) + "\n")
     write_text_atomic(out / "results.md", results_markdown(results))
     return results

@@ -51,15 +51,59 @@ def _commit(root: Path) -> tuple[str | None, bool]:
         return None, False
 
 
-def provenance(compute, seeds: int, seconds: float) -> dict:
-    """What a results file records of the run that made it (issue 31): precision, device, CPU,
-    torch / numpy / Python versions, the commit (and whether the work tree had changes), seeds
-    and wall time.
+# The instruction-set flags that decide which kernels BLAS, oneDNN and torch run (and so, in
+# fp32, the rounding of a trained network).
+_CPU_FLAGS = ("avx2", "fma", "avx512f", "avx512_vnni", "avx512_bf16", "amx_tile", "amx_bf16", "amx_int8")
+
+
+def _cpu_flags() -> list[str]:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                have = set(line.split(":", 1)[1].split())
+                return [f for f in _CPU_FLAGS if f in have]
+    except OSError:
+        pass
+    return []
+
+
+def run_started() -> dict:
+    """What a run records of itself when it begins (issue 43: a run that started before a
+    commit recorded that commit when it ended): the commit and whether tracked files differ
+    from it, the command line, the CPU's model and instruction-set flags, torch / numpy /
+    Python versions and the start time.
+
+    Returns:
+        A JSON-ready dict, for :func:`provenance`'s ``started``.
+
+    Example:
+        >>> r = run_started()
+        >>> {"commit", "uncommitted_changes", "command_line", "cpu", "cpu_flags", "started"} <= set(r)
+        True
+    """
+    import shlex
+    import sys
+
+    import numpy
+    import torch
+
+    commit, dirty = _commit(Path(__file__).resolve().parents[2])
+    return {"commit": commit, "uncommitted_changes": dirty, "command_line": shlex.join(["ssda-viz", *sys.argv[1:]]),
+            "cpu": _cpu_model(), "cpu_flags": _cpu_flags(), "cpu_capability": torch.backends.cpu.get_cpu_capability(),
+            "torch": torch.__version__, "numpy": numpy.__version__, "python": platform.python_version(),
+            "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
+
+
+def provenance(compute, seeds: int, seconds: float, started: dict | None = None) -> dict:
+    """What a results file records of the run that made it (issues 31, 43): :func:`run_started`'s
+    record taken when the run began (here, now, where ``started`` is None), then the precision,
+    device, threads, seeds, wall time and the end time.
 
     Args:
         compute: the run's :class:`ssda_core.embedding.compute.ComputePlan`.
         seeds: how many training seeds (0, 1, ... seeds - 1).
         seconds: the run's wall time.
+        started: :func:`run_started` at the run's start.
 
     Returns:
         A JSON-ready dict.
@@ -69,17 +113,14 @@ def provenance(compute, seeds: int, seconds: float) -> dict:
         >>> p = provenance(plan("cpu", "fp32"), 2, 12.34)
         >>> p["precision"], p["seeds"], p["wall_seconds"]
         ('fp32', [0, 1], 12.3)
-        >>> {"commit", "cpu", "torch", "uncommitted_changes"} <= set(p)
+        >>> {"commit", "cpu", "torch", "uncommitted_changes", "started", "finished", "command_line"} <= set(p)
         True
     """
-    import numpy
     import torch
 
-    commit, dirty = _commit(Path(__file__).resolve().parents[2])
-    return {"commit": commit, "uncommitted_changes": dirty, "precision": compute.precision, "device": compute.device.type,
-            "compute": compute.describe(), "cpu": _cpu_model(), "cpu_capability": torch.backends.cpu.get_cpu_capability(),
-            "cores": torch.get_num_threads(), "torch": torch.__version__, "numpy": numpy.__version__,
-            "python": platform.python_version(), "seeds": list(range(seeds)), "wall_seconds": round(float(seconds), 1),
+    begun = run_started() if started is None else started
+    return {**begun, "precision": compute.precision, "device": compute.device.type, "compute": compute.describe(),
+            "cores": torch.get_num_threads(), "seeds": list(range(seeds)), "wall_seconds": round(float(seconds), 1),
             "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
 
@@ -87,6 +128,8 @@ def provenance_sentence(pv: dict, command: str) -> str:
     """An experiment results file's provenance block: the command, the commit (and whether the
     work tree had changes), the CPU, torch, the embedding's device and precision, the minutes."""
     commit = (pv.get("commit") or "unknown")[:12] + (" with uncommitted changes" if pv.get("uncommitted_changes") else "")
+    if "started" not in pv:  # recorded when the run ended (files before issue 43)
+        commit += " (as the run ended)"
     return (f"Made by `{command}` at commit {commit}, on {pv.get('cpu', '?')} ({pv.get('cpu_capability', '?')}, "
             f"{pv.get('cores', '?')} threads), torch {pv.get('torch', '?')}, embedding on {pv.get('compute', '?')}; "
             f"{pv.get('wall_seconds', float('nan')) / 60:.1f} minutes.\n")

@@ -42,7 +42,7 @@ from ssda_core.pipelines.paper import (
     pseudo_label_cells,
     pseudo_label_summary,
 )
-from ssda_core.pipelines.published import provenance, provenance_sentence
+from ssda_core.pipelines.published import provenance, provenance_sentence, run_started
 from ssda_core.sim.world import SimConfig
 
 __all__ = ["ARMS", "DETECTORS", "run_uncertainty_experiment", "uncertainty_sections"]
@@ -104,6 +104,7 @@ def run_uncertainty_experiment(out_dir: str | Path, profile: str = "quick", seed
 def _run(out: Path, profile: str, n_seeds: int, classes, log, compute, engine: Engine, setting: str) -> dict:
     from ssda_core.pipelines.detect import detect_dataset
 
+    started = run_started()  # the commit and machine as the run begins
     start = time.perf_counter()
     p = PROFILES[profile]
     data, frames = make_world(out, p, setting, log, compute)
@@ -149,7 +150,7 @@ def _run(out: Path, profile: str, n_seeds: int, classes, log, compute, engine: E
                "pseudo_labels": analysis,
                "detection": {k: detection[k] for k in ("frames", "boxes", "sweeps_per_second")},
                "seconds": round(time.perf_counter() - start, 1)}
-    results["provenance"] = {**provenance(compute, n_seeds, results["seconds"]),
+    results["provenance"] = {**provenance(compute, n_seeds, results["seconds"], started),
                              "command": f"ssda-viz experiment uncertainty --profile {profile}"
                                         f"{'' if setting == '10hz' else ' --setting ' + setting} --seeds {n_seeds} "
                                         f"--precision {compute.precision} --out DIR"}
