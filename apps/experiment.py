@@ -97,10 +97,18 @@ def experiment_uncertainty(
 def experiment_tables(
     root: Path = typer.Option(Path("."), help="The repository: README.md and docs/*.md, their blocks generated from docs/results/*.json."),
     check: bool = typer.Option(False, "--check", help="Write nothing; exit 1 if a generated block differs from what its results file generates."),
+    family: str = typer.Option("run", "--family", help="run: rewrite the blocks, each run's claims judged as a family of their own. all-runs: instead print the claims of the stored standard runs (docs/results/standard-*.json, both settings) judged as one family."),
 ) -> None:
     """Regenerate the README's and docs' published result tables from the stored results files (docs/results/)."""
     from ssda_core.pipelines import publish_tables
 
+    if family not in ("run", "all-runs"):
+        raise typer.BadParameter(f"must be run or all-runs, got {family!r}", param_hint="--family")
+    if family == "all-runs":
+        from ssda_core.pipelines.published import all_runs_table
+
+        typer.echo(all_runs_table(root), nl=False)
+        return
     changed = publish_tables(root, check)
     typer.echo("\n".join(f"{'differs' if check else 'rewrote'}: {p}" for p in changed) or "every generated block is up to date")
     raise typer.Exit(1 if check and changed else 0)

@@ -25,7 +25,8 @@ from ssda_core.io import write_text_atomic
 
 __all__ = ["BLOCKS", "provenance", "publish_tables", "render_block"]
 
-_BLOCK = re.compile(r"(<!-- generated from (?P<file>[\w./-]+\.json): (?P<block>[\w-]+) -->\n)(?P<body>.*?)(<!-- end generated -->)", re.S)
+# A block names one results file, or several joined by "+" (their claims judged as one family).
+_BLOCK = re.compile(r"(<!-- generated from (?P<file>[\w./+-]+\.json): (?P<block>[\w-]+) -->\n)(?P<body>.*?)(<!-- end generated -->)", re.S)
 
 
 def _cpu_model() -> str:
@@ -135,7 +136,56 @@ def provenance_sentence(pv: dict, command: str) -> str:
             f"{pv.get('wall_seconds', float('nan')) / 60:.1f} minutes.\n")
 
 
+def joint_claims(runs: dict[str, dict]) -> dict:
+    """The claims of several ``experiment paper`` results files judged as one family (issue 43:
+    the 2 Hz and 10 Hz runs corrected together), each named by its run's setting.
+
+    Args:
+        runs: file name -> its results.
+
+    Returns:
+        "SETTING: claim" -> the judged :class:`~ssda_core.evaluation.claims.Claim`.
+    """
+    from dataclasses import replace
+
+    from ssda_core.evaluation.claims import Claim, judge
+    from ssda_core.pipelines.paper import claim_kind
+
+    claims = {}
+    for r in runs.values():
+        where = r.get("setting", "10hz").replace("hz", " Hz")
+        claims.update({f"{where}: {n}": replace(Claim.from_json(c), **claim_kind(n)) for n, c in r.get("claims", {}).items()})
+    return judge(claims)
+
+
+def joint_sections(results: dict) -> dict[str, str]:
+    """The block of several runs' claims judged as one family (``claims-all-runs``): the claims
+    the paper states, without box noise."""
+    from ssda_core.evaluation.claims import claim_cells
+
+    lines = ["| claim | effect [95 % interval] | paper | no effect? p | the paper's size? p | verdict |", "|---|---|---|---|---|---|"]
+    for name, c in joint_claims(results["runs"]).items():
+        if name.endswith("(noise)") or c.paper_effect is None:
+            continue
+        cells = claim_cells(c)
+        lines.append(f"| {name} | {cells['effect']} | {cells['paper']} | {cells['zero']} | {cells['size']} | {cells['verdict']} |")
+    return {"claims-all-runs": "\n".join(lines) + "\n"}
+
+
+def all_runs_table(root: str | Path, pattern: str = "standard-*.json") -> str:
+    """``experiment tables --family all-runs``: the joint table (:func:`joint_sections`) of the
+    stored results files of ``root/docs/results`` that ``pattern`` names."""
+    from ssda_core.io import read_json
+
+    files = sorted((Path(root) / "docs" / "results").glob(pattern))
+    if not files:
+        raise DataFormatError(Path(root) / "docs" / "results", f"no results file named {pattern}")
+    return joint_sections({"kind": "joint", "runs": {p.name: read_json(p) for p in files}})["claims-all-runs"]
+
+
 def _sections(results: dict) -> dict[str, str]:
+    if results.get("kind") == "joint":
+        return joint_sections(results)
     if results.get("kind") == "hota-filters":
         return hota_sections(results)
     if results.get("kind") in ("detection-stages", "detection-quality", "detection-development"):
@@ -152,7 +202,7 @@ def _sections(results: dict) -> dict[str, str]:
 # The blocks a results file generates: the paper experiment's
 # (ssda_core.pipelines.paper.results_sections), the HOTA filter study's (hota_sections), the
 # detector study's (detection_sections) and experiment uncertainty's (its uncertainty_sections).
-BLOCKS = ("heading", "table1", "table2", "table3", "claims", "claims-headline", "claims-decided", "verdict-examples", "pseudo-labels", "provenance",
+BLOCKS = ("heading", "table1", "table2", "table3", "claims", "claims-headline", "claims-decided", "verdict-examples", "claims-all-runs", "pseudo-labels", "provenance",
           "hota-table", "hota-headline", "detection-stages", "detection-clustering", "detection-quality",
           "detection-development",
           "uncertainty-accuracy", "uncertainty-claims", "uncertainty-pseudo-labels")
@@ -289,13 +339,15 @@ def publish_tables(root: str | Path, check: bool = False) -> list[Path]:
             name, block = m["file"], m["block"]
             if block not in BLOCKS:
                 raise DataFormatError(md, f"generated block {block!r} is not one of {', '.join(BLOCKS)}")
-            if name not in cache:
-                path = root / "docs" / name
-                try:
-                    cache[name] = json.loads(path.read_text())
-                except (OSError, ValueError) as e:
-                    raise DataFormatError(md, f"its block {block} names {name}, which cannot be read ({type(e).__name__})") from None
-            return m.group(1) + render_block(cache[name], block) + m.group(5)
+            for one in name.split("+"):
+                if one not in cache:
+                    path = root / "docs" / one
+                    try:
+                        cache[one] = json.loads(path.read_text())
+                    except (OSError, ValueError) as e:
+                        raise DataFormatError(md, f"its block {block} names {one}, which cannot be read ({type(e).__name__})") from None
+            results = cache[name] if "+" not in name else {"kind": "joint", "runs": {n: cache[n] for n in name.split("+")}}
+            return m.group(1) + render_block(results, block) + m.group(5)
 
         new = _BLOCK.sub(fill, text)
         if new != text:
