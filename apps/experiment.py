@@ -109,6 +109,10 @@ def experiment_tables(
 
         typer.echo(all_runs_table(root), nl=False)
         return
+    from ssda_core.pipelines.published import stale_results
+
     changed = publish_tables(root, check)
     typer.echo("\n".join(f"{'differs' if check else 'rewrote'}: {p}" for p in changed) or "every generated block is up to date")
+    for line in stale_results(root):  # said, not failed: re-running a stored profile takes up to an hour
+        typer.echo(f"stale: {line}")
     raise typer.Exit(1 if check and changed else 0)

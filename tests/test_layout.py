@@ -254,3 +254,31 @@ def test_a_hand_edited_verdict_sentence_fails_the_check(tmp_path):
     (copy / "README.md").write_text(edited)
     r = run_cli("experiment", "tables", "--root", copy, "--check")
     assert r.returncode == 1 and "README.md" in r.stdout + r.stderr, (r.stdout, r.stderr)
+
+
+def test_a_results_file_older_than_the_code_it_measures_with_is_named_stale(tmp_path):
+    """Issue 43: ``experiment tables`` says which stored files predate a change to what they measure with."""
+    import json
+    import subprocess
+
+    from ssda_core.pipelines.published import stale_results
+
+    def git(*args):
+        return subprocess.run(["git", "-C", str(tmp_path), *args], capture_output=True, text=True, check=True).stdout.strip()
+
+    git("init", "-q")
+    git("config", "user.email", "t@example.invalid")
+    git("config", "user.name", "t")
+    (tmp_path / "ssda_core" / "detection").mkdir(parents=True)
+    (tmp_path / "ssda_core" / "detection" / "geometric.py").write_text("a = 1\n")
+    (tmp_path / "docs" / "results").mkdir(parents=True)
+    git("add", "-A")
+    git("commit", "-qm", "one")
+    made_at = git("rev-parse", "HEAD")
+    results = tmp_path / "docs" / "results" / "d.json"
+    results.write_text(json.dumps({"kind": "detection-quality", "provenance": {"commit": made_at}}))
+    (tmp_path / "docs" / "results" / "h.json").write_text(json.dumps({"kind": "hota-filters"}))
+    assert stale_results(tmp_path) == ["h.json: records no commit; it cannot be told whether it describes the code"]
+    (tmp_path / "ssda_core" / "detection" / "geometric.py").write_text("a = 2\n")
+    git("commit", "-qam", "two")
+    assert stale_results(tmp_path)[0].startswith(f"d.json: 1 commits since its commit {made_at[:12]} changed")

@@ -172,6 +172,56 @@ def joint_sections(results: dict) -> dict[str, str]:
     return {"claims-all-runs": "\n".join(lines) + "\n"}
 
 
+# What each kind of results file measures with (the verdicts are not among them: the tables
+# judge every stored file again by the current rule). A file whose commit predates a change to
+# one of these is stale: it may no longer describe the code.
+MEASURED_WITH = {
+    None: ("ssda_core/sim", "ssda_core/embedding", "ssda_core/tracking", "ssda_core/data", "ssda_core/pipelines/paper.py"),
+    "uncertainty-by-detector": ("ssda_core/sim", "ssda_core/embedding", "ssda_core/tracking", "ssda_core/data",
+                                "ssda_core/detection", "ssda_core/pipelines/uncertainty.py"),
+    "hota-filters": ("ssda_core/tracking", "ssda_core/evaluation/hota.py", "studies/hota_score_threshold.py"),
+    "detection-stages": ("ssda_core/detection", "studies/geometric_detector.py"),
+    "detection-quality": ("ssda_core/detection", "studies/geometric_detector.py"),
+    "detection-development": ("ssda_core/detection", "studies/geometric_detector.py"),
+}
+
+
+def stale_results(root: str | Path) -> list[str]:
+    """The stored results files (``root/docs/results``) that may no longer describe the code:
+    one line each, naming the file and why (its commit predates commits to the code it measures
+    with, :data:`MEASURED_WITH`; or it records no commit). Empty outside a git clone.
+
+    Args:
+        root: the repository's root.
+
+    Returns:
+        The lines, in file order.
+    """
+    root = Path(root)
+    out = []
+    for path in sorted((root / "docs" / "results").glob("*.json")):
+        try:
+            results = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        commit = (results.get("provenance") or {}).get("commit")
+        paths = MEASURED_WITH.get(results.get("kind"), MEASURED_WITH[None])
+        if commit is None:
+            out.append(f"{path.name}: records no commit; it cannot be told whether it describes the code")
+            continue
+        try:
+            r = subprocess.run(["git", "-C", str(root), "rev-list", "--count", f"{commit}..HEAD", "--", *paths],
+                               capture_output=True, text=True, timeout=30)
+        except (OSError, subprocess.SubprocessError):
+            return []
+        if r.returncode:
+            out.append(f"{path.name}: its commit {commit[:12]} is not in this clone's history")
+        elif int(r.stdout.strip() or 0):
+            out.append(f"{path.name}: {int(r.stdout)} commits since its commit {commit[:12]} changed what it measures with "
+                       f"({', '.join(paths)})")
+    return out
+
+
 def all_runs_table(root: str | Path, pattern: str = "standard-*.json") -> str:
     """``experiment tables --family all-runs``: the joint table (:func:`joint_sections`) of the
     stored results files of ``root/docs/results`` that ``pattern`` names."""
