@@ -358,9 +358,8 @@ def verdict_examples(judged: dict[str, Claim]) -> str:
             continue
         seen.add(c.verdict)
         cells = claim_cells(c)
-        size = "-" if cells["size"] == "-" else cells["size"]
         lines.append(f"- **{cells['verdict']}**: {name}, {cells['effect']}, paper {cells['paper']}; no effect? p "
-                     f"{cells['zero']}; the paper's size? p {size}.")
+                     f"{cells['zero']}; the paper's size? p {cells['size']}.")
     return "\n".join(lines) + "\n"
 
 
