@@ -45,6 +45,9 @@ COMMANDS = {
 # The name an output of that command needs (a place gets it added): --video writes .mp4 only,
 # screenshot a picture; without it every example would be the one refusal of the suffix.
 SUFFIX = {"sequence --video": ".mp4", "screenshot": ".png"}
+# What a command reads, where it is not the dataset and the pseudo-labels (relative to the tree):
+# screenshot knows no dataset, so a picture beside the dataset's files is its to write.
+INPUTS = {"screenshot": ("given.rrd",)}
 # Besides the output, what the command writes (relative to the tree).
 ALSO_WRITES = {"sequence --render": ["rec.rrd"], "sequence --video": ["rec.rrd", "renders"]}
 # The marker each folder command leaves (what --overwrite may replace).
@@ -127,5 +130,5 @@ def test_no_out_changes_what_the_command_did_not_create(template, command, place
         after = {k: v for k, v in after.items() if k in before or not any((tree / k) in c.parents for c in created)}
         unchanged = {k: v for k, v in before.items() if not any(Path(tree / k) == c or c in (tree / k).parents for c in created)}
         assert after == unchanged, (args, set(after.items()) ^ set(unchanged.items()))
-        for c in created:
-            assert not c.is_relative_to(tree / "parent/data") and not c.is_relative_to(tree / "pl"), args
+        for c in created:  # never inside (or at) what the command reads
+            assert not any(c.is_relative_to(tree / i) for i in INPUTS.get(command, ("parent/data", "pl"))), args
