@@ -105,11 +105,11 @@ def experiment_tables(
     if family not in ("run", "all-runs"):
         raise typer.BadParameter(f"must be run or all-runs, got {family!r}", param_hint="--family")
     if family == "all-runs":
-        from ssda_core.pipelines.published import all_runs_table
+        from ssda_core.pipelines import all_runs_table
 
         typer.echo(all_runs_table(root), nl=False)
         return
-    from ssda_core.pipelines.published import stale_results
+    from ssda_core.pipelines import stale_results
 
     changed = publish_tables(root, check)
     typer.echo("\n".join(f"{'differs' if check else 'rewrote'}: {p}" for p in changed) or "every generated block is up to date")

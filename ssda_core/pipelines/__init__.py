@@ -23,6 +23,8 @@ _WHERE = {
     "run_uncertainty_experiment": "uncertainty",
     "provenance": "published",
     "publish_tables": "published",
+    "all_runs_table": "published",
+    "stale_results": "published",
     "score_thresholds": "track",
     "simulate_dataset": "simulate",
     "threshold_note": "track",

@@ -196,6 +196,13 @@ def stale_results(root: str | Path) -> list[str]:
 
     Returns:
         The lines, in file order.
+
+    Example:
+        >>> import pathlib, json
+        >>> root = pathlib.Path("stale"); (root / "docs" / "results").mkdir(parents=True, exist_ok=True)
+        >>> _ = (root / "docs" / "results" / "h.json").write_text(json.dumps({"kind": "hota-filters"}))
+        >>> stale_results(root)
+        ['h.json: records no commit; it cannot be told whether it describes the code']
     """
     root = Path(root)
     out = []
@@ -224,7 +231,26 @@ def stale_results(root: str | Path) -> list[str]:
 
 def all_runs_table(root: str | Path, pattern: str = "standard-*.json") -> str:
     """``experiment tables --family all-runs``: the joint table (:func:`joint_sections`) of the
-    stored results files of ``root/docs/results`` that ``pattern`` names."""
+    stored results files of ``root/docs/results`` that ``pattern`` names.
+
+    Args:
+        root: the repository's root.
+        pattern: the results files' names (a glob).
+
+    Returns:
+        The markdown table, the claims named "SETTING: claim".
+
+    Example:
+        >>> import pathlib, json
+        >>> root = pathlib.Path("joint"); (root / "docs" / "results").mkdir(parents=True, exist_ok=True)
+        >>> claim = {"effect": 5.0, "ci_low": 1.0, "ci_high": 9.0, "paper_effect": 1.0, "verdict": "", "se": 2.0,
+        ...          "dof": 14.0, "seeds": 6, "groups": 12}
+        >>> for setting in ("2hz", "10hz"):
+        ...     _ = (root / "docs" / "results" / f"standard-{setting}.json").write_text(
+        ...         json.dumps({"setting": setting, "claims": {"a vs b": claim}}))
+        >>> print(all_runs_table(root).splitlines()[2].split(" | ")[0])
+        | 10 Hz: a vs b
+    """
     from ssda_core.io import read_json
 
     files = sorted((Path(root) / "docs" / "results").glob(pattern))
