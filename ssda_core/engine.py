@@ -315,6 +315,8 @@ def check_reachable(address: str, timeout: float = ADDRESS_TIMEOUT_S) -> None:
                           "default, answers at once)", field="address") from None
     except OSError as e:
         raise ConfigError(f"address {address}: no Ray cluster there ({e.strerror or e})", field="address") from None
+    if head[:1] in (b"\x15", b"\x16"):  # a TLS record (an alert to the clear-text preface): a cluster with RAY_USE_TLS
+        return
     if len(head) < 9 or head[3] != _H2_SETTINGS:
         raise ConfigError(f"address {address}: something answered, but not as a Ray cluster (no gRPC)", field="address")
 
