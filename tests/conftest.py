@@ -86,6 +86,16 @@ def cli_in_process(*args: str, cwd: Path | None = None, home: Path | None = None
     return code, out.getvalue(), err.getvalue()
 
 
+def one_line(code: int, err: str, *needles, exit_code: int = 2) -> str:
+    """Assert a refusal: exit ``exit_code``, one line on stderr and no traceback, holding each of
+    ``needles`` (paths are compared as text). Returns the line."""
+    lines = err.strip().splitlines()
+    assert code == exit_code and len(lines) == 1 and "Traceback" not in err, (code, err)
+    for n in needles:
+        assert str(n) in lines[0], lines[0]
+    return lines[0]
+
+
 def tree_digest(root: Path, skip=()) -> dict[str, str]:
     """Every file, folder and link below ``root`` (links not followed) -> its content's sha256 (a
     link: its target; a folder: "dir"), paths relative to ``root``; ``skip``: resolved paths left

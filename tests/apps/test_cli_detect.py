@@ -7,7 +7,7 @@ import subprocess
 
 import numpy as np
 import pytest
-from conftest import SHARED_DATA, cli_in_process, run_cli, tree_digest
+from conftest import SHARED_DATA, cli_in_process, one_line, run_cli, tree_digest
 
 
 @pytest.fixture(scope="module")
@@ -112,7 +112,7 @@ def test_pcd_sweeps_are_read_and_mixed_formats_are_refused(raw_drive, tmp_path):
     assert len(mixed.stderr.strip().splitlines()) == 1 and not (tmp_path / "mixed").exists()
 
 
-def test_a_bad_raw_sweep_is_one_line(raw_drive, tmp_path):
+def test_a_bad_raw_sweep_isone_line(raw_drive, tmp_path):
     sweep = sorted((raw_drive / "2011_09_26/velodyne_points").glob("*.bin"))[1]
     sweep.write_bytes(sweep.read_bytes()[:-3])
     r = run_cli("detect", raw_drive, "--out", tmp_path / "ds")
@@ -197,14 +197,6 @@ def test_a_raw_drive_s_oxts_poses_go_into_the_dataset_made(raw_drive, tmp_path):
 
 # ---------------------------------------------------------------- hostile input (issue 49)
 
-def _one_line(code: int, err: str, *needles, exit_code: int = 2) -> str:
-    lines = err.strip().splitlines()
-    assert code == exit_code and len(lines) == 1 and "Traceback" not in err, (code, err)
-    for n in needles:
-        assert str(n) in lines[0], lines[0]
-    return lines[0]
-
-
 @pytest.mark.parametrize("make", ["fifo", "folder", "dangling link"])
 def test_anything_named_as_a_sweep_that_is_no_file_is_refused_unread(raw_drive, tmp_path, make):
     """Skipping it would renumber every later frame: the KITTI layout refuses it, so does a raw folder."""
@@ -212,7 +204,7 @@ def test_anything_named_as_a_sweep_that_is_no_file_is_refused_unread(raw_drive, 
     odd = folder / "0000000000z.bin"  # between the first two sweeps
     {"fifo": os.mkfifo, "folder": os.mkdir, "dangling link": lambda p: p.symlink_to(tmp_path / "nowhere.bin")}[make](odd)
     for args in (("info", raw_drive), ("detect", raw_drive, "--out", tmp_path / "ds")):
-        _one_line(*cli_in_process(*args)[::2], odd)
+        one_line(*cli_in_process(*args)[::2], odd)
     assert not (tmp_path / "ds").exists()
 
 
@@ -242,7 +234,7 @@ def test_a_pcd_whose_header_disagrees_with_its_data_is_refused(tmp_path, kind, p
     _pcd(folder / "000000.pcd", 300, kind=kind)
     _pcd(folder / "000001.pcd", points, said, kind=kind)
     code, out, err = cli_in_process("detect", tmp_path / "pcd", "--out", tmp_path / "ds")
-    _one_line(code, err, folder / "000001.pcd", needle)
+    one_line(code, err, folder / "000001.pcd", needle)
     assert not (tmp_path / "ds").exists()
     from ssda_core.data.raw import read_pcd
 
@@ -263,7 +255,7 @@ def test_a_nuscenes_sweep_that_is_not_whole_points_is_refused(tmp_path, extra):
     data = sweep.read_bytes()
     sweep.write_bytes(data + b"\0" * extra if extra > 0 else data[:extra])
     for args in (("detect", root, "--out", tmp_path / "d.json"), ("sequence", root, "--out", tmp_path / "s.rrd")):
-        _one_line(*cli_in_process(*args)[::2], sweep.name, "is not a whole number of points of 5 float32")
+        one_line(*cli_in_process(*args)[::2], sweep.name, "is not a whole number of points of 5 float32")
     assert not (tmp_path / "d.json").exists() and not (tmp_path / "s.rrd").exists()
 
 
@@ -276,15 +268,15 @@ def test_a_calibration_that_is_no_rotation_is_refused(raw_drive, tmp_path):
         (drive / "oxts" / f"{p.stem}.txt").write_text(pose_to_oxts_row(np.eye(4)))
     calib = drive / "calib_imu_to_velo.txt"
     calib.write_text("R: 2 0 0 0 1 0 0 0 1\nT: 0 0 0\n")  # scaled: not a rotation
-    _one_line(*cli_in_process("detect", raw_drive, "--out", tmp_path / "ds")[::2], f"{calib}:1:", "is not a rotation")
+    one_line(*cli_in_process("detect", raw_drive, "--out", tmp_path / "ds")[::2], f"{calib}:1:", "is not a rotation")
     calib.write_text("R: -1 0 0 0 1 0 0 0 1\nT: 0 0 0\n")  # a mirror: orthonormal, det -1
-    _one_line(*cli_in_process("detect", raw_drive, "--out", tmp_path / "ds")[::2], calib, "det -1")
+    one_line(*cli_in_process("detect", raw_drive, "--out", tmp_path / "ds")[::2], calib, "det -1")
     assert not (tmp_path / "ds").exists()
 
 
 def test_the_frame_rate_detect_takes_is_one_every_reader_takes(raw_drive, tmp_path):
     for rate in ("1e-300", "0", "-5", "2000"):
-        _one_line(*cli_in_process("detect", raw_drive, "--out", tmp_path / "ds", "--frame-rate", rate)[::2],
+        one_line(*cli_in_process("detect", raw_drive, "--out", tmp_path / "ds", "--frame-rate", rate)[::2],
                   "--frame-rate must be in (1/3600, 1000]")
     assert not (tmp_path / "ds").exists()
     code, _, err = cli_in_process("detect", raw_drive, "--out", tmp_path / "ds", "--frame-rate", "0.001")
@@ -300,7 +292,7 @@ def test_a_dataset_description_that_is_no_file_is_refused(world, tmp_path, name,
     shutil.copytree(world, ds)
     (ds / name).unlink(missing_ok=True)
     (os.mkfifo if make == "fifo" else os.mkdir)(ds / name)
-    _one_line(*cli_in_process("info", ds)[::2], ds / name)
+    one_line(*cli_in_process("info", ds)[::2], ds / name)
 
 
 @pytest.mark.parametrize("out", ["training/velodyne/0005", "training", "detections", "."])
@@ -308,7 +300,7 @@ def test_detect_never_writes_into_a_dataset_but_as_a_detection_source(world, tmp
     ds = tmp_path / "ds"
     shutil.copytree(world, ds)
     before = tree_digest(ds)
-    _one_line(*cli_in_process("detect", ds, "--out", ds / out)[::2], "inside a dataset detect writes only DATASET/detections/NAME")
+    one_line(*cli_in_process("detect", ds, "--out", ds / out)[::2], "inside a dataset detect writes only DATASET/detections/NAME")
     assert tree_digest(ds) == before
     code, _, err = cli_in_process("detect", ds, "--out", ds / "detections" / "mine")
     assert code == 0, err
@@ -323,7 +315,7 @@ def test_detect_on_nuscenes_writes_only_a_results_json_of_its_own(tmp_path):
     root = write_nuscenes_dataset(tmp_path / "nus", 2, SimConfig(frames=10, actors=3), seed=1)
     before = tree_digest(root)
     for out, overwrite in (("v1.0-mini/new.json", ()), ("v1.0-mini/sample.json", ("--overwrite",)), ("x.json", ())):
-        _one_line(*cli_in_process("detect", root, "--out", root / out, *overwrite)[::2], "inside a dataset detect writes only")
+        one_line(*cli_in_process("detect", root, "--out", root / out, *overwrite)[::2], "inside a dataset detect writes only")
     assert tree_digest(root) == before
     # detect for some scenes, then all: a results JSON for some scenes never breaks the others.
     code, _, err = cli_in_process("detect", root, "--split", "0")
@@ -331,7 +323,7 @@ def test_detect_on_nuscenes_writes_only_a_results_json_of_its_own(tmp_path):
     code, out, err = cli_in_process("info", root, "--json")
     assert code == 0, err
     assert json.loads(out)["detection_sequences"]["geometric"] == 1
-    _one_line(*cli_in_process("track", root, "--detections", "geometric", "--out", tmp_path / "t")[::2],
+    one_line(*cli_in_process("track", root, "--detections", "geometric", "--out", tmp_path / "t")[::2],
               "geometric.json", "holds no sample of scene")
     code, _, err = cli_in_process("detect", root, "--overwrite")
     assert code == 0, err
@@ -339,7 +331,7 @@ def test_detect_on_nuscenes_writes_only_a_results_json_of_its_own(tmp_path):
     assert json.loads(out)["detection_sequences"]["geometric"] == 2
     # A JSON detect did not write (a list, say) is never replaced, and never a traceback.
     (root / "detections" / "other.json").write_text("[]\n")
-    _one_line(*cli_in_process("detect", root, "--out", root / "detections" / "other.json", "--overwrite")[::2],
+    one_line(*cli_in_process("detect", root, "--out", root / "detections" / "other.json", "--overwrite")[::2],
               "was not written by detect")
 
 
@@ -352,7 +344,7 @@ def test_an_out_through_a_bind_mount_of_the_input_is_refused(raw_drive, tmp_path
         pytest.skip(f"cannot bind-mount here: {r.stderr.strip()}")
     try:
         before = tree_digest(raw_drive)
-        _one_line(*cli_in_process("detect", raw_drive, "--out", alias / "x")[::2], "is inside an input of this command")
+        one_line(*cli_in_process("detect", raw_drive, "--out", alias / "x")[::2], "is inside an input of this command")
         assert tree_digest(raw_drive) == before and not (raw_drive / "x").exists()
     finally:
         subprocess.run(["umount", "-l", str(alias)], check=False)

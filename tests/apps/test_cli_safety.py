@@ -19,17 +19,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, cli_in_process, run_cli, tree_digest
+from conftest import ROOT, cli_in_process, one_line, run_cli, tree_digest
 
 from ssda_core.sim.world import SimConfig, write_dataset
-
-
-def one_line(code: int, err: str, *needles: str, exit_code: int = 2) -> str:
-    lines = err.strip().splitlines()
-    assert code == exit_code and len(lines) == 1 and "Traceback" not in err, (code, err)
-    for n in needles:
-        assert str(n) in lines[0], lines[0]
-    return lines[0]
 
 
 @pytest.fixture(scope="module")
