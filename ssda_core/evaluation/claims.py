@@ -445,3 +445,31 @@ def claim_cells(c: Claim) -> dict[str, str]:
     return {"effect": f"{signed(c.effect)} [{signed(c.ci_low)}, {signed(c.ci_high)}]",
             "paper": "-" if c.paper_effect is None else signed(c.paper_effect),
             "zero": p(c.p_value, c.p_adjusted) if c.p_adjusted is not None else "-", "size": size, "verdict": verdict}
+
+
+def claims_table(judged: dict[str, Claim], first: tuple[str, str] = ("claim", "effect [95 % interval]"),
+                 extra: dict | None = None) -> list[str]:
+    """The markdown table of judged claims every claims block prints: a row each, the cells of
+    :func:`claim_cells`, header first.
+
+    Args:
+        judged: name -> a claim :func:`judge` has judged, in the order printed.
+        first: the first two columns' headings (the name's and the effect's).
+        extra: heading -> function of the claim, for columns after the verdict.
+
+    Returns:
+        The table's lines.
+
+    Example:
+        >>> c = judge({"c": Claim(5.0, 1.0, 9.0, 1.0, "", se=2.0, dof=14.0, seeds=6, groups=12)})["c"]
+        >>> claims_table({"a vs b": c})[2]
+        '| a vs b | +5.00 [+1.00, +9.00] | +1.00 | 0.025 (0.025) | 0.065 (0.065) | reproduced |'
+    """
+    extra = extra or {}
+    heads = [*first, "paper", "no effect? p", "the paper's size? p", "verdict", *extra]
+    lines = ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
+    for name, c in judged.items():
+        cells = claim_cells(c)
+        row = [name, cells["effect"], cells["paper"], cells["zero"], cells["size"], cells["verdict"], *(f(c) for f in extra.values())]
+        lines.append("| " + " | ".join(row) + " |")
+    return lines

@@ -30,7 +30,7 @@ from ssda_core.embedding.sot import SEQUENCE_STRIDE, collect_trials, trial_choic
 from ssda_core.embedding.train import TrainConfig, TripletIndex, load_model, train
 from ssda_core.engine import LOCAL, Engine
 from ssda_core.errors import ConfigError
-from ssda_core.evaluation.claims import Claim, claim, claim_cells, judge
+from ssda_core.evaluation.claims import Claim, claim, claim_cells, claims_table, judge
 from ssda_core.evaluation.judgement import KINDS, association_kinds
 from ssda_core.evaluation.kitti_mot import evaluate_results
 from ssda_core.io import output_folder, write_text_atomic
@@ -383,11 +383,17 @@ def decided_sentence(judged: dict[str, Claim]) -> str:
     return f"Decided at this size (every other claim the paper states is inconclusive at this size): {parts}.\n"
 
 
+def stored_claims(stored: dict[str, dict], prefix: str = "") -> dict[str, Claim]:
+    """A results file's claims as :class:`Claim` objects with their kind (:func:`claim_kind`),
+    named ``prefix + name``, to be judged (alone, or with another run's as one family)."""
+    return {prefix + n: replace(Claim.from_json(c), **claim_kind(n)) for n, c in stored.items()}
+
+
 def judged_claims(stored: dict[str, dict]) -> dict[str, Claim]:
     """The claims of a results file judged by the current rule (:func:`~ssda_core.evaluation.claims.judge`)
     from the numbers it stores (effect, interval, se, dof, seeds, groups): a file written under
     an earlier rule gets today's verdicts without a re-run."""
-    return judge({n: replace(Claim.from_json(c), **claim_kind(n)) for n, c in stored.items()})
+    return judge(stored_claims(stored))
 
 
 class TrackingArms:
@@ -551,21 +557,12 @@ def results_sections(r: dict) -> dict[str, str]:
     judged = judged_claims(r.get("claims", {}))
     lines = ["## Claims (effect a - b in points, its 95 % interval: paired, bootstrap over seeds and test sequences; "
              "each test's p-value with its Holm-adjusted one in brackets, corrected over its own family; the verdict "
-             "combines them: docs/embedding.md, \"How to read each word\")", "",
-             "| claim | effect [95 % interval] | paper | no effect? p | the paper's size? p | verdict |",
-             "|---|---|---|---|---|---|"]
-    for name, c in judged.items():
-        cells = claim_cells(c)
-        lines.append(f"| {name} | {cells['effect']} | {cells['paper']} | {cells['zero']} | {cells['size']} | {cells['verdict']} |")
+             "combines them: docs/embedding.md, \"How to read each word\")", "", *claims_table(judged)]
     sec["claims"] = "\n".join(lines) + "\n"
     # The README's: the claims the paper states, without box noise, and the oracle-weight bound.
-    lines = ["| claim | effect [95 % interval] | paper | no effect? p | the paper's size? p | verdict |", "|---|---|---|---|---|---|"]
-    for name, c in judged.items():
-        if name.endswith("(noise)") or (c.paper_effect is None and not name.startswith("oracle weights")):
-            continue
-        cells = claim_cells(c)
-        lines.append(f"| {name} | {cells['effect']} | {cells['paper']} | {cells['zero']} | {cells['size']} | {cells['verdict']} |")
-    sec["claims-headline"] = "\n".join(lines) + "\n"
+    headline = {n: c for n, c in judged.items()
+                if not n.endswith("(noise)") and (c.paper_effect is not None or n.startswith("oracle weights"))}
+    sec["claims-headline"] = "\n".join(claims_table(headline)) + "\n"
     sec["claims-decided"] = decided_sentence(judged)
     sec["verdict-examples"] = verdict_examples(judged)
     lines = ["## Pseudo-labels", "",

@@ -146,30 +146,22 @@ def joint_claims(runs: dict[str, dict]) -> dict:
     Returns:
         "SETTING: claim" -> the judged :class:`~ssda_core.evaluation.claims.Claim`.
     """
-    from dataclasses import replace
-
-    from ssda_core.evaluation.claims import Claim, judge
-    from ssda_core.pipelines.paper import claim_kind
+    from ssda_core.evaluation.claims import judge
+    from ssda_core.pipelines.paper import stored_claims
 
     claims = {}
     for r in runs.values():
-        where = r.get("setting", "10hz").replace("hz", " Hz")
-        claims.update({f"{where}: {n}": replace(Claim.from_json(c), **claim_kind(n)) for n, c in r.get("claims", {}).items()})
+        claims.update(stored_claims(r.get("claims", {}), r.get("setting", "10hz").replace("hz", " Hz") + ": "))
     return judge(claims)
 
 
 def joint_sections(results: dict) -> dict[str, str]:
     """The block of several runs' claims judged as one family (``claims-all-runs``): the claims
     the paper states, without box noise."""
-    from ssda_core.evaluation.claims import claim_cells
+    from ssda_core.evaluation.claims import claims_table
 
-    lines = ["| claim | effect [95 % interval] | paper | no effect? p | the paper's size? p | verdict |", "|---|---|---|---|---|---|"]
-    for name, c in joint_claims(results["runs"]).items():
-        if name.endswith("(noise)") or c.paper_effect is None:
-            continue
-        cells = claim_cells(c)
-        lines.append(f"| {name} | {cells['effect']} | {cells['paper']} | {cells['zero']} | {cells['size']} | {cells['verdict']} |")
-    return {"claims-all-runs": "\n".join(lines) + "\n"}
+    stated = {n: c for n, c in joint_claims(results["runs"]).items() if not n.endswith("(noise)") and c.paper_effect is not None}
+    return {"claims-all-runs": "\n".join(claims_table(stated)) + "\n"}
 
 
 # What each kind of results file measures with (the verdicts are not among them: the tables

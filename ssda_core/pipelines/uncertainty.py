@@ -29,7 +29,7 @@ from ssda_core.embedding.pseudo_labels import load_pseudo_labels, write_pseudo_l
 from ssda_core.embedding.sot import SEQUENCE_STRIDE, collect_trials, trial_choices
 from ssda_core.embedding.train import TrainConfig, TripletIndex, load_model, train
 from ssda_core.engine import LOCAL, Engine
-from ssda_core.evaluation.claims import Claim, claim, claim_cells, judge
+from ssda_core.evaluation.claims import Claim, claim, claims_table, judge
 from ssda_core.io import output_folder, write_text_atomic
 from ssda_core.pipelines.paper import (
     PAPER_TABLE1,
@@ -221,14 +221,9 @@ def uncertainty_sections(r: dict) -> dict[str, str]:
         lines.append(f"| {det} | " + " | ".join(cell(f"{det}/{a}") for a in ARMS) + f" | {cell('random-init')} |")
     sec = {"uncertainty-accuracy": "\n".join(lines) + f"\n\nSOT accuracy in % (mean ± standard deviation over {r['seeds']} seeds; "
            f"{r['test_choices']} test choices of {r['test_tracks']} tracks).\n"}
-    lines = ["| effect | a - b [95 % interval] | paper | no effect? p | the paper's size? p | verdict | reading |",
-             "|---|---|---|---|---|---|---|"]
     # Judged by the current rule from the numbers stored (every decidable claim in the zero family).
-    for name, c in judge({n: Claim.from_json(c) for n, c in r["claims"].items()}, family="all").items():
-        cells = claim_cells(c)
-        lines.append(f"| {name} | {cells['effect']} | {cells['paper']} | {cells['zero']} | {cells['size']} | {cells['verdict']} | "
-                     f"{reading(c)} |")
-    sec["uncertainty-claims"] = "\n".join(lines) + "\n"
+    judged = judge({n: Claim.from_json(c) for n, c in r["claims"].items()}, family="all")
+    sec["uncertainty-claims"] = "\n".join(claims_table(judged, first=("effect", "a - b [95 % interval]"), extra={"reading": reading})) + "\n"
     lines = ["| detector | detections | matching no truth | wrong associations | of which ID switch | object <-> false positive | "
              "false positive carried on | mean AC wrong | mean AC right |", "|---|---|---|---|---|---|---|---|---|"]
     for det, a in r["pseudo_labels"].items():
