@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ssda_core.errors import EngineError, MissingDataError
+from ssda_core.errors import EngineError
 
 
 def _free_port() -> int:
@@ -139,9 +139,7 @@ def screenshot(recording: str | Path, frame: int, out: str | Path) -> Path:
     from .recording import recording_frames, recording_problem
 
     recording, out = Path(recording), Path(out)
-    if not os.path.lexists(recording):
-        raise MissingDataError(recording, "recording not found")
-    check_input_file(recording, "recording")
+    check_input_file(recording, "recording")  # missing: "recording not found"; a FIFO or folder: refused
     problem = recording_problem(recording)
     if problem is not None:
         raise DataFormatError(recording, problem)
