@@ -397,7 +397,7 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(small_disk, tree):
         r = subprocess.run([sys.executable, "-c", "from apps.cli import main; main()", "track",
                             str(tree / "parent/data"), "--detections", "simulated", "--out", str(small_disk / "t")],
                            capture_output=True, text=True, cwd=ROOT, timeout=300)
-    one_line(r.returncode, r.stderr, "No space left on device", exit_code=1)
+    one_line(r.returncode, r.stderr, "No space left on device", small_disk / "t", exit_code=1)  # the output named
     assert not (small_disk / "t").exists() and not list(small_disk.glob("t.partial-*"))
 
 
