@@ -102,7 +102,7 @@ def atomic_path(path: str | Path, suffix: str = "", verify=None):
         fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or ".tmp", dir=path.parent)
     except OSError as e:
         if e.errno in MACHINE_ERRNOS:
-            raise
+            raise named(e, path) from None
         raise SsdaError(f"{path}: cannot write ({e.strerror})") from None
     os.close(fd)
     try:
@@ -308,8 +308,8 @@ def output_folder(out: str | Path, overwrite: bool = False, command: str = "ssda
     except OSError as e:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)
-        if e.errno in MACHINE_ERRNOS:
-            raise
+        if e.errno in MACHINE_ERRNOS:  # the marker's write says no file name: the folder's is given
+            raise named(e, out) from None
         raise SsdaError(f"{out}: cannot write ({e.strerror})") from None
     try:
         yield tmp
