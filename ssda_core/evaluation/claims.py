@@ -304,14 +304,57 @@ def paired_interval(diff: np.ndarray, groups: np.ndarray, n_boot: int = 2000, se
         residual = diff - seed_means[:, None] - diff.mean(axis=0)[None, :] + effect
         noise = float((residual ** 2).sum() / ((s - 1) * (t - 1))) if t > 1 else 0.0
         seed_var = max(0.0, float(seed_means.var(ddof=1)) - noise / t) / s
-    total = track_var + seed_var
+    return _combined(effect, track_var, seed_var, k, s, level)
+
+
+def _combined(effect: float, group_var: float, seed_var: float, k: int, s: int, level: float) -> Interval:
+    """The interval of an effect whose variance has a share from ``k`` resampled groups and one
+    from ``s`` seeds: Student's t at their Welch-Satterthwaite degrees of freedom."""
+    total = group_var + seed_var
     if total == 0.0:
         return Interval(effect, effect, effect, 0.0, float("inf"))
-    # Welch-Satterthwaite degrees of freedom: the seed share rests on s values, the track share on k.
-    dof = float(total ** 2 / (track_var ** 2 / max(k - 1, 1) + (seed_var ** 2 / (s - 1) if s > 1 else 0.0)))
+    dof = float(total ** 2 / (group_var ** 2 / max(k - 1, 1) + (seed_var ** 2 / (s - 1) if s > 1 else 0.0)))
     se = float(np.sqrt(total))
     half = float(student_t.ppf(0.5 + level / 2, dof)) * se
     return Interval(effect, float(effect - half), float(effect + half), se, dof)
+
+
+def resampled_interval(statistic, groups: int, n_boot: int = 2000, seed: int = 0, level: float = 0.95) -> Interval:
+    """The interval of an effect that is no mean over groups (AMOTA pooled over sequences: its
+    thresholds come from the pool), by resampling whole groups and computing it again.
+
+    ``statistic(weights)`` gives the (S,) per-seed effects with group ``g`` counted
+    ``weights[g]`` times; the effect is their mean at weight 1 each. The variance has the groups'
+    share (the bootstrap variance of the seeds' mean, scaled by k / (k - 1) as in
+    :func:`paired_interval`) and the seeds' (their effects' variance / S, which also holds the
+    seed-by-group interaction the bootstrap counts: on the safe side), combined as there.
+    Resamples where the statistic is undefined (NaN: no truth drawn) are left out.
+
+    Args:
+        statistic: (K,) int weights -> (S,) per-seed effects.
+        groups: K, the groups resampled.
+        n_boot: resamples.
+        seed: the resampling's seed.
+        level: the interval's coverage.
+
+    Returns:
+        The :class:`Interval`.
+
+    Example:
+        >>> values = np.array([1.0, 3.0, 2.0, 4.0, 0.5, 2.5])
+        >>> i = resampled_interval(lambda w: np.array([w @ values / w.sum()]), len(values))
+        >>> round(i.effect, 2), i.low < 2.17 < i.high
+        (2.17, True)
+    """
+    k = int(groups)
+    base = np.asarray(statistic(np.ones(k, np.int64)), np.float64)
+    effect, s = float(base.mean()), len(base)
+    rng = np.random.default_rng(seed)
+    draws = np.array([np.mean(statistic(w)) for w in rng.multinomial(k, np.full(k, 1.0 / k), size=n_boot)])
+    draws = draws[np.isfinite(draws)]
+    group_var = float(draws.var(ddof=1)) * k / max(k - 1, 1) if len(draws) > 1 else 0.0
+    seed_var = float(base.var(ddof=1)) / s if s > 1 else 0.0
+    return _combined(effect, group_var, seed_var, k, s, level)
 
 
 def claim(a: np.ndarray, b: np.ndarray, groups: np.ndarray, paper_effect: float | None, scale: float = 100.0,
@@ -346,10 +389,32 @@ def claim(a: np.ndarray, b: np.ndarray, groups: np.ndarray, paper_effect: float 
     """
     a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
     i = paired_interval(scale * (a - b), groups, n_boot=n_boot, seed=seed)
-    seeds, n_groups = int(a.shape[0]), int(len(np.unique(groups)))
+    return interval_claim(i, int(a.shape[0]), int(len(np.unique(groups))), paper_effect, kind, margin)
+
+
+def interval_claim(i: Interval, seeds: int, groups: int, paper_effect: float | None, kind: str = "difference",
+                   margin: float | None = None) -> Claim:
+    """The claim of an effect measured as ``i`` over ``seeds`` seeds and ``groups`` groups,
+    judged as a family of one.
+
+    Args:
+        i: the effect's :class:`Interval`.
+        seeds: training runs it rests on.
+        groups: groups (tracks, sequences) resampled.
+        paper_effect: the paper's effect in points, or None.
+        kind: "difference" or "equality" (a paper effect of 0 is one of equality).
+        margin: the equivalence margin of a claim of equality.
+
+    Returns:
+        The judged :class:`Claim`.
+
+    Example:
+        >>> interval_claim(Interval(5.0, 1.0, 9.0, 2.0, 14.0), 6, 12, 1.0).verdict
+        'reproduced'
+    """
     if paper_effect is not None and paper_effect == 0.0:
         kind = "equality"
-    c = Claim(i.effect, i.low, i.high, paper_effect, NO_PAPER_CLAIM, i.se, i.dof, float("nan"), seeds, n_groups,
+    c = Claim(i.effect, i.low, i.high, paper_effect, NO_PAPER_CLAIM, i.se, i.dof, float("nan"), seeds, groups,
               i.low, i.high, kind=kind, margin=margin)
     return judge({"claim": c})["claim"]
 

@@ -30,7 +30,7 @@ the re-averaging leaves exactly unchanged, so an output scores the same either w
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -510,25 +510,178 @@ def evaluate_results(dataset, results_dir: str | Path, split: str | None = "val"
         (['Car', 'Pedestrian'], True)
     """
     results_dir = Path(results_dir)
-    if not results_dir.is_dir():
-        raise MissingDataError(results_dir, "results folder not found")
     sequences = dataset.sequences(split)
     out: dict[str, dict[str, float]] = {}
     for cls in classes:
-        labels, results, frames, paths = {}, {}, {}, {}
-        for seq in sequences:
-            if seq.labels is None:
-                raise MissingDataError(seq.label_path, "label file not found (evaluation needs ground truth)")
-            path = results_path(results_dir, cls, seq.name)
-            if not path.is_file():
-                raise MissingDataError(path, f"results folder is missing sequence {seq.name} ({cls})")
-            labels[seq.sequence_id] = seq.labels
-            results[seq.sequence_id] = read_objects(path, with_score=True)
-            frames[seq.sequence_id] = seq.num_frames
-            paths[seq.sequence_id] = path
+        labels, results, frames, paths = _class_inputs(sequences, results_dir, cls)
         metrics = evaluate_class(labels, results, frames, cls, cfg, paths)
         if metrics is not None:
             out[cls] = metrics
     if not out:
         raise ConfigError(f"{results_dir}: no tracker box of {', '.join(classes)} in the results")
     return out
+
+
+def _class_inputs(sequences, results_dir: Path, cls: str) -> tuple[dict, dict, dict, dict]:
+    """The labels, results, frame counts and results paths of one class, by sequence id."""
+    if not results_dir.is_dir():
+        raise MissingDataError(results_dir, "results folder not found")
+    labels, results, frames, paths = {}, {}, {}, {}
+    for seq in sequences:
+        if seq.labels is None:
+            raise MissingDataError(seq.label_path, "label file not found (evaluation needs ground truth)")
+        path = results_path(results_dir, cls, seq.name)
+        if not path.is_file():
+            raise MissingDataError(path, f"results folder is missing sequence {seq.name} ({cls})")
+        labels[seq.sequence_id] = seq.labels
+        results[seq.sequence_id] = read_objects(path, with_score=True)
+        frames[seq.sequence_id] = seq.num_frames
+        paths[seq.sequence_id] = path
+    return labels, results, frames, paths
+
+
+def result_curves(dataset, results_dir: str | Path, split: str | None, cls: str = "Car") -> PooledCurves:
+    """A results folder's :class:`ErrorCurve` per sequence of the split, ready to pool.
+
+    Args:
+        dataset: a labelled KITTI-layout dataset.
+        results_dir: a tracker's results in the KITTI layout.
+        split: the split's sequences (None for all).
+        cls: the class.
+
+    Returns:
+        The :class:`PooledCurves` of the split's sequences in order.
+
+    Raises:
+        MissingDataError: as :func:`evaluate_results`.
+
+    Example:
+        >>> import tempfile
+        >>> from ssda_core.data import open_dataset
+        >>> from ssda_core.pipelines import track_dataset
+        >>> from ssda_core.sim import SimConfig, write_dataset
+        >>> folder = tempfile.mkdtemp()
+        >>> dataset = open_dataset(write_dataset(folder + "/world", 2, SimConfig(frames=10, actors=8)))
+        >>> _ = track_dataset(dataset, "simulated", folder + "/results")
+        >>> curves = result_curves(dataset, folder + "/results", None)
+        >>> round(curves.amota()["AMOTA"], 6) == round(evaluate_results(dataset, folder + "/results", None)["Car"]["AMOTA"], 6)
+        True
+    """
+    labels, results, frames, paths = _class_inputs(dataset.sequences(split), Path(results_dir), cls)
+    curves = error_curves(labels, results, frames, cls, result_paths=paths)
+    return PooledCurves([curves[s] for s in sorted(curves)])
+
+
+@dataclass(frozen=True)
+class ErrorCurve:
+    """One sequence's CLEAR MOT errors as a step function of the score threshold: what AMOTA
+    pooled over any multiset of sequences needs (:func:`pooled_amota`), so that an interval can
+    resample whole sequences and pool them again without re-running the evaluation.
+
+    ``scores``: (V,) the sequence's distinct track scores, descending; ``errors``: (V,) its
+    FN + FP + IDS with the tracks scoring at least ``scores[i]`` kept; ``n_gt``: the truth boxes
+    counted (ignored ones left out), its errors when every track is dropped; ``tp_scores``: (P,)
+    the scores of the true positives with every track kept (where the thresholds come from);
+    ``recall_gt``: true positives plus misses of that pass, the devkit's recall denominator.
+    """
+
+    scores: np.ndarray
+    errors: np.ndarray
+    n_gt: int
+    tp_scores: np.ndarray
+    recall_gt: int
+
+    def errors_at(self, thresholds: np.ndarray) -> np.ndarray:
+        """(N,) the errors with the tracks scoring at least each threshold kept."""
+        kept = len(self.scores) - np.searchsorted(self.scores[::-1], thresholds, side="left")
+        return np.where(kept > 0, self.errors[np.maximum(kept - 1, 0)] if len(self.errors) else 0, self.n_gt)
+
+
+def error_curves(labels: dict[int, KittiObjects], results: dict[int, KittiObjects], num_frames: dict[int, int], cls: str,
+                 cfg: EvalConfig = EvalConfig(), result_paths: dict[int, Path] | None = None) -> dict[int, ErrorCurve]:
+    """Each sequence's :class:`ErrorCurve` (the arguments as :func:`evaluate_class`'s).
+
+    Each track's mean score is taken once (``reaverage=False``: ssda's outputs score the same
+    either way, :func:`exact_track_mean_scores`), and a tracker box matched at any threshold is
+    not excused at a lower one. With every sequence once, :func:`pooled_amota` gives
+    :func:`evaluate_class`'s AMOTA and sAMOTA (a test holds them to 1e-9 on simulated runs).
+
+    Example:
+        >>> import dataclasses, tempfile
+        >>> from ssda_core.data import open_dataset
+        >>> from ssda_core.sim import SimConfig, write_dataset
+        >>> seq = open_dataset(write_dataset(tempfile.mkdtemp() + "/world", 1, SimConfig(frames=10, actors=8))).sequence(0)
+        >>> truth = seq.labels
+        >>> curve = error_curves({0: truth}, {0: dataclasses.replace(truth, scores=np.ones(len(truth.frames)))},
+        ...                      {0: seq.num_frames}, "Car")[0]
+        >>> curve.scores.tolist(), curve.errors.tolist(), curve.n_gt > 0
+        ([1.0], [0], True)
+    """
+    cls, paths, cfg = cls.lower(), result_paths or {}, replace(cfg, reaverage=False)
+    out = {}
+    for s in sorted(labels):
+        seq = _prepare_sequence(labels[s], results[s], cls, num_frames[s], cfg, paths.get(s, Path(f"{s:04d}.txt")))
+        full = _clear_mot([seq], -10000.0, cfg)
+        scores = np.unique(seq.track_score)[::-1].copy()
+        errors = np.array([(lambda c: c.fn + c.fp + c.ids)(_clear_mot([seq], v, cfg)) for v in scores], dtype=np.int64)
+        out[s] = ErrorCurve(scores, errors, full.n_gt, np.asarray(full.scores, np.float64), full.tp + full.fn)
+    return out
+
+
+def _threshold_positions(n_scores: int, recall_gt: int) -> tuple[np.ndarray, np.ndarray]:
+    """The positions in the ``n_scores`` descending true-positive scores that :func:`_thresholds`
+    picks and their recalls (the first, at recall 0, included), without its walk over every
+    score: whether position i is picked at recall c is monotone in i, so the j-th pick is the
+    later of the first position that qualifies at c_j and one past the previous pick
+    (i_j = j + cummax(first_j - j)), and the walk ends at the last position. The recalls are
+    summed one step at a time as there, and each position is tested with its arithmetic."""
+    steps = NUM_SAMPLE_POINTS + 4  # a 41st pick at c > 1 already lies past every score
+    recalls = np.concatenate([[0.0], np.cumsum(np.full(steps - 1, 1.0 / (NUM_SAMPLE_POINTS - 1.0)))])
+    n_gt = float(recall_gt)
+    first = np.maximum(np.floor(recalls * n_gt - 1.5).astype(np.int64) - 2, 0)
+    for _ in range(6):  # the estimate is within a few positions; step until the devkit's test passes
+        fails = ((first + 2) / n_gt - recalls) < (recalls - (first + 1) / n_gt)
+        first = first + fails
+    j = np.arange(steps)
+    picks = j + np.maximum.accumulate(first - j)
+    inside = picks < n_scores - 1
+    count = int(np.argmin(inside)) if not inside.all() else steps
+    return np.append(picks[:count], n_scores - 1), recalls[:count + 1]
+
+
+class PooledCurves:
+    """Sequences' :class:`ErrorCurve` s, ready to be pooled with any whole-number weight each
+    (a bootstrap resample of sequences): :meth:`amota`."""
+
+    def __init__(self, curves: list[ErrorCurve]):
+        self.curves = list(curves)
+        scores = np.concatenate([c.tp_scores for c in self.curves]) if self.curves else np.zeros(0)
+        owner = np.concatenate([np.full(len(c.tp_scores), k) for k, c in enumerate(self.curves)]) if self.curves else np.zeros(0, int)
+        order = np.argsort(-scores, kind="stable")
+        self.sorted_scores, self.sorted_owner = scores[order], owner[order]
+        self.n_gt = np.array([c.n_gt for c in self.curves], np.float64)
+        self.recall_gt = np.array([c.recall_gt for c in self.curves], np.int64)
+        # Every threshold a pool can pick is one of these scores: each curve's errors at each,
+        # once, where that table is small (a test split's dozen sequences, not a population).
+        small = len(self.curves) * len(self.sorted_scores) <= 20_000_000
+        self.errors = (np.array([c.errors_at(self.sorted_scores) for c in self.curves], np.float64).reshape(len(self.curves), -1)
+                       if small else None)
+
+    def amota(self, weights: np.ndarray | None = None) -> dict[str, float]:
+        """AMOTA and sAMOTA (percent) of the sequences pooled, each counted ``weights[k]`` times
+        (once each by default), as :func:`evaluate_class` computes them on such a pool; NaN
+        where the pool has no truth or no true positive."""
+        w = np.ones(len(self.curves), np.int64) if weights is None else np.asarray(weights, np.int64)
+        n_gt, recall_gt = float(w @ self.n_gt), int(w @ self.recall_gt)
+        cum = np.cumsum(w[self.sorted_owner])
+        n_scores = int(cum[-1]) if len(cum) else 0
+        if n_gt == 0 or n_scores == 0 or recall_gt == 0:
+            return {"AMOTA": float("nan"), "sAMOTA": float("nan")}
+        picks, recalls = (v[1:] for v in _threshold_positions(n_scores, recall_gt))
+        at = np.searchsorted(cum, picks, side="right")
+        errors = (w @ self.errors[:, at] if self.errors is not None else
+                  sum(float(wk) * c.errors_at(self.sorted_scores[at]) for wk, c in zip(w, self.curves) if wk))
+        mota = 1.0 - errors / n_gt
+        smota = np.clip(1.0 - (errors - (1.0 - recalls) * n_gt) / (recalls * n_gt), 0.0, 1.0)
+        steps = NUM_SAMPLE_POINTS - 1
+        return {"AMOTA": 100.0 * float(mota.sum()) / steps, "sAMOTA": 100.0 * float(smota.sum()) / steps}

@@ -30,9 +30,17 @@ from ssda_core.embedding.sot import SEQUENCE_STRIDE, collect_trials, trial_choic
 from ssda_core.embedding.train import TrainConfig, TripletIndex, load_model, train
 from ssda_core.engine import LOCAL, Engine
 from ssda_core.errors import ConfigError
-from ssda_core.evaluation.claims import Claim, claim, claim_cells, claims_table, judge
+from ssda_core.evaluation.claims import (
+    Claim,
+    claim,
+    claim_cells,
+    claims_table,
+    interval_claim,
+    judge,
+    resampled_interval,
+)
 from ssda_core.evaluation.judgement import KINDS, association_kinds
-from ssda_core.evaluation.kitti_mot import evaluate_results
+from ssda_core.evaluation.kitti_mot import PooledCurves, evaluate_results, result_curves
 from ssda_core.io import output_folder, write_text_atomic
 from ssda_core.pipelines.published import provenance, provenance_sentence, run_started
 from ssda_core.pipelines.track import track_dataset
@@ -400,11 +408,14 @@ class TrackingArms:
     """Table 3 on the built-in world: the tracker on the test split's simulated detections
     with (1) motion only, (2) the association score over motion + detection score and (3) over
     motion + score + appearance (each seed's self-supervised embedding), both scores fitted on
-    the val split; KITTI 3D MOT (Car) per test sequence, so that the claims resample sequences.
-    Results go to ``out / (prefix + name)``; the fitted association models stay in
-    ``score_model`` and ``appearance_models``."""
+    the val split; KITTI 3D MOT (Car). AMOTA and sAMOTA are pooled over the test sequences as
+    the paper's Table 3 is, and each claim's interval resamples whole sequences and pools them
+    again (:class:`PooledCurves`); the per-sequence means stand beside them. Results go to
+    ``out / (prefix + name)``; the fitted association models stay in ``score_model`` and
+    ``appearance_models``."""
 
     METRICS = ("AMOTA", "sAMOTA", "IDS")
+    POOLED = ("AMOTA", "sAMOTA")  # what :class:`PooledCurves` re-pools; IDS is the best-MOTA pass's count
 
     def __init__(self, ds, out: Path, classes, log, prefix: str = "", engine: Engine = LOCAL, records: bool = False):
         self.ds, self.out, self.classes, self.log, self.prefix = ds, Path(out), tuple(classes), log, prefix
@@ -416,21 +427,24 @@ class TrackingArms:
         self.motion = self._run("motion", None, None)
         self.score_model, _ = fit_association(ds.sequences("val"), "simulated", classes=self.classes)
         self.score = self._run("score", self.score_model, None)
-        self.appearance: list[dict[str, np.ndarray]] = []
+        self.appearance: list[dict] = []
         self.appearance_models: list = []
 
-    def _run(self, name: str, model, embedder) -> dict[str, np.ndarray]:
-        """metric -> (test sequences,) values, and "pooled" -> the split's metrics."""
+    def _run(self, name: str, model, embedder) -> dict:
+        """metric -> (test sequences,) values, "pooled" -> the split's metrics and "curves" ->
+        its :class:`PooledCurves`."""
         folder = self.out / (self.prefix + name)
-        track_dataset(self.ds, "simulated", folder, ",".join(self.test), self.classes, association_model=model, embedder=embedder,
+        split = ",".join(self.test)
+        track_dataset(self.ds, "simulated", folder, split, self.classes, association_model=model, embedder=embedder,
                       overwrite=True, engine=self.engine, records=self.records)
         per = {m: [] for m in self.METRICS}
         for sid in self.test:
             metrics = evaluate_results(self.ds, folder, sid, self.classes).get(self.cls, {})
             for m in self.METRICS:
                 per[m].append(float(metrics.get(m, np.nan)))
-        pooled = evaluate_results(self.ds, folder, ",".join(self.test), self.classes).get(self.cls, {})
-        return {**{m: np.array(v) for m, v in per.items()}, "pooled": {m: float(pooled.get(m, np.nan)) for m in self.METRICS}}
+        pooled = evaluate_results(self.ds, folder, split, self.classes).get(self.cls, {})
+        return {**{m: np.array(v) for m, v in per.items()}, "pooled": {m: float(pooled.get(m, np.nan)) for m in self.METRICS},
+                "curves": result_curves(self.ds, folder, split, self.cls)}
 
     def add_seed(self, model, seed: int, compute, name: str | None = None) -> None:
         embedder = crop_embedder(model, compute=compute)
@@ -439,17 +453,16 @@ class TrackingArms:
         self.appearance.append(self._run(name or f"appearance-seed{seed}", app_model, embedder))
 
     def results(self) -> tuple[dict, dict[str, Claim]]:
-        """Table 3 and the tracking claims, by one definition (issue 31: the table pooled the
-        split, the claim averaged sequences, and the two disagreed): each row's metric is its
-        mean over the test sequences that have Car tracks in every arm (and over the seeds for
-        appearance), which is what a claim's effect is the difference of; the split pooled is
-        kept beside it (``pooled``)."""
+        """Table 3 and the tracking claims, by one definition: each row's metric is pooled over
+        the test split (the mean over the seeds for appearance), which is what a claim's effect
+        is the difference of. ``per_sequence`` beside it: each metric's mean over the sequences
+        with Car tracks in every arm, and the IDS claims are on those (a count at the pool's
+        best threshold would not re-pool)."""
         arms = {"motion": [self.motion], "motion + score": [self.score], "motion + score + appearance": self.appearance}
         kept = {m: np.logical_and.reduce([np.isfinite(run[m]) for runs in arms.values() for run in runs]) for m in self.METRICS}
-        table = {row: {m: float(np.mean([run[m][kept[m]] for run in runs])) if kept[m].any() else float("nan")
-                       for m in self.METRICS} for row, runs in arms.items()}
-        table["pooled"] = {row: {m: float(np.mean([run["pooled"][m] for run in runs])) for m in self.METRICS}
-                           for row, runs in arms.items()}
+        table = {row: {m: float(np.mean([run["pooled"][m] for run in runs])) for m in self.METRICS} for row, runs in arms.items()}
+        table["per_sequence"] = {row: {m: float(np.mean([run[m][kept[m]] for run in runs])) if kept[m].any() else float("nan")
+                                       for m in self.METRICS} for row, runs in arms.items()}
         # How much motion alone leaves to fix: its CLEAR MOT ID switches over the split per 100
         # truth tracks of the class (KITTI val with PointRCNN: 2.1 for Car, measured the same way).
         truth_tracks = sum(len(np.unique(s.gt.track_ids[s.gt.class_names == self.cls])) for s in self.ds.sequences(
@@ -459,16 +472,27 @@ class TrackingArms:
                       "motion_ids_per_100_tracks": 100.0 * self.motion["pooled"]["IDS"] / truth_tracks if truth_tracks else None})
         claims = {}
         paper_app = PAPER_TABLE3_CAR["motion + score + appearance"]
+        seeds = len(self.appearance)
         for base, base_name in ((self.score, "motion + score"), (self.motion, "motion")):
-            for m, paper in (("AMOTA", paper_app - PAPER_TABLE3_CAR[base_name]), ("sAMOTA", None), ("IDS", None)):
-                app = np.stack([a[m] for a in self.appearance])  # (seeds, sequences)
-                ref = np.broadcast_to(base[m], app.shape)
-                keep = kept[m]  # the table's sequences: with Car tracks in every arm
-                if not keep.any():
-                    continue
-                claims[f"appearance in tracking: {m} vs {base_name}"] = claim(
-                    app[:, keep], ref[:, keep], np.nonzero(keep)[0], None if paper is None else round(paper, 2), scale=1.0)
+            for m in self.POOLED:
+                paper = round(paper_app - PAPER_TABLE3_CAR[base_name], 2) if m == "AMOTA" else None
+                interval = resampled_interval(_pooled_effects([a["curves"] for a in self.appearance], base["curves"], m),
+                                              len(self.test))
+                claims[f"appearance in tracking: {m} vs {base_name}"] = interval_claim(interval, seeds, len(self.test), paper)
+            app = np.stack([a["IDS"] for a in self.appearance])  # (seeds, sequences)
+            keep = kept["IDS"]
+            if keep.any():
+                claims[f"appearance in tracking: IDS per sequence vs {base_name}"] = claim(
+                    app[:, keep], np.broadcast_to(base["IDS"], app.shape)[:, keep], np.nonzero(keep)[0], None, scale=1.0)
         return table, claims
+
+
+def _pooled_effects(appearance: list[PooledCurves], base: PooledCurves, metric: str) -> Callable[[np.ndarray], np.ndarray]:
+    """weights -> (seeds,) each seed's pooled ``metric`` less the base arm's, the sequences weighted so."""
+    def effects(weights: np.ndarray) -> np.ndarray:
+        reference = base.amota(weights)[metric]
+        return np.array([a.amota(weights)[metric] - reference for a in appearance])
+    return effects
 
 
 def pseudo_label_summary(shards: list[dict], dropped: int) -> dict:
@@ -544,14 +568,22 @@ def results_sections(r: dict) -> dict[str, str]:
     if r.get("table3"):
         t3 = r["table3"]
         ids = t3.get("motion_ids_per_100_tracks")
-        lines += [f"## Table 3 (tracking the test split's {t3['test_sequences']} sequences, Car, KITTI 3D MOT; each metric the "
-                  "mean over the sequences with Car tracks in every arm, the claims' definition; pooled over the split beside it)", "",
+        # A file from before the claims pooled the split holds per-sequence means as its rows
+        # and the pool beside them; it is shown as it was measured.
+        pooled_rows = "per_sequence" in t3
+        beside = t3.get("per_sequence" if pooled_rows else "pooled", {})
+        what = ("each metric pooled over the split as the paper's is, the claims' definition; the mean over the sequences "
+                "with Car tracks in every arm beside it" if pooled_rows else
+                "each metric the mean over the sequences with Car tracks in every arm, the claims' definition; pooled over "
+                "the split beside it")
+        lines += [f"## Table 3 (tracking the test split's {t3['test_sequences']} sequences, Car, KITTI 3D MOT; {what})", "",
                   *([] if ids is None else [f"Motion alone: {ids:.1f} ID switches per 100 truth tracks over the split "
                                             f"({t3['truth_tracks']} tracks; KITTI val with PointRCNN: 2.1).", ""]),
-                  "| association | AMOTA | sAMOTA | IDS (CLEAR MOT) | pooled AMOTA | paper AMOTA (nuScenes Car) |", "|---|---|---|---|---|---|"]
+                  f"| association | AMOTA | sAMOTA | IDS (CLEAR MOT) | {'per-sequence mean' if pooled_rows else 'pooled'} AMOTA "
+                  "| paper AMOTA (nuScenes Car) |", "|---|---|---|---|---|---|"]
         for row in ("motion", "motion + score", "motion + score + appearance"):
-            v, pooled = t3[row], t3.get("pooled", {}).get(row, {})
-            lines.append(f"| {row} | {v['AMOTA']:.2f} | {v['sAMOTA']:.2f} | {v['IDS']:.1f} | {pooled.get('AMOTA', float('nan')):.2f} | "
+            v, other = t3[row], beside.get(row, {})
+            lines.append(f"| {row} | {v['AMOTA']:.2f} | {v['sAMOTA']:.2f} | {v['IDS']:.1f} | {other.get('AMOTA', float('nan')):.2f} | "
                          f"{t3['paper_car_amota'][row]} |")
     sec["table3"] = "\n".join(lines) + "\n" if lines else "(no tracking arms in this profile)\n"
     judged = judged_claims(r.get("claims", {}))

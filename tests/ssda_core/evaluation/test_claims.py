@@ -255,3 +255,61 @@ def test_the_docs_table_of_words_is_the_codes():
         for s in (("agrees", "beyond", "short", "unclear") if size == "any" else (size,)):
             rows[(zero, s)] = word
     assert rows == DIFFERENCE_VERDICTS
+
+
+def _tracking_population(rng, m):
+    """m simulated sequences as error curves' makings: tracks with a score, true positives,
+    false positives and ID switches (skewed: a few sequences hold many), and the share of its
+    switches appearance fixes (varies by sequence)."""
+    out = []
+    for _ in range(m):
+        n = int(rng.integers(3, 15))
+        real = rng.random(n) < 0.7
+        score = np.where(real, rng.beta(5, 2, n), rng.beta(2, 5, n))
+        tp = np.where(real, rng.integers(5, 60, n), 0)
+        fp = np.where(real, rng.integers(0, 5, n), rng.integers(3, 30, n))
+        ids = np.where(real, rng.poisson(rng.gamma(1.0, 1.5), n), 0).astype(float)
+        order = np.argsort(-score)
+        out.append((score[order], tp[order], fp[order], ids[order], int(tp.sum() + rng.integers(0, 40)),
+                    float(np.clip(rng.normal(0.3, 0.25), -0.2, 1.0)), np.repeat(score, tp)))
+    return out
+
+
+def _pooled(seqs, fix=None):
+    """The sequences' PooledCurves, the appearance arm's where ``fix`` (its seed's shift) is given."""
+    from ssda_core.evaluation.kitti_mot import ErrorCurve, PooledCurves
+
+    curves = []
+    for score, tp, fp, ids, n_gt, share, tp_scores in seqs:
+        kept_ids = ids if fix is None else ids * (1.0 - share - fix)
+        errors = n_gt - np.cumsum(tp) + np.cumsum(fp) + np.cumsum(kept_ids)
+        curves.append(ErrorCurve(score, errors, n_gt, tp_scores, n_gt))
+    return PooledCurves(curves)
+
+
+def test_pooled_amota_intervals_resampling_sequences_cover_the_population_effect():
+    """The tracking claims' interval (:func:`resampled_interval`: whole sequences resampled and
+    AMOTA pooled again, seeds' spread added): 12 test sequences drawn from 3,000 simulated ones,
+    3 seeds, appearance fixing a sequence-dependent share of the ID switches. The truth is the
+    effect on the whole population pooled. Measured: 88.5 % of these 200 cover it (89.5 % of
+    400 drawn from 4,000; a jackknife over sequences instead of the bootstrap 89.3 %; 91 % with
+    24 sequences): the sequences' skew leaves a t interval over a dozen of them a few points
+    short of 95 %, which docs/embedding.md states."""
+    from ssda_core.evaluation.claims import resampled_interval
+
+    rng = np.random.default_rng(0)
+    population = _tracking_population(rng, 3000)
+    truth = _pooled(population, 0.0).amota()["AMOTA"] - _pooled(population).amota()["AMOTA"]
+    covered, n = 0, 200
+    for k in range(n):
+        sample = [population[i] for i in rng.choice(len(population), 12, replace=False)]
+        base, apps = _pooled(sample), [_pooled(sample, u) for u in rng.normal(0, 0.1, 3)]
+
+        def effects(w, base=base, apps=apps):
+            reference = base.amota(w)["AMOTA"]
+            return np.array([a.amota(w)["AMOTA"] - reference for a in apps])
+
+        i = resampled_interval(effects, 12, n_boot=100, seed=k)
+        covered += i.low <= truth <= i.high
+    print(f"pooled AMOTA coverage {covered / n:.3f}")
+    assert 0.84 <= covered / n <= 0.98, covered / n

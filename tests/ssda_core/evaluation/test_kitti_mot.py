@@ -257,3 +257,46 @@ def test_a_class_with_truth_but_no_tracker_box_scores_zero_not_nothing():
     assert m["sAMOTA"] == m["AMOTA"] == m["MOTA"] == 0.0 and m["FN"] == 20 and m["FP"] == 0 and m["ML"] == 100.0
     assert set(m) == set(METRIC_NAMES)
     assert run([], [], frames=10) is None
+
+
+# --- AMOTA pooled from each sequence's error curve -----------------------------------------
+
+def test_threshold_positions_are_the_devkits_picks():
+    """The vectorised pick of the 40 recall thresholds is the devkit's walk, position for
+    position and recall for recall (the same float arithmetic), on 2,000 random pools."""
+    from ssda_core.evaluation.kitti_mot import _threshold_positions, _thresholds
+
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        n = int(rng.integers(1, 300))
+        num_gt = int(rng.integers(n, 3 * n + 2))
+        scores = rng.random(n)
+        thresholds, recalls = _thresholds(list(scores), num_gt)
+        picks, picked_recalls = _threshold_positions(n, num_gt)
+        assert np.sort(scores)[::-1][picks[1:]].tolist() == thresholds and picked_recalls[1:].tolist() == recalls, (n, num_gt)
+
+
+def test_pooled_curves_give_the_evaluations_amota_for_any_multiset_of_sequences(tmp_path):
+    """Each sequence's error curve, pooled with whole-number weights, is the evaluation of the
+    pool itself (the sequences repeated as often): what lets a bootstrap resample sequences and
+    pool them again. On simulated tracking of 4 sequences, to 1e-9."""
+    from ssda_core.data import open_dataset
+    from ssda_core.evaluation.kitti_mot import read_objects, result_curves, results_path
+    from ssda_core.pipelines import track_dataset
+    from ssda_core.sim import SimConfig, write_dataset
+
+    ds = open_dataset(write_dataset(tmp_path / "world", 4, SimConfig(frames=30, actors=20)))
+    track_dataset(ds, "simulated", tmp_path / "res")
+    seqs = ds.sequences(None)
+    pooled = result_curves(ds, tmp_path / "res", None)
+    for weights in ([1, 1, 1, 1], [2, 0, 1, 1], [0, 3, 0, 1], [0, 0, 1, 0]):
+        labels, results, frames, k = {}, {}, {}, 0
+        for seq, w in zip(seqs, weights):
+            for _ in range(w):
+                labels[k], frames[k] = seq.labels, seq.num_frames
+                results[k] = read_objects(results_path(tmp_path / "res", "Car", seq.name), with_score=True)
+                k += 1
+        want = evaluate_class(labels, results, frames, "Car")
+        got = pooled.amota(np.array(weights))
+        assert got["AMOTA"] == pytest.approx(want["AMOTA"], abs=1e-9) and got["sAMOTA"] == pytest.approx(want["sAMOTA"], abs=1e-9)
+    assert np.isnan(pooled.amota(np.zeros(4, int))["AMOTA"])

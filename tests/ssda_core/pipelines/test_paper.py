@@ -60,14 +60,20 @@ def test_experiment_paper_smoke_profile_writes_both_tables(tmp_path):
     assert claims["uncertainty alone (self) (noise)"]["verdict"] == "no paper claim"
     assert claims["self vs random-init"]["paper_effect"] == 3.6
     assert claims["oracle weights vs CAC (self)"]["verdict"] == "no paper claim"
-    assert set(results["table3"]) >= {"motion", "motion + score", "motion + score + appearance", "pooled"}
-    # One definition (issue 31): a tracking claim's effect is the difference of Table 3's rows.
+    assert set(results["table3"]) >= {"motion", "motion + score", "motion + score + appearance", "per_sequence"}
+    # One definition: a tracking claim's effect is the difference of Table 3's rows, AMOTA pooled
+    # over the split as the paper's (re-pooled from each sequence's curve, the evaluation's own
+    # pooled number to 1e-9); IDS claims on the per-sequence means beside them.
     t3 = results["table3"]
     for base in ("motion", "motion + score"):
-        for m in ("AMOTA", "sAMOTA", "IDS"):
-            c = claims.get(f"appearance in tracking: {m} vs {base}")
-            if c is not None:
-                assert c["effect"] == pytest.approx(t3["motion + score + appearance"][m] - t3[base][m], abs=1e-9), (m, base)
+        for m in ("AMOTA", "sAMOTA"):
+            c = claims[f"appearance in tracking: {m} vs {base}"]
+            assert c["effect"] == pytest.approx(t3["motion + score + appearance"][m] - t3[base][m], abs=1e-9), (m, base)
+            assert c["groups"] == t3["test_sequences"]
+        c = claims.get(f"appearance in tracking: IDS per sequence vs {base}")
+        if c is not None:
+            per = t3["per_sequence"]
+            assert c["effect"] == pytest.approx(per["motion + score + appearance"]["IDS"] - per[base]["IDS"], abs=1e-9)
     md = (tmp_path / "exp" / "results.md").read_text()
     assert "Table 1" in md and "Table 2" in md and "42.9" in md and "Table 3" in md and "| verdict |" in md
     assert "| oracle weights |" in md and "--profile smoke --seeds 1 --precision" in md
