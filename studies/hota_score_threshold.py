@@ -38,14 +38,18 @@ TRACKERS = {"ssda": None, "AB3DMOT 2021": "ab3dmot-2021", "AB3DMOT 2023, ego mot
 
 def main() -> None:
     import json
-    import platform
+    import shlex
+    import sys
     import time
+
+    from ssda_core.pipelines.published import run_started
 
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("kitti_root", nargs="?", type=Path, default=ROOT.parent / "shared" / "data" / "kitti-tracking")
     parser.add_argument("--out", type=Path, default=ROOT / "docs" / "results" / "hota-kitti-val.json")
     args = parser.parse_args()
     started = time.perf_counter()
+    begun = {**run_started(), "command_line": shlex.join(["python", "studies/hota_score_threshold.py", *sys.argv[1:]])}
     ds = open_dataset(args.kitti_root)
     results = {"kind": "hota-filters", "classes": list(CLASSES), "thresholds_tried": [None if np.isinf(t) else t for t in THRESHOLDS],
                "train": {}, "chosen": {}, "val": {}}
@@ -70,10 +74,7 @@ def main() -> None:
                 row[by] = evaluate_hota(ds, filter_results(res, tmp / f"val-{name}-{by}", results["chosen"][by], by), "val", CLASSES)
             results["val"][name] = {k: {c: {m: float(v[c][m]) for m in ("HOTA", "DetA", "AssA")} for c in CLASSES} for k, v in row.items()}
             print(name, {k: {c: round(100 * v[c]["HOTA"], 2) for c in CLASSES} for k, v in row.items()}, flush=True)
-    import torch
-
-    results["provenance"] = {"command": "python studies/hota_score_threshold.py", "cpu": platform.processor() or platform.machine(),
-                             "torch": torch.__version__, "python": platform.python_version(),
+    results["provenance"] = {**begun, "command": "python studies/hota_score_threshold.py",
                              "wall_seconds": round(time.perf_counter() - started, 1),
                              "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
     args.out.parent.mkdir(parents=True, exist_ok=True)
