@@ -12,7 +12,7 @@ score (``--scores detection``, as AB3DMOT writes); each filter's threshold is ch
 filter at the same threshold. Writes docs/results/hota-kitti-val.json (the tables in
 docs/evaluation.md and the README are generated from it: ``ssda-viz experiment tables``).
 
-    .venv/bin/python studies/hota_score_threshold.py [KITTI_ROOT]   (about 4 minutes)
+    .venv/bin/python studies/hota_score_threshold.py [KITTI_ROOT]   (66 s on a 2-core EPYC)
 """
 
 from __future__ import annotations
