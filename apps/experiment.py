@@ -39,19 +39,23 @@ def ResultsJsonOpt():  # noqa: N802
     return typer.Option(False, "--json", help="Print results.json instead of the tables.")
 
 
+def KeepWorldOpt():  # noqa: N802
+    return typer.Option(False, "--keep-world", help="Keep the simulated world in OUT/data after the run (removed otherwise: the seed makes it again).")
+
+
 def _run(experiment, out: Path, profile, seeds, setting, device, precision, overwrite, engine, workers, address,
-         ray_host, insecure_ray, as_json: bool) -> None:
+         ray_host, insecure_ray, as_json: bool, keep_world: bool) -> None:
     """Both experiments' one call: the library's run, its tables (or results.json) printed."""
     where = engine_of(engine, workers, address, ray_host, insecure_ray)
     results = experiment(out, profile, seeds, log=lambda m: typer.echo(m, err=True), compute=compute_plan(device, precision),
-                         overwrite=overwrite, engine=where, setting=setting)
+                         overwrite=overwrite, engine=where, setting=setting, keep_world=keep_world)
     emit(as_json, results, (out / "results.md").read_text()
          + f"\nwrote {out / 'results.md'} and {out / 'results.json'} ({results['seconds']:.0f} s)")
 
 
 @experiment_app.command("paper")
 def experiment_paper(
-    out: Path = typer.Option(..., help="Output folder: results.md, results.json, data, pseudo-labels, checkpoints."),
+    out: Path = typer.Option(..., help="Output folder: results.md, results.json, pseudo-labels, checkpoints, tracking results (and with --keep-world the world, data/: the points near its boxes)."),
     profile: Profile = typer.Option("quick", help="smoke (seconds, for tests), quick (15-30 minutes on two cores, by CPU), standard (the paper's design with 6 seeds and 100+ test tracks: 40 minutes at either setting on a 2-core AMD EPYC with AVX-512, float32; docs/embedding.md) or full (the paper's 1024-d network and training length; meant for a GPU)."),
     seeds: int | None = SeedsOpt(),
     setting: WorldSetting = SettingOpt("10hz"),
@@ -63,17 +67,18 @@ def experiment_paper(
     address: str | None = AddressOpt(),
     ray_host: str = RayHostOpt(), insecure_ray: bool = InsecureRayOpt(),
     as_json: bool = ResultsJsonOpt(),
+    keep_world: bool = KeepWorldOpt(),
 ) -> None:
     """The paper's Tables 1-3 on the built-in world, and every claim as an effect with a 95 % interval and a verdict."""
     from ssda_core.pipelines import run_paper_experiment
 
     _run(run_paper_experiment, out, profile, seeds, setting, device, precision, overwrite, engine, workers, address,
-         ray_host, insecure_ray, as_json)
+         ray_host, insecure_ray, as_json, keep_world)
 
 
 @experiment_app.command("uncertainty")
 def experiment_uncertainty(
-    out: Path = typer.Option(..., help="Output folder: results.md, results.json, data (both detection sources), pseudo-labels, checkpoints."),
+    out: Path = typer.Option(..., help="Output folder: results.md, results.json, pseudo-labels, checkpoints (and with --keep-world the world, data/, with both detection sources)."),
     profile: Profile = typer.Option("quick", help="The world and training size, as for experiment paper: smoke (seconds, for tests), quick (3 seeds: 10.5 minutes on a 2-core AMD EPYC in float32), standard (6 seeds, 118 test tracks: 25.7 minutes there) or full."),
     seeds: int | None = SeedsOpt(),
     setting: WorldSetting = SettingOpt("10hz"),
@@ -85,12 +90,13 @@ def experiment_uncertainty(
     address: str | None = AddressOpt(),
     ray_host: str = RayHostOpt(), insecure_ray: bool = InsecureRayOpt(),
     as_json: bool = ResultsJsonOpt(),
+    keep_world: bool = KeepWorldOpt(),
 ) -> None:
     """Does confidence weighting matter more when the detector has no labels behind it? The self regime trained without weighting, with CAC weighting and with oracle weights, on the simulated detector's boxes and on the label-free geometric detector's (detect), on one simulated world; each gain and their difference with a 95 % interval."""
     from ssda_core.pipelines import run_uncertainty_experiment
 
     _run(run_uncertainty_experiment, out, profile, seeds, setting, device, precision, overwrite, engine, workers, address,
-         ray_host, insecure_ray, as_json)
+         ray_host, insecure_ray, as_json, keep_world)
 
 
 @experiment_app.command("tables")

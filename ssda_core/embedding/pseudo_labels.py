@@ -52,6 +52,7 @@ from ssda_core.io import (
     save_array,
     write_text_atomic,
 )
+from ssda_core.sim.world import boxes_covered, near_box_world, whole_points
 from ssda_core.tracking.stream import track_frames
 from ssda_core.tracking.tracker import (
     OBS_DIM,
@@ -225,14 +226,26 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
         rows["boxes"] = rts_smooth_track_boxes(rows["track"], rows["frame"], rows["class_name"], rows["boxes"],
                                                np.asarray(sequence.timestamps, np.float64), config)
     crops, n_raw = np.zeros((len(rows["track"]), n_points, 3), np.float16), np.zeros(len(rows["track"]), np.int64)
+    near_boxes = near_box_world(sequence.root) is not None if hasattr(sequence, "root") else False
     for f in np.unique(rows["frame"]):
-        points = frames.pop(int(f)).points  # let each frame's points go once cropped
+        frame = frames.pop(int(f))  # let each frame's points go once cropped
+        points = frame.points
         if points is None:
             raise MissingDataError(f"sequence {sequence.name} frame {f}", "no point cloud (pseudo-labels need crops)")
+        if near_boxes and not _crops_whole(frame, rows["boxes"][rows["frame"] == f], margin):
+            points = whole_points(sequence.root, sequence.sequence_id, int(f))
         for i in np.nonzero(rows["frame"] == f)[0]:
             crop = crop_and_align(points[:, :3], rows["boxes"][i], n_points=n_points, margin=margin, rng=rng)
             crops[i], n_raw[i] = crop.points, crop.n_raw
     return {"crops": crops, "n_raw": n_raw, **rows}
+
+
+def _crops_whole(frame, boxes: np.ndarray, margin: float) -> bool:
+    """Whether a near-box world's frame holds every point of these crops (a smoothed track box
+    can stray from the label and detection boxes whose surroundings the world kept)."""
+    stored = [frame.gt.params] if frame.gt is not None else []
+    stored += [d.params for d in frame.detections.values()]
+    return bool(boxes_covered(np.concatenate(stored) if stored else np.zeros((0, 7)), boxes, margin).all())
 
 
 def write_pseudo_labels(dataset, source: str, associations: str, out_dir: str | Path, split: str | None = None,

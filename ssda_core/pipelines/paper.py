@@ -131,7 +131,7 @@ PAPER_TABLE3_CAR = {"motion": 74.5, "motion + score": 74.3, "motion + score + ap
 
 def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int | None = None, classes=("Car",),
                          log: Callable[[str], None] = print, compute=None, overwrite: bool = False,
-                         engine: Engine = LOCAL, setting: str = "10hz") -> dict:
+                         engine: Engine = LOCAL, setting: str = "10hz", keep_world: bool = False) -> dict:
     """``ssda-viz experiment paper``: the paper's experiment on a simulated world (the three
     regimes' pseudo-labels, training with and without uncertainty and hard negatives, over
     seeds; single-object association accuracy and tracking on the test split; every claim with
@@ -156,6 +156,8 @@ def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int
         setting: the world's time base, a key of :data:`SETTINGS`: "10hz" (KITTI's) or "2hz" (the
             paper's nuScenes key frames, sweeps aggregated; the tracker scales its process noise
             to the period).
+        keep_world: keep the simulated world (``out_dir/data``: the points near its boxes,
+            labels, detections) after the run; it is removed otherwise (the seed makes it again).
 
     Returns:
         What results.json holds.
@@ -175,7 +177,7 @@ def run_paper_experiment(out_dir: str | Path, profile: str = "quick", seeds: int
     n_seeds = checked_seeds(profile, seeds, setting)
     compute = compute or plan()  # a ComputePlan; default what this machine does natively
     with output_folder(out_dir, overwrite, "experiment paper") as out:
-        return _run(out, PROFILES[profile], profile, n_seeds, classes, log, compute, engine, setting)
+        return _run(out, PROFILES[profile], profile, n_seeds, classes, log, compute, engine, setting, keep_world)
 
 
 def checked_seeds(profile: str, seeds: int | None, setting: str) -> int:
@@ -195,7 +197,7 @@ def checked_seeds(profile: str, seeds: int | None, setting: str) -> int:
 
 
 def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, compute, engine: Engine = LOCAL,
-         setting: str = "10hz") -> dict:
+         setting: str = "10hz", keep_world: bool = False) -> dict:
     started = run_started()  # the commit and machine as the run begins
     start = time.perf_counter()
     st = SETTINGS[setting]
@@ -271,6 +273,7 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
         table3, tracking_claims = tracking.results()
         claims.update(tracking_claims)
     claims = judge(claims)  # each test corrected over its own family, the verdicts read from them
+    remove_world(data, keep_world, log)
     # How wrong are the tracker's pseudo-labels, and what CAC do they get? (Truth is used here
     # for the analysis only, never in training.)
     analysis = {}
@@ -279,7 +282,8 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
     results = {"table1": table1, "table2": table2, "table3": table3, "claims": {k: c.to_json() for k, c in claims.items()},
                "seeds": n_seeds, "profile": profile, "compute": compute.describe(),
                "setting": setting,
-               "world": {"format": "kitti", "frame_rate_hz": st.frame_rate_hz, "sequences": p.sequences,
+               "world": {"format": "kitti", "points": WORLD_POINTS, "kept": keep_world, "frame_rate_hz": st.frame_rate_hz,
+                         "sequences": p.sequences,
                          "frames": written, "sweeps": st.sweeps,
                          "id_switches_per_100_truth_tracks": None if table3 is None else table3.get("motion_ids_per_100_tracks")},
                "test_choices": len(tests[False]), "test_tracks": int(len(np.unique(tracks["clean"]))),
@@ -291,17 +295,34 @@ def _run(out: Path, p: "Profile", profile: str, n_seeds: int, classes, log, comp
     return results
 
 
-def make_world(out: Path, p: Profile, setting: str, log, compute) -> tuple[Path, int]:
+# The paper's experiment reads the world's points only to crop them around boxes: the points
+# near the boxes are all it keeps (a fifteenth of the disk; the results are the same, a test).
+WORLD_POINTS = "near-boxes"
+
+
+def make_world(out: Path, p: Profile, setting: str, log, compute, points: str | None = None) -> tuple[Path, int]:
     """The experiments' simulated world at ``out / "data"``: the profile's sequences, simulated
-    at 10 Hz for ``frames_factor`` times its frames and written at the setting's rate (seed 0).
-    Returns the dataset's folder and the frames written a sequence."""
+    at 10 Hz for ``frames_factor`` times its frames and written at the setting's rate (seed 0),
+    ``points`` of each frame (:data:`WORLD_POINTS` by default; "all" for an experiment that
+    detects on the sweeps). Returns the dataset's folder and the frames written a sequence."""
     st = SETTINGS[setting]
     frames = p.frames * st.frames_factor
     keys = "" if st.key_every == 1 else f", every {st.key_every}th a {st.frame_rate_hz:g} Hz key frame of {st.sweeps} sweeps"
     log(f"simulating {p.sequences} sequences x {frames} frames at 10 Hz{keys}; the embedding runs on {compute.describe()}")
     data = write_dataset(out / "data", p.sequences, SimConfig(frames=frames), seed=0, overwrite=True,
-                         key_every=st.key_every, sweeps=st.sweeps)
+                         key_every=st.key_every, sweeps=st.sweeps, points=points or WORLD_POINTS)
     return Path(data), frames // st.key_every + (frames % st.key_every > 0)
+
+
+def remove_world(data: Path, keep: bool, log) -> None:
+    """An experiment's world removed once read to the end (it is inside the run's own partial
+    folder: ssda wrote every file of it), unless the run was asked to keep it."""
+    import shutil
+
+    if keep:
+        return
+    log(f"removing the simulated world {data.name}/ (--keep-world keeps it; the seed makes it again)")
+    shutil.rmtree(data)
 
 
 TABLE1_ARMS = {"oracle": "oracle/both", "weakly": "weakly/both", "self": "self/both", "random-init": "random-init",

@@ -41,6 +41,7 @@ from ssda_core.pipelines.paper import (
     make_world,
     pseudo_label_cells,
     pseudo_label_summary,
+    remove_world,
 )
 from ssda_core.pipelines.published import provenance, provenance_sentence, run_started
 from ssda_core.sim.world import SimConfig
@@ -60,7 +61,7 @@ _PAPER = {"CAC vs no weighting (simulated)": round(PAPER_TABLE2["self"][3] - PAP
 
 def run_uncertainty_experiment(out_dir: str | Path, profile: str = "quick", seeds: int | None = None, classes=("Car",),
                                log: Callable[[str], None] = print, compute=None, overwrite: bool = False,
-                               engine: Engine = LOCAL, setting: str = "10hz") -> dict:
+                               engine: Engine = LOCAL, setting: str = "10hz", keep_world: bool = False) -> dict:
     """The self regime's uncertainty ablation on the simulated and on the geometric detector's
     boxes of one simulated world, every effect with a paired 95 % interval over seeds and test
     sequences (Holm-corrected over the experiment's questions).
@@ -78,6 +79,7 @@ def run_uncertainty_experiment(out_dir: str | Path, profile: str = "quick", seed
         overwrite: replace ``out_dir`` if this command wrote it.
         engine: where the pseudo-labels' per-sequence tracking runs (the same files either way).
         setting: the world's time base, a key of :data:`ssda_core.pipelines.paper.SETTINGS`.
+        keep_world: keep the simulated world (``out_dir/data``, whole sweeps) after the run.
 
     Returns:
         What results.json holds: ``accuracy`` (detector -> arm -> mean and spread over seeds),
@@ -98,16 +100,17 @@ def run_uncertainty_experiment(out_dir: str | Path, profile: str = "quick", seed
     n_seeds = checked_seeds(profile, seeds, setting)
     compute = compute or plan()
     with output_folder(out_dir, overwrite, "experiment uncertainty") as out:
-        return _run(out, profile, n_seeds, tuple(classes), log, compute, engine, setting)
+        return _run(out, profile, n_seeds, tuple(classes), log, compute, engine, setting, keep_world)
 
 
-def _run(out: Path, profile: str, n_seeds: int, classes, log, compute, engine: Engine, setting: str) -> dict:
+def _run(out: Path, profile: str, n_seeds: int, classes, log, compute, engine: Engine, setting: str, keep_world: bool) -> dict:
     from ssda_core.pipelines.detect import detect_dataset
 
     started = run_started()  # the commit and machine as the run begins
     start = time.perf_counter()
     p = PROFILES[profile]
-    data, frames = make_world(out, p, setting, log, compute)
+    # Whole sweeps: the geometric detector reads all of each.
+    data, frames = make_world(out, p, setting, log, compute, points="all")
     # The simulated detector, as a KITTI detector, reports only where the world is labelled (the
     # front 90 degrees to 70 m); the geometric one is held to the same field, so that a box the
     # truth cannot judge (one behind the sensor) is never counted wrong, nor weighted 0.
@@ -141,10 +144,11 @@ def _run(out: Path, profile: str, n_seeds: int, classes, log, compute, engine: E
                     f"({time.perf_counter() - start:.0f} s)")
     groups = np.array([t.track for t in trials]) // SEQUENCE_STRIDE  # each choice's test sequence
     claims = judge(uncertainty_claims(choices, groups), family="all")
+    remove_world(data, keep_world, log)
     accuracy = {key: {"accuracy": float(np.mean([100 * c.mean() for c in cs])),
                       "accuracy_std": float(np.std([100 * c.mean() for c in cs]))} for key, cs in choices.items()}
     results = {"kind": "uncertainty-by-detector", "profile": profile, "seeds": n_seeds, "setting": setting,
-               "world": {"sequences": p.sequences, "frames": frames, "frame_rate_hz": SETTINGS[setting].frame_rate_hz},
+               "world": {"sequences": p.sequences, "frames": frames, "kept": keep_world, "frame_rate_hz": SETTINGS[setting].frame_rate_hz},
                "test_choices": len(trials), "test_tracks": int(len({t.track for t in trials})),
                "accuracy": accuracy, "claims": {k: {**c.to_json(), "reading": reading(c)} for k, c in claims.items()},
                "pseudo_labels": analysis,

@@ -26,7 +26,7 @@ same seed gives the same bytes.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
@@ -49,6 +49,17 @@ MAX_ACTORS = 10_000
 
 SIM_CLASSES = CLASSES
 IMAGE_SIZE = (1242, 375)
+# A world written with points="near-boxes" keeps of each written frame only the points within
+# a vertical cylinder around each label and detection box: radius NEAR_BOX_SCALE times the box's
+# half diagonal plus NEAR_BOX_PAD metres, every height. A cylinder holds a box of any heading
+# whose own circle fits in it (:func:`boxes_covered`), so every crop the method takes of a
+# stored box is whole by construction: detections and truth at margin 1.1 (1.1 half
+# diagonals), truth with SOT's box noise (centre moved by 0.1 of the size, 1.21 half
+# diagonals more). The pseudo-labels' smoothed track boxes are checked and, in the rare frame
+# where one reaches beyond, cropped from the frame simulated again (:func:`whole_points`).
+NEAR_BOX_SCALE = 1.5
+NEAR_BOX_PAD = 1.0
+POINT_CONTENTS = ("all", "near-boxes")
 
 
 @dataclass(frozen=True)
@@ -1015,7 +1026,91 @@ def split_ids(n: int) -> dict[str, list[int]]:
     return {"train": ids[: n - 2 * k], "val": ids[n - 2 * k: n - k], "test": ids[n - k:]}
 
 
-def world_bytes(sequences: int, config: SimConfig, key_every: int = 1, sweeps: int = 1) -> int:
+def _near_box_radius(boxes: np.ndarray) -> np.ndarray:
+    return NEAR_BOX_SCALE * 0.5 * np.hypot(boxes[:, 3 + 1], boxes[:, 3 + 2]) + NEAR_BOX_PAD
+
+
+def points_near_boxes(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """The points (in their order) within the near-box cylinder of any of ``boxes`` (M, 7): what
+    a world written with ``points="near-boxes"`` keeps of a frame.
+
+    Example:
+        >>> pts = np.array([[0.0, 0, 0, 1], [30.0, 0, 0, 1], [2.5, 0, 9, 1]], np.float32)
+        >>> points_near_boxes(pts, np.array([[0.0, 0, 0, 0, 2, 2, 2]]))[:, 0].tolist()  # radius 1.5 x 1.41 + 1
+        [0.0, 2.5]
+    """
+    boxes = np.asarray(boxes, np.float64).reshape(-1, 7)
+    if len(boxes) == 0:
+        return points[:0]
+    radius = _near_box_radius(boxes)
+    xy = points[:, :2].astype(np.float64)
+    keep = np.zeros(len(points), bool)
+    for b, r in zip(boxes, radius):
+        near = np.nonzero((np.abs(xy[:, 0] - b[0]) <= r) & (np.abs(xy[:, 1] - b[1]) <= r))[0]
+        keep[near[np.hypot(xy[near, 0] - b[0], xy[near, 1] - b[1]) <= r]] = True
+    return points[keep]
+
+
+def boxes_covered(stored: np.ndarray, boxes: np.ndarray, margin: float) -> np.ndarray:
+    """(N,) bool: whether each of ``boxes`` scaled by ``margin`` lies inside one near-box
+    cylinder of the ``stored`` boxes (M, 7) (a centimetre to spare for the label files' rounding):
+    where it does, a crop of it from a near-box world is the crop from the whole sweep.
+
+    Example:
+        >>> stored = np.array([[0.0, 0, 0, 0, 4, 2, 1.5]])
+        >>> boxes_covered(stored, np.array([[0.5, 0, 0, 1.5, 4, 2, 1.5], [9.0, 0, 0, 0, 4, 2, 1.5]]), 1.1).tolist()
+        [True, False]
+    """
+    stored, boxes = np.asarray(stored, np.float64).reshape(-1, 7), np.asarray(boxes, np.float64).reshape(-1, 7)
+    if len(stored) == 0:
+        return np.zeros(len(boxes), bool)
+    reach = np.hypot(boxes[:, None, 0] - stored[None, :, 0], boxes[:, None, 1] - stored[None, :, 1]) \
+        + margin * 0.5 * np.hypot(boxes[:, 4], boxes[:, 5])[:, None]
+    return (reach + 0.01 <= _near_box_radius(stored)[None, :]).any(axis=1)
+
+
+def near_box_world(root) -> dict | None:
+    """A world's ``simulation.json`` where it was written with ``points="near-boxes"`` (else None)."""
+    import json
+    from pathlib import Path
+
+    path = Path(root) / "simulation.json"
+    if not path.is_file():
+        return None
+    meta = json.loads(path.read_text())
+    return meta if str(meta.get("points", "all")).startswith("near-boxes") else None
+
+
+def whole_points(root, sequence_id: int, frame: int) -> np.ndarray:
+    """The whole points of written frame ``frame`` of a near-box world, simulated again from its
+    seed and configuration (its sweeps aggregated as when it was written): the same bytes the
+    whole world would hold (a test).
+
+    Example:
+        >>> import tempfile
+        >>> from ssda_core.data import open_dataset
+        >>> root = write_dataset(tempfile.mkdtemp() + "/w", 1, SimConfig(frames=2, actors=3), points="near-boxes")
+        >>> len(whole_points(root, 0, 1)) > len(open_dataset(root).sequence(0)[1].points)
+        True
+    """
+    meta = near_box_world(root)
+    if meta is None:
+        raise ConfigError(f"{root}: not a world written with points='near-boxes'")
+    c = dict(meta["config"])
+    config = SimConfig(**{**c, "classes": tuple(c["classes"]), "lidar": LidarConfig(**c["lidar"])})
+    key_every, sweeps = int(meta.get("key_every", 1)), int(meta.get("sweeps", 1))
+    seq = SimulatedSequence(config, int(meta["seed"]), sequence_id)
+    last = frame * key_every
+    recent = [(f.points, f.ego_pose) for f in (seq.simulate(i) for i in range(max(0, last - sweeps + 1), last + 1))]
+    return recent[-1][0] if sweeps == 1 else _aggregate_sweeps(recent, recent[-1][1])
+
+
+# What share of a frame's points lie near its boxes, at most (4.6 % measured on the default
+# world; the bound is what the free-space check asks for).
+NEAR_BOX_SHARE = 0.15
+
+
+def world_bytes(sequences: int, config: SimConfig, key_every: int = 1, sweeps: int = 1, points: str = "all") -> int:
     """What :func:`write_dataset` writes of sweeps, at most: each written frame holds up to
     ``sweeps`` sweeps (fewer at a sequence's start) of one return per beam and azimuth step that
     dropout keeps, 16 bytes a point (x, y, z, intensity as float32). The sweeps are nearly all
@@ -1031,11 +1126,12 @@ def world_bytes(sequences: int, config: SimConfig, key_every: int = 1, sweeps: i
     """
     lidar = config.lidar
     per_sequence = sum(min(sweeps, i + 1) for i in range(0, config.frames, key_every))
-    return round(sequences * per_sequence * lidar.beams * lidar.azimuth_steps * (1 - lidar.dropout) * 16)
+    share = NEAR_BOX_SHARE if points == "near-boxes" else 1.0
+    return round(sequences * per_sequence * lidar.beams * lidar.azimuth_steps * (1 - lidar.dropout) * 16 * share)
 
 
 def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: int = 0, overwrite: bool = False, on_frame=None,
-                  key_every: int = 1, sweeps: int = 1):
+                  key_every: int = 1, sweeps: int = 1, points: str = "all"):
     """Simulate a world and write it in the KITTI tracking layout (what ``ssda-viz simulate`` does).
 
     With ``key_every`` > 1 only every ``key_every``-th simulated frame is written (a key frame,
@@ -1044,6 +1140,11 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
     nuScenes detectors see them), its labels and detections those of the key frame;
     ``dataset.json`` then states the period (``frame_period * key_every``) the readers time
     frames by.
+
+    ``points="near-boxes"`` keeps of each written frame only the points near its label and
+    detection boxes (:func:`points_near_boxes`): every crop the method takes is the same as
+    from the whole sweep, in a twentieth of the disk. ``simulation.json`` says so; the whole
+    sweeps are the seed's to simulate again (:class:`SimulatedSequence`).
 
     Written into ``OUT.partial-*`` beside ``out`` and renamed at the end: an interrupted run
     leaves no folder under the final name. The same seed gives byte-identical files.
@@ -1057,6 +1158,7 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
         on_frame: called once per frame simulated (a progress bar).
         key_every: write every N-th simulated frame (1: all of them, at ``config.frame_period``).
         sweeps: sweeps aggregated into a written frame's points (1: its own).
+        points: "all" (whole sweeps, a complete KITTI layout) or "near-boxes".
 
     Returns:
         ``out`` as a Path.
@@ -1084,8 +1186,10 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
     check_range("key_every", key_every, 1, 100)
     check_range("sweeps", sweeps, 1, 100)
     check_seed(seed)
+    if points not in POINT_CONTENTS:
+        raise ConfigError(f"points must be one of {', '.join(POINT_CONTENTS)}, got {points!r}", field="points")
     # Before the first frame: a world of many gigabytes would otherwise stop when the disk fills.
-    check_free_space(out, world_bytes(sequences, config, key_every, sweeps), "the simulated world")
+    check_free_space(out, world_bytes(sequences, config, key_every, sweeps, points), "the simulated world")
     with output_folder(out, overwrite, "simulate") as tmp:
         calib_text = Calibration.identity().to_text()
         for sid in range(sequences):
@@ -1102,10 +1206,12 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
                 if i % key_every:
                     continue
                 k = i // key_every
-                points = f.points if sweeps == 1 else _aggregate_sweeps(recent, f.ego_pose)
+                cloud = f.points if sweeps == 1 else _aggregate_sweeps(recent, f.ego_pose)
+                if points == "near-boxes":
+                    cloud = points_near_boxes(cloud, np.concatenate([f.gt.params, f.detections.params]))
                 # Through Python's file write, not ndarray.tofile: a full disk is then ENOSPC
                 # (one line), where numpy's fwrite raises an OSError without an errno.
-                (velo / f"{k:06d}.bin").write_bytes(points.tobytes())
+                (velo / f"{k:06d}.bin").write_bytes(cloud.tobytes())
                 label_rows.append(f.gt if key_every == 1 else replace(f.gt, frames=np.full(len(f.gt), k)))
                 det_parts.append(f.detections if key_every == 1 else replace(f.detections, frames=np.full(len(f.detections), k)))
                 oxts.append(pose_to_oxts_row(f.ego_pose))
@@ -1131,6 +1237,10 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
                 "actors": config.actors, "classes": list(config.classes)}
         if key_every > 1 or sweeps > 1:
             meta.update(key_every=key_every, sweeps=sweeps)
+        if points != "all":
+            meta.update(points=f"{points} (within {NEAR_BOX_SCALE:g} half diagonals + {NEAR_BOX_PAD:g} m of each frame's "
+                               "label and detection boxes; the rest is the seed's to simulate again)",
+                        config=asdict(config))
         (tmp / "simulation.json").write_text(json.dumps(meta, indent=1) + "\n")
         if key_every > 1 or config.frame_period != 0.1:
             period = round(config.frame_period * key_every, 9)

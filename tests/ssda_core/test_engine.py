@@ -201,7 +201,8 @@ def test_the_experiment_on_ray_writes_what_its_stages_write_locally(ray_local, t
     from ssda_core.pipelines.track import track_dataset
 
     out = tmp_path / "exp"
-    results = run_paper_experiment(out, "smoke", log=lambda m: None, engine=Engine("ray", workers=2), setting="2hz")
+    results = run_paper_experiment(out, "smoke", log=lambda m: None, engine=Engine("ray", workers=2), setting="2hz",
+                                   keep_world=True)
     assert results["table3"] is not None and results["setting"] == "2hz"
     assert results["world"]["frame_rate_hz"] == 2.0 and results["world"]["frames"] == 4  # 20 sweeps, every 5th a frame
     assert results["world"]["id_switches_per_100_truth_tracks"] == results["table3"]["motion_ids_per_100_tracks"] >= 0

@@ -27,6 +27,9 @@ def test_experiment_paper_smoke_profile_writes_both_tables(tmp_path):
     r = run_cli("experiment", "paper", "--profile", "smoke", "--out", tmp_path / "exp")
     assert r.returncode == 0, r.stderr
     results = json.loads((tmp_path / "exp" / "results.json").read_text())
+    # The world (the points near its boxes) is removed once read, unless --keep-world.
+    assert not (tmp_path / "exp" / "data").exists() and results["world"]["points"] == "near-boxes"
+    assert results["world"]["kept"] is False and "removing the simulated world" in r.stderr
     assert results["profile"] == "smoke" and results["seeds"] == 1
     assert set(results["table1"]) == {"oracle", "weakly", "self", "random-init", "random-choice"}
     for row in results["table1"].values():

@@ -268,3 +268,42 @@ def test_simulate_refuses_non_empty_out_and_overwrites_only_its_own(tmp_path):
     r = run_cli("simulate", "--out", out, "--sequences", "1", "--frames", "2", "--actors", "3", "--overwrite")
     assert r.returncode == 0, r.stderr
     assert not (out / "stale.txt").exists() and (out / "training" / "velodyne" / "0000" / "000001.bin").is_file()
+
+
+@pytest.mark.parametrize("key_every, sweeps", [(1, 1), (5, 5)])
+def test_a_near_boxes_world_gives_every_crop_the_method_takes_from_whole_sweeps(tmp_path, key_every, sweeps):
+    """What ``experiment`` writes (points="near-boxes") against whole sweeps of the same seed,
+    read back through the dataset reader: the crops of every label and detection box (margin
+    1.1: pseudo-labels, tracking) and of truth boxes with SOT's box noise (5 draws each) are the
+    same points in the same order, and the check says so of each; a box beyond the kept points
+    is told apart; the frame simulated again is the whole world's, byte for byte; the world
+    takes a fraction of the disk, within the free-space check's bound, and says what it holds."""
+    from ssda_core.data import open_dataset
+    from ssda_core.data.geometry import points_in_boxes_index
+    from ssda_core.embedding.sot import perturb
+    from ssda_core.sim.world import NEAR_BOX_SHARE, boxes_covered, whole_points
+
+    config = SimConfig(frames=4 * key_every, actors=30)
+    whole = open_dataset(write_dataset(tmp_path / "all", 2, config, key_every=key_every, sweeps=sweeps))
+    near_root = write_dataset(tmp_path / "near", 2, config, key_every=key_every, sweeps=sweeps, points="near-boxes")
+    near = open_dataset(near_root)
+    rng = np.random.default_rng(0)
+    crops = 0
+    for a, b in zip(whole.sequences(None), near.sequences(None)):
+        for i in range(a.num_frames):
+            fa, fb = a[i], b[i]
+            stored = np.concatenate([fb.gt.params, fb.detections["simulated"].params])
+            boxes = np.concatenate([stored, *(perturb(fa.gt.params, rng) for _ in range(5))])
+            assert boxes_covered(stored, boxes, 1.1).all()
+            pa, pb = fa.points, fb.points
+            for ia, ib in zip(points_in_boxes_index(pa, boxes, 1.1), points_in_boxes_index(pb, boxes, 1.1)):
+                assert np.array_equal(pa[ia], pb[ib])
+                crops += len(ia) > 0
+            far = stored[:1] + np.array([[500.0, 0, 0, 0, 0, 0, 0]])  # beyond every box
+            assert not boxes_covered(stored, far, 1.1).any()
+            assert len(pb) < len(pa)
+        assert np.array_equal(whole_points(near_root, b.sequence_id, b.num_frames - 1), a[a.num_frames - 1].points)
+    assert crops > 200
+    size = {k: sum(p.stat().st_size for p in (tmp_path / k / "training" / "velodyne").rglob("*.bin")) for k in ("all", "near")}
+    assert size["near"] < NEAR_BOX_SHARE * size["all"]
+    assert "near-boxes" in json.loads((near_root / "simulation.json").read_text())["points"]
