@@ -52,7 +52,7 @@ from ssda_core.io import (
     save_array,
     write_text_atomic,
 )
-from ssda_core.sim.world import boxes_covered, near_box_world, whole_points
+from ssda_core.sim.world import DETECTION_SOURCE, boxes_covered, near_box_world, whole_points
 from ssda_core.tracking.stream import track_frames
 from ssda_core.tracking.tracker import (
     OBS_DIM,
@@ -242,9 +242,11 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
 
 def _crops_whole(frame, boxes: np.ndarray, margin: float) -> bool:
     """Whether a near-box world's frame holds every point of these crops (a smoothed track box
-    can stray from the label and detection boxes whose surroundings the world kept)."""
+    can stray from the label and simulated detection boxes whose surroundings the world kept;
+    another source's boxes, added later, were not there when it was written)."""
     stored = [frame.gt.params] if frame.gt is not None else []
-    stored += [d.params for d in frame.detections.values()]
+    if DETECTION_SOURCE in frame.detections:
+        stored.append(frame.detections[DETECTION_SOURCE].params)
     return bool(boxes_covered(np.concatenate(stored) if stored else np.zeros((0, 7)), boxes, margin).all())
 
 
