@@ -1093,20 +1093,27 @@ def whole_points(root, sequence_id: int, frame: int) -> np.ndarray:
         >>> len(whole_points(root, 0, 1)) > len(open_dataset(root).sequence(0)[1].points)
         True
     """
+    from pathlib import Path
+
+    from ssda_core.errors import DataFormatError
+
     meta = near_box_world(root)
     if meta is None:
         raise ConfigError(f"{root}: not a world written with points='near-boxes'")
-    c = dict(meta["config"])
-    config = SimConfig(**{**c, "classes": tuple(c["classes"]), "lidar": LidarConfig(**c["lidar"])})
-    key_every, sweeps = int(meta.get("key_every", 1)), int(meta.get("sweeps", 1))
+    try:
+        c = dict(meta["config"])
+        config = SimConfig(**{**c, "classes": tuple(c["classes"]), "lidar": LidarConfig(**c["lidar"])})
+        key_every, sweeps = int(meta.get("key_every", 1)), int(meta.get("sweeps", 1))
+    except (KeyError, TypeError, ValueError) as e:
+        raise DataFormatError(Path(root) / "simulation.json", f"no simulator configuration to simulate again ({e})") from None
     seq = SimulatedSequence(config, int(meta["seed"]), sequence_id)
     last = frame * key_every
     recent = [(f.points, f.ego_pose) for f in (seq.simulate(i) for i in range(max(0, last - sweeps + 1), last + 1))]
     return recent[-1][0] if sweeps == 1 else _aggregate_sweeps(recent, recent[-1][1])
 
 
-# What share of a frame's points lie near its boxes, at most (4.6 % measured on the default
-# world; the bound is what the free-space check asks for).
+# What share of a frame's points lie near its boxes, at most (6.6 % measured on the default
+# world, docs/simulator.md; the bound is what the free-space check asks for).
 NEAR_BOX_SHARE = 0.15
 
 
@@ -1143,7 +1150,7 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
 
     ``points="near-boxes"`` keeps of each written frame only the points near its label and
     detection boxes (:func:`points_near_boxes`): every crop the method takes is the same as
-    from the whole sweep, in a twentieth of the disk. ``simulation.json`` says so; the whole
+    from the whole sweep, in about a fifteenth of the disk. ``simulation.json`` says so; the whole
     sweeps are the seed's to simulate again (:class:`SimulatedSequence`).
 
     Written into ``OUT.partial-*`` beside ``out`` and renamed at the end: an interrupted run
