@@ -40,7 +40,7 @@ from ssda_core.data.geometry import (
 )
 from ssda_core.data.kitti import MAX_FRAMES, Calibration, project_to_image
 from ssda_core.engine import SequenceSource
-from ssda_core.errors import ConfigError
+from ssda_core.errors import ConfigError, DataFormatError
 from ssda_core.io import check_free_space, output_folder
 from ssda_core.sim.detector_model import DetectorModel
 
@@ -1094,8 +1094,6 @@ def whole_points(root, sequence_id: int, frame: int) -> np.ndarray:
         True
     """
     from pathlib import Path
-
-    from ssda_core.errors import DataFormatError
 
     meta = near_box_world(root)
     if meta is None:
