@@ -226,15 +226,17 @@ def pseudo_label_sequence(sequence, source: str, associations: str, classes=CLAS
         rows["boxes"] = rts_smooth_track_boxes(rows["track"], rows["frame"], rows["class_name"], rows["boxes"],
                                                np.asarray(sequence.timestamps, np.float64), config)
     crops, n_raw = np.zeros((len(rows["track"]), n_points, 3), np.float16), np.zeros(len(rows["track"]), np.int64)
-    near_boxes = near_box_world(sequence.root) is not None if hasattr(sequence, "root") else False
+    root = getattr(sequence, "root", None)
+    near_boxes = root is not None and near_box_world(root) is not None
     for f in np.unique(rows["frame"]):
         frame = frames.pop(int(f))  # let each frame's points go once cropped
         points = frame.points
         if points is None:
             raise MissingDataError(f"sequence {sequence.name} frame {f}", "no point cloud (pseudo-labels need crops)")
-        if near_boxes and not _crops_whole(frame, rows["boxes"][rows["frame"] == f], margin):
-            points = whole_points(sequence.root, sequence.sequence_id, int(f))
-        for i in np.nonzero(rows["frame"] == f)[0]:
+        of_frame = np.nonzero(rows["frame"] == f)[0]
+        if near_boxes and not _crops_whole(frame, rows["boxes"][of_frame], margin):
+            points = whole_points(root, sequence.sequence_id, int(f))
+        for i in of_frame:
             crop = crop_and_align(points[:, :3], rows["boxes"][i], n_points=n_points, margin=margin, rng=rng)
             crops[i], n_raw[i] = crop.points, crop.n_raw
     return {"crops": crops, "n_raw": n_raw, **rows}

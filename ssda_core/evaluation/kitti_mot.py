@@ -623,7 +623,8 @@ def error_curves(labels: dict[int, KittiObjects], results: dict[int, KittiObject
         seq = _prepare_sequence(labels[s], results[s], cls, num_frames[s], cfg, paths.get(s, Path(f"{s:04d}.txt")))
         full = _clear_mot([seq], -10000.0, cfg)
         scores = np.unique(seq.track_score)[::-1].copy()
-        errors = np.array([(lambda c: c.fn + c.fp + c.ids)(_clear_mot([seq], v, cfg)) for v in scores], dtype=np.int64)
+        passes = (_clear_mot([seq], v, cfg) for v in scores)  # from the highest threshold down, as the module doc says
+        errors = np.array([c.fn + c.fp + c.ids for c in passes], dtype=np.int64)
         out[s] = ErrorCurve(scores, errors, full.n_gt, np.asarray(full.scores, np.float64), full.tp + full.fn)
     return out
 

@@ -34,6 +34,8 @@ import numpy as np
 from ssda_core.check import check_range, check_seed
 from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.geometry import (
+    L,
+    W,
     points_in_boxes,
     points_in_boxes_index,
     wrap_angle,
@@ -41,7 +43,7 @@ from ssda_core.data.geometry import (
 from ssda_core.data.kitti import MAX_FRAMES, Calibration, project_to_image
 from ssda_core.engine import SequenceSource
 from ssda_core.errors import ConfigError, DataFormatError
-from ssda_core.io import check_free_space, output_folder
+from ssda_core.io import check_free_space, output_folder, read_json
 from ssda_core.sim.detector_model import DetectorModel
 
 MAX_SEQUENCES = 9_999  # KITTI names a sequence by four digits
@@ -1027,7 +1029,7 @@ def split_ids(n: int) -> dict[str, list[int]]:
 
 
 def _near_box_radius(boxes: np.ndarray) -> np.ndarray:
-    return NEAR_BOX_SCALE * 0.5 * np.hypot(boxes[:, 3 + 1], boxes[:, 3 + 2]) + NEAR_BOX_PAD
+    return NEAR_BOX_SCALE * 0.5 * np.hypot(boxes[:, L], boxes[:, W]) + NEAR_BOX_PAD
 
 
 def points_near_boxes(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
@@ -1065,20 +1067,19 @@ def boxes_covered(stored: np.ndarray, boxes: np.ndarray, margin: float) -> np.nd
     if len(stored) == 0:
         return np.zeros(len(boxes), bool)
     reach = np.hypot(boxes[:, None, 0] - stored[None, :, 0], boxes[:, None, 1] - stored[None, :, 1]) \
-        + margin * 0.5 * np.hypot(boxes[:, 4], boxes[:, 5])[:, None]
+        + margin * 0.5 * np.hypot(boxes[:, L], boxes[:, W])[:, None]
     return (reach + 0.01 <= _near_box_radius(stored)[None, :]).any(axis=1)
 
 
 def near_box_world(root) -> dict | None:
     """A world's ``simulation.json`` where it was written with ``points="near-boxes"`` (else None)."""
-    import json
     from pathlib import Path
 
     path = Path(root) / "simulation.json"
-    if not path.is_file():
+    if not path.exists():
         return None
-    meta = json.loads(path.read_text())
-    return meta if str(meta.get("points", "all")).startswith("near-boxes") else None
+    meta = read_json(path)
+    return meta if isinstance(meta, dict) and str(meta.get("points", "all")).startswith("near-boxes") else None
 
 
 def whole_points(root, sequence_id: int, frame: int) -> np.ndarray:
