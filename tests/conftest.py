@@ -86,6 +86,15 @@ def cli_in_process(*args: str, cwd: Path | None = None, home: Path | None = None
     return code, out.getvalue(), err.getvalue()
 
 
+def cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """:func:`cli_in_process` with :func:`run_cli`'s answer (returncode, stdout, stderr): the
+    real entry point without a new interpreter, so a test that runs many commands pays for
+    importing torch, Open3D and the devkit once. A test of what a process does (its signals,
+    its environment, what it leaves when killed) takes :func:`run_cli`."""
+    code, out, err = cli_in_process(*args, cwd=cwd)
+    return subprocess.CompletedProcess(["ssda-viz", *map(str, args)], code, out, err)
+
+
 def one_line(code: int, err: str, *needles, exit_code: int = 2) -> str:
     """Assert a refusal: exit ``exit_code``, one line on stderr and no traceback, holding each of
     ``needles`` (paths are compared as text). Returns the line."""

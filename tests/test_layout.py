@@ -240,19 +240,19 @@ def test_a_hand_edited_verdict_sentence_fails_the_check(tmp_path):
     edit by hand (a verdict the numbers do not give) is found by ``experiment tables --check``."""
     import shutil
 
-    from conftest import run_cli
+    from conftest import cli
 
     copy = tmp_path / "repo"
     (copy / "docs").mkdir(parents=True)
     shutil.copytree(ROOT / "docs" / "results", copy / "docs" / "results")
     shutil.copy(ROOT / "README.md", copy / "README.md")
-    assert run_cli("experiment", "tables", "--root", copy, "--check").returncode == 0
+    assert cli("experiment", "tables", "--root", copy, "--check").returncode == 0
     text = (copy / "README.md").read_text()
     decided = text.index("<!-- generated from results/standard-2hz.json: claims-decided -->")
     edited = text[:decided] + text[decided:].replace("same sign, size unclear", "reproduced", 1)
     assert edited != text
     (copy / "README.md").write_text(edited)
-    r = run_cli("experiment", "tables", "--root", copy, "--check")
+    r = cli("experiment", "tables", "--root", copy, "--check")
     assert r.returncode == 1 and "README.md" in r.stdout + r.stderr, (r.stdout, r.stderr)
 
 

@@ -4,17 +4,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import cli
 
 
 def test_help_lists_commands():
-    r = run_cli("--help")
+    r = cli("--help")
     assert r.returncode == 0
     assert "info" in r.stdout
 
 
 def test_info_json_on_kitti(kitti_root):
-    r = run_cli("info", kitti_root, "--json")
+    r = cli("info", kitti_root, "--json")
     assert r.returncode == 0, r.stderr
     data = json.loads(r.stdout)
     assert data["sequences"] == 21 and data["frames"] == 8008 and data["track_ids"] == 917
@@ -26,14 +26,14 @@ def test_info_json_on_kitti(kitti_root):
 
 
 def test_info_counts_av2_categories_outside_the_class_set(av2_root):
-    r = run_cli("info", av2_root, "--json")
+    r = cli("info", av2_root, "--json")
     assert r.returncode == 0, r.stderr
     data = json.loads(r.stdout)
     assert set(data["classes"]) == {"Car", "Pedestrian"}  # the sample has no BICYCLIST / MOTORCYCLIST
     assert data["other_categories"]["BOLLARD"] == {"boxes": 676, "track_ids": 7}
     boxes = sum(c["boxes"] for c in data["classes"].values()) + sum(c["boxes"] for c in data["other_categories"].values())
     assert boxes == 11364  # every cuboid of annotations.feather, in one list or the other
-    text = run_cli("info", av2_root).stdout
+    text = cli("info", av2_root).stdout
     assert "outside the class set" in text and "BOLLARD" in text
 
 
@@ -73,19 +73,19 @@ def test_bad_label_line_exits_2(kitti_root, tmp_path):
     lines = path.read_text().splitlines()
     lines[4] = lines[4].rsplit(" ", 1)[0]
     path.write_text("\n".join(lines) + "\n")
-    _assert_one_line_error(run_cli("info", root), "0012.txt:5", "16 columns, expected 17")
+    _assert_one_line_error(cli("info", root), "0012.txt:5", "16 columns, expected 17")
 
 
 def test_bad_detection_value_exits_2(kitti_root, tmp_path):
     root = _copy_seq(kitti_root, tmp_path)
     _corrupt_detection(root, row=2, column=7, value="nan")
-    _assert_one_line_error(run_cli("info", root), "0012.txt:3", "NaN")
+    _assert_one_line_error(cli("info", root), "0012.txt:3", "NaN")
 
 
 def test_missing_calibration_exits_2(kitti_root, tmp_path):
     root = _copy_seq(kitti_root, tmp_path)
     (root / "training/calib/0012.txt").unlink()
-    _assert_one_line_error(run_cli("info", root), "calib/0012.txt", "calibration file not found")
+    _assert_one_line_error(cli("info", root), "calib/0012.txt", "calibration file not found")
 
 
 def test_truncated_bin_exits_2(kitti_root, tmp_path):
@@ -108,11 +108,11 @@ def test_truncated_bin_exits_2(kitti_root, tmp_path):
 
 
 def test_unknown_split_exits_2(kitti_root):
-    _assert_one_line_error(run_cli("info", kitti_root, "--split", "nope"), "unknown split 'nope'")
+    _assert_one_line_error(cli("info", kitti_root, "--split", "nope"), "unknown split 'nope'")
 
 
 def test_missing_dataset_exits_2(tmp_path):
-    _assert_one_line_error(run_cli("info", tmp_path / "nothing"), "dataset folder not found")
+    _assert_one_line_error(cli("info", tmp_path / "nothing"), "dataset folder not found")
 
 
 def test_track_then_eval_on_one_sequence(kitti_root, tmp_path):
@@ -120,7 +120,7 @@ def test_track_then_eval_on_one_sequence(kitti_root, tmp_path):
     from ssda_core.tracking.records import load_records
 
     out = tmp_path / "out"
-    r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--out", out, "--records")
+    r = cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--out", out, "--records")
     assert r.returncode == 0, r.stderr
     rows = read_objects(out / "Car" / "0001.txt", with_score=True)
     assert len(rows) > 100 and set(rows.types) == {"Car"}
@@ -134,28 +134,28 @@ def test_track_then_eval_on_one_sequence(kitti_root, tmp_path):
     rec = next(r for r in records if r.class_name == "Car" and len(r.matches))
     assert rec.mahalanobis.shape == (len(rec.track_ids), len(rec.detection_indices))
     assert len(rec.confidence) == len(rec.matches) and ((rec.confidence > 0) & (rec.confidence <= 1)).all()
-    r = run_cli("eval", "mot", kitti_root, "--results", out, "--split", "1", "--classes", "car", "--json")
+    r = cli("eval", "mot", kitti_root, "--results", out, "--split", "1", "--classes", "car", "--json")
     assert r.returncode == 0, r.stderr
     car = json.loads(r.stdout)["Car"]
     assert car["sAMOTA"] > 80 and set(car) >= {"sAMOTA", "AMOTA", "AMOTP", "MOTA", "MOTP", "IDS", "FRAG", "FP", "FN"}
     # --scores detection: each box its own detection's score (same tracks, same boxes); scored
     # with --exact-means it gives what the track-mean output gives under the published rules.
     raw = tmp_path / "raw"
-    assert run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--out", raw, "--scores", "detection").returncode == 0
+    assert cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--out", raw, "--scores", "detection").returncode == 0
     raw_rows = read_objects(raw / "Car" / "0001.txt", with_score=True)
     assert np.array_equal(raw_rows.track_ids, rows.track_ids) and np.array_equal(raw_rows.cam_boxes, rows.cam_boxes)
     assert max(len(set(raw_rows.scores[raw_rows.track_ids == k])) for k in per_track) > 1
-    r = run_cli("eval", "mot", kitti_root, "--results", raw, "--split", "1", "--classes", "car", "--json", "--exact-means")
+    r = cli("eval", "mot", kitti_root, "--results", raw, "--split", "1", "--classes", "car", "--json", "--exact-means")
     assert json.loads(r.stdout)["Car"]["sAMOTA"] == pytest.approx(car["sAMOTA"], abs=0.01)
-    _assert_one_line_error(run_cli("track", kitti_root, "--detections", "pointrcnn", "--out", tmp_path / "o", "--scores", "max"), "--scores")
+    _assert_one_line_error(cli("track", kitti_root, "--detections", "pointrcnn", "--out", tmp_path / "o", "--scores", "max"), "--scores")
 
 
 def test_track_min_score_drops_whole_low_score_tracks(kitti_root, tmp_path):
     from ssda_core.data.kitti import read_objects
 
     args = ("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--classes", "Car,Pedestrian")
-    assert run_cli(*args, "--out", tmp_path / "all").returncode == 0
-    r = run_cli(*args, "--out", tmp_path / "kept", "--min-score", "car=3")
+    assert cli(*args, "--out", tmp_path / "all").returncode == 0
+    r = cli(*args, "--out", tmp_path / "kept", "--min-score", "car=3")
     assert r.returncode == 0, r.stderr
     every = read_objects(tmp_path / "all" / "Car" / "0001.txt", with_score=True)
     kept = read_objects(tmp_path / "kept" / "Car" / "0001.txt", with_score=True)
@@ -164,30 +164,30 @@ def test_track_min_score_drops_whole_low_score_tracks(kitti_root, tmp_path):
     # A class not named keeps every box.
     assert (tmp_path / "kept" / "Pedestrian" / "0001.txt").read_text() == (tmp_path / "all" / "Pedestrian" / "0001.txt").read_text()
     for bad, says in (("car=x", "Car's threshold must be a finite number"), ("truck=3", "Class=number pairs"), ("nan", "got 'nan'")):
-        _assert_one_line_error(run_cli(*args, "--out", tmp_path / "o", "--min-score", bad), says)
+        _assert_one_line_error(cli(*args, "--out", tmp_path / "o", "--min-score", bad), says)
 
 
 def test_track_nan_detection_exits_2(kitti_root, tmp_path):
     root = _copy_seq(kitti_root, tmp_path)
     _corrupt_detection(root, row=6, column=10, value="nan")
-    _assert_one_line_error(run_cli("track", root, "--detections", "pointrcnn", "--out", tmp_path / "o"), "0012.txt:7", "NaN")
+    _assert_one_line_error(cli("track", root, "--detections", "pointrcnn", "--out", tmp_path / "o"), "0012.txt:7", "NaN")
 
 
 def test_track_unknown_class_and_source_exit_2(kitti_root, tmp_path):
     root = _copy_seq(kitti_root, tmp_path)
-    _assert_one_line_error(run_cli("track", root, "--detections", "pointrcnn", "--classes", "truck", "--out", tmp_path / "o"), "unknown class 'truck'")
-    _assert_one_line_error(run_cli("track", root, "--detections", "nope", "--out", tmp_path / "o"), "no detection source 'nope'")
+    _assert_one_line_error(cli("track", root, "--detections", "pointrcnn", "--classes", "truck", "--out", tmp_path / "o"), "unknown class 'truck'")
+    _assert_one_line_error(cli("track", root, "--detections", "nope", "--out", tmp_path / "o"), "no detection source 'nope'")
 
 
 def test_eval_missing_sequence_exits_2(kitti_root, tmp_path):
     (tmp_path / "res" / "Car").mkdir(parents=True)
     (tmp_path / "res" / "Car" / "0001.txt").write_text("")
-    _assert_one_line_error(run_cli("eval", "mot", kitti_root, "--results", tmp_path / "res", "--classes", "Car"), "missing sequence 0006")
+    _assert_one_line_error(cli("eval", "mot", kitti_root, "--results", tmp_path / "res", "--classes", "Car"), "missing sequence 0006")
 
 
 def test_an_error_naming_several_settings_names_each_flag(kitti_root, tmp_path):
     # The library's message names settings (min_iou, exact_means, metrics); the CLI writes flags.
-    r = run_cli("eval", "mot", kitti_root, "--results", tmp_path, "--metrics", "hota", "--exact-means")
+    r = cli("eval", "mot", kitti_root, "--results", tmp_path, "--metrics", "hota", "--exact-means")
     assert r.returncode == 2 and r.stderr.strip() == ("error: --min-iou and --exact-means are options of --metrics clear "
                                                       "(HOTA averages its own 19 thresholds)"), r.stderr
 
@@ -195,22 +195,22 @@ def test_an_error_naming_several_settings_names_each_flag(kitti_root, tmp_path):
 def test_precision_is_chosen_on_every_embedding_command(tmp_path):
     """Issue 31: `--precision fp32` forces float32 on any machine (a run repeats exactly where
     auto would pick bfloat16); every command that embeds takes it; a bad one is one line."""
-    assert run_cli("simulate", "--out", tmp_path / "w", "--sequences", "1", "--frames", "6", "--actors", "5").returncode == 0
-    assert run_cli("pseudo-label", tmp_path / "w", "--detections", "simulated", "--split", "all", "--min-points", "5",
+    assert cli("simulate", "--out", tmp_path / "w", "--sequences", "1", "--frames", "6", "--actors", "5").returncode == 0
+    assert cli("pseudo-label", tmp_path / "w", "--detections", "simulated", "--split", "all", "--min-points", "5",
                    "--out", tmp_path / "p").returncode == 0
-    r = run_cli("train", tmp_path / "p", "--out", tmp_path / "m.pt", "--epochs", "1", "--batch-size", "8",
+    r = cli("train", tmp_path / "p", "--out", tmp_path / "m.pt", "--epochs", "1", "--batch-size", "8",
                 "--batches-per-epoch", "1", "--precision", "fp32", "--json")
     assert r.returncode == 0, r.stderr
     assert "fp32 (forced)" in json.loads(r.stdout)["compute"]
     for command in (["train"], ["eval", "sot"], ["experiment", "paper"], ["fit-association"], ["sequence"], ["track"], ["demo"]):
-        assert "--precision" in run_cli(*command, "--help").stdout, command
-    r = run_cli("train", tmp_path / "p", "--out", tmp_path / "n.pt", "--precision", "fp64")
+        assert "--precision" in cli(*command, "--help").stdout, command
+    r = cli("train", tmp_path / "p", "--out", tmp_path / "n.pt", "--precision", "fp64")
     assert r.returncode == 2 and "Invalid value for '--precision'" in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
 def test_every_command_has_help():
     for cmd in (["info"], ["track"], ["eval", "mot"], ["fit-covariance"], ["demo"]):
-        r = run_cli(*cmd, "--help")
+        r = cli(*cmd, "--help")
         assert r.returncode == 0 and "--help" in r.stdout, cmd
 
 
@@ -218,7 +218,7 @@ def test_fit_covariance_writes_a_loadable_config(kitti_root, tmp_path):
     from ssda_core.tracking.tracker import TrackerConfig
 
     out = tmp_path / "cov.json"
-    r = run_cli("fit-covariance", kitti_root, "--detections", "pointrcnn", "--split", "0,2", "--out", out, "--classes", "Car")
+    r = cli("fit-covariance", kitti_root, "--detections", "pointrcnn", "--split", "0,2", "--out", out, "--classes", "Car")
     assert r.returncode == 0, r.stderr
     cfg = TrackerConfig.load(out)
     car = cfg.for_class("Car")
@@ -230,7 +230,7 @@ def test_fit_covariance_writes_a_loadable_config(kitti_root, tmp_path):
 
 @pytest.mark.slow
 def test_demo_runs_the_pipeline_on_the_built_in_world(tmp_path):
-    r = run_cli("demo", "--out", tmp_path / "d", "--sequences", "3", "--frames", "10", "--render-every", "5")
+    r = cli("demo", "--out", tmp_path / "d", "--sequences", "3", "--frames", "10", "--render-every", "5")
     assert r.returncode == 0, r.stderr
     assert "SOT accuracy" in r.stdout and "| Car |" in r.stdout and "rerun " in r.stdout
     # It says what it found: each effect with its interval, in words.
@@ -261,7 +261,7 @@ def test_demo_runs_the_pipeline_on_the_built_in_world(tmp_path):
     (tmp_path / "mine").mkdir()
     (tmp_path / "mine" / "notes.txt").write_text("keep")
     for flags in ((), ("--overwrite",)):
-        r = run_cli("demo", "--out", tmp_path / "mine", "--sequences", "3", "--frames", "10", *flags)
+        r = cli("demo", "--out", tmp_path / "mine", "--sequences", "3", "--frames", "10", *flags)
         assert r.returncode == 2 and "was not made by ssda" in r.stderr
     assert (tmp_path / "mine" / "notes.txt").read_text() == "keep"
 
@@ -272,7 +272,7 @@ def test_the_readme_tour_runs_and_every_step_speaks_json(tmp_path):
     sim, pl, ckpt = tmp_path / "sim", tmp_path / "pl", tmp_path / "self.pt"
 
     def step(*args):
-        r = run_cli(*map(str, args), "--json")
+        r = cli(*map(str, args), "--json")
         assert r.returncode == 0, (args, r.stderr)
         return json.loads(r.stdout)
 
@@ -325,7 +325,7 @@ def test_ctrl_c_exits_130_and_leaves_nothing_at_out(tmp_path):
     (["--seq", "0", "--frames", "10:5"], "empty range"),
 ])
 def test_bad_sequence_and_frame_range_are_one_line(kitti_root, tmp_path, args, needle):
-    r = run_cli("sequence", kitti_root, "--detections", "pointrcnn", *args, "--out", tmp_path / "x.rrd")
+    r = cli("sequence", kitti_root, "--detections", "pointrcnn", *args, "--out", tmp_path / "x.rrd")
     assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
@@ -336,17 +336,17 @@ def test_track_refuses_a_non_empty_out_and_overwrite_replaces_only_its_own_whole
     out.mkdir()
     (out / "stale.txt").write_text("from an earlier run\n")
     args = ("track", kitti_root, "--detections", "pointrcnn", "--split", "0", "--classes", "Car", "--out", out)
-    r = run_cli(*args)
+    r = cli(*args)
     assert r.returncode == 2 and "not made by ssda" in r.stderr
-    r = run_cli(*args, "--overwrite")
+    r = cli(*args, "--overwrite")
     assert r.returncode == 2 and "not made by ssda" in r.stderr
     assert (out / "stale.txt").is_file()
     (out / "stale.txt").unlink()
-    assert run_cli(*args).returncode == 0  # an empty folder is taken
+    assert cli(*args).returncode == 0  # an empty folder is taken
     (out / "stale.txt").write_text("from an earlier run\n")
-    r = run_cli(*args)
+    r = cli(*args)
     assert r.returncode == 2 and "exists and is not empty (use --overwrite" in r.stderr
-    r = run_cli(*args, "--overwrite")
+    r = cli(*args, "--overwrite")
     assert r.returncode == 0, r.stderr
     assert not (out / "stale.txt").exists() and (out / "Car" / "0000.txt").is_file()
     assert not list(tmp_path.glob("trk.partial-*"))
@@ -359,7 +359,7 @@ def test_a_failed_pseudo_label_leaves_nothing_at_out(tmp_path):
 
     data = write_dataset(tmp_path / "sim", 3, SimConfig(frames=3, actors=3))
     (data / "training" / "label_02" / "0000.txt").unlink()
-    r = run_cli("pseudo-label", data, "--detections", "gt", "--associations", "gt", "--split", "0", "--out", tmp_path / "pl")
+    r = cli("pseudo-label", data, "--detections", "gt", "--associations", "gt", "--split", "0", "--out", tmp_path / "pl")
     assert r.returncode == 2, r.stderr
     assert not (tmp_path / "pl").exists() and not list(tmp_path.glob("pl.partial-*"))
 
@@ -370,7 +370,7 @@ def test_sequence_without_truth_says_nothing_was_judged(tmp_path):
 
     data = write_dataset(tmp_path / "sim", 1, SimConfig(frames=3, actors=3))
     (data / "training" / "label_02" / "0000.txt").unlink()
-    r = run_cli("sequence", data, "--detections", "simulated", "--out", tmp_path / "s.rrd", "--point-stride", "16")
+    r = cli("sequence", data, "--detections", "simulated", "--out", tmp_path / "s.rrd", "--point-stride", "16")
     assert r.returncode == 0, r.stderr
     assert "no ground truth: associations not judged" in r.stdout and "association errors" not in r.stdout
     # The recording says so itself, in its log.
@@ -381,7 +381,7 @@ def test_sequence_without_truth_says_nothing_was_judged(tmp_path):
     texts = [t for c in RrdReader(tmp_path / "s.rrd").store().stream().filter(content="/log/errors", components="TextLog:text")
              for v in c.to_record_batch().column("TextLog:text").to_pylist() for t in v]
     assert NO_TRUTH in texts
-    r = run_cli("sequence", data, "--detections", "simulated", "--out", tmp_path / "s.rrd", "--point-stride", "16", "--json")
+    r = cli("sequence", data, "--detections", "simulated", "--out", tmp_path / "s.rrd", "--point-stride", "16", "--json")
     got = json.loads(r.stdout)
     assert got["judged"] is False and got["association_errors"] is None and got["points"] is True
 
@@ -390,10 +390,10 @@ def test_a_default_split_the_dataset_lacks_means_all_its_sequences(av2_root):
     """The split rule's default (val for scoring) on the AV2 sample, which has only "all": all
     its sequences, said on stderr; a named split it lacks is still an error."""
     args = ("eval", "sot", av2_root, "--checkpoint", "random-choice", "--frames", "116:118")
-    r = run_cli(*args, "--json")
+    r = cli(*args, "--json")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["choices"] > 0 and "no 'val' split; using all its sequences" in r.stderr
-    r = run_cli(*args, "--split", "val")
+    r = cli(*args, "--split", "val")
     assert r.returncode == 2 and "unknown split 'val'" in r.stderr
 
 
@@ -404,20 +404,20 @@ def test_sequence_tracks_with_the_options_of_track(tmp_path):
     from ssda_core.tracking.records import load_records
 
     sim = tmp_path / "sim"
-    assert run_cli("simulate", "--out", sim, "--sequences", "4", "--frames", "15").returncode == 0
-    r = run_cli("fit-association", sim, "--detections", "simulated", "--split", "val", "--out", tmp_path / "a.json")
+    assert cli("simulate", "--out", sim, "--sequences", "4", "--frames", "15").returncode == 0
+    r = cli("fit-association", sim, "--detections", "simulated", "--split", "val", "--out", tmp_path / "a.json")
     assert r.returncode == 0, r.stderr
-    r = run_cli("track", sim, "--detections", "simulated", "--split", "3", "--classes", "Car", "--association",
+    r = cli("track", sim, "--detections", "simulated", "--split", "3", "--classes", "Car", "--association",
                 tmp_path / "a.json", "--matching", "hungarian", "--out", tmp_path / "trk", "--records")
     assert r.returncode == 0, r.stderr
-    r = run_cli("sequence", sim, "--seq", "3", "--classes", "Car", "--association", tmp_path / "a.json", "--matching",
+    r = cli("sequence", sim, "--seq", "3", "--classes", "Car", "--association", tmp_path / "a.json", "--matching",
                 "hungarian", "--point-stride", "16", "--out", tmp_path / "s.rrd", "--json")
     assert r.returncode == 0, r.stderr
     recorded = _recorded_car_matches(tmp_path / "s.rrd")
     tracked = {int(rec.frame): sorted(map(tuple, rec.matches.tolist())) for rec in load_records(tmp_path / "trk" / "records" / "0003.npz")
                if rec.class_name == "Car"}
     assert recorded == tracked and sum(len(v) for v in tracked.values()) > 10
-    r = run_cli("sequence", sim, "--seq", "3", "--matching", "best", "--out", tmp_path / "x.rrd")
+    r = cli("sequence", sim, "--seq", "3", "--matching", "best", "--out", tmp_path / "x.rrd")
     assert r.returncode == 2 and "Invalid value for '--matching': 'best' is not one of 'greedy', 'hungarian'" in r.stderr
 
 
@@ -432,7 +432,7 @@ def test_sequence_records_any_trackers_results_judged(tmp_path, kitti_root):
     ref = kitti_root / "reference-results" / "ab3dmot-2021"
     if not ref.is_dir():
         pytest.skip("the shared AB3DMOT reference results are absent")
-    r = run_cli("sequence", kitti_root, "--seq", "1", "--results", ref, "--classes", "Car", "--out", tmp_path / "ab.rrd",
+    r = cli("sequence", kitti_root, "--seq", "1", "--results", ref, "--classes", "Car", "--out", tmp_path / "ab.rrd",
                 "--frames", "0:120", "--json")
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout)
@@ -446,9 +446,9 @@ def test_sequence_records_any_trackers_results_judged(tmp_path, kitti_root):
     boxes = [c for c in store.stream().filter(content=f"/world/track/{tid}", components="Boxes3D:centers")]
     drawn = sum(1 for c in boxes for v in c.to_record_batch().column("Boxes3D:centers").to_pylist() if v)
     assert drawn == int((rows.track_ids == tid).sum())  # (and emptied the frame after it ends)
-    r = run_cli("sequence", kitti_root, "--seq", "1", "--results", ref, "--association", tmp_path / "a.json")
+    r = cli("sequence", kitti_root, "--seq", "1", "--results", ref, "--association", tmp_path / "a.json")
     assert r.returncode == 2 and "--results records a results folder" in r.stderr
-    r = run_cli("sequence", kitti_root, "--seq", "1", "--results", tmp_path / "none")
+    r = cli("sequence", kitti_root, "--seq", "1", "--results", tmp_path / "none")
     assert r.returncode == 2 and "results folder not found" in r.stderr
 
 
@@ -460,12 +460,12 @@ def test_sequence_compares_two_trackers(tmp_path, kitti_root):
     ref = kitti_root / "reference-results" / "ab3dmot-2021"
     if not ref.is_dir():
         pytest.skip("the shared AB3DMOT reference results are absent")
-    r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--classes", "Car", "--out", tmp_path / "ssda")
+    r = cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--classes", "Car", "--out", tmp_path / "ssda")
     assert r.returncode == 0, r.stderr
     args = ("sequence", kitti_root, "--seq", "1", "--classes", "Car", "--frames", "0:150", "--json")
-    same = json.loads(run_cli(*args, "--results", ref, "--compare", ref, "--out", tmp_path / "s.rrd").stdout)
+    same = json.loads(cli(*args, "--results", ref, "--compare", ref, "--out", tmp_path / "s.rrd").stdout)
     assert same["compare"]["differing_frames"] == [] and same["compare"]["judgement"] == same["judgement"]
-    r = run_cli(*args, "--results", tmp_path / "ssda", "--compare", ref, "--out", tmp_path / "c.rrd")
+    r = cli(*args, "--results", tmp_path / "ssda", "--compare", ref, "--out", tmp_path / "c.rrd")
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout)
     frames = got["compare"]["differing_frames"]
@@ -481,9 +481,9 @@ def test_sequence_compares_two_trackers(tmp_path, kitti_root):
     b_tracks = {p for p in store.schema().entity_paths() if p.startswith("/world/compare/")}
     assert len(b_tracks) > 5
     # Both sides' counts are printed.
-    printed = run_cli(*args[:-1], "--results", tmp_path / "ssda", "--compare", ref, "--out", tmp_path / "c2.rrd").stdout
+    printed = cli(*args[:-1], "--results", tmp_path / "ssda", "--compare", ref, "--out", tmp_path / "c2.rrd").stdout
     assert f"B = {ref}: " in printed and f"A = {tmp_path / 'ssda'}: " in printed and "association errors (ID switch" in printed
-    r = run_cli("sequence", kitti_root, "--seq", "1", "--compare", ref)
+    r = cli("sequence", kitti_root, "--seq", "1", "--compare", ref)
     assert r.returncode == 2 and "--compare DIR2 needs --results DIR" in r.stderr
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import cli, run_cli
 from rerun.chunk import RrdReader
 
 from ssda_core.sim.world import SimConfig, SimulatedSequence
@@ -76,15 +76,15 @@ def test_rrd_verify_passes(recorded):
 
 @pytest.mark.slow
 def test_cli_writes_default_name_and_bad_input(tmp_path, kitti_root):
-    r = run_cli("sequence", "--sim-frames", "3", "--point-stride", "8", cwd=tmp_path)
+    r = cli("sequence", "--sim-frames", "3", "--point-stride", "8", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "ssda_sim_0000.rrd").is_file() and "rerun ssda_sim_0000.rrd" in r.stdout
     # No dataset: --frames A:B sizes the simulated sequence (simulated as it is recorded).
-    r = run_cli("sequence", "--frames", "7:10", "--point-stride", "16", "--out", tmp_path / "f.rrd", "--json")
+    r = cli("sequence", "--frames", "7:10", "--point-stride", "16", "--out", tmp_path / "f.rrd", "--json")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["frames"] == 3
     # Real KITTI labels and PointRCNN detections (no points).
-    r = run_cli("sequence", kitti_root, "--seq", "19", "--detections", "pointrcnn", "--frames", "0:5", "--out", tmp_path / "k.rrd")
+    r = cli("sequence", kitti_root, "--seq", "19", "--detections", "pointrcnn", "--frames", "0:5", "--out", tmp_path / "k.rrd")
     assert r.returncode == 0, r.stderr
     paths = set(RrdReader(tmp_path / "k.rrd").store().schema().entity_paths())
     assert f"/{R.PATH_GT}" in paths and f"/{R.PATH_POINTS}" not in paths
@@ -100,13 +100,13 @@ def test_cli_writes_default_name_and_bad_input(tmp_path, kitti_root):
         (["--out", "/proc/nope/x.rrd"], "cannot write"),
         (["--checkpoint", str(tmp_path / "none.pt")], "checkpoint not found"),
     ]:
-        r = run_cli("sequence", kitti_root, "--detections", "pointrcnn", *args)
+        r = cli("sequence", kitti_root, "--detections", "pointrcnn", *args)
         assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, (args, r.stderr)
     assert not list(tmp_path.glob("*.partial"))
 
 
 def test_av2_sample_records_points_and_truth(tmp_path, av2_root):
-    r = run_cli("sequence", av2_root, "--frames", "116:118", "--out", tmp_path / "av2.rrd", "--point-stride", "4")
+    r = cli("sequence", av2_root, "--frames", "116:118", "--out", tmp_path / "av2.rrd", "--point-stride", "4")
     assert r.returncode == 0, r.stderr
     store = RrdReader(tmp_path / "av2.rrd").store()
     pts = _rows(store, R.PATH_POINTS, "Points3D:positions")
@@ -209,7 +209,7 @@ def test_hard_negatives_with_a_checkpoint(tmp_path):
     ckpt = tmp_path / "m.pt"
     save_checkpoint(ckpt, {"architecture": ARCHITECTURE, "embedding": cfg.to_json(), "model": model.state_dict()})
     out = tmp_path / "hn.rrd"
-    r = run_cli("sequence", "--sim-frames", "5", "--point-stride", "8", "--checkpoint", ckpt, "--out", out)
+    r = cli("sequence", "--sim-frames", "5", "--point-stride", "8", "--checkpoint", ckpt, "--out", out)
     assert r.returncode == 0, r.stderr
     store = RrdReader(out).store()
     paths = set(store.schema().entity_paths())
@@ -512,11 +512,11 @@ def test_the_screenshot_command_saves_the_layout_at_a_frame(recorded, tmp_path):
     from PIL import Image
 
     path, _ = recorded
-    r = run_cli("screenshot", path, "--frame", "5", "--out", tmp_path / "shot.png")
+    r = cli("screenshot", path, "--frame", "5", "--out", tmp_path / "shot.png")
     assert r.returncode == 0, r.stderr
     img = np.asarray(Image.open(tmp_path / "shot.png").convert("RGB")).astype(int)
     assert img.shape[1] >= 800 and img.std() > 5 and len(np.unique(img.reshape(-1, 3), axis=0)) > 50
-    r = run_cli("screenshot", tmp_path / "none.rrd", "--out", tmp_path / "no.png")
+    r = cli("screenshot", tmp_path / "none.rrd", "--out", tmp_path / "no.png")
     assert r.returncode == 2 and r.stderr.strip() == f"error: {tmp_path / 'none.rrd'}: recording not found"
     assert not (tmp_path / "no.png").exists()
 
@@ -562,7 +562,7 @@ def test_world_coordinates_keep_the_world_still_and_move_the_ego(tmp_path):
 
 
 def test_world_coordinates_without_poses_is_one_line(kitti_root, tmp_path):
-    r = run_cli("sequence", kitti_root, "--seq", "1", "--detections", "pointrcnn", "--frames", "0:3",
+    r = cli("sequence", kitti_root, "--seq", "1", "--detections", "pointrcnn", "--frames", "0:3",
                 "--coordinates", "world", "--out", tmp_path / "k.rrd")
     assert r.returncode == 2 and r.stderr.strip().startswith("error: --coordinates world: 0001 frame 0 has no ego pose")
     assert not list(tmp_path.iterdir())

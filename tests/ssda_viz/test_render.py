@@ -135,9 +135,9 @@ def test_sequence_writes_the_renders_as_a_video(tmp_path):
     import json
 
     import imageio.v2 as imageio
-    from conftest import run_cli
+    from conftest import cli
 
-    r = run_cli("sequence", "--sim-frames", "9", "--point-stride", "8", "--render", tmp_path / "renders", "--render-every", "3",
+    r = cli("sequence", "--sim-frames", "9", "--point-stride", "8", "--render", tmp_path / "renders", "--render-every", "3",
                 "--video", tmp_path / "v.mp4", "--out", tmp_path / "s.rrd", "--json")
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout)
@@ -162,7 +162,7 @@ def test_sequence_writes_the_renders_as_a_video(tmp_path):
         # The legend's fourth row: the association errors, in the judgement's red.
         assert tuple(image[5 + 14 * 3 + 4, 10]) == INCORRECT_RGB
     assert not list(tmp_path.glob(".*partial*"))
-    r = run_cli("sequence", "--sim-frames", "3", "--video", tmp_path / "w.mp4", "--out", tmp_path / "t.rrd")
+    r = cli("sequence", "--sim-frames", "3", "--video", tmp_path / "w.mp4", "--out", tmp_path / "t.rrd")
     assert r.returncode == 2 and "--video needs --render" in r.stderr
 
 
@@ -170,7 +170,7 @@ def test_the_renders_folder_follows_the_output_policy(tmp_path):
     """--render DIR: a folder sequence did not make refused, --overwrite or not; one it made refused
     unless --overwrite (then replaced whole); a video inside it is built with it; nothing partial
     is left."""
-    from conftest import run_cli
+    from conftest import cli
 
     renders = tmp_path / "renders"
     renders.mkdir()
@@ -178,14 +178,14 @@ def test_the_renders_folder_follows_the_output_policy(tmp_path):
     args = ("sequence", "--sim-frames", "4", "--point-stride", "16", "--render", renders, "--render-every", "2",
             "--out", tmp_path / "s.rrd")
     for flags in ((), ("--overwrite",)):
-        r = run_cli(*args, *flags)
+        r = cli(*args, *flags)
         assert r.returncode == 2 and "was not made by ssda" in r.stderr and (renders / "mine.png").is_file()
     (renders / "mine.png").unlink()
-    assert run_cli(*args).returncode == 0
+    assert cli(*args).returncode == 0
     (renders / "old.png").write_bytes(b"x")
-    r = run_cli(*args)
+    r = cli(*args)
     assert r.returncode == 2 and "exists and is not empty (use --overwrite" in r.stderr and (renders / "old.png").is_file()
-    r = run_cli(*args, "--overwrite", "--video", renders / "v.mp4")
+    r = cli(*args, "--overwrite", "--video", renders / "v.mp4")
     assert r.returncode == 0, r.stderr
     names = sorted(p.name for p in renders.iterdir())
     assert "old.png" not in names and "v.mp4" in names and "0000_contact_sheet.png" in names and ".ssda-output.json" in names

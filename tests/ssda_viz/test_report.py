@@ -6,7 +6,7 @@ import subprocess
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import cli
 from PIL import Image
 
 from ssda_core.evaluation.judgement import auroc
@@ -21,7 +21,7 @@ def test_auroc_exact():
 @pytest.fixture(scope="module")
 def kitti_report(tmp_path_factory, kitti_root):
     out = tmp_path_factory.mktemp("report") / "report.html"
-    r = run_cli("report", kitti_root, "--detections", "pointrcnn", "--split", "1,6", "--out", out, "--json")
+    r = cli("report", kitti_root, "--detections", "pointrcnn", "--split", "1,6", "--out", out, "--json")
     assert r.returncode == 0, r.stderr
     return out, json.loads(r.stdout)
 

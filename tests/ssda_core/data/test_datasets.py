@@ -147,7 +147,7 @@ def test_a_kitti_layout_folder_tracks_every_class_it_has_over_split_all(tmp_path
     `all` (the only split: another is refused in one line), a class outside KITTI's three takes
     its size group's settings, and `info` and `track` say which each got. KITTI tracking itself
     keeps its three and lists the other folders."""
-    from conftest import run_cli
+    from conftest import cli
 
     from ssda_core.data import open_dataset
     from ssda_core.sim.world import SimConfig, write_dataset
@@ -163,7 +163,7 @@ def test_a_kitti_layout_folder_tracks_every_class_it_has_over_split_all(tmp_path
     ds = open_dataset(data)
     assert ds.classes == ("Car", "Pedestrian", "Cyclist", "Bus", "Motorcycle", "Trailer", "Truck")
     assert list(ds.splits) == ["all"] and ds.other_class_folders() == {}
-    r = run_cli("info", data, "--json")
+    r = cli("info", data, "--json")
     assert r.returncode == 0, r.stderr
     info = json.loads(r.stdout)
     assert set(info["detections"]["simulated"]) == set(ds.classes)
@@ -171,20 +171,20 @@ def test_a_kitti_layout_folder_tracks_every_class_it_has_over_split_all(tmp_path
                                         "Bus": "Car's (truck-like: no truck-like fit shipped)", "Motorcycle": "Cyclist's (two-wheeler)",
                                         "Trailer": "Car's (truck-like: no truck-like fit shipped)",
                                         "Truck": "Car's (truck-like: no truck-like fit shipped)"}
-    r = run_cli("track", data, "--detections", "simulated", "--out", tmp_path / "trk", "--json")
+    r = cli("track", data, "--detections", "simulated", "--out", tmp_path / "trk", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert set(out["track_boxes"]) == set(ds.classes) and out["tracker_settings"] == info["tracker_settings"]
     assert out["track_boxes"]["Truck"] == out["track_boxes"]["Car"] > 0  # the same boxes, the same settings
     assert all((tmp_path / "trk" / c / "0000.txt").is_file() for c in ds.classes)
-    r = run_cli("track", data, "--detections", "simulated", "--split", "val", "--out", tmp_path / "t2")
+    r = cli("track", data, "--detections", "simulated", "--split", "val", "--out", tmp_path / "t2")
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "unknown split 'val'" in r.stderr, r.stderr
     # Its frame rate given (a detector's 2 Hz output): the tracker steps 0.5 s, five steps' noise.
     assert out["frame_period_s"] == 0.1
-    r = run_cli("track", data, "--detections", "simulated", "--classes", "Car", "--frame-rate", "2", "--out", tmp_path / "t3", "--json")
+    r = cli("track", data, "--detections", "simulated", "--classes", "Car", "--frame-rate", "2", "--out", tmp_path / "t3", "--json")
     assert r.returncode == 0 and json.loads(r.stdout)["frame_period_s"] == 0.5, r.stderr
     assert (tmp_path / "t3" / "Car" / "0000.txt").read_text() != (tmp_path / "trk" / "Car" / "0000.txt").read_text()
-    r = run_cli("track", data, "--detections", "simulated", "--frame-rate", "0", "--out", tmp_path / "t4")
+    r = cli("track", data, "--detections", "simulated", "--frame-rate", "0", "--out", tmp_path / "t4")
     assert r.returncode == 2 and r.stderr.startswith("error: --frame-rate must be in (1/3600, 1000]"), r.stderr
 
 

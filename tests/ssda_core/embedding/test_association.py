@@ -2,7 +2,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import cli
 
 from ssda_core.embedding.association import AssociationModel, features, fit_logistic, score_to_unit
 
@@ -29,20 +29,20 @@ def test_logistic_fit_separates():
 
 def test_fit_association_and_track_with_it(kitti_root, tmp_path):
     out = tmp_path / "assoc.json"
-    r = run_cli("fit-association", kitti_root, "--detections", "pointrcnn", "--split", "0", "--out", out, "--classes", "Car")
+    r = cli("fit-association", kitti_root, "--detections", "pointrcnn", "--split", "0", "--out", out, "--classes", "Car")
     assert r.returncode == 0, r.stderr
     data = json.loads(out.read_text())
     assert data["names"] == ["m", "d", "log m", "log d"] and data["fit"]["pairs"] > 100
     # Closer pairs are likelier the same object: the weight on m is negative.
     assert data["weights"][0] < 0 or data["weights"][2] < 0
     res = tmp_path / "res"
-    r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--classes", "Car", "--association", out, "--out", res)
+    r = cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--classes", "Car", "--association", out, "--out", res)
     assert r.returncode == 0, r.stderr
-    r = run_cli("eval", "mot", kitti_root, "--results", res, "--split", "1", "--classes", "Car", "--json")
+    r = cli("eval", "mot", kitti_root, "--results", res, "--split", "1", "--classes", "Car", "--json")
     assert json.loads(r.stdout)["Car"]["sAMOTA"] > 80
     appearance = tmp_path / "app.json"
     appearance.write_text(json.dumps({**data, "names": ["m", "a", "d", "log m", "log a", "log d"], "uses_appearance": True}))
-    r = run_cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--association", appearance, "--out", res)
+    r = cli("track", kitti_root, "--detections", "pointrcnn", "--split", "1", "--association", appearance, "--out", res)
     assert r.returncode == 2 and "uses appearance; pass --checkpoint" in r.stderr
 
 

@@ -3,7 +3,7 @@ import json
 import numpy as np
 import pytest
 import torch
-from conftest import run_cli
+from conftest import cli
 from conftest import synthetic_shard as _shard
 
 from ssda_core.embedding.model import EmbeddingConfig, PointNetEmbedding, triplet_loss
@@ -159,7 +159,7 @@ def test_bad_checkpoints_and_pseudo_folders(tmp_path):
          "Invalid value for '--associations': 'truth' is not one of 'tracker', 'gt'"),
     ]:
         (tmp_path / "empty").mkdir(exist_ok=True)
-        r = run_cli(*args)
+        r = cli(*args)
         assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / "pl").exists()
 
@@ -171,26 +171,26 @@ def test_pseudo_label_train_and_sot_end_to_end(tmp_path):
     from ssda_core.sim.world import SimConfig, SimulatedSequence, write_dataset
 
     root = write_dataset(tmp_path / "sim", 2, SimConfig(frames=12, actors=14), seed=4)
-    r = run_cli("pseudo-label", root, "--detections", "simulated", "--split", "0", "--out", tmp_path / "pl")
+    r = cli("pseudo-label", root, "--detections", "simulated", "--split", "0", "--out", tmp_path / "pl")
     assert r.returncode == 0, r.stderr
     assert "not used for training" in r.stdout
     summary, shards = load_pseudo_labels(tmp_path / "pl")
     assert summary["detections"] > 50 and shards[0]["crops"].shape[1:] == (150, 3)
     assert ((shards[0]["ac"] > 0) & (shards[0]["ac"] <= 1)).all()
-    r = run_cli("train", tmp_path / "pl", "--out", tmp_path / "m.pt", "--epochs", "1", "--batches-per-epoch", "1", "--batch-size", "4",
+    r = cli("train", tmp_path / "pl", "--out", tmp_path / "m.pt", "--epochs", "1", "--batches-per-epoch", "1", "--batch-size", "4",
                 "--min-track-length", "3")
     assert r.returncode == 0, r.stderr
     assert load_checkpoint(tmp_path / "m.pt")["train"]["min_track_length"] == 3
-    r = run_cli("train", tmp_path / "pl", "--out", tmp_path / "m0.pt", "--min-track-length", "0")
+    r = cli("train", tmp_path / "pl", "--out", tmp_path / "m0.pt", "--min-track-length", "0")
     assert r.returncode == 2 and "--min-track-length must be >= 1" in r.stderr and not (tmp_path / "m0.pt").exists()
-    r = run_cli("eval", "sot", root, "--checkpoint", tmp_path / "m.pt", "--split", "1", "--json")
+    r = cli("eval", "sot", root, "--checkpoint", tmp_path / "m.pt", "--split", "1", "--json")
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
     assert res["choices"] > 10 and 0 <= res["accuracy"] <= 100 and res["mean_candidates"] >= 2
     chance = evaluate_sot([SimulatedSequence(SimConfig(frames=12, actors=14), seed=4, sequence_id=1)], "random-choice")
     assert chance.choices == res["choices"]
     # --min-score keeps only the detections scored at least that high, before tracking.
-    r = run_cli("pseudo-label", root, "--detections", "simulated", "--split", "0", "--min-score", "5", "--out", tmp_path / "pl5")
+    r = cli("pseudo-label", root, "--detections", "simulated", "--split", "0", "--min-score", "5", "--out", tmp_path / "pl5")
     assert r.returncode == 0, r.stderr
     summary5, shards5 = load_pseudo_labels(tmp_path / "pl5")
     assert summary5["min_score"] == 5.0 and 0 < summary5["detections"] < summary["detections"]

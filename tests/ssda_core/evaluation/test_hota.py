@@ -12,7 +12,7 @@ from ssda_core.data.datasets import open_dataset
 from ssda_core.data.kitti import format_object_rows, read_objects
 from ssda_core.errors import ConfigError
 from ssda_core.evaluation.hota import evaluate_hota
-from tests.conftest import run_cli
+from tests.conftest import cli
 
 pytest.importorskip("trackeval")
 
@@ -65,19 +65,19 @@ def test_reference_results(kitti_dataset, kitti_root):
 def test_cyclist_is_refused_with_one_line(kitti_dataset, kitti_root):
     with pytest.raises(ConfigError, match="Car and Pedestrian only"):
         evaluate_hota(kitti_dataset, kitti_root / "reference-results" / "ab3dmot-2021", "val", ("Car", "Cyclist"))
-    r = run_cli("eval", "mot", kitti_root, "--results", kitti_root / "reference-results/ab3dmot-2021",
+    r = cli("eval", "mot", kitti_root, "--results", kitti_root / "reference-results/ab3dmot-2021",
                 "--metrics", "hota", "--classes", "cyclist")
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Car and Pedestrian only" in r.stderr, r.stderr
 
 
 def test_clear_only_options_are_refused_with_hota(kitti_root):
-    r = run_cli("eval", "mot", kitti_root, "--results", kitti_root / "reference-results/ab3dmot-2021",
+    r = cli("eval", "mot", kitti_root, "--results", kitti_root / "reference-results/ab3dmot-2021",
                 "--metrics", "hota", "--min-iou", "0.5")
     assert r.returncode == 2 and "options of --metrics clear" in r.stderr and r.stderr.count("\n") == 1, r.stderr
 
 
 def test_cli_json(kitti_root):
-    r = run_cli("eval", "mot", kitti_root, "--results", kitti_root / "reference-results/ab3dmot-2021",
+    r = cli("eval", "mot", kitti_root, "--results", kitti_root / "reference-results/ab3dmot-2021",
                 "--metrics", "hota", "--classes", "car", "--json")
     assert r.returncode == 0, r.stderr
     table = json.loads(r.stdout)
@@ -94,7 +94,7 @@ def test_one_filter_for_every_trackers_output_reproduces_the_stored_table(kitti_
     stored = json.loads((Path(__file__).resolve().parents[3] / "docs" / "results" / "hota-kitti-val.json").read_text())
     for by in ("box", "track-mean"):
         chosen = stored["chosen"][by]
-        r = run_cli("eval", "mot", kitti_root, "--results", kitti_root / "reference-results/ab3dmot-2021", "--metrics", "hota",
+        r = cli("eval", "mot", kitti_root, "--results", kitti_root / "reference-results/ab3dmot-2021", "--metrics", "hota",
                     "--min-score", ",".join(f"{c}={t:g}" for c, t in chosen.items()), "--score-filter", by, "--json")
         assert r.returncode == 0, r.stderr
         got = json.loads(r.stdout)

@@ -2,7 +2,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import cli
 
 from ssda_core.pipelines.paper import pseudo_label_errors
 
@@ -24,7 +24,7 @@ def testpseudo_label_errors_by_the_one_judgement():
 
 @pytest.mark.slow
 def test_experiment_paper_smoke_profile_writes_both_tables(tmp_path):
-    r = run_cli("experiment", "paper", "--profile", "smoke", "--out", tmp_path / "exp")
+    r = cli("experiment", "paper", "--profile", "smoke", "--out", tmp_path / "exp")
     assert r.returncode == 0, r.stderr
     results = json.loads((tmp_path / "exp" / "results.json").read_text())
     # The world (the points near its boxes) is removed once read, unless --keep-world.
@@ -80,11 +80,11 @@ def test_experiment_paper_smoke_profile_writes_both_tables(tmp_path):
     md = (tmp_path / "exp" / "results.md").read_text()
     assert "Table 1" in md and "Table 2" in md and "42.9" in md and "Table 3" in md and "| verdict |" in md
     assert "| oracle weights |" in md and "--profile smoke --seeds 1 --precision" in md
-    r = run_cli("experiment", "paper", "--profile", "huge", "--out", tmp_path / "x")
+    r = cli("experiment", "paper", "--profile", "huge", "--out", tmp_path / "x")
     assert r.returncode == 2 and "Invalid value for '--profile': 'huge' is not one of 'smoke', 'quick'" in r.stderr
     # One output policy: built aside and renamed (nothing partial left), a non-empty folder
     # refused without --overwrite and left as it was.
     assert sorted(p.name for p in tmp_path.iterdir()) == ["exp"]
-    r = run_cli("experiment", "paper", "--profile", "smoke", "--out", tmp_path / "exp")
+    r = cli("experiment", "paper", "--profile", "smoke", "--out", tmp_path / "exp")
     assert r.returncode == 2 and "exists and is not empty (use --overwrite" in r.stderr
     assert json.loads((tmp_path / "exp" / "results.json").read_text())["profile"] == "smoke"

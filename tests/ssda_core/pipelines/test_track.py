@@ -1,7 +1,7 @@
 import json
 
 import numpy as np
-from conftest import run_cli
+from conftest import cli
 
 
 def _unit_scores_world(tmp_path):
@@ -25,16 +25,16 @@ def test_a_confirmation_threshold_is_given_in_the_sources_units_or_as_a_quantile
     from ssda_core.tracking import TrackerConfig
 
     data = _unit_scores_world(tmp_path)
-    r = run_cli("track", data, "--detections", "simulated", "--out", tmp_path / "default", "--json")
+    r = cli("track", data, "--detections", "simulated", "--out", tmp_path / "default", "--json")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["score_thresholds"] == {"Pedestrian": {"confirm_score": 4.0, "from": "config", "reached_by": 0.0}}
-    r = run_cli("track", data, "--detections", "simulated", "--out", tmp_path / "default2")
+    r = cli("track", data, "--detections", "simulated", "--out", tmp_path / "default2")
     assert "note: no Pedestrian detection reaches its confirm_score 4" in r.stdout, r.stdout
 
     default = TrackerConfig.default().to_json()
     default["Pedestrian"].update(confirm_score=None, confirm_quantile=0.8)
     (tmp_path / "q.json").write_text(json.dumps(default))
-    r = run_cli("track", data, "--detections", "simulated", "--covariance", tmp_path / "q.json", "--out", tmp_path / "q", "--json")
+    r = cli("track", data, "--detections", "simulated", "--covariance", tmp_path / "q.json", "--out", tmp_path / "q", "--json")
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout)["score_thresholds"]["Pedestrian"]
     ds = open_dataset(data)
@@ -43,7 +43,7 @@ def test_a_confirmation_threshold_is_given_in_the_sources_units_or_as_a_quantile
     assert abs(got["reached_by"] - 0.2) < 0.05
     default["Pedestrian"].update(confirm_score=float(np.quantile(scores, 0.8)), confirm_quantile=None)
     (tmp_path / "raw.json").write_text(json.dumps(default))
-    r = run_cli("track", data, "--detections", "simulated", "--covariance", tmp_path / "raw.json", "--out", tmp_path / "raw")
+    r = cli("track", data, "--detections", "simulated", "--covariance", tmp_path / "raw.json", "--out", tmp_path / "raw")
     assert r.returncode == 0, r.stderr
     for seq in ("0000", "0001"):
         assert (tmp_path / "q" / "Pedestrian" / f"{seq}.txt").read_text() == (tmp_path / "raw" / "Pedestrian" / f"{seq}.txt").read_text()
@@ -51,5 +51,5 @@ def test_a_confirmation_threshold_is_given_in_the_sources_units_or_as_a_quantile
 
     default["Pedestrian"].update(confirm_quantile=0.5)
     (tmp_path / "both.json").write_text(json.dumps(default))
-    r = run_cli("track", data, "--detections", "simulated", "--covariance", tmp_path / "both.json", "--out", tmp_path / "both")
+    r = cli("track", data, "--detections", "simulated", "--covariance", tmp_path / "both.json", "--out", tmp_path / "both")
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "not both" in r.stderr, r.stderr

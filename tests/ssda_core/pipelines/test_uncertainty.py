@@ -2,7 +2,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import cli
 
 from ssda_core.evaluation import VERDICTS, judge
 from ssda_core.pipelines.published import render_block
@@ -49,7 +49,7 @@ def test_judge_refuses_an_unknown_family():
 @pytest.mark.slow
 def test_experiment_uncertainty_smoke_trains_every_arm_on_both_detectors(tmp_path):
     out = tmp_path / "unc"
-    r = run_cli("experiment", "uncertainty", "--profile", "smoke", "--seeds", "2", "--precision", "fp32", "--out", out)
+    r = cli("experiment", "uncertainty", "--profile", "smoke", "--seeds", "2", "--precision", "fp32", "--out", out)
     assert r.returncode == 0, r.stderr
     results = json.loads((out / "results.json").read_text())
     assert results["kind"] == "uncertainty-by-detector" and results["seeds"] == 2
@@ -72,5 +72,5 @@ def test_experiment_uncertainty_smoke_trains_every_arm_on_both_detectors(tmp_pat
         assert render_block(results, block) in md
     assert "| geometric |" in md and "CAC's gain: geometric minus simulated" in md
     # An unknown profile: one line, exit 2, nothing written.
-    bad = run_cli("experiment", "uncertainty", "--profile", "huge", "--out", tmp_path / "bad")
+    bad = cli("experiment", "uncertainty", "--profile", "huge", "--out", tmp_path / "bad")
     assert bad.returncode == 2 and "Traceback" not in bad.stderr and not (tmp_path / "bad").exists()

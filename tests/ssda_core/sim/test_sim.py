@@ -3,7 +3,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import cli, run_cli
 
 from ssda_core.data.geometry import fold_angle_half_pi, iou3d_matrix
 from ssda_core.errors import ConfigError
@@ -35,7 +35,7 @@ def test_same_seed_gives_identical_bytes_and_loader_reads_it(tmp_path):
     b = write_dataset(tmp_path / "b", 2, cfg, seed=7)
     c = write_dataset(tmp_path / "c", 2, cfg, seed=8)
     assert _digest(a) == _digest(b) != _digest(c)
-    r = run_cli("info", a, "--json")
+    r = cli("info", a, "--json")
     assert r.returncode == 0, r.stderr
     info = json.loads(r.stdout)
     assert info["sequences"] == 2 and info["frames"] == 8 and info["has_points"]
@@ -106,13 +106,13 @@ def test_one_frame_sequence_simulates(tmp_path):
     seq = SimulatedSequence(SimConfig(frames=1, actors=20), seed=0)
     f = seq[0]
     assert len(f.points) > 90_000 and len(f.gt) > 0 and np.all(np.isfinite(f.gt.params))
-    r = run_cli("simulate", "--out", tmp_path / "one", "--sequences", "1", "--frames", "1", "--json")
+    r = cli("simulate", "--out", tmp_path / "one", "--sequences", "1", "--frames", "1", "--json")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["out"] == str(tmp_path / "one") and (tmp_path / "one" / "splits.json").is_file()
     # The positional folder of earlier releases still works for one release, with a deprecation line.
-    r = run_cli("simulate", tmp_path / "two", "--sequences", "1", "--frames", "1")
+    r = cli("simulate", tmp_path / "two", "--sequences", "1", "--frames", "1")
     assert r.returncode == 0 and "deprecated" in r.stderr and (tmp_path / "two" / "splits.json").is_file()
-    r = run_cli("simulate", tmp_path / "three", "--out", tmp_path / "four", "--frames", "1")
+    r = cli("simulate", tmp_path / "three", "--out", tmp_path / "four", "--frames", "1")
     assert r.returncode == 2 and "--out DIR" in r.stderr
 
 
@@ -246,7 +246,7 @@ def test_impossible_parameters():
     ],
 )
 def test_simulate_bad_parameters_exit_2(tmp_path, args, needle):
-    r = run_cli("simulate", "--out", tmp_path / "out", *args)
+    r = cli("simulate", "--out", tmp_path / "out", *args)
     assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()
 
@@ -257,15 +257,15 @@ def test_simulate_refuses_non_empty_out_and_overwrites_only_its_own(tmp_path):
     (out / "keep.txt").write_text("mine")
     args = ("simulate", "--out", out, "--sequences", "1", "--frames", "2", "--actors", "3")
     for flags in ((), ("--overwrite",)):
-        r = run_cli(*args, *flags)
+        r = cli(*args, *flags)
         assert r.returncode == 2 and "is not empty and was not made by ssda" in r.stderr
     assert (out / "keep.txt").read_text() == "mine"
     out = tmp_path / "sim"
-    assert run_cli("simulate", "--out", out, "--sequences", "1", "--frames", "2", "--actors", "3").returncode == 0
+    assert cli("simulate", "--out", out, "--sequences", "1", "--frames", "2", "--actors", "3").returncode == 0
     (out / "stale.txt").write_text("left there")
-    r = run_cli("simulate", "--out", out, "--sequences", "1", "--frames", "2", "--actors", "3")
+    r = cli("simulate", "--out", out, "--sequences", "1", "--frames", "2", "--actors", "3")
     assert r.returncode == 2 and "exists and is not empty (use --overwrite" in r.stderr
-    r = run_cli("simulate", "--out", out, "--sequences", "1", "--frames", "2", "--actors", "3", "--overwrite")
+    r = cli("simulate", "--out", out, "--sequences", "1", "--frames", "2", "--actors", "3", "--overwrite")
     assert r.returncode == 0, r.stderr
     assert not (out / "stale.txt").exists() and (out / "training" / "velodyne" / "0000" / "000001.bin").is_file()
 
