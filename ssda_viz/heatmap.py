@@ -94,6 +94,13 @@ def draw_heatmap(title: str, mahalanobis: np.ndarray, matched: np.ndarray, gate:
     Returns:
         The image; a matrix with no cell is a sentence on the canvas.
     """
+    return np.asarray(heatmap_image(title, mahalanobis, matched, gate, rows, cols, wrong, missed, cells))
+
+
+def heatmap_image(title: str, mahalanobis: np.ndarray, matched: np.ndarray, gate: float,
+                  rows: list[str], cols: list[str], wrong: np.ndarray | None = None, missed: np.ndarray | None = None,
+                  cells: tuple[int, int] | None = None) -> Image.Image:
+    """:func:`draw_heatmap` as a Pillow image (what :func:`png_bytes` encodes without a copy)."""
     m = np.asarray(mahalanobis, np.float64).reshape(len(rows), len(cols))
     fixed = cells is not None
     t, d = min(len(rows), MAX_CELLS), min(len(cols), MAX_CELLS)
@@ -103,7 +110,7 @@ def draw_heatmap(title: str, mahalanobis: np.ndarray, matched: np.ndarray, gate:
         text = f"{title}: {len(rows)} tracks x {len(cols)} detections - nothing to associate this frame"
         img = Image.new("RGB", (width, height) if fixed else (max(360, 7 * len(text)), 40), BACKGROUND)
         _text(img, (10, 14), text, TEXT)
-        return np.asarray(img)
+        return img
     high = 2.0 * gate
     left, top = (left_margin(["x" * LABEL_CHARS]) if fixed else left_margin(rows)), 44
     img = Image.new("RGB", (width, height), BACKGROUND)
@@ -135,21 +142,22 @@ def draw_heatmap(title: str, mahalanobis: np.ndarray, matched: np.ndarray, gate:
     # The colour scale: 0 .. 2 x gate, the gate marked, under the cells.
     y = top + t * CELL + 10
     scale_w = max(left + d * CELL + 10, 330) - left - 10
-    ramp = viridis(np.linspace(0, 1, scale_w))
-    img_arr = np.asarray(img).copy()
-    img_arr[y:y + 10, left:left + scale_w] = ramp[None]
-    img = Image.fromarray(img_arr)
-    draw = ImageDraw.Draw(img)
+    # Pasted, not written into the canvas as an array: a canvas of 40 x 40 cells is 8 MB, and
+    # its round trip through numpy was a quarter of drawing it.
+    img.paste(Image.fromarray(np.repeat(viridis(np.linspace(0, 1, scale_w))[None], 10, 0)), (left, y))
     _text(img, (left, y + 13), "0", TEXT)
     gx = left + scale_w // 2
     draw.line([gx, y - 2, gx, y + 12], fill=TEXT, width=2)
     _text(img, (gx - 30, y + 13), f"gate {gate:g}", TEXT)
     _text(img, (left + scale_w - 40, y + 13), f">= {high:g}", TEXT)
     _text(img, (4, y), "scale", TEXT)
-    return np.asarray(img)
+    return img
 
 
-def png_bytes(image: np.ndarray) -> bytes:
+def png_bytes(image: np.ndarray | Image.Image) -> bytes:
+    """``image`` (an (H, W, 3) uint8 array or a Pillow image) as PNG, at zlib level 1: the
+    matrices are flat colour and text, and higher levels took twice as long for a third less."""
     buf = io.BytesIO()
-    Image.fromarray(image).save(buf, format="PNG", optimize=False, compress_level=1)
+    (image if isinstance(image, Image.Image) else Image.fromarray(image)).save(buf, format="PNG", optimize=False,
+                                                                               compress_level=1)
     return buf.getvalue()

@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import colorsys
 import functools
+import os
 import sys
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +22,7 @@ import rerun.blueprint as rrb
 from ssda_core.data import CLASSES, Boxes
 from ssda_core.io import PartialFile
 
-from .heatmap import draw_heatmap, png_bytes
+from .heatmap import heatmap_image, png_bytes
 from .render import pack_rgba
 
 _TENSOR_TYPE = rr.encodings.TensorDataBatch._ARROW_DATATYPE  # Rerun's Arrow type of one tensor
@@ -518,7 +520,7 @@ def log_association_matrices(out: FrameColumns, path: str, mahalanobis: np.ndarr
 
 
 class HeatmapStream:
-    """A class's matrices as readable PNGs (:func:`ssda_viz.heatmap.draw_heatmap`: values in
+    """A class's matrices as readable PNGs (:func:`ssda_viz.heatmap.heatmap_image`: values in
     the cells, matches outlined, association errors red, missed matches orange, rows = tracks
     and columns = detections labelled, a colour scale with the gate), all on one canvas size: the
     most rows and columns any frame of the sequence needs. That size is known only when the
@@ -539,14 +541,23 @@ class HeatmapStream:
 
     def send(self) -> None:
         cells = self.cells()
-        for at in range(0, len(self._frames), self.chunk):
-            part = self._frames[at:at + self.chunk]
-            pngs = [png_bytes(draw_heatmap(self.title, m, ok, self.gate, rows, cols, wrong, missed, cells))
-                    for _, _, m, ok, wrong, missed, rows, cols in part]
-            indexes = [rr.TimeColumn("frame", sequence=np.array([f[0] for f in part], np.int64)),
-                       rr.TimeColumn("sensor_time", duration=np.array([f[1] for f in part], np.float64))]
-            self.rec.send_columns(self.path, indexes=indexes, columns=_COLUMNS["png"](pngs))
+
+        def png(f: tuple) -> bytes:
+            _, _, m, ok, wrong, missed, rows, cols = f
+            return png_bytes(heatmap_image(self.title, m, ok, self.gate, rows, cols, wrong, missed, cells))
+
+        # The images are drawn when the sequence ends, with nothing else left to do: on every
+        # core (Pillow's fills and zlib let the GIL go: `sequence` of KITTI 0019 took 30 s for 45 s on 2 cores).
+        with ThreadPoolExecutor(max_workers=min(4, os.cpu_count() or 1), thread_name_prefix="ssda-heatmap") as pool:
+            for at in range(0, len(self._frames), self.chunk):
+                part = self._frames[at:at + self.chunk]
+                self._send_part(part, list(pool.map(png, part)))
         self._frames = []
+
+    def _send_part(self, part: list[tuple], pngs: list[bytes]) -> None:
+        indexes = [rr.TimeColumn("frame", sequence=np.array([f[0] for f in part], np.int64)),
+                   rr.TimeColumn("sensor_time", duration=np.array([f[1] for f in part], np.float64))]
+        self.rec.send_columns(self.path, indexes=indexes, columns=_COLUMNS["png"](pngs))
 
 
 def log_axis_labels(out: FrameColumns, path: str, axes: dict[str, tuple[list[str], list[str]]]) -> None:
