@@ -36,6 +36,7 @@ from ssda_core.data.boxes import CLASSES, Boxes
 from ssda_core.data.geometry import (
     L,
     W,
+    _near_boxes,
     points_in_boxes,
     points_in_boxes_index,
     wrap_angle,
@@ -689,9 +690,13 @@ class Simulator:
             scene.add_triangles(o3d.core.Tensor(v), o3d.core.Tensor(a.shape.faces.astype(np.uint32)))
         return scene, near
 
+    cast_threads = 2
+    """Threads of a frame's raycasting (nthreads=0, open3d's auto, was slower than the two cores
+    here); 1 where sequences are simulated side by side (:func:`write_dataset`). The hits do
+    not depend on it."""
+
     def _cast(self, scene, rays):
-        # nthreads=0 (auto) was slower than the two cores here.
-        out = scene.cast_rays(rays, nthreads=2)
+        out = scene.cast_rays(rays, nthreads=self.cast_threads)
         return out["t_hit"].numpy(), out["geometry_ids"].numpy(), out["primitive_normals"].numpy()
 
     def frame(self, i: int) -> SimFrame:
@@ -1045,11 +1050,14 @@ def points_near_boxes(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     if len(boxes) == 0:
         return points[:0]
     radius = _near_box_radius(boxes)
-    xy = points[:, :2].astype(np.float64)
+    # The grid's cells drop most of a sweep at once; its 5 cm of slack (a cell is at least
+    # 0.5 m; float32 cell indices are off by 1e-5 of one) keeps every point the exact test keeps.
+    candidates = _near_boxes(points, boxes, radius + 0.05)
+    xy = points[candidates, :2].astype(np.float64)
     keep = np.zeros(len(points), bool)
     for b, r in zip(boxes, radius):
         near = np.nonzero((np.abs(xy[:, 0] - b[0]) <= r) & (np.abs(xy[:, 1] - b[1]) <= r))[0]
-        keep[near[np.hypot(xy[near, 0] - b[0], xy[near, 1] - b[1]) <= r]] = True
+        keep[candidates[near[np.hypot(xy[near, 0] - b[0], xy[near, 1] - b[1]) <= r]]] = True
     return points[keep]
 
 
@@ -1137,7 +1145,7 @@ def world_bytes(sequences: int, config: SimConfig, key_every: int = 1, sweeps: i
 
 
 def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: int = 0, overwrite: bool = False, on_frame=None,
-                  key_every: int = 1, sweeps: int = 1, points: str = "all"):
+                  key_every: int = 1, sweeps: int = 1, points: str = "all", workers: int | None = None):
     """Simulate a world and write it in the KITTI tracking layout (what ``ssda-viz simulate`` does).
 
     With ``key_every`` > 1 only every ``key_every``-th simulated frame is written (a key frame,
@@ -1152,6 +1160,10 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
     from the whole sweep, in about a fifteenth of the disk. ``simulation.json`` says so; the whole
     sweeps are the seed's to simulate again (:class:`SimulatedSequence`).
 
+    Sequences are simulated side by side, one process per core (:func:`simulation_workers`),
+    where the world is big enough to pay for starting them; every frame is a function of
+    (seed, sequence, frame), so the files are the same bytes with any number of workers.
+
     Written into ``OUT.partial-*`` beside ``out`` and renamed at the end: an interrupted run
     leaves no folder under the final name. The same seed gives byte-identical files.
 
@@ -1165,6 +1177,7 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
         key_every: write every N-th simulated frame (1: all of them, at ``config.frame_period``).
         sweeps: sweeps aggregated into a written frame's points (1: its own).
         points: "all" (whole sweeps, a complete KITTI layout) or "near-boxes".
+        workers: processes simulating sequences (1: this one alone); None: :func:`simulation_workers`.
 
     Returns:
         ``out`` as a Path.
@@ -1178,15 +1191,6 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
     import json
     from pathlib import Path
 
-    from ssda_core.data.kitti import (
-        KittiObjects,
-        format_detection_rows,
-        format_object_rows,
-        lidar_to_camera,
-        observation_angle,
-        pose_to_oxts_row,
-    )
-
     out = Path(out)
     check_range("sequences", sequences, 1, MAX_SEQUENCES)
     check_range("key_every", key_every, 1, 100)
@@ -1196,48 +1200,20 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
         raise ConfigError(f"points must be one of {', '.join(POINT_CONTENTS)}, got {points!r}", field="points")
     # Before the first frame: a world of many gigabytes would otherwise stop when the disk fills.
     check_free_space(out, world_bytes(sequences, config, key_every, sweeps, points), "the simulated world")
+    if workers is not None:
+        check_range("workers", workers, 1, 1024)
+    n_workers = simulation_workers(sequences, config.frames) if workers is None else min(workers, sequences)
     with output_folder(out, overwrite, "simulate") as tmp:
-        calib_text = Calibration.identity().to_text()
-        for sid in range(sequences):
-            seq = SimulatedSequence(config, seed, sid)
-            name = seq.name
-            velo = tmp / "training" / "velodyne" / name
-            velo.mkdir(parents=True)
-            label_rows, det_parts, oxts, recent = [], [], [], []
-            for i in range(config.frames):
-                f = seq.simulate(i)
-                recent = (recent + [(f.points, f.ego_pose)])[-sweeps:]
-                if on_frame is not None:
-                    on_frame()
-                if i % key_every:
-                    continue
-                k = i // key_every
-                cloud = f.points if sweeps == 1 else _aggregate_sweeps(recent, f.ego_pose)
-                if points == "near-boxes":
-                    cloud = points_near_boxes(cloud, np.concatenate([f.gt.params, f.detections.params]))
-                # Through Python's file write, not ndarray.tofile: a full disk is then ENOSPC
-                # (one line), where numpy's fwrite raises an OSError without an errno.
-                (velo / f"{k:06d}.bin").write_bytes(cloud.tobytes())
-                label_rows.append(f.gt if key_every == 1 else replace(f.gt, frames=np.full(len(f.gt), k)))
-                det_parts.append(f.detections if key_every == 1 else replace(f.detections, frames=np.full(len(f.detections), k)))
-                oxts.append(pose_to_oxts_row(f.ego_pose))
-            gt = Boxes.concatenate(label_rows)
-            cam = lidar_to_camera(gt.params, seq.calibration)
-            objs = KittiObjects(gt.frames, gt.track_ids, gt.class_names, gt.truncation, gt.occlusion,
-                                observation_angle(cam), gt.bbox2d, cam, np.full(len(gt), np.nan))
-            counts = "".join(f"{int(n)}\n" for n in gt.num_points)  # points inside each label row's box
-            for sub, text in (("label_02", format_object_rows(objs, with_score=False)), ("calib", calib_text),
-                              ("oxts", "".join(oxts)), ("num_points", counts)):
-                (tmp / "training" / sub).mkdir(parents=True, exist_ok=True)
-                (tmp / "training" / sub / f"{name}.txt").write_text(text)
-            det = Boxes.concatenate(det_parts)
-            for c in config.classes:
-                d = det.of_class(c)
-                folder = tmp / "detections" / DETECTION_SOURCE / c
-                folder.mkdir(parents=True, exist_ok=True)
-                (folder / f"{name}.txt").write_text(
-                    format_detection_rows(d.frames, d.class_names, d.bbox2d, d.scores, lidar_to_camera(d.params, seq.calibration))
-                )
+        jobs = [_SequenceJob(tmp, sid, config, seed, key_every, sweeps, points, cast_threads=2 if n_workers == 1 else 1)
+                for sid in range(sequences)]
+        if n_workers == 1:
+            from threadpoolctl import threadpool_limits
+
+            with threadpool_limits(1):  # as in a worker: BLAS's threads were slower on these transforms
+                for job in jobs:
+                    job.run(on_frame)
+        else:
+            _run_side_by_side(jobs, n_workers, on_frame)
         (tmp / "splits.json").write_text(json.dumps(split_ids(sequences), indent=1) + "\n")
         meta = {"generator": "ssda simulate", "seed": seed, "sequences": sequences, "frames": config.frames,
                 "actors": config.actors, "classes": list(config.classes)}
@@ -1252,6 +1228,153 @@ def write_dataset(out, sequences: int, config: SimConfig = SimConfig(), seed: in
             period = round(config.frame_period * key_every, 9)
             (tmp / "dataset.json").write_text(json.dumps({"frame_period_s": period}, indent=1) + "\n")
     return out
+
+
+@dataclass(frozen=True)
+class _SequenceJob:
+    """One sequence of :func:`write_dataset`, written into the world's partial folder ``tmp``."""
+
+    tmp: object
+    sid: int
+    config: SimConfig
+    seed: int
+    key_every: int
+    sweeps: int
+    points: str
+    cast_threads: int = 2
+
+    def run(self, on_frame=None) -> None:
+        from ssda_core.data.kitti import (
+            KittiObjects,
+            format_detection_rows,
+            format_object_rows,
+            lidar_to_camera,
+            observation_angle,
+            pose_to_oxts_row,
+        )
+
+        tmp, config, key_every, sweeps, points = self.tmp, self.config, self.key_every, self.sweeps, self.points
+        seq = SimulatedSequence(config, self.seed, self.sid)
+        seq.simulator.cast_threads = self.cast_threads
+        calib_text = Calibration.identity().to_text()
+        name = seq.name
+        velo = tmp / "training" / "velodyne" / name
+        velo.mkdir(parents=True)
+        label_rows, det_parts, oxts, recent = [], [], [], []
+        for i in range(config.frames):
+            f = seq.simulate(i)
+            recent = (recent + [(f.points, f.ego_pose)])[-sweeps:]
+            if on_frame is not None:
+                on_frame()
+            if i % key_every:
+                continue
+            k = i // key_every
+            cloud = f.points if sweeps == 1 else _aggregate_sweeps(recent, f.ego_pose)
+            if points == "near-boxes":
+                cloud = points_near_boxes(cloud, np.concatenate([f.gt.params, f.detections.params]))
+            # Through Python's file write, not ndarray.tofile: a full disk is then ENOSPC
+            # (one line), where numpy's fwrite raises an OSError without an errno.
+            (velo / f"{k:06d}.bin").write_bytes(cloud.tobytes())
+            label_rows.append(f.gt if key_every == 1 else replace(f.gt, frames=np.full(len(f.gt), k)))
+            det_parts.append(f.detections if key_every == 1 else replace(f.detections, frames=np.full(len(f.detections), k)))
+            oxts.append(pose_to_oxts_row(f.ego_pose))
+        gt = Boxes.concatenate(label_rows)
+        cam = lidar_to_camera(gt.params, seq.calibration)
+        objs = KittiObjects(gt.frames, gt.track_ids, gt.class_names, gt.truncation, gt.occlusion,
+                            observation_angle(cam), gt.bbox2d, cam, np.full(len(gt), np.nan))
+        counts = "".join(f"{int(n)}\n" for n in gt.num_points)  # points inside each label row's box
+        for sub, text in (("label_02", format_object_rows(objs, with_score=False)), ("calib", calib_text),
+                          ("oxts", "".join(oxts)), ("num_points", counts)):
+            (tmp / "training" / sub).mkdir(parents=True, exist_ok=True)
+            (tmp / "training" / sub / f"{name}.txt").write_text(text)
+        det = Boxes.concatenate(det_parts)
+        for c in config.classes:
+            d = det.of_class(c)
+            folder = tmp / "detections" / DETECTION_SOURCE / c
+            folder.mkdir(parents=True, exist_ok=True)
+            (folder / f"{name}.txt").write_text(
+                format_detection_rows(d.frames, d.class_names, d.bbox2d, d.scores, lidar_to_camera(d.params, seq.calibration))
+            )
+
+
+# Starting a worker (a new interpreter importing open3d) costs about 2 s, what 2 cores save
+# in about 200 frames; below this many frames a world is simulated in this process.
+PARALLEL_MIN_FRAMES = 400
+
+
+def simulation_workers(sequences: int, frames: int) -> int:
+    """How many processes :func:`write_dataset` simulates ``sequences`` of ``frames`` in: one
+    per core this process may use, at most one per sequence, and 1 for a world under
+    :data:`PARALLEL_MIN_FRAMES` frames.
+
+    Example:
+        >>> simulation_workers(1, 10_000), simulation_workers(60, 2)
+        (1, 1)
+    """
+    import os
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    if sequences * frames < PARALLEL_MIN_FRAMES:
+        return 1
+    return max(1, min(cores, sequences))
+
+
+_frame_done = None  # a worker's queue of frames done (set by _worker_start)
+
+
+def _worker_start(queue) -> None:
+    import signal
+
+    from threadpoolctl import threadpool_limits
+
+    global _frame_done
+    _frame_done = queue
+    # One core per worker: BLAS's own threads (the sweeps' transforms) would share it.
+    threadpool_limits(1)
+    # Ctrl-C reaches the whole process group: the parent stops the workers itself.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _worker_run(job: _SequenceJob) -> None:
+    job.run(lambda: _frame_done.put(1))
+
+
+def _run_side_by_side(jobs: list[_SequenceJob], workers: int, on_frame) -> None:
+    """Run ``jobs`` in ``workers`` new processes (spawned: open3d's threads do not survive a
+    fork), ``on_frame`` called here for each frame they report. An error in a worker is raised
+    here; an interrupt here stops every worker before it propagates, so nothing writes into
+    the partial folder while it is removed."""
+    import multiprocessing
+    import queue
+    import time
+
+    ctx = multiprocessing.get_context("spawn")
+    done = ctx.Queue()
+    pool = ctx.Pool(workers, initializer=_worker_start, initargs=(done,))
+    try:
+        result = pool.map_async(_worker_run, jobs, chunksize=1)
+        expected, reported, quiet_since = sum(job.config.frames for job in jobs), 0, None
+        while reported < expected:
+            try:
+                done.get(timeout=0.1)
+            except queue.Empty:
+                if result.ready() and not result.successful():
+                    break
+                # Every job returned: its last reports are in the queue's pipe, seconds at most.
+                quiet_since = quiet_since or (time.monotonic() if result.ready() else None)
+                if quiet_since is not None and time.monotonic() - quiet_since > 10:
+                    break
+                continue
+            reported += 1
+            if on_frame is not None:
+                on_frame()
+        result.get()
+        pool.close()
+    except BaseException:
+        pool.terminate()
+        raise
+    finally:
+        pool.join()
 
 
 def _aggregate_sweeps(recent: list[tuple[np.ndarray, np.ndarray]], pose: np.ndarray) -> np.ndarray:

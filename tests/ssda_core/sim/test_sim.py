@@ -51,6 +51,43 @@ def test_same_seed_gives_identical_bytes_and_loader_reads_it(tmp_path):
     assert np.allclose(seq_disk.gt.params[:, :3], seq_mem.gt.params[:, :3], atol=1e-5)
 
 
+def test_sequences_simulated_side_by_side_are_the_same_bytes(tmp_path):
+    """Two worker processes (forced; a world this small is simulated in one by default) write
+    the files one process writes, near-box key frames included, and report every frame."""
+    from ssda_core.sim.world import simulation_workers
+
+    cfg = SimConfig(frames=10, actors=8)
+    assert simulation_workers(3, cfg.frames) == 1
+    frames = []
+    kw = dict(key_every=5, sweeps=5, points="near-boxes")
+    one = write_dataset(tmp_path / "one", 3, cfg, seed=4, workers=1, **kw)
+    two = write_dataset(tmp_path / "two", 3, cfg, seed=4, workers=2, on_frame=lambda: frames.append(1), **kw)
+    assert _digest(one) == _digest(two) and len(frames) == 3 * cfg.frames
+    with pytest.raises(ConfigError, match="workers"):
+        write_dataset(tmp_path / "none", 1, cfg, workers=0)
+
+
+def test_points_near_boxes_keeps_what_the_exact_test_keeps():
+    """The grid's prefilter drops nothing the exact cylinder test keeps: random sweeps, boxes of
+    every size and heading, points put exactly on and just inside and outside the cylinders."""
+    from ssda_core.sim.world import NEAR_BOX_PAD, NEAR_BOX_SCALE, points_near_boxes
+
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        m = int(rng.integers(1, 60))
+        boxes = np.c_[rng.uniform(-60, 60, (m, 2)), np.zeros(m), rng.uniform(-np.pi, np.pi, m),
+                      rng.uniform(0.3, 12, m), rng.uniform(0.3, 4, m), rng.uniform(1, 4, m)]
+        radius = NEAR_BOX_SCALE * 0.5 * np.hypot(boxes[:, 4], boxes[:, 5]) + NEAR_BOX_PAD
+        angle = rng.uniform(0, 2 * np.pi, (len(boxes), 20))
+        edge = radius[:, None] * rng.choice([1.0, 1 - 1e-7, 1 + 1e-7], (len(boxes), 20))
+        ring = np.stack([boxes[:, :1] + edge * np.cos(angle), boxes[:, 1:2] + edge * np.sin(angle)], -1).reshape(-1, 2)
+        xy = np.concatenate([rng.uniform(-80, 80, (20_000, 2)), ring])
+        points = np.c_[xy, rng.uniform(-3, 3, (len(xy), 1)), rng.uniform(0, 1, (len(xy), 1))].astype(np.float32)
+        p = points[:, :2].astype(np.float64)
+        exact = (np.hypot(p[:, None, 0] - boxes[None, :, 0], p[:, None, 1] - boxes[None, :, 1]) <= radius[None]).any(1)
+        assert np.array_equal(points_near_boxes(points, boxes), points[exact])
+
+
 def test_key_frame_worlds_are_2_hz_with_sweeps_aggregated(tmp_path):
     """Issue 31's paper setting: every 5th simulated frame written, its points the last 3 sweeps
     moved into its sensor frame, its labels and detections the key frame's; dataset.json says
