@@ -464,9 +464,9 @@ def report(
 @app.command()
 def demo(
     out: Path = typer.Option(Path("demo-out"), help="Output folder; an earlier demo there (its .ssda-output.json names demo) is replaced, any other non-empty folder refused."),
-    sequences: int = typer.Option(10, help="Simulated sequences (train / val / test by splits.json: 6 / 2 / 2 of 10)."),
-    frames: int = typer.Option(30, help="Frames written per simulated sequence (at 2hz key frames: 15 s scenes)."),
-    setting: WorldSetting = SettingOpt("2hz"),
+    sequences: int = typer.Option(20, help="Simulated sequences (train / val / test by splits.json: 12 / 4 / 4 of 20)."),
+    frames: int = typer.Option(30, help="Frames written per simulated sequence (3 s scenes at 10hz, 15 s at 2hz key frames)."),
+    setting: WorldSetting = SettingOpt("10hz"),
     seed: int = typer.Option(0, help="Random seed."),
     render_every: int = typer.Option(10, help="Render every N-th frame of the recorded sequence."),
     device: Device = DeviceOpt(), precision: Precision = PrecisionOpt(),

@@ -332,9 +332,11 @@ def shown_sequence(dataset: Path | None, seq: str | None, detections: str | None
             fail(f"the built-in sequence has detections 'simulated' (or gt), not {source!r}")
         return None, SimulatedSequence(SimConfig(frames=sim_length(sim_frames, frames)), seed=0), source
     from ssda_core.data import open_dataset
+    from ssda_core.sim import with_whole_sweeps
 
     ds = open_dataset(dataset, sweeps=sweeps)
-    s = ds.sequence(seq if seq is not None else ds.sequence_ids[0])
+    # A world that keeps only the points near its boxes (experiment, demo) is shown whole.
+    s = with_whole_sweeps(ds.sequence(seq if seq is not None else ds.sequence_ids[0]), dataset)
     source = detections or (ds.detection_sources[0] if ds.detection_sources else "gt")
     require_source(ds, dataset, source)
     return ds, s, source

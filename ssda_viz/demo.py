@@ -18,6 +18,7 @@ from ssda_core.pipelines import (
     no_progress,
     run_demo_pipeline,
 )
+from ssda_core.sim import with_whole_sweeps
 from ssda_core.tracking import LearnedAssociation
 from ssda_viz.debugger import RenderOptions, record_sequence
 from ssda_viz.recording import rerun_command
@@ -46,7 +47,7 @@ def _run_demo(out: Path, tmp: Path, config: DemoConfig, compute, render_every: i
     write_report(tmp / "report.html", render_report("Association confidence vs correctness: the demo's test split", r.judged, r.numbers,
                                                     sequence_command=f"ssda-viz sequence {out / 'data'} --detections simulated"))
     stage("recording the last test sequence for the Rerun debugger, with renders, tracked with the appearance model it trained")
-    seq = r.dataset.sequence(r.dataset.split_ids("test")[-1])
+    seq = with_whole_sweeps(r.dataset.sequence(r.dataset.split_ids("test")[-1]), r.data)
     # The recording tracks as the demo's appearance arm does: on the association score fitted on
     # val with the trained embedding's appearance term.
     appearance = LearnedAssociation(AssociationModel.load(tmp / "association_appearance.json"),
@@ -69,7 +70,9 @@ def _run_demo(out: Path, tmp: Path, config: DemoConfig, compute, render_every: i
         m = r.tracking[row]
         lines.append(f"| Car | {row} | {m['AMOTA']:.2f} | {m['sAMOTA']:.2f} | {m['IDS']:.0f} |")
     lines += ["", f"Appearance minus motion-only AMOTA: {effect_words(r.tracking_effect, 'points')} "
-              f"(95 % interval over the test split's {_sequences(r.test_sequences)}).", "",
+              f"(95 % interval over the test split's {_sequences(r.test_sequences)})."
+              + (" Motion alone made no ID switch here, so appearance had nothing to fix; the paper's 2 Hz key "
+                 "frames (--setting 2hz) are where it does." if r.tracking["motion"]["IDS"] == 0 else ""), "",
               f"Confidence: mean AC {a['mean_conf_correct']:.3f} for correct vs "
               f"{(a['mean_conf_incorrect'] or float('nan')):.3f} for incorrect associations, AUROC {a['auroc'] or float('nan'):.3f}.", "",
               f"Files: {out / 'demo.rrd'} (Car, tracked with the appearance model; open with: "

@@ -40,14 +40,18 @@ from ssda_core.sim.world import SimConfig, write_dataset
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """The demo's world and training: 10 sequences (train 6, val 2, test 2) of ``frames``
-    written frames in ``setting``'s time base (:data:`ssda_core.pipelines.paper.SETTINGS`; by
-    default the paper's 2 Hz key frames, where motion alone makes ID switches for appearance to
-    fix), the quick profile's 256-d network trained 3 epochs of 20 batches of 32 triplets."""
+    """The demo's world and training: 20 sequences (train 12, val 4, test 4) of ``frames``
+    written frames in ``setting``'s time base (:data:`ssda_core.pipelines.paper.SETTINGS`), the
+    quick profile's 256-d network trained 3 epochs of 20 batches of 32 triplets.
 
-    sequences: int = 10
+    10 Hz by default: the paper's 2 Hz key frames (where motion alone makes ID switches for
+    appearance to fix) simulate five sweeps a frame, too many for the demo's 45 s. The size was
+    chosen on seeds 1-3, never the demo's own (``studies/demo_size.py``,
+    docs/investigations.md)."""
+
+    sequences: int = 20
     frames: int = 30
-    setting: str = "2hz"
+    setting: str = "10hz"
     seed: int = 0
     epochs: int = 3
     batches_per_epoch: int = 20
@@ -138,8 +142,10 @@ def run_demo_pipeline(out: str | Path, config: DemoConfig = DemoConfig(), comput
     data = out / "data"
     simulated = config.frames * st.key_every  # 10 Hz sweeps, every key_every-th written
     with progress(config.sequences * simulated, "simulating") as advance:
+        # Only the points near the boxes, as the experiment's world: every crop is the whole
+        # sweep's, and the recording simulates its sequence's whole sweeps again.
         write_dataset(data, config.sequences, SimConfig(frames=simulated), config.seed, overwrite=True, on_frame=advance,
-                      key_every=st.key_every, sweeps=st.sweeps)
+                      key_every=st.key_every, sweeps=st.sweeps, points="near-boxes")
     ds = open_dataset(data)
     stage("pseudo-labels: simulated detections + the tracker, train split (no labels used)")
     summary = write_pseudo_labels(ds, "simulated", "tracker", out / "pseudo", "train", overwrite=True)

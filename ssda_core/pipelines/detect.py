@@ -132,7 +132,10 @@ def detect_dataset(dataset: str | Path, out: str | Path | None = None, split: st
         raise ConfigError(f"out: is needed for {'an AV2 log' if ds.kind == 'av2' else 'a folder of raw sweeps'} ({dataset}): "
                           "detect writes a KITTI-layout dataset there (the sweeps, an identity calibration and the "
                           "detections), which every other command reads", field="out")
-    sequences = ds.sequences(split)
+    from ssda_core.sim import with_whole_sweeps
+
+    # A world that keeps only the points near its boxes is detected in its whole sweeps.
+    sequences = [with_whole_sweeps(s, dataset) for s in ds.sequences(split)] if ds.kind == "kitti" else ds.sequences(split)
     missing = [s.name for s in sequences if not s.has_points]
     if missing:
         raise ConfigError(f"{dataset}: sequence {missing[0]} has no point clouds (training/velodyne/{missing[0]}/*.bin); "

@@ -1119,6 +1119,55 @@ def whole_points(root, sequence_id: int, frame: int) -> np.ndarray:
     return recent[-1][0] if sweeps == 1 else _aggregate_sweeps(recent, recent[-1][1])
 
 
+
+class WholeSweeps:
+    """A sequence of a near-box world whose frames carry their whole points, simulated again
+    from the world's seed when a frame's points are read (:func:`whole_points`: the bytes the
+    whole world would hold); everything else (labels, detections, poses) is the sequence's own.
+    What ``sequence``, ``view`` and ``detect`` show of such a world (:func:`with_whole_sweeps`)."""
+
+    def __init__(self, sequence, root):
+        from pathlib import Path
+
+        self._sequence, self._root = sequence, Path(root)
+
+    def __getattr__(self, name: str):
+        return getattr(self._sequence, name)
+
+    def __len__(self) -> int:
+        return len(self._sequence)
+
+    def __iter__(self):
+        for i in range(self._sequence.num_frames):
+            yield self[i]
+
+    def __getitem__(self, index: int):
+        frame = self._sequence[index]
+        root, sid, i = self._root, self._sequence.sequence_id, frame.index
+        return replace(frame, load_points=lambda: whole_points(root, sid, i))
+
+
+def with_whole_sweeps(sequence, root):
+    """``sequence`` of the dataset at ``root``, its frames with their whole sweeps.
+
+    Args:
+        sequence: a sequence of the dataset at ``root`` (``open_dataset(root).sequence(i)``).
+        root: the dataset's folder.
+
+    Returns:
+        A :class:`WholeSweeps` where ``root`` is a near-box world (:func:`near_box_world`),
+        else ``sequence`` itself.
+
+    Example:
+        >>> import tempfile
+        >>> from ssda_core.data import open_dataset
+        >>> root = write_dataset(tempfile.mkdtemp() + "/w", 1, SimConfig(frames=2, actors=3), points="near-boxes")
+        >>> seq = open_dataset(root).sequence(0)
+        >>> np.array_equal(with_whole_sweeps(seq, root)[1].points, whole_points(root, 0, 1))
+        True
+    """
+    return WholeSweeps(sequence, root) if near_box_world(root) is not None else sequence
+
 # What share of a frame's points lie near its boxes, at most (6.6 % measured on the default
 # world, docs/simulator.md; the bound is what the free-space check asks for).
 NEAR_BOX_SHARE = 0.15

@@ -230,14 +230,14 @@ def test_fit_covariance_writes_a_loadable_config(kitti_root, tmp_path):
 
 @pytest.mark.slow
 def test_demo_runs_the_pipeline_on_the_built_in_world(tmp_path):
-    r = cli("demo", "--out", tmp_path / "d", "--sequences", "3", "--frames", "10", "--render-every", "5")
+    r = cli("demo", "--out", tmp_path / "d", "--sequences", "3", "--frames", "10", "--render-every", "5", "--setting", "2hz")
     assert r.returncode == 0, r.stderr
     assert "SOT accuracy" in r.stdout and "| Car |" in r.stdout and "rerun " in r.stdout
     # It says what it found: each effect with its interval, in words.
     assert "Trained minus random-init:" in r.stdout and "Appearance minus motion-only AMOTA:" in r.stdout
     assert any(w in r.stdout for w in ("no measurable difference", ": better", ": worse", "not measurable here"))
     numbers = json.loads((tmp_path / "d" / "summary.json").read_text())
-    # By default the paper's 2 Hz key frames: one test sequence here, so no tracking interval to read.
+    # The paper's 2 Hz key frames: one test sequence here, so no tracking interval to read.
     assert numbers["frame_rate_hz"] == 2.0 and "at 2 Hz, where motion alone makes" in r.stdout
     assert json.loads((tmp_path / "d" / "data" / "dataset.json").read_text())["frame_period_s"] == 0.5
     assert "AMOTA: " in r.stdout and "not decidable from one test group" in r.stdout.split("AMOTA: ")[1].splitlines()[0]

@@ -113,6 +113,26 @@ def test_av2_sample_records_points_and_truth(tmp_path, av2_root):
     assert [f for f, _ in pts] == [116, 117] and len(pts[0][1]) > 20000
 
 
+def test_a_near_box_world_is_recorded_and_detected_in_its_whole_sweeps(tmp_path):
+    """The experiment's and the demo's worlds keep only the points near the boxes: ``sequence``
+    records, and ``detect`` detects in, the whole sweeps of the seed, the same points as the
+    world that keeps them all."""
+    from ssda_core.sim.world import write_dataset
+
+    config = SimConfig(frames=3, actors=6)
+    near = write_dataset(tmp_path / "near", 1, config, seed=3, points="near-boxes")
+    whole = write_dataset(tmp_path / "whole", 1, config, seed=3)
+    counts = {}
+    for name, root in (("near", near), ("whole", whole)):
+        r = cli("sequence", root, "--out", tmp_path / f"{name}.rrd")
+        assert r.returncode == 0, r.stderr
+        counts[name] = [len(p) for _, p in _rows(RrdReader(tmp_path / f"{name}.rrd").store(), R.PATH_POINTS, "Points3D:positions")]
+        assert cli("detect", root).returncode == 0
+    assert counts["near"] == counts["whole"] and len(counts["whole"]) == 3 and min(counts["whole"]) > 50_000
+    for c in ("Car", "Pedestrian", "Cyclist"):
+        assert (near / "detections/geometric" / c / "0000.txt").read_text() == (whole / "detections/geometric" / c / "0000.txt").read_text()
+
+
 def test_partial_recording_never_left_under_final_name(tmp_path):
     seq = SimulatedSequence(SimConfig(frames=4, actors=5), seed=1)
     calls = []
