@@ -38,6 +38,19 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ] || [ requirements.lock -
   touch "$stamp"
 fi
 
+# The compiled kernels (numba, cache=True) are compiled once here, by a tiny simulated world
+# written, tracked and recorded, rather than by the first command a user runs (about 12 s on
+# two cores); numba recompiles by itself whenever their source changes.
+warm=.venv/.ssda-kernels
+if [ ! -f "$warm" ] || [ -n "$(find ssda_core ssda_viz -name '*.py' -newer "$warm" -print -quit)" ]; then
+  echo "setup: compiling the tracker's kernels"
+  tmp=$(mktemp -d)
+  .venv/bin/ssda-viz simulate --out "$tmp/world" --sequences 1 --frames 3 --actors 6 > /dev/null
+  .venv/bin/ssda-viz sequence "$tmp/world" --out "$tmp/warm.rrd" > /dev/null
+  rm -rf "$tmp"
+  touch "$warm"
+fi
+
 # The devkit's own environment, with its pins (numpy<2, motmetrics 1.4.0, pandas<3): ssda runs its
 # official tracking evaluation there as a subprocess (ssda_core/evaluation/nuscenes_eval.py), and
 # tests check the reader against it. SSDA_SKIP_NUSCENES=1 leaves it out.

@@ -1119,7 +1119,6 @@ def whole_points(root, sequence_id: int, frame: int) -> np.ndarray:
     return recent[-1][0] if sweeps == 1 else _aggregate_sweeps(recent, recent[-1][1])
 
 
-
 class WholeSweeps:
     """A sequence of a near-box world whose frames carry their whole points, simulated again
     from the world's seed when a frame's points are read (:func:`whole_points`: the bytes the
@@ -1167,6 +1166,7 @@ def with_whole_sweeps(sequence, root):
         True
     """
     return WholeSweeps(sequence, root) if near_box_world(root) is not None else sequence
+
 
 # What share of a frame's points lie near its boxes, at most (6.6 % measured on the default
 # world, docs/simulator.md; the bound is what the free-space check asks for).

@@ -21,7 +21,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from ssda_core.io import MARKER
-from ssda_core.sim.world import SimConfig, write_dataset
+from ssda_core.sim.world import LidarConfig, SimConfig, write_dataset
 
 DATA = "../parent/data"
 TINY = ("--sequences", "1", "--frames", "2", "--actors", "2")
@@ -62,7 +62,10 @@ PLACES = ["new", "new/deeper", DATA, DATA + "/training", DATA + "/training/label
 @pytest.fixture(scope="module")
 def template(tmp_path_factory):
     root = tmp_path_factory.mktemp("template")
-    write_dataset(root / "parent/data", 2, SimConfig(frames=6, actors=5), seed=2)
+    # A coarse LiDAR: every example copies and hashes the whole tree, and the property is about
+    # paths, not points (16 x 512 rays: a sixteenth of the default sweep's bytes).
+    write_dataset(root / "parent/data", 2, SimConfig(frames=6, actors=5, lidar=LidarConfig(beams=16, azimuth_steps=512)),
+                  seed=2)
     code, _, err = cli_in_process("pseudo-label", root / "parent/data", "--detections", "simulated", "--split", "0,1",
                                   "--out", root / "pl")
     assert code == 0, err
