@@ -1102,6 +1102,12 @@ def whole_points(root, sequence_id: int, frame: int) -> np.ndarray:
         >>> len(whole_points(root, 0, 1)) > len(open_dataset(root).sequence(0)[1].points)
         True
     """
+    return _key_frame_points(*_simulated_again(root, sequence_id), frame)
+
+
+def _simulated_again(root, sequence_id: int) -> tuple[SimulatedSequence, int, int]:
+    """Sequence ``sequence_id`` of the near-box world at ``root`` as its ``simulation.json``
+    says it was simulated, with the world's key_every and sweeps."""
     from pathlib import Path
 
     meta = near_box_world(root)
@@ -1113,7 +1119,11 @@ def whole_points(root, sequence_id: int, frame: int) -> np.ndarray:
         key_every, sweeps = int(meta.get("key_every", 1)), int(meta.get("sweeps", 1))
     except (KeyError, TypeError, ValueError) as e:
         raise DataFormatError(Path(root) / "simulation.json", f"no simulator configuration to simulate again ({e})") from None
-    seq = SimulatedSequence(config, int(meta["seed"]), sequence_id)
+    return SimulatedSequence(config, int(meta["seed"]), sequence_id), key_every, sweeps
+
+
+def _key_frame_points(seq: SimulatedSequence, key_every: int, sweeps: int, frame: int) -> np.ndarray:
+    """The points of written frame ``frame``: its sweeps simulated and aggregated as :func:`write_dataset` does."""
     last = frame * key_every
     recent = [(f.points, f.ego_pose) for f in (seq.simulate(i) for i in range(max(0, last - sweeps + 1), last + 1))]
     return recent[-1][0] if sweeps == 1 else _aggregate_sweeps(recent, recent[-1][1])
@@ -1126,9 +1136,10 @@ class WholeSweeps:
     What ``sequence``, ``view`` and ``detect`` show of such a world (:func:`with_whole_sweeps`)."""
 
     def __init__(self, sequence, root):
-        from pathlib import Path
-
-        self._sequence, self._root = sequence, Path(root)
+        self._sequence = sequence
+        # One simulator for every frame shown (building it and reading simulation.json were a
+        # third of a frame's time).
+        self._again = _simulated_again(root, sequence.sequence_id)
 
     def __getattr__(self, name: str):
         return getattr(self._sequence, name)
@@ -1142,8 +1153,7 @@ class WholeSweeps:
 
     def __getitem__(self, index: int):
         frame = self._sequence[index]
-        root, sid, i = self._root, self._sequence.sequence_id, frame.index
-        return replace(frame, load_points=lambda: whole_points(root, sid, i))
+        return replace(frame, load_points=lambda: _key_frame_points(*self._again, frame.index))
 
 
 def with_whole_sweeps(sequence, root):
